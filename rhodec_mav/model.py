@@ -1,0 +1,342 @@
+"""The ρDec-POMDP model: tensors, uncertainty functions and the belief-dependent reward ρ.
+
+A finite ρDec-POMDP ⟨I, S, {A_i}, {Z_i}, T, O, ρ, b0⟩ (Lauri et al., ICRA 2017, Def. 4) with
+ρ(b, a) = Σ_s R(s, a) b(s) − α g(b), g a non-negative concave uncertainty function.
+With α = 0 it is the standard Dec-POMDP of Oliehoek et al.
+
+Index conventions (every tensor, everywhere in the package):
+
+* Joint actions and joint observations are flat indices with the **last agent fastest**
+  (``np.ravel_multi_index(individual, sizes)``), the MADP toolbox convention, so ``.dpomdp``
+  files load unchanged.
+* ``T[a, s, s']  = P(s' | s, a)``            shape (|A|, |S|, |S|)
+* ``O[a, s', z]  = P(z | s', a)``            shape (|A|, |S|, |Z|)
+* ``R[s, a]``     state-action reward        shape (|S|, |A|)
+* ``b0[s]``       initial joint belief       shape (|S|,)
+
+Objectives (design.md §2), with b_t the joint belief after joint history θ_t and γ the discount:
+
+* ``paper``:               V = Σ_{t<h} γ^t E[R(s_t, a_t)] − α Σ_{t<h} γ^t E[g(b_t)]
+* ``final``:               V = Σ_{t<h} γ^t E[R(s_t, a_t)] − α γ^h E[g(b_h)]
+* ``each_step_and_final``: ``paper`` − α γ^h E[g(b_h)]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+#: Tolerance on probability rows: |Σ − 1| above it is an error; below it the row is kept.
+PROBABILITY_TOLERANCE = 1e-5
+
+
+class ModelError(ValueError):
+    """A model tensor or parameter is invalid; the message names the tensor and the index."""
+
+
+class Objective(str, Enum):
+    """Which uncertainty terms enter the value (design.md §2)."""
+
+    PAPER = "paper"
+    FINAL = "final"
+    EACH_STEP_AND_FINAL = "each_step_and_final"
+
+    @property
+    def per_step(self) -> bool:
+        """True if −α g(b_t) is charged at every stage t < h."""
+        return self is not Objective.FINAL
+
+    @property
+    def terminal(self) -> bool:
+        """True if −α g(b_h) is charged after the last action."""
+        return self is not Objective.PAPER
+
+    @classmethod
+    def parse(cls, value: str | Objective) -> Objective:
+        if isinstance(value, Objective):
+            return value
+        try:
+            return cls(value)
+        except ValueError:
+            allowed = ", ".join(o.value for o in cls)
+            raise ModelError(f"objective {value!r} is not one of: {allowed}") from None
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """An uncertainty function g: Δ(S) → R≥0, concave, evaluated row-wise.
+
+    ``fn(B)`` takes beliefs ``B[..., s]`` (last axis the state) and returns ``g[...]``.
+    """
+
+    name: str
+    fn: Callable[[np.ndarray], np.ndarray] = field(compare=False)
+
+    def __call__(self, beliefs: np.ndarray) -> np.ndarray:
+        return np.asarray(self.fn(np.asarray(beliefs, dtype=float)), dtype=float)
+
+
+def shannon_entropy(base: float = 2.0) -> Uncertainty:
+    """H(b) = −Σ_s b(s) log_base b(s), with 0 log 0 = 0. Bits by default."""
+    if not base > 1.0:
+        raise ModelError(f"entropy base must be > 1, got {base}")
+    log_base = math.log(base)
+
+    def entropy(beliefs: np.ndarray) -> np.ndarray:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            terms = np.where(beliefs > 0.0, beliefs * np.log(np.where(beliefs > 0, beliefs, 1.0)), 0.0)
+        return -terms.sum(axis=-1) / log_base
+
+    name = "entropy" if base == 2.0 else f"entropy(base={base:g})"
+    return Uncertainty(name, entropy)
+
+
+def one_minus_max() -> Uncertainty:
+    """g(b) = 1 − max_s b(s)."""
+    return Uncertainty("1-max", lambda beliefs: 1.0 - beliefs.max(axis=-1))
+
+
+def one_minus_sum_squares() -> Uncertainty:
+    """g(b) = 1 − Σ_s b(s)² (the Gini impurity)."""
+    return Uncertainty("1-sum-squares", lambda beliefs: 1.0 - (beliefs * beliefs).sum(axis=-1))
+
+
+def custom_uncertainty(fn: Callable[[np.ndarray], np.ndarray], name: str = "custom") -> Uncertainty:
+    """Wrap a user callable ``fn(B[..., s]) -> g[...]`` (must be non-negative and concave).
+
+    A callable that only accepts one belief vector is vectorised with ``np.apply_along_axis``.
+    """
+
+    def batched(beliefs: np.ndarray) -> np.ndarray:
+        try:
+            out = np.asarray(fn(beliefs), dtype=float)
+            if out.shape == beliefs.shape[:-1]:
+                return out
+        except Exception:  # noqa: BLE001 - fall back to per-row evaluation
+            pass
+        if beliefs.ndim == 1:
+            return np.asarray(fn(beliefs), dtype=float)
+        return np.apply_along_axis(lambda row: float(fn(row)), -1, beliefs)
+
+    return Uncertainty(name, batched)
+
+
+UNCERTAINTY_FUNCTIONS: dict[str, Callable[[], Uncertainty]] = {
+    "entropy": shannon_entropy,
+    "1-max": one_minus_max,
+    "1-sum-squares": one_minus_sum_squares,
+}
+
+
+def uncertainty_by_name(name: str, base: float = 2.0) -> Uncertainty:
+    """Look up a built-in uncertainty function: ``entropy`` (with ``base``), ``1-max``,
+    ``1-sum-squares``."""
+    if name == "entropy":
+        return shannon_entropy(base)
+    if name in UNCERTAINTY_FUNCTIONS:
+        return UNCERTAINTY_FUNCTIONS[name]()
+    raise ModelError(
+        f"uncertainty function {name!r} is not one of: {', '.join(UNCERTAINTY_FUNCTIONS)}"
+    )
+
+
+def _names(given: Sequence[str] | None, count: int, prefix: str, what: str) -> tuple[str, ...]:
+    if given is None:
+        return tuple(f"{prefix}{k}" for k in range(count))
+    names = tuple(str(x) for x in given)
+    if len(names) != count:
+        raise ModelError(f"{what}: {len(names)} names given for {count} entries")
+    return names
+
+
+@dataclass(frozen=True, eq=False)
+class RhoDecPOMDP:
+    """A finite ρDec-POMDP with n ≥ 2 agents (n = 1 is accepted as a POMDP).
+
+    Tensors (validated and stored read-only as float64):
+        T[a, s, s'] = P(s' | s, a); O[a, s', z] = P(z | s', a); R[s, a]; b0[s].
+    ``n_actions[i]`` = |A_i|, ``n_observations[i]`` = |Z_i|; joint indices last agent fastest.
+    ``alpha`` and ``uncertainty`` define ρ(b, a) = Σ_s R(s,a) b(s) − α g(b);
+    ``objective`` which g terms enter the value (module docstring).
+    """
+
+    T: np.ndarray
+    O: np.ndarray  # noqa: E741 - the paper's name
+    R: np.ndarray
+    b0: np.ndarray
+    n_actions: tuple[int, ...]
+    n_observations: tuple[int, ...]
+    discount: float = 1.0
+    alpha: float = 0.0
+    uncertainty: Uncertainty = field(default_factory=shannon_entropy)
+    objective: Objective = Objective.PAPER
+    name: str = "model"
+    state_names: tuple[str, ...] | None = None
+    action_names: tuple[tuple[str, ...], ...] | None = None
+    observation_names: tuple[tuple[str, ...], ...] | None = None
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        n_actions = tuple(int(x) for x in self.n_actions)
+        n_obs = tuple(int(x) for x in self.n_observations)
+        if len(n_actions) < 1 or len(n_actions) != len(n_obs):
+            raise ModelError(
+                f"n_actions has {len(n_actions)} agents but n_observations has {len(n_obs)}"
+            )
+        for i, (na, no) in enumerate(zip(n_actions, n_obs, strict=True)):
+            if na < 1 or no < 1:
+                raise ModelError(f"agent {i} needs ≥ 1 action and ≥ 1 observation, got {na}, {no}")
+        set_(self, "n_actions", n_actions)
+        set_(self, "n_observations", n_obs)
+        set_(self, "objective", Objective.parse(self.objective))
+        A, Z = math.prod(n_actions), math.prod(n_obs)
+
+        def as_array(x: object, what: str) -> np.ndarray:
+            arr = np.array(x, dtype=float)
+            if not np.all(np.isfinite(arr)):
+                bad = tuple(int(k) for k in np.argwhere(~np.isfinite(arr))[0])
+                raise ModelError(f"{what}{list(bad)} is {arr[bad]}, expected a finite number")
+            return arr
+
+        T = as_array(self.T, "T")
+        O = as_array(self.O, "O")  # noqa: E741
+        R = as_array(self.R, "R")
+        b0 = as_array(self.b0, "b0")
+        if T.ndim != 3 or T.shape[0] != A or T.shape[1] != T.shape[2]:
+            raise ModelError(f"T has shape {T.shape}, expected (|A|={A}, |S|, |S|) as T[a, s, s']")
+        S = T.shape[1]
+        if O.shape != (A, S, Z):
+            raise ModelError(f"O has shape {O.shape}, expected (|A|={A}, |S|={S}, |Z|={Z}) as O[a, s', z]")
+        if R.shape != (S, A):
+            raise ModelError(f"R has shape {R.shape}, expected (|S|={S}, |A|={A}) as R[s, a]")
+        if b0.shape != (S,):
+            raise ModelError(f"b0 has shape {b0.shape}, expected (|S|={S},)")
+        check_distribution(T, "T", ("a", "s"))
+        check_distribution(O, "O", ("a", "s'"))
+        check_distribution(b0, "b0", ())
+        if not (0.0 < float(self.discount) <= 1.0):
+            raise ModelError(f"discount must be in (0, 1], got {self.discount}")
+        if float(self.alpha) < 0.0:
+            raise ModelError(f"alpha must be ≥ 0, got {self.alpha}")
+        if not isinstance(self.uncertainty, Uncertainty):
+            set_(self, "uncertainty", custom_uncertainty(self.uncertainty))  # type: ignore[arg-type]
+        for arr in (T, O, R, b0):
+            arr.setflags(write=False)
+        set_(self, "T", T)
+        set_(self, "O", O)
+        set_(self, "R", R)
+        set_(self, "b0", b0)
+        set_(self, "discount", float(self.discount))
+        set_(self, "alpha", float(self.alpha))
+        set_(self, "state_names", _names(self.state_names, S, "s", "state_names"))
+        if self.action_names is None:
+            set_(self, "action_names", tuple(_names(None, k, "a", "") for k in n_actions))
+        else:
+            set_(self, "action_names", tuple(
+                _names(names, k, "a", f"action_names[{i}]")
+                for i, (names, k) in enumerate(zip(self.action_names, n_actions, strict=True))))
+        if self.observation_names is None:
+            set_(self, "observation_names", tuple(_names(None, k, "z", "") for k in n_obs))
+        else:
+            set_(self, "observation_names", tuple(
+                _names(names, k, "z", f"observation_names[{i}]")
+                for i, (names, k) in enumerate(zip(self.observation_names, n_obs, strict=True))))
+        # T[a, s, s'] O[a, s', z] -> TO[a, s, z, s'] = P(s', z | s, a), the filter's kernel.
+        TO = np.einsum("ast,atz->aszt", T, O)
+        TO.setflags(write=False)
+        set_(self, "_TO", TO)
+
+    # ---- sizes -------------------------------------------------------------------------
+    @property
+    def n_agents(self) -> int:
+        return len(self.n_actions)
+
+    @property
+    def n_states(self) -> int:
+        return self.T.shape[1]
+
+    @property
+    def n_joint_actions(self) -> int:
+        return self.T.shape[0]
+
+    @property
+    def n_joint_observations(self) -> int:
+        return self.O.shape[2]
+
+    @property
+    def TO(self) -> np.ndarray:  # noqa: N802 - tensor name
+        """TO[a, s, z, s'] = T[a, s, s'] · O[a, s', z] = P(s', z | s, a)."""
+        return self._TO  # type: ignore[attr-defined]
+
+    # ---- joint index helpers -----------------------------------------------------------
+    def joint_action(self, actions: Sequence[int]) -> int:
+        """Flat joint action index of individual actions (last agent fastest)."""
+        return int(np.ravel_multi_index(tuple(int(a) for a in actions), self.n_actions))
+
+    def individual_actions(self, joint: int) -> tuple[int, ...]:
+        return tuple(int(x) for x in np.unravel_index(int(joint), self.n_actions))
+
+    def joint_observation(self, observations: Sequence[int]) -> int:
+        return int(np.ravel_multi_index(tuple(int(z) for z in observations), self.n_observations))
+
+    def individual_observations(self, joint: int) -> tuple[int, ...]:
+        return tuple(int(x) for x in np.unravel_index(int(joint), self.n_observations))
+
+    # ---- reward ------------------------------------------------------------------------
+    def g(self, beliefs: np.ndarray) -> np.ndarray:
+        """Uncertainty g(b) of beliefs ``B[..., s]``."""
+        return self.uncertainty(beliefs)
+
+    def rho(self, beliefs: np.ndarray, joint_action: int | np.ndarray) -> np.ndarray:
+        """ρ(b, a) = Σ_s R(s, a) b(s) − α g(b) for beliefs ``B[..., s]`` and joint actions."""
+        beliefs = np.asarray(beliefs, dtype=float)
+        linear = np.einsum("...s,...s->...", beliefs, self.R.T[np.asarray(joint_action)])
+        if self.alpha == 0.0:
+            return linear
+        return linear - self.alpha * self.g(beliefs)
+
+    # ---- variants ----------------------------------------------------------------------
+    def replace(self, **changes: object) -> RhoDecPOMDP:
+        """A copy with some fields changed (re-validated), e.g. ``model.replace(b0=b)``."""
+        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
+
+    def describe(self) -> str:
+        return (
+            f"{self.name}: {self.n_agents} agents, {self.n_states} states, actions "
+            f"{'x'.join(map(str, self.n_actions))}, observations "
+            f"{'x'.join(map(str, self.n_observations))}, discount {self.discount:g}, "
+            f"alpha {self.alpha:g}, g {self.uncertainty.name}, objective {self.objective.value}"
+        )
+
+
+def check_distribution(P: np.ndarray, what: str, axes: tuple[str, ...]) -> None:
+    """Raise ModelError unless every row along the last axis of ``P`` is a distribution.
+
+    ``axes`` names the leading indices for the message, e.g. ("a", "s") for T[a, s, :].
+    """
+    if np.any(P < 0.0):
+        idx = tuple(int(k) for k in np.argwhere(P < 0.0)[0])
+        raise ModelError(f"{what}[{', '.join(map(str, idx))}] = {P[idx]:g} is negative")
+    sums = P.sum(axis=-1)
+    bad = np.abs(sums - 1.0) > PROBABILITY_TOLERANCE
+    if np.any(bad):
+        idx = tuple(int(k) for k in np.argwhere(bad)[0]) if sums.ndim else ()
+        where = ", ".join(f"{n}={k}" for n, k in zip(axes, idx, strict=True))
+        row = f"{what}[{where}, :]" if where else what
+        raise ModelError(
+            f"{row} sums to {float(sums[idx]):.10g}, expected 1 (tolerance {PROBABILITY_TOLERANCE:g})"
+        )
+
+
+def belief_from(values: Sequence[float] | np.ndarray, n_states: int, what: str = "belief") -> np.ndarray:
+    """Validate a user-supplied belief vector of length ``n_states``."""
+    b = np.array(values, dtype=float).reshape(-1)
+    if b.shape != (n_states,):
+        raise ModelError(f"{what} has {b.size} entries, expected {n_states} (one per state)")
+    check_distribution(b, what, ())
+    return b
