@@ -1,0 +1,86 @@
+"""The planner interface: ``solve(planner, model, horizon, b0) -> Solution``.
+
+A planner is any object with ``name`` and ``solve(model, horizon, b0) -> Solution``; the
+solution carries the joint policy, its exact value V(π) under ``model.objective``, an upper
+bound on the optimal value (equal to the value when the planner is exact and finished) and
+statistics.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from rhodec_mav.model import ModelError, RhoDecPOMDP, belief_from
+from rhodec_mav.policy import JointPolicy
+
+
+class PlannerError(RuntimeError):
+    """A planner cannot answer (problem too large for it, bad settings)."""
+
+
+@dataclass(frozen=True)
+class Solution:
+    """A planner's answer. ``upper_bound − value`` is the optimality gap (0 when optimal)."""
+
+    policy: JointPolicy
+    value: float
+    upper_bound: float
+    stats: dict[str, float | int | str] = field(default_factory=dict)
+    objective: str = "paper"
+    planner: str = ""
+    horizon: int = 0
+
+    @property
+    def gap(self) -> float:
+        return self.upper_bound - self.value
+
+    @property
+    def optimal(self) -> bool:
+        return self.gap <= 1e-9 * max(1.0, abs(self.value))
+
+    def to_dict(self, model: RhoDecPOMDP | None = None) -> dict[str, object]:
+        return {
+            "value": self.value,
+            "upper_bound": self.upper_bound,
+            "gap": self.gap,
+            "optimal": self.optimal,
+            "objective": self.objective,
+            "planner": self.planner,
+            "horizon": self.horizon,
+            "stats": dict(self.stats),
+            "policy": self.policy.to_dict(model),
+        }
+
+
+class Planner(Protocol):
+    name: str
+
+    def solve(self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray) -> Solution: ...
+
+
+def check_horizon(horizon: int) -> int:
+    if isinstance(horizon, bool) or not isinstance(horizon, int | np.integer) or horizon < 1:
+        raise PlannerError(f"horizon must be an integer ≥ 1, got {horizon!r}")
+    return int(horizon)
+
+
+def solve(
+    planner: Planner, model: RhoDecPOMDP, horizon: int, b0: np.ndarray | None = None
+) -> Solution:
+    """Plan for ``horizon`` steps from ``b0`` (the model's own b0 by default)."""
+    horizon = check_horizon(horizon)
+    if b0 is None:
+        b = model.b0
+    else:
+        try:
+            b = belief_from(b0, model.n_states, "initial belief")
+        except ModelError as exc:
+            raise PlannerError(str(exc)) from None
+    start = time.perf_counter()
+    sol = planner.solve(model, horizon, b)
+    sol.stats.setdefault("seconds", time.perf_counter() - start)
+    return sol

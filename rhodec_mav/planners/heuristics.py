@@ -1,0 +1,205 @@
+"""Admissible upper bounds on the optimal value-to-go, for MAA* (design.md §2).
+
+With k steps to go from a joint belief b at stage h − k, the centralized (MPOMDP) value is
+
+    V_0(b) = −α·[terminal]·g(b)
+    V_k(b) = max_a { Σ_s R(s,a) b(s) − α·[per-step]·g(b) + γ Σ_z η(z|b,a) V_{k−1}(τ(b,a,z)) }
+
+It bounds every decentralized policy from b because the centralized team sees the joint history.
+The MDP bound replaces g by its value at point beliefs, U_0(s) = −α·[terminal]·g(e_s),
+
+    U_k(s) = max_a { R(s,a) − α·[per-step]·g(e_s) + γ Σ_{s'} T[a,s,s'] U_{k−1}(s') },
+
+and Σ_s b(s) U_k(s) ≥ V_k(b) since g concave ⇒ g(b) ≥ Σ_s b(s) g(e_s).
+
+MAA* needs, for a node at stage t with joint mass p[θ, s] = P(θ, s) and k = h − t steps to go,
+the Bayesian-game payoff  u[θ, a] = P(θ)·Q_k(b_θ, a)  (the Q of V_k with V̂_{k−1} from the bound
+in place of V_{k−1}); :meth:`Bound.stage_payoff` computes it from p directly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rhodec_mav.belief import predict_all
+from rhodec_mav.model import RhoDecPOMDP
+
+#: Beliefs are memoised on their entries rounded to this many decimals.
+KEY_DECIMALS = 13
+#: Memo entries kept per bound before it is cleared (bounds memory in long runs).
+MEMO_LIMIT = 2_000_000
+
+
+def history_masses(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For joint mass ``p[N, s]``: (P(θ)[N], b_θ[N, s]) with zero-mass rows left all-zero."""
+    mass = p.sum(axis=-1)
+    safe = np.where(mass > 0, mass, 1.0)
+    return mass, p / safe[:, None]
+
+
+class Bound:
+    """Base class: immediate-stage parts shared by all bounds."""
+
+    name = "bound"
+
+    def __init__(self, model: RhoDecPOMDP) -> None:
+        self.model = model
+        obj = model.objective
+        self.per_step = bool(model.alpha) and obj.per_step
+        self.terminal = bool(model.alpha) and obj.terminal
+
+    def terminal_value(self, beliefs: np.ndarray) -> np.ndarray:
+        """V_0(b) = −α [terminal] g(b) for beliefs ``B[N, s]``."""
+        if not self.terminal:
+            return np.zeros(beliefs.shape[0])
+        return -self.model.alpha * self.model.g(beliefs)
+
+    def future_mass(self, p: np.ndarray, k: int) -> np.ndarray:
+        """Σ_z P(θ, z | a) V̂_k(τ(b_θ, a, z)) for every joint action: ``p[N, s]`` → ``[N, A]``."""
+        raise NotImplementedError
+
+    def value(self, beliefs: np.ndarray, k: int) -> np.ndarray:
+        """V̂_k(b) ≥ V_k(b) for beliefs ``B[N, s]``."""
+        raise NotImplementedError
+
+    def stage_payoff(self, p: np.ndarray, k: int) -> np.ndarray:
+        """u[θ, a] = Σ_s p(θ,s) R(s,a) − α[per-step] P(θ) g(b_θ) + γ Σ_z P(θ,z|a) V̂_{k−1}(b').
+
+        ``p[N, s]`` is the joint mass of N joint histories at a stage with k ≥ 1 steps to go;
+        with k = 1 the future part is the exact terminal term. Returns ``u[N, A]``.
+        """
+        m = self.model
+        u = p @ m.R  # [N, A]
+        if self.per_step:
+            mass, b = history_masses(p)
+            u = u - m.alpha * np.where(mass > 0, mass * m.g(b), 0.0)[:, None]
+        if k - 1 > 0 or self.terminal:
+            u = u + m.discount * self.future_mass(p, k - 1)
+        return u
+
+
+class MDPBound(Bound):
+    """The MDP bound U_k(s) with g at point beliefs (cheap, loose)."""
+
+    name = "mdp"
+
+    def __init__(self, model: RhoDecPOMDP) -> None:
+        super().__init__(model)
+        S = model.n_states
+        eye = np.eye(S)
+        g_point = model.g(eye) if model.alpha else np.zeros(S)
+        self._g_point = g_point
+        self._U: list[np.ndarray] = [
+            -model.alpha * g_point if self.terminal else np.zeros(S)
+        ]
+
+    def U(self, k: int) -> np.ndarray:  # noqa: N802 - paper notation
+        """U_k(s), shape [S]."""
+        m = self.model
+        while len(self._U) <= k:
+            prev = self._U[-1]
+            q = m.R.T + m.discount * np.einsum("ast,t->as", m.T, prev)  # [A, S]
+            if self.per_step:
+                q = q - m.alpha * self._g_point[None, :]
+            self._U.append(q.max(axis=0))
+        return self._U[k]
+
+    def future_mass(self, p: np.ndarray, k: int) -> np.ndarray:
+        # Σ_z Σ_s' P(θ, s', z | a) U(s') = Σ_s p(θ, s) Σ_s' T[a, s, s'] U(s')
+        if k == 0:
+            if not self.terminal:
+                return np.zeros((p.shape[0], self.model.n_joint_actions))
+            # exact terminal term: needs the posterior beliefs
+            return _exact_terminal_future(self, p)
+        return p @ np.einsum("ast,t->sa", self.model.T, self.U(k))
+
+    def value(self, beliefs: np.ndarray, k: int) -> np.ndarray:
+        return beliefs @ self.U(k)
+
+
+def _exact_terminal_future(bound: Bound, p: np.ndarray) -> np.ndarray:
+    """Σ_z P(θ,z|a)·(−α g(τ(b_θ,a,z))) for ``p[N, s]`` → ``[N, A]``."""
+    J = predict_all(bound.model, p)  # [N, A, Z, S']
+    eta = J.sum(axis=-1)
+    ok = eta > 0
+    post = np.zeros_like(J)
+    post[ok] = J[ok] / eta[ok][:, None]
+    g = np.where(ok, bound.model.g(post), 0.0)
+    return -(bound.model.alpha * eta * g).sum(axis=-1)
+
+
+class MPOMDPBound(Bound):
+    """The centralized MPOMDP value V_k(b) by exact belief-tree backups, memoised per distinct
+    joint belief (many joint histories share one)."""
+
+    name = "mpomdp"
+
+    def __init__(self, model: RhoDecPOMDP) -> None:
+        super().__init__(model)
+        self._memo: dict[int, dict[bytes, float]] = {}
+        self.backups = 0
+
+    def _keys(self, beliefs: np.ndarray) -> list[bytes]:
+        q = np.round(beliefs, KEY_DECIMALS) + 0.0  # +0.0 folds −0.0 into 0.0
+        return [row.tobytes() for row in q]
+
+    def value(self, beliefs: np.ndarray, k: int) -> np.ndarray:
+        N = beliefs.shape[0]
+        if k == 0:
+            return self.terminal_value(beliefs)
+        if k == 1 and not self.terminal:
+            return self._q_values(beliefs, 1).max(axis=1)  # cheap: no expansion
+        memo = self._memo.setdefault(k, {})
+        if sum(len(d) for d in self._memo.values()) > MEMO_LIMIT:
+            for d in self._memo.values():
+                d.clear()
+        keys = self._keys(beliefs)
+        out = np.empty(N)
+        miss: list[int] = []
+        for j, key in enumerate(keys):
+            v = memo.get(key)
+            if v is None:
+                miss.append(j)
+            else:
+                out[j] = v
+        if miss:
+            # dedupe within the batch
+            first: dict[bytes, int] = {}
+            uniq: list[int] = []
+            for j in miss:
+                if keys[j] not in first:
+                    first[keys[j]] = len(uniq)
+                    uniq.append(j)
+            vals = self._q_values(beliefs[uniq], k).max(axis=1)
+            self.backups += len(uniq)
+            for j in uniq:
+                memo[keys[j]] = float(vals[first[keys[j]]])
+            for j in miss:
+                out[j] = vals[first[keys[j]]]
+        return out
+
+    def _q_values(self, beliefs: np.ndarray, k: int) -> np.ndarray:
+        """Q_k(b, a) for beliefs ``B[N, s]`` → ``[N, A]`` (beliefs normalised)."""
+        return self.stage_payoff(beliefs, k)
+
+    def future_mass(self, p: np.ndarray, k: int) -> np.ndarray:
+        N, A = p.shape[0], self.model.n_joint_actions
+        if k == 0 and not self.terminal:
+            return np.zeros((N, A))
+        J = predict_all(self.model, p)  # [N, A, Z, S'] unnormalised
+        eta = J.sum(axis=-1)  # [N, A, Z]
+        ok = eta > 1e-300
+        posts = J[ok] / eta[ok][:, None]
+        vals = np.zeros_like(eta)
+        vals[ok] = eta[ok] * self.value(posts, k)
+        return vals.sum(axis=-1)
+
+
+HEURISTICS = {"mpomdp": MPOMDPBound, "mdp": MDPBound}
+
+
+def make_bound(name: str, model: RhoDecPOMDP) -> Bound:
+    try:
+        return HEURISTICS[name](model)
+    except KeyError:
+        raise ValueError(f"heuristic {name!r} is not one of: {', '.join(HEURISTICS)}") from None
