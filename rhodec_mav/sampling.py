@@ -10,6 +10,10 @@ distributed run reproduces the in-process run step for step whatever the message
   and simply the marginal when the agents' observations are independent given (s', a).
 
 Draws use ``rng.random()`` and inverse-CDF lookup, so the results depend only on the seed.
+
+A controller that acts at random (the "random" baseline of the experiments) draws agent i's
+action at step t from :func:`action_stream` ``(seed, t, i)``, a separate family of streams, so
+its choices never shift the world's draws (common random numbers across policies).
 """
 
 from __future__ import annotations
@@ -25,6 +29,20 @@ WORLD = -1
 def stream(seed: int, step: int, agent: int) -> np.random.Generator:
     """The random stream of (seed, step, agent); ``agent = WORLD`` for the target."""
     return np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(step), int(agent) + 1]))
+
+
+#: Extra entropy word that separates the action streams from the world's streams. It must be
+#: non-zero: SeedSequence pads short entropy with zeros, so [s, t, i] and [s, t, i, 0] coincide.
+_ACTION_STREAM_TAG = 0x61637473
+
+
+def action_stream(seed: int, step: int, agent: int) -> np.random.Generator:
+    """The stream for agent ``agent``'s own random action at step ``step`` (random policies).
+
+    Distinct from every :func:`stream` of the world and of the observations.
+    """
+    words = [int(seed) & 0xFFFFFFFF, int(step), int(agent) + 1, _ACTION_STREAM_TAG]
+    return np.random.default_rng(np.random.SeedSequence(words))
 
 
 def draw(probabilities: np.ndarray, rng: np.random.Generator) -> int:

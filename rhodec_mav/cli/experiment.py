@@ -1,0 +1,153 @@
+"""``rhodec-gcs experiment fig2|table2``: the paper's simulation experiments (Section V-B).
+
+Settings come from a mission file (``missions/two_mav_tracking.toml`` by default); options
+given on the command line override the mission's horizon, steps and seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from rhodec_mav.model import Objective
+
+_OBJECTIVES = [o.value for o in Objective]
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer ≥ 1, got {text}")
+    return value
+
+
+def _periods(text: str) -> tuple[int, ...]:
+    try:
+        values = tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected a comma-separated list like 1,2,3, got {text!r}"
+        ) from None
+    if not values or any(v < 1 for v in values):
+        raise argparse.ArgumentTypeError(f"periods must be integers ≥ 1, got {text!r}")
+    return values
+
+
+def _common(p: argparse.ArgumentParser, out_default: str) -> None:
+    p.add_argument("--mission", default=None, metavar="FILE",
+                   help="mission file to read the model and settings from "
+                        "(default: missions/two_mav_tracking.toml)")
+    p.add_argument("--objective", choices=_OBJECTIVES, default=None,
+                   help="objective to plan and score with, overriding the mission's "
+                        "(paper: Σ_t ρ(b_t,a_t); final: Σ_t R − α g(b_h); "
+                        "each_step_and_final: paper − α g(b_h))")
+    p.add_argument("--horizon", type=_positive_int, default=None,
+                   help="planning horizon h (default: the mission's, 3 for the paper)")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="worker processes (default: all cores); results do not depend on it")
+    p.add_argument("--out", default=out_default, metavar="DIR",
+                   help=f"directory for the CSV/JSON/PNG outputs (default: {out_default})")
+    p.add_argument("--quiet", action="store_true",
+                   help="no progress bar and no table on the terminal (for scripts)")
+
+
+def register(subparsers: Any) -> None:
+    """Add ``experiment`` with the ``fig2`` and ``table2`` sub-subcommands."""
+    exp = subparsers.add_parser(
+        "experiment", help="run the paper's simulation experiments (Fig. 2, Table II)",
+        description="Reproduce the simulation experiments of Lauri et al. (ICRA 2017), Sec. V-B.",
+    )
+    sub = exp.add_subparsers(dest="experiment", required=True, metavar="{fig2,table2}")
+
+    f2 = sub.add_parser(
+        "fig2", help="values of optimal, heuristic and random policies vs P(target neutral)",
+        description="Exact values for horizon h of the optimal policy (MAA*), the five "
+                    "heuristic policies and random, b0 uniform over location, as a function "
+                    "of the initial probability that the target is neutral.",
+    )
+    _common(f2, "results/fig2")
+    f2.add_argument("--step", type=float, default=0.05,
+                    help="spacing of the P(neutral) sweep from 0 to 1 (default: 0.05, 21 points)")
+    f2.set_defaults(func=run_fig2_command)
+
+    t2 = sub.add_parser(
+        "table2", help="episode rewards under periodic communication, c = 1, 2, 3",
+        description="Simulate episodes from b0: optimal h-step policies re-planned every c "
+                    "steps from the shared joint belief, against the heuristics and random "
+                    "on the same episodes (common random numbers). Prints mean ± 95% CI "
+                    "beside the paper's Table II.",
+    )
+    _common(t2, "results/table2")
+    t2.add_argument("--episodes", type=_positive_int, default=50,
+                    help="episodes per policy (default: 50, the paper's)")
+    t2.add_argument("--steps", type=_positive_int, default=None,
+                    help="decisions per episode (default: the mission's, 51 for the paper)")
+    t2.add_argument("--seed", type=int, default=None,
+                    help="base seed of the episodes (default: the mission's)")
+    t2.add_argument("--periods", type=_periods, default=(1, 2, 3),
+                    help="communication periods c of the optimal rows (default: 1,2,3)")
+    t2.set_defaults(func=run_table2_command)
+
+
+def _source(args: argparse.Namespace) -> Any:
+    from rhodec_mav.experiments.common import ExperimentSource, resolve_mission_path
+
+    path = resolve_mission_path(args.mission)
+    if not path.exists():
+        raise SystemExit(f"error: mission file {path} not found (give one with --mission)")
+    return ExperimentSource(str(path), args.objective)
+
+
+def run_fig2_command(args: argparse.Namespace) -> int:
+    from rhodec_mav.experiments.fig2 import default_p_values, format_fig2, run_fig2
+    from rhodec_mav.experiments.report import write_fig2_outputs
+
+    source = _source(args)
+    mission, _ = source.load()
+    horizon = args.horizon if args.horizon is not None else int(mission.horizon)
+    try:
+        ps = default_p_values(args.step)
+    except ValueError as exc:
+        raise SystemExit(f"error: {exc}") from None
+    result = run_fig2(source, horizon=horizon, p_values=ps, workers=args.workers,
+                      progress=not args.quiet)
+    paths = write_fig2_outputs(result, Path(args.out))
+    if not args.quiet:
+        print(format_fig2(result))
+        print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def run_table2_command(args: argparse.Namespace) -> int:
+    from rhodec_mav.experiments.report import write_table2_outputs
+    from rhodec_mav.experiments.table2 import format_table2, run_table2
+
+    source = _source(args)
+    mission, _ = source.load()
+    horizon = args.horizon if args.horizon is not None else int(mission.horizon)
+    steps = args.steps if args.steps is not None else int(mission.steps)
+    seed = args.seed if args.seed is not None else int(mission.seed)
+    bad = [c for c in args.periods if c > horizon]
+    if bad:
+        raise SystemExit(f"error: communication periods {bad} exceed the horizon h = {horizon}")
+    result = run_table2(source, horizon=horizon, periods=args.periods, episodes=args.episodes,
+                        steps=steps, seed=seed, workers=args.workers, progress=not args.quiet)
+    paths = write_table2_outputs(result, Path(args.out))
+    if not args.quiet:
+        print(format_table2(result))
+        print("wrote " + ", ".join(str(p) for p in paths))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry (``python -m rhodec_mav.cli.experiment fig2 …``)."""
+    parser = argparse.ArgumentParser(prog="rhodec-gcs")
+    register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["experiment", *(sys.argv[1:] if argv is None else argv)])
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

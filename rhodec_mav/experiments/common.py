@@ -1,0 +1,44 @@
+"""Loading a mission for an experiment, in the main process and in every worker.
+
+Models hold closures (the uncertainty function) and are not pickled: each worker rebuilds the
+model from the same (mission file, objective override), which gives the same tensors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rhodec_mav.model import Objective, RhoDecPOMDP
+
+#: The mission file the experiments read unless told otherwise.
+DEFAULT_MISSION = Path("missions") / "two_mav_tracking.toml"
+
+
+def resolve_mission_path(path: str | Path | None) -> Path:
+    """``path`` if given; else ``missions/two_mav_tracking.toml`` in the working directory or,
+    failing that, beside the package (a source checkout)."""
+    if path is not None:
+        return Path(path)
+    if DEFAULT_MISSION.exists():
+        return DEFAULT_MISSION
+    return Path(__file__).resolve().parents[2] / DEFAULT_MISSION
+
+
+@dataclass(frozen=True)
+class ExperimentSource:
+    """Where an experiment's model comes from: a mission file and an optional objective."""
+
+    mission_path: str
+    objective: str | None = None
+
+    def load(self) -> tuple[Any, RhoDecPOMDP]:
+        """(mission, model): the mission's model, with ``objective`` substituted if given."""
+        from rhodec_mav.mission import load_mission
+
+        mission = load_mission(self.mission_path)
+        model: RhoDecPOMDP = mission.model
+        if self.objective is not None:
+            model = model.replace(objective=Objective.parse(self.objective))
+        return mission, model
