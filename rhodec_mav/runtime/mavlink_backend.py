@@ -1,0 +1,316 @@
+"""Payload control over pymavlink (the default backend).
+
+Connection strings are pymavlink's (``mavutil.mavlink_connection``): ``udpin:0.0.0.0:14550``
+(listen; the vehicle sends to us), ``udpout:192.168.1.10:14555`` (we send first),
+``tcp:127.0.0.1:5760``, ``/dev/ttyUSB0`` (serial, with ``baud``). One reader thread owns the
+receive side; it routes COMMAND_ACK, DEBUG_VECT detections, HEARTBEAT and RELAY_STATUS,
+sends our own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) at ``gcs_heartbeat_interval`` and
+supervises the vehicle's heartbeat (link lost after ``heartbeat_timeout`` s of silence,
+regained on the next HEARTBEAT). With ``signing_key`` (32 bytes) every outgoing message is
+signed and unsigned or wrongly signed incoming messages are dropped by the parser.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+from rhodec_mav.runtime.payload import (  # noqa: E402
+    AUTOPILOT_COMPONENT,
+    CAMERA,
+    CAMERA_COMPONENT,
+    DETECTION_NAME,
+    MAV_CMD_RADAR_MEASURE,
+    RADAR_RELAY,
+    CommandRejected,
+    CommandTimeout,
+    ConnectionTimeout,
+    Detection,
+    DetectionTimeout,
+    PayloadController,
+    PayloadError,
+)
+from rhodec_mav.runtime.signing import load_key  # noqa: E402
+
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
+MAV_CMD_IMAGE_START_CAPTURE = 2000
+MAV_CMD_DO_SET_RELAY = 181
+MAV_TYPE_ONBOARD_CONTROLLER = 18
+MAV_AUTOPILOT_INVALID = 8
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
+
+
+class MavlinkPayload(PayloadController):
+    """:class:`PayloadController` over a pymavlink connection to MAVLink system ``system_id``.
+
+    ``connection``: a pymavlink connection string; ``source_system`` / ``source_component``:
+    our own MAVLink ids (default 255 / 191 onboard computer); ``signing_key`` (bytes) or
+    ``signing_key_file``; ``detection_retry``: seconds to wait for a detection before the
+    measurement command is sent again; ``in_progress_timeout``: how long an IN_PROGRESS
+    command may take to send its final ACK. Remaining keywords: see
+    :class:`PayloadController`.
+    """
+
+    def __init__(
+        self,
+        connection: str,
+        system_id: int = 1,
+        *,
+        source_system: int = 255,
+        source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
+        signing_key: bytes | None = None,
+        signing_key_file: str | Path | None = None,
+        baud: int = 57600,
+        gcs_heartbeat_interval: float = 1.0,
+        detection_retry: float = 0.1,
+        in_progress_timeout: float = 2.0,
+        start_step: int = 0,
+        command_timeout: float = 0.05,
+        command_attempts: int = 20,
+        trigger_timeout: float = 5.0,
+        heartbeat_timeout: float = 3.0,
+    ) -> None:
+        super().__init__(
+            system_id, start_step=start_step, command_timeout=command_timeout,
+            command_attempts=command_attempts, trigger_timeout=trigger_timeout,
+            heartbeat_timeout=heartbeat_timeout,
+        )
+        if signing_key_file is not None:
+            signing_key = load_key(signing_key_file)
+        if signing_key is not None and len(signing_key) != 32:
+            raise ValueError(f"a MAVLink 2 signing key has 32 bytes, got {len(signing_key)}")
+        self.connection_string = connection
+        self.detection_retry = detection_retry
+        self.in_progress_timeout = in_progress_timeout
+        self.gcs_heartbeat_interval = gcs_heartbeat_interval
+        self._conn = mavutil.mavlink_connection(
+            connection, baud=baud, source_system=source_system,
+            source_component=source_component, dialect="common", autoreconnect=True,
+        )
+        if signing_key is not None:
+            self._conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+        self.signed = signing_key is not None
+        self._send_lock = threading.Lock()
+        self._cond = threading.Condition()
+        self._acks: dict[tuple[int, int], list[tuple[int, int, float]]] = {}
+        self._detections: dict[int, Detection] = {}
+        self._last_heartbeat: float | None = None
+        self.relay_status: tuple[int, int] | None = None
+        self.rejected_messages = 0
+        self._stop = threading.Event()
+        self._reader = threading.Thread(
+            target=self._read_loop, name=f"mavlink-payload-sys{system_id}", daemon=True
+        )
+        self._reader.start()
+
+    # ---- lifecycle -------------------------------------------------------------------------
+    def connect(self, timeout: float = 5.0) -> None:
+        end = time.monotonic() + timeout
+        with self._cond:
+            while self._last_heartbeat is None:
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise ConnectionTimeout(
+                        f"no HEARTBEAT from system {self.system_id} component "
+                        f"{AUTOPILOT_COMPONENT} on {self.connection_string} within {timeout:g} s"
+                    )
+                self._cond.wait(min(left, 0.05))
+
+    def close(self) -> None:
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._reader.join(2.0)
+        try:
+            self._conn.close()
+        except OSError:
+            pass
+
+    # ---- sending -------------------------------------------------------------------------------
+    def _send_heartbeat(self) -> None:
+        with self._send_lock:
+            self._conn.mav.heartbeat_send(
+                MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, 0, 0, 4
+            )
+
+    def send_command_long(self, component: int, command: int, params: Sequence[float],
+                          confirmation: int = 0) -> None:
+        p = list(params) + [0.0] * (7 - len(params))
+        with self._send_lock:
+            self._conn.mav.command_long_send(
+                self.system_id, component, command, confirmation & 0xFF, *p[:7]
+            )
+
+    def command(self, component: int, command: int, params: Sequence[float],
+                deadline: float | None = None) -> int:
+        """Send COMMAND_LONG with retries until a final ACK; returns the number of attempts.
+
+        Retransmits every ``command_timeout`` s with ``confirmation`` = 0, 1, 2, …, up to
+        ``command_attempts`` transmissions (or ``deadline``). IN_PROGRESS stops the
+        retransmission and waits up to ``in_progress_timeout`` for the final ACK.
+        """
+        start = time.monotonic()
+        key = (component, command)
+        self.stats.commands += 1
+        attempts = 0
+        with self._cond:
+            self._acks[key] = []
+        while attempts < self.command_attempts:
+            if deadline is not None and time.monotonic() >= deadline and attempts > 0:
+                break
+            self.send_command_long(component, command, params, attempts)
+            attempts += 1
+            self.stats.attempts += 1
+            if attempts > 1:
+                self.stats.retries += 1
+            wait_end = time.monotonic() + self.command_timeout
+            if deadline is not None:
+                wait_end = min(wait_end, max(deadline, time.monotonic()))
+            with self._cond:
+                while True:
+                    pending = self._acks.get(key, [])
+                    if pending:
+                        result, _progress, _t = pending.pop(0)
+                        if result == MAV_RESULT_IN_PROGRESS:
+                            wait_end = max(wait_end, time.monotonic() + self.in_progress_timeout)
+                            continue
+                        self._acks.pop(key, None)
+                        self.stats.round_trips.append(time.monotonic() - start)
+                        if result == MAV_RESULT_ACCEPTED:
+                            return attempts
+                        raise CommandRejected(command, self.system_id, component, result, attempts)
+                    left = wait_end - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._cond.wait(left)
+        with self._cond:
+            self._acks.pop(key, None)
+        raise CommandTimeout(command, self.system_id, component, attempts,
+                             time.monotonic() - start)
+
+    # ---- the payload operations -------------------------------------------------------------
+    def set_radar(self, on: bool) -> None:
+        self.command(AUTOPILOT_COMPONENT, MAV_CMD_DO_SET_RELAY, (RADAR_RELAY, 1.0 if on else 0.0))
+
+    def measure(self, action: int, step: int, deadline: float) -> Detection:
+        if action == CAMERA:
+            comp, cmd = CAMERA_COMPONENT, MAV_CMD_IMAGE_START_CAPTURE
+            params: tuple[float, ...] = (0.0, 0.0, 1.0, float(step + 1))
+        else:
+            comp, cmd = AUTOPILOT_COMPONENT, MAV_CMD_RADAR_MEASURE
+            params = (float(step + 1),)
+        start = time.monotonic()
+        requests = 0
+        while True:
+            requests += 1
+            self.stats.detection_requests += 1
+            self.command(comp, cmd, params, deadline)
+            wait_end = min(deadline, time.monotonic() + self.detection_retry)
+            with self._cond:
+                while step not in self._detections:
+                    left = wait_end - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._cond.wait(left)
+                det = self._detections.pop(step, None)
+            if det is not None:
+                return det
+            if time.monotonic() >= deadline:
+                raise DetectionTimeout(self.system_id, step, action, requests,
+                                       time.monotonic() - start)
+
+    def request_message(self, component: int, message_id: int, timeout: float = 2.0) -> object:
+        """MAV_CMD_REQUEST_MESSAGE and wait for the message (returns the pymavlink message)."""
+        name = mavutil.mavlink.mavlink_map[message_id].msgname  # type: ignore[attr-defined]
+        with self._cond:
+            self._wanted = (name, None)
+        self.command(component, 512, (float(message_id),))
+        end = time.monotonic() + timeout
+        with self._cond:
+            while self._wanted[1] is None:
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise PayloadError(f"{name} from system {self.system_id} component "
+                                       f"{component} did not arrive within {timeout:g} s")
+                self._cond.wait(left)
+            return self._wanted[1]
+
+    _wanted: tuple[str, object | None] = ("", None)
+
+    # ---- receiving -------------------------------------------------------------------------------
+    def _read_loop(self) -> None:
+        next_hb = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb = now + self.gcs_heartbeat_interval
+                try:
+                    self._send_heartbeat()
+                except OSError:
+                    pass
+            try:
+                msg = self._conn.recv_match(blocking=True, timeout=0.02)
+            except (OSError, ValueError):
+                if self._stop.is_set():
+                    return
+                time.sleep(0.02)
+                continue
+            if msg is not None:
+                self._dispatch(msg)
+            self._supervise()
+
+    def _supervise(self) -> None:
+        with self._cond:
+            last = self._last_heartbeat
+        if last is not None and self.link_up and time.monotonic() - last > self.heartbeat_timeout:
+            self._set_link(False)
+
+    def _dispatch(self, msg: object) -> None:
+        mtype = msg.get_type()  # type: ignore[attr-defined]
+        if mtype == "BAD_DATA":
+            reason = str(getattr(msg, "reason", ""))
+            if "signature" in reason.lower():
+                self.rejected_messages += 1
+            return
+        if msg.get_srcSystem() != self.system_id:  # type: ignore[attr-defined]
+            return
+        comp = msg.get_srcComponent()  # type: ignore[attr-defined]
+        if mtype == "HEARTBEAT":
+            if comp == AUTOPILOT_COMPONENT:
+                with self._cond:
+                    self._last_heartbeat = time.monotonic()
+                    self._cond.notify_all()
+                self._set_link(True)
+        elif mtype == "COMMAND_ACK":
+            key = (comp, int(msg.command))  # type: ignore[attr-defined]
+            with self._cond:
+                if key in self._acks:
+                    self._acks[key].append((int(msg.result), int(msg.progress), time.monotonic()))  # type: ignore[attr-defined]
+                    self._cond.notify_all()
+        elif mtype == "DEBUG_VECT":
+            name = msg.name  # type: ignore[attr-defined]
+            if isinstance(name, bytes):
+                name = name.decode(errors="replace")
+            if name.rstrip("\x00") != DETECTION_NAME:
+                return
+            x, y = float(msg.x), float(msg.y)  # type: ignore[attr-defined]
+            if not (math.isfinite(x) and math.isfinite(y)):
+                return
+            det = Detection(self.system_id, comp, int(msg.time_usec), int(x), int(y))  # type: ignore[attr-defined]
+            with self._cond:
+                self._detections[det.step] = det
+                self._cond.notify_all()
+        elif mtype == "RELAY_STATUS":
+            self.relay_status = (int(msg.on), int(msg.present))  # type: ignore[attr-defined]
+        with self._cond:
+            if self._wanted[0] == mtype and self._wanted[1] is None:
+                self._wanted = (mtype, msg)
+                self._cond.notify_all()

@@ -1,0 +1,264 @@
+"""Payload control: the one interface the agent uses to switch camera / radar and read detections.
+
+One step of the agent is ``controller.trigger(action) -> observation``. Over MAVLink
+(docs/mavlink.md has the full mapping) a step is:
+
+1. Radar power: ``MAV_CMD_DO_SET_RELAY`` (param1 = relay 0, param2 = 1 on / 0 off) to the
+   autopilot (component 1), sent whenever the required state differs from the last
+   acknowledged one (radar step → on, camera step → off). The vehicle reports RELAY_STATUS.
+2. Measurement: camera step → ``MAV_CMD_IMAGE_START_CAPTURE`` to the camera (component 100),
+   param3 = 1 image, param4 = capture sequence number = step + 1; radar step →
+   ``MAV_CMD_RADAR_MEASURE`` (= ``MAV_CMD_USER_1``, 31010) to the autopilot, param1 = step + 1.
+3. Detection: the measuring component sends ``DEBUG_VECT`` named ``RDEC_DET`` with
+   ``time_usec`` = step, ``x`` = perceived location index (−1: none, the step was missed),
+   ``y`` = action (0 camera, 1 radar), ``z`` = 0. A camera also sends CAMERA_IMAGE_CAPTURED.
+   When the detection does not arrive in time the measurement command is sent again (same
+   sequence number: idempotent) and the vehicle repeats the detection.
+
+Commands follow the MAVLink command protocol: retransmission with ``confirmation`` counting
+up, ACK results handled (ACCEPTED ok; IN_PROGRESS waits for the final ACK; DENIED,
+UNSUPPORTED, FAILED, TEMPORARILY_REJECTED raise :class:`CommandRejected`), and
+:class:`CommandTimeout` naming command, target, attempts and time waited.
+"""
+
+from __future__ import annotations
+
+import abc
+import enum
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+#: MAVLink component ids of the payloads.
+AUTOPILOT_COMPONENT = 1
+CAMERA_COMPONENT = 100
+#: Relay instance that powers the radar.
+RADAR_RELAY = 0
+#: Radar measurement command (MAV_CMD_USER_1): param1 = capture sequence number (step + 1).
+MAV_CMD_RADAR_MEASURE = 31010
+#: DEBUG_VECT name of a detection report.
+DETECTION_NAME = "RDEC_DET"
+#: Observation value meaning "no observation" (the world counted the MAV absent).
+NO_OBSERVATION = -1
+
+CAMERA, RADAR = 0, 1
+
+MAV_RESULT_NAMES = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
+    7: "COMMAND_LONG_ONLY",
+    8: "COMMAND_INT_ONLY",
+    9: "COMMAND_UNSUPPORTED_MAV_FRAME",
+}
+
+COMMAND_NAMES = {
+    181: "MAV_CMD_DO_SET_RELAY",
+    511: "MAV_CMD_SET_MESSAGE_INTERVAL",
+    512: "MAV_CMD_REQUEST_MESSAGE",
+    530: "MAV_CMD_SET_CAMERA_MODE",
+    2000: "MAV_CMD_IMAGE_START_CAPTURE",
+    MAV_CMD_RADAR_MEASURE: "MAV_CMD_RADAR_MEASURE(MAV_CMD_USER_1)",
+}
+
+
+def command_name(command: int) -> str:
+    return COMMAND_NAMES.get(command, f"MAV_CMD {command}")
+
+
+class PayloadError(RuntimeError):
+    """Base of every payload-control error."""
+
+
+class CommandTimeout(PayloadError):
+    """No final COMMAND_ACK arrived after every attempt."""
+
+    def __init__(
+        self, command: int, target_system: int, target_component: int, attempts: int, waited: float
+    ) -> None:
+        self.command = command
+        self.target_system = target_system
+        self.target_component = target_component
+        self.attempts = attempts
+        self.waited = waited
+        super().__init__(
+            f"{command_name(command)} to system {target_system} component {target_component}: "
+            f"no final COMMAND_ACK after {attempts} attempt(s), waited {waited:.3f} s"
+        )
+
+
+class CommandRejected(PayloadError):
+    """The vehicle answered a command with a result other than ACCEPTED."""
+
+    def __init__(
+        self, command: int, target_system: int, target_component: int, result: int, attempts: int
+    ) -> None:
+        self.command = command
+        self.target_system = target_system
+        self.target_component = target_component
+        self.result = result
+        self.attempts = attempts
+        super().__init__(
+            f"{command_name(command)} to system {target_system} component {target_component}: "
+            f"{MAV_RESULT_NAMES.get(result, str(result))} (attempt {attempts})"
+        )
+
+
+class DetectionTimeout(PayloadError):
+    """The measurement was acknowledged but no detection report arrived in time."""
+
+    def __init__(self, system: int, step: int, action: int, requests: int, waited: float) -> None:
+        self.system = system
+        self.step = step
+        self.action = action
+        self.requests = requests
+        self.waited = waited
+        super().__init__(
+            f"system {system} step {step} ({'radar' if action == RADAR else 'camera'}): no "
+            f"{DETECTION_NAME} detection after {requests} measurement request(s), "
+            f"waited {waited:.3f} s"
+        )
+
+
+class StepMissed(PayloadError):
+    """The world resolved the step without this MAV (it was late): no observation."""
+
+    def __init__(self, system: int, step: int) -> None:
+        self.system = system
+        self.step = step
+        super().__init__(f"system {system} missed step {step}: the world counted it as camera "
+                         "without an observation")
+
+
+class ConnectionTimeout(PayloadError):
+    """No HEARTBEAT from the vehicle's autopilot within the connect timeout."""
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detection report: ``observation`` is the perceived location index."""
+
+    system: int
+    component: int
+    step: int
+    observation: int
+    action: int
+
+
+class LinkEvent(enum.StrEnum):
+    LOST = "lost"
+    REGAINED = "regained"
+
+
+@dataclass
+class CommandStats:
+    """Counters of one controller (for tests and the benchmark)."""
+
+    commands: int = 0
+    attempts: int = 0
+    retries: int = 0
+    detection_requests: int = 0
+    round_trips: list[float] = field(default_factory=list)
+
+
+LinkListener = Callable[[LinkEvent, int], None]
+
+
+class PayloadController(abc.ABC):
+    """Camera / radar payload control of one MAV (MAVLink system ``system_id``).
+
+    ``trigger(action)`` runs one step and returns the observation; steps count up from
+    ``start_step`` (or pass ``step=`` explicitly). Subclasses implement the transport.
+    ``command_timeout`` is the wait for one ACK attempt, ``command_attempts`` the number of
+    transmissions of one command; ``trigger_timeout`` bounds a whole step.
+    """
+
+    def __init__(
+        self,
+        system_id: int,
+        *,
+        start_step: int = 0,
+        command_timeout: float = 0.05,
+        command_attempts: int = 20,
+        trigger_timeout: float = 5.0,
+        heartbeat_timeout: float = 3.0,
+    ) -> None:
+        if command_attempts < 1:
+            raise ValueError("command_attempts must be ≥ 1")
+        self.system_id = int(system_id)
+        self.next_step = int(start_step)
+        self.command_timeout = float(command_timeout)
+        self.command_attempts = int(command_attempts)
+        self.trigger_timeout = float(trigger_timeout)
+        self.heartbeat_timeout = float(heartbeat_timeout)
+        self.stats = CommandStats()
+        self._radar_on: bool | None = None
+        self._link_listeners: list[LinkListener] = []
+        self._link_lock = threading.Lock()
+        self.link_up = False
+
+    # ---- the interface -------------------------------------------------------------------
+    @abc.abstractmethod
+    def connect(self, timeout: float = 5.0) -> None:
+        """Wait until the autopilot's HEARTBEAT is seen (raises :class:`ConnectionTimeout`)."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Stop threads and close sockets (idempotent)."""
+
+    @abc.abstractmethod
+    def set_radar(self, on: bool) -> None:
+        """Switch the radar relay; returns once the vehicle has ACKed it."""
+
+    @abc.abstractmethod
+    def measure(self, action: int, step: int, deadline: float) -> Detection:
+        """Send the measurement command of ``action`` for ``step`` and wait for the detection
+        until ``deadline`` (time.monotonic seconds)."""
+
+    def trigger(self, action: int, *, step: int | None = None, timeout: float | None = None) -> int:
+        """One step: radar relay as ``action`` needs, measurement, observation.
+
+        Returns the perceived location index. Raises :class:`StepMissed` if the world counted
+        this MAV absent, :class:`CommandTimeout` / :class:`CommandRejected` /
+        :class:`DetectionTimeout` otherwise.
+        """
+        if action not in (CAMERA, RADAR):
+            raise ValueError(f"action must be 0 (camera) or 1 (radar), got {action!r}")
+        k = self.next_step if step is None else int(step)
+        self.next_step = k + 1
+        deadline = time.monotonic() + (self.trigger_timeout if timeout is None else timeout)
+        want = action == RADAR
+        if self._radar_on is not want:
+            self.set_radar(want)
+            self._radar_on = want
+        det = self.measure(action, k, deadline)
+        if det.observation == NO_OBSERVATION:
+            raise StepMissed(self.system_id, k)
+        return det.observation
+
+    # ---- link supervision ------------------------------------------------------------------
+    def on_link_event(self, listener: LinkListener) -> None:
+        """Call ``listener(event, system_id)`` on link lost / regained."""
+        with self._link_lock:
+            self._link_listeners.append(listener)
+
+    def _set_link(self, up: bool) -> None:
+        with self._link_lock:
+            if up == self.link_up:
+                return
+            self.link_up = up
+            listeners = list(self._link_listeners)
+        event = LinkEvent.REGAINED if up else LinkEvent.LOST
+        for listener in listeners:
+            listener(event, self.system_id)
+
+    def __enter__(self) -> PayloadController:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

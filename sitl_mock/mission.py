@@ -1,0 +1,91 @@
+"""A whole SITL mission: one :class:`World` and N :class:`MockVehicle` s on loopback UDP."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+
+from rhodec_mav.model import RhoDecPOMDP
+from sitl_mock.faults import MavFaults
+from sitl_mock.vehicle import Address, MockVehicle
+from sitl_mock.world import World
+
+
+class SitlMission:
+    """Start N simulated MAVs sharing one world; use as a context manager.
+
+    ``ports[i]`` is the UDP port of MAV i + 1 (0 / missing = ephemeral); ``peers[i]`` the
+    addresses MAV i + 1 sends to unasked; ``faults`` maps MAVLink system id → :class:`MavFaults`.
+    Other keywords go to :class:`World` (``step_timeout``, ``n_steps``, ``b0``,
+    ``ground_truth``) and :class:`MockVehicle` (``signing_key``, ``heartbeat_interval``,
+    ``telemetry_interval``).
+    """
+
+    def __init__(
+        self,
+        model: RhoDecPOMDP,
+        seed: int = 0,
+        *,
+        ports: Sequence[int] | None = None,
+        peers: Mapping[int, Sequence[Address]] | None = None,
+        faults: Mapping[int, MavFaults] | None = None,
+        fault_seed: int | None = None,
+        signing_key: bytes | None = None,
+        step_timeout: float | None = 2.0,
+        n_steps: int | None = None,
+        b0: np.ndarray | None = None,
+        ground_truth: str | Path | None = None,
+        heartbeat_interval: float = 1.0,
+        telemetry_interval: float = 0.25,
+        host: str = "127.0.0.1",
+    ) -> None:
+        self.world = World(
+            model, model.n_agents, seed, step_timeout=step_timeout, n_steps=n_steps, b0=b0,
+            ground_truth=ground_truth,
+        )
+        self.vehicles: list[MockVehicle] = []
+        try:
+            for i in range(model.n_agents):
+                sysid = i + 1
+                port = ports[i] if ports is not None and i < len(ports) else 0
+                self.vehicles.append(
+                    MockVehicle(
+                        self.world, i, host=host, port=port,
+                        peers=(peers or {}).get(sysid, ()),
+                        faults=(faults or {}).get(sysid),
+                        fault_seed=seed if fault_seed is None else fault_seed,
+                        signing_key=signing_key,
+                        heartbeat_interval=heartbeat_interval,
+                        telemetry_interval=telemetry_interval,
+                    )
+                )
+        except BaseException:
+            self.stop()
+            raise
+
+    @property
+    def addresses(self) -> list[Address]:
+        """(host, port) of each MAV, index i = system i + 1."""
+        return [v.address for v in self.vehicles]
+
+    def vehicle(self, system_id: int) -> MockVehicle:
+        return self.vehicles[system_id - 1]
+
+    def start(self) -> SitlMission:
+        for v in self.vehicles:
+            v.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop every vehicle and close the ground-truth file (idempotent)."""
+        for v in self.vehicles:
+            v.stop()
+        self.world.close()
+
+    def __enter__(self) -> SitlMission:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -1,0 +1,695 @@
+"""One simulated MAV on loopback UDP: autopilot (component 1) + camera (component 100) + radar.
+
+Each :class:`MockVehicle` is MAVLink 2 system ``mav + 1`` on one UDP socket bound to
+127.0.0.1 (an ephemeral port by default). It talks to every peer it has heard from plus the
+peers it was given (``peers``: addresses it sends to unasked, for clients that listen, e.g. a
+``udpin:`` agent or MAVSDK's ``udpin://``). All vehicle state is owned by the vehicle's own
+thread; the world's step listener only queues the record and wakes the thread.
+
+Autopilot (component 1): HEARTBEAT (quadrotor, generic autopilot) every ``heartbeat_interval``
+s, SYS_STATUS 1 Hz, GLOBAL_POSITION_INT (holding station) every ``telemetry_interval`` s,
+RELAY_STATUS on change and 1 Hz; commands: DO_SET_RELAY (relay 0 = radar power),
+RADAR_MEASURE (MAV_CMD_USER_1), REQUEST_MESSAGE (AUTOPILOT_VERSION, SYS_STATUS,
+GLOBAL_POSITION_INT, RELAY_STATUS, HEARTBEAT), REQUEST_AUTOPILOT_CAPABILITIES,
+SET_MESSAGE_INTERVAL (accepted); any other command → UNSUPPORTED.
+
+Camera (component 100, MAVLink camera protocol): HEARTBEAT type CAMERA; REQUEST_MESSAGE of
+CAMERA_INFORMATION / CAMERA_SETTINGS / STORAGE_INFORMATION / CAMERA_CAPTURE_STATUS /
+CAMERA_IMAGE_CAPTURED (param2 = index), the legacy REQUEST_CAMERA_* commands,
+SET_CAMERA_MODE, IMAGE_START_CAPTURE (one image; param4 = sequence number = step + 1, or 0 for
+"the world's current step") → COMMAND_ACK, then — when the world step resolves —
+CAMERA_IMAGE_CAPTURED and the DEBUG_VECT ``RDEC_DET`` detection.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import os
+import queue
+import select
+import socket
+import threading
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from rhodec_mav.runtime.payload import (  # noqa: E402
+    AUTOPILOT_COMPONENT,
+    CAMERA,
+    CAMERA_COMPONENT,
+    DETECTION_NAME,
+    MAV_CMD_RADAR_MEASURE,
+    NO_OBSERVATION,
+    RADAR,
+    RADAR_RELAY,
+)
+from sitl_mock.faults import LinkShaper, MavFaults, PayloadFault  # noqa: E402
+from sitl_mock.world import StepRecord, World, WorldError  # noqa: E402
+
+Address = tuple[str, int]
+
+#: Station of MAV 1 (degrees, metres MSL); MAV i is offset east by (i − 1)·0.0005°.
+HOME_LAT, HOME_LON, HOME_ALT, HOVER_AGL = 47.397742, 8.545594, 488.0, 20.0
+
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED = mavlink.MAV_RESULT_DENIED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+FAILED = mavlink.MAV_RESULT_FAILED
+IN_PROGRESS = mavlink.MAV_RESULT_IN_PROGRESS
+
+
+def _pad(text: str, n: int) -> list[int]:
+    raw = text.encode()[:n]
+    return list(raw) + [0] * (n - len(raw))
+
+
+@dataclass
+class _Capture:
+    """A measurement this vehicle has made for a step (camera or radar)."""
+
+    component: int
+    action: int
+    image_index: int | None = None
+    record: StepRecord | None = None
+
+
+@dataclass
+class VehicleStats:
+    """Counters for tests: datagrams, commands, signature rejections."""
+
+    rx_datagrams: int = 0
+    tx_datagrams: int = 0
+    commands: dict[int, int] = field(default_factory=dict)
+    acks: dict[int, int] = field(default_factory=dict)  # result -> count
+    rejected_signature: int = 0
+    bad_data: int = 0
+    detections_sent: int = 0
+
+
+class MockVehicle:
+    """A simulated MAV: MAVLink system ``mav + 1`` with autopilot, camera and radar.
+
+    ``world``: the shared :class:`World`; ``mav``: 0-based agent index; ``host``/``port``:
+    the UDP address to bind (port 0 = ephemeral; see :attr:`address`); ``peers``: addresses
+    to send to without having heard from them; ``faults``; ``fault_seed``; ``signing_key``:
+    32-byte MAVLink 2 secret (then unsigned / wrongly signed traffic is dropped and outgoing
+    traffic is signed); ``heartbeat_interval`` / ``telemetry_interval`` in seconds.
+    """
+
+    def __init__(
+        self,
+        world: World,
+        mav: int,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        peers: Iterable[Address] = (),
+        faults: MavFaults | None = None,
+        fault_seed: int = 0,
+        signing_key: bytes | None = None,
+        heartbeat_interval: float = 1.0,
+        telemetry_interval: float = 0.25,
+        in_progress_delay: float = 0.05,
+    ) -> None:
+        if not 0 <= mav < world.n_mavs:
+            raise ValueError(f"MAV index {mav} out of range for a world of {world.n_mavs}")
+        if signing_key is not None and len(signing_key) != 32:
+            raise ValueError(f"a MAVLink 2 signing key has 32 bytes, got {len(signing_key)}")
+        self.world = world
+        self.mav = mav
+        self.system_id = mav + 1
+        self.faults = faults or MavFaults()
+        self.heartbeat_interval = heartbeat_interval
+        self.telemetry_interval = telemetry_interval
+        self.in_progress_delay = in_progress_delay
+        self.stats = VehicleStats()
+        self._shaper = LinkShaper(self.faults.link, fault_seed, mav)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind((host, port))
+        self._sock.setblocking(False)
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._fixed_peers: list[Address] = list(peers)
+        self._peers: list[Address] = list(self._fixed_peers)
+        self._parser = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=1)
+        self._parser.robust_parsing = True
+        self._enc = {
+            AUTOPILOT_COMPONENT: mavlink.MAVLink(None, self.system_id, AUTOPILOT_COMPONENT),
+            CAMERA_COMPONENT: mavlink.MAVLink(None, self.system_id, CAMERA_COMPONENT),
+        }
+        if signing_key is not None:
+            ts = int((max(time.time(), 1420070400) - 1420070400) * 100_000)
+            self._parser.signing.secret_key = signing_key
+            self._parser.signing.allow_unsigned_callback = None
+            self._parser.signing.timestamp = ts
+            for enc in self._enc.values():
+                enc.signing.secret_key = signing_key
+                enc.signing.sign_outgoing = True
+                enc.signing.link_id = self.system_id & 0xFF
+                enc.signing.timestamp = ts
+        self._delayed: list[tuple[float, int, bytes, Address]] = []
+        self._delayed_seq = 0
+        self._later: list[tuple[float, int, tuple[int, object]]] = []
+        self._resolved: queue.SimpleQueue[StepRecord] = queue.SimpleQueue()
+        self._captures: dict[int, _Capture] = {}
+        self._relay_on = 0
+        self._camera_mode = 0
+        self._image_count = 0
+        self._images: dict[int, tuple[int, int]] = {}  # image index -> (step, observation)
+        self._last_cmd: dict[tuple[int, int, int], tuple[tuple[float, ...], int]] = {}
+        self._t0 = time.monotonic()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        world.add_listener(self._on_resolved)
+
+    # ---- lifecycle -------------------------------------------------------------------------
+    @property
+    def address(self) -> Address:
+        """The (host, port) the vehicle listens on."""
+        host, port = self._sock.getsockname()[:2]
+        return str(host), int(port)
+
+    @property
+    def relay_on(self) -> bool:
+        return bool(self._relay_on & (1 << RADAR_RELAY))
+
+    @property
+    def silent(self) -> bool:
+        k = self.faults.silent_at_step
+        return k is not None and self.world.step >= k
+
+    def start(self) -> MockVehicle:
+        if self._thread is None:
+            self._thread = threading.Thread(
+                target=self._run, name=f"sitl-mav{self.system_id}", daemon=True
+            )
+            self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop the thread and close the sockets (idempotent)."""
+        self._stop.set()
+        try:
+            self._wake_w.send(b"x")
+        except OSError:
+            pass
+        if self._thread is not None:
+            self._thread.join(timeout)
+            self._thread = None
+        for s in (self._sock, self._wake_r, self._wake_w):
+            s.close()
+
+    def add_peer(self, peer: Address) -> None:
+        """Send to ``peer`` from now on (thread-safe enough: list append)."""
+        if peer not in self._peers:
+            self._peers.append(peer)
+
+    # ---- world callback (any thread) ---------------------------------------------------------
+    def _on_resolved(self, record: StepRecord) -> None:
+        self._resolved.put(record)
+        try:
+            self._wake_w.send(b"x")
+        except OSError:
+            pass
+
+    # ---- main loop ---------------------------------------------------------------------------
+    def _run(self) -> None:
+        now = time.monotonic()
+        next_hb = now
+        next_tel = now
+        next_slow = now
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                next_hb = now + self.heartbeat_interval
+                self._send_heartbeats()
+            if now >= next_tel:
+                next_tel = now + self.telemetry_interval
+                self._send_position()
+            if now >= next_slow:
+                next_slow = now + 1.0
+                self._send_sys_status()
+                self._send_relay_status()
+            self.world.tick()
+            self._drain_resolved()
+            self._run_later(now)
+            self._flush_delayed(now)
+            wake = [next_hb, next_tel, next_slow, now + 0.05]
+            if self._delayed:
+                wake.append(self._delayed[0][0])
+            if self._later:
+                wake.append(self._later[0][0])
+            dl = self.world.deadline()
+            if dl is not None:
+                wake.append(dl)
+            timeout = max(0.0, min(wake) - time.monotonic())
+            try:
+                ready, _, _ = select.select([self._sock, self._wake_r], [], [], timeout)
+            except (OSError, ValueError):
+                break
+            if self._wake_r in ready:
+                try:
+                    while self._wake_r.recv(4096):
+                        pass
+                except (BlockingIOError, OSError):
+                    pass
+            if self._sock in ready:
+                self._receive()
+
+    def _receive(self) -> None:
+        for _ in range(256):  # bounded per wake-up
+            try:
+                data, addr = self._sock.recvfrom(65535)
+            except (BlockingIOError, OSError):
+                return
+            self.stats.rx_datagrams += 1
+            if self.silent or not self._shaper.keep_incoming():
+                continue
+            peer = (str(addr[0]), int(addr[1]))
+            try:
+                msgs = self._parser.parse_buffer(data) or []
+            except mavlink.MAVError:
+                self.stats.bad_data += 1
+                continue
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    reason = str(getattr(msg, "reason", ""))
+                    if "signature" in reason.lower():
+                        self.stats.rejected_signature += 1
+                    else:
+                        self.stats.bad_data += 1
+                    continue
+                if peer not in self._peers:
+                    self._peers.append(peer)
+                self._handle(msg)
+
+    # ---- sending -----------------------------------------------------------------------------
+    def _send(self, component: int, msg: mavlink.MAVLink_message) -> None:
+        if self.silent:
+            return
+        enc = self._enc[component]
+        buf = msg.pack(enc)
+        enc.seq = (enc.seq + 1) % 256
+        now = time.monotonic()
+        for peer in list(self._peers):
+            for delay in self._shaper.outgoing():
+                if delay <= 0.0:
+                    self._sendto(buf, peer)
+                else:
+                    self._delayed_seq += 1
+                    heapq.heappush(self._delayed, (now + delay, self._delayed_seq, buf, peer))
+
+    def _sendto(self, buf: bytes, peer: Address) -> None:
+        try:
+            self._sock.sendto(buf, peer)
+            self.stats.tx_datagrams += 1
+        except OSError:
+            pass
+
+    def _flush_delayed(self, now: float) -> None:
+        while self._delayed and self._delayed[0][0] <= now:
+            _, _, buf, peer = heapq.heappop(self._delayed)
+            if not self.silent:
+                self._sendto(buf, peer)
+
+    def _run_later(self, now: float) -> None:
+        while self._later and self._later[0][0] <= now:
+            _, _, (kind, payload) = heapq.heappop(self._later)
+            if kind == 0:  # final ACK after IN_PROGRESS
+                component, command, result, target = payload  # type: ignore[misc]
+                self._ack(component, command, result, target)
+            elif kind == 1:  # detection of a capture whose step resolved
+                self._send_detection(int(payload))  # type: ignore[call-overload]
+
+    def _schedule(self, delay: float, kind: int, payload: object) -> None:
+        self._delayed_seq += 1
+        heapq.heappush(self._later, (time.monotonic() + delay, self._delayed_seq, (kind, payload)))
+
+    def _boot_ms(self) -> int:
+        return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
+
+    def _send_heartbeats(self) -> None:
+        self._send(
+            AUTOPILOT_COMPONENT,
+            mavlink.MAVLink_heartbeat_message(
+                mavlink.MAV_TYPE_QUADROTOR,
+                mavlink.MAV_AUTOPILOT_GENERIC,
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                0,
+                mavlink.MAV_STATE_ACTIVE,
+                3,
+            ),
+        )
+        if self.faults.camera is not PayloadFault.SILENT:
+            self._send(
+                CAMERA_COMPONENT,
+                mavlink.MAVLink_heartbeat_message(
+                    mavlink.MAV_TYPE_CAMERA, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                    mavlink.MAV_STATE_ACTIVE, 3,
+                ),
+            )
+
+    def _position(self) -> tuple[int, int, int, int]:
+        lat = HOME_LAT
+        lon = HOME_LON + 0.0005 * self.mav
+        return int(lat * 1e7), int(lon * 1e7), int((HOME_ALT + HOVER_AGL) * 1000), int(
+            HOVER_AGL * 1000
+        )
+
+    def _send_position(self) -> None:
+        lat, lon, alt, rel = self._position()
+        self._send(
+            AUTOPILOT_COMPONENT,
+            mavlink.MAVLink_global_position_int_message(
+                self._boot_ms(), lat, lon, alt, rel, 0, 0, 0, 0
+            ),
+        )
+
+    def _send_sys_status(self) -> None:
+        self._send(
+            AUTOPILOT_COMPONENT,
+            mavlink.MAVLink_sys_status_message(0, 0, 0, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0),
+        )
+
+    def _send_relay_status(self) -> None:
+        if self.faults.radar is PayloadFault.SILENT:
+            return
+        self._send(
+            AUTOPILOT_COMPONENT,
+            mavlink.MAVLink_relay_status_message(self._boot_ms(), self._relay_on, 1 << RADAR_RELAY),
+        )
+
+    def _send_autopilot_version(self) -> None:
+        caps = (
+            mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+        )
+        self._send(
+            AUTOPILOT_COMPONENT,
+            mavlink.MAVLink_autopilot_version_message(
+                caps, 0x01000000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1000 + self.system_id
+            ),
+        )
+
+    def _send_camera_information(self) -> None:
+        self._send(
+            CAMERA_COMPONENT,
+            mavlink.MAVLink_camera_information_message(
+                self._boot_ms(), _pad("rhodec", 32), _pad("sitl-camera", 32), 1, 4.0, 6.2, 4.6,
+                640, 480, 0, mavlink.CAMERA_CAP_FLAGS_CAPTURE_IMAGE, 0, b"",
+            ),
+        )
+
+    def _send_camera_settings(self) -> None:
+        self._send(
+            CAMERA_COMPONENT,
+            mavlink.MAVLink_camera_settings_message(self._boot_ms(), self._camera_mode, 1.0, 0.0),
+        )
+
+    def _send_storage_information(self) -> None:
+        self._send(
+            CAMERA_COMPONENT,
+            mavlink.MAVLink_storage_information_message(
+                self._boot_ms(), 1, 1, mavlink.STORAGE_STATUS_READY, 1024.0, 0.0, 1024.0, 10.0,
+                10.0,
+            ),
+        )
+
+    def _send_capture_status(self) -> None:
+        self._send(
+            CAMERA_COMPONENT,
+            mavlink.MAVLink_camera_capture_status_message(
+                self._boot_ms(), 0, 0, 0.0, 0, 1024.0, self._image_count
+            ),
+        )
+
+    def _send_image_captured(self, index: int) -> None:
+        step, obs = self._images[index]
+        lat, lon, alt, rel = self._position()
+        self._send(
+            CAMERA_COMPONENT,
+            mavlink.MAVLink_camera_image_captured_message(
+                self._boot_ms(), int(time.time() * 1e6), 0, lat, lon, alt, rel,
+                [1.0, 0.0, 0.0, 0.0], index, 1, f"rhodec://sys{self.system_id}/step{step}/z{obs}".encode(),
+            ),
+        )
+
+    def _ack(self, component: int, command: int, result: int, target: tuple[int, int],
+             progress: int = 0) -> None:
+        self.stats.acks[result] = self.stats.acks.get(result, 0) + 1
+        self._send(
+            component,
+            mavlink.MAVLink_command_ack_message(command, result, progress, 0, target[0], target[1]),
+        )
+
+    # ---- message handling ----------------------------------------------------------------------
+    def _handle(self, msg: mavlink.MAVLink_message) -> None:
+        mtype = msg.get_type()
+        if mtype not in ("COMMAND_LONG", "COMMAND_INT"):
+            return
+        if msg.target_system not in (0, self.system_id):
+            return
+        comp = int(msg.target_component)
+        if comp not in (0, AUTOPILOT_COMPONENT, CAMERA_COMPONENT):
+            return
+        if mtype == "COMMAND_LONG":
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6,
+                      msg.param7)
+            confirmation = int(msg.confirmation)
+        else:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y),
+                      msg.z)
+            confirmation = 0
+        command = int(msg.command)
+        self.stats.commands[command] = self.stats.commands.get(command, 0) + 1
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if comp == 0:
+            comp = CAMERA_COMPONENT if command in _CAMERA_COMMANDS else AUTOPILOT_COMPONENT
+        payload = self._payload_of(comp, command)
+        faults = {CAMERA: self.faults.camera, RADAR: self.faults.radar}
+        fault = faults.get(payload, PayloadFault.NONE) if payload is not None else PayloadFault.NONE
+        if payload is not None and fault is PayloadFault.SILENT:
+            return
+        if payload is not None and fault is PayloadFault.DENY:
+            self._ack(comp, command, DENIED, src)
+            return
+        # A retransmission (confirmation > 0) of the command just executed is answered with
+        # the same result and not executed again (MAVLink command protocol).
+        key = (src[0], src[1], command)
+        last = self._last_cmd.get(key)
+        if confirmation > 0 and last is not None and last[0] == params:
+            result = last[1]
+            self._ack(comp, command, result, src)
+            if command in (mavlink.MAV_CMD_IMAGE_START_CAPTURE, MAV_CMD_RADAR_MEASURE):
+                self._resend_detection_for(params)
+            return
+        if comp == CAMERA_COMPONENT:
+            result = self._camera_command(command, params, src)
+        else:
+            result = self._autopilot_command(command, params, src)
+        if result is None:
+            return
+        self._last_cmd[key] = (params, result)
+
+    def _payload_of(self, comp: int, command: int) -> int | None:
+        if comp == CAMERA_COMPONENT:
+            return CAMERA
+        if command in (mavlink.MAV_CMD_DO_SET_RELAY, MAV_CMD_RADAR_MEASURE):
+            return RADAR
+        return None
+
+    def _autopilot_command(self, command: int, p: tuple[float, ...], src: tuple[int, int]) -> int:
+        C = AUTOPILOT_COMPONENT
+        if command == mavlink.MAV_CMD_DO_SET_RELAY:
+            instance, setting = int(p[0]), int(p[1])
+            if instance != RADAR_RELAY or setting not in (0, 1):
+                self._ack(C, command, DENIED, src)
+                return DENIED
+            before = self._relay_on
+            if setting:
+                self._relay_on |= 1 << instance
+            else:
+                self._relay_on &= ~(1 << instance)
+            self._ack(C, command, ACCEPTED, src)
+            if before != self._relay_on:
+                self._send_relay_status()
+            return ACCEPTED
+        if command == MAV_CMD_RADAR_MEASURE:
+            if not self.relay_on:
+                self._ack(C, command, DENIED, src)
+                return DENIED
+            return self._capture(C, RADAR, p[0], src, command)
+        if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            senders = {
+                mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
+                mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
+                mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._send_position,
+                mavlink.MAVLINK_MSG_ID_RELAY_STATUS: self._send_relay_status,
+                mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeats,
+            }
+            send = senders.get(int(p[0]))
+            if send is None:
+                self._ack(C, command, UNSUPPORTED, src)
+                return UNSUPPORTED
+            self._ack(C, command, ACCEPTED, src)
+            send()
+            return ACCEPTED
+        if command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(C, command, ACCEPTED, src)
+            self._send_autopilot_version()
+            return ACCEPTED
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self._ack(C, command, ACCEPTED, src)
+            return ACCEPTED
+        self._ack(C, command, UNSUPPORTED, src)
+        return UNSUPPORTED
+
+    def _camera_command(self, command: int, p: tuple[float, ...], src: tuple[int, int]) -> int:
+        C = CAMERA_COMPONENT
+        if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            mid = int(p[0])
+            if mid == mavlink.MAVLINK_MSG_ID_CAMERA_IMAGE_CAPTURED:
+                index = int(p[1])
+                if index not in self._images:
+                    self._ack(C, command, DENIED, src)
+                    return DENIED
+                self._ack(C, command, ACCEPTED, src)
+                self._send_image_captured(index)
+                return ACCEPTED
+            senders = {
+                mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION: self._send_camera_information,
+                mavlink.MAVLINK_MSG_ID_CAMERA_SETTINGS: self._send_camera_settings,
+                mavlink.MAVLINK_MSG_ID_STORAGE_INFORMATION: self._send_storage_information,
+                mavlink.MAVLINK_MSG_ID_CAMERA_CAPTURE_STATUS: self._send_capture_status,
+                mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeats,
+            }
+            send = senders.get(mid)
+            if send is None:
+                self._ack(C, command, UNSUPPORTED, src)
+                return UNSUPPORTED
+            self._ack(C, command, ACCEPTED, src)
+            send()
+            return ACCEPTED
+        legacy = {
+            mavlink.MAV_CMD_REQUEST_CAMERA_INFORMATION: self._send_camera_information,
+            mavlink.MAV_CMD_REQUEST_CAMERA_SETTINGS: self._send_camera_settings,
+            mavlink.MAV_CMD_REQUEST_STORAGE_INFORMATION: self._send_storage_information,
+            mavlink.MAV_CMD_REQUEST_CAMERA_CAPTURE_STATUS: self._send_capture_status,
+        }
+        if command in legacy:
+            self._ack(C, command, ACCEPTED, src)
+            legacy[command]()
+            return ACCEPTED
+        if command == mavlink.MAV_CMD_SET_CAMERA_MODE:
+            mode = int(p[1])
+            if mode not in (mavlink.CAMERA_MODE_IMAGE, mavlink.CAMERA_MODE_VIDEO):
+                self._ack(C, command, DENIED, src)
+                return DENIED
+            self._camera_mode = mode
+            self._ack(C, command, ACCEPTED, src)
+            self._send_camera_settings()
+            return ACCEPTED
+        if command == mavlink.MAV_CMD_IMAGE_START_CAPTURE:
+            total = p[2]
+            if not (math.isnan(total) or int(total) == 1):
+                self._ack(C, command, DENIED, src)  # only single captures (one per step)
+                return DENIED
+            return self._capture(C, CAMERA, p[3], src, command)
+        self._ack(C, command, UNSUPPORTED, src)
+        return UNSUPPORTED
+
+    @staticmethod
+    def _step_of(sequence: float, current: int) -> int:
+        if math.isnan(sequence) or sequence < 1 or sequence != int(sequence):
+            return current
+        return int(sequence) - 1
+
+    def _capture(self, comp: int, action: int, sequence: float, src: tuple[int, int],
+                 command: int) -> int:
+        step = self._step_of(sequence, self.world.step)
+        existing = self._captures.get(step)
+        if existing is not None and existing.action != action:
+            self._ack(comp, command, DENIED, src)
+            return DENIED
+        try:
+            res = self.world.act(self.mav, action, step)
+        except WorldError:
+            future = step > self.world.step
+            result = TEMPORARILY_REJECTED if future else DENIED
+            self._ack(comp, command, result, src)
+            return result
+        cap = existing
+        if cap is None:
+            cap = _Capture(comp, action)
+            if action == CAMERA:
+                cap.image_index = self._image_count
+                self._image_count += 1
+            self._captures[step] = cap
+        if res.record is not None:
+            cap.record = res.record
+        fault = self.faults.camera if action == CAMERA else self.faults.radar
+        if fault is PayloadFault.IN_PROGRESS:
+            self._ack(comp, command, IN_PROGRESS, src)
+            self._schedule(self.in_progress_delay, 0, (comp, command, ACCEPTED, src))
+            if cap.record is not None:
+                self._schedule(self.in_progress_delay, 1, step)
+            return ACCEPTED
+        self._ack(comp, command, ACCEPTED, src)
+        if cap.record is not None:
+            self._send_detection(step)
+        return ACCEPTED
+
+    def _resend_detection_for(self, params: tuple[float, ...]) -> None:
+        # IMAGE_START_CAPTURE carries the sequence in param4, RADAR_MEASURE in param1.
+        for step, cap in self._captures.items():
+            seq = params[3] if cap.action == CAMERA else params[0]
+            if self._step_of(seq, -1) == step and cap.record is not None:
+                self._send_detection(step)
+                return
+
+    def _drain_resolved(self) -> None:
+        for _ in range(1024):
+            try:
+                rec = self._resolved.get_nowait()
+            except queue.Empty:
+                return
+            cap = self._captures.get(rec.step)
+            if cap is not None and cap.record is None:
+                cap.record = rec
+                self._send_detection(rec.step)
+
+    def _send_detection(self, step: int) -> None:
+        cap = self._captures[step]
+        rec = cap.record
+        if rec is None:
+            return
+        z = rec.delivered[self.mav]
+        obs = NO_OBSERVATION if z is None else int(z)
+        if cap.action == CAMERA and cap.image_index is not None:
+            self._images[cap.image_index] = (step, obs)
+            self._send_image_captured(cap.image_index)
+        self.stats.detections_sent += 1
+        self._send(
+            cap.component,
+            mavlink.MAVLink_debug_vect_message(
+                DETECTION_NAME.encode(), step, float(obs), float(cap.action), 0.0
+            ),
+        )
+
+
+_CAMERA_COMMANDS = frozenset(
+    {
+        mavlink.MAV_CMD_IMAGE_START_CAPTURE,
+        mavlink.MAV_CMD_SET_CAMERA_MODE,
+        mavlink.MAV_CMD_REQUEST_CAMERA_INFORMATION,
+        mavlink.MAV_CMD_REQUEST_CAMERA_SETTINGS,
+        mavlink.MAV_CMD_REQUEST_STORAGE_INFORMATION,
+        mavlink.MAV_CMD_REQUEST_CAMERA_CAPTURE_STATUS,
+    }
+)
