@@ -1,0 +1,129 @@
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from rhodec_mav.policy import (
+    JointPolicy,
+    LocalPolicy,
+    PolicyError,
+    constant_policy,
+    evaluate,
+    evaluate_batch,
+    simulate,
+)
+from tests.conftest import random_model
+
+
+def random_policy(model, horizon, rng):
+    return JointPolicy(tuple(
+        LocalPolicy(tuple(rng.integers(0, na, size=no**t) for t in range(horizon)), no)
+        for na, no in zip(model.n_actions, model.n_observations)
+    ))
+
+
+def naive_value(model, policy, b0=None):
+    """Independent oracle: recursion over explicit joint histories with dict beliefs."""
+    b0 = model.b0 if b0 is None else b0
+    h, gamma, alpha = policy.horizon, model.discount, model.alpha
+    total = 0.0
+
+    def rec(t, prob_state, hists):
+        nonlocal total
+        mass = sum(prob_state)
+        if mass <= 0:
+            return
+        b = np.array(prob_state) / mass
+        if t == h:
+            if alpha and model.objective.terminal:
+                total -= gamma**h * alpha * mass * float(model.g(b))
+            return
+        ind = tuple(p.action(hh) for p, hh in zip(policy.local, hists))
+        a = model.joint_action(ind)
+        total += gamma**t * sum(prob_state[s] * model.R[s, a] for s in range(model.n_states))
+        if alpha and model.objective.per_step:
+            total -= gamma**t * alpha * mass * float(model.g(b))
+        for zi in itertools.product(*[range(k) for k in model.n_observations]):
+            z = model.joint_observation(zi)
+            nxt = [
+                sum(prob_state[s] * model.T[a, s, s2] for s in range(model.n_states)) * model.O[a, s2, z]
+                for s2 in range(model.n_states)
+            ]
+            rec(t + 1, nxt, [hh + [zz] for hh, zz in zip(hists, zi)])
+
+    rec(0, list(b0), [[] for _ in range(model.n_agents)])
+    return total
+
+
+@pytest.mark.parametrize("objective", ["paper", "final", "each_step_and_final"])
+@pytest.mark.parametrize("n_agents, horizon", [(2, 1), (2, 3), (3, 2)])
+def test_exact_evaluation_matches_naive_recursion(objective, n_agents, horizon):
+    rng = np.random.default_rng(10 + horizon + n_agents)
+    m = random_model(rng, n_agents=n_agents, n_states=3, alpha=0.7, objective=objective,
+                     discount=0.9, sparse=True)
+    for _ in range(5):
+        pi = random_policy(m, horizon, rng)
+        assert evaluate(m, pi) == pytest.approx(naive_value(m, pi), abs=1e-10)
+
+
+def test_batch_equals_single_and_parts_add_up():
+    rng = np.random.default_rng(5)
+    m = random_model(rng, n_states=3, alpha=1.3)
+    pis = [random_policy(m, 3, rng) for _ in range(7)]
+    batch = evaluate_batch(m, pis)
+    for pi, ev in zip(pis, batch):
+        assert ev.value == pytest.approx(evaluate(m, pi))
+        assert ev.value == pytest.approx(ev.reward - m.alpha * ev.uncertainty)
+
+
+def test_monte_carlo_agrees_with_exact_value_at_1e_minus_4():
+    rng = np.random.default_rng(6)
+    m = random_model(rng, n_states=3, alpha=1.0, objective="each_step_and_final")
+    pi = random_policy(m, 3, rng)
+    exact = evaluate(m, pi)
+    returns = simulate(m, pi, episodes=4000, seed=11)
+    se = returns.std(ddof=1) / math.sqrt(len(returns))
+    z_crit = 3.8906  # two-sided normal quantile for significance 1e-4
+    assert abs(returns.mean() - exact) < z_crit * se, (returns.mean(), exact, se)
+    # and the test has power: a clearly different value is rejected
+    assert abs(returns.mean() - (exact + 10 * se)) > z_crit * se
+
+
+def test_json_round_trip_and_strict_decoder():
+    rng = np.random.default_rng(7)
+    m = random_model(rng, n_obs=3)
+    pi = random_policy(m, 3, rng)
+    back = JointPolicy.from_json(pi.to_json(m))
+    assert back == pi and evaluate(m, back) == evaluate(m, pi)
+    d = pi.to_dict()
+    for field, value, msg in [
+        ("schema_version", 99, "schema_version"),
+        ("schema", "other", "schema"),
+        ("agents", [], "agents"),
+        ("horizon", 7, "horizon"),
+    ]:
+        bad = dict(d, **{field: value})
+        with pytest.raises(PolicyError, match=msg):
+            JointPolicy.from_dict(bad)
+    with pytest.raises(PolicyError, match="not JSON"):
+        JointPolicy.from_json("{oops", "p.json")
+    bad_rules = dict(d, agents=[{"n_observations": 3, "rules": [[0], [0, 1]]}] * 2, horizon=2)
+    with pytest.raises(PolicyError, match="stage 1 has 2 entries"):
+        JointPolicy.from_dict(bad_rules)
+
+
+def test_policy_lookup_render_and_fit_checks():
+    rng = np.random.default_rng(8)
+    m = random_model(rng)
+    pi = constant_policy(m, 2, (1, 0))
+    assert pi.actions([[1], [0]]) == (1, 0)
+    text = pi.render(m)
+    assert "agent 1:" in text and "t=1 (z1) -> a1" in text
+    with pytest.raises(PolicyError):
+        pi.actions([[0, 0], [0, 0]])
+    m3 = random_model(rng, n_actions=3)
+    bad = JointPolicy(tuple(LocalPolicy((np.array([2]),), 2) for _ in range(2)))
+    bad.check_fits(m3)
+    with pytest.raises(PolicyError, match="action out of range"):
+        bad.check_fits(m)
