@@ -5,7 +5,7 @@ half-width of the two-sided 95 % confidence interval of the mean, t_{0.975, n−
 with the Student-t quantile computed from the regularised incomplete beta function
 I_x(a, b) (continued fraction, Numerical Recipes §6.4):
 
-    P(T ≤ t) = 1 − ½ I_{ν/(ν+t²)}(ν/2, ½)  for t ≥ 0.
+    P(T ≤ t) = 1 − ½ I_{ν/(ν+t²)}(ν/2, ½) = ½ + ½ I_{t²/(ν+t²)}(½, ν/2)  for t ≥ 0.
 """
 
 from __future__ import annotations
@@ -60,7 +60,11 @@ def regularized_incomplete_beta(a: float, b: float, x: float) -> float:
 
 def student_t_cdf(t: float, dof: float) -> float:
     """P(T ≤ t) for Student's t with ``dof`` degrees of freedom."""
-    tail = 0.5 * regularized_incomplete_beta(dof / 2.0, 0.5, dof / (dof + t * t))
+    y = t * t / (dof + t * t)  # 1 − x without the cancellation of computing it as 1 − x
+    if y < 0.5:
+        tail = 0.5 * (1.0 - regularized_incomplete_beta(0.5, dof / 2.0, y))
+    else:
+        tail = 0.5 * regularized_incomplete_beta(dof / 2.0, 0.5, dof / (dof + t * t))
     return 1.0 - tail if t >= 0 else tail
 
 

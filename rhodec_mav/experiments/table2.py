@@ -4,8 +4,9 @@ For each episode e (world seed :func:`~rhodec_mav.experiments.simulate.episode_s
 (S, e), the same for every row: common random numbers) and each row:
 
 * ``optimal_c{c}`` for c = 1, 2, 3: at every step t ≡ 0 (mod c) an optimal horizon-h policy
-  (h = 3, MAA*) is computed from b_t given the shared joint history and applied for the next
-  c decisions, each agent acting on its own observations since t;
+  (h = 3; the mission's exact planner, MAA* by default, a fresh instance per solve so that no
+  memo carries over between solves) is computed from b_t given the shared joint history and
+  applied for the next c decisions, each agent acting on its own observations since t;
 * ``cameras_only``, ``fixed_roles_cr``/``_rc``, ``turn_taking_cr``/``_rc``: the heuristic
   policies applied by absolute step over the whole episode (never restarted);
 * ``random``: a uniformly random action per agent per step (its own seeded streams).
@@ -18,7 +19,7 @@ joint history (objective ``paper``; :meth:`Episode.total` for the others). Rows 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -112,12 +113,21 @@ def _init_worker(source: ExperimentSource, horizon: int) -> None:
     _WORKER.update(mission=mission, model=model, horizon=horizon)
 
 
-def make_controller(row: str, model: RhoDecPOMDP, horizon: int) -> Controller:
-    """The controller of a simulated row (see the module docstring)."""
+def make_controller(
+    row: str,
+    model: RhoDecPOMDP,
+    horizon: int,
+    planner_factory: Callable[[], Any] | None = None,
+) -> Controller:
+    """The controller of a simulated row (see the module docstring). ``planner_factory``
+    makes a fresh planner for every solve (default ``MAAStar()``; the mission's ``planner``)."""
     if row.startswith("optimal_c"):
-        from rhodec_mav.planners import MAAStar
+        if planner_factory is None:
+            from rhodec_mav.planners import MAAStar
 
-        return PeriodicPlanner(MAAStar, horizon, int(row.removeprefix("optimal_c")), name=row)
+            planner_factory = MAAStar
+        period = int(row.removeprefix("optimal_c"))
+        return PeriodicPlanner(planner_factory, horizon, period, name=row)
     if row == "random":
         return RandomController()
     return heuristic_controller(row, model)
@@ -134,7 +144,8 @@ def run_one(task: tuple[str, int, int, int]) -> EpisodeResult:
     """Simulate (row, episode index, world seed, steps) in this worker."""
     row, episode, seed, steps = task
     model: RhoDecPOMDP = _WORKER["model"]
-    controller = make_controller(row, model, _WORKER["horizon"])
+    mission = _WORKER["mission"]
+    controller = make_controller(row, model, _WORKER["horizon"], getattr(mission, "planner", None))
     ep = simulate_episode(model, controller, seed, steps)
     T = ep.steps
     radar = int(np.sum(ep.actions == 1))
