@@ -89,6 +89,7 @@ class VehicleStats:
     rejected_signature: int = 0
     bad_data: int = 0
     detections_sent: int = 0
+    last_params: dict[int, tuple[float, ...]] = field(default_factory=dict)
 
 
 class MockVehicle:
@@ -157,6 +158,7 @@ class MockVehicle:
         self._later: list[tuple[float, int, tuple[int, object]]] = []
         self._resolved: queue.SimpleQueue[StepRecord] = queue.SimpleQueue()
         self._captures: dict[int, _Capture] = {}
+        self._booked: dict[tuple[int, int, int, int], int] = {}
         self._relay_on = 0
         self._camera_mode = 0
         self._image_count = 0
@@ -468,6 +470,7 @@ class MockVehicle:
             confirmation = 0
         command = int(msg.command)
         self.stats.commands[command] = self.stats.commands.get(command, 0) + 1
+        self.stats.last_params[command] = params
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if comp == 0:
             comp = CAMERA_COMPONENT if command in _CAMERA_COMMANDS else AUTOPILOT_COMPONENT
@@ -486,8 +489,6 @@ class MockVehicle:
         if confirmation > 0 and last is not None and last[0] == params:
             result = last[1]
             self._ack(comp, command, result, src)
-            if command in (mavlink.MAV_CMD_IMAGE_START_CAPTURE, MAV_CMD_RADAR_MEASURE):
-                self._resend_detection_for(params)
             return
         if comp == CAMERA_COMPONENT:
             result = self._camera_command(command, params, src)
@@ -533,6 +534,8 @@ class MockVehicle:
                 mavlink.MAVLINK_MSG_ID_RELAY_STATUS: self._send_relay_status,
                 mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeats,
             }
+            if int(p[0]) == mavlink.MAVLINK_MSG_ID_DEBUG_VECT:
+                return self._request_detection(C, int(p[1]), src)
             send = senders.get(int(p[0]))
             if send is None:
                 self._ack(C, command, UNSUPPORTED, src)
@@ -554,6 +557,8 @@ class MockVehicle:
         C = CAMERA_COMPONENT
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             mid = int(p[0])
+            if mid == mavlink.MAVLINK_MSG_ID_DEBUG_VECT:
+                return self._request_detection(C, int(p[1]), src)
             if mid == mavlink.MAVLINK_MSG_ID_CAMERA_IMAGE_CAPTURED:
                 index = int(p[1])
                 if index not in self._images:
@@ -604,15 +609,17 @@ class MockVehicle:
         self._ack(C, command, UNSUPPORTED, src)
         return UNSUPPORTED
 
-    @staticmethod
-    def _step_of(sequence: float, current: int) -> int:
-        if math.isnan(sequence) or sequence < 1 or sequence != int(sequence):
-            return current
-        return int(sequence) - 1
-
     def _capture(self, comp: int, action: int, sequence: float, src: tuple[int, int],
                  command: int) -> int:
-        step = self._step_of(sequence, self.world.step)
+        """Book a measurement for the world's current step ("now").
+
+        ``sequence`` (IMAGE_START_CAPTURE param4, RADAR_MEASURE param1) ≥ 1 is an idempotency
+        key: a capture with a key already booked is the same capture again.
+        """
+        key = None
+        if not math.isnan(sequence) and sequence >= 1:
+            key = (src[0], src[1], command, int(sequence))
+        step = self._booked.get(key, self.world.step) if key is not None else self.world.step
         existing = self._captures.get(step)
         if existing is not None and existing.action != action:
             self._ack(comp, command, DENIED, src)
@@ -620,10 +627,10 @@ class MockVehicle:
         try:
             res = self.world.act(self.mav, action, step)
         except WorldError:
-            future = step > self.world.step
-            result = TEMPORARILY_REJECTED if future else DENIED
-            self._ack(comp, command, result, src)
-            return result
+            self._ack(comp, command, DENIED, src)
+            return DENIED
+        if key is not None:
+            self._booked[key] = step
         cap = existing
         if cap is None:
             cap = _Capture(comp, action)
@@ -645,13 +652,17 @@ class MockVehicle:
             self._send_detection(step)
         return ACCEPTED
 
-    def _resend_detection_for(self, params: tuple[float, ...]) -> None:
-        # IMAGE_START_CAPTURE carries the sequence in param4, RADAR_MEASURE in param1.
-        for step, cap in self._captures.items():
-            seq = params[3] if cap.action == CAMERA else params[0]
-            if self._step_of(seq, -1) == step and cap.record is not None:
-                self._send_detection(step)
-                return
+    def _request_detection(self, comp: int, step: int, src: tuple[int, int]) -> int:
+        """REQUEST_MESSAGE(DEBUG_VECT, param2 = step): repeat the detection of ``step``."""
+        C = mavlink.MAV_CMD_REQUEST_MESSAGE
+        cap = self._captures.get(step)
+        if cap is None or cap.component != comp:
+            self._ack(comp, C, DENIED, src)
+            return DENIED
+        self._ack(comp, C, ACCEPTED, src)
+        if cap.record is not None:
+            self._send_detection(step)
+        return ACCEPTED
 
     def _drain_resolved(self) -> None:
         for _ in range(1024):

@@ -43,6 +43,8 @@ MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_IN_PROGRESS = 5
 MAV_CMD_IMAGE_START_CAPTURE = 2000
 MAV_CMD_DO_SET_RELAY = 181
+MAV_CMD_REQUEST_MESSAGE = 512
+MSG_ID_DEBUG_VECT = 250.0
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
@@ -208,31 +210,41 @@ class MavlinkPayload(PayloadController):
             comp, cmd = AUTOPILOT_COMPONENT, MAV_CMD_RADAR_MEASURE
             params = (float(step + 1),)
         start = time.monotonic()
-        requests = 0
+        requests = 1
+        self.stats.detection_requests += 1
+        self.command(comp, cmd, params, deadline)
         while True:
-            requests += 1
-            self.stats.detection_requests += 1
-            self.command(comp, cmd, params, deadline)
-            wait_end = min(deadline, time.monotonic() + self.detection_retry)
-            with self._cond:
-                while step not in self._detections:
-                    left = wait_end - time.monotonic()
-                    if left <= 0:
-                        break
-                    self._cond.wait(left)
-                det = self._detections.pop(step, None)
+            det = self._wait_detection(step, min(deadline, time.monotonic() + self.detection_retry))
             if det is not None:
                 return det
             if time.monotonic() >= deadline:
                 raise DetectionTimeout(self.system_id, step, action, requests,
                                        time.monotonic() - start)
+            # The detection was lost (or the step is still open): ask for it again.
+            requests += 1
+            self.stats.detection_requests += 1
+            self.command(comp, MAV_CMD_REQUEST_MESSAGE, (MSG_ID_DEBUG_VECT, float(step)), deadline)
+
+    def _wait_detection(self, step: int, until: float) -> Detection | None:
+        """The detection of ``step`` — or of a later step (this MAV was late) — by ``until``."""
+        with self._cond:
+            while True:
+                if step in self._detections:
+                    return self._detections.pop(step)
+                later = [k for k in self._detections if k > step]
+                if later:
+                    return self._detections.pop(min(later))
+                left = until - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(left)
 
     def request_message(self, component: int, message_id: int, timeout: float = 2.0) -> object:
         """MAV_CMD_REQUEST_MESSAGE and wait for the message (returns the pymavlink message)."""
         name = mavutil.mavlink.mavlink_map[message_id].msgname  # type: ignore[attr-defined]
         with self._cond:
             self._wanted = (name, None)
-        self.command(component, 512, (float(message_id),))
+        self.command(component, MAV_CMD_REQUEST_MESSAGE, (float(message_id),))
         end = time.monotonic() + timeout
         with self._cond:
             while self._wanted[1] is None:

@@ -7,13 +7,16 @@ One step of the agent is ``controller.trigger(action) -> observation``. Over MAV
    autopilot (component 1), sent whenever the required state differs from the last
    acknowledged one (radar step → on, camera step → off). The vehicle reports RELAY_STATUS.
 2. Measurement: camera step → ``MAV_CMD_IMAGE_START_CAPTURE`` to the camera (component 100),
-   param3 = 1 image, param4 = capture sequence number = step + 1; radar step →
-   ``MAV_CMD_RADAR_MEASURE`` (= ``MAV_CMD_USER_1``, 31010) to the autopilot, param1 = step + 1.
+   param3 = 1 image, param4 = capture sequence number (we use step + 1); radar step →
+   ``MAV_CMD_RADAR_MEASURE`` (= ``MAV_CMD_USER_1``, 31010) to the autopilot, param1 =
+   sequence number (step + 1). The vehicle books a new measurement for the world's current
+   step ("now"); a repeated sequence number is the same measurement again (idempotent).
 3. Detection: the measuring component sends ``DEBUG_VECT`` named ``RDEC_DET`` with
-   ``time_usec`` = step, ``x`` = perceived location index (−1: none, the step was missed),
-   ``y`` = action (0 camera, 1 radar), ``z`` = 0. A camera also sends CAMERA_IMAGE_CAPTURED.
-   When the detection does not arrive in time the measurement command is sent again (same
-   sequence number: idempotent) and the vehicle repeats the detection.
+   ``time_usec`` = the step it was booked for, ``x`` = perceived location index (−1: none,
+   the step was missed), ``y`` = action (0 camera, 1 radar), ``z`` = 0. A camera also sends
+   CAMERA_IMAGE_CAPTURED. When the detection does not arrive in time it is re-requested with
+   ``MAV_CMD_REQUEST_MESSAGE`` (param1 = 250 DEBUG_VECT, param2 = step) to the measuring
+   component.
 
 Commands follow the MAVLink command protocol: retransmission with ``confirmation`` counting
 up, ACK results handled (ACCEPTED ok; IN_PROGRESS waits for the final ACK; DENIED,
@@ -237,6 +240,10 @@ class PayloadController(abc.ABC):
             self.set_radar(want)
             self._radar_on = want
         det = self.measure(action, k, deadline)
+        if det.step != k:
+            # The world resolved step k without us; our measurement was booked for det.step.
+            self.next_step = det.step + 1
+            raise StepMissed(self.system_id, k)
         if det.observation == NO_OBSERVATION:
             raise StepMissed(self.system_id, k)
         return det.observation

@@ -1,0 +1,234 @@
+"""Payload control over MAVSDK (the ``mavsdk`` package, 4.x native binding).
+
+* Camera steps use the **Camera plugin**: ``Camera.take_photo(100)`` (MAVSDK sends
+  MAV_CMD_IMAGE_START_CAPTURE with its own sequence numbers; the vehicle books every new
+  capture for the world's current step).
+* The radar relay (MAV_CMD_DO_SET_RELAY) and the radar measurement (MAV_CMD_USER_1) are sent
+  with **MavlinkDirect** ``send_command`` (MAVSDK retransmits and handles IN_PROGRESS); the
+  detection DEBUG_VECT ``RDEC_DET`` is received with ``MavlinkDirect.subscribe_message``.
+* A detection that does not arrive in time is re-requested with MAV_CMD_REQUEST_MESSAGE
+  (param1 = 250 DEBUG_VECT, param2 = step) to the measuring component.
+
+Connection URLs are MAVSDK's: ``udpin://0.0.0.0:14540`` (listen), ``udpout://host:port``
+(send first), ``tcpout://host:port``, ``serial:///dev/ttyUSB0:57600``. No server process is
+involved: MAVSDK 4 runs in-process (ctypes), and :meth:`close` destroys the instance.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from typing import Any
+
+from rhodec_mav.runtime.payload import (
+    AUTOPILOT_COMPONENT,
+    CAMERA,
+    CAMERA_COMPONENT,
+    DETECTION_NAME,
+    MAV_CMD_RADAR_MEASURE,
+    RADAR_RELAY,
+    CommandRejected,
+    CommandTimeout,
+    ConnectionTimeout,
+    Detection,
+    DetectionTimeout,
+    PayloadController,
+    PayloadError,
+)
+
+MAV_CMD_DO_SET_RELAY = 181
+MAV_CMD_IMAGE_START_CAPTURE = 2000
+MAV_CMD_REQUEST_MESSAGE = 512
+MSG_ID_DEBUG_VECT = 250.0
+MAV_RESULT_ACCEPTED = 0
+# CameraResult names that mean the camera answered (not a transport failure).
+_CAMERA_REJECTIONS = {"DENIED": 2, "ERROR": 4, "BUSY": 1, "PROTOCOL_UNSUPPORTED": 3}
+
+
+class MavsdkPayload(PayloadController):
+    """:class:`PayloadController` over MAVSDK 4 for MAVLink system ``system_id``.
+
+    ``connection``: a MAVSDK connection URL. ``detection_retry``: seconds to wait for a
+    detection before re-sending the measurement. MAVSDK owns command retransmission and ACK
+    timeouts; errors are mapped to :class:`CommandRejected` / :class:`CommandTimeout`.
+    """
+
+    def __init__(
+        self,
+        connection: str,
+        system_id: int = 1,
+        *,
+        detection_retry: float = 0.2,
+        start_step: int = 0,
+        trigger_timeout: float = 5.0,
+        heartbeat_timeout: float = 3.0,
+    ) -> None:
+        super().__init__(
+            system_id, start_step=start_step, trigger_timeout=trigger_timeout,
+            heartbeat_timeout=heartbeat_timeout,
+        )
+        from mavsdk import ComponentType, Configuration, Mavsdk
+
+        self.connection_string = connection
+        self.detection_retry = detection_retry
+        self._cond = threading.Condition()
+        self._detections: dict[int, Detection] = {}
+        self._closed = False
+        config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        self._sdk = Mavsdk(config)
+        self._system: Any = None
+        self._camera: Any = None
+        self._direct: Any = None
+        try:
+            self._sdk.add_any_connection_with_handle(connection)
+        except Exception as exc:
+            self._sdk.destroy()
+            raise PayloadError(f"MAVSDK cannot open {connection!r}: {exc}") from exc
+
+    # ---- lifecycle -------------------------------------------------------------------------
+    def connect(self, timeout: float = 5.0) -> None:
+        from mavsdk.plugins.camera import Camera
+        from mavsdk.plugins.mavlink_direct import MavlinkDirect
+
+        end = time.monotonic() + timeout
+        while self._system is None:
+            for system in self._sdk.get_systems():
+                if system.get_system_id() == self.system_id and system.has_autopilot():
+                    self._system = system
+                    break
+            if self._system is None:
+                if time.monotonic() >= end:
+                    raise ConnectionTimeout(
+                        f"MAVSDK found no autopilot with system id {self.system_id} on "
+                        f"{self.connection_string} within {timeout:g} s"
+                    )
+                time.sleep(0.02)
+        self._direct = MavlinkDirect(self._system)
+        self._direct.subscribe_message("DEBUG_VECT", self._on_debug_vect)
+        self._system.subscribe_is_connected(lambda up, *_: self._set_link(bool(up)))
+        self._set_link(bool(self._system.is_connected()))
+        self._camera = Camera(self._system)
+        # The Camera plugin only addresses cameras it has discovered (CAMERA_INFORMATION).
+        while not self._camera.camera_list().cameras:
+            if time.monotonic() >= end:
+                raise ConnectionTimeout(
+                    f"MAVSDK discovered no camera on system {self.system_id} within {timeout:g} s"
+                )
+            time.sleep(0.02)
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        self._sdk.destroy()
+
+    # ---- commands ------------------------------------------------------------------------------
+    def command(self, component: int, command: int, params: tuple[float, ...]) -> None:
+        """COMMAND_LONG through MavlinkDirect.send_command (MAVSDK retransmits)."""
+        from mavsdk.plugins.mavlink_direct import MavlinkDirectError, MavlinkMessage
+
+        fields: dict[str, Any] = {
+            "target_system": self.system_id,
+            "target_component": component,
+            "command": command,
+            "confirmation": 0,
+        }
+        p = list(params) + [0.0] * (7 - len(params))
+        for i, v in enumerate(p[:7]):
+            fields[f"param{i + 1}"] = float(v)
+        msg = MavlinkMessage(
+            message_name="COMMAND_LONG", system_id=0, component_id=0,
+            target_system_id=self.system_id, target_component_id=component,
+            fields_json=json.dumps(fields),
+        )
+        start = time.monotonic()
+        self.stats.commands += 1
+        self.stats.attempts += 1
+        try:
+            ack = self._direct.send_command(msg)
+        except MavlinkDirectError as exc:
+            raise CommandTimeout(command, self.system_id, component, 1,
+                                 time.monotonic() - start) from exc
+        self.stats.round_trips.append(time.monotonic() - start)
+        result = int(json.loads(ack.fields_json or "{}").get("result", -1))
+        if result != MAV_RESULT_ACCEPTED:
+            raise CommandRejected(command, self.system_id, component, result, 1)
+
+    def set_radar(self, on: bool) -> None:
+        self.command(AUTOPILOT_COMPONENT, MAV_CMD_DO_SET_RELAY, (RADAR_RELAY, 1.0 if on else 0.0))
+
+    def take_photo(self) -> None:
+        """Camera.take_photo on component 100, errors mapped to payload errors."""
+        from mavsdk.plugins.camera import CameraError
+
+        start = time.monotonic()
+        self.stats.commands += 1
+        self.stats.attempts += 1
+        try:
+            self._camera.take_photo(CAMERA_COMPONENT)
+        except CameraError as exc:
+            name = exc.result.name
+            if name in _CAMERA_REJECTIONS:
+                raise CommandRejected(MAV_CMD_IMAGE_START_CAPTURE, self.system_id,
+                                      CAMERA_COMPONENT, _CAMERA_REJECTIONS[name], 1) from exc
+            raise CommandTimeout(MAV_CMD_IMAGE_START_CAPTURE, self.system_id, CAMERA_COMPONENT,
+                                 1, time.monotonic() - start) from exc
+        self.stats.round_trips.append(time.monotonic() - start)
+
+    def measure(self, action: int, step: int, deadline: float) -> Detection:
+        if self._direct is None:
+            raise PayloadError("MavsdkPayload.connect() has not been called")
+        start = time.monotonic()
+        requests = 1
+        self.stats.detection_requests += 1
+        if action == CAMERA:
+            self.take_photo()
+        else:
+            self.command(AUTOPILOT_COMPONENT, MAV_CMD_RADAR_MEASURE, (float(step + 1),))
+        while True:
+            det = self._wait_detection(step, min(deadline, time.monotonic() + self.detection_retry))
+            if det is not None:
+                return det
+            if time.monotonic() >= deadline:
+                raise DetectionTimeout(self.system_id, step, action, requests,
+                                       time.monotonic() - start)
+            requests += 1
+            self.stats.detection_requests += 1
+            comp = CAMERA_COMPONENT if action == CAMERA else AUTOPILOT_COMPONENT
+            self.command(comp, MAV_CMD_REQUEST_MESSAGE, (MSG_ID_DEBUG_VECT, float(step)))
+
+    def _wait_detection(self, step: int, until: float) -> Detection | None:
+        """The detection of ``step`` — or of a later step (this MAV was late) — by ``until``."""
+        with self._cond:
+            while True:
+                if step in self._detections:
+                    return self._detections.pop(step)
+                later = [k for k in self._detections if k > step]
+                if later:
+                    return self._detections.pop(min(later))
+                left = until - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(left)
+
+    # ---- receiving (MAVSDK callback thread) --------------------------------------------------
+    def _on_debug_vect(self, msg: Any, _user_data: Any = None) -> None:
+        if msg.system_id != self.system_id:
+            return
+        try:
+            f = json.loads(msg.fields_json)
+        except ValueError:
+            return
+        name = str(f.get("name", "")).rstrip("\x00")
+        if name != DETECTION_NAME:
+            return
+        x, y = float(f.get("x", math.nan)), float(f.get("y", math.nan))
+        if not (math.isfinite(x) and math.isfinite(y)):
+            return
+        det = Detection(self.system_id, int(msg.component_id), int(f.get("time_usec", -1)),
+                        int(x), int(y))
+        with self._cond:
+            self._detections[det.step] = det
+            self._cond.notify_all()
