@@ -106,7 +106,7 @@ class MavlinkPayload(PayloadController):
         self._detections: dict[int, Detection] = {}
         self._last_heartbeat: float | None = None
         self.relay_status: tuple[int, int] | None = None
-        self.rejected_messages = 0
+        self._rejected = 0
         self._stop = threading.Event()
         self._reader = threading.Thread(
             target=self._read_loop, name=f"mavlink-payload-sys{system_id}", daemon=True
@@ -257,6 +257,12 @@ class MavlinkPayload(PayloadController):
 
     _wanted: tuple[str, object | None] = ("", None)
 
+    @property
+    def rejected_messages(self) -> int:
+        """Incoming messages dropped for a missing or bad signature (signing on)."""
+        sig = self._conn.mav.signing
+        return max(self._rejected, int(sig.reject_count) + int(sig.badsig_count))
+
     # ---- receiving -------------------------------------------------------------------------------
     def _read_loop(self) -> None:
         next_hb = 0.0
@@ -290,7 +296,7 @@ class MavlinkPayload(PayloadController):
         if mtype == "BAD_DATA":
             reason = str(getattr(msg, "reason", ""))
             if "signature" in reason.lower():
-                self.rejected_messages += 1
+                self._rejected += 1
             return
         if msg.get_srcSystem() != self.system_id:  # type: ignore[attr-defined]
             return

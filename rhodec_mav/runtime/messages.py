@@ -1,0 +1,497 @@
+"""Every zenoh key expression and every packet of the running system (design.md §5).
+
+Key expressions (``<m>`` the mission name, ``<i>`` the 1-based agent id = MAVLink system id):
+
+==========================================  =======================================================
+``rhodec/<m>/agent/<i>/history``            agent i → ground station, one :class:`HistoryPacket`
+                                            per communication period (every c steps)
+``rhodec/<m>/agent/<i>/status``             agent i → anyone, one :class:`StatusPacket` per step
+``rhodec/<m>/agent/<i>/policy``             ground station → agent i, :class:`PolicyPacket`; the
+                                            ground station's queryable on the same key answers
+                                            an agent that restarts with its current policy
+``rhodec/<m>/alive/<i>``                    liveliness token of agent i
+``rhodec/<m>/gcs/status``                   queryable: :class:`GcsStatusPacket` (``rhodec-gcs
+                                            status``)
+``rhodec/<m>/alive/gcs``                    liveliness token of the ground station
+==========================================  =======================================================
+
+Packets are UTF-8 JSON objects with ``schema = "rhodec-mav/runtime"``, ``schema_version``,
+``kind``, ``mission``, ``agent`` (1-based; 0 for the ground station), ``seq`` (per sender, counts
+up from 0) and the kind's own fields. :func:`decode` is strict: a wrong type, a missing or
+unknown field, an out-of-range value, another mission, an agent id outside 1..n or a key that
+does not match the packet's agent raises :class:`PacketError` with a ``reason`` (one of
+:data:`REJECT_REASONS`) that receivers count; it never raises anything else.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+SCHEMA = "rhodec-mav/runtime"
+SCHEMA_VERSION = 1
+#: Largest packet accepted (bytes); larger payloads are rejected before parsing.
+MAX_PACKET_BYTES = 4 * 1024 * 1024
+
+#: Why a packet was rejected (counters use these names).
+REJECT_REASONS = ("malformed", "version", "wrong_mission", "unknown_agent", "key_mismatch",
+                  "stale")
+
+GCS_AGENT_ID = 0
+
+KINDS = ("history", "status", "policy", "gcs_status")
+
+
+class PacketError(ValueError):
+    """A packet that must be rejected; ``reason`` is one of :data:`REJECT_REASONS`."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        assert reason in REJECT_REASONS, reason
+        self.reason = reason
+        super().__init__(message)
+
+
+# ---- key expressions ----------------------------------------------------------------------
+
+
+def _check_mission_name(mission: str) -> str:
+    if not mission or any(ch in mission for ch in "/*$?#") or mission != mission.strip():
+        raise ValueError(
+            f"mission name {mission!r} cannot be used in a zenoh key (no '/', '*', '$', '?', '#')"
+        )
+    return mission
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions of one mission."""
+
+    mission: str
+
+    def __post_init__(self) -> None:
+        _check_mission_name(self.mission)
+
+    @property
+    def root(self) -> str:
+        return f"rhodec/{self.mission}"
+
+    def history(self, agent: int | str) -> str:
+        return f"{self.root}/agent/{agent}/history"
+
+    def status(self, agent: int | str) -> str:
+        return f"{self.root}/agent/{agent}/status"
+
+    def policy(self, agent: int | str) -> str:
+        return f"{self.root}/agent/{agent}/policy"
+
+    def alive(self, agent: int | str) -> str:
+        return f"{self.root}/alive/{agent}"
+
+    @property
+    def all_histories(self) -> str:
+        return self.history("*")
+
+    @property
+    def all_statuses(self) -> str:
+        return self.status("*")
+
+    @property
+    def all_policies(self) -> str:
+        return self.policy("*")
+
+    @property
+    def all_alive(self) -> str:
+        return self.alive("*")
+
+    @property
+    def gcs_status(self) -> str:
+        return f"{self.root}/gcs/status"
+
+    @property
+    def gcs_alive(self) -> str:
+        return self.alive("gcs")
+
+    def agent_of(self, key: str, kind: str) -> int:
+        """The agent id in ``rhodec/<m>/agent/<i>/<kind>`` or ``rhodec/<m>/alive/<i>``.
+
+        Raises :class:`PacketError` (``key_mismatch``) for any other key."""
+        parts = str(key).split("/")
+        if kind == "alive":
+            ok = len(parts) == 4 and parts[:3] == ["rhodec", self.mission, "alive"]
+            idx = 3
+        else:
+            ok = (len(parts) == 5 and parts[:3] == ["rhodec", self.mission, "agent"]
+                  and parts[4] == kind)
+            idx = 3
+        if not ok or not parts[idx].isdigit():
+            raise PacketError("key_mismatch", f"key {key!r} is not a {kind} key of mission "
+                              f"{self.mission!r}")
+        return int(parts[idx])
+
+
+# ---- packets ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class HistoryEntry:
+    """What agent i did at one step: the action the world counted and the observation it got.
+
+    ``observation`` is ``None`` when the step was missed (the world resolved it without this
+    agent, counting it as camera — design.md §5). An entry of ``None`` in a history (the whole
+    entry) means the agent does not know what happened at that step (it was down).
+    """
+
+    step: int
+    action: int
+    observation: int | None
+    rule: str = "policy"  # policy | fallback | replay | missed
+
+    def to_json(self) -> dict[str, Any]:
+        return {"step": self.step, "action": self.action, "observation": self.observation,
+                "rule": self.rule}
+
+
+RULES = ("policy", "fallback", "replay", "missed")
+
+
+@dataclass(frozen=True)
+class HistoryPacket:
+    """Agent ``agent``'s local history of period ``period``: steps ``start_step`` …
+    ``end_step − 1`` (``end_step − start_step`` = c). ``entries[j]`` is the step
+    ``start_step + j`` (or ``None`` if the agent does not know it); ``epoch`` is the epoch of
+    the policy the agent was following at the period's start (−1: none)."""
+
+    mission: str
+    agent: int
+    seq: int
+    period: int
+    start_step: int
+    end_step: int
+    epoch: int
+    entries: tuple[HistoryEntry | None, ...]
+    sent_at: float = 0.0
+    kind: str = field(default="history", init=False)
+
+    @property
+    def complete(self) -> bool:
+        return all(e is not None for e in self.entries)
+
+    def to_json(self) -> dict[str, Any]:
+        return _envelope(self) | {
+            "period": self.period, "start_step": self.start_step, "end_step": self.end_step,
+            "epoch": self.epoch, "sent_at": self.sent_at,
+            "entries": [None if e is None else e.to_json() for e in self.entries],
+        }
+
+
+@dataclass(frozen=True)
+class StatusPacket:
+    """One step of agent ``agent``: ``action`` at ``step``, the ``observation`` it received
+    (``None``: missed), the ``rule`` that chose the action and the policy ``epoch``."""
+
+    mission: str
+    agent: int
+    seq: int
+    step: int
+    epoch: int
+    action: int
+    observation: int | None
+    rule: str
+    sent_at: float = 0.0
+    kind: str = field(default="status", init=False)
+
+    def to_json(self) -> dict[str, Any]:
+        return _envelope(self) | {
+            "step": self.step, "epoch": self.epoch, "action": self.action,
+            "observation": self.observation, "rule": self.rule, "sent_at": self.sent_at,
+        }
+
+
+@dataclass(frozen=True)
+class PolicyPacket:
+    """Agent ``agent``'s local policy of epoch ``epoch``, starting at step ``start_step``:
+    ``rules[t][h]`` is the action at step ``start_step + t`` after own observation history
+    index h (h_{t+1} = h_t·|Z_i| + z, policy.py). ``value`` is the joint policy's planned
+    value; ``issued_at`` the ground station's wall clock."""
+
+    mission: str
+    agent: int
+    seq: int
+    epoch: int
+    start_step: int
+    n_observations: int
+    rules: tuple[tuple[int, ...], ...]
+    value: float = 0.0
+    issued_at: float = 0.0
+    kind: str = field(default="policy", init=False)
+
+    @property
+    def horizon(self) -> int:
+        return len(self.rules)
+
+    def to_json(self) -> dict[str, Any]:
+        return _envelope(self) | {
+            "epoch": self.epoch, "start_step": self.start_step,
+            "n_observations": self.n_observations, "rules": [list(r) for r in self.rules],
+            "value": self.value, "issued_at": self.issued_at,
+        }
+
+
+@dataclass(frozen=True)
+class GcsStatusPacket:
+    """The ground station's view (answer to the ``gcs/status`` query): per agent id, a dict
+    with ``alive``, ``epoch``, ``last_step``, ``last_history_period``, ``age`` (s since the
+    last packet); plus the current epoch, the last step seen and the reject counters."""
+
+    mission: str
+    seq: int
+    epoch: int
+    last_step: int
+    agents: dict[str, dict[str, Any]]
+    rejected: dict[str, int]
+    agent: int = GCS_AGENT_ID
+    kind: str = field(default="gcs_status", init=False)
+
+    def to_json(self) -> dict[str, Any]:
+        return _envelope(self) | {
+            "epoch": self.epoch, "last_step": self.last_step, "agents": self.agents,
+            "rejected": self.rejected,
+        }
+
+
+Packet = HistoryPacket | StatusPacket | PolicyPacket | GcsStatusPacket
+
+
+def _envelope(p: Packet) -> dict[str, Any]:
+    return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "kind": p.kind,
+            "mission": p.mission, "agent": p.agent, "seq": p.seq}
+
+
+def encode(packet: Packet) -> bytes:
+    """The wire form of a packet (compact UTF-8 JSON)."""
+    return json.dumps(packet.to_json(), separators=(",", ":"), allow_nan=False).encode()
+
+
+# ---- strict decoding -------------------------------------------------------------------------
+
+
+def _bad(msg: str) -> PacketError:
+    return PacketError("malformed", msg)
+
+
+def _int(d: Mapping[str, Any], key: str, lo: int | None = None, hi: int | None = None) -> int:
+    v = d.get(key)
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise _bad(f"field {key!r} must be an integer, got {v!r:.40}")
+    if lo is not None and v < lo:
+        raise _bad(f"field {key!r} = {v} is below {lo}")
+    if hi is not None and v > hi:
+        raise _bad(f"field {key!r} = {v} is above {hi}")
+    return v
+
+
+def _opt_int(d: Mapping[str, Any], key: str, lo: int, hi: int) -> int | None:
+    if d.get(key, 0) is None:
+        if key not in d:
+            raise _bad(f"field {key!r} is missing")
+        return None
+    return _int(d, key, lo, hi)
+
+
+def _float(d: Mapping[str, Any], key: str) -> float:
+    v = d.get(key)
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        raise _bad(f"field {key!r} must be a finite number, got {v!r:.40}")
+    return float(v)
+
+
+def _str(d: Mapping[str, Any], key: str, allowed: Sequence[str] | None = None) -> str:
+    v = d.get(key)
+    if not isinstance(v, str):
+        raise _bad(f"field {key!r} must be a string, got {v!r:.40}")
+    if allowed is not None and v not in allowed:
+        raise _bad(f"field {key!r} = {v!r:.40} is not one of {', '.join(allowed)}")
+    return v
+
+
+def _fields(d: Mapping[str, Any], allowed: set[str]) -> None:
+    extra = set(d) - allowed
+    if extra:
+        raise _bad(f"unknown field(s) {', '.join(sorted(map(str, extra)))[:80]}")
+    missing = allowed - set(d)
+    if missing:
+        raise _bad(f"missing field(s) {', '.join(sorted(missing))}")
+
+
+_ENVELOPE = {"schema", "schema_version", "kind", "mission", "agent", "seq"}
+_FIELDS = {
+    "history": _ENVELOPE | {"period", "start_step", "end_step", "epoch", "sent_at", "entries"},
+    "status": _ENVELOPE | {"step", "epoch", "action", "observation", "rule", "sent_at"},
+    "policy": _ENVELOPE | {"epoch", "start_step", "n_observations", "rules", "value",
+                           "issued_at"},
+    "gcs_status": _ENVELOPE | {"epoch", "last_step", "agents", "rejected"},
+}
+
+#: Bounds that keep a decoded packet usable (steps, epochs, policy sizes).
+MAX_STEP = 10**9
+MAX_RULE_ENTRIES = 1 << 20
+
+
+@dataclass(frozen=True)
+class Limits:
+    """What the receiver knows about the mission, for range checks.
+
+    ``n_agents``: agent ids 1..n are known; ``n_actions[i]`` / ``n_observations[i]`` bound
+    agent i+1's actions and observations; ``period`` is c (a history spans exactly c steps)."""
+
+    mission: str
+    n_agents: int
+    n_actions: tuple[int, ...] = ()
+    n_observations: tuple[int, ...] = ()
+    period: int | None = None
+
+
+def decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
+           expect: str | None = None, key: str | None = None) -> Packet:
+    """Strictly decode one packet for the mission in ``limits``.
+
+    ``expect``: the kind required (None: any); ``key``: the zenoh key it arrived on — its agent
+    id must equal the packet's. Raises :class:`PacketError` and nothing else.
+    """
+    try:
+        return _decode(payload, limits, expect, key)
+    except PacketError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a decoder must never crash its process
+        raise PacketError("malformed", f"undecodable packet ({type(exc).__name__})") from None
+
+
+def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
+            expect: str | None, key: str | None) -> Packet:
+    raw = payload.encode() if isinstance(payload, str) else bytes(payload)
+    if len(raw) > MAX_PACKET_BYTES:
+        raise _bad(f"packet of {len(raw)} bytes exceeds {MAX_PACKET_BYTES}")
+    try:
+        d = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise _bad(f"not UTF-8 JSON ({type(exc).__name__})") from None
+    if not isinstance(d, dict):
+        raise _bad("packet is not a JSON object")
+    if d.get("schema") != SCHEMA:
+        raise _bad(f"field 'schema' must be {SCHEMA!r}")
+    if d.get("schema_version") != SCHEMA_VERSION:
+        raise PacketError("version", f"schema_version {d.get('schema_version')!r:.20} is not "
+                          f"{SCHEMA_VERSION}")
+    kind = _str(d, "kind", KINDS)
+    if expect is not None and kind != expect:
+        raise _bad(f"expected a {expect} packet, got {kind}")
+    _fields(d, _FIELDS[kind])
+    mission = _str(d, "mission")
+    if mission != limits.mission:
+        raise PacketError("wrong_mission", f"packet for mission {mission!r:.60}, this is "
+                          f"{limits.mission!r}")
+    agent = _int(d, "agent")
+    seq = _int(d, "seq", 0)
+    if kind == "gcs_status":
+        if agent != GCS_AGENT_ID:
+            raise PacketError("unknown_agent", f"gcs_status from agent {agent}")
+        agents = d["agents"]
+        rejected = d["rejected"]
+        if not isinstance(agents, dict) or not all(isinstance(v, dict) for v in agents.values()):
+            raise _bad("field 'agents' must map agent ids to objects")
+        if not isinstance(rejected, dict) or not all(
+                isinstance(v, int) and not isinstance(v, bool) for v in rejected.values()):
+            raise _bad("field 'rejected' must map reasons to counts")
+        return GcsStatusPacket(mission, seq, _int(d, "epoch", -1), _int(d, "last_step", -1),
+                               dict(agents), dict(rejected))
+    if not 1 <= agent <= limits.n_agents:
+        raise PacketError("unknown_agent", f"agent id {agent} is not one of 1..{limits.n_agents}")
+    if key is not None:
+        try:
+            key_agent = Keys(limits.mission).agent_of(key, kind)
+        except PacketError:
+            raise
+        if key_agent != agent:
+            raise PacketError("key_mismatch", f"packet of agent {agent} on the key of agent "
+                              f"{key_agent}")
+    n_act = limits.n_actions[agent - 1] if limits.n_actions else 1 << 30
+    n_obs = limits.n_observations[agent - 1] if limits.n_observations else 1 << 30
+    if kind == "status":
+        return StatusPacket(
+            mission, agent, seq, _int(d, "step", 0, MAX_STEP), _int(d, "epoch", -1, MAX_STEP),
+            _int(d, "action", 0, n_act - 1), _opt_int(d, "observation", 0, n_obs - 1),
+            _str(d, "rule", RULES), _float(d, "sent_at"))
+    if kind == "history":
+        start = _int(d, "start_step", 0, MAX_STEP)
+        end = _int(d, "end_step", start + 1, MAX_STEP)
+        period = _int(d, "period", 0, MAX_STEP)
+        if limits.period is not None:
+            c = limits.period
+            if end - start != c or start != period * c:
+                raise _bad(f"history of period {period} must span steps {period * c}.."
+                           f"{period * c + c - 1}, got {start}..{end - 1}")
+        entries_raw = d["entries"]
+        if not isinstance(entries_raw, list) or len(entries_raw) != end - start:
+            raise _bad(f"field 'entries' must be a list of {end - start} entries")
+        entries: list[HistoryEntry | None] = []
+        for j, e in enumerate(entries_raw):
+            if e is None:
+                entries.append(None)
+                continue
+            if not isinstance(e, dict):
+                raise _bad(f"entries[{j}] must be an object or null")
+            _fields(e, {"step", "action", "observation", "rule"})
+            step = _int(e, "step")
+            if step != start + j:
+                raise _bad(f"entries[{j}].step is {step}, expected {start + j}")
+            entries.append(HistoryEntry(step, _int(e, "action", 0, n_act - 1),
+                                        _opt_int(e, "observation", 0, n_obs - 1),
+                                        _str(e, "rule", RULES)))
+        return HistoryPacket(mission, agent, seq, period, start, end,
+                             _int(d, "epoch", -1, MAX_STEP), tuple(entries), _float(d, "sent_at"))
+    # policy
+    n_o = _int(d, "n_observations", 1, n_obs if limits.n_observations else None)
+    if limits.n_observations and n_o != n_obs:
+        raise _bad(f"policy for {n_o} observations, agent {agent} has {n_obs}")
+    rules_raw = d["rules"]
+    if not isinstance(rules_raw, list) or not rules_raw:
+        raise _bad("field 'rules' must be a non-empty list of decision rules")
+    rules: list[tuple[int, ...]] = []
+    total = 0
+    for t, r in enumerate(rules_raw):
+        total += n_o**t
+        if total > MAX_RULE_ENTRIES:
+            raise _bad("policy too large")
+        if not isinstance(r, list) or len(r) != n_o**t:
+            raise _bad(f"rules[{t}] must list {n_o}^{t} = {n_o**t} actions")
+        for a in r:
+            if isinstance(a, bool) or not isinstance(a, int) or not 0 <= a < n_act:
+                raise _bad(f"rules[{t}] holds {a!r:.20}, not an action 0..{n_act - 1}")
+        rules.append(tuple(r))
+    return PolicyPacket(mission, agent, seq, _int(d, "epoch", 0, MAX_STEP),
+                        _int(d, "start_step", 0, MAX_STEP), n_o, tuple(rules),
+                        _float(d, "value"), _float(d, "issued_at"))
+
+
+def _reject_constant(name: str) -> None:
+    raise _bad(f"non-finite number {name}")
+
+
+@dataclass
+class RejectCounter:
+    """Counts rejected packets by reason (and remembers the last few messages)."""
+
+    counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_REASONS, 0))
+    last: list[str] = field(default_factory=list)
+
+    def add(self, err: PacketError, key: str = "") -> None:
+        self.counts[err.reason] = self.counts.get(err.reason, 0) + 1
+        self.last.append(f"{key}: {err}" if key else str(err))
+        del self.last[:-10]
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
