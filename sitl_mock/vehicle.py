@@ -16,9 +16,10 @@ SET_MESSAGE_INTERVAL (accepted); any other command → UNSUPPORTED.
 Camera (component 100, MAVLink camera protocol): HEARTBEAT type CAMERA; REQUEST_MESSAGE of
 CAMERA_INFORMATION / CAMERA_SETTINGS / STORAGE_INFORMATION / CAMERA_CAPTURE_STATUS /
 CAMERA_IMAGE_CAPTURED (param2 = index), the legacy REQUEST_CAMERA_* commands,
-SET_CAMERA_MODE, IMAGE_START_CAPTURE (one image; param4 = sequence number = step + 1, or 0 for
-"the world's current step") → COMMAND_ACK, then — when the world step resolves —
-CAMERA_IMAGE_CAPTURED and the DEBUG_VECT ``RDEC_DET`` detection.
+SET_CAMERA_MODE, IMAGE_START_CAPTURE (one image, booked for the world's current step;
+param4 = sequence number, a repeated one is the same capture) → COMMAND_ACK, then — when the
+world step resolves — CAMERA_IMAGE_CAPTURED and the DEBUG_VECT ``RDEC_DET`` detection.
+REQUEST_MESSAGE(DEBUG_VECT, param2 = step) repeats a detection. See docs/mavlink.md.
 """
 
 from __future__ import annotations
