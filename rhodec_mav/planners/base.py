@@ -59,7 +59,9 @@ class Solution:
 class Planner(Protocol):
     name: str
 
-    def solve(self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray) -> Solution: ...
+    def solve(
+        self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
+    ) -> Solution: ...
 
 
 def check_horizon(horizon: int) -> int:
@@ -69,9 +71,19 @@ def check_horizon(horizon: int) -> int:
 
 
 def solve(
-    planner: Planner, model: RhoDecPOMDP, horizon: int, b0: np.ndarray | None = None
+    planner: Planner,
+    model: RhoDecPOMDP,
+    horizon: int,
+    b0: np.ndarray | None = None,
+    deadline: float | None = None,
 ) -> Solution:
-    """Plan for ``horizon`` steps from ``b0`` (the model's own b0 by default)."""
+    """Plan for ``horizon`` steps from ``b0`` (the model's own b0 by default).
+
+    With ``deadline`` (seconds) an anytime planner returns by then with the best policy found,
+    its exact value and an upper bound on the optimum (``Solution.gap`` tells how far off).
+    """
+    if deadline is not None and not deadline > 0:
+        raise PlannerError(f"deadline must be a positive number of seconds, got {deadline!r}")
     horizon = check_horizon(horizon)
     if b0 is None:
         b = model.b0
@@ -81,6 +93,6 @@ def solve(
         except ModelError as exc:
             raise PlannerError(str(exc)) from None
     start = time.perf_counter()
-    sol = planner.solve(model, horizon, b)
+    sol = planner.solve(model, horizon, b, deadline=deadline)
     sol.stats.setdefault("seconds", time.perf_counter() - start)
     return sol

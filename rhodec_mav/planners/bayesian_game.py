@@ -20,6 +20,8 @@ action index, so the answer is deterministic.
 
 from __future__ import annotations
 
+import heapq
+import itertools
 import math
 from dataclasses import dataclass
 
@@ -182,3 +184,109 @@ def solve_bayesian_game(
             beta0[active] = assign[j]
             best, lb = (v, (beta0, *rest_policy)), v
     return best
+
+
+class _Level:
+    """Search data for assigning one agent's types, given the agents before it fixed.
+
+    ``U[h, a, rt, ra]``: payoff of this agent's type h and action a against the joint type rt
+    and joint action ra of the agents after it (summed over the fixed agents before it).
+    """
+
+    def __init__(self, u: np.ndarray) -> None:
+        n = u.ndim // 2
+        self.n = n
+        self.rest_types = u.shape[1:n]
+        self.rest_actions = u.shape[n + 1:]
+        H, A = u.shape[0], u.shape[n]
+        self.H, self.A = H, A
+        RT, RA = math.prod(self.rest_types), math.prod(self.rest_actions)
+        self.U = np.moveaxis(u, n, 1).reshape(H, A, RT, RA)
+        active = np.flatnonzero(np.abs(self.U).reshape(H, -1).max(axis=1) > 0.0)
+        spread = (self.U[active].max(axis=1) - self.U[active].min(axis=1)).reshape(
+            len(active), RT * RA)
+        self.order = active[np.argsort(-spread.sum(axis=1), kind="stable")]
+        m = len(self.order)
+        W = self.U.max(axis=1)
+        self.suffix = np.zeros((m + 1, RT, RA))
+        for d in range(m - 1, -1, -1):
+            self.suffix[d] = self.suffix[d + 1] + W[self.order[d]]
+
+    @property
+    def depth(self) -> int:
+        return len(self.order)
+
+
+class BGPolicyStream:
+    """Joint BG policies of ``u`` one at a time in descending value — the lazy children of a
+    GMAA*-ICE node. Best-first branch and bound over every agent's types in turn (agent-major)
+    with the bound of :func:`solve_bayesian_game`; an element is complete when every agent's
+    every type with non-zero payoff is assigned, and then its bound is its exact value. All
+    joint policies are produced (not only best responses: a child that is worse at this stage
+    may still be the best at the end). Types with all-zero payoff take action 0. Ties: first
+    generated first.
+    """
+
+    def __init__(self, u: np.ndarray) -> None:
+        if u.ndim % 2:
+            raise ValueError("payoff tensor needs n type axes followed by n action axes")
+        self.n = u.ndim // 2
+        self._seq = itertools.count()
+        self.nodes = 0
+        # heap of (-ub, seq, element); element = (level, depth, C, assigned, partial)
+        self._heap: list[tuple[float, int, tuple]] = []
+        lvl = _Level(u)
+        C = np.zeros(lvl.suffix.shape[1:])
+        ub = float((C + lvl.suffix[0]).max(axis=1).sum())
+        self._push(ub, (lvl, 0, C, (), np.zeros(0, dtype=np.int64)))
+
+    def __len__(self) -> int:
+        return len(self._heap)
+
+    def _push(self, ub: float, element: tuple) -> None:
+        heapq.heappush(self._heap, (-ub, next(self._seq), element))
+
+    def peek(self, threshold: float = -math.inf) -> float | None:
+        """Value of the next policy, or None when none is worth more than ``threshold``."""
+        heap = self._heap
+        while heap:
+            negub, _, el = heap[0]
+            if -negub <= threshold + _tol(threshold):
+                heap.clear()
+                return None
+            if el[0] == "done":
+                return -negub
+            heapq.heappop(heap)
+            self._expand(el, threshold)
+        return None
+
+    def pop(self) -> tuple[float, tuple[np.ndarray, ...]]:
+        """The next policy (call :meth:`peek` first)."""
+        negub, _, el = heapq.heappop(self._heap)
+        assert el[0] == "done", "pop() without a successful peek()"
+        return -negub, el[1]
+
+    def _expand(self, el: tuple, threshold: float) -> None:
+        lvl, d, C, assigned, partial = el
+        if d < lvl.depth:
+            h = lvl.order[d]
+            Cn = C[None] + lvl.U[h]  # [A, RT, RA]
+            ubs = (Cn + lvl.suffix[d + 1][None]).max(axis=2).sum(axis=1)
+            self.nodes += lvl.A
+            for a in range(lvl.A):
+                ub = float(ubs[a])
+                if ub > threshold + _tol(threshold):
+                    self._push(ub, (lvl, d + 1, Cn[a], assigned, np.append(partial, a)))
+            return
+        # this agent is fully assigned
+        beta = np.zeros(lvl.H, dtype=np.int64)
+        beta[lvl.order] = partial
+        if lvl.n == 1:
+            self._push(float(C.sum()), ("done", (*assigned, beta)))
+            return
+        sub = C.reshape(*lvl.rest_types, *lvl.rest_actions)
+        nxt = _Level(sub)
+        C0 = np.zeros(nxt.suffix.shape[1:])
+        ub = float((C0 + nxt.suffix[0]).max(axis=1).sum())
+        if ub > threshold + _tol(threshold):
+            self._push(ub, (nxt, 0, C0, (*assigned, beta), np.zeros(0, dtype=np.int64)))

@@ -44,7 +44,10 @@ class BruteForce:
     def __init__(self, max_policies: int = MAX_JOINT_POLICIES) -> None:
         self.max_policies = max_policies
 
-    def solve(self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray) -> Solution:
+    def solve(
+        self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
+    ) -> Solution:
+        """Enumerate every joint policy (``deadline`` is not supported: it is exhaustive)."""
         start = time.perf_counter()
         counts = [
             count_local_policies(na, no, horizon)

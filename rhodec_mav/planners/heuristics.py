@@ -15,9 +15,20 @@ and Σ_s b(s) U_k(s) ≥ V_k(b) since g concave ⇒ g(b) ≥ Σ_s b(s) g(e_s).
 MAA* needs, for a node at stage t with joint mass p[θ, s] = P(θ, s) and k = h − t steps to go,
 the Bayesian-game payoff  u[θ, a] = P(θ)·Q_k(b_θ, a)  (the Q of V_k with V̂_{k−1} from the bound
 in place of V_{k−1}); :meth:`Bound.stage_payoff` computes it from p directly.
+
+The hybrid bound is exact (MPOMDP) for the last K steps and cheap before them:
+
+    Y_0(s) = V_K(e_s),    Y_j(s) = max_a { R(s,a) − α[per-step] g(e_s) + γ Σ_{s'} T[a,s,s'] Y_{j−1}(s') },
+    V̂_k(b) = V_k(b) for k ≤ K,    V̂_k(b) = Σ_s b(s) Y_{k−K}(s) for k > K.
+
+It is admissible because V_k is convex in b (ρ is convex: g concave), so revealing the state
+can only raise the value (Jensen), step by step for the first k − K steps; the MDP bound is
+the case K = 0.
 """
 
 from __future__ import annotations
+
+import time
 
 import numpy as np
 
@@ -28,6 +39,10 @@ from rhodec_mav.model import RhoDecPOMDP
 KEY_DECIMALS = 13
 #: Memo entries kept per bound before it is cleared (bounds memory in long runs).
 MEMO_LIMIT = 2_000_000
+
+
+class DeadlineReached(Exception):
+    """A bound computation passed the planner's deadline."""
 
 
 def history_masses(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -41,6 +56,9 @@ class Bound:
     """Base class: immediate-stage parts shared by all bounds."""
 
     name = "bound"
+
+    #: perf_counter() time after which a long bound computation raises DeadlineReached.
+    stop_at: float | None = None
 
     def __init__(self, model: RhoDecPOMDP) -> None:
         self.model = model
@@ -83,15 +101,15 @@ class MDPBound(Bound):
 
     name = "mdp"
 
-    def __init__(self, model: RhoDecPOMDP) -> None:
+    def __init__(self, model: RhoDecPOMDP, start: np.ndarray | None = None) -> None:
         super().__init__(model)
         S = model.n_states
         eye = np.eye(S)
         g_point = model.g(eye) if model.alpha else np.zeros(S)
         self._g_point = g_point
-        self._U: list[np.ndarray] = [
-            -model.alpha * g_point if self.terminal else np.zeros(S)
-        ]
+        if start is None:
+            start = -model.alpha * g_point if self.terminal else np.zeros(S)
+        self._U: list[np.ndarray] = [np.asarray(start, dtype=float)]
 
     def U(self, k: int) -> np.ndarray:  # noqa: N802 - paper notation
         """U_k(s), shape [S]."""
@@ -163,6 +181,8 @@ class MPOMDPBound(Bound):
             else:
                 out[j] = v
         if miss:
+            if self.stop_at is not None and time.perf_counter() > self.stop_at:
+                raise DeadlineReached
             # dedupe within the batch
             first: dict[bytes, int] = {}
             uniq: list[int] = []
@@ -195,7 +215,43 @@ class MPOMDPBound(Bound):
         return vals.sum(axis=-1)
 
 
-HEURISTICS = {"mpomdp": MPOMDPBound, "mdp": MDPBound}
+class HybridBound(Bound):
+    """Exact MPOMDP for the last ``depth`` steps, MDP backups of V_depth(e_s) before them."""
+
+    name = "hybrid"
+
+    def __init__(self, model: RhoDecPOMDP, depth: int = 2) -> None:
+        super().__init__(model)
+        self.depth = depth
+        self.exact = MPOMDPBound(model)
+        self._far: MDPBound | None = None
+
+    def _far_bound(self) -> MDPBound:
+        if self._far is None:
+            start = self.exact.value(np.eye(self.model.n_states), self.depth)
+            self._far = MDPBound(self.model, start=start)
+        return self._far
+
+    def value(self, beliefs: np.ndarray, k: int) -> np.ndarray:
+        if k <= self.depth:
+            return self.exact.value(beliefs, k)
+        return self._far_bound().value(beliefs, k - self.depth)
+
+    def future_mass(self, p: np.ndarray, k: int) -> np.ndarray:
+        if k <= self.depth:
+            return self.exact.future_mass(p, k)
+        return p @ np.einsum("ast,t->sa", self.model.T, self._far_bound().U(k - self.depth))
+
+    @property
+    def stop_at(self) -> float | None:  # type: ignore[override]
+        return self.exact.stop_at
+
+    @stop_at.setter
+    def stop_at(self, value: float | None) -> None:
+        self.exact.stop_at = value
+
+
+HEURISTICS = {"mpomdp": MPOMDPBound, "mdp": MDPBound, "hybrid": HybridBound}
 
 
 def make_bound(name: str, model: RhoDecPOMDP) -> Bound:

@@ -1,28 +1,42 @@
-"""Multi-agent A* (Szer et al. 2005) for ρDec-POMDPs, in the generalized form of Oliehoek et al.
-(GMAA*): best-first search over partial joint policies φ_t = (δ_0, …, δ_{t−1}).
+"""Multi-agent A* (Szer et al. 2005) for ρDec-POMDPs, in the generalized, incrementally
+expanded form of Oliehoek et al. (GMAA*-ICE): best-first search over partial joint policies
+φ_t = (δ_0, …, δ_{t−1}).
 
-A node φ_t carries its joint mass p_t[θ^1, …, θ^n, s] = P(θ_t, s_t | φ_t, b0) and its exact
-value V(φ_t) of stages 0..t−1. The children φ_{t+1} = (φ_t, δ_t) are the joint policies of the
-stage-t Bayesian game with payoff u[θ, a] = P(θ)·Q̂_{h−t}(b_θ, a) (heuristics.py), so that
+A node φ_t carries its joint mass p_t[θ^1, …, θ^n, s] = P(θ_t, s_t | φ_t, b0) over (clustered)
+individual histories and its exact value V(φ_t) of stages 0..t−1. Its children
+φ_{t+1} = (φ_t, δ_t) are the joint policies of the stage-t Bayesian game with payoff
+u[θ, a] = P(θ)·Q̂_{h−t}(b_θ, a) (heuristics.py), so that
 
-    F(φ_{t+1}) = V(φ_t) + γ^t Σ_θ u[θ, δ_t(θ)]   ≥   value of every completion of φ_{t+1}
+    F(φ_{t+1}) = V(φ_t) + γ^t Σ_θ u[θ, δ_t(θ)]   ≥   the value of every completion of φ_{t+1}
 
-(admissible because Q̂ uses an upper bound V̂ for stages > t). At the last stage t = h − 1 the
-payoff is exact and the best completion of φ_{h−1} is found by solving that Bayesian game exactly
-(bayesian_game.py) instead of enumerating its children. The search stops when the best open
-F is no better than the best complete policy: that policy is optimal.
+(admissible because Q̂ uses an upper bound for the stages after t). At the last stage the
+payoff is exact and the best completion of φ_{h−1} is found by solving its Bayesian game
+exactly (bayesian_game.py). The search stops when no open F beats the best complete policy.
 
-Belief-dependent rewards need nothing special: −α g(b_θ) for the current stage is exact in u
-and the bounds treat it as part of the centralized value.
+Incremental expansion: a node's children are produced lazily in descending F, either from a
+sorted full enumeration (few children) or from a best-first branch and bound over the stage
+game (:class:`~rhodec_mav.planners.bayesian_game.BGPolicyStream`); a node waits in the open
+list under the F of its next child, so no node ever materialises all its children.
 
-Lazy children: a node's children are all scored at once (a tensor contraction of u with the
-agents' decision-rule choices), sorted, and only materialised when popped; a node waits in
-the open list with the F of its next-best child. Histories of probability zero are not
-branched on (their action is fixed to 0), which loses nothing.
+Lossless clustering: two histories θ^i, θ'^i of agent i are merged when
+P(s, θ^{−i} | θ^i) = P(s, θ^{−i} | θ'^i) for all (s, θ^{−i}). Then for every θ^{−i} the joint
+beliefs b(θ^i, θ^{−i}) and b(θ'^i, θ^{−i}) are equal and the conditional distributions of
+everything that follows are equal under any continuation, so both histories have the same
+value under the same continuation — including the belief terms −α g(b), which depend on the
+history only through the joint belief. Giving them one continuation loses nothing; histories
+of probability zero form one cluster (their actions do not matter).
 
-Tie-breaking (deterministic): larger F first; among equal F, the deeper node first (closer to
-a complete policy); then the earlier generated; a node's children in descending F, equal F in
-increasing lexicographic order of the agents' decision-rule choices.
+Belief-dependent rewards need nothing else: −α g(b_θ) of the current stage is exact in u and
+the bounds treat it as part of the centralized value.
+
+Anytime: with a deadline the search returns the best complete policy found so far with its
+exact value and the current upper bound (the best open F), or — when none is complete yet — a
+fallback (the best constant joint action, valued exactly) with the root's bound. A memory
+limit stops the search the same way.
+
+Tie-breaking (deterministic): larger F first; among equal F the deeper node (closer to a
+complete policy); then the earlier generated. A node's children come in descending F; equal F
+in enumeration order (sorted children) or generation order (branch and bound).
 """
 
 from __future__ import annotations
@@ -37,49 +51,154 @@ import numpy as np
 
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.base import PlannerError, Solution
-from rhodec_mav.planners.bayesian_game import BGStats, solve_bayesian_game
-from rhodec_mav.planners.heuristics import Bound, make_bound
-from rhodec_mav.policy import JointPolicy, LocalPolicy, joint_action_grid, propagate
+from rhodec_mav.planners.bayesian_game import BGPolicyStream, BGStats, solve_bayesian_game
+from rhodec_mav.planners.heuristics import Bound, DeadlineReached, make_bound
+from rhodec_mav.policy import JointPolicy, LocalPolicy, evaluate_batch, joint_action_grid, propagate
 
-#: Children scored per node at most (the full child tensor is materialised).
-MAX_CHILDREN = 1 << 22
+#: Children per node up to which they are enumerated and sorted (vectorised) instead of
+#: produced by branch and bound.
+ENUMERATE_LIMIT = 4096
+#: Default memory limit of the search (open nodes and their branch-and-bound frontiers).
+DEFAULT_MEMORY_MB = 4096.0
+#: Rounding used to detect probabilistically equivalent histories.
+CLUSTER_DECIMALS = 12
 
 
 def _tol(x: float) -> float:
     return 1e-9 * max(1.0, abs(x)) if math.isfinite(x) else 0.0
 
 
+class _SortedChildren:
+    """All children scored by one tensor contraction, sorted by F (for few children)."""
+
+    def __init__(self, f: np.ndarray, choices: list[np.ndarray]) -> None:
+        self.order = np.argsort(-f, kind="stable")
+        self.f = f[self.order]
+        self.choices = choices
+        self.rank = 0
+
+    def peek(self, threshold: float) -> float | None:
+        if self.rank < self.f.size and self.f[self.rank] > threshold + _tol(threshold):
+            return float(self.f[self.rank])
+        self.rank = self.f.size
+        return None
+
+    def pop(self) -> tuple[float, tuple[np.ndarray, ...]]:
+        cid = int(self.order[self.rank])
+        v = float(self.f[self.rank])
+        self.rank += 1
+        picks = np.unravel_index(cid, [c.shape[0] for c in self.choices])
+        return v, tuple(self.choices[i][picks[i]] for i in range(len(self.choices)))
+
+    def floats(self) -> int:
+        return self.f.size * 2
+
+
+class _StreamChildren:
+    """Children from the stage game's best-first branch and bound, in BG units."""
+
+    def __init__(self, u: np.ndarray, offset: float, scale: float) -> None:
+        self.stream = BGPolicyStream(u)
+        self.offset, self.scale = offset, scale
+
+    def peek(self, threshold: float) -> float | None:
+        v = self.stream.peek((threshold - self.offset) / self.scale)
+        return None if v is None else self.offset + self.scale * v
+
+    def pop(self) -> tuple[float, tuple[np.ndarray, ...]]:
+        v, rules = self.stream.pop()
+        return self.offset + self.scale * v, rules
+
+    def floats(self) -> int:
+        return 64 * len(self.stream)
+
+
 @dataclass(eq=False)
 class _Node:
     stage: int
-    p: np.ndarray  # [H_1, ..., H_n, S]
+    p: np.ndarray  # [C_1, ..., C_n, S] over clusters
     value: float  # V(φ_t), discounted, stages < t
-    rules: tuple[tuple[np.ndarray, ...], ...]  # rules[i][t] over stages < t
-    # children (filled on expansion)
-    child_f: np.ndarray | None = None
-    child_index: np.ndarray | None = None  # flat child ids in search order
-    choices: list[np.ndarray] = field(default_factory=list)  # per agent [C_i, H_i]
-    next_rank: int = 0
+    rules: tuple[tuple[np.ndarray, ...], ...]  # rules[i][t] over agent i's clusters at stage t
+    maps: tuple[tuple[np.ndarray, ...], ...]  # maps[i][t-1]: (cluster_{t-1}·Z_i + z) → cluster_t
+    children: _SortedChildren | _StreamChildren | None = None
+    floats: int = field(default=0)
 
 
 def _choice_table(n_actions: int, active: np.ndarray, n_hist: int) -> np.ndarray:
-    """All decision rules of one agent over its histories: [C, H]; inactive histories → 0."""
-    k = len(active)
-    if k == 0:
+    """All decision rules of one agent over its histories: [R, H]; inactive histories → 0."""
+    if len(active) == 0:
         return np.zeros((1, n_hist), dtype=np.int64)
-    combos = np.array(list(itertools.product(range(n_actions), repeat=k)), dtype=np.int64)
+    combos = np.array(list(itertools.product(range(n_actions), repeat=len(active))), dtype=np.int64)
     table = np.zeros((combos.shape[0], n_hist), dtype=np.int64)
     table[:, active] = combos
     return table
 
 
-class MAAStar:
-    """Optimal planner: MAA* with an admissible heuristic (``mpomdp`` default, or ``mdp``)."""
+def cluster_histories(p: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Merge probabilistically equivalent histories of every agent (lossless clustering).
 
-    def __init__(self, heuristic: str = "mpomdp", max_children: int = MAX_CHILDREN) -> None:
+    ``p[H_1, …, H_n, s]`` → (clustered mass ``p'[C_1, …, C_n, s]``, per agent the map
+    history → cluster). Agents are clustered in turn; zero-mass histories form one cluster.
+    """
+    n = p.ndim - 1
+    maps = []
+    for i in range(n):
+        x = np.moveaxis(p, i, 0)
+        H = x.shape[0]
+        flat = x.reshape(H, -1)
+        mass = flat.sum(axis=1)
+        keys: dict[bytes, int] = {}
+        cmap = np.empty(H, dtype=np.int64)
+        zero_cluster = -1
+        normed = np.round(flat / np.where(mass > 0, mass, 1.0)[:, None], CLUSTER_DECIMALS) + 0.0
+        for h in range(H):
+            if mass[h] <= 0.0:
+                if zero_cluster < 0:
+                    zero_cluster = len(keys)
+                    keys[b"zero"] = zero_cluster
+                cmap[h] = zero_cluster
+                continue
+            k = normed[h].tobytes()
+            c = keys.get(k)
+            if c is None:
+                c = keys[k] = len(keys)
+            cmap[h] = c
+        nc = len(keys)
+        if nc < H:
+            merged = np.zeros((nc,) + x.shape[1:])
+            np.add.at(merged, cmap, x)
+            p = np.moveaxis(merged, 0, i)
+        maps.append(cmap)
+    return p, maps
+
+
+class MAAStar:
+    """Optimal planner: MAA* (GMAA*-ICE) with an admissible heuristic.
+
+    ``heuristic``: ``mpomdp`` (centralized value, tight; default), ``mdp`` (cheap) or
+    ``hybrid`` (mpomdp for the last ``hybrid_depth`` steps, mdp-based beyond).
+    ``clustering``: lossless history clustering (default on). ``incremental``: lazy children
+    by branch and bound when a node has more than ``ENUMERATE_LIMIT`` (default on; off means
+    every node's children are enumerated). ``memory_mb``: stop (anytime answer) above it.
+    """
+
+    def __init__(
+        self,
+        heuristic: str = "mpomdp",
+        *,
+        clustering: bool = True,
+        incremental: bool = True,
+        memory_mb: float = DEFAULT_MEMORY_MB,
+        max_children: int = 1 << 22,
+    ) -> None:
         self.heuristic = heuristic
+        self.clustering = clustering
+        self.incremental = incremental
+        self.memory_mb = memory_mb
         self.max_children = max_children
-        self.name = f"maa*({heuristic})"
+        flags = [heuristic] + (["no-cluster"] if not clustering else []) + (
+            ["no-ice"] if not incremental else [])
+        self.name = f"maa*({','.join(flags)})"
         self._bounds: dict[int, tuple[RhoDecPOMDP, Bound]] = {}
 
     def bound_for(self, model: RhoDecPOMDP) -> Bound:
@@ -93,139 +212,163 @@ class MAAStar:
         return entry[1]
 
     # ---------------------------------------------------------------------------------
-    def solve(self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray) -> Solution:
+    def solve(
+        self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
+    ) -> Solution:
         start = time.perf_counter()
+        stop_at = None if deadline is None else start + float(deadline)
         bound = self.bound_for(model)
+        bound.stop_at = stop_at
         n, h, gamma = model.n_agents, horizon, model.discount
         bg_stats = BGStats()
         counter = itertools.count()
-        stats = {"expanded": 0, "generated": 0, "bg_solves": 0}
+        stats: dict[str, float | int | str] = {"expanded": 0, "generated": 0, "bg_solves": 0}
+        mem_limit = self.memory_mb * 1e6 / 8.0  # floats
+        mem = 0
 
         root = _Node(0, np.asarray(b0, dtype=float).reshape((1,) * n + (-1,)), 0.0,
-                     tuple(() for _ in range(n)))
+                     tuple(() for _ in range(n)), tuple(() for _ in range(n)))
         best_value = -math.inf
+        best: _Node | None = None
         best_rules: tuple[tuple[np.ndarray, ...], ...] | None = None
-        # heap entries: (-F, -stage of the child, seq, parent): pops the parent's next child
         heap: list[tuple[float, int, int, _Node]] = []
-        if h == 1:
-            res = self._solve_last_stage(model, bound, root, h, gamma, best_value, bg_stats)
-            stats["bg_solves"] += 1
-            if res is not None:
+        stopped = ""
+        root_bound = math.inf
+        try:
+            if h == 1:
+                res = self._solve_last_stage(model, bound, root, h, gamma, best_value, bg_stats)
+                stats["bg_solves"] = 1
+                assert res is not None
                 best_value, best_rules = res
-            root_bound = best_value
+                best = root
+                root_bound = best_value
+            else:
+                self._expand(model, bound, root, h, gamma, stats)
+                f0 = root.children.peek(-math.inf) if root.children else None
+                root_bound = math.inf if f0 is None else f0
+                self._push(heap, root, counter, best_value)
+            while heap:
+                if stop_at is not None and time.perf_counter() >= stop_at:
+                    stopped = "deadline"
+                    break
+                if mem > mem_limit:
+                    stopped = "memory"
+                    break
+                negf, _, _, node = heapq.heappop(heap)
+                if -negf <= best_value + _tol(best_value):
+                    heap.clear()
+                    break  # no open node can beat the incumbent: it is optimal
+                assert node.children is not None
+                child = self._materialise(model, node, gamma)
+                mem -= node.floats
+                node.floats = node.p.size + node.children.floats()
+                mem += node.floats
+                self._push(heap, node, counter, best_value)
+                if child.stage == h - 1:
+                    res = self._solve_last_stage(model, bound, child, h, gamma, best_value, bg_stats)
+                    stats["bg_solves"] = int(stats["bg_solves"]) + 1
+                    stats["expanded"] = int(stats["expanded"]) + 1
+                    if res is not None:
+                        best_value, best_rules = res
+                        best = child
+                    continue
+                self._expand(model, bound, child, h, gamma, stats)
+                child.floats = child.p.size + (child.children.floats() if child.children else 0)
+                mem += child.floats
+                self._push(heap, child, counter, best_value)
+        except DeadlineReached:
+            stopped = "deadline"
+        finally:
+            bound.stop_at = None
+
+        open_bound = -heap[0][0] if heap else -math.inf
+        if stopped:
+            upper = max(best_value, open_bound) if math.isfinite(root_bound) else math.inf
+            upper = min(upper, root_bound)
+            if best_rules is None:
+                upper = min(upper, self._cheap_root_bound(model, h, b0))
         else:
-            root_bound = self._expand(model, bound, root, h, gamma, best_value, stats)
-            self._push(heap, root, counter, best_value)
-        while heap:
-            negf, _, _, node = heapq.heappop(heap)
-            if -negf <= best_value + _tol(best_value):
-                break  # no open node can beat the incumbent: it is optimal
-            child = self._materialise(model, node, gamma)
-            self._push(heap, node, counter, best_value)
-            if child.stage == h - 1:
-                res = self._solve_last_stage(model, bound, child, h, gamma, best_value, bg_stats)
-                stats["bg_solves"] += 1
-                stats["expanded"] += 1
-                if res is not None:
-                    best_value, best_rules = res
-                continue
-            self._expand(model, bound, child, h, gamma, best_value, stats)
-            self._push(heap, child, counter, best_value)
-        if best_rules is None:
-            raise PlannerError("MAA* found no policy (numerical failure of the bound?)")
-        policy = JointPolicy(tuple(
-            LocalPolicy(best_rules[i], model.n_observations[i]) for i in range(n)
-        ))
+            upper = best_value
+        if best_rules is None or best is None:
+            policy, value = self._fallback(model, h, b0)
+            stats["fallback"] = "constant joint action"
+        else:
+            policy = self._policy(model, best, best_rules)
+            value = best_value
         stats.update(
             bg_nodes=bg_stats.nodes,
             bg_leaves=bg_stats.leaves,
             root_bound=root_bound,
             heuristic=self.heuristic,
+            stopped=stopped or "optimal",
             seconds=time.perf_counter() - start,
         )
-        return Solution(policy, best_value, best_value, stats, model.objective.value, self.name, h)
+        return Solution(policy, value, max(upper, value), stats, model.objective.value,
+                        self.name, h)
 
+    # ---------------------------------------------------------------------------------
     @staticmethod
     def _push(heap: list[tuple[float, int, int, _Node]], node: _Node, counter: itertools.count,
               best_value: float) -> None:
-        """Queue ``node`` under the F of its next unmaterialised child, if that can still win."""
-        if node.child_f is not None and node.next_rank < node.child_f.size:
-            nf = float(node.child_f[node.next_rank])
-            if nf > best_value + _tol(best_value):
-                heapq.heappush(heap, (-nf, -node.stage - 1, next(counter), node))
+        """Queue ``node`` under the F of its next child, if that can still beat the incumbent."""
+        if node.children is None:
+            return
+        nf = node.children.peek(best_value)
+        if nf is not None:
+            heapq.heappush(heap, (-nf, -node.stage - 1, next(counter), node))
+        else:
+            node.children = None
 
-    # ---------------------------------------------------------------------------------
     def _payoff(self, model: RhoDecPOMDP, bound: Bound, node: _Node, h: int) -> np.ndarray:
         """u[θ^1..θ^n, a^1..a^n] of the node's stage Bayesian game."""
-        S = model.n_states
         hist_shape = node.p.shape[:-1]
-        u = bound.stage_payoff(node.p.reshape(-1, S), h - node.stage)  # [N, A]
+        u = bound.stage_payoff(node.p.reshape(-1, model.n_states), h - node.stage)  # [N, A]
         return u.reshape(*hist_shape, *model.n_actions)
 
-    def _active_histories(self, node: _Node) -> list[np.ndarray]:
-        n = node.p.ndim - 1
-        out = []
-        for i in range(n):
-            axes = tuple(j for j in range(n + 1) if j != i)
-            out.append(np.flatnonzero(node.p.sum(axis=axes) > 0.0))
-        return out
+    @staticmethod
+    def _active_histories(p: np.ndarray) -> list[np.ndarray]:
+        n = p.ndim - 1
+        return [np.flatnonzero(p.sum(axis=tuple(j for j in range(n + 1) if j != i)) > 0.0)
+                for i in range(n)]
 
-    def _expand(
-        self,
-        model: RhoDecPOMDP,
-        bound: Bound,
-        node: _Node,
-        h: int,
-        gamma: float,
-        best_value: float,
-        stats: dict[str, int],
-    ) -> float:
-        """Score all children of ``node`` (stage t < h − 1, or the root when h = 1)."""
+    def _expand(self, model: RhoDecPOMDP, bound: Bound, node: _Node, h: int, gamma: float,
+                stats: dict[str, float | int | str]) -> None:
+        """Set up the lazy children of ``node`` (stage t < h − 1)."""
         n = model.n_agents
         u = self._payoff(model, bound, node, h)
-        active = self._active_histories(node)
+        active = self._active_histories(node.p)
         hist = node.p.shape[:-1]
         sizes = [model.n_actions[i] ** len(active[i]) for i in range(n)]
         total = math.prod(sizes)
+        stats["expanded"] = int(stats["expanded"]) + 1
+        scale = gamma**node.stage
+        if self.incremental and total > ENUMERATE_LIMIT:
+            node.children = _StreamChildren(u, node.value, scale)
+            return
         if total > self.max_children:
             raise PlannerError(
                 f"stage {node.stage} has {total} joint decision rules per node "
-                f"(> {self.max_children}); this problem and horizon are too large for MAA* "
-                "without incremental expansion"
+                f"(> {self.max_children}); enable incremental expansion"
             )
-        node.choices = [_choice_table(model.n_actions[i], active[i], hist[i]) for i in range(n)]
-        # contract agent by agent: x[C_1..C_i, θ^{i+1}.., a^{i+1}..]
+        choices = [_choice_table(model.n_actions[i], active[i], hist[i]) for i in range(n)]
         x = u
         for i in range(n):
             X = np.zeros((sizes[i], hist[i], model.n_actions[i]))
-            X[np.arange(sizes[i])[:, None], np.arange(hist[i])[None, :], node.choices[i]] = 1.0
-            # x axes: [C_1..C_{i}, θ^{i+1}..θ^n, a^{i+1}..a^n]; contract θ^{i+1}, a^{i+1}
-            lead = i
-            rest_n = n - i
-            x = np.moveaxis(x, lead + rest_n, lead + 1)  # bring a^{i+1} next to θ^{i+1}
+            X[np.arange(sizes[i])[:, None], np.arange(hist[i])[None, :], choices[i]] = 1.0
+            # x axes: [R_1..R_i, θ^{i+1}..θ^n, a^{i+1}..a^n]; contract θ^{i+1} and a^{i+1}
+            x = np.moveaxis(x, n, i + 1)
             sh = x.shape
-            x = x.reshape(*sh[:lead], sh[lead] * sh[lead + 1], *sh[lead + 2:])
-            x = np.tensordot(X.reshape(sizes[i], -1), x, axes=([1], [lead]))
-            x = np.moveaxis(x, 0, lead)
-        f = node.value + gamma**node.stage * x.reshape(-1)
-        stats["expanded"] += 1
-        stats["generated"] += f.size
-        root_bound = float(f.max())
-        keep = np.flatnonzero(f > best_value + _tol(best_value))
-        order = keep[np.argsort(-f[keep], kind="stable")]
-        node.child_index = order
-        node.child_f = f[order]
-        node.next_rank = 0
-        return root_bound
+            x = x.reshape(*sh[:i], sh[i] * sh[i + 1], *sh[i + 2:])
+            x = np.moveaxis(np.tensordot(X.reshape(sizes[i], -1), x, axes=([1], [i])), 0, i)
+        f = node.value + scale * x.reshape(-1)
+        stats["generated"] = int(stats["generated"]) + f.size
+        node.children = _SortedChildren(f, choices)
 
     def _materialise(self, model: RhoDecPOMDP, node: _Node, gamma: float) -> _Node:
-        """Build the node's next-best child φ_{t+1} = (φ_t, δ_t) with its exact value."""
-        assert node.child_index is not None
-        cid = int(node.child_index[node.next_rank])
-        node.next_rank += 1
-        sizes = [c.shape[0] for c in node.choices]
-        picks = np.unravel_index(cid, sizes)
-        rules = [node.choices[i][picks[i]] for i in range(model.n_agents)]
+        """Build the node's next child φ_{t+1} = (φ_t, δ_t) with its exact value."""
+        assert node.children is not None
+        _, rules = node.children.pop()
+        rules = tuple(np.asarray(r, dtype=np.int64) for r in rules)
         acts = joint_action_grid(model, [r[None, :] for r in rules])[0]
         p = node.p
         S = model.n_states
@@ -234,29 +377,27 @@ class MAAStar:
             flat = p.reshape(-1, S)
             mass = flat.sum(axis=1)
             ok = mass > 0
-            stage_r -= model.alpha * float(
-                (mass[ok] * model.g(flat[ok] / mass[ok][:, None])).sum()
-            )
+            stage_r -= model.alpha * float((mass[ok] * model.g(flat[ok] / mass[ok][:, None])).sum())
         value = node.value + gamma**node.stage * stage_r
-        t1 = node.stage + 1
         p1 = propagate(model, p[None], acts[None])[0]
-        new_rules = tuple(node.rules[i] + (rules[i],) for i in range(model.n_agents))
-        child = _Node(t1, p1, value, new_rules)
-        return child
+        n = model.n_agents
+        if self.clustering:
+            p1, cmaps = cluster_histories(p1)
+        else:
+            cmaps = [np.arange(p1.shape[i]) for i in range(n)]
+        return _Node(
+            node.stage + 1, p1, value,
+            tuple(node.rules[i] + (rules[i],) for i in range(n)),
+            tuple(node.maps[i] + (cmaps[i],) for i in range(n)),
+        )
 
     def _solve_last_stage(
-        self,
-        model: RhoDecPOMDP,
-        bound: Bound,
-        node: _Node,
-        h: int,
-        gamma: float,
-        best_value: float,
-        bg_stats: BGStats,
+        self, model: RhoDecPOMDP, bound: Bound, node: _Node, h: int, gamma: float,
+        best_value: float, bg_stats: BGStats,
     ) -> tuple[float, tuple[tuple[np.ndarray, ...], ...]] | None:
         """Best completion of φ_{h−1} by an exact Bayesian-game solve, if better than best."""
         u = self._payoff(model, bound, node, h)
-        scale = gamma ** node.stage
+        scale = gamma**node.stage
         need = (best_value - node.value) / scale if math.isfinite(best_value) else -math.inf
         res = solve_bayesian_game(u, need, bg_stats)
         if res is None:
@@ -265,5 +406,38 @@ class MAAStar:
         value = node.value + scale * v
         if value <= best_value + _tol(best_value):
             return None
-        rules = tuple(node.rules[i] + (betas[i],) for i in range(model.n_agents))
-        return value, rules
+        return value, tuple(node.rules[i] + (betas[i],) for i in range(model.n_agents))
+
+    @staticmethod
+    def _policy(model: RhoDecPOMDP, node: _Node, rules: tuple[tuple[np.ndarray, ...], ...]
+                ) -> JointPolicy:
+        """Expand cluster-indexed rules to full own-observation-history trees."""
+        local = []
+        for i, no in enumerate(model.n_observations):
+            full = [np.asarray(rules[i][0], dtype=np.int64).reshape(1)]
+            cl = np.zeros(1, dtype=np.int64)  # cluster of each original history at stage t
+            for t in range(1, len(rules[i])):
+                child = (cl[:, None] * no + np.arange(no)[None, :]).reshape(-1)
+                cl = node.maps[i][t - 1][child]
+                full.append(np.asarray(rules[i][t], dtype=np.int64)[cl])
+            local.append(LocalPolicy(tuple(full), no))
+        return JointPolicy(tuple(local))
+
+    @staticmethod
+    def _fallback(model: RhoDecPOMDP, h: int, b0: np.ndarray) -> tuple[JointPolicy, float]:
+        """The best constant joint action, valued exactly (cheap: one batch evaluation)."""
+        from rhodec_mav.policy import constant_policy
+
+        cands = [constant_policy(model, h, model.individual_actions(a))
+                 for a in range(model.n_joint_actions)]
+        if math.prod(model.n_observations) ** max(h - 1, 0) * len(cands) > 2_000_000:
+            cands = cands[:1]
+        values = [e.value for e in evaluate_batch(model, cands, b0)]
+        k = int(np.argmax(values))
+        return cands[k], float(values[k])
+
+    @staticmethod
+    def _cheap_root_bound(model: RhoDecPOMDP, h: int, b0: np.ndarray) -> float:
+        from rhodec_mav.planners.heuristics import MDPBound
+
+        return float(MDPBound(model).value(np.asarray(b0)[None], h)[0])
