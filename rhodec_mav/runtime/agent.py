@@ -1,0 +1,436 @@
+"""``rhodec-agent``: one process per MAV (design.md §5).
+
+Each step k the agent
+
+1. at a period boundary (k ≡ 0 mod c, k > 0) publishes its history of the period that just
+   ended, then waits up to ``policy_timeout`` for the policy of epoch k/c;
+2. picks its action: the current policy's decision rule δ_j (j = k − the policy's start step)
+   applied to its own observations since that start step — or, when the policy has run out,
+   when an own observation of the policy's period is missing, or when it has no policy, the
+   mission's ``fallback`` rule;
+3. waits for the step period, triggers the payload (``PayloadController.trigger``: radar relay,
+   measurement command, detection) and records the observation — a step the world resolved
+   without it is recorded as camera without an observation;
+4. publishes a status packet and logs one line.
+
+Start and restart are the same: the agent asks the ground station (queryable) for its current
+policy and begins at that policy's start step. Steps that are already over are replayed through
+the payload: the vehicle answers a repeated measurement of a step idempotently (the same
+detection if the agent had acted in it before it went down, "missed" if it had not), so a
+restarted agent recovers its own history of the current period and the ground station gets a
+complete history. It declares its liveliness token once its vehicle and subscriptions are up.
+"""
+
+from __future__ import annotations
+
+import argparse
+import queue
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, TextIO
+
+from rhodec_mav.runtime import messages as msg
+from rhodec_mav.runtime.ground_station import RuntimeSettings, camera_actions, runtime_settings
+from rhodec_mav.runtime.payload import (
+    CommandRejected,
+    PayloadController,
+    PayloadError,
+    StepMissed,
+)
+from rhodec_mav.runtime.transport import Transport
+
+TEMPORARILY_REJECTED = 1
+
+
+class AgentError(RuntimeError):
+    """The agent cannot run (no policy at start, no vehicle)."""
+
+
+class Agent:
+    """Agent ``agent_id`` (1-based = MAVLink system id) of a run (module docstring)."""
+
+    def __init__(
+        self,
+        settings: RuntimeSettings,
+        agent_id: int,
+        transport: Transport,
+        payload: PayloadController,
+        *,
+        out: TextIO | None = sys.stdout,
+        stop: threading.Event | None = None,
+        clock: Callable[[], float] = time.monotonic,
+        query_timeout: float = 0.25,
+    ) -> None:
+        n = settings.model.n_agents
+        if not 1 <= agent_id <= n:
+            raise AgentError(f"agent id {agent_id} is not one of 1..{n} of mission "
+                             f"{settings.name}")
+        self.s = settings
+        self.id = agent_id
+        self.i = agent_id - 1
+        self.model = settings.model
+        self.transport = transport
+        self.payload = payload
+        self.out = out
+        self.stop = stop or threading.Event()
+        self.clock = clock
+        self.query_timeout = query_timeout
+        self.keys = settings.keys
+        self.limits = settings.limits
+        self.rejects = msg.RejectCounter()
+        self.camera = camera_actions(self.model)[self.i]
+        self.policy: msg.PolicyPacket | None = None
+        self.pending: dict[int, msg.PolicyPacket] = {}
+        self.entries: dict[int, msg.HistoryEntry | None] = {}
+        self.first_step: int | None = None
+        self.seq = 0
+        self._inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self._handles: list[Any] = []
+        self.steps_done = 0
+        self.log_lines: list[str] = []
+
+    # ---- messages ---------------------------------------------------------------------------
+    def _next_seq(self) -> int:
+        self.seq += 1
+        return self.seq - 1
+
+    def _receive(self, key: str, payload: bytes) -> None:
+        try:
+            pkt = msg.decode(payload, self.limits, expect="policy", key=key)
+        except msg.PacketError as err:
+            self.rejects.add(err, key)
+            self._say(f"rejected packet on {key}: {err.reason}: {err}")
+            return
+        assert isinstance(pkt, msg.PolicyPacket)
+        if pkt.agent != self.id:
+            return
+        if self.policy is not None and pkt.epoch <= self.policy.epoch:
+            return
+        if pkt.epoch not in self.pending:
+            self.pending[pkt.epoch] = pkt
+
+    def _drain(self) -> None:
+        for _ in range(1000):
+            try:
+                key, payload = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            self._receive(key, payload)
+
+    def _query_policy(self) -> None:
+        try:
+            replies = self.transport.query(self.keys.policy(self.id), b"",
+                                           timeout=self.query_timeout)
+        except Exception as exc:  # noqa: BLE001 - the transport may be going down
+            self._say(f"policy query failed: {exc}")
+            return
+        for key, payload in replies:
+            self._receive(key, payload)
+
+    def _adopt(self, step: int) -> None:
+        """Switch to the newest received policy whose start step has come."""
+        ready = [e for e, p in self.pending.items() if p.start_step <= step]
+        if not ready:
+            return
+        best = max(ready)
+        self.policy = self.pending[best]
+        for e in [e for e in self.pending if e <= best]:
+            del self.pending[e]
+
+    def _wait_policy(self, start_step: int, timeout: float) -> bool:
+        """Wait until a policy starting at ``start_step`` (or later epoch) is in hand."""
+        end = self.clock() + timeout
+        next_query = self.clock() + min(0.2, timeout / 2)
+        while not self.stop.is_set():
+            self._drain()
+            if any(p.start_step >= start_step for p in self.pending.values()) or (
+                    self.policy is not None and self.policy.start_step >= start_step):
+                return True
+            now = self.clock()
+            if now >= end:
+                return False
+            if now >= next_query:
+                self._query_policy()
+                next_query = now + 0.25
+                continue
+            try:
+                key, payload = self._inbox.get(timeout=min(0.02, max(0.0, end - now)))
+            except queue.Empty:
+                continue
+            self._receive(key, payload)
+        return False
+
+    # ---- deciding ---------------------------------------------------------------------------
+    def decide(self, step: int) -> tuple[int, str]:
+        """(action, rule) at ``step`` (module docstring)."""
+        p = self.policy
+        if p is not None:
+            j = step - p.start_step
+            if 0 <= j < p.horizon:
+                own = [self.entries.get(t) for t in range(p.start_step, step)]
+                if all(e is not None and e.observation is not None for e in own):
+                    h = 0
+                    for e in own:
+                        assert e is not None and e.observation is not None
+                        h = h * p.n_observations + e.observation
+                    return int(p.rules[j][h]), "policy"
+        return self.fallback_action(step), "fallback"
+
+    def fallback_action(self, step: int) -> int:
+        name = self.s.mission.fallback
+        if name == "first_action":
+            return int(self.policy.rules[0][0]) if self.policy is not None else self.camera
+        from rhodec_mav.planners.baselines import heuristic_actions
+
+        return int(heuristic_actions(self.model, name, step)[self.i])
+
+    # ---- acting --------------------------------------------------------------------------------
+    def trigger(self, step: int, action: int, rule: str) -> msg.HistoryEntry | None:
+        """One payload step; ``None`` if the outcome is unknown (payload error)."""
+        end = self.clock() + max(5.0, 4 * self.s.step_period)
+        while True:
+            try:
+                z = self.payload.trigger(action, step=step)
+                return msg.HistoryEntry(step, action, int(z), rule)
+            except StepMissed:
+                return msg.HistoryEntry(step, self.camera, None, "missed")
+            except CommandRejected as exc:
+                if exc.result == TEMPORARILY_REJECTED and self.clock() < end \
+                        and not self.stop.is_set():
+                    time.sleep(0.01)  # the world is not at this step yet
+                    continue
+                self._say(f"step {step}: payload rejected the step: {exc}")
+                return None
+            except PayloadError as exc:
+                self._say(f"step {step}: payload error: {exc}")
+                return None
+
+    def publish_history(self, period: int) -> None:
+        c = self.s.c
+        start = period * c
+        entries = tuple(self.entries.get(t) for t in range(start, start + c))
+        if all(e is None for e in entries):
+            return
+        epoch = -1
+        if self.policy is not None:
+            epoch = self.policy.epoch
+        pkt = msg.HistoryPacket(self.s.name, self.id, self._next_seq(), period, start,
+                                start + c, epoch, entries, time.time())
+        self.transport.put(self.keys.history(self.id), msg.encode(pkt))
+        known = sum(e is not None for e in entries)
+        self._say(f"published history of period {period} (steps {start}..{start + c - 1}, "
+                  f"{known}/{c} known)")
+
+    def publish_status(self, entry: msg.HistoryEntry) -> None:
+        pkt = msg.StatusPacket(self.s.name, self.id, self._next_seq(), entry.step,
+                               self.policy.epoch if self.policy else -1, entry.action,
+                               entry.observation, entry.rule, time.time())
+        self.transport.put(self.keys.status(self.id), msg.encode(pkt))
+
+    def _say(self, line: str) -> None:
+        text = f"agent {self.id}: {line}"
+        self.log_lines.append(text)
+        if self.out is not None:
+            print(text, file=self.out, flush=True)
+
+    # ---- the run -----------------------------------------------------------------------------
+    def start(self) -> None:
+        self._handles.append(self.transport.subscribe(
+            self.keys.policy(self.id), lambda k, p: self._inbox.put((k, p))))
+        self._handles.append(self.transport.declare_token(self.keys.alive(self.id)))
+
+    def close(self) -> None:
+        for h in reversed(self._handles):
+            try:
+                h.undeclare()
+            except Exception:  # noqa: BLE001
+                pass
+        self._handles.clear()
+
+    def run(self) -> int:
+        """Fly the mission; returns the number of steps acted."""
+        self.start()
+        try:
+            return self._run()
+        finally:
+            self.close()
+
+    def _run(self) -> int:
+        s = self.s
+        self._say(f"waiting for a policy from the ground station (up to {s.startup_timeout:g} s)")
+        if not self._wait_policy(0, s.startup_timeout):
+            if self.stop.is_set():
+                return 0
+            raise AgentError(f"no policy from the ground station within {s.startup_timeout:g} s "
+                             f"(is 'rhodec-gcs run' up and reachable?)")
+        self._adopt(max(p.start_step for p in self.pending.values()))
+        assert self.policy is not None
+        k = self.policy.start_step
+        self.first_step = k
+        self._say(f"starting at step {k} with policy epoch {self.policy.epoch}")
+        behind = False
+        last_start: float | None = None
+        while k < s.steps and not self.stop.is_set():
+            self._drain()
+            if k % s.c == 0 and k > self.first_step:
+                self.publish_history(k // s.c - 1)
+                if not self._wait_policy(k, s.policy_timeout):
+                    self._say(f"step {k}: no policy of epoch {k // s.c} within "
+                              f"{s.policy_timeout:g} s; continuing")
+            self._adopt(k)
+            action, rule = self.decide(k)
+            if s.step_period > 0 and last_start is not None and not behind:
+                delay = last_start + s.step_period - self.clock()
+                if delay > 0:
+                    self.stop.wait(delay)
+            last_start = self.clock()
+            entry = self.trigger(k, action, rule)
+            self.entries[k] = entry
+            behind = entry is not None and entry.rule == "missed"
+            if entry is not None:
+                self.publish_status(entry)
+            self.steps_done += 1
+            names = self.model.action_names[self.i] if self.model.action_names else ()
+            onames = self.model.observation_names[self.i] if self.model.observation_names else ()
+            if entry is None:
+                desc = "outcome unknown"
+            else:
+                a = names[entry.action] if names else str(entry.action)
+                z = ("-" if entry.observation is None else
+                     (onames[entry.observation] if onames else str(entry.observation)))
+                desc = f"{a} z={z}"
+            epoch = self.policy.epoch if self.policy else -1
+            self._say(f"step {k} epoch {epoch} {rule if entry is None else entry.rule}: {desc} "
+                      f"({1000 * (self.clock() - last_start):.1f} ms)")
+            k += 1
+        if k >= s.steps and s.steps % s.c == 0 and not self.stop.is_set():
+            self.publish_history(s.steps // s.c - 1)
+        self._say(f"mission over after step {k - 1}; rejected packets: "
+                  f"{self.rejects.total}")
+        return self.steps_done
+
+
+# ---- command line ---------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="rhodec-agent",
+        description=(
+            "One MAV of a rhodec-mav mission: applies its local rhoDec-POMDP decision rules to "
+            "its own observation history, switches camera/radar over MAVLink, publishes its "
+            "history every c steps and receives new policies from the ground station over "
+            "zenoh. Logs one line per step."),
+    )
+    p.add_argument("--mission", required=True, metavar="FILE", help="mission TOML file")
+    p.add_argument("--agent", required=True, type=int, metavar="N",
+                   help="this agent's id, 1..n (= its vehicle's MAVLink system id)")
+    p.add_argument("--mavlink", required=True, metavar="CONNECTION",
+                   help="vehicle connection: pymavlink string (e.g. udpout:127.0.0.1:14550) or "
+                        "MAVSDK URL (e.g. udpout://127.0.0.1:14550) with --backend mavsdk")
+    p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default=None,
+                   help="payload-control backend (default: the mission's runtime.mavlink_backend)")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (the ground "
+                        "station's); repeatable")
+    p.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="zenoh endpoint to listen on; repeatable (default: none)")
+    p.add_argument("--zenoh-config", metavar="FILE", default=None,
+                   help="zenoh JSON5 config file (TLS, user/password, router/client mode); "
+                        "default: the mission's runtime.zenoh_config, else peer mode with the "
+                        "endpoints given and multicast scouting off")
+    add_run_options(p)
+    p.add_argument("--signing-key", metavar="FILE", default=None,
+                   help="MAVLink 2 signing key file (default: the mission's runtime.signing_key)")
+    p.add_argument("--quiet", action="store_true", help="do not log one line per step")
+    return p
+
+
+def add_run_options(p: argparse.ArgumentParser) -> None:
+    """Options every runtime process shares (they must agree across processes)."""
+    p.add_argument("--c", type=int, default=None, metavar="C",
+                   help="communication period c, 1 ≤ c ≤ horizon (default: the mission's)")
+    p.add_argument("--steps", type=int, default=None, help="steps of the mission (default: "
+                   "the mission's)")
+    p.add_argument("--seed", type=int, default=None, help="world seed (default: the mission's)")
+    p.add_argument("--step-period", "--period", dest="step_period", type=float, default=None,
+                   metavar="SECONDS",
+                   help="seconds per step, 0 = as fast as possible (default: the mission's "
+                        "runtime.step_period)")
+    p.add_argument("--policy-timeout", type=float, default=None, metavar="SECONDS",
+                   help="how long an agent waits for the next policy at a period boundary "
+                        "(default: the mission's runtime.policy_timeout)")
+    p.add_argument("--history-timeout", type=float, default=None, metavar="SECONDS",
+                   help="how long the ground station waits for missing histories "
+                        "(default: the mission's runtime.history_timeout)")
+    p.add_argument("--startup-timeout", type=float, default=30.0, metavar="SECONDS",
+                   help="how long to wait for the other processes at start (default 30)")
+
+
+def make_payload(backend: str, connection: str, agent: int, mission_runtime: dict[str, Any],
+                 signing_key: str | None) -> PayloadController:
+    timeout = float(mission_runtime["command_timeout"])
+    retries = int(mission_runtime["command_retries"])
+    if backend == "mavsdk":
+        from rhodec_mav.runtime.mavsdk_backend import MavsdkPayload
+
+        return MavsdkPayload(connection, agent)
+    from rhodec_mav.runtime.mavlink_backend import MavlinkPayload
+
+    return MavlinkPayload(connection, agent, command_timeout=min(timeout, 0.05),
+                          command_attempts=max(1, retries + 1),
+                          signing_key_file=signing_key or None)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    from rhodec_mav.cli.main import user_errors
+    from rhodec_mav.mission import load_mission
+    from rhodec_mav.runtime.signing import SigningKeyError
+    from rhodec_mav.runtime.transport import TransportError, ZenohTransport
+
+    errors = (*user_errors(), AgentError, TransportError, PayloadError, SigningKeyError,
+              ValueError)
+    try:
+        mission = load_mission(args.mission)
+        settings = runtime_settings(
+            mission, c=args.c, steps=args.steps, seed=args.seed, step_period=args.step_period,
+            policy_timeout=args.policy_timeout, history_timeout=args.history_timeout,
+            startup_timeout=args.startup_timeout)
+        backend = args.backend or str(mission.runtime["mavlink_backend"])
+        key = args.signing_key if args.signing_key is not None else str(
+            mission.runtime["signing_key"])
+        zcfg = args.zenoh_config if args.zenoh_config is not None else str(
+            mission.runtime["zenoh_config"])
+        if not 1 <= args.agent <= mission.model.n_agents:
+            raise AgentError(f"--agent {args.agent} is not one of 1..{mission.model.n_agents}")
+        payload = make_payload(backend, args.mavlink, args.agent, mission.runtime, key)
+        try:
+            payload.connect(timeout=min(10.0, args.startup_timeout))
+            with ZenohTransport(args.listen, args.connect, zcfg or None) as transport:
+                agent = Agent(settings, args.agent, transport, payload,
+                              out=None if args.quiet else sys.stdout, stop=stop)
+                agent.run()
+        finally:
+            payload.close()
+    except errors as exc:
+        print(f"rhodec-agent: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("rhodec-agent: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

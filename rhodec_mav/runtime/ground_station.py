@@ -1,0 +1,720 @@
+"""The ground-station planner service (``rhodec-gcs run``; design.md §5).
+
+Protocol, with c the communication period, T the mission's steps and epoch k the policy that
+starts at step kc:
+
+1. Start: plan epoch 0 from b0; once every agent's liveliness token is seen (or
+   ``startup_timeout`` passes) publish it — so all MAVs start together and none misses step 0.
+2. Period k (steps kc … kc+c−1) closes when every agent's history of period k is in, or
+   ``history_timeout`` seconds after the first sign that the period is over (the first history
+   of period k or the first status of a step ≥ (k+1)c). A missing or incomplete history is
+   marginalised exactly with that agent's epoch-k policy (:mod:`.joint_belief`); then
+   b_{(k+1)c} is known, the ρDec-POMDP of horizon h is solved from it (with the solve
+   deadline; exact when there is none) and epoch k+1 is published, one local policy per agent.
+   Only periods that end before T are planned for.
+3. A queryable on ``…/agent/<i>/policy`` answers an agent that restarts with its current policy;
+   one on ``…/gcs/status`` answers ``rhodec-gcs status``.
+4. A monitor closes every step t (all statuses in, or ``history_timeout`` after the step was
+   first seen): the true joint action (a silent agent counts as camera, as in the world), the
+   observations received (undelivered ones summed out), b_t, its entropy and ρ(b_t, a_t). This
+   is the live view and the mission's reward; it is independent of the planning belief.
+5. Everything received and computed goes to the durable :class:`.MissionLog`; the run ends
+   when the monitor has closed step T−1, with a summary (:func:`format_summary`).
+
+Malformed packets, packets for another mission or from an unknown agent are rejected, counted
+and logged; nothing a peer sends can stop the service.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import queue
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+import numpy as np
+
+from rhodec_mav.belief import ZeroProbabilityHistory
+from rhodec_mav.mission import Mission, MissionError
+from rhodec_mav.model import Objective, RhoDecPOMDP, shannon_entropy
+from rhodec_mav.policy import JointPolicy, LocalPolicy
+from rhodec_mav.runtime import messages as msg
+from rhodec_mav.runtime.joint_belief import period_belief, step_belief
+from rhodec_mav.runtime.mission_log import LOG_VERSION, MissionLog
+from rhodec_mav.runtime.transport import Transport
+
+_BITS = shannon_entropy(2.0)
+
+
+# ---- settings shared by every runtime process ---------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RuntimeSettings:
+    """What every process of one run must agree on (mission file + command-line overrides).
+
+    ``solve_deadline``: seconds per solve, ``None`` = exact. By default it follows the step
+    period (80 % of it) when the period is > 0 and ``exact`` is not asked for (design.md §5);
+    the mission's ``runtime.solve_deadline`` (> 0) overrides that.
+    """
+
+    mission: Mission
+    c: int
+    steps: int
+    seed: int
+    step_period: float
+    policy_timeout: float
+    history_timeout: float
+    solve_deadline: float | None
+    startup_timeout: float = 30.0
+
+    @property
+    def model(self) -> RhoDecPOMDP:
+        return self.mission.model
+
+    @property
+    def name(self) -> str:
+        return self.mission.name
+
+    @property
+    def limits(self) -> msg.Limits:
+        m = self.model
+        return msg.Limits(self.name, m.n_agents, m.n_actions, m.n_observations, self.c)
+
+    @property
+    def keys(self) -> msg.Keys:
+        return msg.Keys(self.name)
+
+
+def runtime_settings(
+    mission: Mission,
+    *,
+    c: int | None = None,
+    steps: int | None = None,
+    seed: int | None = None,
+    step_period: float | None = None,
+    policy_timeout: float | None = None,
+    history_timeout: float | None = None,
+    exact: bool = False,
+    startup_timeout: float = 30.0,
+) -> RuntimeSettings:
+    """Apply command-line overrides to a mission; raises :class:`MissionError` on bad values."""
+    rt = mission.runtime
+    c = mission.communication_period if c is None else int(c)
+    if not 1 <= c <= mission.horizon:
+        raise MissionError(f"communication period c = {c} must satisfy 1 ≤ c ≤ horizon = "
+                           f"{mission.horizon}")
+    steps = mission.steps if steps is None else int(steps)
+    if steps < 1:
+        raise MissionError(f"steps must be ≥ 1, got {steps}")
+    period = float(rt["step_period"]) if step_period is None else float(step_period)  # type: ignore[arg-type]
+    for name, v in (("step period", period), ("policy timeout", policy_timeout),
+                    ("history timeout", history_timeout), ("startup timeout", startup_timeout)):
+        if v is not None and not (math.isfinite(v) and v >= 0):
+            raise MissionError(f"{name} must be a number ≥ 0, got {v}")
+    configured = float(rt["solve_deadline"])  # type: ignore[arg-type]
+    deadline: float | None
+    if configured > 0:
+        deadline = configured
+    elif exact or period <= 0:
+        deadline = None
+    else:
+        deadline = 0.8 * period
+    mission = dataclasses.replace(mission, communication_period=c, steps=steps,
+                                  seed=mission.seed if seed is None else int(seed))
+    msg.Keys(mission.name)  # the name must fit a key expression
+    return RuntimeSettings(
+        mission=mission, c=c, steps=steps, seed=mission.seed, step_period=period,
+        policy_timeout=float(rt["policy_timeout"]) if policy_timeout is None else policy_timeout,  # type: ignore[arg-type]
+        history_timeout=(float(rt["history_timeout"]) if history_timeout is None  # type: ignore[arg-type]
+                         else history_timeout),
+        solve_deadline=deadline, startup_timeout=startup_timeout,
+    )
+
+
+def camera_actions(model: RhoDecPOMDP) -> tuple[int, ...]:
+    """Per agent the index of its ``camera`` action (what the world counts an absent MAV as);
+    action 0 for models without one."""
+    out = []
+    for names in model.action_names or ((),) * model.n_agents:
+        out.append(names.index("camera") if "camera" in names else 0)
+    return tuple(out)
+
+
+def percentile(values: list[float], q: float) -> float:
+    if not values:
+        return float("nan")
+    return float(np.percentile(np.asarray(values), q))
+
+
+# ---- the service -----------------------------------------------------------------------------
+
+
+@dataclass
+class _AgentView:
+    alive: bool = False
+    epoch: int = -1
+    last_step: int = -1
+    last_history_period: int = -1
+    last_packet: float | None = None
+    last_rule: str = ""
+    packets: int = 0
+
+
+@dataclass
+class _Period:
+    histories: dict[int, tuple[msg.HistoryPacket, int]] = field(default_factory=dict)
+    first_seen: float | None = None
+    last_arrival: float | None = None
+
+
+@dataclass
+class _Step:
+    statuses: dict[int, tuple[msg.StatusPacket, int]] = field(default_factory=dict)
+    first_seen: float | None = None
+
+
+class GroundStation:
+    """One mission's planner service on a :class:`Transport` (module docstring).
+
+    ``view``: a stream for the live per-step view (None: quiet); ``log``: the mission log
+    (None: no log, for unit tests). Call :meth:`run` (blocks until the mission is over or
+    ``timeout`` seconds pass; returns the summary) or drive it with :meth:`poll`.
+    """
+
+    def __init__(
+        self,
+        settings: RuntimeSettings,
+        transport: Transport,
+        log: MissionLog | None = None,
+        *,
+        view: TextIO | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.s = settings
+        self.model = settings.model
+        self.transport = transport
+        self.log = log
+        self.view = view
+        self.clock = clock
+        self.keys = settings.keys
+        self.limits = settings.limits
+        self.n = self.model.n_agents
+        self.rejects = msg.RejectCounter()
+        self.late = 0
+        self.duplicates = 0
+        self.agents = {i: _AgentView() for i in range(1, self.n + 1)}
+        self._events: queue.SimpleQueue[tuple[str, str, Any, float]] = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._policy_packets: dict[int, bytes] = {}
+        self._started = False
+        self._seq = 0
+        self._t0 = clock()
+        # planning state
+        self.epoch = -1
+        self.beliefs: dict[int, np.ndarray] = {0: np.array(self.model.b0, dtype=float)}
+        self.policies: dict[int, JointPolicy] = {}
+        self.plans: list[dict[str, Any]] = []
+        self.periods: dict[int, _Period] = {}
+        self.next_period = 0
+        self.marginalised: list[tuple[int, tuple[int, ...]]] = []
+        # monitor state
+        self.steps: dict[int, _Step] = {}
+        self.next_step = 0
+        self.step_beliefs: list[np.ndarray] = [np.array(self.model.b0, dtype=float)]
+        self.step_actions: list[tuple[int, ...]] = []
+        self.step_observations: list[tuple[int | None, ...]] = []
+        self.step_rules: list[tuple[str, ...]] = []
+        self.summary: dict[str, Any] | None = None
+        self._camera = camera_actions(self.model)
+        self._handles: list[Any] = []
+
+    # ---- wiring ------------------------------------------------------------------------------
+    def start(self) -> None:
+        """Subscribe, declare the queryables and the token, plan epoch 0."""
+        if self.log is not None:
+            self._log_header()
+        t = self.transport
+        self._handles += [
+            t.subscribe(self.keys.all_histories, lambda k, p: self._push("history", k, p)),
+            t.subscribe(self.keys.all_statuses, lambda k, p: self._push("status", k, p)),
+            t.subscribe_liveliness(self.keys.all_alive, lambda k, a: self._push("alive", k, a)),
+            t.queryable(self.keys.all_policies, self._answer_policy),
+            t.queryable(self.keys.gcs_status, self._answer_status),
+            t.declare_token(self.keys.gcs_alive),
+        ]
+        self._plan(0, self.beliefs[0], reason="start", ready_at=self.clock())
+
+    def _push(self, kind: str, key: str, payload: Any) -> None:  # noqa: ANN401
+        self._events.put((kind, key, payload, self.clock()))
+
+    def close(self) -> None:
+        for h in reversed(self._handles):
+            try:
+                h.undeclare()
+            except Exception:  # noqa: BLE001
+                pass
+        self._handles.clear()
+
+    # ---- queryables (transport threads) --------------------------------------------------
+    def _answer_policy(self, key: str, payload: bytes) -> bytes | None:
+        try:
+            agent = self.keys.agent_of(key, "policy")
+        except msg.PacketError:
+            return None
+        with self._lock:
+            if not self._started:
+                return None
+            return self._policy_packets.get(agent)
+
+    def _answer_status(self, key: str, payload: bytes) -> bytes | None:
+        now = self.clock()
+        with self._lock:
+            agents = {
+                str(i): {"alive": v.alive, "epoch": v.epoch, "last_step": v.last_step,
+                         "last_history_period": v.last_history_period, "rule": v.last_rule,
+                         "packets": v.packets,
+                         "age": None if v.last_packet is None else round(now - v.last_packet, 3)}
+                for i, v in self.agents.items()
+            }
+            pkt = msg.GcsStatusPacket(self.s.name, self._next_seq(), self.epoch,
+                                      self.next_step - 1, agents, dict(self.rejects.counts))
+        return msg.encode(pkt)
+
+    def _next_seq(self) -> int:
+        self._seq += 1
+        return self._seq - 1
+
+    # ---- main loop --------------------------------------------------------------------------
+    @property
+    def done(self) -> bool:
+        return self.summary is not None
+
+    def run(self, timeout: float | None = None, stop: threading.Event | None = None
+            ) -> dict[str, Any] | None:
+        """Serve until the mission is over, ``timeout`` seconds pass or ``stop`` is set."""
+        end = None if timeout is None else self.clock() + timeout
+        while not self.done:
+            if stop is not None and stop.is_set():
+                break
+            if end is not None and self.clock() >= end:
+                break
+            self.poll(0.02)
+        return self.summary
+
+    def poll(self, wait: float = 0.0) -> None:
+        """Handle queued events (waiting up to ``wait`` s for the first), then the timers."""
+        try:
+            ev = self._events.get(timeout=wait) if wait > 0 else self._events.get_nowait()
+        except queue.Empty:
+            ev = None
+        count = 0
+        while ev is not None and count < 10_000:
+            self._handle(*ev)
+            count += 1
+            try:
+                ev = self._events.get_nowait()
+            except queue.Empty:
+                ev = None
+        self._timers()
+
+    def _handle(self, kind: str, key: str, payload: Any, at: float) -> None:  # noqa: ANN401
+        if kind == "alive":
+            self._on_alive(key, bool(payload))
+            return
+        try:
+            pkt = msg.decode(payload, self.limits, expect=kind, key=key)
+        except msg.PacketError as err:
+            self.rejects.add(err, key)
+            if self.log is not None:
+                self.log.write("packet", key=key, accepted=False, reason=err.reason,
+                               error=str(err), raw=_preview(payload))
+            return
+        seq = -1
+        if self.log is not None:
+            seq = self.log.write("packet", key=key, accepted=True,
+                                 packet=bytes(payload).decode("utf-8"))
+        with self._lock:
+            view = self.agents[pkt.agent]
+            view.last_packet = at
+            view.packets += 1
+        if isinstance(pkt, msg.HistoryPacket):
+            self._on_history(pkt, seq, at)
+        elif isinstance(pkt, msg.StatusPacket):
+            self._on_status(pkt, seq, at)
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        try:
+            agent = self.keys.agent_of(key, "alive")
+        except msg.PacketError:
+            return  # the ground station's own token, or a foreign one
+        if not 1 <= agent <= self.n:
+            self.rejects.add(msg.PacketError("unknown_agent", f"liveliness of agent {agent}"), key)
+            return
+        with self._lock:
+            self.agents[agent].alive = alive
+        if self.log is not None:
+            self.log.write("alive", agent=agent, alive=alive)
+        if self.view is not None:
+            self._say(f"  MAV{agent} {'up' if alive else 'DOWN'} (liveliness)")
+
+    def _on_history(self, pkt: msg.HistoryPacket, seq: int, at: float) -> None:
+        with self._lock:
+            self.agents[pkt.agent].last_history_period = max(
+                self.agents[pkt.agent].last_history_period, pkt.period)
+        if pkt.period < self.next_period:
+            self.late += 1
+            return
+        per = self.periods.setdefault(pkt.period, _Period())
+        if pkt.agent in per.histories:
+            self.duplicates += 1
+            return
+        per.histories[pkt.agent] = (pkt, seq)
+        per.last_arrival = at
+        if per.first_seen is None:
+            per.first_seen = at
+
+    def _on_status(self, pkt: msg.StatusPacket, seq: int, at: float) -> None:
+        with self._lock:
+            v = self.agents[pkt.agent]
+            v.last_step = max(v.last_step, pkt.step)
+            v.epoch = max(v.epoch, pkt.epoch)
+            v.last_rule = pkt.rule
+        # a status of step t says every period ending at or before t is over
+        k_over = pkt.step // self.s.c - 1
+        for k in range(self.next_period, k_over + 1):
+            per = self.periods.setdefault(k, _Period())
+            if per.first_seen is None:
+                per.first_seen = at
+        if pkt.step < self.next_step or pkt.step >= self.s.steps:
+            self.late += 1
+            return
+        for t in range(self.next_step, pkt.step + 1):
+            st = self.steps.setdefault(t, _Step())
+            if st.first_seen is None:
+                st.first_seen = at
+        st = self.steps[pkt.step]
+        if pkt.agent in st.statuses:
+            self.duplicates += 1
+            return
+        st.statuses[pkt.agent] = (pkt, seq)
+
+    # ---- timers: start barrier, periods, steps ----------------------------------------------
+    def _timers(self) -> None:
+        now = self.clock()
+        if not self._started:
+            with self._lock:
+                all_alive = all(v.alive for v in self.agents.values())
+            if all_alive or now - self._t0 >= self.s.startup_timeout:
+                self._publish_epoch(0)
+        for _ in range(1000):
+            if not self._close_period_if_ready(now):
+                break
+        for _ in range(10_000):
+            if not self._close_step_if_ready(now):
+                break
+
+    def _close_period_if_ready(self, now: float) -> bool:
+        k = self.next_period
+        if (k + 1) * self.s.c >= self.s.steps or k not in self.policies:
+            return False
+        per = self.periods.get(k)
+        if per is None or per.first_seen is None:
+            return False
+        complete = [a for a, (p, _) in per.histories.items() if p.complete]
+        if len(complete) == self.n:
+            reason, ready_at = "all", per.last_arrival or now
+        elif now >= per.first_seen + self.s.history_timeout:
+            reason, ready_at = "deadline", now
+        else:
+            return False
+        self._close_period(k, per, reason, ready_at)
+        return True
+
+    def _close_period(self, k: int, per: _Period, reason: str, ready_at: float) -> None:
+        c = self.s.c
+        prior = self.beliefs[k]
+        joint = self.policies[k]
+        histories: list[list[tuple[int, int | None]] | None] = []
+        used: dict[str, int | None] = {}
+        for a in range(1, self.n + 1):
+            got = per.histories.get(a)
+            if got is not None and got[0].complete:
+                histories.append([(e.action, e.observation) for e in got[0].entries if e])
+                used[str(a)] = got[1]
+            else:
+                histories.append(None)
+                used[str(a)] = None
+        pols: list[LocalPolicy | None] = list(joint.local)
+        note = ""
+        try:
+            res = period_belief(self.model, prior, pols, histories, c)
+        except ZeroProbabilityHistory:
+            # The known observations are impossible under the assumed policies (an agent that
+            # did not follow them): keep only the actions, forget the observations.
+            blind = [None if h is None else [(a, None) for a, _ in h] for h in histories]
+            res = period_belief(self.model, prior, pols, blind, c)
+            note = "observations inconsistent with the missing agents' policies: dropped"
+        missing = tuple(m + 1 for m in res.missing)
+        if missing:
+            self.marginalised.append((k, missing))
+        post = res.belief
+        self.beliefs[k + 1] = post
+        if self.log is not None:
+            self.log.write("period", period=k, start_step=k * c, reason=reason, used=used,
+                           missing=list(missing), prior=prior, belief=post,
+                           probability=res.probability, note=note)
+        self.next_period = k + 1
+        self.periods.pop(k, None)
+        self._plan(k + 1, post, reason=reason, ready_at=ready_at, missing=missing)
+        self._publish_epoch(k + 1)
+
+    def _plan(self, epoch: int, belief: np.ndarray, *, reason: str, ready_at: float,
+              missing: tuple[int, ...] = ()) -> None:
+        from rhodec_mav.planners import solve
+
+        t0 = self.clock()
+        sol = solve(self.s.mission.planner(), self.model, self.s.mission.horizon,
+                    belief, deadline=self.s.solve_deadline)
+        solve_s = self.clock() - t0
+        self.policies[epoch] = sol.policy
+        start = epoch * self.s.c
+        with self._lock:
+            for i, lp in enumerate(sol.policy.local):
+                pkt = msg.PolicyPacket(
+                    self.s.name, i + 1, self._next_seq(), epoch, start, lp.n_observations,
+                    tuple(tuple(int(x) for x in r) for r in lp.rules), float(sol.value),
+                    time.time())
+                self._policy_packets[i + 1] = msg.encode(pkt)
+        record = {"epoch": epoch, "start_step": start, "value": float(sol.value),
+                  "upper_bound": float(sol.upper_bound), "solve_seconds": solve_s,
+                  "ready_at": ready_at, "reason": reason, "missing": list(missing),
+                  "stats": {k: v for k, v in sol.stats.items()}}
+        self.plans.append(record)
+        self._pending_log = (epoch, belief, sol, record)
+
+    def _publish_epoch(self, epoch: int) -> None:
+        with self._lock:
+            packets = dict(self._policy_packets)
+            self._started = True
+        for agent, payload in sorted(packets.items()):
+            self.transport.put(self.keys.policy(agent), payload)
+        out = self.clock()
+        self.epoch = epoch
+        e, belief, sol, record = self._pending_log
+        latency = out - record["ready_at"]
+        record["latency_seconds"] = latency
+        record["latency_excl_solve_seconds"] = max(0.0, latency - record["solve_seconds"])
+        if self.log is not None:
+            self.log.write("policy", epoch=e, start_step=record["start_step"], belief=belief,
+                           policy=sol.policy.to_dict(self.model), value=sol.value,
+                           upper_bound=sol.upper_bound, reason=record["reason"],
+                           missing=record["missing"], stats=record["stats"],
+                           solve_seconds=record["solve_seconds"], latency_seconds=latency,
+                           latency_excl_solve_seconds=record["latency_excl_solve_seconds"],
+                           deadline=self.s.solve_deadline)
+        if self.view is not None:
+            miss = (f", marginalised over MAV{'/MAV'.join(map(str, record['missing']))}"
+                    if record["missing"] else "")
+            self._say(f"  plan epoch {e} for steps {record['start_step']}.."
+                      f"{record['start_step'] + self.s.c - 1}: value {sol.value:.4f}, solve "
+                      f"{1000 * record['solve_seconds']:.1f} ms, history-in→policy-out "
+                      f"{1000 * latency:.1f} ms ({record['reason']}{miss})")
+
+    def _close_step_if_ready(self, now: float) -> bool:
+        t = self.next_step
+        if t >= self.s.steps:
+            return False
+        st = self.steps.get(t)
+        if st is None or st.first_seen is None:
+            return False
+        if len(st.statuses) < self.n and now < st.first_seen + self.s.history_timeout:
+            return False
+        acts: list[int] = []
+        obs: list[int | None] = []
+        rules: list[str] = []
+        used: dict[str, int | None] = {}
+        for a in range(1, self.n + 1):
+            got = st.statuses.get(a)
+            if got is None:
+                acts.append(self._camera[a - 1])
+                obs.append(None)
+                rules.append("silent")
+                used[str(a)] = None
+            else:
+                p = got[0]
+                acts.append(p.action)
+                obs.append(p.observation)
+                rules.append(p.rule)
+                used[str(a)] = got[1]
+        b = self.step_beliefs[t]
+        rho = float(self.model.rho(b, self.model.joint_action(acts)))
+        ent = float(_BITS(b))
+        try:
+            post, _ = step_belief(self.model, b, acts, obs)
+        except ZeroProbabilityHistory:
+            post, _ = step_belief(self.model, b, acts, [None] * self.n)
+        self.step_beliefs.append(post)
+        self.step_actions.append(tuple(acts))
+        self.step_observations.append(tuple(obs))
+        self.step_rules.append(tuple(rules))
+        if self.log is not None:
+            self.log.write("step", step=t, used=used, actions=acts, observations=obs,
+                           rules=rules, belief=b, entropy_bits=ent, rho=rho)
+        if self.view is not None:
+            self._say(format_step(self.model, t, acts, obs, rules, ent, rho))
+        self.steps.pop(t, None)
+        self.next_step = t + 1
+        if self.next_step >= self.s.steps:
+            self._finish()
+        return True
+
+    def _finish(self) -> None:
+        self.summary = summarise(
+            self.model, self.s, self.step_beliefs, self.step_actions, self.step_observations,
+            self.plans, self.marginalised, dict(self.rejects.counts), self.late,
+            self.step_rules)
+        if self.log is not None:
+            self.log.write("summary", summary=self.summary)
+
+    def _say(self, line: str) -> None:
+        assert self.view is not None
+        print(line, file=self.view, flush=True)
+
+    def _log_header(self) -> None:
+        assert self.log is not None
+        m = self.s.mission
+        self.log.write(
+            "header", log_version=LOG_VERSION, mission=m.name,
+            mission_file=str(m.path.resolve()) if m.path else None, horizon=m.horizon,
+            c=self.s.c, steps=self.s.steps, seed=self.s.seed, objective=m.objective.value,
+            model=self.model.describe(), b0=self.model.b0, step_period=self.s.step_period,
+            policy_timeout=self.s.policy_timeout, history_timeout=self.s.history_timeout,
+            solve_deadline=self.s.solve_deadline, planner=m.planner_name,
+            heuristic=m.heuristic, fallback=m.fallback)
+
+
+def _preview(payload: Any) -> str:  # noqa: ANN401
+    raw = payload if isinstance(payload, bytes | bytearray) else str(payload).encode()
+    return bytes(raw[:1024]).decode("utf-8", errors="backslashreplace")
+
+
+# ---- views and summaries ----------------------------------------------------------------------
+
+
+def _name(names: tuple[tuple[str, ...], ...] | None, agent: int, idx: int | None) -> str:
+    if idx is None:
+        return "-"
+    if names and agent < len(names) and 0 <= idx < len(names[agent]):
+        return names[agent][idx]
+    return str(idx)
+
+
+def format_step(model: RhoDecPOMDP, t: int, acts: list[int] | tuple[int, ...],
+                obs: list[int | None] | tuple[int | None, ...], rules: list[str] | tuple[str, ...],
+                entropy: float, rho: float) -> str:
+    parts = [f"step {t:3d}"]
+    for i, (a, z, r) in enumerate(zip(acts, obs, rules, strict=True)):
+        tag = "" if r == "policy" else f"[{r}]"
+        parts.append(f"MAV{i + 1} {_name(model.action_names, i, a):6s} z="
+                     f"{_name(model.observation_names, i, z):3s}{tag}")
+    parts.append(f"H(b)={entropy:6.3f} bits")
+    parts.append(f"rho={rho:8.4f}")
+    return " | ".join(parts)
+
+
+def episode_total(model: RhoDecPOMDP, beliefs: np.ndarray, joint_actions: np.ndarray,
+                  objective: Objective) -> tuple[float, np.ndarray, np.ndarray]:
+    """(total, expected_reward[t], uncertainty[t]) with the in-process simulator's formulas."""
+    T = len(joint_actions)
+    uncertainty = np.asarray(model.g(beliefs), dtype=float)
+    expected = (np.einsum("ts,st->t", beliefs[:T], model.R[:, joint_actions]) if T
+                else np.zeros(0))
+    w = model.discount ** np.arange(T)
+    total = float(np.dot(w, expected))
+    if objective.per_step:
+        total -= model.alpha * float(np.dot(w, uncertainty[:T]))
+    if objective.terminal:
+        total -= model.alpha * model.discount**T * float(uncertainty[T])
+    return total, expected, uncertainty
+
+
+def summarise(model: RhoDecPOMDP, s: RuntimeSettings, beliefs: list[np.ndarray],
+              actions: list[tuple[int, ...]], observations: list[tuple[int | None, ...]],
+              plans: list[dict[str, Any]], marginalised: list[tuple[int, tuple[int, ...]]],
+              rejected: dict[str, int], late: int, rules: list[tuple[str, ...]]
+              ) -> dict[str, Any]:
+    B = np.asarray(beliefs)
+    joint = np.array([model.joint_action(a) for a in actions], dtype=int)
+    total, expected, _ = episode_total(model, B, joint, model.objective)
+    ent = np.asarray(_BITS(B), dtype=float)
+    names = model.action_names or ()
+    radar = [sum(1 for a in actions if names and names[i][a[i]] == "radar")
+             for i in range(model.n_agents)]
+    both = sum(1 for a in actions if names and all(names[i][a[i]] == "radar"
+                                                    for i in range(model.n_agents)))
+    solves = [p["solve_seconds"] for p in plans]
+    lat = [p["latency_seconds"] for p in plans[1:] if "latency_seconds" in p]
+    lat_ex = [p["latency_excl_solve_seconds"] for p in plans[1:]
+              if "latency_excl_solve_seconds" in p]
+    return {
+        "mission": s.name, "steps": len(actions), "c": s.c, "seed": s.seed,
+        "objective": model.objective.value,
+        "total_reward": total,
+        "expected_reward": float(expected.sum()),
+        "mean_entropy_bits": float(ent[:-1].mean()) if len(ent) > 1 else float("nan"),
+        "final_entropy_bits": float(ent[-1]),
+        "radar_uses": radar, "interference_steps": both,
+        "joint_actions": joint.tolist(),
+        "actions": [list(a) for a in actions],
+        "observations": [list(z) for z in observations],
+        "policy_steps": sum(1 for r in rules if all(x == "policy" for x in r)),
+        "fallback_steps": sum(1 for r in rules if any(x in ("fallback", "missed", "silent")
+                                                       for x in r)),
+        "solves": len(plans),
+        "solve_ms_median": 1000 * percentile(solves, 50),
+        "solve_ms_max": 1000 * max(solves) if solves else float("nan"),
+        "latency_ms_median": 1000 * percentile(lat, 50),
+        "latency_ms_p95": 1000 * percentile(lat, 95),
+        "latency_excl_solve_ms_median": 1000 * percentile(lat_ex, 50),
+        "latency_excl_solve_ms_p95": 1000 * percentile(lat_ex, 95),
+        "marginalised_periods": [[k, list(m)] for k, m in marginalised],
+        "rejected": {k: v for k, v in rejected.items() if v},
+        "late_packets": late,
+    }
+
+
+def format_summary(summary: dict[str, Any], title: str = "distributed run") -> str:
+    s = summary
+    lines = [
+        f"{title}: mission {s['mission']}, {s['steps']} steps, c = {s['c']}, seed {s['seed']}",
+        f"  total reward ({s['objective']}): {s['total_reward']:.6f}",
+        f"  expected state reward: {s['expected_reward']:.4f}; mean entropy "
+        f"{s['mean_entropy_bits']:.4f} bits, final {s['final_entropy_bits']:.4f} bits",
+        f"  radar uses per MAV: {s['radar_uses']}; both radars (interference): "
+        f"{s['interference_steps']} steps",
+        f"  steps on policy: {s['policy_steps']}, with fallback/missed/silent: "
+        f"{s['fallback_steps']}",
+        f"  solves: {s['solves']} (median {s['solve_ms_median']:.2f} ms, max "
+        f"{s['solve_ms_max']:.2f} ms)",
+        f"  history-in -> policy-out: median {s['latency_ms_median']:.2f} ms, p95 "
+        f"{s['latency_ms_p95']:.2f} ms (excluding the solve: median "
+        f"{s['latency_excl_solve_ms_median']:.2f} ms, p95 {s['latency_excl_solve_ms_p95']:.2f} ms)",
+        f"  periods marginalised over a missing history: "
+        f"{', '.join(_marg(k, m) for k, m in s['marginalised_periods']) or 'none'}",
+        f"  rejected packets: {s['rejected'] or 'none'}; late packets: {s['late_packets']}",
+    ]
+    return "\n".join(lines)
+
+
+def _marg(k: int, missing: list[int]) -> str:
+    return f"{k} (MAV{'/MAV'.join(map(str, missing))})"
+
+
+def print_summary(summary: dict[str, Any], out: TextIO = sys.stdout) -> None:
+    print(format_summary(summary), file=out, flush=True)

@@ -1,0 +1,137 @@
+"""The ground station's durable mission log: JSON Lines, append-only, one fsync per record.
+
+Every record is one line ``{"seq": n, "t": unix_time, "kind": ..., ...}`` written with a single
+``write`` of the whole line, flushed and ``os.fsync``'d before the call returns, so a record
+that was logged survives a kill of the process (or of the machine, as far as the disk keeps its
+promises). A kill in the middle of a write can leave at most one torn last line, which
+:func:`read_log` reports and skips.
+
+Record kinds (fields besides seq, t, kind):
+
+* ``header`` — mission (name, file, horizon, c, steps, seed, objective), the model description,
+  b0, the runtime settings and the log version;
+* ``packet`` — every packet received: ``key``, ``packet`` (its JSON text), ``accepted`` and, for
+  rejected ones, ``reason`` and ``error`` (the payload is kept as ``raw``, escaped and cut to
+  1 KiB);
+* ``alive`` — a liveliness change of an agent;
+* ``period`` — a communication period closed: ``period``, ``start_step``, ``used`` (agent id →
+  log seq of the history packet used, or null when the history was missing and marginalised),
+  ``reason`` (all | deadline), the prior and posterior ``belief``, ``probability``;
+* ``policy`` — a policy published: ``epoch``, ``start_step``, ``belief`` it was planned from,
+  ``policy`` (policy.py's JSON), ``value``, ``upper_bound``, ``stats`` (planner statistics,
+  solve seconds, latency);
+* ``step`` — a step closed for the monitor: ``step``, ``used`` (agent id → log seq of the status
+  packet, or null: the agent did not report and counts as camera without an observation),
+  ``actions``, ``observations``, ``belief`` b_t, ``entropy_bits``, ``rho``;
+* ``summary`` — the final summary printed by ``rhodec-gcs run`` (and recomputed by replay).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import threading
+import time
+from pathlib import Path
+from typing import IO, Any
+
+LOG_VERSION = 1
+
+
+class MissionLogError(ValueError):
+    """The log file cannot be written or read."""
+
+
+def _clean(value: Any) -> Any:  # noqa: ANN401
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, float) and value != value:  # NaN
+        return None
+    return value
+
+
+class MissionLog:
+    """Append-only JSON Lines writer (see module docstring). ``fsync=False`` only for tests
+    that measure something else."""
+
+    def __init__(self, path: str | Path, *, fsync: bool = True, exist_ok: bool = False) -> None:
+        self.path = Path(path)
+        if self.path.exists() and self.path.stat().st_size > 0 and not exist_ok:
+            raise MissionLogError(f"mission log {self.path} already exists; choose a new path")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh: IO[bytes] | None = open(self.path, "ab")  # noqa: SIM115 - closed in close()
+        except OSError as exc:
+            raise MissionLogError(f"mission log {self.path}: {exc.strerror or exc}") from None
+        self._fsync = fsync
+        self._seq = 0
+        self._lock = threading.Lock()
+
+    def write(self, kind: str, **fields: Any) -> int:  # noqa: ANN401
+        """Append one record; returns its seq (durable once this returns)."""
+        with self._lock:
+            if self._fh is None:
+                raise MissionLogError(f"mission log {self.path} is closed")
+            seq = self._seq
+            self._seq += 1
+            rec = {"seq": seq, "t": time.time(), "kind": kind} | _clean(fields)
+            line = json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n"
+            self._fh.write(line.encode())
+            self._fh.flush()
+            if self._fsync:
+                os.fsync(self._fh.fileno())
+            return seq
+
+    def close(self) -> None:
+        with self._lock:
+            fh, self._fh = self._fh, None
+        if fh is not None:
+            fh.close()
+
+    def __enter__(self) -> MissionLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def read_log(path: str | Path) -> tuple[list[dict[str, Any]], list[str]]:
+    """(records, problems): every complete record in order; ``problems`` names torn or
+    unparsable lines (at most the last line of a killed run)."""
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        raise MissionLogError(f"{p}: no such mission log") from None
+    except OSError as exc:
+        raise MissionLogError(f"{p}: cannot read ({exc.strerror})") from None
+    records: list[dict[str, Any]] = []
+    problems: list[str] = []
+    lines = data.split(b"\n")
+    for n, raw in enumerate(lines, 1):
+        if not raw.strip():
+            continue
+        try:
+            rec = json.loads(raw.decode("utf-8"))
+            if not isinstance(rec, dict) or "kind" not in rec:
+                raise ValueError("not a record")
+        except (UnicodeDecodeError, ValueError):
+            torn = n == len(lines) and not data.endswith(b"\n")
+            what = "torn last line (killed mid-write)" if torn else "unreadable line"
+            problems.append(f"{p}:{n}: {what}")
+            continue
+        records.append(rec)
+    if not records or records[0].get("kind") != "header":
+        raise MissionLogError(f"{p}: not a rhodec-mav mission log (no header record)")
+    if records[0].get("log_version") != LOG_VERSION:
+        raise MissionLogError(f"{p}: log version {records[0].get('log_version')!r}, this "
+                              f"version reads {LOG_VERSION}")
+    return records, problems
