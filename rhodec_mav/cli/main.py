@@ -12,7 +12,7 @@ import sys
 from collections.abc import Sequence
 
 #: Modules that add subcommands, in --help order.
-COMMAND_MODULES = ("rhodec_mav.cli.plan", "rhodec_mav.cli.experiment")
+COMMAND_MODULES = ("rhodec_mav.cli.plan", "rhodec_mav.cli.experiment", "rhodec_mav.cli.run")
 
 
 def build_parser() -> argparse.ArgumentParser:

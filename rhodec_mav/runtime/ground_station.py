@@ -368,7 +368,7 @@ class GroundStation:
             self.agents[pkt.agent].last_history_period = max(
                 self.agents[pkt.agent].last_history_period, pkt.period)
         if pkt.period < self.next_period:
-            self.late += 1
+            self._late(seq, "history of a closed period")
             return
         per = self.periods.setdefault(pkt.period, _Period())
         if pkt.agent in per.histories:
@@ -378,6 +378,11 @@ class GroundStation:
         per.last_arrival = at
         if per.first_seen is None:
             per.first_seen = at
+
+    def _late(self, seq: int, why: str) -> None:
+        self.late += 1
+        if self.log is not None:
+            self.log.write("late", packet_seq=seq, why=why)
 
     def _on_status(self, pkt: msg.StatusPacket, seq: int, at: float) -> None:
         with self._lock:
@@ -392,7 +397,7 @@ class GroundStation:
             if per.first_seen is None:
                 per.first_seen = at
         if pkt.step < self.next_step or pkt.step >= self.s.steps:
-            self.late += 1
+            self._late(seq, "status of a closed step")
             return
         for t in range(self.next_step, pkt.step + 1):
             st = self.steps.setdefault(t, _Step())
@@ -465,14 +470,16 @@ class GroundStation:
             self.marginalised.append((k, missing))
         post = res.belief
         self.beliefs[k + 1] = post
-        if self.log is not None:
-            self.log.write("period", period=k, start_step=k * c, reason=reason, used=used,
-                           missing=list(missing), prior=prior, belief=post,
-                           probability=res.probability, note=note)
         self.next_period = k + 1
         self.periods.pop(k, None)
         self._plan(k + 1, post, reason=reason, ready_at=ready_at, missing=missing)
-        self._publish_epoch(k + 1)
+        # Publish first, then make the period and the policy durable: the fsyncs are not on
+        # the history-in -> policy-out path (a kill in between loses only this period's
+        # records; every packet received is already in the log).
+        self._publish_epoch(k + 1, period_record={
+            "period": k, "start_step": k * c, "reason": reason, "used": used,
+            "missing": list(missing), "prior": prior, "belief": post,
+            "probability": res.probability, "note": note})
 
     def _plan(self, epoch: int, belief: np.ndarray, *, reason: str, ready_at: float,
               missing: tuple[int, ...] = ()) -> None:
@@ -498,7 +505,7 @@ class GroundStation:
         self.plans.append(record)
         self._pending_log = (epoch, belief, sol, record)
 
-    def _publish_epoch(self, epoch: int) -> None:
+    def _publish_epoch(self, epoch: int, period_record: dict[str, Any] | None = None) -> None:
         with self._lock:
             packets = dict(self._policy_packets)
             self._started = True
@@ -510,6 +517,8 @@ class GroundStation:
         latency = out - record["ready_at"]
         record["latency_seconds"] = latency
         record["latency_excl_solve_seconds"] = max(0.0, latency - record["solve_seconds"])
+        if self.log is not None and period_record is not None:
+            self.log.write("period", **period_record)
         if self.log is not None:
             self.log.write("policy", epoch=e, start_step=record["start_step"], belief=belief,
                            policy=sol.policy.to_dict(self.model), value=sol.value,
