@@ -35,8 +35,6 @@ import numpy as np
 from rhodec_mav.belief import predict_all
 from rhodec_mav.model import RhoDecPOMDP
 
-#: Beliefs are memoised on their entries rounded to this many decimals.
-KEY_DECIMALS = 13
 #: Memo entries kept per bound before it is cleared (bounds memory in long runs).
 MEMO_LIMIT = 2_000_000
 
@@ -146,6 +144,61 @@ def _exact_terminal_future(bound: Bound, p: np.ndarray) -> np.ndarray:
     return -(bound.model.alpha * eta * g).sum(axis=-1)
 
 
+class BeliefMemo:
+    """Values of beliefs, looked up in bulk by a 64-bit hash of the rounded belief.
+
+    Beliefs are rounded to multiples of 2^-44 (≈ 6e-14) and hashed by a fixed random linear
+    form (wrapping int64 arithmetic) followed by a mixing step; entries live in a few sorted
+    runs (merged when there are many), so a lookup of N beliefs is a vectorised search. Two
+    distinct beliefs collide with probability ≈ 2^-64 per pair.
+    """
+
+    def __init__(self, n_states: int) -> None:
+        rng = np.random.default_rng(0x5EED)
+        self._mult = rng.integers(1, 2**62, size=n_states, dtype=np.int64) | 1
+        self._runs: list[tuple[np.ndarray, np.ndarray]] = []
+        self.size = 0
+
+    def keys(self, beliefs: np.ndarray) -> np.ndarray:
+        q = np.rint(beliefs * float(2**44)).astype(np.int64)
+        with np.errstate(over="ignore"):
+            k = (q * self._mult).sum(axis=1)
+            k ^= k >> np.int64(31)
+            k *= np.int64(0x7FB5D329728EA185 - 2**63)
+            k ^= k >> np.int64(27)
+        return k
+
+    def lookup(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        vals = np.zeros(keys.size)
+        found = np.zeros(keys.size, dtype=bool)
+        for rk, rv in self._runs:
+            idx = np.searchsorted(rk, keys)
+            idx[idx == rk.size] = 0
+            hit = (rk[idx] == keys) & ~found
+            vals[hit] = rv[idx[hit]]
+            found |= hit
+        return vals, found
+
+    def insert(self, keys: np.ndarray, vals: np.ndarray) -> None:
+        order = np.argsort(keys, kind="stable")
+        self._runs.append((keys[order], vals[order]))
+        self.size += keys.size
+        if len(self._runs) > 6:
+            k = np.concatenate([r[0] for r in self._runs])
+            v = np.concatenate([r[1] for r in self._runs])
+            k, first = np.unique(k, return_index=True)
+            self._runs = [(k, v[first])]
+            self.size = k.size
+
+    def clear(self) -> None:
+        self._runs = []
+        self.size = 0
+
+
+#: Beliefs backed up together at most (bounds the memory of one expansion level).
+CHUNK = 8192
+
+
 class MPOMDPBound(Bound):
     """The centralized MPOMDP value V_k(b) by exact belief-tree backups, memoised per distinct
     joint belief (many joint histories share one)."""
@@ -154,12 +207,8 @@ class MPOMDPBound(Bound):
 
     def __init__(self, model: RhoDecPOMDP) -> None:
         super().__init__(model)
-        self._memo: dict[int, dict[bytes, float]] = {}
+        self._memo: dict[int, BeliefMemo] = {}
         self.backups = 0
-
-    def _keys(self, beliefs: np.ndarray) -> list[bytes]:
-        q = np.round(beliefs, KEY_DECIMALS) + 0.0  # +0.0 folds −0.0 into 0.0
-        return [row.tobytes() for row in q]
 
     def value(self, beliefs: np.ndarray, k: int) -> np.ndarray:
         N = beliefs.shape[0]
@@ -167,36 +216,28 @@ class MPOMDPBound(Bound):
             return self.terminal_value(beliefs)
         if k == 1 and not self.terminal:
             return self._q_values(beliefs, 1).max(axis=1)  # cheap: no expansion
-        memo = self._memo.setdefault(k, {})
-        if sum(len(d) for d in self._memo.values()) > MEMO_LIMIT:
-            for d in self._memo.values():
-                d.clear()
-        keys = self._keys(beliefs)
-        out = np.empty(N)
-        miss: list[int] = []
-        for j, key in enumerate(keys):
-            v = memo.get(key)
-            if v is None:
-                miss.append(j)
-            else:
-                out[j] = v
-        if miss:
-            if self.stop_at is not None and time.perf_counter() > self.stop_at:
-                raise DeadlineReached
-            # dedupe within the batch
-            first: dict[bytes, int] = {}
-            uniq: list[int] = []
-            for j in miss:
-                if keys[j] not in first:
-                    first[keys[j]] = len(uniq)
-                    uniq.append(j)
-            vals = self._q_values(beliefs[uniq], k).max(axis=1)
-            self.backups += len(uniq)
-            for j in uniq:
-                memo[keys[j]] = float(vals[first[keys[j]]])
-            for j in miss:
-                out[j] = vals[first[keys[j]]]
-        return out
+        memo = self._memo.get(k)
+        if memo is None:
+            memo = self._memo[k] = BeliefMemo(self.model.n_states)
+        if sum(m.size for m in self._memo.values()) > MEMO_LIMIT:
+            for m in self._memo.values():
+                m.clear()
+        keys = memo.keys(beliefs)
+        out, found = memo.lookup(keys)
+        if not found.all():
+            miss = np.flatnonzero(~found)
+            uk, first, inverse = np.unique(keys[miss], return_index=True, return_inverse=True)
+            rows = miss[first]
+            vals = np.empty(rows.size)
+            for c in range(0, rows.size, CHUNK):
+                if self.stop_at is not None and time.perf_counter() > self.stop_at:
+                    raise DeadlineReached
+                part = rows[c:c + CHUNK]
+                vals[c:c + CHUNK] = self._q_values(beliefs[part], k).max(axis=1)
+            self.backups += rows.size
+            memo.insert(uk, vals)
+            out[miss] = vals[inverse.reshape(-1)]
+        return out if N else np.zeros(0)
 
     def _q_values(self, beliefs: np.ndarray, k: int) -> np.ndarray:
         """Q_k(b, a) for beliefs ``B[N, s]`` → ``[N, A]`` (beliefs normalised)."""
@@ -206,13 +247,17 @@ class MPOMDPBound(Bound):
         N, A = p.shape[0], self.model.n_joint_actions
         if k == 0 and not self.terminal:
             return np.zeros((N, A))
-        J = predict_all(self.model, p)  # [N, A, Z, S'] unnormalised
-        eta = J.sum(axis=-1)  # [N, A, Z]
-        ok = eta > 1e-300
-        posts = J[ok] / eta[ok][:, None]
-        vals = np.zeros_like(eta)
-        vals[ok] = eta[ok] * self.value(posts, k)
-        return vals.sum(axis=-1)
+        out = np.empty((N, A))
+        step = max(1, CHUNK // max(1, A * self.model.n_joint_observations) * 8)
+        for c in range(0, N, step):
+            J = predict_all(self.model, p[c:c + step])  # [n, A, Z, S'] unnormalised
+            eta = J.sum(axis=-1)  # [n, A, Z]
+            ok = eta > 1e-300
+            posts = J[ok] / eta[ok][:, None]
+            vals = np.zeros_like(eta)
+            vals[ok] = eta[ok] * self.value(posts, k)
+            out[c:c + step] = vals.sum(axis=-1)
+        return out
 
 
 class HybridBound(Bound):
