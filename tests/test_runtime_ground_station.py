@@ -1,0 +1,188 @@
+"""Ground station + agents in one process (in-memory transport, the SITL world driven directly):
+same decisions as the in-process simulator for c = 1, 2, 3, one solve per period, switching at
+the right step, exact marginalisation of a lost history, rejected packets, the mission log and
+its replay."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from rhodec_mav.experiments.simulate import PeriodicPlanner, simulate_episode
+from rhodec_mav.mission import load_mission
+from rhodec_mav.runtime import messages as msg
+from rhodec_mav.runtime.agent import Agent
+from rhodec_mav.runtime.ground_station import GroundStation, runtime_settings
+from rhodec_mav.runtime.joint_belief import period_belief
+from rhodec_mav.runtime.mission_log import MissionLog, read_log
+from rhodec_mav.runtime.payload import Detection, PayloadController
+from rhodec_mav.runtime.transport import MemoryBus
+from sitl_mock.world import World
+from tests.conftest import REPO
+
+MISSION = REPO / "missions" / "two_mav_tracking.toml"
+
+
+class WorldPayload(PayloadController):
+    """The payload interface straight onto the shared world (no MAVLink)."""
+
+    def __init__(self, world: World, mav: int) -> None:
+        super().__init__(mav + 1)
+        self.world, self.mav = world, mav
+
+    def connect(self, timeout: float = 5.0) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def set_radar(self, on: bool) -> None:
+        pass
+
+    def measure(self, action: int, step: int, deadline: float) -> Detection:
+        res = self.world.act(self.mav, action, step)
+        rec = res.record or self.world.wait(step, max(0.0, deadline - time.monotonic()))
+        z = None if rec is None else rec.delivered[self.mav]
+        return Detection(self.mav + 1, 1, step, -1 if z is None else z, action)
+
+
+def run(tmp_path, c=3, steps=51, drop=None, inject=None, history_timeout=0.3):
+    mission = load_mission(MISSION)
+    s = runtime_settings(mission, c=c, steps=steps, seed=0, step_period=0.0,
+                         policy_timeout=5.0, history_timeout=history_timeout, exact=True)
+    world = World(s.model, seed=s.seed, step_timeout=2.0, n_steps=s.steps)
+    bus = MemoryBus()
+    bus.dropped = drop
+    statuses: list[msg.StatusPacket] = []
+    spy = bus.transport()
+    spy.subscribe(s.keys.all_statuses,
+                  lambda k, p: statuses.append(msg.decode(p, s.limits, "status", k)))
+    log = MissionLog(tmp_path / "log.jsonl")
+    gs = GroundStation(s, bus.transport(), log)
+    gs.start()
+    agents = [Agent(s, i + 1, bus.transport(), WorldPayload(world, i), out=None)
+              for i in range(2)]
+    threads = [threading.Thread(target=a.run, daemon=True) for a in agents]
+    for t in threads:
+        t.start()
+    if inject is not None:
+        inject(spy, s)
+    summary = gs.run(timeout=30)
+    for t in threads:
+        t.join(10)
+    log.close()
+    return s, gs, agents, summary, statuses, spy
+
+
+@pytest.mark.parametrize("c", [1, 2, 3])
+def test_same_run_as_the_simulator_and_one_solve_per_period(tmp_path, c):
+    s, gs, agents, summary, statuses, _ = run(tmp_path, c=c)
+    assert summary is not None
+    mission = s.mission
+    ep = simulate_episode(s.model, PeriodicPlanner(mission.planner, mission.horizon, c),
+                          s.seed, s.steps)
+    assert summary["joint_actions"] == ep.joint_actions.tolist()
+    assert summary["total_reward"] == pytest.approx(ep.total(), abs=1e-12)
+    np.testing.assert_array_equal(np.array(gs.step_beliefs), ep.beliefs)
+    # one solve per period, epoch k starting at step kc
+    n_periods = -(-s.steps // c)
+    assert [p["epoch"] for p in gs.plans] == list(range(n_periods))
+    assert [p["start_step"] for p in gs.plans] == [k * c for k in range(n_periods)]
+    assert len(ep.plans) == n_periods
+    for mine, theirs in zip(gs.plans, ep.plans, strict=True):
+        assert mine["value"] == pytest.approx(theirs.value, abs=1e-12)
+    # every agent acted at every step on the policy of epoch t // c
+    assert len(statuses) == 2 * s.steps
+    for p in statuses:
+        assert p.epoch == p.step // c and p.rule == "policy"
+    assert all(a.rejects.total == 0 for a in agents)
+
+
+def test_lost_history_is_marginalised_with_the_agents_policy(tmp_path):
+    lost = []
+
+    def drop(key, payload):
+        if key.endswith("agent/2/history") and json.loads(payload)["period"] == 2:
+            lost.append(payload)
+            return True
+        return False
+
+    s, gs, _, summary, statuses, _ = run(tmp_path, drop=drop)
+    assert lost and summary is not None
+    assert summary["marginalised_periods"] == [[2, [2]]]
+    records, problems = read_log(tmp_path / "log.jsonl")
+    assert not problems
+    period2 = next(r for r in records if r["kind"] == "period" and r["period"] == 2)
+    assert period2["used"]["2"] is None and period2["missing"] == [2]
+    assert period2["reason"] == "deadline"
+    # the logged belief is the exact marginal over agent 2's histories under its policy
+    pols = list(gs.policies[2].local)
+    h1 = [(p.action, p.observation) for p in sorted(statuses, key=lambda p: p.step)
+          if p.agent == 1 and 6 <= p.step < 9]
+    want = period_belief(s.model, np.array(period2["prior"]), pols, [h1, None], 3)
+    np.testing.assert_allclose(period2["belief"], want.belief, atol=1e-15)
+    # the mission carried on: every step by policy, every period planned
+    assert len(gs.plans) == 17
+    from rhodec_mav.cli.run import replay
+
+    again, checks, _ = replay(tmp_path / "log.jsonl")
+    assert checks["matches"] and checks["summary_matches"]
+    assert again["marginalised_periods"] == [[2, [2]]]
+
+
+def test_bad_packets_are_rejected_counted_and_harmless(tmp_path):
+    def inject(t, s):
+        good = msg.HistoryPacket(s.name, 1, 0, 0, 0, 3, 0, (None, None, None), 0.0)
+        other = msg.HistoryPacket("elsewhere", 1, 0, 0, 0, 3, 0, (None, None, None), 0.0)
+        stranger = json.loads(msg.encode(good))
+        stranger["agent"] = 9
+        t.put(s.keys.history(1), b"\x00garbage")
+        t.put(s.keys.history(1), msg.encode(other))
+        t.put(s.keys.history(9), json.dumps(stranger).encode())
+        t.put(s.keys.history(2), msg.encode(good))  # agent 1's packet on agent 2's key
+        t.put(s.keys.status(1), b'{"schema": "rhodec-mav/runtime", "schema_version": 99}')
+        t.put(s.keys.policy(1), b"not a policy")
+        t.put(s.keys.policy(2), msg.encode(msg.PolicyPacket(
+            s.name, 2, 0, 99, 0, 4, ((7,),), 0.0, 0.0)))  # action out of range
+
+    s, gs, agents, summary, _, spy = run(tmp_path, inject=inject)
+    assert summary is not None and len(summary["joint_actions"]) == s.steps
+    assert gs.rejects.counts["malformed"] == 1
+    assert gs.rejects.counts["wrong_mission"] == 1
+    assert gs.rejects.counts["unknown_agent"] == 1
+    assert gs.rejects.counts["key_mismatch"] == 1
+    assert gs.rejects.counts["version"] == 1
+    assert agents[0].rejects.total == 1 and agents[1].rejects.total == 1
+    assert summary["rejected"] == {"malformed": 1, "wrong_mission": 1, "unknown_agent": 1,
+                                   "key_mismatch": 1, "version": 1}
+    records, _ = read_log(tmp_path / "log.jsonl")
+    assert sum(1 for r in records if r["kind"] == "packet" and not r["accepted"]) == 5
+    reply = spy.query(s.keys.gcs_status)
+    status = msg.decode(reply[0][1], s.limits, "gcs_status")
+    assert status.rejected["malformed"] == 1 and status.last_step == s.steps - 1
+
+
+def test_log_survives_a_torn_last_line_and_replays(tmp_path):
+    s, gs, _, summary, _, spy = run(tmp_path, steps=12)
+    path = tmp_path / "log.jsonl"
+    with open(path, "ab") as fh:
+        fh.write(b'{"seq": 99999, "kind": "pack')  # killed mid-write
+    records, problems = read_log(path)
+    assert len(problems) == 1 and "torn" in problems[0]
+    kinds = {r["kind"] for r in records}
+    assert {"header", "packet", "period", "policy", "step", "summary", "alive"} <= kinds
+    from rhodec_mav.cli.run import replay
+
+    again, checks, _ = replay(path)
+    assert checks["matches"] and checks["complete"]
+    assert again["total_reward"] == summary["total_reward"]
+    # a restarting agent's policy query is answered with the current policy
+    reply = spy.query(s.keys.policy(1))
+    pkt = msg.decode(reply[0][1], s.limits, "policy", reply[0][0])
+    assert pkt.epoch == gs.epoch and pkt.start_step == gs.epoch * s.c
+    with pytest.raises(Exception, match="already exists"):
+        MissionLog(path)
