@@ -76,9 +76,24 @@ class Uncertainty:
 
     name: str
     fn: Callable[[np.ndarray], np.ndarray] = field(compare=False)
+    #: Optional fast G(J) = η·g(J/η) of unnormalised mass J (η = Σ_s J); see :meth:`mass_weighted`.
+    mass_fn: Callable[[np.ndarray], np.ndarray] | None = field(default=None, compare=False)
 
     def __call__(self, beliefs: np.ndarray) -> np.ndarray:
         return np.asarray(self.fn(np.asarray(beliefs, dtype=float)), dtype=float)
+
+    def mass_weighted(self, mass: np.ndarray) -> np.ndarray:
+        """G(J) = η g(J/η) for unnormalised mass ``J[..., s]`` (0 where η = 0).
+
+        This is the expected-uncertainty term P(θ)·g(b_θ) computed without normalising.
+        """
+        mass = np.asarray(mass, dtype=float)
+        if self.mass_fn is not None:
+            return self.mass_fn(mass)
+        eta = mass.sum(axis=-1)
+        ok = eta > 0.0
+        b = mass / np.where(ok, eta, 1.0)[..., None]
+        return np.where(ok, eta * self(b), 0.0)
 
 
 def shannon_entropy(base: float = 2.0) -> Uncertainty:
@@ -87,18 +102,24 @@ def shannon_entropy(base: float = 2.0) -> Uncertainty:
         raise ModelError(f"entropy base must be > 1, got {base}")
     log_base = math.log(base)
 
+    def xlogx(x: np.ndarray) -> np.ndarray:
+        return x * np.log(np.where(x > 0.0, x, 1.0))
+
     def entropy(beliefs: np.ndarray) -> np.ndarray:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            terms = np.where(beliefs > 0.0, beliefs * np.log(np.where(beliefs > 0, beliefs, 1.0)), 0.0)
-        return -terms.sum(axis=-1) / log_base
+        return -xlogx(beliefs).sum(axis=-1) / log_base
+
+    def mass_entropy(mass: np.ndarray) -> np.ndarray:
+        # η H(J/η) = −Σ_s J_s ln J_s + η ln η  (in units of log base)
+        return (xlogx(mass.sum(axis=-1)) - xlogx(mass).sum(axis=-1)) / log_base
 
     name = "entropy" if base == 2.0 else f"entropy(base={base:g})"
-    return Uncertainty(name, entropy)
+    return Uncertainty(name, entropy, mass_entropy)
 
 
 def one_minus_max() -> Uncertainty:
     """g(b) = 1 − max_s b(s)."""
-    return Uncertainty("1-max", lambda beliefs: 1.0 - beliefs.max(axis=-1))
+    return Uncertainty("1-max", lambda beliefs: 1.0 - beliefs.max(axis=-1),
+                       lambda mass: mass.sum(axis=-1) - mass.max(axis=-1))
 
 
 def one_minus_sum_squares() -> Uncertainty:

@@ -307,14 +307,8 @@ def propagate(model: RhoDecPOMDP, p: np.ndarray, actions: np.ndarray) -> np.ndar
 
 def uncertainty_mass(model: RhoDecPOMDP, p: np.ndarray) -> np.ndarray:
     """Σ_θ P(θ) g(b_θ) per batch row for joint mass ``p[P, …, s]`` (zero-mass histories skipped)."""
-    S = model.n_states
-    flat = p.reshape(p.shape[0], -1, S)
-    mass = flat.sum(axis=-1)
-    ok = mass > 0.0
-    safe = np.where(ok, mass, 1.0)
-    beliefs = flat / safe[..., None]
-    g = np.where(ok, model.g(beliefs), 0.0)
-    return (mass * g).sum(axis=-1)
+    flat = p.reshape(p.shape[0], -1, model.n_states)
+    return model.uncertainty.mass_weighted(flat).sum(axis=-1)
 
 
 def evaluate_batch(

@@ -87,11 +87,25 @@ class Bound:
         m = self.model
         u = p @ m.R  # [N, A]
         if self.per_step:
-            mass, b = history_masses(p)
-            u = u - m.alpha * np.where(mass > 0, mass * m.g(b), 0.0)[:, None]
+            u = u - m.alpha * m.uncertainty.mass_weighted(p)[:, None]
         if k - 1 > 0 or self.terminal:
             u = u + m.discount * self.future_mass(p, k - 1)
         return u
+
+    def last_step_future(self, p: np.ndarray) -> np.ndarray:
+        """Σ_z P(θ,z|a) V_1(τ(b_θ,a,z)) exactly, without normalising, when V_1 needs no
+        expansion (no terminal term): V_1(b') = max_a' Σ R b' − α[per-step] g(b'), so
+
+            Σ_z η V_1(b'_z) = Σ_z max_a' (J_z · R_a') − α Σ_z G(J_z),  G(J) = η g(J/η).
+
+        ``p[N, s]`` → ``[N, A]``.
+        """
+        m = self.model
+        J = predict_all(m, p)  # [N, A, Z, S']
+        out = (J @ m.R).max(axis=-1).sum(axis=-1)
+        if self.per_step:
+            out = out - m.alpha * m.uncertainty.mass_weighted(J).sum(axis=-1)
+        return out
 
 
 class MDPBound(Bound):
@@ -249,6 +263,10 @@ class MPOMDPBound(Bound):
             return np.zeros((N, A))
         out = np.empty((N, A))
         step = max(1, CHUNK // max(1, A * self.model.n_joint_observations) * 8)
+        if k == 1 and not self.terminal:
+            for c in range(0, N, step):
+                out[c:c + step] = self.last_step_future(p[c:c + step])
+            return out
         for c in range(0, N, step):
             J = predict_all(self.model, p[c:c + step])  # [n, A, Z, S'] unnormalised
             eta = J.sum(axis=-1)  # [n, A, Z]

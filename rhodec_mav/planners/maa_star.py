@@ -374,10 +374,7 @@ class MAAStar:
         S = model.n_states
         stage_r = float((p * model.R.T[acts]).sum())
         if model.alpha and model.objective.per_step:
-            flat = p.reshape(-1, S)
-            mass = flat.sum(axis=1)
-            ok = mass > 0
-            stage_r -= model.alpha * float((mass[ok] * model.g(flat[ok] / mass[ok][:, None])).sum())
+            stage_r -= model.alpha * float(model.uncertainty.mass_weighted(p.reshape(-1, S)).sum())
         value = node.value + gamma**node.stage * stage_r
         p1 = propagate(model, p[None], acts[None])[0]
         n = model.n_agents
