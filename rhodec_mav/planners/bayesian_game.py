@@ -46,6 +46,10 @@ def _tol(x: float) -> float:
 def policy_value(u: np.ndarray, policy: tuple[np.ndarray, ...]) -> float:
     """V(β) = Σ_θ u[θ, β(θ)] for ``u`` with n type axes then n action axes."""
     n = len(policy)
+    if n == 2:
+        b1, b2 = policy
+        return float(u[np.arange(b1.size)[:, None], np.arange(b2.size)[None, :],
+                       b1[:, None], b2[None, :]].sum())
     x = u
     for i in range(n - 1, -1, -1):
         # select agent i's action (axis n + i) by its type (axis i)
@@ -77,6 +81,8 @@ def alternating_maximisation(u: np.ndarray, rounds: int = 20) -> tuple[float, tu
     """A good feasible joint policy by best responses from the 'centralised' start (a lower
     bound for the branch and bound)."""
     n = u.ndim // 2
+    if n == 2:
+        return _alternating_two(u, rounds)
     policy: list[np.ndarray] = []
     for i in range(n):
         # start: per own type, the action of the best centralised joint action summed over others
@@ -99,6 +105,23 @@ def alternating_maximisation(u: np.ndarray, rounds: int = 20) -> tuple[float, tu
     return best, tuple(policy)
 
 
+def _alternating_two(u: np.ndarray, rounds: int) -> tuple[float, tuple[np.ndarray, ...]]:
+    """Alternating best responses for two agents, ``u[θ1, θ2, a1, a2]``."""
+    H1, H2 = u.shape[0], u.shape[1]
+    r1, r2 = np.arange(H1), np.arange(H2)
+    b1 = np.argmax(u.max(axis=3).sum(axis=1), axis=1)
+    b2 = np.argmax(u[r1, :, b1, :].sum(axis=0), axis=1)
+    best = float(u[r1[:, None], r2[None, :], b1[:, None], b2[None, :]].sum())
+    for _ in range(rounds):
+        n1 = np.argmax(u[:, r2, :, b2].sum(axis=0), axis=1)  # u[:, r2, :, b2] -> [H2, H1, A1]
+        n2 = np.argmax(u[r1, :, n1, :].sum(axis=0), axis=1)
+        v = float(u[r1[:, None], r2[None, :], n1[:, None], n2[None, :]].sum())
+        if v <= best + _tol(best):
+            break
+        best, b1, b2 = v, n1, n2
+    return best, (b1.astype(np.int64), b2.astype(np.int64))
+
+
 def solve_bayesian_game(
     u: np.ndarray,
     lower_bound: float = -math.inf,
@@ -113,6 +136,9 @@ def solve_bayesian_game(
         raise ValueError("payoff tensor needs n type axes followed by n action axes")
     stats = stats if stats is not None else BGStats()
     n = u.ndim // 2
+    centralised = float(u.reshape(math.prod(u.shape[:n]), -1).max(axis=1).sum())
+    if centralised <= lower_bound + _tol(lower_bound):
+        return None  # not even a centralized team beats the incumbent
     if n == 1:
         beta = np.argmax(u, axis=1).astype(np.int64)
         v = float(u.max(axis=1).sum())

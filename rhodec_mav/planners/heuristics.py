@@ -182,8 +182,9 @@ class BeliefMemo:
             k ^= k >> np.int64(27)
         return k
 
-    def lookup(self, keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        vals = np.zeros(keys.size)
+    def lookup(self, keys: np.ndarray, width: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """(values[N, width], found[N]) for ``keys``; missing rows are zero."""
+        vals = np.zeros((keys.size, width))
         found = np.zeros(keys.size, dtype=bool)
         for rk, rv in self._runs:
             idx = np.searchsorted(rk, keys)
@@ -214,8 +215,14 @@ CHUNK = 8192
 
 
 class MPOMDPBound(Bound):
-    """The centralized MPOMDP value V_k(b) by exact belief-tree backups, memoised per distinct
-    joint belief (many joint histories share one)."""
+    """The centralized MPOMDP value by exact belief-tree backups, memoised per distinct joint
+    belief (many joint histories share one). The memo holds, per steps-to-go k and belief b,
+    the vector over joint actions
+
+        W_k(b)[a] = Σ_z η(z | b, a) V_k(τ(b, a, z)),
+
+    from which V_{k+1}(b) = max_a [Σ_s R(s,a) b(s) − α[per-step] g(b) + γ W_k(b)[a]] and a
+    node's future payoff P(θ)·W_k(b_θ) follow without recomputation."""
 
     name = "mpomdp"
 
@@ -225,57 +232,61 @@ class MPOMDPBound(Bound):
         self.backups = 0
 
     def value(self, beliefs: np.ndarray, k: int) -> np.ndarray:
-        N = beliefs.shape[0]
         if k == 0:
             return self.terminal_value(beliefs)
-        if k == 1 and not self.terminal:
-            return self._q_values(beliefs, 1).max(axis=1)  # cheap: no expansion
+        m = self.model
+        q = beliefs @ m.R
+        if self.per_step:
+            q = q - m.alpha * m.g(beliefs)[:, None]
+        if k - 1 > 0 or self.terminal:
+            q = q + m.discount * self.future(beliefs, k - 1)
+        return q.max(axis=1)
+
+    def future(self, beliefs: np.ndarray, k: int) -> np.ndarray:
+        """W_k(b)[a] for normalised beliefs ``B[N, s]`` → ``[N, A]`` (memoised)."""
+        A = self.model.n_joint_actions
+        N = beliefs.shape[0]
+        if k == 0 and not self.terminal:
+            return np.zeros((N, A))
         memo = self._memo.get(k)
         if memo is None:
             memo = self._memo[k] = BeliefMemo(self.model.n_states)
-        if sum(m.size for m in self._memo.values()) > MEMO_LIMIT:
-            for m in self._memo.values():
-                m.clear()
+        if sum(x.size for x in self._memo.values()) * A > MEMO_LIMIT:
+            for x in self._memo.values():
+                x.clear()
         keys = memo.keys(beliefs)
-        out, found = memo.lookup(keys)
+        out, found = memo.lookup(keys, A)
         if not found.all():
             miss = np.flatnonzero(~found)
             uk, first, inverse = np.unique(keys[miss], return_index=True, return_inverse=True)
             rows = miss[first]
-            vals = np.empty(rows.size)
-            for c in range(0, rows.size, CHUNK):
+            vals = np.empty((rows.size, A))
+            step = max(1, CHUNK // max(1, A * self.model.n_joint_observations) * 8)
+            for c in range(0, rows.size, step):
                 if self.stop_at is not None and time.perf_counter() > self.stop_at:
                     raise DeadlineReached
-                part = rows[c:c + CHUNK]
-                vals[c:c + CHUNK] = self._q_values(beliefs[part], k).max(axis=1)
+                vals[c:c + step] = self._future_direct(beliefs[rows[c:c + step]], k)
             self.backups += rows.size
             memo.insert(uk, vals)
             out[miss] = vals[inverse.reshape(-1)]
-        return out if N else np.zeros(0)
+        return out
 
-    def _q_values(self, beliefs: np.ndarray, k: int) -> np.ndarray:
-        """Q_k(b, a) for beliefs ``B[N, s]`` → ``[N, A]`` (beliefs normalised)."""
-        return self.stage_payoff(beliefs, k)
+    def _future_direct(self, beliefs: np.ndarray, k: int) -> np.ndarray:
+        m = self.model
+        if k == 1 and not self.terminal:
+            return self.last_step_future(beliefs)
+        J = predict_all(m, beliefs)  # [n, A, Z, S']
+        if k == 0:  # terminal term only
+            return -m.alpha * m.uncertainty.mass_weighted(J).sum(axis=-1)
+        eta = J.sum(axis=-1)
+        ok = eta > 1e-300
+        vals = np.zeros_like(eta)
+        vals[ok] = eta[ok] * self.value(J[ok] / eta[ok][:, None], k)
+        return vals.sum(axis=-1)
 
     def future_mass(self, p: np.ndarray, k: int) -> np.ndarray:
-        N, A = p.shape[0], self.model.n_joint_actions
-        if k == 0 and not self.terminal:
-            return np.zeros((N, A))
-        out = np.empty((N, A))
-        step = max(1, CHUNK // max(1, A * self.model.n_joint_observations) * 8)
-        if k == 1 and not self.terminal:
-            for c in range(0, N, step):
-                out[c:c + step] = self.last_step_future(p[c:c + step])
-            return out
-        for c in range(0, N, step):
-            J = predict_all(self.model, p[c:c + step])  # [n, A, Z, S'] unnormalised
-            eta = J.sum(axis=-1)  # [n, A, Z]
-            ok = eta > 1e-300
-            posts = J[ok] / eta[ok][:, None]
-            vals = np.zeros_like(eta)
-            vals[ok] = eta[ok] * self.value(posts, k)
-            out[c:c + step] = vals.sum(axis=-1)
-        return out
+        mass, b = history_masses(p)
+        return mass[:, None] * self.future(b, k)
 
 
 class HybridBound(Bound):
