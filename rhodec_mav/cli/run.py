@@ -367,10 +367,17 @@ def cmd_status(args: argparse.Namespace) -> int:
     connect = args.connect or ([] if zcfg else [DEFAULT_ENDPOINT])
     limits = msg.Limits(mission.name, mission.model.n_agents)
     with ZenohTransport([], connect, zcfg or None) as t:
-        alive = t.alive(keys.all_alive, timeout=args.timeout)
-        replies = t.query(keys.gcs_status, timeout=args.timeout)
-    print(f"mission {mission.name}: liveliness tokens: "
-          f"{', '.join(k.rsplit('/', 1)[1] for k in alive) or 'none'}")
+        # the session needs a moment to connect and learn the remote declarations
+        end = time.monotonic() + max(args.timeout, 0.1)
+        alive: list[str] = []
+        replies: list[tuple[str, bytes]] = []
+        while time.monotonic() < end:
+            step = min(0.5, max(0.05, end - time.monotonic()))
+            replies = t.query(keys.gcs_status, timeout=step)
+            if replies:
+                alive = t.alive(keys.all_alive, timeout=step)
+                break
+            time.sleep(0.05)
     status = None
     for key, payload in replies:
         try:
@@ -378,12 +385,17 @@ def cmd_status(args: argparse.Namespace) -> int:
         except msg.PacketError as err:
             print(f"  rejected reply on {key}: {err}")
     if status is None:
-        print("  no ground station answered")
+        print(f"mission {mission.name}: no ground station answered on "
+              f"{', '.join(connect) or 'the configured endpoints'} within {args.timeout:g} s")
         return 1
     assert isinstance(status, msg.GcsStatusPacket)
-    print(f"  ground station: epoch {status.epoch}, last closed step {status.last_step}; "
-          f"rejected packets {sum(status.rejected.values())} "
-          f"({', '.join(f'{k} {v}' for k, v in status.rejected.items() if v) or 'none'})")
+    live = [a for a, v in sorted(status.agents.items(), key=lambda kv: int(kv[0]))
+            if v.get("alive")]
+    print(f"mission {mission.name}: ground station up, epoch {status.epoch}, last closed "
+          f"step {status.last_step}; agents alive (liveliness): {', '.join(live) or 'none'}")
+    print(f"  rejected packets {sum(status.rejected.values())} "
+          f"({', '.join(f'{k} {v}' for k, v in status.rejected.items() if v) or 'none'}); "
+          f"tokens seen from here: {', '.join(k.rsplit('/', 1)[1] for k in alive) or 'none'}")
     print(f"  {'agent':>5} {'alive':>5} {'epoch':>5} {'step':>5} {'history':>7} {'rule':>8} "
           f"{'packets':>7} {'age s':>6}")
     for aid, v in sorted(status.agents.items(), key=lambda kv: int(kv[0])):

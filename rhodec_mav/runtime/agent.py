@@ -14,11 +14,16 @@ Each step k the agent
 4. publishes a status packet and logs one line.
 
 Start and restart are the same: the agent asks the ground station (queryable) for its current
-policy and begins at that policy's start step. Steps that are already over are replayed through
-the payload: the vehicle answers a repeated measurement of a step idempotently (the same
-detection if the agent had acted in it before it went down, "missed" if it had not), so a
-restarted agent recovers its own history of the current period and the ground station gets a
-complete history. It declares its liveliness token once its vehicle and subscriptions are up.
+policy and begins at that policy's start step. The vehicle books every measurement for the
+world's current step, so an agent that is late (or restarted mid-period) learns from the
+payload where the world is (``StepMissed`` moves the payload's step counter) and carries on from
+there: the steps it missed count as camera without observation, the step its measurement was
+booked for used its action but delivered no observation to it. A freshly started process marks
+the steps before its first booked one as *unknown* (it may have acted in them before it went
+down), so the ground station marginalises that period instead of trusting a guess. With the
+policy's own observations of the period incomplete, the agent applies the fallback rule until
+the next policy starts. It declares its liveliness token once its vehicle and subscriptions are
+up.
 """
 
 from __future__ import annotations
@@ -86,6 +91,7 @@ class Agent:
         self.pending: dict[int, msg.PolicyPacket] = {}
         self.entries: dict[int, msg.HistoryEntry | None] = {}
         self.first_step: int | None = None
+        self.fresh = True  # no step acted yet by this process
         self.seq = 0
         self._inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self._handles: list[Any] = []
@@ -188,25 +194,45 @@ class Agent:
         return int(heuristic_actions(self.model, name, step)[self.i])
 
     # ---- acting --------------------------------------------------------------------------------
-    def trigger(self, step: int, action: int, rule: str) -> msg.HistoryEntry | None:
-        """One payload step; ``None`` if the outcome is unknown (payload error)."""
+    def trigger(self, step: int, action: int, rule: str
+                ) -> tuple[int, list[tuple[int, msg.HistoryEntry | None]]]:
+        """One payload step: (the next step, [(step, entry)] for every step it settled).
+
+        The vehicle books a measurement for the world's *current* step. If that is not
+        ``step`` (this agent was late: the world resolved ``step`` … j−1 without it) the
+        payload raises :class:`StepMissed` and moves its step counter to j + 1: steps
+        ``step`` … j−1 were missed (counted as camera, no observation), and at j the world used
+        ``action`` but the observation was not delivered. On the agent's very first step those
+        earlier steps are *unknown* instead (before a restart it may have acted in them).
+        An entry of ``None`` is an unknown outcome (payload error).
+        """
         end = self.clock() + max(5.0, 4 * self.s.step_period)
         while True:
             try:
                 z = self.payload.trigger(action, step=step)
-                return msg.HistoryEntry(step, action, int(z), rule)
+                return step + 1, [(step, msg.HistoryEntry(step, action, int(z), rule))]
             except StepMissed:
-                return msg.HistoryEntry(step, self.camera, None, "missed")
+                nxt = max(int(self.payload.next_step), step + 1)
+                booked = nxt - 1
+                out: list[tuple[int, msg.HistoryEntry | None]] = []
+                for t in range(step, booked):
+                    out.append((t, None if self.fresh else
+                                msg.HistoryEntry(t, self.camera, None, "missed")))
+                if booked == step:
+                    out.append((step, msg.HistoryEntry(step, self.camera, None, "missed")))
+                else:
+                    out.append((booked, msg.HistoryEntry(booked, action, None, "missed")))
+                return nxt, out
             except CommandRejected as exc:
                 if exc.result == TEMPORARILY_REJECTED and self.clock() < end \
                         and not self.stop.is_set():
                     time.sleep(0.01)  # the world is not at this step yet
                     continue
                 self._say(f"step {step}: payload rejected the step: {exc}")
-                return None
+                return step + 1, [(step, None)]
             except PayloadError as exc:
                 self._say(f"step {step}: payload error: {exc}")
-                return None
+                return step + 1, [(step, None)]
 
     def publish_history(self, period: int) -> None:
         c = self.s.c
@@ -273,10 +299,17 @@ class Agent:
         self._say(f"starting at step {k} with policy epoch {self.policy.epoch}")
         behind = False
         last_start: float | None = None
+        boundary = k  # boundaries up to here are handled
+        names = self.model.action_names[self.i] if self.model.action_names else ()
+        onames = self.model.observation_names[self.i] if self.model.observation_names else ()
         while k < s.steps and not self.stop.is_set():
             self._drain()
-            if k % s.c == 0 and k > self.first_step:
-                self.publish_history(k // s.c - 1)
+            # every period boundary passed since the last step: publish its history
+            for b in range(boundary + 1, k + 1):
+                if b % s.c == 0:
+                    self.publish_history(b // s.c - 1)
+            boundary = k
+            if k % s.c == 0 and k > self.first_step and not behind:
                 if not self._wait_policy(k, s.policy_timeout):
                     self._say(f"step {k}: no policy of epoch {k // s.c} within "
                               f"{s.policy_timeout:g} s; continuing")
@@ -287,27 +320,32 @@ class Agent:
                 if delay > 0:
                     self.stop.wait(delay)
             last_start = self.clock()
-            entry = self.trigger(k, action, rule)
-            self.entries[k] = entry
-            behind = entry is not None and entry.rule == "missed"
-            if entry is not None:
-                self.publish_status(entry)
-            self.steps_done += 1
-            names = self.model.action_names[self.i] if self.model.action_names else ()
-            onames = self.model.observation_names[self.i] if self.model.observation_names else ()
-            if entry is None:
-                desc = "outcome unknown"
-            else:
-                a = names[entry.action] if names else str(entry.action)
-                z = ("-" if entry.observation is None else
-                     (onames[entry.observation] if onames else str(entry.observation)))
-                desc = f"{a} z={z}"
-            epoch = self.policy.epoch if self.policy else -1
-            self._say(f"step {k} epoch {epoch} {rule if entry is None else entry.rule}: {desc} "
-                      f"({1000 * (self.clock() - last_start):.1f} ms)")
-            k += 1
-        if k >= s.steps and s.steps % s.c == 0 and not self.stop.is_set():
-            self.publish_history(s.steps // s.c - 1)
+            nxt, settled = self.trigger(k, action, rule)
+            self.fresh = False
+            behind = False
+            for t, entry in settled:
+                if t >= s.steps:
+                    continue
+                self.entries[t] = entry
+                if entry is not None:
+                    self.publish_status(entry)
+                    behind = behind or entry.rule == "missed"
+                self.steps_done += 1
+                if entry is None:
+                    desc = "outcome unknown"
+                else:
+                    a = names[entry.action] if names else str(entry.action)
+                    z = ("-" if entry.observation is None else
+                         (onames[entry.observation] if onames else str(entry.observation)))
+                    desc = f"{a} z={z}"
+                epoch = self.policy.epoch if self.policy else -1
+                self._say(f"step {t} epoch {epoch} {rule if entry is None else entry.rule}: "
+                          f"{desc} ({1000 * (self.clock() - last_start):.1f} ms)")
+            k = nxt
+        if k >= s.steps and not self.stop.is_set():
+            for b in range(boundary + 1, s.steps + 1):
+                if b % s.c == 0:
+                    self.publish_history(b // s.c - 1)
         self._say(f"mission over after step {k - 1}; rejected packets: "
                   f"{self.rejects.total}")
         return self.steps_done
