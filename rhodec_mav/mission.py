@@ -99,6 +99,8 @@ def _build_dpomdp(params: Mapping[str, object], base: Path, where: str) -> RhoDe
 
 #: Domain kinds a mission can name; other modules may register theirs.
 DOMAIN_BUILDERS: dict[str, DomainBuilder] = {"mav_tracking": _build_mav, "dpomdp": _build_dpomdp}
+DOMAIN_BUILDERS["sector_tracking"] = lambda p, b, w: __import__(  # issue #7: Sec. VI domain
+    "rhodec_mav.domains.sector_tracking", fromlist=["*"]).build_from_mission(p, b, w)
 
 
 def _number(value: object, where: str) -> float:

@@ -1,0 +1,665 @@
+"""The simulated sector-tracking experiment (Lauri et al., ICRA 2017, Section VI; design.md §4).
+
+One episode (seed σ) of ``steps`` 1-second steps t = 0..steps−1:
+
+1. Target (state x_t ∈ R², v_t ∈ R²): x_0 = ``target_start``, heading of v_0 uniform, |v| =
+   ``target_speed``. Step: v' = v + a·Δt with a ~ N(0, σ_a² I), then rescaled to |v'| =
+   ``target_speed`` (the heading performs a random walk, the speed stays "about 0.15 m/s"),
+   x' = x + ½(v + v')Δt, reflected at the box walls (the velocity component flips).
+2. Each observer k chooses a sector a^k of its fan (sector_tracking.sector_fan) anchored at the
+   KF mean at the last planning step (``fan_anchor = "plan"``, every c steps, the same for all
+   policies so the ρDec-POMDP's geometry is exact over a period; ``"step"`` re-anchors each step).
+3. Sensor of observer k about x_{t+1}, with f_k the overlapped fraction of its sector: with
+   probability f_k the data are *corrupted*: detected with probability ½, at a point uniform in
+   the sector; otherwise nominal: if x_{t+1} is in the sector, detected with 1 − p_fn at
+   x_{t+1} + N(0, σ_fix² I), else a false positive with p_fp at a point uniform in the sector.
+   Marginally P(detected) = 1 − p_fn,k(a) or p_fp,k(a) of the planning model, exactly.
+4. The KF (filterpy ``KalmanFilter``, constant velocity, Δt = 1 s, white acceleration σ_a) is
+   predicted and updated with each detection whose point lies inside the chosen sector (no
+   gating; corrupted and false detections are fed as they come). z^k = 1 iff one was fed.
+   The all-data KF is updated with both observers' true fixes x_{t+1} + N(0, σ_fix² I) (the
+   same noise draws) every step, regardless of sectors, misses and interference.
+
+Random numbers (common random numbers): every draw comes from
+``numpy.random.Generator(SeedSequence([seed, step, purpose, TAG]))`` with one purpose for the
+target and one per observer's sensor; each sensor draws (u_corrupt, u_detect, n_x, n_y, u_r,
+u_θ) in that order at every step, used or not, so all policies face the same trajectory and
+the same sensor noise. The random policy uses :func:`rhodec_mav.sampling.action_stream`.
+
+Reported per policy and seed: the differential entropy of the KF position estimate after each
+step, H_t = ½ ln((2πe)² det Σ_pos) (nats), its mean over t = 1..steps; steps with interference
+(at least one observer's data corrupted), steps with overlapping sectors; the sum over t of
+‖μ_t − μ_t^all‖² (m²) against the all-data KF and against the true position.
+
+Policies: ``rho`` (ρDec-POMDP, objective ``each_step_and_final``), ``rho_paper`` (objective
+``paper``: the last of the h choices does not affect the value, so ties are broken by the
+planner), ``sweep`` (observer 1 a1..a5 cyclically, observer 2 a5..a1), ``random``, and
+``all_data`` (the reference KF).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from rhodec_mav.domains.sector_tracking import (
+    Estimate,
+    Sector,
+    SectorTrackingParams,
+    cv_matrices,
+    initial_estimate,
+    overlap_area,
+    sector_fan,
+    sector_tracking_model,
+    uniform_in_sector,
+)
+from rhodec_mav.experiments.stats import Summary, summarize
+from rhodec_mav.sampling import action_stream
+
+#: Policies compared by default (``all_data`` is the reference KF).
+POLICIES = ("rho", "rho_paper", "sweep", "random", "all_data")
+POLICY_LABELS = {
+    "rho": "ρDec-POMDP (each_step_and_final)",
+    "rho_paper": "ρDec-POMDP (paper)",
+    "sweep": "sweep heuristic",
+    "random": "random",
+    "all_data": "all-data KF",
+}
+#: The paper's real-robot figures (Sec. VI): SSE vs the all-data KF and interference steps.
+PAPER_FIGURES = {"rho": (143.4, 2), "sweep": (178.4, 41), "random": (519.7, 5)}
+
+_TAG = 0x53454354  # "SECT": separates these streams from rhodec_mav.sampling's
+TARGET = 0
+SENSOR = (1, 2)
+
+
+def stream(seed: int, step: int, purpose: int) -> np.random.Generator:
+    """The generator of (seed, step, purpose)."""
+    return np.random.default_rng(
+        np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(step), int(purpose), _TAG])
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# World
+# ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class World:
+    """One seed's target trajectory and sensor draws.
+
+    ``positions[t]`` = x_t (t = 0..steps), ``draws[t, k]`` = (u_corrupt, u_detect, n_x, n_y,
+    u_r, u_θ) of observer k's report about x_t (row 0 unused).
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    draws: np.ndarray
+
+
+def _reflect(x: np.ndarray, v: np.ndarray, box: Sequence[float]) -> None:
+    for axis, (lo, hi) in enumerate(((box[0], box[1]), (box[2], box[3]))):
+        for _ in range(4):
+            if x[axis] < lo:
+                x[axis] = 2 * lo - x[axis]
+                v[axis] = abs(v[axis])
+            elif x[axis] > hi:
+                x[axis] = 2 * hi - x[axis]
+                v[axis] = -abs(v[axis])
+            else:
+                break
+
+
+def make_world(params: SectorTrackingParams, seed: int, steps: int | None = None) -> World:
+    """Target trajectory and sensor draws of ``seed`` (module docstring, item 1 and 3)."""
+    n = params.steps if steps is None else steps
+    pos = np.zeros((n + 1, 2))
+    vel = np.zeros((n + 1, 2))
+    heading = stream(seed, 0, TARGET).uniform(-math.pi, math.pi)
+    pos[0] = params.target_start
+    vel[0] = params.target_speed * np.array([math.cos(heading), math.sin(heading)])
+    for t in range(1, n + 1):
+        a = stream(seed, t, TARGET).normal(0.0, params.accel_sigma, 2)
+        v = vel[t - 1] + a * params.dt
+        v *= params.target_speed / max(float(np.hypot(*v)), 1e-12)
+        x = pos[t - 1] + 0.5 * (vel[t - 1] + v) * params.dt
+        _reflect(x, v, params.box)
+        pos[t], vel[t] = x, v
+    draws = np.zeros((n + 1, 2, 6))
+    for t in range(1, n + 1):
+        for k in range(2):
+            g = stream(seed, t, SENSOR[k])
+            draws[t, k] = [g.random(), g.random(), g.normal(), g.normal(), g.random(), g.random()]
+    return World(pos, vel, draws)
+
+
+@dataclass(frozen=True)
+class Report:
+    """One observer's sensor outcome at one step."""
+
+    corrupted: bool
+    detected: bool
+    point: np.ndarray | None
+    fed: bool
+
+
+def sense(params: SectorTrackingParams, sector: Sector, target: np.ndarray, fraction: float,
+          draws: np.ndarray) -> Report:
+    """Observer report for the true position ``target`` (module docstring, item 3)."""
+    u_c, u_d, nx, ny, u_r, u_th = draws
+    corrupted = bool(u_c < fraction)
+    if corrupted:
+        detected = bool(u_d < 0.5)
+        point = uniform_in_sector(sector, u_r, u_th) if detected else None
+    elif bool(sector.contains(target)):
+        detected = bool(u_d < 1.0 - params.p_false_negative)
+        point = target + params.fix_sigma * np.array([nx, ny]) if detected else None
+    else:
+        detected = bool(u_d < params.p_false_positive)
+        point = uniform_in_sector(sector, u_r, u_th) if detected else None
+    fed = point is not None and bool(sector.contains(point))
+    return Report(corrupted, detected, point, fed)
+
+
+def make_kf(params: SectorTrackingParams) -> KalmanFilter:
+    """filterpy KF: state (x, y, vx, vy), F and Q of ``cv_matrices``, H = [I 0], R = σ_fix² I."""
+    est = initial_estimate(params)
+    kf = KalmanFilter(dim_x=4, dim_z=2)
+    kf.F, kf.Q = cv_matrices(params.dt, params.accel_sigma)
+    kf.H = np.hstack([np.eye(2), np.zeros((2, 2))])
+    kf.R = params.fix_sigma**2 * np.eye(2)
+    kf.x = est.mean.reshape(4, 1).copy()
+    kf.P = est.cov.copy()
+    return kf
+
+
+def gated(kf: KalmanFilter, point: np.ndarray | None, gate: float) -> bool:
+    """True if ``point`` passes the validation gate: innovation ν = z − H x̂ with
+    ν' S⁻¹ ν ≤ ``gate`` (S = H P H' + R); ``gate = 0`` accepts everything."""
+    if point is None:
+        return False
+    if gate <= 0.0:
+        return True
+    nu = np.asarray(point, dtype=float).reshape(2) - (kf.H @ kf.x)[:, 0]
+    S = kf.H @ kf.P @ kf.H.T + kf.R
+    return float(nu @ np.linalg.solve(S, nu)) <= gate
+
+
+def project_to_box(kf: KalmanFilter, box: Sequence[float]) -> None:
+    """Estimate projection onto the known arena: a mean position outside the box is clamped onto
+    it and the velocity component pointing out of the box is set to 0 (the covariance is kept).
+    Without it a KF that has lost the target extrapolates its velocity out of the arena."""
+    for axis, (lo, hi) in enumerate(((box[0], box[1]), (box[2], box[3]))):
+        if kf.x[axis, 0] < lo:
+            kf.x[axis, 0] = lo
+            kf.x[axis + 2, 0] = max(0.0, kf.x[axis + 2, 0])
+        elif kf.x[axis, 0] > hi:
+            kf.x[axis, 0] = hi
+            kf.x[axis + 2, 0] = min(0.0, kf.x[axis + 2, 0])
+
+
+def position_entropy(P: np.ndarray) -> float:
+    """Differential entropy (nats) of the position marginal: ½ ln((2πe)² det P[:2, :2])."""
+    det = float(np.linalg.det(np.asarray(P)[:2, :2]))
+    return 0.5 * math.log((2.0 * math.pi * math.e) ** 2 * det)
+
+
+# ---------------------------------------------------------------------------------------------
+# Controllers
+# ---------------------------------------------------------------------------------------------
+class Controller:
+    """Chooses (a^1, a^2) each step; ``observe`` receives each observer's z^k."""
+
+    name = "controller"
+
+    def plan(self, t: int, estimate: Estimate, anchor: np.ndarray) -> None:
+        """Called at every planning step (t % c == 0) before ``act``."""
+
+    def act(self, t: int) -> tuple[int, int]:
+        raise NotImplementedError
+
+    def observe(self, t: int, z: tuple[int, int]) -> None:
+        """Own observations z^k ∈ {0, 1} after step t."""
+
+
+class SweepController(Controller):
+    """Observer 1 cycles a1..a5, observer 2 a5..a1."""
+
+    name = "sweep"
+
+    def __init__(self, n_sectors: int = 5) -> None:
+        self.n = n_sectors
+
+    def act(self, t: int) -> tuple[int, int]:
+        j = t % self.n
+        return (j, self.n - 1 - j)
+
+
+class RandomController(Controller):
+    """Uniform sectors from ``action_stream(seed, t, k)``."""
+
+    name = "random"
+
+    def __init__(self, seed: int, n_sectors: int = 5) -> None:
+        self.seed, self.n = seed, n_sectors
+
+    def act(self, t: int) -> tuple[int, int]:
+        a1, a2 = (int(action_stream(self.seed, t, k).integers(self.n)) for k in range(2))
+        return (a1, a2)
+
+
+class RhoController(Controller):
+    """Plans the h-step ρDec-POMDP at each planning step and follows it with own histories."""
+
+    def __init__(self, params: SectorTrackingParams, objective: str, name: str,
+                 deadline: float | None = None,
+                 planner_factory: Callable[[], Any] | None = None) -> None:
+        from rhodec_mav.planners import MAAStar
+
+        self.params = replace(params, objective=objective)
+        self.name = name
+        self.deadline = deadline
+        self.planner_factory = planner_factory or MAAStar
+        self.solve_seconds: list[float] = []
+        self.build_seconds: list[float] = []
+        self.gaps: list[float] = []
+        self.policy: Any = None
+        self.histories: list[list[int]] = [[], []]
+
+    def plan(self, t: int, estimate: Estimate, anchor: np.ndarray) -> None:
+        from rhodec_mav.planners import solve
+
+        t0 = time.perf_counter()
+        sm = sector_tracking_model(self.params, estimate, anchor)
+        t1 = time.perf_counter()
+        sol = solve(self.planner_factory(), sm.model, self.params.horizon, deadline=self.deadline)
+        t2 = time.perf_counter()
+        self.build_seconds.append(t1 - t0)
+        self.solve_seconds.append(t2 - t1)
+        self.gaps.append(float(sol.gap))
+        self.policy = sol.policy
+        self.histories = [[], []]
+
+    def act(self, t: int) -> tuple[int, int]:
+        stage = len(self.histories[0])
+        if stage >= self.policy.horizon:  # c > h cannot happen; keep the last stage's rule
+            stage = self.policy.horizon - 1
+            hist = [h[:stage] for h in self.histories]
+        else:
+            hist = self.histories
+        a1, a2 = self.policy.actions(hist)
+        return (int(a1), int(a2))
+
+    def observe(self, t: int, z: tuple[int, int]) -> None:
+        for k in range(2):
+            self.histories[k].append(int(z[k]))
+
+
+def make_controller(name: str, params: SectorTrackingParams, seed: int,
+                    deadline: float | None = None) -> Controller:
+    if name == "rho":
+        return RhoController(params, params.objective, "rho", deadline)
+    if name == "rho_paper":
+        return RhoController(params, "paper", "rho_paper", deadline)
+    if name == "sweep":
+        return SweepController(params.n_sectors)
+    if name == "random":
+        return RandomController(seed, params.n_sectors)
+    raise ValueError(f"unknown policy {name!r} (known: {', '.join(POLICIES)})")
+
+
+# ---------------------------------------------------------------------------------------------
+# Episodes
+# ---------------------------------------------------------------------------------------------
+@dataclass
+class Episode:
+    """One policy on one seed. Arrays over t = 0..steps (index 0 = the initial estimate)."""
+
+    policy: str
+    seed: int
+    entropy: np.ndarray
+    means: np.ndarray
+    actions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=int))
+    interference: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    overlap: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    fed: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=bool))
+    solve_seconds: list[float] = field(default_factory=list)
+    build_seconds: list[float] = field(default_factory=list)
+    gaps: list[float] = field(default_factory=list)
+    sse_all: float = 0.0
+    sse_truth: float = 0.0
+
+    @property
+    def mean_entropy(self) -> float:
+        return float(np.mean(self.entropy[1:]))
+
+    @property
+    def interference_steps(self) -> int:
+        return int(np.sum(self.interference))
+
+    @property
+    def overlap_steps(self) -> int:
+        return int(np.sum(self.overlap))
+
+    @property
+    def fixes(self) -> int:
+        return int(np.sum(self.fed))
+
+
+def run_all_data(params: SectorTrackingParams, world: World, seed: int) -> Episode:
+    """The reference KF: both observers' true fixes every step."""
+    kf = make_kf(params)
+    n = len(world.positions) - 1
+    ent = np.zeros(n + 1)
+    means = np.zeros((n + 1, 2))
+    ent[0], means[0] = position_entropy(kf.P), kf.x[:2, 0]
+    for t in range(n):
+        kf.predict()
+        x = world.positions[t + 1]
+        for k in range(2):
+            nx, ny = world.draws[t + 1, k, 2:4]
+            kf.update((x + params.fix_sigma * np.array([nx, ny])).reshape(2, 1))
+        ent[t + 1], means[t + 1] = position_entropy(kf.P), kf.x[:2, 0]
+    sse_truth = float(np.sum((means[1:] - world.positions[1:]) ** 2))
+    return Episode("all_data", seed, ent, means, sse_truth=sse_truth,
+                   fed=np.ones((n, 2), dtype=bool))
+
+
+def run_episode(params: SectorTrackingParams, world: World, controller: Controller, seed: int,
+                reference: Episode | None = None, period: int | None = None) -> Episode:
+    """``controller`` on ``world`` (module docstring); SSE against ``reference`` if given."""
+    c = params.horizon if period is None else period
+    kf = make_kf(params)
+    n = len(world.positions) - 1
+    ent, means = np.zeros(n + 1), np.zeros((n + 1, 2))
+    ent[0], means[0] = position_entropy(kf.P), kf.x[:2, 0]
+    actions = np.zeros((n, 2), dtype=int)
+    interference = np.zeros(n, dtype=bool)
+    overlap = np.zeros(n, dtype=bool)
+    fed = np.zeros((n, 2), dtype=bool)
+    anchor = kf.x[:2, 0].copy()
+    fans: list[list[Sector]] = [sector_fan(params, k, anchor) for k in range(2)]
+    overlap_cache: dict[tuple[int, int], float] = {}
+    for t in range(n):
+        if t % c == 0 or params.fan_anchor == "step":
+            anchor = kf.x[:2, 0].copy()
+            fans = [sector_fan(params, k, anchor) for k in range(2)]
+            overlap_cache = {}
+        if t % c == 0:
+            controller.plan(t, Estimate(kf.x[:, 0].copy(), kf.P.copy()), anchor)
+        a = controller.act(t)
+        actions[t] = a
+        sectors = (fans[0][a[0]], fans[1][a[1]])
+        if a not in overlap_cache:
+            overlap_cache[a] = overlap_area(*sectors)
+        inter = overlap_cache[a]
+        overlap[t] = inter > 0.0
+        kf.predict()
+        x = world.positions[t + 1]
+        z = [0, 0]
+        for k in range(2):
+            frac = min(1.0, inter / sectors[k].area)
+            rep = sense(params, sectors[k], x, frac, world.draws[t + 1, k])
+            interference[t] |= rep.corrupted
+            if rep.fed and gated(kf, rep.point, params.gate):
+                assert rep.point is not None
+                kf.update(rep.point.reshape(2, 1))
+                z[k] = 1
+                fed[t, k] = True
+        if params.project_to_box:
+            project_to_box(kf, params.box)
+        controller.observe(t, (z[0], z[1]))
+        ent[t + 1], means[t + 1] = position_entropy(kf.P), kf.x[:2, 0]
+    ep = Episode(controller.name, seed, ent, means, actions, interference, overlap, fed)
+    ep.sse_truth = float(np.sum((means[1:] - world.positions[1:]) ** 2))
+    if reference is not None:
+        ep.sse_all = float(np.sum((means[1:] - reference.means[1:]) ** 2))
+    if isinstance(controller, RhoController):
+        ep.solve_seconds = list(controller.solve_seconds)
+        ep.build_seconds = list(controller.build_seconds)
+        ep.gaps = list(controller.gaps)
+    return ep
+
+
+def run_seed(params: SectorTrackingParams, seed: int, policies: Sequence[str] = POLICIES,
+             steps: int | None = None, deadline: float | None = None) -> dict[str, Episode]:
+    """Every policy on the same world of ``seed``."""
+    world = make_world(params, seed, steps)
+    ref = run_all_data(params, world, seed)
+    out: dict[str, Episode] = {}
+    for name in policies:
+        if name == "all_data":
+            out[name] = ref
+            continue
+        ctrl = make_controller(name, params, seed, deadline)
+        out[name] = run_episode(params, world, ctrl, seed, ref)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Runner and summaries
+# ---------------------------------------------------------------------------------------------
+METRICS = ("mean_entropy", "interference_steps", "overlap_steps", "sse_all", "sse_truth", "fixes")
+
+
+@dataclass
+class SectorsResult:
+    """All episodes of a run: ``episodes[policy]`` in seed order."""
+
+    params: SectorTrackingParams
+    seeds: list[int]
+    policies: list[str]
+    episodes: dict[str, list[Episode]]
+    wall_seconds: float = 0.0
+
+    def metric(self, policy: str, name: str) -> np.ndarray:
+        return np.array([float(getattr(e, name)) for e in self.episodes[policy]])
+
+    def summary(self, policy: str, name: str) -> Summary:
+        return summarize(self.metric(policy, name))
+
+    def entropy_curves(self, policy: str) -> np.ndarray:
+        """H[seed, t]."""
+        return np.stack([e.entropy for e in self.episodes[policy]])
+
+    def solve_seconds(self, policy: str = "rho") -> np.ndarray:
+        return np.array([s for e in self.episodes.get(policy, []) for s in e.solve_seconds])
+
+    def build_seconds(self, policy: str = "rho") -> np.ndarray:
+        return np.array([s for e in self.episodes.get(policy, []) for s in e.build_seconds])
+
+    def paired_difference(self, policy: str, other: str, name: str) -> Summary:
+        return summarize(self.metric(policy, name) - self.metric(other, name))
+
+    def to_json(self) -> dict[str, Any]:
+        from dataclasses import asdict
+
+        out: dict[str, Any] = {
+            "experiment": "sectors",
+            "params": {k: list(v) if isinstance(v, tuple) else v
+                       for k, v in asdict(self.params).items()},
+            "seeds": self.seeds,
+            "wall_seconds": self.wall_seconds,
+            "paper": {k: {"sse_all": v[0], "interference_steps": v[1]}
+                      for k, v in PAPER_FIGURES.items()},
+            "summary": {},
+            "solve_seconds": {},
+        }
+        for p in self.policies:
+            out["summary"][p] = {
+                m: {"mean": s.mean, "ci95": s.ci95, "std": s.std, "n": s.n}
+                for m in METRICS for s in [self.summary(p, m)]
+            }
+            st = self.solve_seconds(p)
+            if st.size:
+                out["solve_seconds"][p] = timing_summary(st)
+        return out
+
+
+def timing_summary(seconds: np.ndarray) -> dict[str, float]:
+    s = np.asarray(seconds, dtype=float)
+    return {"n": int(s.size), "median": float(np.median(s)), "p95": float(np.percentile(s, 95)),
+            "max": float(s.max()), "mean": float(s.mean())}
+
+
+def run_sectors(params: SectorTrackingParams | None = None, seeds: Sequence[int] = range(10),
+                policies: Sequence[str] = POLICIES, steps: int | None = None,
+                deadline: float | None = None,
+                progress: Callable[[int, int], None] | None = None) -> SectorsResult:
+    """Every policy on every seed (serially; each seed's world is shared by all policies)."""
+    params = params or SectorTrackingParams()
+    if steps is not None:
+        params = replace(params, steps=steps)
+    t0 = time.perf_counter()
+    episodes: dict[str, list[Episode]] = {p: [] for p in policies}
+    seeds = list(seeds)
+    for i, seed in enumerate(seeds):
+        for name, ep in run_seed(params, seed, policies, deadline=deadline).items():
+            episodes[name].append(ep)
+        if progress is not None:
+            progress(i + 1, len(seeds))
+    return SectorsResult(params, seeds, list(policies), episodes, time.perf_counter() - t0)
+
+
+def format_sectors(result: SectorsResult) -> str:
+    """The table: mean ± 95% CI over seeds, beside the paper's real-robot figures."""
+    n = len(result.seeds)
+    lines = [
+        f"Sector tracking (Sec. VI, simulated): {n} seeds, {result.params.steps} steps, "
+        f"h = {result.params.horizon}, c = {result.params.horizon}; mean ± 95% CI over seeds",
+        f"{'policy':<34}{'mean H [nats]':>16}{'interference':>15}{'overlap':>13}"
+        f"{'SSE vs all [m²]':>18}{'SSE vs true':>15}{'fixes':>13}   paper SSE / interf.",
+    ]
+    for p in result.policies:
+        cells = [result.summary(p, m) for m in METRICS]
+        paper = PAPER_FIGURES.get(p)
+        ptxt = f"{paper[0]:.1f} / {paper[1]}" if paper else ("(reference)" if p == "all_data"
+                                                             else "—")
+        lines.append(
+            f"{POLICY_LABELS.get(p, p):<34}{cells[0].format(3):>16}{cells[1].format(1):>15}"
+            f"{cells[2].format(1):>13}{cells[3].format(2):>18}{cells[4].format(2):>15}"
+            f"{cells[5].format(1):>13}   {ptxt}"
+        )
+    for p in ("rho", "rho_paper"):
+        if p in result.policies and "sweep" in result.policies:
+            dh = result.paired_difference(p, "sweep", "mean_entropy")
+            di = result.paired_difference(p, "sweep", "interference_steps")
+            lines.append(f"paired {p} − sweep: mean H {dh.format(3)} nats, interference "
+                         f"{di.format(1)} steps")
+    for p in ("rho", "rho_paper"):
+        st = result.solve_seconds(p)
+        if st.size:
+            ts = timing_summary(st)
+            bt = timing_summary(result.build_seconds(p))
+            lines.append(
+                f"{p}: solve per planning step (n = {ts['n']}): "
+                f"median {ts['median'] * 1e3:.0f} ms, "
+                f"p95 {ts['p95'] * 1e3:.0f} ms, max {ts['max'] * 1e3:.0f} ms; model build median "
+                f"{bt['median'] * 1e3:.0f} ms (step period {result.params.dt:g} s)"
+            )
+    lines.append("The paper's figures are from its real-robot run (units not stated); they are "
+                 "shown for comparison, not as targets.")
+    return "\n".join(lines)
+
+
+#: The mission file ``experiment sectors`` reads unless told otherwise.
+DEFAULT_SECTOR_MISSION = "missions/sector_tracking.toml"
+
+
+def params_from_mission(path: str | None = None) -> SectorTrackingParams:
+    """The domain parameters of a sector-tracking mission file, with the mission's horizon and
+    objective (``[mission]`` wins over ``[domain]``)."""
+    from pathlib import Path
+
+    from rhodec_mav.mission import MissionError, load_mission
+
+    p = Path(path) if path is not None else Path(DEFAULT_SECTOR_MISSION)
+    if path is None and not p.exists():
+        p = Path(__file__).resolve().parents[2] / DEFAULT_SECTOR_MISSION
+    mission = load_mission(p)
+    if mission.domain_kind != "sector_tracking":
+        raise MissionError(
+            f"{p}: domain.kind is {mission.domain_kind!r}, expected 'sector_tracking'")
+    params = SectorTrackingParams.from_mapping(mission.domain_params)
+    return replace(params, horizon=mission.horizon, objective=mission.objective.value)
+
+
+# ---------------------------------------------------------------------------------------------
+# Output files
+# ---------------------------------------------------------------------------------------------
+def write_sectors_outputs(result: SectorsResult, out: Any) -> list[Any]:
+    """``episodes.csv`` (one row per policy and seed), ``entropy.csv`` (H_t per policy, seed),
+    ``summary.json`` and ``entropy.png`` in directory ``out``."""
+    import csv
+    import json
+    from pathlib import Path
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ep_path = out / "episodes.csv"
+    with ep_path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["policy", "seed", *METRICS])
+        for p in result.policies:
+            for e in result.episodes[p]:
+                w.writerow([p, e.seed, *(f"{float(getattr(e, m)):.10g}" for m in METRICS)])
+    h_path = out / "entropy.csv"
+    with h_path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        n = result.params.steps
+        w.writerow(["policy", "seed", *(f"t{t}" for t in range(n + 1))])
+        for p in result.policies:
+            for e in result.episodes[p]:
+                w.writerow([p, e.seed, *(f"{x:.6g}" for x in e.entropy)])
+    j_path = out / "summary.json"
+    j_path.write_text(json.dumps(result.to_json(), indent=2, default=float) + "\n")
+    png = plot_entropy(result, out / "entropy.png")
+    return [ep_path, h_path, j_path, png]
+
+
+def plot_entropy(result: SectorsResult, path: Any) -> Any:
+    """Differential entropy of the position estimate over time: mean over seeds per policy
+    (line) with its 95% CI (band), and seed ``seeds[0]`` thin."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rhodec_mav.experiments.stats import student_t_quantile
+
+    colors = {"rho": "black", "rho_paper": "tab:purple", "sweep": "tab:red",
+              "random": "tab:gray", "all_data": "tab:green"}
+    fig, axes = plt.subplots(1, 2, figsize=(12.5, 4.6), gridspec_kw={"width_ratios": [2, 1]})
+    ax = axes[0]
+    for p in result.policies:
+        H = result.entropy_curves(p)
+        t = np.arange(H.shape[1])
+        m = H.mean(axis=0)
+        col = colors.get(p)
+        ax.plot(t, m, color=col, lw=2.0, label=f"{POLICY_LABELS.get(p, p)} (mean)")
+        if H.shape[0] > 1:
+            half = student_t_quantile(0.975, H.shape[0] - 1) * H.std(axis=0, ddof=1) / math.sqrt(
+                H.shape[0])
+            ax.fill_between(t, m - half, m + half, color=col, alpha=0.15, lw=0)
+    ax.set_xlabel("time step t [s]")
+    ax.set_ylabel("differential entropy of the position estimate [nats]")
+    ax.set_title(f"Sector tracking: {len(result.seeds)} seeds, mean ± 95% CI")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left")
+    ax2 = axes[1]
+    s0 = result.seeds[0]
+    for p in result.policies:
+        ax2.plot(result.episodes[p][0].entropy, color=colors.get(p), lw=1.0,
+                 label=POLICY_LABELS.get(p, p))
+    ax2.set_title(f"seed {s0}")
+    ax2.set_xlabel("time step t [s]")
+    ax2.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
