@@ -264,7 +264,7 @@ class BGPolicyStream:
         lvl = _Level(u)
         C = np.zeros(lvl.suffix.shape[1:])
         ub = float((C + lvl.suffix[0]).max(axis=1).sum())
-        self._push(ub, (lvl, 0, C, (), np.zeros(0, dtype=np.int64)))
+        self._push(ub, (lvl, 0, C, (), None))
 
     def __len__(self) -> int:
         return len(self._heap)
@@ -293,26 +293,47 @@ class BGPolicyStream:
         return -negub, el[1]
 
     def _expand(self, el: tuple, threshold: float) -> None:
-        lvl, d, C, assigned, partial = el
-        if d < lvl.depth:
+        """Expand ``el`` depth-first along its best child while that child stays at least as
+        good as the best open element; the other children go to the heap."""
+        heap = self._heap
+        while True:
+            lvl, d, C, assigned, partial = el
+            if d >= lvl.depth:
+                self._finish(lvl, C, assigned, partial, threshold)
+                return
             h = lvl.order[d]
             Cn = C[None] + lvl.U[h]  # [A, RT, RA]
             ubs = (Cn + lvl.suffix[d + 1][None]).max(axis=2).sum(axis=1)
             self.nodes += lvl.A
+            best_a = int(np.argmax(ubs))
+            best_ub = float(ubs[best_a])
+            cut = threshold + _tol(threshold)
             for a in range(lvl.A):
                 ub = float(ubs[a])
-                if ub > threshold + _tol(threshold):
-                    self._push(ub, (lvl, d + 1, Cn[a], assigned, np.append(partial, a)))
-            return
-        # this agent is fully assigned
+                if a != best_a and ub > cut:
+                    self._push(ub, (lvl, d + 1, Cn[a], assigned, (a, partial)))
+            if best_ub <= cut:
+                return
+            child = (lvl, d + 1, Cn[best_a], assigned, (best_a, partial))
+            if heap and -heap[0][0] > best_ub:
+                self._push(best_ub, child)
+                return
+            el = child
+
+    def _finish(self, lvl: _Level, C: np.ndarray, assigned: tuple, partial: tuple | None,
+                threshold: float) -> None:
+        """This agent is fully assigned: complete, or start the next agent's level."""
+        acts = []
+        while partial:
+            a, partial = partial
+            acts.append(a)
         beta = np.zeros(lvl.H, dtype=np.int64)
-        beta[lvl.order] = partial
+        beta[lvl.order] = acts[::-1]
         if lvl.n == 1:
             self._push(float(C.sum()), ("done", (*assigned, beta)))
             return
-        sub = C.reshape(*lvl.rest_types, *lvl.rest_actions)
-        nxt = _Level(sub)
+        nxt = _Level(C.reshape(*lvl.rest_types, *lvl.rest_actions))
         C0 = np.zeros(nxt.suffix.shape[1:])
         ub = float((C0 + nxt.suffix[0]).max(axis=1).sum())
         if ub > threshold + _tol(threshold):
-            self._push(ub, (nxt, 0, C0, (*assigned, beta), np.zeros(0, dtype=np.int64)))
+            self._push(ub, (nxt, 0, C0, (*assigned, beta), None))
