@@ -186,3 +186,27 @@ def test_log_survives_a_torn_last_line_and_replays(tmp_path):
     assert pkt.epoch == gs.epoch and pkt.start_step == gs.epoch * s.c
     with pytest.raises(Exception, match="already exists"):
         MissionLog(path)
+
+
+def test_planner_failure_publishes_the_fallback_and_the_mission_goes_on(tmp_path, monkeypatch):
+    import rhodec_mav.planners as planners
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("planner exploded")
+
+    monkeypatch.setattr(planners, "solve", broken)
+    s, gs, _, summary, statuses, _ = run(tmp_path, steps=9)
+    assert summary is not None and summary["radar_uses"] == [0, 0]  # cameras only
+    assert all(p.rule == "policy" for p in statuses)  # the fallback arrives as a policy
+    records, _ = read_log(tmp_path / "log.jsonl")
+    assert sum(1 for r in records if r["kind"] == "solve_error") == 3
+
+
+def test_log_sync_modes(tmp_path):
+    for mode in ("always", "batch", "never"):
+        with MissionLog(tmp_path / f"{mode}.jsonl", sync=mode) as log:
+            log.write("header", log_version=1, x=float("inf"))
+            log.sync()
+        assert json.loads((tmp_path / f"{mode}.jsonl").read_text())["x"] is None
+    with pytest.raises(Exception, match="sync"):
+        MissionLog(tmp_path / "bad.jsonl", sync="sometimes")

@@ -45,15 +45,15 @@ class RunError(RuntimeError):
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     from rhodec_mav.runtime.agent import add_run_options
 
-    fmt = argparse.RawDescriptionHelpFormatter
     p = subparsers.add_parser(
-        "run", formatter_class=fmt, help="run the ground-station planner service",
+        "run", help="run the ground-station planner service",
         description=(
             "The ground-station planner service: subscribes to the agents' histories, updates "
             "the joint belief every c steps (marginalising exactly over a missing history with "
             "that agent's policy), re-solves the rhoDec-POMDP and publishes each agent's local "
             "policy with a new epoch. Answers policy queries of restarting agents and status "
-            "queries. Writes a durable mission log (JSON Lines, fsync'd per record)."))
+            "queries. Writes a durable mission log (JSON Lines, flushed per record, fsync'd "
+            "per batch of events)."))
     p.add_argument("--mission", required=True, metavar="FILE", help="mission TOML file")
     _zenoh_options(p, listen_default=True)
     p.add_argument("--log", metavar="PATH", default=None,
@@ -184,7 +184,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
-        with MissionLog(log_path) as log, ZenohTransport(listen, args.connect, zcfg or None) as t:
+        with MissionLog(log_path, sync="batch") as log, \
+                ZenohTransport(listen, args.connect, zcfg or None) as t:
             gs = GroundStation(s, t, log, view=None if args.quiet else sys.stdout)
             if not args.quiet:
                 how = ("exact" if s.solve_deadline is None

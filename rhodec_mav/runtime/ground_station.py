@@ -322,6 +322,8 @@ class GroundStation:
             except queue.Empty:
                 ev = None
         self._timers()
+        if self.log is not None:
+            self.log.sync()
 
     def _handle(self, kind: str, key: str, payload: Any, at: float) -> None:  # noqa: ANN401
         if kind == "alive":
@@ -486,8 +488,11 @@ class GroundStation:
         from rhodec_mav.planners import solve
 
         t0 = self.clock()
-        sol = solve(self.s.mission.planner(), self.model, self.s.mission.horizon,
-                    belief, deadline=self.s.solve_deadline)
+        try:
+            sol = solve(self.s.mission.planner(), self.model, self.s.mission.horizon,
+                        belief, deadline=self.s.solve_deadline)
+        except Exception as exc:  # noqa: BLE001 - the service must go on: plan the fallback
+            sol = self._fallback_solution(epoch, belief, exc)
         solve_s = self.clock() - t0
         self.policies[epoch] = sol.policy
         start = epoch * self.s.c
@@ -504,6 +509,26 @@ class GroundStation:
                   "stats": {k: v for k, v in sol.stats.items()}}
         self.plans.append(record)
         self._pending_log = (epoch, belief, sol, record)
+
+    def _fallback_solution(self, epoch: int, belief: np.ndarray, exc: Exception) -> Any:  # noqa: ANN401
+        """The mission's fallback rule as the epoch's policy when the planner fails."""
+        from rhodec_mav.planners.base import Solution
+        from rhodec_mav.planners.baselines import heuristic_policy
+        from rhodec_mav.policy import constant_policy, evaluate
+
+        h = self.s.mission.horizon
+        name = self.s.mission.fallback
+        if name == "first_action":
+            pol = constant_policy(self.model, h, camera_actions(self.model))
+        else:
+            pol = heuristic_policy(self.model, name, h, epoch * self.s.c)
+        value = float(evaluate(self.model, pol, belief))
+        if self.view is not None:
+            self._say(f"  planner failed for epoch {epoch} ({exc}); publishing the fallback")
+        if self.log is not None:
+            self.log.write("solve_error", epoch=epoch, error=f"{type(exc).__name__}: {exc}")
+        return Solution(pol, value, float("inf"), {"error": str(exc), "fallback": name},
+                        self.model.objective.value, "fallback", h)
 
     def _publish_epoch(self, epoch: int, period_record: dict[str, Any] | None = None) -> None:
         with self._lock:

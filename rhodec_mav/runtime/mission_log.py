@@ -1,10 +1,13 @@
-"""The ground station's durable mission log: JSON Lines, append-only, one fsync per record.
+"""The ground station's durable mission log: JSON Lines, append-only, flushed and fsync'd.
 
 Every record is one line ``{"seq": n, "t": unix_time, "kind": ..., ...}`` written with a single
-``write`` of the whole line, flushed and ``os.fsync``'d before the call returns, so a record
-that was logged survives a kill of the process (or of the machine, as far as the disk keeps its
-promises). A kill in the middle of a write can leave at most one torn last line, which
-:func:`read_log` reports and skips.
+``write`` of the whole line and flushed to the operating system before the call returns, so a
+record that was logged survives a kill of the process. ``os.fsync`` makes it survive a crash of
+the machine too: with ``sync="always"`` after every record; with ``sync="batch"`` (the ground
+station's choice) when :meth:`MissionLog.sync` is called, which the ground station does once per
+batch of events it has handled (every poll, ≤ 20 ms) — so the fsyncs are not on the
+history-in → policy-out path. A kill in the middle of a write can leave at most one torn last
+line, which :func:`read_log` reports and skips.
 
 Record kinds (fields besides seq, t, kind):
 
@@ -29,6 +32,7 @@ Record kinds (fields besides seq, t, kind):
 from __future__ import annotations
 
 import json
+import math
 import os
 import threading
 import time
@@ -53,16 +57,18 @@ def _clean(value: Any) -> Any:  # noqa: ANN401
         return {str(k): _clean(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
         return [_clean(v) for v in value]
-    if isinstance(value, float) and value != value:  # NaN
+    if isinstance(value, float) and not math.isfinite(value):  # NaN, ±inf: not JSON
         return None
     return value
 
 
 class MissionLog:
-    """Append-only JSON Lines writer (see module docstring). ``fsync=False`` only for tests
-    that measure something else."""
+    """Append-only JSON Lines writer (see module docstring for ``sync``)."""
 
-    def __init__(self, path: str | Path, *, fsync: bool = True, exist_ok: bool = False) -> None:
+    def __init__(self, path: str | Path, *, sync: str = "always", exist_ok: bool = False
+                 ) -> None:
+        if sync not in ("always", "batch", "never"):
+            raise MissionLogError(f"sync must be always, batch or never, got {sync!r}")
         self.path = Path(path)
         if self.path.exists() and self.path.stat().st_size > 0 and not exist_ok:
             raise MissionLogError(f"mission log {self.path} already exists; choose a new path")
@@ -71,7 +77,8 @@ class MissionLog:
             self._fh: IO[bytes] | None = open(self.path, "ab")  # noqa: SIM115 - closed in close()
         except OSError as exc:
             raise MissionLogError(f"mission log {self.path}: {exc.strerror or exc}") from None
-        self._fsync = fsync
+        self._sync = sync
+        self._dirty = False
         self._seq = 0
         self._lock = threading.Lock()
 
@@ -86,11 +93,21 @@ class MissionLog:
             line = json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n"
             self._fh.write(line.encode())
             self._fh.flush()
-            if self._fsync:
+            if self._sync == "always":
                 os.fsync(self._fh.fileno())
+            else:
+                self._dirty = True
             return seq
 
+    def sync(self) -> None:
+        """fsync what was written since the last sync (no-op if nothing was)."""
+        with self._lock:
+            if self._fh is not None and self._dirty and self._sync != "never":
+                os.fsync(self._fh.fileno())
+            self._dirty = False
+
     def close(self) -> None:
+        self.sync()
         with self._lock:
             fh, self._fh = self._fh, None
         if fh is not None:
