@@ -32,7 +32,7 @@ def check_against_brute_force(params, n_agents, horizon, n_states, n_actions, n_
                      objective=params["objective"], discount=params["discount"],
                      sparse=params["sparse"])
     bf = solve(BruteForce(), m, horizon)
-    for heuristic in ("mpomdp", "mdp"):
+    for heuristic in ("mpomdp", "qbg", "mdp", "hybrid"):
         sol = solve(MAAStar(heuristic), m, horizon)
         assert sol.value == pytest.approx(bf.value, abs=1e-9), heuristic
         # the returned policy really has that value, and the root bound is admissible

@@ -23,6 +23,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -253,10 +254,12 @@ class BGPolicyStream:
     generated first.
     """
 
-    def __init__(self, u: np.ndarray) -> None:
+    def __init__(self, u: np.ndarray, stop_at: float | None = None) -> None:
         if u.ndim % 2:
             raise ValueError("payoff tensor needs n type axes followed by n action axes")
         self.n = u.ndim // 2
+        #: perf_counter() time after which :meth:`peek` raises DeadlineReached.
+        self.stop_at = stop_at
         self._seq = itertools.count()
         self.nodes = 0
         # heap of (-ub, seq, element); element = (level, depth, C, assigned, partial)
@@ -275,7 +278,13 @@ class BGPolicyStream:
     def peek(self, threshold: float = -math.inf) -> float | None:
         """Value of the next policy, or None when none is worth more than ``threshold``."""
         heap = self._heap
+        spins = 0
         while heap:
+            spins += 1
+            if self.stop_at is not None and spins % 64 == 0 and time.perf_counter() > self.stop_at:
+                from rhodec_mav.planners.heuristics import DeadlineReached
+
+                raise DeadlineReached
             negub, _, el = heap[0]
             if -negub <= threshold + _tol(threshold):
                 heap.clear()

@@ -28,6 +28,8 @@ the case K = 0.
 
 from __future__ import annotations
 
+import itertools
+import math
 import time
 
 import numpy as np
@@ -289,6 +291,80 @@ class MPOMDPBound(Bound):
         return mass[:, None] * self.future(b, k)
 
 
+def _rule_table(model: RhoDecPOMDP) -> np.ndarray:
+    """One-hot X[r, z_f, a_f] over the joint rules of all agents but the last: each agent
+    i < n maps its last observation z_i to an action β_i(z_i); z_f, a_f are the flat joint
+    observation and action of agents 1..n−1 (last agent fastest)."""
+    n = model.n_agents
+    per_agent = [
+        np.array(list(itertools.product(range(model.n_actions[i]), repeat=model.n_observations[i])))
+        for i in range(n - 1)
+    ]
+    Zf = math.prod(model.n_observations[:n - 1])
+    Af = math.prod(model.n_actions[:n - 1])
+    combos = list(itertools.product(*[range(len(t)) for t in per_agent]))
+    X = np.zeros((len(combos), Zf, Af))
+    zs = list(itertools.product(*[range(model.n_observations[i]) for i in range(n - 1)]))
+    for r, combo in enumerate(combos):
+        for zf, z in enumerate(zs):
+            acts = tuple(int(per_agent[i][combo[i]][z[i]]) for i in range(n - 1))
+            X[r, zf, int(np.ravel_multi_index(acts, model.n_actions[:n - 1]))] = 1.0
+    return X
+
+
+class QBGBound(MPOMDPBound):
+    """Q_BG: the value under one-step-delayed communication (Oliehoek et al. 2008) with
+    belief-dependent rewards. The team knows the joint history up to t − 1 and each agent its
+    own last observation, so the centralized max over next actions becomes a Bayesian game:
+
+        W_k(b)[a] = max_{β = (β_1..β_n), β_i: Z_i → A_i} Σ_z η(z|b,a) Q_k(τ(b,a,z), β(z)),
+        Q_k(b', a') = Σ_s R(s,a') b'(s) − α[per-step] g(b') + γ W_{k−1}(b')[a'].
+
+    It is admissible (agents with more information can only do better) and at least as tight
+    as the MPOMDP bound. Each game is solved exactly by enumerating the rules of agents
+    1..n−1 (vectorised over all beliefs) with the last agent best-responding.
+    """
+
+    name = "qbg"
+
+    def __init__(self, model: RhoDecPOMDP) -> None:
+        super().__init__(model)
+        self._X = _rule_table(model) if model.n_agents > 1 else None
+
+    def _bg_max(self, Q: np.ndarray) -> np.ndarray:
+        """``Q[..., z, a']`` (joint z, a') → the decentralised max over β, shape ``[...]``."""
+        m = self.model
+        if self._X is None:
+            return Q.max(axis=-1).sum(axis=-1)
+        lead = Q.shape[:-2]
+        Zn, An = m.n_observations[-1], m.n_actions[-1]
+        R_, Zf, Af = self._X.shape
+        q = Q.reshape(-1, Zf, Zn, Af, An)
+        t = np.einsum("rza,mzyab->mryb", self._X, q, optimize=True)  # [M, R, Zn, An]
+        return t.max(axis=3).sum(axis=2).max(axis=1).reshape(lead)
+
+    def _future_direct(self, beliefs: np.ndarray, k: int) -> np.ndarray:
+        m = self.model
+        J = predict_all(m, beliefs)  # [n, A, Z, S']
+        if k == 0:
+            return -m.alpha * m.uncertainty.mass_weighted(J).sum(axis=-1)
+        if k == 1 and not self.terminal:
+            out = self._bg_max(J @ m.R)  # η·Q_1 without the belief term
+            if self.per_step:
+                out = out - m.alpha * m.uncertainty.mass_weighted(J).sum(axis=-1)
+            return out
+        eta = J.sum(axis=-1)
+        ok = eta > 1e-300
+        Q = np.zeros(eta.shape + (m.n_joint_actions,))
+        posts = J[ok] / eta[ok][:, None]
+        q = posts @ m.R
+        if self.per_step:
+            q = q - m.alpha * m.g(posts)[:, None]
+        q = q + m.discount * self.future(posts, k - 1)
+        Q[ok] = eta[ok][:, None] * q
+        return self._bg_max(Q)
+
+
 class HybridBound(Bound):
     """Exact MPOMDP for the last ``depth`` steps, MDP backups of V_depth(e_s) before them."""
 
@@ -325,7 +401,7 @@ class HybridBound(Bound):
         self.exact.stop_at = value
 
 
-HEURISTICS = {"mpomdp": MPOMDPBound, "mdp": MDPBound, "hybrid": HybridBound}
+HEURISTICS = {"mpomdp": MPOMDPBound, "qbg": QBGBound, "mdp": MDPBound, "hybrid": HybridBound}
 
 
 def make_bound(name: str, model: RhoDecPOMDP) -> Bound:

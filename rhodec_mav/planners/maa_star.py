@@ -97,8 +97,9 @@ class _SortedChildren:
 class _StreamChildren:
     """Children from the stage game's best-first branch and bound, in BG units."""
 
-    def __init__(self, u: np.ndarray, offset: float, scale: float) -> None:
-        self.stream = BGPolicyStream(u)
+    def __init__(self, u: np.ndarray, offset: float, scale: float,
+                 stop_at: float | None = None) -> None:
+        self.stream = BGPolicyStream(u, stop_at)
         self.offset, self.scale = offset, scale
 
     def peek(self, threshold: float) -> float | None:
@@ -343,7 +344,7 @@ class MAAStar:
         stats["expanded"] = int(stats["expanded"]) + 1
         scale = gamma**node.stage
         if self.incremental and total > ENUMERATE_LIMIT:
-            node.children = _StreamChildren(u, node.value, scale)
+            node.children = _StreamChildren(u, node.value, scale, bound.stop_at)
             return
         if total > self.max_children:
             raise PlannerError(
@@ -422,16 +423,15 @@ class MAAStar:
 
     @staticmethod
     def _fallback(model: RhoDecPOMDP, h: int, b0: np.ndarray) -> tuple[JointPolicy, float]:
-        """The best constant joint action, valued exactly (cheap: one batch evaluation)."""
+        """A constant joint action, the best by the MDP Q-value at b0, valued exactly."""
+        from rhodec_mav.planners.heuristics import MDPBound
         from rhodec_mav.policy import constant_policy
 
-        cands = [constant_policy(model, h, model.individual_actions(a))
-                 for a in range(model.n_joint_actions)]
-        if math.prod(model.n_observations) ** max(h - 1, 0) * len(cands) > 2_000_000:
-            cands = cands[:1]
-        values = [e.value for e in evaluate_batch(model, cands, b0)]
-        k = int(np.argmax(values))
-        return cands[k], float(values[k])
+        U = MDPBound(model).U(h - 1)
+        q = np.asarray(b0) @ (model.R + model.discount * np.einsum("ast,t->sa", model.T, U))
+        a = int(np.argmax(q))
+        policy = constant_policy(model, h, model.individual_actions(a))
+        return policy, evaluate_batch(model, [policy], b0)[0].value
 
     @staticmethod
     def _cheap_root_bound(model: RhoDecPOMDP, h: int, b0: np.ndarray) -> float:
