@@ -30,13 +30,14 @@ sys.path.insert(0, str(REPO))
 from rhodec_mav.runtime.mission_log import read_log  # noqa: E402
 
 
-def demo(period: float, seed: int, work: Path, exact: bool = True) -> tuple[float, list[dict]]:
+def demo(period: float, seed: int, work: Path, exact: bool = True
+         ) -> tuple[float, list[dict]]:
     cmd = [sys.executable, "-m", "rhodec_mav.cli.main", "demo", "--period", str(period),
            "--seed", str(seed), "--workdir", str(work)] + (["--exact"] if exact else [])
     t0 = time.monotonic()
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=600)
     wall = time.monotonic() - t0
-    if out.returncode != 0 or "EQUAL" not in out.stdout:
+    if out.returncode != 0 or (exact and "EQUAL" not in out.stdout):
         raise SystemExit(f"demo failed (period {period}, seed {seed}):\n{out.stdout[-2000:]}"
                          f"\n{out.stderr[-2000:]}")
     records, _ = read_log(work / "mission-log.jsonl")
@@ -78,8 +79,11 @@ def main() -> int:
             wall, records = demo(period, 0, work, exact=False)
             steps = [r for r in records if r["kind"] == "step"]
             span = steps[-1]["t"] - steps[0]["t"]
+            cut = sum(1 for r in records if r["kind"] == "policy"
+                      and r["stats"].get("stopped") == "deadline")
             print(f"  --period {period:<5g} wall {wall:7.1f} s (51 x period = "
-                  f"{51 * period:5.1f} s; mission {span:6.1f} s)")
+                  f"{51 * period:5.1f} s; mission {span:6.1f} s; solves cut by the "
+                  f"{0.8 * period:g} s deadline: {cut})")
     print(json.dumps({"latency_incl_ms_median": float(np.median(incl)),
                       "latency_incl_ms_p95": float(np.percentile(incl, 95)),
                       "latency_excl_ms_median": float(np.median(excl)),

@@ -605,8 +605,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
             print(f"{label:32s}{a:>28s}{b:>28s}")
         print()
         print(format_summary(summary))
+        how = ("exact solves" if s.solve_deadline is None else
+               f"distributed solves under a {s.solve_deadline:g} s deadline, the simulator's exact")
         print(f"  in-process simulator, same seed and planner: total {check.total(obj):.6f}; "
-              f"joint actions and total {'EQUAL' if same else 'DIFFERENT'}")
+              f"joint actions and total {'EQUAL' if same else 'DIFFERENT'} ({how})")
         print(f"  wall time {wall:.1f} s for {s.steps} steps at {s.step_period:g} s per step "
               f"({s.steps / wall:.1f} steps/s)")
         if args.workdir:

@@ -487,10 +487,12 @@ class GroundStation:
               missing: tuple[int, ...] = ()) -> None:
         from rhodec_mav.planners import solve
 
+        # Epoch 0 is planned before any agent waits for it: always exactly.
+        deadline = None if epoch == 0 else self.s.solve_deadline
         t0 = self.clock()
         try:
             sol = solve(self.s.mission.planner(), self.model, self.s.mission.horizon,
-                        belief, deadline=self.s.solve_deadline)
+                        belief, deadline=deadline)
         except Exception as exc:  # noqa: BLE001 - the service must go on: plan the fallback
             sol = self._fallback_solution(epoch, belief, exc)
         solve_s = self.clock() - t0
