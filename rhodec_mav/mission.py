@@ -13,7 +13,7 @@
 
     [planner]
     name = "maa_star"             # maa_star | brute_force
-    heuristic = "mpomdp"          # mpomdp | mdp
+    heuristic = "auto"            # auto | mpomdp | qbg | hybrid | mdp
 
     [domain]
     kind = "mav_tracking"         # mav_tracking | dpomdp
@@ -249,12 +249,12 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
     pname = str(planner.get("name", "maa_star"))
     if pname not in PLANNERS:
         raise MissionError(f"planner.name: expected one of {', '.join(PLANNERS)}, got {pname!r}")
-    heuristic = str(planner.get("heuristic", "mpomdp"))
+    heuristic = str(planner.get("heuristic", "auto"))
     from rhodec_mav.planners.heuristics import HEURISTICS
 
-    if heuristic not in HEURISTICS:
+    if heuristic not in HEURISTICS and heuristic != "auto":
         raise MissionError(
-            f"planner.heuristic: expected one of {', '.join(HEURISTICS)}, got {heuristic!r}"
+            f"planner.heuristic: expected auto or one of {', '.join(HEURISTICS)}, got {heuristic!r}"
         )
     model = DOMAIN_BUILDERS[str(kind)](params, base, "domain")
     model = model.replace(objective=objective)

@@ -31,7 +31,7 @@ def edit(replace: str, by: str) -> str:
         ("radar_cost = 0.1", "radar_costs = 0.1", r"domain.radar_costs: unknown parameter"),
         ('objective = "paper"', 'objective = "later"', r"mission.objective"),
         ('fallback = "cameras_only"', 'fallback = "hover"', r"mission.fallback: expected one of"),
-        ('heuristic = "mpomdp"', 'heuristic = "magic"', r"planner.heuristic"),
+        ('heuristic = "auto"', 'heuristic = "magic"', r"planner.heuristic"),
         ("step_period = 1.0", "step_period = -1.0", r"runtime.step_period: expected a number ≥ 0"),
         ("step_period = 1.0", "step_periods = 1.0", r"runtime.step_periods: unknown key"),
         ('kind = "mav_tracking"', 'kind = "submarine"', r"domain.kind: expected one of"),

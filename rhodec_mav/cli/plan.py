@@ -55,7 +55,7 @@ def load_problem(args: argparse.Namespace) -> tuple[Problem, np.ndarray]:
     elif path.suffix == ".dpomdp":
         from rhodec_mav.domains.dpomdp import read_dpomdp
 
-        prob = Problem(read_dpomdp(path), DEFAULT_DPOMDP_HORIZON, "maa_star", "mpomdp", str(path))
+        prob = Problem(read_dpomdp(path), DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", str(path))
     else:
         raise MissionError(f"{path}: expected a .toml mission file or a .dpomdp file")
     changes: dict[str, object] = {}
@@ -96,7 +96,8 @@ def make_planner(name: str, heuristic: str) -> object:
 def cmd_solve(args: argparse.Namespace) -> int:
     prob, b0 = load_problem(args)
     planner = make_planner(args.planner or prob.planner_name, args.heuristic or prob.heuristic)
-    sol: Solution = solve(planner, prob.model, prob.horizon, b0)  # type: ignore[arg-type]
+    sol: Solution = solve(planner, prob.model, prob.horizon, b0,  # type: ignore[arg-type]
+                          deadline=args.deadline)
     if args.policy_out:
         Path(args.policy_out).write_text(sol.policy.to_json(prob.model) + "\n", encoding="utf-8")
     if args.json:
@@ -157,8 +158,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_target_options(p)
     p.add_argument("--planner", choices=("maa_star", "brute_force"),
                    help="planner (default: the mission's, else maa_star)")
-    p.add_argument("--heuristic", choices=tuple(HEURISTICS),
-                   help="MAA* heuristic (default: the mission's, else mpomdp)")
+    p.add_argument("--heuristic", choices=("auto", *HEURISTICS),
+                   help="MAA* heuristic (default: the mission's, else auto: mpomdp for h <= 3, "
+                        "qbg beyond)")
+    p.add_argument("--deadline", type=float, metavar="SECONDS",
+                   help="answer within SECONDS with the best policy found and an upper bound "
+                        "(default: solve to optimality)")
     p.add_argument("--json", action="store_true",
                    help="print one JSON object (top-level 'value' is the optimal value)")
     p.add_argument("--policy-out", metavar="FILE", help="also write the policy as JSON to FILE")

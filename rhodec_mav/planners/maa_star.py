@@ -60,6 +60,8 @@ from rhodec_mav.policy import JointPolicy, LocalPolicy, evaluate_batch, joint_ac
 ENUMERATE_LIMIT = 4096
 #: Default memory limit of the search (open nodes and their branch-and-bound frontiers).
 DEFAULT_MEMORY_MB = 4096.0
+#: ``heuristic="auto"`` uses the MPOMDP bound up to this horizon and Q_BG beyond.
+AUTO_MPOMDP_UP_TO = 3
 #: Rounding used to detect probabilistically equivalent histories.
 CLUSTER_DECIMALS = 12
 
@@ -176,8 +178,10 @@ def cluster_histories(p: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
 class MAAStar:
     """Optimal planner: MAA* (GMAA*-ICE) with an admissible heuristic.
 
-    ``heuristic``: ``mpomdp`` (centralized value, tight; default), ``mdp`` (cheap) or
-    ``hybrid`` (mpomdp for the last ``hybrid_depth`` steps, mdp-based beyond).
+    ``heuristic``: ``auto`` (default: ``mpomdp`` up to horizon 3, ``qbg`` beyond — the
+    cheaper one where it is fast enough, the tighter one where the search dominates),
+    ``mpomdp`` (centralized value), ``qbg`` (one-step-delayed communication, tighter),
+    ``hybrid`` (mpomdp for the last 2 steps, MDP backups beyond) or ``mdp`` (cheap, loose).
     ``clustering``: lossless history clustering (default on). ``incremental``: lazy children
     by branch and bound when a node has more than ``ENUMERATE_LIMIT`` (default on; off means
     every node's children are enumerated). ``memory_mb``: stop (anytime answer) above it.
@@ -185,7 +189,7 @@ class MAAStar:
 
     def __init__(
         self,
-        heuristic: str = "mpomdp",
+        heuristic: str = "auto",
         *,
         clustering: bool = True,
         incremental: bool = True,
@@ -200,16 +204,23 @@ class MAAStar:
         flags = [heuristic] + (["no-cluster"] if not clustering else []) + (
             ["no-ice"] if not incremental else [])
         self.name = f"maa*({','.join(flags)})"
-        self._bounds: dict[int, tuple[RhoDecPOMDP, Bound]] = {}
+        self._bounds: dict[tuple[int, str], tuple[RhoDecPOMDP, Bound]] = {}
 
-    def bound_for(self, model: RhoDecPOMDP) -> Bound:
+    def heuristic_for(self, horizon: int) -> str:
+        if self.heuristic != "auto":
+            return self.heuristic
+        return "mpomdp" if horizon <= AUTO_MPOMDP_UP_TO else "qbg"
+
+    def bound_for(self, model: RhoDecPOMDP, horizon: int = 1) -> Bound:
         """The heuristic of ``model``, kept between solves (its memo is belief-keyed)."""
-        entry = self._bounds.get(id(model))
+        name = self.heuristic_for(horizon)
+        key = (id(model), name)
+        entry = self._bounds.get(key)
         if entry is None or entry[0] is not model:
             if len(self._bounds) > 8:
                 self._bounds.clear()
-            entry = (model, make_bound(self.heuristic, model))
-            self._bounds[id(model)] = entry
+            entry = (model, make_bound(name, model))
+            self._bounds[key] = entry
         return entry[1]
 
     # ---------------------------------------------------------------------------------
@@ -218,7 +229,7 @@ class MAAStar:
     ) -> Solution:
         start = time.perf_counter()
         stop_at = None if deadline is None else start + float(deadline)
-        bound = self.bound_for(model)
+        bound = self.bound_for(model, horizon)
         bound.stop_at = stop_at
         n, h, gamma = model.n_agents, horizon, model.discount
         bg_stats = BGStats()
@@ -300,7 +311,7 @@ class MAAStar:
             bg_nodes=bg_stats.nodes,
             bg_leaves=bg_stats.leaves,
             root_bound=root_bound,
-            heuristic=self.heuristic,
+            heuristic=self.heuristic_for(h),
             stopped=stopped or "optimal",
             seconds=time.perf_counter() - start,
         )
