@@ -56,10 +56,10 @@ def _common(p: argparse.ArgumentParser, out_default: str) -> None:
 def register(subparsers: Any) -> None:
     """Add ``experiment`` with the ``fig2`` and ``table2`` sub-subcommands."""
     exp = subparsers.add_parser(
-        "experiment", help="run the paper's simulation experiments (Fig. 2, Table II)",
+        "experiment", help="run the paper's experiments (Fig. 2, Table II, sector tracking)",
         description="Reproduce the simulation experiments of Lauri et al. (ICRA 2017), Sec. V-B.",
     )
-    sub = exp.add_subparsers(dest="experiment", required=True, metavar="{fig2,table2}")
+    sub = exp.add_subparsers(dest="experiment", required=True, metavar="{fig2,table2,sectors}")
 
     f2 = sub.add_parser(
         "fig2", help="values of optimal, heuristic and random policies vs P(target neutral)",
@@ -89,6 +89,10 @@ def register(subparsers: Any) -> None:
     t2.add_argument("--periods", type=_periods, default=(1, 2, 3),
                     help="communication periods c of the optimal rows (default: 1,2,3)")
     t2.set_defaults(func=run_table2_command)
+
+    from rhodec_mav.cli.sectors import register_sectors
+
+    register_sectors(sub)
 
 
 def _source(args: argparse.Namespace) -> Any:
