@@ -1,11 +1,16 @@
-"""Planner benchmark: every row of optimal_values.tsv plus the MAV domain.
+"""Planner benchmark: every row of optimal_values.tsv plus the MAV domain, per variant.
 
-Prints a table: problem, discount, horizon, value found, published value, match (1e-6),
-nodes expanded, median seconds over repeated runs, and the speed-up of MAA* over BruteForce
-measured in the same run where BruteForce finishes. Each point runs in a child process with
-a time limit (default 60 s); points over it are reported as such.
+For each point (problem, discount, horizon) and each planner variant it prints the value
+found, whether it matches the published value (1e-6) and every other variant, nodes
+expanded, median seconds over repeated runs, and — for the default variant — the speed-up
+over BruteForce measured in the same run where BruteForce finishes. Each run is a child
+process with a time limit (default 60 s); a variant that times out is skipped at longer
+horizons of the same problem.
 
-    python benchmarks/solve.py [--limit 60] [--repeat 5] [--quick] [--heuristic mpomdp]
+Variants: auto (the default: mpomdp bound for h <= 3, qbg beyond), mpomdp, qbg, hybrid, mdp,
+qbg without clustering (no-cluster), mpomdp without incremental expansion (no-ice).
+
+    python benchmarks/solve.py [--limit 60] [--repeat 3] [--quick] [--variants auto,qbg]
 """
 
 from __future__ import annotations
@@ -22,31 +27,77 @@ REPO = Path(__file__).resolve().parents[1]
 PROBLEMS = REPO.parent / "shared" / "problems"
 sys.path.insert(0, str(REPO))
 
-MAV_POINTS = [("mav_ring", 1, 3, -7.159871), ("mav_line", 1, 3, -7.087850),
-              ("mav_ring", 1, 2, -5.267424), ("mav_ring", 1, 4, None)]
+MAV_POINTS = [
+    ("mav_ring", 1, 2, -5.267424),
+    ("mav_ring", 1, 3, -7.159871),
+    ("mav_line", 1, 3, -7.087850),
+    ("mav_ring", 1, 4, None),
+    ("mav_ring", 1, 5, None),
+]
 
 
 def load(problem: str, discount: float):  # noqa: ANN201
+    """A benchmark model: a shared .dpomdp name, or mav_<topology>[_<n>mav][_<objective>]."""
     if problem.startswith("mav_"):
-        from rhodec_mav.domains.mav_tracking import mav_tracking_model
+        from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions
 
-        return mav_tracking_model(topology=problem.split("_")[1])
+        parts = problem.split("_")
+        n_mavs, objective = 2, "paper"
+        for part in parts[2:]:
+            if part.endswith("mav"):
+                n_mavs = int(part[:-3])
+            else:
+                objective = {"final": "final", "each": "each_step_and_final"}[part]
+        return mav_tracking_model(
+            topology=parts[1], objective=objective, mav_positions=spread_positions(n_mavs)
+        )
     from rhodec_mav.domains.dpomdp import read_dpomdp
 
     return read_dpomdp(PROBLEMS / f"{problem}.dpomdp", discount=discount)
 
 
-def run_point(problem: str, discount: float, horizon: int, planner: str, heuristic: str,
-              repeat: int, budget: float, out: mp.Queue) -> None:
-    from rhodec_mav.planners import BruteForce, MAAStar, solve
+VARIANTS = {
+    "auto": dict(heuristic="auto"),
+    "mpomdp": dict(heuristic="mpomdp"),
+    "qbg": dict(heuristic="qbg"),
+    "hybrid": dict(heuristic="hybrid"),
+    "mdp": dict(heuristic="mdp"),
+    "no-cluster": dict(heuristic="qbg", clustering=False),
+    "no-ice": dict(heuristic="mpomdp", incremental=False),
+}
+#: The C++ MADP toolbox's GMAA*-ICE on this machine type (Q computation plus planning, best
+#: heuristic), as given in issue #3 — context only, not measured in this run.
+MADP_REFERENCE = {
+    ("dectiger", 4): "0.06",
+    ("dectiger", 5): "3.4",
+    ("dectiger", 6): ">240",
+    ("broadcastChannel", 6): "1.4",
+    ("broadcastChannel", 7): "25.7",
+    ("GridSmall", 4): "3.4",
+    ("GridSmall", 5): "OOM",
+    ("recycling", 5): "0.65",
+    ("recycling", 6): "19.4",
+}
 
+
+def run_point(
+    problem: str,
+    discount: float,
+    horizon: int,
+    planner: str,
+    heuristic: str,
+    repeat: int,
+    budget: float,
+    out: mp.Queue,
+) -> None:
+    from rhodec_mav.planners import BruteForce, MAAStar, solve
     from rhodec_mav.planners.base import PlannerError
 
     model = load(problem, discount)
     times, sol = [], None
     start = time.perf_counter()
     for _ in range(repeat):
-        p = MAAStar(heuristic) if planner == "maa" else BruteForce()
+        p = MAAStar(**VARIANTS[heuristic]) if planner == "maa" else BruteForce()
         t = time.perf_counter()
         try:
             sol = solve(p, model, horizon)
@@ -57,15 +108,30 @@ def run_point(problem: str, discount: float, horizon: int, planner: str, heurist
         if time.perf_counter() - start > budget:
             break
     assert sol is not None
-    out.put((sol.value, int(sol.stats.get("expanded", sol.stats.get("joint_policies", 0))),
-             statistics.median(times), len(times)))
+    out.put(
+        (
+            sol.value,
+            int(sol.stats.get("expanded", sol.stats.get("joint_policies", 0))),
+            statistics.median(times),
+            len(times),
+        )
+    )
 
 
-def timed(problem: str, discount: float, horizon: int, planner: str, heuristic: str,
-          repeat: int, limit: float) -> tuple[float, int, float, int] | str:
+def timed(
+    problem: str,
+    discount: float,
+    horizon: int,
+    planner: str,
+    heuristic: str,
+    repeat: int,
+    limit: float,
+) -> tuple[float, int, float, int] | str:
     q: mp.Queue = mp.Queue()
-    proc = mp.Process(target=run_point,
-                      args=(problem, discount, horizon, planner, heuristic, repeat, limit / 4, q))
+    proc = mp.Process(
+        target=run_point,
+        args=(problem, discount, horizon, planner, heuristic, repeat, limit / 4, q),
+    )
     proc.start()
     proc.join(limit)
     if proc.is_alive():
@@ -79,47 +145,105 @@ def timed(problem: str, discount: float, horizon: int, planner: str, heuristic: 
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--limit", type=float, default=60.0, help="seconds per point (default 60)")
-    ap.add_argument("--repeat", type=int, default=5, help="runs per point for the median (default 5)")
-    ap.add_argument("--heuristic", default="mpomdp", choices=("mpomdp", "mdp"))
-    ap.add_argument("--quick", action="store_true", help="only points with horizon ≤ 4")
-    ap.add_argument("--brute-force-limit", type=float, default=20.0,
-                    help="seconds allowed to BruteForce per point (default 20)")
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--limit", type=float, default=60.0, help="seconds per run (default 60)")
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="runs per point for the median (default 3)"
+    )
+    ap.add_argument(
+        "--variants",
+        default="auto,mpomdp,qbg,hybrid,no-cluster,no-ice",
+        help="comma-separated planner variants (default: all but mdp)",
+    )
+    ap.add_argument("--quick", action="store_true", help="only points with horizon <= 4")
+    ap.add_argument(
+        "--suite",
+        choices=("published", "mav"),
+        default="published",
+        help="published: optimal_values.tsv + the paper's MAV values (default); "
+        "mav: the MAV domain with 2, 3, 4 MAVs, objectives paper and final, "
+        "h = 2..6 until a horizon does not finish",
+    )
+    ap.add_argument(
+        "--brute-force-limit",
+        type=float,
+        default=20.0,
+        help="seconds allowed to BruteForce per point (default 20)",
+    )
     args = ap.parse_args()
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    for v in variants:
+        if v not in VARIANTS:
+            ap.error(f"unknown variant {v!r} (known: {', '.join(VARIANTS)})")
 
     with open(PROBLEMS / "optimal_values.tsv", newline="") as fh:
         lines = [ln for ln in fh if ln.strip() and not ln.startswith("#")]
-    points = [(r["problem"], float(r["discount"]), int(r["horizon"]), float(r["value"]))
-              for r in csv.DictReader(lines, delimiter="\t")]
+    points = [
+        (r["problem"], float(r["discount"]), int(r["horizon"]), float(r["value"]))
+        for r in csv.DictReader(lines, delimiter="\t")
+    ]
     points += MAV_POINTS
+    if args.suite == "mav":
+        points = [
+            (
+                f"mav_ring_{n}mav" + ("" if obj == "paper" else f"_{obj}"),
+                1.0,
+                h,
+                -7.159871 if (n, obj, h) == (2, "paper", 3) else None,
+            )
+            for n in (2, 3, 4)
+            for obj in ("paper", "final")
+            for h in range(2, 7)
+        ]
     if args.quick:
         points = [p for p in points if p[2] <= 4]
-    header = (f"{'problem':18} {'disc':>4} {'h':>2} {'value':>14} {'published':>14} {'ok':>3} "
-              f"{'nodes':>8} {'median s':>10} {'runs':>4} {'vs brute force':>16}")
-    print(f"heuristic: {args.heuristic}; limit {args.limit:g} s per point")
+    header = (
+        f"{'problem':17} {'disc':>4} {'h':>2} {'variant':>10} {'value':>13} {'ok':>3} "
+        f"{'nodes':>7} {'median s':>9} {'runs':>4} {'vs brute force':>15} {'MADP s':>7}"
+    )
+    print(
+        f"limit {args.limit:g} s per run; ok = matches the published value (1e-6) and the "
+        "other variants"
+    )
     print(header)
     print("-" * len(header))
-    skip_after: set[tuple[str, float]] = set()
+    dead: set[tuple[str, float, str]] = set()
     for problem, disc, h, published in points:
-        if (problem, disc) in skip_after:
-            print(f"{problem:18} {disc:>4g} {h:>2} {'(skipped: a shorter horizon timed out)':>50}")
-            continue
-        res = timed(problem, disc, h, "maa", args.heuristic, args.repeat, args.limit)
-        if isinstance(res, str):
-            print(f"{problem:18} {disc:>4g} {h:>2} {res[:90]}")
-            skip_after.add((problem, disc))
-            continue
-        value, nodes, med, runs = res
-        ok = "-" if published is None else ("yes" if abs(value - published) <= 1e-6 else "NO")
-        pub = "" if published is None else f"{published:.9g}"
-        bf = timed(problem, disc, h, "bf", args.heuristic, 1, args.brute_force_limit)
-        if isinstance(bf, str):
-            ratio = "(bf too large)" if bf.startswith("refused") else f"(bf {bf})"
-        else:
-            ratio = f"{bf[2] / med:.1f}x faster" if med > 0 else "-"
-        print(f"{problem:18} {disc:>4g} {h:>2} {value:>14.9f} {pub:>14} {ok:>3} {nodes:>8} "
-              f"{med:>10.4f} {runs:>4} {ratio:>16}", flush=True)
+        values = []
+        for variant in variants:
+            tag = f"{problem:17} {disc:>4g} {h:>2} {variant:>10}"
+            if (problem, disc, variant) in dead:
+                print(f"{tag} {'(skipped: a shorter horizon did not finish)':>40}")
+                continue
+            res = timed(problem, disc, h, "maa", variant, args.repeat, args.limit)
+            if isinstance(res, str):
+                print(f"{tag} {res[:80]}")
+                dead.add((problem, disc, variant))
+                continue
+            value, nodes, med, runs = res
+            values.append(value)
+            ok = (
+                ("yes" if abs(value - published) <= 1e-6 else "NO")
+                if published is not None
+                else ("yes" if abs(value - values[0]) <= 1e-6 else "NO")
+            )
+            ratio = ""
+            if variant == variants[0]:
+                bf = timed(problem, disc, h, "bf", variant, 1, args.brute_force_limit)
+                if isinstance(bf, str):
+                    ratio = "(bf too large)" if bf.startswith("refused") else f"(bf {bf})"
+                else:
+                    ratio = f"{bf[2] / med:.1f}x faster" if med > 0 else "-"
+            ref = MADP_REFERENCE.get((problem, h), "") if disc == 1 else ""
+            print(
+                f"{tag} {value:>13.9f} {ok:>3} {nodes:>7} {med:>9.4f} {runs:>4} {ratio:>15} "
+                f"{ref:>7}",
+                flush=True,
+            )
+        if values and max(values) - min(values) > 1e-6:
+            print(f"{'':17} VARIANTS DISAGREE: {values}")
     return 0
 
 

@@ -20,10 +20,13 @@ class ZeroProbabilityHistory(ValueError):
     """An observation of probability zero was conditioned on."""
 
 
-def predict_joint(model: RhoDecPOMDP, beliefs: np.ndarray, joint_action: int | np.ndarray) -> np.ndarray:
+def predict_joint(
+    model: RhoDecPOMDP, beliefs: np.ndarray, joint_action: int | np.ndarray
+) -> np.ndarray:
     """Unnormalised successor mass P(z, s' | b, a).
 
-    ``beliefs[..., s]`` with ``joint_action`` an int or an int array of shape ``beliefs.shape[:-1]``.
+    ``beliefs[..., s]`` with ``joint_action`` an int or an int array of shape
+    ``beliefs.shape[:-1]``.
     Returns ``J[..., z, s']``; ``J.sum(-1)`` is η(z | b, a) and ``J / η`` is τ(b, a, z).
     """
     beliefs = np.asarray(beliefs, dtype=float)

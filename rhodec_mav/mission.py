@@ -42,13 +42,25 @@ class MissionError(ValueError):
     """A mission file is malformed; the message names the file and the key."""
 
 
-FALLBACKS = ("cameras_only", "fixed_roles_cr", "fixed_roles_rc", "turn_taking_cr",
-             "turn_taking_rc", "first_action")
+FALLBACKS = (
+    "cameras_only",
+    "fixed_roles_cr",
+    "fixed_roles_rc",
+    "turn_taking_cr",
+    "turn_taking_rc",
+    "first_action",
+)
 PLANNERS = ("maa_star", "brute_force")
 
 _MISSION_KEYS: dict[str, type | tuple[type, ...]] = {
-    "name": str, "horizon": int, "communication_period": int, "objective": str,
-    "fallback": str, "steps": int, "seed": int, "description": str,
+    "name": str,
+    "horizon": int,
+    "communication_period": int,
+    "objective": str,
+    "fallback": str,
+    "steps": int,
+    "seed": int,
+    "description": str,
 }
 _PLANNER_KEYS: dict[str, type | tuple[type, ...]] = {"name": str, "heuristic": str}
 #: runtime key → (type, default)
@@ -100,7 +112,8 @@ def _build_dpomdp(params: Mapping[str, object], base: Path, where: str) -> RhoDe
 #: Domain kinds a mission can name; other modules may register theirs.
 DOMAIN_BUILDERS: dict[str, DomainBuilder] = {"mav_tracking": _build_mav, "dpomdp": _build_dpomdp}
 DOMAIN_BUILDERS["sector_tracking"] = lambda p, b, w: __import__(  # issue #7: Sec. VI domain
-    "rhodec_mav.domains.sector_tracking", fromlist=["*"]).build_from_mission(p, b, w)
+    "rhodec_mav.domains.sector_tracking", fromlist=["*"]
+).build_from_mission(p, b, w)
 
 
 def _number(value: object, where: str) -> float:
@@ -210,8 +223,13 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
     runtime_keys = {k: t for k, (t, _) in RUNTIME_DEFAULTS.items()}
     runtime_given = _check_table(data.get("runtime", {}), "runtime", runtime_keys)
     runtime = {k: d for k, (_, d) in RUNTIME_DEFAULTS.items()} | runtime_given
-    for key in ("step_period", "policy_timeout", "history_timeout", "solve_deadline",
-                "command_timeout"):
+    for key in (
+        "step_period",
+        "policy_timeout",
+        "history_timeout",
+        "solve_deadline",
+        "command_timeout",
+    ):
         v = float(runtime[key])  # type: ignore[arg-type]
         if not (math.isfinite(v) and v >= 0):
             raise MissionError(f"runtime.{key}: expected a number ≥ 0, got {runtime[key]!r}")
@@ -224,7 +242,9 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
         raise MissionError("domain: expected a table")
     kind = domain.get("kind")
     if kind not in DOMAIN_BUILDERS:
-        raise MissionError(f"domain.kind: expected one of {', '.join(DOMAIN_BUILDERS)}, got {kind!r}")
+        raise MissionError(
+            f"domain.kind: expected one of {', '.join(DOMAIN_BUILDERS)}, got {kind!r}"
+        )
     params = {k: v for k, v in domain.items() if k != "kind"}
 
     name = mission.get("name", Path(source).stem)
@@ -245,7 +265,9 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
         raise MissionError(f"mission.objective: {exc}") from None
     fallback = str(mission.get("fallback", "cameras_only"))
     if fallback not in FALLBACKS:
-        raise MissionError(f"mission.fallback: expected one of {', '.join(FALLBACKS)}, got {fallback!r}")
+        raise MissionError(
+            f"mission.fallback: expected one of {', '.join(FALLBACKS)}, got {fallback!r}"
+        )
     pname = str(planner.get("name", "maa_star"))
     if pname not in PLANNERS:
         raise MissionError(f"planner.name: expected one of {', '.join(PLANNERS)}, got {pname!r}")
@@ -259,8 +281,8 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
     model = DOMAIN_BUILDERS[str(kind)](params, base, "domain")
     model = model.replace(objective=objective)
     if fallback != "first_action":
-        from rhodec_mav.planners.baselines import heuristic_actions
         from rhodec_mav.planners.base import PlannerError
+        from rhodec_mav.planners.baselines import heuristic_actions
 
         try:
             heuristic_actions(model, fallback, 0)

@@ -27,7 +27,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
@@ -39,7 +39,7 @@ class ModelError(ValueError):
     """A model tensor or parameter is invalid; the message names the tensor and the index."""
 
 
-class Objective(str, Enum):
+class Objective(StrEnum):
     """Which uncertainty terms enter the value (design.md §2)."""
 
     PAPER = "paper"
@@ -118,8 +118,11 @@ def shannon_entropy(base: float = 2.0) -> Uncertainty:
 
 def one_minus_max() -> Uncertainty:
     """g(b) = 1 − max_s b(s)."""
-    return Uncertainty("1-max", lambda beliefs: 1.0 - beliefs.max(axis=-1),
-                       lambda mass: mass.sum(axis=-1) - mass.max(axis=-1))
+    return Uncertainty(
+        "1-max",
+        lambda beliefs: 1.0 - beliefs.max(axis=-1),
+        lambda mass: mass.sum(axis=-1) - mass.max(axis=-1),
+    )
 
 
 def one_minus_sum_squares() -> Uncertainty:
@@ -232,7 +235,9 @@ class RhoDecPOMDP:
             raise ModelError(f"T has shape {T.shape}, expected (|A|={A}, |S|, |S|) as T[a, s, s']")
         S = T.shape[1]
         if O.shape != (A, S, Z):
-            raise ModelError(f"O has shape {O.shape}, expected (|A|={A}, |S|={S}, |Z|={Z}) as O[a, s', z]")
+            raise ModelError(
+                f"O has shape {O.shape}, expected (|A|={A}, |S|={S}, |Z|={Z}) as O[a, s', z]"
+            )
         if R.shape != (S, A):
             raise ModelError(f"R has shape {R.shape}, expected (|S|={S}, |A|={A}) as R[s, a]")
         if b0.shape != (S,):
@@ -258,15 +263,25 @@ class RhoDecPOMDP:
         if self.action_names is None:
             set_(self, "action_names", tuple(_names(None, k, "a", "") for k in n_actions))
         else:
-            set_(self, "action_names", tuple(
-                _names(names, k, "a", f"action_names[{i}]")
-                for i, (names, k) in enumerate(zip(self.action_names, n_actions, strict=True))))
+            set_(
+                self,
+                "action_names",
+                tuple(
+                    _names(names, k, "a", f"action_names[{i}]")
+                    for i, (names, k) in enumerate(zip(self.action_names, n_actions, strict=True))
+                ),
+            )
         if self.observation_names is None:
             set_(self, "observation_names", tuple(_names(None, k, "z", "") for k in n_obs))
         else:
-            set_(self, "observation_names", tuple(
-                _names(names, k, "z", f"observation_names[{i}]")
-                for i, (names, k) in enumerate(zip(self.observation_names, n_obs, strict=True))))
+            set_(
+                self,
+                "observation_names",
+                tuple(
+                    _names(names, k, "z", f"observation_names[{i}]")
+                    for i, (names, k) in enumerate(zip(self.observation_names, n_obs, strict=True))
+                ),
+            )
         # T[a, s, s'] O[a, s', z] -> TO[a, s, z, s'] = P(s', z | s, a), the filter's kernel.
         TO = np.einsum("ast,atz->aszt", T, O)
         TO.setflags(write=False)
@@ -350,11 +365,14 @@ def check_distribution(P: np.ndarray, what: str, axes: tuple[str, ...]) -> None:
         where = ", ".join(f"{n}={k}" for n, k in zip(axes, idx, strict=True))
         row = f"{what}[{where}, :]" if where else what
         raise ModelError(
-            f"{row} sums to {float(sums[idx]):.10g}, expected 1 (tolerance {PROBABILITY_TOLERANCE:g})"
+            f"{row} sums to {float(sums[idx]):.10g}, expected 1 "
+            f"(tolerance {PROBABILITY_TOLERANCE:g})"
         )
 
 
-def belief_from(values: Sequence[float] | np.ndarray, n_states: int, what: str = "belief") -> np.ndarray:
+def belief_from(
+    values: Sequence[float] | np.ndarray, n_states: int, what: str = "belief"
+) -> np.ndarray:
     """Validate a user-supplied belief vector of length ``n_states``."""
     b = np.array(values, dtype=float).reshape(-1)
     if b.shape != (n_states,):

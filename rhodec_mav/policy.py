@@ -122,7 +122,9 @@ class JointPolicy:
             zip(self.local, model.n_actions, model.n_observations, strict=True)
         ):
             if p.n_observations != no:
-                raise PolicyError(f"agent {i}: policy has {p.n_observations} observations, model {no}")
+                raise PolicyError(
+                    f"agent {i}: policy has {p.n_observations} observations, model {no}"
+                )
             for t, r in enumerate(p.rules):
                 if r.size and (r.min() < 0 or r.max() >= na):
                     raise PolicyError(f"agent {i} stage {t}: action out of range 0..{na - 1}")
@@ -175,17 +177,24 @@ class JointPolicy:
                 raise PolicyError(f"{source}: agents[{i}].n_observations must be an integer")
             rules = ag.get("rules")
             if not isinstance(rules, list) or not all(
-                isinstance(r, list) and all(isinstance(x, int) and not isinstance(x, bool) for x in r)
+                isinstance(r, list)
+                and all(isinstance(x, int) and not isinstance(x, bool) for x in r)
                 for r in rules
             ):
                 raise PolicyError(f"{source}: agents[{i}].rules must be a list of integer lists")
             try:
-                local.append(LocalPolicy(tuple(np.array(r, dtype=np.int64) for r in rules), ag["n_observations"]))
+                local.append(
+                    LocalPolicy(
+                        tuple(np.array(r, dtype=np.int64) for r in rules), ag["n_observations"]
+                    )
+                )
             except PolicyError as exc:
                 raise PolicyError(f"{source}: agents[{i}]: {exc}") from None
         policy = cls(tuple(local))
         if "horizon" in data and data["horizon"] != policy.horizon:
-            raise PolicyError(f"{source}: field 'horizon' is {data['horizon']}, rules give {policy.horizon}")
+            raise PolicyError(
+                f"{source}: field 'horizon' is {data['horizon']}, rules give {policy.horizon}"
+            )
         return policy
 
     @classmethod
@@ -193,7 +202,9 @@ class JointPolicy:
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise PolicyError(f"{source}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+            raise PolicyError(
+                f"{source}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
+            ) from None
         return cls.from_dict(data, source)
 
     # ---- text --------------------------------------------------------------------------
@@ -226,19 +237,23 @@ def _unravel_history(h: int, t: int, n_obs: int) -> list[int]:
 
 def constant_policy(model: RhoDecPOMDP, horizon: int, actions: Sequence[int]) -> JointPolicy:
     """Every agent i plays ``actions[i]`` at every history."""
-    return JointPolicy(tuple(
-        LocalPolicy(tuple(np.full(no**t, a, dtype=np.int64) for t in range(horizon)), no)
-        for a, no in zip(actions, model.n_observations, strict=True)
-    ))
+    return JointPolicy(
+        tuple(
+            LocalPolicy(tuple(np.full(no**t, a, dtype=np.int64) for t in range(horizon)), no)
+            for a, no in zip(actions, model.n_observations, strict=True)
+        )
+    )
 
 
 def open_loop_policy(model: RhoDecPOMDP, plan: Sequence[Sequence[int]]) -> JointPolicy:
     """``plan[t][i]`` is agent i's action at stage t, whatever it observed."""
     h = len(plan)
-    return JointPolicy(tuple(
-        LocalPolicy(tuple(np.full(no**t, plan[t][i], dtype=np.int64) for t in range(h)), no)
-        for i, no in enumerate(model.n_observations)
-    ))
+    return JointPolicy(
+        tuple(
+            LocalPolicy(tuple(np.full(no**t, plan[t][i], dtype=np.int64) for t in range(h)), no)
+            for i, no in enumerate(model.n_observations)
+        )
+    )
 
 
 # ---- exact evaluation ----------------------------------------------------------------------
@@ -336,7 +351,8 @@ def evaluate_batch(
         reward += gamma**t * (p * Rg).reshape(P, -1).sum(axis=1)
         if model.alpha and obj.per_step:
             unc += gamma**t * uncertainty_mass(model, p)
-        p = propagate(model, p, acts)
+        if t + 1 < h or (model.alpha and obj.terminal):
+            p = propagate(model, p, acts)
     if model.alpha and obj.terminal:
         unc += gamma**h * uncertainty_mass(model, p)
     return [
@@ -421,5 +437,3 @@ def count_local_policies(n_actions: int, n_observations: int, horizon: int) -> i
     """|A_i|^((|Z_i|^h − 1)/(|Z_i| − 1)): number of deterministic local policies."""
     nodes = sum(n_observations**t for t in range(horizon))
     return n_actions**nodes
-
-

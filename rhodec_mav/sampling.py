@@ -28,7 +28,9 @@ WORLD = -1
 
 def stream(seed: int, step: int, agent: int) -> np.random.Generator:
     """The random stream of (seed, step, agent); ``agent = WORLD`` for the target."""
-    return np.random.default_rng(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(step), int(agent) + 1]))
+    return np.random.default_rng(
+        np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(step), int(agent) + 1])
+    )
 
 
 #: Extra entropy word that separates the action streams from the world's streams. It must be

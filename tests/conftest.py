@@ -17,7 +17,9 @@ PROBLEMS = REPO.parent / "shared" / "problems"
 @pytest.fixture(scope="session")
 def problems_dir() -> Path:
     if not (PROBLEMS / "optimal_values.tsv").exists():
-        pytest.fail(f"benchmark problems not found at {PROBLEMS} (shared/ must sit beside the repo)")
+        pytest.fail(
+            f"benchmark problems not found at {PROBLEMS} (shared/ must sit beside the repo)"
+        )
     return PROBLEMS
 
 
@@ -44,8 +46,12 @@ def random_model(
             x[..., 0] += 1e-3 * (x.sum(axis=-1) == 0)
         return x / x.sum(axis=-1, keepdims=True)
 
-    g = {"entropy": shannon_entropy(), "1-max": one_minus_max(),
-         "1-sum-squares": one_minus_sum_squares(), "entropy-e": shannon_entropy(math.e)}[uncertainty]
+    g = {
+        "entropy": shannon_entropy(),
+        "1-max": one_minus_max(),
+        "1-sum-squares": one_minus_sum_squares(),
+        "entropy-e": shannon_entropy(math.e),
+    }[uncertainty]
     return RhoDecPOMDP(
         T=dist((A, n_states, n_states)),
         O=dist((A, n_states, Z)),

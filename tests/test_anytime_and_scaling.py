@@ -15,21 +15,31 @@ from rhodec_mav.policy import evaluate
 from tests.conftest import random_model
 
 VARIANTS = [
-    dict(heuristic="mpomdp"), dict(heuristic="qbg"), dict(heuristic="hybrid"),
-    dict(heuristic="mdp"), dict(heuristic="qbg", clustering=False),
-    dict(heuristic="mpomdp", incremental=False), dict(heuristic="auto"),
+    dict(heuristic="mpomdp"),
+    dict(heuristic="qbg"),
+    dict(heuristic="hybrid"),
+    dict(heuristic="mdp"),
+    dict(heuristic="qbg", clustering=False),
+    dict(heuristic="mpomdp", incremental=False),
+    dict(heuristic="auto"),
 ]
 
 
-@pytest.mark.parametrize("problem, discount, horizon, value", [
-    ("dectiger", 1.0, 4, 4.802755156249994),
-    ("broadcastChannel", 1.0, 4, 3.89),
-    ("recycling", 0.9, 4, 11.72642),
-    ("GridSmall", 1.0, 3, 1.550444),
-])
-@pytest.mark.parametrize("variant", VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items()))
-def test_every_variant_finds_the_published_value(problems_dir, problem, discount, horizon, value,
-                                                 variant):
+@pytest.mark.parametrize(
+    "problem, discount, horizon, value",
+    [
+        ("dectiger", 1.0, 4, 4.802755156249994),
+        ("broadcastChannel", 1.0, 4, 3.89),
+        ("recycling", 0.9, 4, 11.72642),
+        ("GridSmall", 1.0, 3, 1.550444),
+    ],
+)
+@pytest.mark.parametrize(
+    "variant", VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items())
+)
+def test_every_variant_finds_the_published_value(
+    problems_dir, problem, discount, horizon, value, variant
+):
     model = read_dpomdp(problems_dir / f"{problem}.dpomdp", discount=discount)
     sol = solve(MAAStar(**variant), model, horizon)
     assert sol.value == pytest.approx(value, abs=1e-6)
@@ -37,17 +47,24 @@ def test_every_variant_finds_the_published_value(problems_dir, problem, discount
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("problem, horizon, value", [
-    ("dectiger", 5, 7.026450983203114), ("dectiger", 6, 10.381625),
-    ("broadcastChannel", 10, 9.29), ("recycling", 7, 22.63374), ("GridSmall", 5, 2.9704960768),
-])
+@pytest.mark.parametrize(
+    "problem, horizon, value",
+    [
+        ("dectiger", 5, 7.026450983203114),
+        ("dectiger", 6, 10.381625),
+        ("broadcastChannel", 10, 9.29),
+        ("recycling", 7, 22.63374),
+        ("GridSmall", 5, 2.9704960768),
+    ],
+)
 def test_longer_horizons_with_qbg(problems_dir, problem, horizon, value):
     model = read_dpomdp(problems_dir / f"{problem}.dpomdp", discount=1.0)
     assert solve(MAAStar("qbg"), model, horizon).value == pytest.approx(value, abs=1e-6)
 
 
-@pytest.mark.parametrize("objective, horizon", [("paper", 4), ("final", 3),
-                                                ("each_step_and_final", 3)])
+@pytest.mark.parametrize(
+    "objective, horizon", [("paper", 4), ("final", 3), ("each_step_and_final", 3)]
+)
 def test_mav_all_variants_agree(objective, horizon):
     m = mav_tracking_model(objective=objective)
     values = {name: solve(MAAStar(name), m, horizon).value for name in ("mpomdp", "qbg", "hybrid")}
@@ -58,8 +75,12 @@ def test_mav_all_variants_agree(objective, horizon):
 def test_bounds_are_ordered_and_admissible():
     """exact ≤ Q_BG ≤ MPOMDP ≤ hybrid ≤ MDP at the root, on random models."""
     for seed in range(6):
-        m = random_model(np.random.default_rng(seed), n_states=3, alpha=1.0,
-                         objective=["paper", "final", "each_step_and_final"][seed % 3])
+        m = random_model(
+            np.random.default_rng(seed),
+            n_states=3,
+            alpha=1.0,
+            objective=["paper", "final", "each_step_and_final"][seed % 3],
+        )
         opt = solve(BruteForce(), m, 3).value
         b = m.b0[None]
         v = {name: make_bound(name, m).value(b, 3)[0] for name in HEURISTICS}

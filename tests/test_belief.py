@@ -14,9 +14,9 @@ from tests.conftest import random_model
 def bayes(model, b, a, z):
     """τ by the textbook formula, one state at a time."""
     S = model.n_states
-    post = np.array([
-        model.O[a, s2, z] * sum(model.T[a, s, s2] * b[s] for s in range(S)) for s2 in range(S)
-    ])
+    post = np.array(
+        [model.O[a, s2, z] * sum(model.T[a, s, s2] * b[s] for s in range(S)) for s2 in range(S)]
+    )
     return post / post.sum(), post.sum()
 
 

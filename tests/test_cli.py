@@ -27,14 +27,31 @@ def test_solve_json_value_is_the_optimal_value(capsys):
 def test_solve_options_change_the_problem(capsys, problems_dir):
     code, out, _ = run(capsys, "solve", MISSION, "--json", "--horizon", "2")
     assert code == 0 and abs(json.loads(out)["value"] - (-5.267424)) < 1e-6
-    code, out, _ = run(capsys, "solve", str(problems_dir / "dectiger.dpomdp"), "--horizon", "3",
-                       "--json")
+    code, out, _ = run(
+        capsys, "solve", str(problems_dir / "dectiger.dpomdp"), "--horizon", "3", "--json"
+    )
     assert abs(json.loads(out)["value"] - 5.1908125) < 1e-6
-    code, out, _ = run(capsys, "solve", str(problems_dir / "recycling.dpomdp"), "--horizon", "3",
-                       "--discount", "1", "--json")
+    code, out, _ = run(
+        capsys,
+        "solve",
+        str(problems_dir / "recycling.dpomdp"),
+        "--horizon",
+        "3",
+        "--discount",
+        "1",
+        "--json",
+    )
     assert abs(json.loads(out)["value"] - 10.660125) < 1e-6
-    code, out, _ = run(capsys, "solve", MISSION, "--json", "--belief",
-                       "0,0,0,0,0.25,0.25,0.25,0.25", "--horizon", "1")
+    code, out, _ = run(
+        capsys,
+        "solve",
+        MISSION,
+        "--json",
+        "--belief",
+        "0,0,0,0,0.25,0.25,0.25,0.25",
+        "--horizon",
+        "1",
+    )
     assert abs(json.loads(out)["value"] - (-2.0)) < 1e-9  # hostile known: entropy 2 bits
 
 
@@ -71,6 +88,10 @@ def test_evaluate_rejects_a_bad_policy_file(capsys, tmp_path):
 
 
 def test_console_script_help_runs():
-    out = subprocess.run([sys.executable, "-m", "rhodec_mav.cli.main", "solve", "--help"],
-                         capture_output=True, text=True, timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-m", "rhodec_mav.cli.main", "solve", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert out.returncode == 0 and "--belief" in out.stdout and "--json" in out.stdout

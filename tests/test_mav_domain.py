@@ -20,8 +20,12 @@ from rhodec_mav.policy import JointPolicy, LocalPolicy, evaluate, simulate
 
 # design.md §3: optimal values from a uniform b0 under the `paper` objective
 DESIGN_VALUES = {
-    ("ring", 1): -3.000000, ("ring", 2): -5.267424, ("ring", 3): -7.159871,
-    ("line", 1): -3.000000, ("line", 2): -5.267424, ("line", 3): -7.087850,
+    ("ring", 1): -3.000000,
+    ("ring", 2): -5.267424,
+    ("ring", 3): -7.159871,
+    ("line", 1): -3.000000,
+    ("line", 2): -5.267424,
+    ("line", 3): -7.087850,
 }
 
 
@@ -43,7 +47,9 @@ def test_tensors_follow_the_paper():
     assert M[0, 0] == 0.85 and M[0, 3] == pytest.approx(0.075) and M[0, 1] == pytest.approx(0.075)
     L = transition_matrix(4, 0.6, "line")
     assert L[0, 0] == pytest.approx(0.8) and L[0, 3] == 0.0
-    assert np.allclose(m.T[0, 4:, 4:], transition_matrix(4, 0.6, "ring")) and np.all(m.T[0, :4, 4:] == 0)
+    assert np.allclose(m.T[0, 4:, 4:], transition_matrix(4, 0.6, "ring")) and np.all(
+        m.T[0, :4, 4:] == 0
+    )
     # camera of MAV 1 on a neutral target at l1: sigma 0.3 at distance 0
     O = m.O.reshape(4, 8, 4, 4)
     assert np.allclose(O[0, 0].sum(axis=1), sensor_distribution(4, 0, 0.3))
@@ -86,9 +92,15 @@ def test_heuristic_policies_and_random():
     # random: the exact value equals the mean over uniformly random deterministic trees
     rng = np.random.default_rng(0)
     vals = [
-        evaluate(m, JointPolicy(tuple(
-            LocalPolicy(tuple(rng.integers(0, 2, size=4**t) for t in range(2)), 4) for _ in range(2)
-        )))
+        evaluate(
+            m,
+            JointPolicy(
+                tuple(
+                    LocalPolicy(tuple(rng.integers(0, 2, size=4**t) for t in range(2)), 4)
+                    for _ in range(2)
+                )
+            ),
+        )
         for _ in range(3000)
     ]
     se = np.std(vals) / np.sqrt(len(vals))

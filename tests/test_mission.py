@@ -10,7 +10,12 @@ MISSION = REPO / "missions" / "two_mav_tracking.toml"
 
 def test_paper_mission_loads_with_paper_settings():
     m = load_mission(MISSION)
-    assert (m.horizon, m.communication_period, m.objective.value, m.fallback) == (3, 3, "paper", "cameras_only")
+    assert (m.horizon, m.communication_period, m.objective.value, m.fallback) == (
+        3,
+        3,
+        "paper",
+        "cameras_only",
+    )
     assert m.model.n_agents == 2 and m.model.alpha == 1.0 and m.steps == 51
     assert m.runtime["step_period"] == 1.0
 
@@ -24,7 +29,11 @@ def edit(replace: str, by: str) -> str:
 @pytest.mark.parametrize(
     "old, new, msg",
     [
-        ("communication_period = 3", "communication_period = 4", r"mission.communication_period: c = 4 must satisfy"),
+        (
+            "communication_period = 3",
+            "communication_period = 4",
+            r"mission.communication_period: c = 4 must satisfy",
+        ),
         ("horizon = 3 ", "horizon = 'three' ", r"mission.horizon: expected an integer"),
         ("seed = 0", "seed = 0\nspeed = 3", r"mission.speed: unknown key"),
         ('topology = "ring"', 'topology = "torus"', r"topology must be 'ring' or 'line'"),
@@ -58,4 +67,6 @@ def test_dpomdp_domain_kind(tmp_path, problems_dir):
     m = parse_mission(text, source="t.toml", base=tmp_path)
     assert m.model.n_states == 2 and m.horizon == 2
     with pytest.raises(MissionError, match="mission.fallback: heuristic policies need"):
-        parse_mission(text.replace('"first_action"', '"cameras_only"'), source="t.toml", base=tmp_path)
+        parse_mission(
+            text.replace('"first_action"', '"cameras_only"'), source="t.toml", base=tmp_path
+        )

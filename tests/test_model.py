@@ -85,7 +85,9 @@ def test_rho_is_linear_minus_alpha_g():
     b = np.array([0.25, 0.75])
     expected = 0.25 * 2.0 + 0.75 * 0.0 - 2.0 * shannon_entropy()(b)
     assert m.rho(b, 1) == pytest.approx(expected)
-    assert np.allclose(m.rho(np.stack([b, b]), np.array([1, 0])), [expected, -0.5 - 2 * 0.811278124459])
+    assert np.allclose(
+        m.rho(np.stack([b, b]), np.array([1, 0])), [expected, -0.5 - 2 * 0.811278124459]
+    )
 
 
 def test_objective_flags():

@@ -15,22 +15,32 @@ from tests.conftest import random_model
 
 SETTINGS = dict(derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
-model_params = st.fixed_dictionaries({
-    "seed": st.integers(0, 2**31 - 1),
-    "alpha": st.sampled_from([0.0, 0.0, 0.5, 1.0, 2.0]),
-    "uncertainty": st.sampled_from(["entropy", "1-max", "1-sum-squares", "entropy-e"]),
-    "objective": st.sampled_from(["paper", "final", "each_step_and_final"]),
-    "discount": st.sampled_from([1.0, 0.9]),
-    "sparse": st.booleans(),
-})
+model_params = st.fixed_dictionaries(
+    {
+        "seed": st.integers(0, 2**31 - 1),
+        "alpha": st.sampled_from([0.0, 0.0, 0.5, 1.0, 2.0]),
+        "uncertainty": st.sampled_from(["entropy", "1-max", "1-sum-squares", "entropy-e"]),
+        "objective": st.sampled_from(["paper", "final", "each_step_and_final"]),
+        "discount": st.sampled_from([1.0, 0.9]),
+        "sparse": st.booleans(),
+    }
+)
 
 
 def check_against_brute_force(params, n_agents, horizon, n_states, n_actions, n_obs):
     rng = np.random.default_rng(params["seed"])
-    m = random_model(rng, n_agents=n_agents, n_states=n_states, n_actions=n_actions, n_obs=n_obs,
-                     alpha=params["alpha"], uncertainty=params["uncertainty"],
-                     objective=params["objective"], discount=params["discount"],
-                     sparse=params["sparse"])
+    m = random_model(
+        rng,
+        n_agents=n_agents,
+        n_states=n_states,
+        n_actions=n_actions,
+        n_obs=n_obs,
+        alpha=params["alpha"],
+        uncertainty=params["uncertainty"],
+        objective=params["objective"],
+        discount=params["discount"],
+        sparse=params["sparse"],
+    )
     bf = solve(BruteForce(), m, horizon)
     for heuristic in ("mpomdp", "qbg", "mdp", "hybrid"):
         sol = solve(MAAStar(heuristic), m, horizon)
@@ -41,8 +51,12 @@ def check_against_brute_force(params, n_agents, horizon, n_states, n_actions, n_
 
 
 @settings(max_examples=30, **SETTINGS)
-@given(params=model_params, horizon=st.integers(1, 2), n_states=st.integers(2, 3),
-       n_actions=st.integers(2, 3))
+@given(
+    params=model_params,
+    horizon=st.integers(1, 2),
+    n_states=st.integers(2, 3),
+    n_actions=st.integers(2, 3),
+)
 def test_maa_star_equals_brute_force_two_agents_short(params, horizon, n_states, n_actions):
     check_against_brute_force(params, 2, horizon, n_states, n_actions, 2)
 
@@ -65,15 +79,16 @@ def test_bayesian_game_solver_equals_enumeration():
         n = int(rng.integers(2, 4))
         H = tuple(int(x) for x in rng.integers(1, 4, size=n))
         A = tuple(int(x) for x in rng.integers(1, 4, size=n))
-        if np.prod([a**h for a, h in zip(A, H)]) > 3000:
+        if np.prod([a**h for a, h in zip(A, H, strict=True)]) > 3000:
             continue
         u = rng.normal(size=H + A)
         if rng.random() < 0.3:
             u[0] = 0.0  # a probability-zero type
         best = max(
             policy_value(u, tuple(np.array(p) for p in pol))
-            for pol in itertools.product(*[list(itertools.product(range(a), repeat=h))
-                                           for a, h in zip(A, H)])
+            for pol in itertools.product(
+                *[list(itertools.product(range(a), repeat=h)) for a, h in zip(A, H, strict=True)]
+            )
         )
         value, pol = solve_bayesian_game(u)
         assert value == pytest.approx(best, abs=1e-9)

@@ -17,10 +17,12 @@ from tests.conftest import random_model
 
 
 def random_policy(model, horizon, rng):
-    return JointPolicy(tuple(
-        LocalPolicy(tuple(rng.integers(0, na, size=no**t) for t in range(horizon)), no)
-        for na, no in zip(model.n_actions, model.n_observations)
-    ))
+    return JointPolicy(
+        tuple(
+            LocalPolicy(tuple(rng.integers(0, na, size=no**t) for t in range(horizon)), no)
+            for na, no in zip(model.n_actions, model.n_observations, strict=True)
+        )
+    )
 
 
 def naive_value(model, policy, b0=None):
@@ -39,7 +41,7 @@ def naive_value(model, policy, b0=None):
             if alpha and model.objective.terminal:
                 total -= gamma**h * alpha * mass * float(model.g(b))
             return
-        ind = tuple(p.action(hh) for p, hh in zip(policy.local, hists))
+        ind = tuple(p.action(hh) for p, hh in zip(policy.local, hists, strict=True))
         a = model.joint_action(ind)
         total += gamma**t * sum(prob_state[s] * model.R[s, a] for s in range(model.n_states))
         if alpha and model.objective.per_step:
@@ -47,10 +49,11 @@ def naive_value(model, policy, b0=None):
         for zi in itertools.product(*[range(k) for k in model.n_observations]):
             z = model.joint_observation(zi)
             nxt = [
-                sum(prob_state[s] * model.T[a, s, s2] for s in range(model.n_states)) * model.O[a, s2, z]
+                sum(prob_state[s] * model.T[a, s, s2] for s in range(model.n_states))
+                * model.O[a, s2, z]
                 for s2 in range(model.n_states)
             ]
-            rec(t + 1, nxt, [hh + [zz] for hh, zz in zip(hists, zi)])
+            rec(t + 1, nxt, [hh + [zz] for hh, zz in zip(hists, zi, strict=True)])
 
     rec(0, list(b0), [[] for _ in range(model.n_agents)])
     return total
@@ -60,8 +63,15 @@ def naive_value(model, policy, b0=None):
 @pytest.mark.parametrize("n_agents, horizon", [(2, 1), (2, 3), (3, 2)])
 def test_exact_evaluation_matches_naive_recursion(objective, n_agents, horizon):
     rng = np.random.default_rng(10 + horizon + n_agents)
-    m = random_model(rng, n_agents=n_agents, n_states=3, alpha=0.7, objective=objective,
-                     discount=0.9, sparse=True)
+    m = random_model(
+        rng,
+        n_agents=n_agents,
+        n_states=3,
+        alpha=0.7,
+        objective=objective,
+        discount=0.9,
+        sparse=True,
+    )
     for _ in range(5):
         pi = random_policy(m, horizon, rng)
         assert evaluate(m, pi) == pytest.approx(naive_value(m, pi), abs=1e-10)
@@ -72,7 +82,7 @@ def test_batch_equals_single_and_parts_add_up():
     m = random_model(rng, n_states=3, alpha=1.3)
     pis = [random_policy(m, 3, rng) for _ in range(7)]
     batch = evaluate_batch(m, pis)
-    for pi, ev in zip(pis, batch):
+    for pi, ev in zip(pis, batch, strict=True):
         assert ev.value == pytest.approx(evaluate(m, pi))
         assert ev.value == pytest.approx(ev.reward - m.alpha * ev.uncertainty)
 

@@ -10,12 +10,20 @@ from tests.conftest import PROBLEMS
 
 #: (problem, horizon) points the CI suite checks; longer ones are in benchmarks/solve.py.
 CI_POINTS = {
-    ("dectiger", 2), ("dectiger", 3), ("dectiger", 4),
-    ("broadcastChannel", 2), ("broadcastChannel", 3), ("broadcastChannel", 4),
+    ("dectiger", 2),
+    ("dectiger", 3),
+    ("dectiger", 4),
+    ("broadcastChannel", 2),
+    ("broadcastChannel", 3),
+    ("broadcastChannel", 4),
     ("broadcastChannel", 5),
-    ("recycling", 2), ("recycling", 3), ("recycling", 4),
-    ("GridSmall", 1), ("GridSmall", 2),
-    ("2generals", 2), ("prisoners", 2),
+    ("recycling", 2),
+    ("recycling", 3),
+    ("recycling", 4),
+    ("GridSmall", 1),
+    ("GridSmall", 2),
+    ("2generals", 2),
+    ("prisoners", 2),
 }
 SLOW_POINTS = {("recycling", 5)}
 
@@ -28,9 +36,16 @@ def rows():
         key = (r["problem"], int(r["horizon"]))
         if key in CI_POINTS or key in SLOW_POINTS:
             marks = [pytest.mark.slow] if key in SLOW_POINTS else []
-            out.append(pytest.param(r["problem"], float(r["discount"]), int(r["horizon"]),
-                                    float(r["value"]), marks=marks,
-                                    id=f"{r['problem']}-d{r['discount']}-h{r['horizon']}"))
+            out.append(
+                pytest.param(
+                    r["problem"],
+                    float(r["discount"]),
+                    int(r["horizon"]),
+                    float(r["value"]),
+                    marks=marks,
+                    id=f"{r['problem']}-d{r['discount']}-h{r['horizon']}",
+                )
+            )
     return out
 
 

@@ -44,8 +44,15 @@ def user_errors() -> tuple[type[BaseException], ...]:
     from rhodec_mav.planners.base import PlannerError
     from rhodec_mav.policy import PolicyError
 
-    errors: list[type[BaseException]] = [MissionError, ModelError, PlannerError, PolicyError,
-                                         FileNotFoundError, IsADirectoryError, PermissionError]
+    errors: list[type[BaseException]] = [
+        MissionError,
+        ModelError,
+        PlannerError,
+        PolicyError,
+        FileNotFoundError,
+        IsADirectoryError,
+        PermissionError,
+    ]
     try:
         from rhodec_mav.domains.dpomdp import DPOMDPError
 

@@ -6,10 +6,11 @@ and observes a perceived location z_i ∈ {0..L−1}.
 
 * Motion: stay with p_status, else each neighbour with (1 − p)/2. ``ring``: l_0 and l_{L−1} are
   neighbours (the authors' published encoding); ``line``: a blocked move stays in place.
-* Sensor of MAV i with mode j at distance d = |l − x_i|: N(l, σ_j(d)²), σ_j(d) = σ_{j,0}·2^(d/d_{j,0}),
-  (d_{j,0}, σ_{j,0}) from Table I per status; when two or more MAVs use radar, every radar uses
-  the interference row. The density is evaluated at the L integer positions and normalised;
-  the MAVs' observations are independent given s' and the joint action.
+* Sensor of MAV i with mode j at distance d = |l − x_i|: N(l, σ_j(d)²),
+  σ_j(d) = σ_{j,0}·2^(d/d_{j,0}), (d_{j,0}, σ_{j,0}) from Table I per status; when two or
+  more MAVs use radar, every radar uses the interference row. The density is evaluated at
+  the L integer positions and normalised; the MAVs' observations are independent given s'
+  and the joint action.
 * R(s, a) = Σ_i [a_i = radar]·(−radar_cost − [hostile]·penalty(d_i)), penalty(0) = 1,
   penalty(1) = 0.1, else 0. ρ = R·b − α g(b), α = 1, g = entropy (bits).
 """
@@ -159,7 +160,8 @@ def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: obj
         for status, (d0, s0) in enumerate(params.sensor[mode]):
             if d0 <= 0 or s0 <= 0:
                 raise ModelError(
-                    f"sensor.{mode} ({STATUS_NAMES[status]}): d0 and sigma0 must be > 0, got {d0}, {s0}"
+                    f"sensor.{mode} ({STATUS_NAMES[status]}): d0 and sigma0 must be > 0, "
+                    f"got {d0}, {s0}"
                 )
     if not 0.0 <= params.p_neutral <= 1.0:
         raise ModelError(f"p_neutral must be in [0, 1], got {params.p_neutral}")
@@ -187,7 +189,11 @@ def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: obj
             status, loc = divmod(s, L)
             per_mav = []
             for i, act in enumerate(acts):
-                mode = "camera" if act == CAMERA else ("radar_interference" if n_radar >= 2 else "radar")
+                mode = (
+                    "camera"
+                    if act == CAMERA
+                    else ("radar_interference" if n_radar >= 2 else "radar")
+                )
                 d0, s0 = params.sensor[mode][status]
                 d = abs(loc - positions[i])
                 per_mav.append(sensor_distribution(L, loc, s0 * 2.0 ** (d / d0)))
@@ -240,5 +246,3 @@ def uniform_location_belief(n_locations: int, p_neutral: float) -> np.ndarray:
     """b0 uniform over location with P(neutral) = p_neutral (the paper's Fig. 2 sweep)."""
     L = n_locations
     return np.concatenate([np.full(L, p_neutral / L), np.full(L, (1.0 - p_neutral) / L)])
-
-

@@ -33,8 +33,10 @@ HEURISTIC_POLICIES = (
     "turn_taking_rc",
 )
 #: Pairs reported together in the paper's Table II.
-POOLED = {"fixed_roles": ("fixed_roles_cr", "fixed_roles_rc"),
-          "turn_taking": ("turn_taking_cr", "turn_taking_rc")}
+POOLED = {
+    "fixed_roles": ("fixed_roles_cr", "fixed_roles_rc"),
+    "turn_taking": ("turn_taking_cr", "turn_taking_rc"),
+}
 
 
 def _action(model: RhoDecPOMDP, agent: int, name: str) -> int:
@@ -58,13 +60,15 @@ def heuristic_actions(model: RhoDecPOMDP, name: str, step: int) -> tuple[int, ..
         first_camera = name.endswith("_cr")
         if name.startswith("turn_taking") and step % 2 == 1:
             first_camera = not first_camera
-        return tuple(
-            cam[i] if ((i % 2 == 0) == first_camera) else rad[i] for i in range(n)
-        )
-    raise PlannerError(f"unknown heuristic policy {name!r} (known: {', '.join(HEURISTIC_POLICIES)})")
+        return tuple(cam[i] if ((i % 2 == 0) == first_camera) else rad[i] for i in range(n))
+    raise PlannerError(
+        f"unknown heuristic policy {name!r} (known: {', '.join(HEURISTIC_POLICIES)})"
+    )
 
 
-def heuristic_policy(model: RhoDecPOMDP, name: str, horizon: int, start_step: int = 0) -> JointPolicy:
+def heuristic_policy(
+    model: RhoDecPOMDP, name: str, horizon: int, start_step: int = 0
+) -> JointPolicy:
     """Heuristic ``name`` as a joint policy of ``horizon`` stages (open loop)."""
     return open_loop_policy(
         model, [heuristic_actions(model, name, start_step + t) for t in range(horizon)]

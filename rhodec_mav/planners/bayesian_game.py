@@ -49,8 +49,11 @@ def policy_value(u: np.ndarray, policy: tuple[np.ndarray, ...]) -> float:
     n = len(policy)
     if n == 2:
         b1, b2 = policy
-        return float(u[np.arange(b1.size)[:, None], np.arange(b2.size)[None, :],
-                       b1[:, None], b2[None, :]].sum())
+        return float(
+            u[
+                np.arange(b1.size)[:, None], np.arange(b2.size)[None, :], b1[:, None], b2[None, :]
+            ].sum()
+        )
     x = u
     for i in range(n - 1, -1, -1):
         # select agent i's action (axis n + i) by its type (axis i)
@@ -78,7 +81,9 @@ def best_response(u: np.ndarray, policy: list[np.ndarray], agent: int) -> np.nda
     return np.argmax(payoff, axis=-1).astype(np.int64)
 
 
-def alternating_maximisation(u: np.ndarray, rounds: int = 20) -> tuple[float, tuple[np.ndarray, ...]]:
+def alternating_maximisation(
+    u: np.ndarray, rounds: int = 20
+) -> tuple[float, tuple[np.ndarray, ...]]:
     """A good feasible joint policy by best responses from the 'centralised' start (a lower
     bound for the branch and bound)."""
     n = u.ndim // 2
@@ -153,7 +158,7 @@ def solve_bayesian_game(
 
     H0, A0 = u.shape[0], u.shape[n]
     rest_types = u.shape[1:n]
-    rest_actions = u.shape[n + 1:]
+    rest_actions = u.shape[n + 1 :]
     RT, RA = math.prod(rest_types), math.prod(rest_actions)
     # U[h0, a0, rt, ra]
     U = np.moveaxis(u, n, 1).reshape(H0, A0, RT, RA)
@@ -190,7 +195,7 @@ def solve_bayesian_game(
             if d + 1 < m:
                 chunks = range(0, len(order), BATCH)
                 for start in reversed(chunks):  # best chunk on top of the stack
-                    stack.append((d + 1, Cn[start:start + BATCH], an[start:start + BATCH]))
+                    stack.append((d + 1, Cn[start : start + BATCH], an[start : start + BATCH]))
                 continue
             C, assign = Cn, an
         # leaves: agent 1 fully assigned; the rest is an (n−1)-agent game
@@ -224,14 +229,15 @@ class _Level:
         n = u.ndim // 2
         self.n = n
         self.rest_types = u.shape[1:n]
-        self.rest_actions = u.shape[n + 1:]
+        self.rest_actions = u.shape[n + 1 :]
         H, A = u.shape[0], u.shape[n]
         self.H, self.A = H, A
         RT, RA = math.prod(self.rest_types), math.prod(self.rest_actions)
         self.U = np.moveaxis(u, n, 1).reshape(H, A, RT, RA)
         active = np.flatnonzero(np.abs(self.U).reshape(H, -1).max(axis=1) > 0.0)
         spread = (self.U[active].max(axis=1) - self.U[active].min(axis=1)).reshape(
-            len(active), RT * RA)
+            len(active), RT * RA
+        )
         self.order = active[np.argsort(-spread.sum(axis=1), kind="stable")]
         m = len(self.order)
         W = self.U.max(axis=1)
@@ -329,8 +335,9 @@ class BGPolicyStream:
                 return
             el = child
 
-    def _finish(self, lvl: _Level, C: np.ndarray, assigned: tuple, partial: tuple | None,
-                threshold: float) -> None:
+    def _finish(
+        self, lvl: _Level, C: np.ndarray, assigned: tuple, partial: tuple | None, threshold: float
+    ) -> None:
         """This agent is fully assigned: complete, or start the next agent's level."""
         acts = []
         while partial:

@@ -30,7 +30,7 @@ def local_policies(n_actions: int, n_observations: int, horizon: int) -> list[Lo
     for flat in itertools.product(range(n_actions), repeat=sum(sizes)):
         rules, k = [], 0
         for size in sizes:
-            rules.append(np.array(flat[k:k + size], dtype=np.int64))
+            rules.append(np.array(flat[k : k + size], dtype=np.int64))
             k += size
         out.append(LocalPolicy(tuple(rules), n_observations))
     return out
@@ -74,6 +74,7 @@ class BruteForce:
                 best_v, best_pi = values[k], chunk[k]
         assert best_pi is not None
         stats: dict[str, float | int | str] = {
-            "joint_policies": total, "seconds": time.perf_counter() - start
+            "joint_policies": total,
+            "seconds": time.perf_counter() - start,
         }
         return Solution(best_pi, best_v, best_v, stats, model.objective.value, self.name, horizon)

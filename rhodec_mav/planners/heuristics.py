@@ -18,7 +18,8 @@ in place of V_{k−1}); :meth:`Bound.stage_payoff` computes it from p directly.
 
 The hybrid bound is exact (MPOMDP) for the last K steps and cheap before them:
 
-    Y_0(s) = V_K(e_s),    Y_j(s) = max_a { R(s,a) − α[per-step] g(e_s) + γ Σ_{s'} T[a,s,s'] Y_{j−1}(s') },
+    Y_0(s) = V_K(e_s),
+    Y_j(s) = max_a { R(s,a) − α[per-step] g(e_s) + γ Σ_{s'} T[a,s,s'] Y_{j−1}(s') },
     V̂_k(b) = V_k(b) for k ≤ K,    V̂_k(b) = Σ_s b(s) Y_{k−K}(s) for k > K.
 
 It is admissible because V_k is convex in b (ρ is convex: g concave), so revealing the state
@@ -267,7 +268,7 @@ class MPOMDPBound(Bound):
             for c in range(0, rows.size, step):
                 if self.stop_at is not None and time.perf_counter() > self.stop_at:
                     raise DeadlineReached
-                vals[c:c + step] = self._future_direct(beliefs[rows[c:c + step]], k)
+                vals[c : c + step] = self._future_direct(beliefs[rows[c : c + step]], k)
             self.backups += rows.size
             memo.insert(uk, vals)
             out[miss] = vals[inverse.reshape(-1)]
@@ -300,15 +301,15 @@ def _rule_table(model: RhoDecPOMDP) -> np.ndarray:
         np.array(list(itertools.product(range(model.n_actions[i]), repeat=model.n_observations[i])))
         for i in range(n - 1)
     ]
-    Zf = math.prod(model.n_observations[:n - 1])
-    Af = math.prod(model.n_actions[:n - 1])
+    Zf = math.prod(model.n_observations[: n - 1])
+    Af = math.prod(model.n_actions[: n - 1])
     combos = list(itertools.product(*[range(len(t)) for t in per_agent]))
     X = np.zeros((len(combos), Zf, Af))
     zs = list(itertools.product(*[range(model.n_observations[i]) for i in range(n - 1)]))
     for r, combo in enumerate(combos):
         for zf, z in enumerate(zs):
             acts = tuple(int(per_agent[i][combo[i]][z[i]]) for i in range(n - 1))
-            X[r, zf, int(np.ravel_multi_index(acts, model.n_actions[:n - 1]))] = 1.0
+            X[r, zf, int(np.ravel_multi_index(acts, model.n_actions[: n - 1]))] = 1.0
     return X
 
 

@@ -99,8 +99,9 @@ class _SortedChildren:
 class _StreamChildren:
     """Children from the stage game's best-first branch and bound, in BG units."""
 
-    def __init__(self, u: np.ndarray, offset: float, scale: float,
-                 stop_at: float | None = None) -> None:
+    def __init__(
+        self, u: np.ndarray, offset: float, scale: float, stop_at: float | None = None
+    ) -> None:
         self.stream = BGPolicyStream(u, stop_at)
         self.offset, self.scale = offset, scale
 
@@ -201,8 +202,11 @@ class MAAStar:
         self.incremental = incremental
         self.memory_mb = memory_mb
         self.max_children = max_children
-        flags = [heuristic] + (["no-cluster"] if not clustering else []) + (
-            ["no-ice"] if not incremental else [])
+        flags = (
+            [heuristic]
+            + (["no-cluster"] if not clustering else [])
+            + (["no-ice"] if not incremental else [])
+        )
         self.name = f"maa*({','.join(flags)})"
         self._bounds: dict[tuple[int, str], tuple[RhoDecPOMDP, Bound]] = {}
 
@@ -238,8 +242,13 @@ class MAAStar:
         mem_limit = self.memory_mb * 1e6 / 8.0  # floats
         mem = 0
 
-        root = _Node(0, np.asarray(b0, dtype=float).reshape((1,) * n + (-1,)), 0.0,
-                     tuple(() for _ in range(n)), tuple(() for _ in range(n)))
+        root = _Node(
+            0,
+            np.asarray(b0, dtype=float).reshape((1,) * n + (-1,)),
+            0.0,
+            tuple(() for _ in range(n)),
+            tuple(() for _ in range(n)),
+        )
         best_value = -math.inf
         best: _Node | None = None
         best_rules: tuple[tuple[np.ndarray, ...], ...] | None = None
@@ -277,7 +286,9 @@ class MAAStar:
                 mem += node.floats
                 self._push(heap, node, counter, best_value)
                 if child.stage == h - 1:
-                    res = self._solve_last_stage(model, bound, child, h, gamma, best_value, bg_stats)
+                    res = self._solve_last_stage(
+                        model, bound, child, h, gamma, best_value, bg_stats
+                    )
                     stats["bg_solves"] = int(stats["bg_solves"]) + 1
                     stats["expanded"] = int(stats["expanded"]) + 1
                     if res is not None:
@@ -315,13 +326,18 @@ class MAAStar:
             stopped=stopped or "optimal",
             seconds=time.perf_counter() - start,
         )
-        return Solution(policy, value, max(upper, value), stats, model.objective.value,
-                        self.name, h)
+        return Solution(
+            policy, value, max(upper, value), stats, model.objective.value, self.name, h
+        )
 
     # ---------------------------------------------------------------------------------
     @staticmethod
-    def _push(heap: list[tuple[float, int, int, _Node]], node: _Node, counter: itertools.count,
-              best_value: float) -> None:
+    def _push(
+        heap: list[tuple[float, int, int, _Node]],
+        node: _Node,
+        counter: itertools.count,
+        best_value: float,
+    ) -> None:
         """Queue ``node`` under the F of its next child, if that can still beat the incumbent."""
         if node.children is None:
             return
@@ -340,11 +356,20 @@ class MAAStar:
     @staticmethod
     def _active_histories(p: np.ndarray) -> list[np.ndarray]:
         n = p.ndim - 1
-        return [np.flatnonzero(p.sum(axis=tuple(j for j in range(n + 1) if j != i)) > 0.0)
-                for i in range(n)]
+        return [
+            np.flatnonzero(p.sum(axis=tuple(j for j in range(n + 1) if j != i)) > 0.0)
+            for i in range(n)
+        ]
 
-    def _expand(self, model: RhoDecPOMDP, bound: Bound, node: _Node, h: int, gamma: float,
-                stats: dict[str, float | int | str]) -> None:
+    def _expand(
+        self,
+        model: RhoDecPOMDP,
+        bound: Bound,
+        node: _Node,
+        h: int,
+        gamma: float,
+        stats: dict[str, float | int | str],
+    ) -> None:
         """Set up the lazy children of ``node`` (stage t < h − 1)."""
         n = model.n_agents
         u = self._payoff(model, bound, node, h)
@@ -370,7 +395,7 @@ class MAAStar:
             # x axes: [R_1..R_i, θ^{i+1}..θ^n, a^{i+1}..a^n]; contract θ^{i+1} and a^{i+1}
             x = np.moveaxis(x, n, i + 1)
             sh = x.shape
-            x = x.reshape(*sh[:i], sh[i] * sh[i + 1], *sh[i + 2:])
+            x = x.reshape(*sh[:i], sh[i] * sh[i + 1], *sh[i + 2 :])
             x = np.moveaxis(np.tensordot(X.reshape(sizes[i], -1), x, axes=([1], [i])), 0, i)
         f = node.value + scale * x.reshape(-1)
         stats["generated"] = int(stats["generated"]) + f.size
@@ -395,14 +420,22 @@ class MAAStar:
         else:
             cmaps = [np.arange(p1.shape[i]) for i in range(n)]
         return _Node(
-            node.stage + 1, p1, value,
+            node.stage + 1,
+            p1,
+            value,
             tuple(node.rules[i] + (rules[i],) for i in range(n)),
             tuple(node.maps[i] + (cmaps[i],) for i in range(n)),
         )
 
     def _solve_last_stage(
-        self, model: RhoDecPOMDP, bound: Bound, node: _Node, h: int, gamma: float,
-        best_value: float, bg_stats: BGStats,
+        self,
+        model: RhoDecPOMDP,
+        bound: Bound,
+        node: _Node,
+        h: int,
+        gamma: float,
+        best_value: float,
+        bg_stats: BGStats,
     ) -> tuple[float, tuple[tuple[np.ndarray, ...], ...]] | None:
         """Best completion of φ_{h−1} by an exact Bayesian-game solve, if better than best."""
         u = self._payoff(model, bound, node, h)
@@ -418,8 +451,9 @@ class MAAStar:
         return value, tuple(node.rules[i] + (betas[i],) for i in range(model.n_agents))
 
     @staticmethod
-    def _policy(model: RhoDecPOMDP, node: _Node, rules: tuple[tuple[np.ndarray, ...], ...]
-                ) -> JointPolicy:
+    def _policy(
+        model: RhoDecPOMDP, node: _Node, rules: tuple[tuple[np.ndarray, ...], ...]
+    ) -> JointPolicy:
         """Expand cluster-indexed rules to full own-observation-history trees."""
         local = []
         for i, no in enumerate(model.n_observations):
