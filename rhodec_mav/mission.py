@@ -241,7 +241,7 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
     if not isinstance(domain, dict):
         raise MissionError("domain: expected a table")
     kind = domain.get("kind")
-    if kind not in DOMAIN_BUILDERS:
+    if not isinstance(kind, str) or kind not in DOMAIN_BUILDERS:
         raise MissionError(
             f"domain.kind: expected one of {', '.join(DOMAIN_BUILDERS)}, got {kind!r}"
         )

@@ -87,6 +87,12 @@ _KEY = re.compile(r"([A-Za-z]+)(?:[ \t]+([A-Za-z]+))?[ \t]*:")
 _MAX_LISTED_NAMES = 12
 
 
+#: Largest number of agents, states, actions or observations a file may declare.
+MAX_COUNT = 100_000
+#: Largest number of entries of T and O together (8 bytes each): bounds memory and parse time.
+MAX_TENSOR_ENTRIES = 1 << 25
+
+
 class DPOMDPError(ValueError):
     """A malformed ``.dpomdp`` file: the message is ``"{source}:{line}: {what}"``.
 
@@ -287,6 +293,9 @@ class _Parser:
             count = int(tokens[0])
             if count < 1:
                 raise self.err(line, f"the number of {what} must be at least 1, got {count}")
+            if count > MAX_COUNT:
+                raise self.err(line, f"{count} {what} is more than this reader accepts "
+                               f"({MAX_COUNT})")
             return tuple(f"{prefix}{k}" for k in range(count))
         seen: dict[str, int] = {}
         for k, tok in enumerate(tokens):
@@ -791,6 +800,11 @@ class _Parser:
         self.action_index = [{nm: k for k, nm in enumerate(x)} for x in self.action_names]
         self.obs_index = [{nm: k for k, nm in enumerate(x)} for x in self.obs_names]
         S, A, Z = len(self.states), math.prod(self.n_actions), math.prod(self.n_obs)
+        size = A * S * S + A * S * Z
+        if size > MAX_TENSOR_ENTRIES:
+            raise self.err(no, f"the model needs |A|·|S|² + |A|·|S|·|Z| = {size} probabilities "
+                           f"({A} joint actions, {S} states, {Z} joint observations), more "
+                           f"than this reader accepts ({MAX_TENSOR_ENTRIES})")
         self.T = np.zeros((A, S, S))
         self.O = np.zeros((A, S, Z))
         self.R2 = np.zeros((S, A))

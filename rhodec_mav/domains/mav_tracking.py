@@ -18,6 +18,7 @@ and observes a perceived location z_i ∈ {0..L−1}.
 from __future__ import annotations
 
 import itertools
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields
 
@@ -28,6 +29,8 @@ from rhodec_mav.model import ModelError, Objective, RhoDecPOMDP, uncertainty_by_
 CAMERA, RADAR = 0, 1
 ACTION_NAMES = ("camera", "radar")
 STATUS_NAMES = ("neutral", "hostile")
+#: Largest T plus O (entries) a mission may ask for: bounds memory and build time.
+MAX_TENSOR_ENTRIES = 1 << 25
 
 #: Table I: mode → status → (d_{j,0}, σ_{j,0}).
 TABLE_I: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
@@ -137,8 +140,21 @@ def transition_matrix(n_locations: int, p_stay: float, topology: str) -> np.ndar
 def sensor_distribution(n_locations: int, location: int, sigma: float) -> np.ndarray:
     """P(z | target at ``location``): N(location, σ²) density at 0..L−1, normalised."""
     z = np.arange(n_locations, dtype=float)
-    dens = np.exp(-0.5 * ((z - location) / sigma) ** 2)
+    if not math.isfinite(sigma):  # σ overflowed (huge d / d0): no information
+        return np.full(n_locations, 1.0 / n_locations)
+    # in log space, shifted by the maximum, so that a tiny σ cannot underflow every entry
+    with np.errstate(over="ignore"):
+        logd = -0.5 * ((z - location) / sigma) ** 2
+    dens = np.exp(logd - logd.max())
     return dens / dens.sum()
+
+
+def sensor_sigma(sigma0: float, d: float, d0: float) -> float:
+    """σ(d) = σ₀·2^(d/d₀) (design.md §3); ``inf`` when it overflows."""
+    try:
+        return sigma0 * math.pow(2.0, d / d0)
+    except OverflowError:
+        return math.inf
 
 
 def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: object) -> RhoDecPOMDP:
@@ -173,6 +189,9 @@ def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: obj
     n_actions = (2,) * n
     n_obs = (L,) * n
     A, Z = 2**n, L**n
+    if A * S * (S + Z) > MAX_TENSOR_ENTRIES:
+        raise ModelError(f"{n} MAVs and {L} locations need |A|·|S|·(|S| + |Z|) = "
+                         f"{A * S * (S + Z):.3g} probabilities, more than {MAX_TENSOR_ENTRIES}")
 
     T1 = np.zeros((S, S))
     for status in (0, 1):
@@ -196,7 +215,7 @@ def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: obj
                 )
                 d0, s0 = params.sensor[mode][status]
                 d = abs(loc - positions[i])
-                per_mav.append(sensor_distribution(L, loc, s0 * 2.0 ** (d / d0)))
+                per_mav.append(sensor_distribution(L, loc, sensor_sigma(s0, d, d0)))
                 if act == RADAR:
                     R[s, a] -= params.radar_cost
                     if status == 1:

@@ -8,6 +8,7 @@ statistics.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Protocol
@@ -70,6 +71,40 @@ def check_horizon(horizon: int) -> int:
     return int(horizon)
 
 
+#: Most decision-rule entries Σ_{t<h} |Z_i|^t one local policy may have (the runtime's policy
+#: packets carry at most this many too).
+MAX_POLICY_ENTRIES = 1 << 20
+#: Most joint observation histories Π_i |Z_i|^(h−1) of the last stage (exact evaluation
+#: enumerates them).
+MAX_JOINT_HISTORIES = 1 << 24
+
+
+def check_size(model: RhoDecPOMDP, horizon: int) -> None:
+    """Refuse, at once and in one line, a horizon whose policies cannot be represented.
+
+    Works in logarithms first, so that a horizon of 10⁹ costs no more than one of 10."""
+    for i, z in enumerate(model.n_observations):
+        # Σ_{t<h} z^t ≥ z^(h−1); for z = 1 it is h
+        log_entries = math.log2(horizon) if z == 1 else (horizon - 1) * math.log2(z)
+        if log_entries > math.log2(MAX_POLICY_ENTRIES) + 1:
+            raise PlannerError(
+                f"horizon {horizon} is too large for this model: agent {i + 1}'s local policy "
+                f"would have about 2^{log_entries:.0f} decision-rule entries (|Z| = {z}); at "
+                f"most {MAX_POLICY_ENTRIES} are supported")
+        entries = horizon if z == 1 else (z**horizon - 1) // (z - 1)
+        if entries > MAX_POLICY_ENTRIES:
+            raise PlannerError(
+                f"horizon {horizon} is too large for this model: agent {i + 1}'s local policy "
+                f"would have {entries} decision-rule entries (|Z| = {z}); at most "
+                f"{MAX_POLICY_ENTRIES} are supported")
+    log_joint = (horizon - 1) * sum(math.log2(z) for z in model.n_observations)
+    if log_joint > math.log2(MAX_JOINT_HISTORIES) + 1e-9:
+        raise PlannerError(
+            f"horizon {horizon} is too large for this model: about 2^{log_joint:.0f} joint "
+            f"observation histories at the last stage, at most {MAX_JOINT_HISTORIES} are "
+            f"supported")
+
+
 def solve(
     planner: Planner,
     model: RhoDecPOMDP,
@@ -85,6 +120,7 @@ def solve(
     if deadline is not None and not deadline > 0:
         raise PlannerError(f"deadline must be a positive number of seconds, got {deadline!r}")
     horizon = check_horizon(horizon)
+    check_size(model, horizon)
     if b0 is None:
         b = model.b0
     else:
