@@ -1,0 +1,124 @@
+"""Start a whole mission as processes on loopback (SITL mock, ground station, one agent per MAV)
+on free ports, for the issue-#8 tests and ``benchmarks/soak.py``. Every process is started
+through :class:`rhodec_mav.cli.run.Processes`, which stops each one by its PID."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from rhodec_mav.cli.run import Processes, agent_cmd, free_port, gcs_cmd, python_cmd, start_sitl
+from rhodec_mav.runtime.mission_log import read_log
+
+REPO = Path(__file__).resolve().parents[1]
+MISSION = str(REPO / "missions" / "two_mav_tracking.toml")
+
+
+def wait_until(cond: Callable[[], object], timeout: float, what: str) -> None:
+    """Poll ``cond`` every 20 ms for at most ``timeout`` seconds."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if cond():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def lines(path: Path) -> list[str]:
+    return path.read_text().splitlines() if path.exists() else []
+
+
+@dataclass
+class Run:
+    """One launched mission: its processes, ports and files."""
+
+    procs: Processes
+    work: Path
+    mission: str
+    options: list[str]
+    gcs_options: list[str]
+    endpoint: str
+    ports: list[int]
+    gcs: subprocess.Popen[Any] | None = None
+    agents: list[subprocess.Popen[Any]] = field(default_factory=list)
+    sitl: subprocess.Popen[Any] | None = None
+    agent_extra: list[str] = field(default_factory=list)
+    gcs_starts: int = 0
+
+    @property
+    def log(self) -> Path:
+        return self.work / "log.jsonl"
+
+    @property
+    def summary_path(self) -> Path:
+        return self.work / "summary.json"
+
+    def start_gcs(self, extra: Sequence[str] = ()) -> subprocess.Popen[Any]:
+        self.gcs_starts += 1
+        out = open(self.work / f"gcs{self.gcs_starts}.out", "w")  # noqa: SIM115
+        self.gcs = self.procs.start(
+            f"gcs{self.gcs_starts}", gcs_cmd(self.mission, self.endpoint, self.log,
+                                             self.gcs_options + list(extra)), out)
+        return self.gcs
+
+    def start_agent(self, i: int, tag: str = "", extra: Sequence[str] = ()
+                    ) -> subprocess.Popen[Any]:
+        out = open(self.work / f"agent{i}{tag}.out", "w")  # noqa: SIM115
+        proc = self.procs.start(f"agent{i}{tag}", agent_cmd(
+            self.mission, i, self.ports[i - 1], self.endpoint,
+            self.options + self.agent_extra + list(extra)), out)
+        if len(self.agents) >= i:
+            self.agents[i - 1] = proc
+        else:
+            self.agents.append(proc)
+        return proc
+
+    def gcs_out(self) -> str:
+        return "\n".join((self.work / f"gcs{k}.out").read_text()[-3000:]
+                         for k in range(1, self.gcs_starts + 1)
+                         if (self.work / f"gcs{k}.out").exists())
+
+    def summary(self) -> dict[str, Any]:
+        return json.loads(self.summary_path.read_text())
+
+    def records(self) -> list[dict[str, Any]]:
+        return read_log(self.log)[0]
+
+    def replay(self) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(python_cmd("rhodec_mav.cli.main", "replay", str(self.log)),
+                              capture_output=True, text=True, timeout=120, cwd=REPO)
+
+
+def launch(procs: Processes, work: Path, *, c: int = 3, steps: int = 51, period: float = 0.02,
+           seed: int = 0, step_timeout: float = 1.0, history_timeout: float = 0.5,
+           policy_timeout: float = 5.0, mission: str = MISSION, exact: bool = True,
+           sitl_extra: Sequence[str] = (), agent_extra: Sequence[str] = (),
+           gcs_extra: Sequence[str] = (), n_agents: int | None = None,
+           start_agents: bool = True, timeout: float = 120.0) -> Run:
+    """Start SITL, ground station and the agents of one mission; returns the :class:`Run`."""
+    options = ["--c", str(c), "--steps", str(steps), "--seed", str(seed),
+               "--step-period", str(period), "--policy-timeout", str(policy_timeout),
+               "--history-timeout", str(history_timeout), "--startup-timeout", "30"]
+    sitl, ports = start_sitl(procs, mission, seed, steps, step_timeout, work / "truth.jsonl",
+                             extra=list(sitl_extra))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    gcs_options = options + (["--exact"] if exact else []) + [
+        "--summary-json", str(work / "summary.json"), "--timeout", str(timeout), "--quiet",
+        *gcs_extra]
+    run = Run(procs, work, mission, options, gcs_options, endpoint, ports, sitl=sitl,
+              agent_extra=list(agent_extra))
+    run.start_gcs()
+    if start_agents:
+        for i in range(1, (n_agents or len(ports)) + 1):
+            run.start_agent(i)
+    return run
+
+
+def truth(work: Path) -> list[dict[str, Any]]:
+    """The SITL mock's ground-truth step records."""
+    return [json.loads(x) for x in lines(work / "truth.jsonl")[1:]]
