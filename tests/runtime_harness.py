@@ -99,14 +99,15 @@ def launch(procs: Processes, work: Path, *, c: int = 3, steps: int = 51, period:
            policy_timeout: float = 5.0, mission: str = MISSION, exact: bool = True,
            sitl_extra: Sequence[str] = (), agent_extra: Sequence[str] = (),
            gcs_extra: Sequence[str] = (), n_agents: int | None = None,
-           start_agents: bool = True, timeout: float = 120.0) -> Run:
+           start_agents: bool = True, timeout: float = 120.0, endpoint: str | None = None
+           ) -> Run:
     """Start SITL, ground station and the agents of one mission; returns the :class:`Run`."""
     options = ["--c", str(c), "--steps", str(steps), "--seed", str(seed),
                "--step-period", str(period), "--policy-timeout", str(policy_timeout),
                "--history-timeout", str(history_timeout), "--startup-timeout", "30"]
     sitl, ports = start_sitl(procs, mission, seed, steps, step_timeout, work / "truth.jsonl",
                              extra=list(sitl_extra))
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_port()}"
     gcs_options = options + (["--exact"] if exact else []) + [
         "--summary-json", str(work / "summary.json"), "--timeout", str(timeout), "--quiet",
         *gcs_extra]
