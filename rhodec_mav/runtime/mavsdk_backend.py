@@ -47,10 +47,31 @@ MAV_RESULT_ACCEPTED = 0
 _CAMERA_REJECTIONS = {"DENIED": 2, "ERROR": 4, "BUSY": 1, "PROTOCOL_UNSUPPORTED": 3}
 
 
+def mavsdk_url(connection: str) -> str:
+    """A MAVSDK connection URL for a connection string as pymavlink users write it.
+
+    ``udpin:H:P`` / ``udp:H:P`` → ``udpin://H:P``; ``udpout:H:P`` → ``udpout://H:P``;
+    ``tcp:H:P`` → ``tcpout://H:P``; ``tcpin:H:P`` → ``tcpin://H:P``; ``/dev/ttyX[,baud]`` →
+    ``serial:///dev/ttyX[:baud]``. A string that already has ``://`` is kept as it is.
+    """
+    if "://" in connection:
+        return connection
+    scheme, sep, rest = connection.partition(":")
+    mapping = {"udpin": "udpin", "udp": "udpin", "udpout": "udpout", "tcp": "tcpout",
+               "tcpin": "tcpin"}
+    if sep and scheme in mapping:
+        return f"{mapping[scheme]}://{rest}"
+    if connection.startswith("/dev/") or connection.startswith("COM"):
+        device, _, baud = connection.partition(",")
+        return f"serial://{device}" + (f":{baud}" if baud else "")
+    return connection
+
+
 class MavsdkPayload(PayloadController):
     """:class:`PayloadController` over MAVSDK 4 for MAVLink system ``system_id``.
 
-    ``connection``: a MAVSDK connection URL. ``detection_retry``: seconds to wait for a
+    ``connection``: a MAVSDK connection URL, or a pymavlink-style connection string
+    (translated by :func:`mavsdk_url`). ``detection_retry``: seconds to wait for a
     detection before re-sending the measurement. MAVSDK owns command retransmission and ACK
     timeouts; errors are mapped to :class:`CommandRejected` / :class:`CommandTimeout`.
     """
@@ -71,6 +92,7 @@ class MavsdkPayload(PayloadController):
         )
         from mavsdk import ComponentType, Configuration, Mavsdk
 
+        connection = mavsdk_url(connection)
         self.connection_string = connection
         self.detection_retry = detection_retry
         self._cond = threading.Condition()
