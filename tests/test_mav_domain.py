@@ -71,6 +71,9 @@ def test_parameters_are_configurable_and_checked():
     m = mav_tracking_model(n_locations=5, mav_positions=(0, 2, 4), alpha=0.5, uncertainty="1-max")
     assert m.n_agents == 3 and m.n_states == 10 and m.alpha == 0.5 and m.uncertainty.name == "1-max"
     assert spread_positions(4) == (0.0, 1.0, 2.0, 3.0)
+    assert spread_positions(3) == (0.0, 2.0, 3.0)
+    with pytest.raises(ModelError, match=r"mav_positions\[1\] = 1.5: expected the index"):
+        mav_tracking_model(mav_positions=(0, 1.5))
     with pytest.raises(ModelError, match="topology"):
         mav_tracking_model(topology="torus")
     with pytest.raises(ModelError, match="domain.p_sty: unknown parameter"):

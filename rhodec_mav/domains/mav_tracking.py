@@ -185,6 +185,11 @@ def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: obj
     n = len(positions)
     if n < 1:
         raise ModelError("mav_positions must name at least one MAV")
+    for i, x in enumerate(positions):
+        if x != int(x) or not 0 <= x <= L - 1:
+            raise ModelError(
+                f"mav_positions[{i}] = {x:g}: expected the index of a location, 0..{L - 1}"
+            )
     S = 2 * L
     n_actions = (2,) * n
     n_obs = (L,) * n
@@ -247,10 +252,12 @@ def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: obj
 
 
 def spread_positions(n_mavs: int, n_locations: int = 4) -> tuple[float, ...]:
-    """MAV positions spread evenly along the line of locations (for 3- and 4-MAV variants)."""
+    """MAVs spread evenly along the line of locations, each at the nearest location
+    (3 MAVs on 4 locations: l1, l3, l4; 4 MAVs: l1..l4) — for the 3- and 4-MAV variants."""
     if n_mavs == 1:
         return (0.0,)
-    return tuple(i * (n_locations - 1) / (n_mavs - 1) for i in range(n_mavs))
+    return tuple(float(math.floor(i * (n_locations - 1) / (n_mavs - 1) + 0.5))
+                 for i in range(n_mavs))
 
 
 def mode_sequence_names(actions: Sequence[int]) -> str:
