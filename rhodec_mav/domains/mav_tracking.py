@@ -17,9 +17,8 @@ and observes a perceived location z_i ∈ {0..L−1}.
 
 from __future__ import annotations
 
-import itertools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 
 import numpy as np
@@ -231,7 +230,7 @@ def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: obj
             for p in per_mav[1:]:
                 joint = np.multiply.outer(joint, p)
             O[a, s] = joint.reshape(-1)
-    b0 = np.concatenate([np.full(L, params.p_neutral / L), np.full(L, (1 - params.p_neutral) / L)])
+    b0 = uniform_location_belief(L, params.p_neutral)
     locs = [f"l{k + 1}" for k in range(L)]
     return RhoDecPOMDP(
         T=T,
@@ -258,14 +257,6 @@ def spread_positions(n_mavs: int, n_locations: int = 4) -> tuple[float, ...]:
         return (0.0,)
     return tuple(float(math.floor(i * (n_locations - 1) / (n_mavs - 1) + 0.5))
                  for i in range(n_mavs))
-
-
-def mode_sequence_names(actions: Sequence[int]) -> str:
-    return "/".join(ACTION_NAMES[a] for a in actions)
-
-
-def all_joint_actions(n_mavs: int) -> list[tuple[int, ...]]:
-    return list(itertools.product((CAMERA, RADAR), repeat=n_mavs))
 
 
 def uniform_location_belief(n_locations: int, p_neutral: float) -> np.ndarray:
