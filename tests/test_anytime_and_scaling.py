@@ -155,3 +155,12 @@ def test_memory_limit_stops_with_a_clear_result():
     assert sol.stats["stopped"] == "memory"
     assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)
     assert sol.upper_bound >= -8.922516928 - 1e-9
+
+
+@pytest.mark.parametrize("deadline", [0.02, 0.1, 0.3])
+@pytest.mark.parametrize("heuristic", ["mpomdp", "qbg"])
+def test_anytime_bounds_bracket_the_optimum(problems_dir, deadline, heuristic):
+    model = read_dpomdp(problems_dir / "GridSmall.dpomdp", discount=1.0)
+    sol = solve(MAAStar(heuristic), model, 5, deadline=deadline)
+    assert sol.value - 1e-9 <= 2.9704960768 <= sol.upper_bound + 1e-9
+    assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)

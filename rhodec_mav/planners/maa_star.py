@@ -254,6 +254,9 @@ class MAAStar:
         best_rules: tuple[tuple[np.ndarray, ...], ...] | None = None
         heap: list[tuple[float, int, int, _Node]] = []
         stopped = ""
+        # F of the entry being processed: if the deadline interrupts its expansion, its
+        # subtree is in neither the heap nor the incumbent, so the upper bound must include it
+        in_flight = -math.inf
         root_bound = math.inf
         try:
             if h == 1:
@@ -276,6 +279,7 @@ class MAAStar:
                     stopped = "memory"
                     break
                 negf, _, _, node = heapq.heappop(heap)
+                in_flight = -negf
                 if -negf <= best_value + _tol(best_value):
                     heap.clear()
                     break  # no open node can beat the incumbent: it is optimal
@@ -294,11 +298,13 @@ class MAAStar:
                     if res is not None:
                         best_value, best_rules = res
                         best = child
+                    in_flight = -math.inf
                     continue
                 self._expand(model, bound, child, h, gamma, stats)
                 child.floats = child.p.size + (child.children.floats() if child.children else 0)
                 mem += child.floats
                 self._push(heap, child, counter, best_value)
+                in_flight = -math.inf
         except DeadlineReached:
             stopped = "deadline"
         finally:
@@ -306,7 +312,9 @@ class MAAStar:
 
         open_bound = -heap[0][0] if heap else -math.inf
         if stopped:
-            upper = max(best_value, open_bound) if math.isfinite(root_bound) else math.inf
+            upper = (
+                max(best_value, open_bound, in_flight) if math.isfinite(root_bound) else math.inf
+            )
             upper = min(upper, root_bound)
             if best_rules is None:
                 upper = min(upper, self._cheap_root_bound(model, h, b0))
