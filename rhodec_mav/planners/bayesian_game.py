@@ -145,6 +145,23 @@ def solve_bayesian_game(
     centralised = float(u.reshape(math.prod(u.shape[:n]), -1).max(axis=1).sum())
     if centralised <= lower_bound + _tol(lower_bound):
         return None  # not even a centralized team beats the incumbent
+    if n == 2:
+        # the root bounds of branching on agent 1 (agent 2 best-responds per type) and on
+        # agent 2: exit if either cannot beat the incumbent, else branch on the tighter side
+        ub1 = float(u.max(axis=2).sum(axis=0).max(axis=1).sum())
+        ub2 = float(u.max(axis=3).sum(axis=1).max(axis=1).sum())
+        if min(ub1, ub2) <= lower_bound + _tol(lower_bound):
+            return None
+        if ub2 < ub1:
+            res = _solve_bayesian_game(u.transpose(1, 0, 3, 2), lower_bound, stats)
+            return None if res is None else (res[0], (res[1][1], res[1][0]))
+    return _solve_bayesian_game(u, lower_bound, stats)
+
+
+def _solve_bayesian_game(
+    u: np.ndarray, lower_bound: float, stats: BGStats
+) -> tuple[float, tuple[np.ndarray, ...]] | None:
+    n = u.ndim // 2
     if n == 1:
         beta = np.argmax(u, axis=1).astype(np.int64)
         v = float(u.max(axis=1).sum())
