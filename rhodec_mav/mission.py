@@ -74,6 +74,8 @@ RUNTIME_DEFAULTS: dict[str, tuple[type | tuple[type, ...], object]] = {
     "command_retries": (int, 10),
     "zenoh_config": (str, ""),
     "signing_key": (str, ""),
+    "zenoh_loss": ((int, float), 0.0),
+    "zenoh_delay": ((int, float), 0.0),
 }
 
 DomainBuilder = Callable[[Mapping[str, object], Path, str], RhoDecPOMDP]
@@ -233,6 +235,12 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
         v = float(runtime[key])  # type: ignore[arg-type]
         if not (math.isfinite(v) and v >= 0):
             raise MissionError(f"runtime.{key}: expected a number ≥ 0, got {runtime[key]!r}")
+        runtime[key] = v
+    for key in ("zenoh_loss", "zenoh_delay"):
+        v = float(runtime[key])  # type: ignore[arg-type]
+        if not (math.isfinite(v) and v >= 0 and (key != "zenoh_loss" or v < 1)):
+            raise MissionError(f"runtime.{key}: expected a number ≥ 0"
+                               f"{' and < 1' if key == 'zenoh_loss' else ''}, got {runtime[key]!r}")
         runtime[key] = v
     if runtime["mavlink_backend"] not in ("pymavlink", "mavsdk"):
         raise MissionError("runtime.mavlink_backend: expected 'pymavlink' or 'mavsdk'")

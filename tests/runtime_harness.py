@@ -123,3 +123,55 @@ def launch(procs: Processes, work: Path, *, c: int = 3, steps: int = 51, period:
 def truth(work: Path) -> list[dict[str, Any]]:
     """The SITL mock's ground-truth step records."""
     return [json.loads(x) for x in lines(work / "truth.jsonl")[1:]]
+
+
+def true_outcome(work: Path, mission: str = MISSION) -> dict[str, Any]:
+    """What the team really achieved, from the SITL mock's ground truth: the joint belief
+    filtered with the observations the world delivered and the actions it counted, and the
+    mission's total reward ρ under the mission's objective (the in-process simulator's
+    formula). Independent of what reached the ground station."""
+    import numpy as np
+
+    from rhodec_mav.belief import ZeroProbabilityHistory
+    from rhodec_mav.mission import load_mission
+    from rhodec_mav.runtime.ground_station import episode_total
+    from rhodec_mav.runtime.joint_belief import step_belief
+
+    model = load_mission(mission).model
+    recs = truth(work)
+    b = np.array(model.b0, dtype=float)
+    beliefs = [b]
+    joint = []
+    for r in recs:
+        acts = [int(a) for a in r["actions"]]
+        obs = [None if z is None else int(z) for z in r["delivered"]]
+        try:
+            b, _ = step_belief(model, b, acts, obs)
+        except ZeroProbabilityHistory:
+            b, _ = step_belief(model, b, acts, [None] * len(acts))
+        beliefs.append(b)
+        joint.append(int(r["joint_action"]))
+    total, _, _ = episode_total(model, np.asarray(beliefs), np.asarray(joint, dtype=int),
+                                model.objective)
+    return {"steps": len(recs), "total_reward": total,
+            "missed": sum(1 for r in recs if not all(r["acted"])),
+            "joint_actions": joint}
+
+
+def agent_rules(work: Path, n_agents: int, steps: int, tag: str = "") -> dict[str, int]:
+    """Steps on the planned policy (every agent's rule ``policy``) and on fallback (any agent
+    on ``fallback`` / ``missed`` / no line for the step), from the agents' own logs."""
+    import re
+
+    pat = re.compile(r"agent \d+: step (\d+) epoch -?\d+ (\w+):")
+    rules: dict[int, dict[int, str]] = {}
+    for i in range(1, n_agents + 1):
+        for f in sorted(work.glob(f"agent{i}{tag}*.out")):
+            for line in lines(f):
+                m = pat.match(line)
+                if m:
+                    rules.setdefault(int(m.group(1)), {})[i] = m.group(2)
+    on_policy = sum(1 for t in range(steps)
+                    if len(rules.get(t, {})) == n_agents
+                    and all(r == "policy" for r in rules[t].values()))
+    return {"policy": on_policy, "fallback": steps - on_policy}

@@ -57,8 +57,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--mission", required=True, metavar="FILE", help="mission TOML file")
     _zenoh_options(p, listen_default=True)
     p.add_argument("--log", metavar="PATH", default=None,
-                   help="mission log to write (must not exist; default "
-                        "runs/<mission>-<date-time>.jsonl)")
+                   help="mission log to write (default runs/<mission>-<date-time>.jsonl); "
+                        "if it exists and is this mission's, unfinished, the ground station "
+                        "resumes from it (restart after a crash)")
     add_run_options(p)
     p.add_argument("--exact", action="store_true",
                    help="solve exactly even when the step period is > 0 (default: the solve "
@@ -163,14 +164,16 @@ def _settings(args: argparse.Namespace, mission_path: str) -> Any:  # noqa: ANN4
     return runtime_settings(
         mission, c=args.c, steps=args.steps, seed=args.seed, step_period=args.step_period,
         policy_timeout=args.policy_timeout, history_timeout=args.history_timeout,
-        exact=getattr(args, "exact", False), startup_timeout=args.startup_timeout)
+        exact=getattr(args, "exact", False), startup_timeout=args.startup_timeout,
+        zenoh_loss=args.zenoh_loss, zenoh_delay=args.zenoh_delay, fault_seed=args.fault_seed)
 
 
 @_wrap
 def cmd_run(args: argparse.Namespace) -> int:
+    from rhodec_mav.mission import MissionError
     from rhodec_mav.runtime.ground_station import GroundStation, format_summary
     from rhodec_mav.runtime.mission_log import MissionLog
-    from rhodec_mav.runtime.transport import ZenohTransport
+    from rhodec_mav.runtime.transport import ZenohTransport, with_faults
 
     s = _settings(args, args.mission)
     zcfg = args.zenoh_config if args.zenoh_config is not None else str(
@@ -182,10 +185,19 @@ def cmd_run(args: argparse.Namespace) -> int:
     if timeout is None:
         timeout = s.startup_timeout + s.steps * (s.step_period + 1.0) + 60.0
     stop = threading.Event()
+    records = None
+    if log_path.exists() and log_path.stat().st_size > 0:
+        # a restart: rebuild from the log of this mission and carry on writing it
+        log, records, problems = MissionLog.resume(log_path, sync="batch")
+        for p in problems:
+            print(f"rhodec-gcs: warning: {p} (cut off)", file=sys.stderr)
+    else:
+        log = MissionLog(log_path, sync="batch")
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
-        with MissionLog(log_path, sync="batch") as log, \
-                ZenohTransport(listen, args.connect, zcfg or None) as t:
+        with log, \
+                ZenohTransport(listen, args.connect, zcfg or None) as zt, \
+                with_faults(zt, s.zenoh_loss, s.zenoh_delay, s.fault_seed, "gcs") as t:
             gs = GroundStation(s, t, log, view=None if args.quiet else sys.stdout)
             if not args.quiet:
                 how = ("exact" if s.solve_deadline is None
@@ -195,7 +207,16 @@ def cmd_run(args: argparse.Namespace) -> int:
                       f"{s.steps} steps, step period {s.step_period:g} s, solve "
                       f"{how}",
                       flush=True)
-            gs.start()
+            if records is None:
+                gs.start()
+            else:
+                try:
+                    gs.resume(records)
+                except MissionError as exc:
+                    raise RunError(f"{log_path}: {exc}") from None
+                if not args.quiet:
+                    print(f"resumed from {log_path}: epoch {gs.epoch}, next period "
+                          f"{gs.next_period}, next step {gs.next_step}", flush=True)
             try:
                 summary = gs.run(timeout=timeout, stop=stop)
             finally:
@@ -269,8 +290,23 @@ def replay(log_path: str | Path, mission_path: str | None = None
     observations: list[tuple[int | None, ...]] = []
     rules: list[tuple[str, ...]] = []
     camera = camera_actions(model)
+    seen_steps: dict[int, int] = {}
+    seen_periods: dict[int, int] = {}
+    seen_epochs: dict[int, int] = {}
+    restarts = 0
+    seqs = [int(r["seq"]) for r in records]
     for r in records:
         kind = r["kind"]
+        if kind == "step":
+            seen_steps[r["step"]] = seen_steps.get(r["step"], 0) + 1
+        elif kind == "period":
+            seen_periods[r["period"]] = seen_periods.get(r["period"], 0) + 1
+        elif kind == "policy":
+            seen_epochs[r["epoch"]] = seen_epochs.get(r["epoch"], 0) + 1
+        elif kind == "restart":
+            restarts += 1
+        if kind == "step" and seen_steps[r["step"]] > 1:
+            continue  # reported below; the first record of a step counts
         if kind == "packet" and not r["accepted"]:
             rejected[r["reason"]] = rejected.get(r["reason"], 0) + 1
         elif kind == "late":
@@ -301,9 +337,16 @@ def replay(log_path: str | Path, mission_path: str | None = None
         elif kind == "step":
             t = r["step"]
             acts, obs, rl = [], [], []
+            subs = r.get("from_history") or {}
             for a in range(1, model.n_agents + 1):
                 pkt = packet(r["used"][str(a)], "status")
-                if pkt is None:
+                if pkt is None and str(a) in subs:
+                    hp = packet(subs[str(a)], "history")
+                    e = hp.entries[t - hp.start_step]
+                    acts.append(e.action)
+                    obs.append(e.observation)
+                    rl.append(e.rule)
+                elif pkt is None:
                     acts.append(camera[a - 1])
                     obs.append(None)
                     rl.append("silent")
@@ -324,9 +367,26 @@ def replay(log_path: str | Path, mission_path: str | None = None
         raise RunError(f"{log_path}: no step was recorded")
     summary = summarise(model, s, step_beliefs, actions, observations, plans, marginalised,
                         rejected, late, rules)
+    closed = sorted(seen_steps)
+    duplicates = {
+        "steps": sorted(k for k, v in seen_steps.items() if v > 1),
+        "periods": sorted(k for k, v in seen_periods.items() if v > 1),
+        "epochs": sorted(k for k, v in seen_epochs.items() if v > 1),
+        "seq": sum(1 for i in range(1, len(seqs)) if seqs[i] <= seqs[i - 1]),
+    }
+    missing = {
+        "steps": sorted(set(range(closed[-1] + 1)) - set(closed)) if closed else [],
+        "periods": sorted(set(range(max(seen_periods) + 1)) - set(seen_periods))
+        if seen_periods else [],
+        "epochs": sorted(set(range(max(seen_epochs) + 1)) - set(seen_epochs))
+        if seen_epochs else [],
+    }
+    intact = not any(duplicates.values()) and not any(missing.values())
     checks = {"periods": periods, "steps": len(actions), "max_belief_diff": max_db,
-              "max_rho_diff": max_drho, "matches": max_db <= 1e-12 and max_drho <= 1e-12,
-              "complete": len(actions) == s.steps}
+              "max_rho_diff": max_drho,
+              "matches": max_db <= 1e-12 and max_drho <= 1e-12 and intact,
+              "complete": len(actions) == s.steps, "duplicates": duplicates,
+              "missing": missing, "intact": intact, "restarts": restarts}
     logged = [r for r in records if r["kind"] == "summary"]
     if logged:
         checks["summary_matches"] = (
@@ -344,6 +404,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print(f"rhodec-gcs: warning: {p}", file=sys.stderr)
     print(format_summary(summary, title="replay"))
     ok = checks["matches"] and checks.get("summary_matches", True)
+    if not checks["intact"]:
+        print(f"  log records duplicated: {checks['duplicates']}; missing: {checks['missing']}")
+    if checks["restarts"]:
+        print(f"  the ground station was restarted {checks['restarts']} time(s) from this log; "
+              "no step, period or policy record is missing or duplicated")
     print(f"  recomputed {checks['periods']} period beliefs and {checks['steps']} steps: max "
           f"|belief difference| {checks['max_belief_diff']:.3g}, max |rho difference| "
           f"{checks['max_rho_diff']:.3g}; "
@@ -659,6 +724,14 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--signing-key", metavar="FILE", default=None)
     p.add_argument("--linger", type=float, default=3.0, metavar="SECONDS",
                    help="keep answering this long after the last step (default 3)")
+    p.add_argument("--loss", type=float, default=0.0,
+                   help="MAVLink datagram loss probability, both directions, every MAV")
+    p.add_argument("--delay", type=float, default=0.0, metavar="SECONDS",
+                   help="delay of every outgoing MAVLink datagram")
+    p.add_argument("--jitter", type=float, default=0.0, metavar="SECONDS",
+                   help="extra uniform [0, JITTER) delay of every outgoing datagram")
+    p.add_argument("--fault-seed", type=int, default=None,
+                   help="seed of the MAVLink faults (default: the world seed)")
     args = p.parse_args(argv)
     from rhodec_mav.mission import MissionError, load_mission
     from sitl_mock.mission import SitlMission
@@ -678,9 +751,17 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
         key = load_key(args.signing_key)
     steps = mission.steps if args.steps is None else args.steps
     seed = mission.seed if args.seed is None else args.seed
+    from sitl_mock.faults import LinkFaults, MavFaults
+
+    try:
+        link = LinkFaults(args.loss, args.delay, args.jitter)
+    except ValueError as exc:
+        print(f"sitl: error: {exc}", file=sys.stderr)
+        return 2
+    faults = {i: MavFaults(link=link) for i in range(1, mission.model.n_agents + 1)}
     sitl = SitlMission(mission.model, seed, step_timeout=args.step_timeout, n_steps=steps,
                        ground_truth=args.ground_truth, signing_key=key,
-                       heartbeat_interval=0.2)
+                       heartbeat_interval=0.2, faults=faults, fault_seed=args.fault_seed)
     with sitl:
         print(json.dumps({"ports": [port for _, port in sitl.addresses]}), flush=True)
         end_of_life: float | None = None

@@ -96,6 +96,7 @@ class Agent:
         self._inbox: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
         self._handles: list[Any] = []
         self.steps_done = 0
+        self.last_history = -1
         self.log_lines: list[str] = []
 
     # ---- messages ---------------------------------------------------------------------------
@@ -160,6 +161,9 @@ class Agent:
                 return False
             if now >= next_query:
                 self._query_policy()
+                if start_step > 0 and start_step % self.s.c == 0:
+                    # the history may have been lost: send it again with the query
+                    self.publish_history(start_step // self.s.c - 1, resend=True)
                 next_query = now + 0.25
                 continue
             try:
@@ -211,7 +215,7 @@ class Agent:
             try:
                 z = self.payload.trigger(action, step=step)
                 return step + 1, [(step, msg.HistoryEntry(step, action, int(z), rule))]
-            except StepMissed:
+            except StepMissed as exc:
                 nxt = max(int(self.payload.next_step), step + 1)
                 booked = nxt - 1
                 out: list[tuple[int, msg.HistoryEntry | None]] = []
@@ -221,7 +225,11 @@ class Agent:
                 if booked == step:
                     out.append((step, msg.HistoryEntry(step, self.camera, None, "missed")))
                 else:
-                    out.append((booked, msg.HistoryEntry(booked, action, None, "missed")))
+                    # the vehicle booked our measurement for a later step: the world used our
+                    # action there, and the observation of that step is ours to keep
+                    z = exc.observation if exc.booked == booked else None
+                    a = exc.action if exc.booked == booked and exc.action is not None else action
+                    out.append((booked, msg.HistoryEntry(booked, int(a), z, "missed")))
                 return nxt, out
             except CommandRejected as exc:
                 if exc.result == TEMPORARILY_REJECTED and self.clock() < end \
@@ -234,7 +242,12 @@ class Agent:
                 self._say(f"step {step}: payload error: {exc}")
                 return step + 1, [(step, None)]
 
-    def publish_history(self, period: int) -> None:
+    #: At every period boundary the histories of this many earlier periods are sent again
+    #: (a lost history, or one sent while the ground station was down, gets more chances; the
+    #: ground station ignores copies it already has).
+    RESEND_PERIODS = 2
+
+    def publish_history(self, period: int, resend: bool = False) -> None:
         c = self.s.c
         start = period * c
         entries = tuple(self.entries.get(t) for t in range(start, start + c))
@@ -246,6 +259,9 @@ class Agent:
         pkt = msg.HistoryPacket(self.s.name, self.id, self._next_seq(), period, start,
                                 start + c, epoch, entries, time.time())
         self.transport.put(self.keys.history(self.id), msg.encode(pkt))
+        self.last_history = period
+        if resend:
+            return
         known = sum(e is not None for e in entries)
         self._say(f"published history of period {period} (steps {start}..{start + c - 1}, "
                   f"{known}/{c} known)")
@@ -308,6 +324,9 @@ class Agent:
             for b in range(boundary + 1, k + 1):
                 if b % s.c == 0:
                     self.publish_history(b // s.c - 1)
+                    for back in range(2, self.RESEND_PERIODS + 2):
+                        if b // s.c - back >= 0:
+                            self.publish_history(b // s.c - back, resend=True)
             boundary = k
             if k % s.c == 0 and k > self.first_step and not behind:
                 if not self._wait_policy(k, s.policy_timeout):
@@ -346,6 +365,13 @@ class Agent:
             for b in range(boundary + 1, s.steps + 1):
                 if b % s.c == 0:
                     self.publish_history(b // s.c - 1)
+            # the last histories once more (nothing acknowledges them: no policy follows)
+            for back in range(self.RESEND_PERIODS + 1):
+                if self.stop.wait(0.05):
+                    break
+                if (s.steps - s.steps % s.c) // s.c - 1 - back >= 0:
+                    self.publish_history((s.steps - s.steps % s.c) // s.c - 1 - back,
+                                         resend=True)
         self._say(f"mission over after step {k - 1}; rejected packets: "
                   f"{self.rejects.total}")
         return self.steps_done
@@ -406,6 +432,15 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
                         "(default: the mission's runtime.history_timeout)")
     p.add_argument("--startup-timeout", type=float, default=30.0, metavar="SECONDS",
                    help="how long to wait for the other processes at start (default 30)")
+    p.add_argument("--zenoh-loss", type=float, default=None, metavar="P",
+                   help="fault injection for tests: drop each zenoh put / query reply of this "
+                        "process with probability P (default: the mission's runtime.zenoh_loss, "
+                        "0)")
+    p.add_argument("--zenoh-delay", type=float, default=None, metavar="SECONDS",
+                   help="fault injection for tests: delay each zenoh put by U[0, SECONDS] "
+                        "(default: the mission's runtime.zenoh_delay, 0)")
+    p.add_argument("--fault-seed", type=int, default=None,
+                   help="seed of the injected zenoh faults (default: the world seed)")
 
 
 def make_payload(backend: str, connection: str, agent: int, mission_runtime: dict[str, Any],
@@ -435,7 +470,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rhodec_mav.cli.main import user_errors
     from rhodec_mav.mission import load_mission
     from rhodec_mav.runtime.signing import SigningKeyError
-    from rhodec_mav.runtime.transport import TransportError, ZenohTransport
+    from rhodec_mav.runtime.transport import TransportError, ZenohTransport, with_faults
 
     errors = (*user_errors(), AgentError, TransportError, PayloadError, SigningKeyError,
               ValueError)
@@ -444,7 +479,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         settings = runtime_settings(
             mission, c=args.c, steps=args.steps, seed=args.seed, step_period=args.step_period,
             policy_timeout=args.policy_timeout, history_timeout=args.history_timeout,
-            startup_timeout=args.startup_timeout)
+            startup_timeout=args.startup_timeout, zenoh_loss=args.zenoh_loss,
+            zenoh_delay=args.zenoh_delay, fault_seed=args.fault_seed)
         backend = args.backend or str(mission.runtime["mavlink_backend"])
         key = args.signing_key if args.signing_key is not None else str(
             mission.runtime["signing_key"])
@@ -455,7 +491,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         payload = make_payload(backend, args.mavlink, args.agent, mission.runtime, key)
         try:
             payload.connect(timeout=min(10.0, args.startup_timeout))
-            with ZenohTransport(args.listen, args.connect, zcfg or None) as transport:
+            with ZenohTransport(args.listen, args.connect, zcfg or None) as zt, \
+                    with_faults(zt, settings.zenoh_loss, settings.zenoh_delay,
+                                settings.fault_seed, f"agent-{args.agent}") as transport:
                 agent = Agent(settings, args.agent, transport, payload,
                               out=None if args.quiet else sys.stdout, stop=stop)
                 agent.run()

@@ -72,6 +72,9 @@ class RuntimeSettings:
     history_timeout: float
     solve_deadline: float | None
     startup_timeout: float = 30.0
+    zenoh_loss: float = 0.0
+    zenoh_delay: float = 0.0
+    fault_seed: int = 0
 
     @property
     def model(self) -> RhoDecPOMDP:
@@ -102,6 +105,9 @@ def runtime_settings(
     history_timeout: float | None = None,
     exact: bool = False,
     startup_timeout: float = 30.0,
+    zenoh_loss: float | None = None,
+    zenoh_delay: float | None = None,
+    fault_seed: int | None = None,
 ) -> RuntimeSettings:
     """Apply command-line overrides to a mission; raises :class:`MissionError` on bad values."""
     rt = mission.runtime
@@ -128,12 +134,20 @@ def runtime_settings(
     mission = dataclasses.replace(mission, communication_period=c, steps=steps,
                                   seed=mission.seed if seed is None else int(seed))
     msg.Keys(mission.name)  # the name must fit a key expression
+    loss = float(rt.get("zenoh_loss", 0.0) if zenoh_loss is None else zenoh_loss)  # type: ignore[arg-type]
+    zdelay = float(rt.get("zenoh_delay", 0.0) if zenoh_delay is None else zenoh_delay)  # type: ignore[arg-type]
+    if not (math.isfinite(loss) and 0 <= loss < 1):
+        raise MissionError(f"zenoh loss must be in [0, 1), got {loss}")
+    if not (math.isfinite(zdelay) and zdelay >= 0):
+        raise MissionError(f"zenoh delay must be a number ≥ 0, got {zdelay}")
     return RuntimeSettings(
         mission=mission, c=c, steps=steps, seed=mission.seed, step_period=period,
         policy_timeout=float(rt["policy_timeout"]) if policy_timeout is None else policy_timeout,  # type: ignore[arg-type]
         history_timeout=(float(rt["history_timeout"]) if history_timeout is None  # type: ignore[arg-type]
                          else history_timeout),
         solve_deadline=deadline, startup_timeout=startup_timeout,
+        zenoh_loss=loss, zenoh_delay=zdelay,
+        fault_seed=mission.seed if fault_seed is None else int(fault_seed),
     )
 
 
@@ -233,6 +247,9 @@ class GroundStation:
         self.summary: dict[str, Any] | None = None
         self._camera = camera_actions(self.model)
         self._handles: list[Any] = []
+        self._hist_index: dict[tuple[int, int], tuple[msg.HistoryPacket, int]] = {}
+        self._all_gone_since: float | None = None
+        self.resumed: dict[str, Any] | None = None
 
     # ---- wiring ------------------------------------------------------------------------------
     def start(self) -> None:
@@ -249,6 +266,127 @@ class GroundStation:
             t.declare_token(self.keys.gcs_alive),
         ]
         self._plan(0, self.beliefs[0], reason="start", ready_at=self.clock())
+
+    def resume(self, records: list[dict[str, Any]]) -> None:
+        """Rebuild the state of a killed ground station from its mission log's ``records``
+        (call instead of :meth:`start`; the log must be reopened with
+        :meth:`.MissionLog.resume`).
+
+        Restored: every published epoch's joint policy and the policy packets (so restarting
+        agents get their current policy), the planning beliefs of every closed period, the
+        monitor's closed steps (beliefs, actions, observations, rules), the history and status
+        packets of periods and steps still open, the marginalised periods, reject and late
+        counters. The agents' histories republished at the next boundaries (and the history
+        entries that stand in for statuses lost while this process was down) fill in the rest.
+        Raises :class:`MissionError` for a log of another mission or a finished one."""
+        from rhodec_mav.policy import JointPolicy
+
+        head = records[0]
+        for key, mine in (("mission", self.s.name), ("c", self.s.c), ("steps", self.s.steps),
+                          ("seed", self.s.seed)):
+            if head.get(key) != mine:
+                raise MissionError(f"the existing mission log is for {key} = {head.get(key)!r}, "
+                                   f"this run has {mine!r}; use a new --log path")
+        if any(r["kind"] == "summary" for r in records):
+            raise MissionError("the existing mission log is of a finished mission; use a new "
+                               "--log path")
+        packets: dict[int, dict[str, Any]] = {}
+        for r in records:
+            kind = r["kind"]
+            if kind == "packet":
+                if r["accepted"]:
+                    packets[int(r["seq"])] = r
+                else:
+                    self.rejects.counts[r["reason"]] = self.rejects.counts.get(r["reason"], 0) + 1
+            elif kind == "late":
+                self.late += 1
+            elif kind == "policy":
+                e = int(r["epoch"])
+                pol = JointPolicy.from_dict(r["policy"], "mission log policy")
+                self.policies[e] = pol
+                self.epoch = max(self.epoch, e)
+                self.plans.append({k: r.get(k) for k in (
+                    "epoch", "start_step", "value", "upper_bound", "solve_seconds",
+                    "latency_seconds", "latency_excl_solve_seconds", "reason", "missing")})
+                with self._lock:
+                    for i, lp in enumerate(pol.local):
+                        self._policy_packets[i + 1] = msg.encode(msg.PolicyPacket(
+                            self.s.name, i + 1, self._next_seq(), e, int(r["start_step"]),
+                            lp.n_observations, tuple(tuple(int(x) for x in rr) for rr in lp.rules),
+                            float(r["value"] or 0.0), time.time()))
+            elif kind == "period":
+                k = int(r["period"])
+                self.beliefs[k + 1] = np.asarray(r["belief"], dtype=float)
+                self.next_period = max(self.next_period, k + 1)
+                if r["missing"]:
+                    self.marginalised.append((k, tuple(r["missing"])))
+            elif kind == "step":
+                t = int(r["step"])
+                if t != self.next_step:
+                    continue
+                acts = [int(a) for a in r["actions"]]
+                obs = [None if z is None else int(z) for z in r["observations"]]
+                b = self.step_beliefs[t]
+                try:
+                    post, _ = step_belief(self.model, b, acts, obs)
+                except ZeroProbabilityHistory:
+                    post, _ = step_belief(self.model, b, acts, [None] * self.n)
+                self.step_beliefs.append(post)
+                self.step_actions.append(tuple(acts))
+                self.step_observations.append(tuple(obs))
+                self.step_rules.append(tuple(r["rules"]))
+                self.next_step = t + 1
+        now = self.clock()
+        # the packets of what is still open, as if they had just arrived (no new log records)
+        for seq, r in sorted(packets.items()):
+            try:
+                pkt = msg.decode(r["packet"].encode(), self.limits, key=r["key"])
+            except msg.PacketError:
+                continue
+            if isinstance(pkt, msg.HistoryPacket):
+                prev = self._hist_index.get((pkt.agent, pkt.period))
+                if prev is None or (pkt.complete and not prev[0].complete):
+                    self._hist_index[(pkt.agent, pkt.period)] = (pkt, seq)
+                if pkt.period >= self.next_period:
+                    per = self.periods.setdefault(pkt.period, _Period())
+                    if pkt.agent not in per.histories:
+                        per.histories[pkt.agent] = (pkt, seq)
+                        per.first_seen = per.last_arrival = now
+            elif isinstance(pkt, msg.StatusPacket) and self.next_step <= pkt.step < self.s.steps:
+                st = self.steps.setdefault(pkt.step, _Step())
+                st.statuses.setdefault(pkt.agent, (pkt, seq))
+                st.first_seen = now
+                with self._lock:
+                    v = self.agents[pkt.agent]
+                    v.last_step = max(v.last_step, pkt.step)
+                    v.epoch = max(v.epoch, pkt.epoch)
+        self.resumed = {"epoch": self.epoch, "next_period": self.next_period,
+                        "next_step": self.next_step, "records": len(records)}
+        t = self.transport
+        self._handles += [
+            t.subscribe(self.keys.all_histories, lambda k, p: self._push("history", k, p)),
+            t.subscribe(self.keys.all_statuses, lambda k, p: self._push("status", k, p)),
+            t.subscribe_liveliness(self.keys.all_alive, lambda k, a: self._push("alive", k, a)),
+            t.queryable(self.keys.all_policies, self._answer_policy),
+            t.queryable(self.keys.gcs_status, self._answer_status),
+            t.declare_token(self.keys.gcs_alive),
+        ]
+        if self.log is not None:
+            self.log.write("restart", **self.resumed)
+        if self.epoch < 0:  # killed before epoch 0 went out: start as new
+            self._plan(0, self.beliefs[0], reason="start", ready_at=now)
+            return
+        with self._lock:
+            self._started = True
+        if self.epoch < self.next_period:
+            # killed between the period record and its policy record: nobody has that epoch
+            k = self.next_period
+            self._plan(k, self.beliefs[k], reason="resume", ready_at=now)
+            self._publish_epoch(k)
+            return
+        # the current epoch again, for agents that missed it while this process was down
+        for agent, payload in sorted(self._policy_packets.items()):
+            self.transport.put(self.keys.policy(agent), payload)
 
     def _push(self, kind: str, key: str, payload: Any) -> None:  # noqa: ANN401
         self._events.put((kind, key, payload, self.clock()))
@@ -369,6 +507,14 @@ class GroundStation:
         with self._lock:
             self.agents[pkt.agent].last_history_period = max(
                 self.agents[pkt.agent].last_history_period, pkt.period)
+        prev = self._hist_index.get((pkt.agent, pkt.period))
+        if prev is not None and prev[0].entries == pkt.entries:
+            self.duplicates += 1  # a copy the agent sent again (it cannot know we have it)
+            return
+        if prev is None or (pkt.complete and not prev[0].complete):
+            self._hist_index[(pkt.agent, pkt.period)] = (pkt, seq)
+        # a history of period k says steps up to its end are over (for the monitor)
+        self._mark_steps_seen(min(pkt.end_step, self.s.steps) - 1, at)
         if pkt.period < self.next_period:
             self._late(seq, "history of a closed period")
             return
@@ -401,15 +547,28 @@ class GroundStation:
         if pkt.step < self.next_step or pkt.step >= self.s.steps:
             self._late(seq, "status of a closed step")
             return
-        for t in range(self.next_step, pkt.step + 1):
-            st = self.steps.setdefault(t, _Step())
-            if st.first_seen is None:
-                st.first_seen = at
+        self._mark_steps_seen(pkt.step, at)
         st = self.steps[pkt.step]
         if pkt.agent in st.statuses:
             self.duplicates += 1
             return
         st.statuses[pkt.agent] = (pkt, seq)
+
+    def _mark_steps_seen(self, last: int, at: float) -> None:
+        for t in range(self.next_step, min(last, self.s.steps - 1) + 1):
+            st = self.steps.setdefault(t, _Step())
+            if st.first_seen is None:
+                st.first_seen = at
+
+    def _from_history(self, agent: int, t: int) -> tuple[msg.HistoryEntry, int] | None:
+        """Agent ``agent``'s entry for step ``t`` from a history packet (a substitute for a
+        lost status packet), with the packet's log seq."""
+        got = self._hist_index.get((agent, t // self.s.c))
+        if got is None:
+            return None
+        pkt, seq = got
+        e = pkt.entries[t - pkt.start_step] if pkt.start_step <= t < pkt.end_step else None
+        return None if e is None else (e, seq)
 
     # ---- timers: start barrier, periods, steps ----------------------------------------------
     def _timers(self) -> None:
@@ -419,6 +578,17 @@ class GroundStation:
                 all_alive = all(v.alive for v in self.agents.values())
             if all_alive or now - self._t0 >= self.s.startup_timeout:
                 self._publish_epoch(0)
+        if self._started and self.next_step < self.s.steps:
+            with self._lock:
+                anyone = any(v.alive for v in self.agents.values())
+            if anyone:
+                self._all_gone_since = None
+            elif self._all_gone_since is None:
+                self._all_gone_since = now
+            elif now - self._all_gone_since >= max(2 * self.s.history_timeout, 1.0):
+                # every agent has left (mission over for them, or all crashed): what is
+                # still open closes with the agents counted as silent
+                self._mark_steps_seen(self.s.steps - 1, now - self.s.history_timeout)
         for _ in range(1000):
             if not self._close_period_if_ready(now):
                 break
@@ -536,8 +706,9 @@ class GroundStation:
         with self._lock:
             packets = dict(self._policy_packets)
             self._started = True
-        for agent, payload in sorted(packets.items()):
-            self.transport.put(self.keys.policy(agent), payload)
+        # The records go to the log (flushed to the OS, survives a kill -9) before the puts, so
+        # a restarted ground station never re-plans an epoch the agents already have; the
+        # fsync follows off this path (poll → sync).
         out = self.clock()
         self.epoch = epoch
         e, belief, sol, record = self._pending_log
@@ -554,6 +725,8 @@ class GroundStation:
                            solve_seconds=record["solve_seconds"], latency_seconds=latency,
                            latency_excl_solve_seconds=record["latency_excl_solve_seconds"],
                            deadline=self.s.solve_deadline)
+        for agent, payload in sorted(packets.items()):
+            self.transport.put(self.keys.policy(agent), payload)
         if self.view is not None:
             miss = (f", marginalised over MAV{'/MAV'.join(map(str, record['missing']))}"
                     if record["missing"] else "")
@@ -569,15 +742,26 @@ class GroundStation:
         st = self.steps.get(t)
         if st is None or st.first_seen is None:
             return False
-        if len(st.statuses) < self.n and now < st.first_seen + self.s.history_timeout:
+        known = sum(1 for a in range(1, self.n + 1)
+                    if a in st.statuses or self._from_history(a, t) is not None)
+        if known < self.n and now < st.first_seen + self.s.history_timeout:
             return False
         acts: list[int] = []
         obs: list[int | None] = []
         rules: list[str] = []
         used: dict[str, int | None] = {}
+        from_history: dict[str, int] = {}
         for a in range(1, self.n + 1):
             got = st.statuses.get(a)
-            if got is None:
+            sub = self._from_history(a, t) if got is None else None
+            if got is None and sub is not None:
+                e, hseq = sub
+                acts.append(e.action)
+                obs.append(e.observation)
+                rules.append(e.rule)
+                used[str(a)] = None
+                from_history[str(a)] = hseq
+            elif got is None:
                 acts.append(self._camera[a - 1])
                 obs.append(None)
                 rules.append("silent")
@@ -600,8 +784,9 @@ class GroundStation:
         self.step_observations.append(tuple(obs))
         self.step_rules.append(tuple(rules))
         if self.log is not None:
-            self.log.write("step", step=t, used=used, actions=acts, observations=obs,
-                           rules=rules, belief=b, entropy_bits=ent, rho=rho)
+            self.log.write("step", step=t, used=used, from_history=from_history,
+                           actions=acts, observations=obs, rules=rules, belief=b,
+                           entropy_bits=ent, rho=rho)
         if self.view is not None:
             self._say(format_step(self.model, t, acts, obs, rules, ent, rho))
         self.steps.pop(t, None)

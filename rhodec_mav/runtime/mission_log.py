@@ -26,6 +26,9 @@ Record kinds (fields besides seq, t, kind):
 * ``step`` — a step closed for the monitor: ``step``, ``used`` (agent id → log seq of the status
   packet, or null: the agent did not report and counts as camera without an observation),
   ``actions``, ``observations``, ``belief`` b_t, ``entropy_bits``, ``rho``;
+* ``restart`` — the ground station was restarted and rebuilt its state from this log
+  (:meth:`MissionLog.resume`, ``GroundStation.resume``): ``epoch``, ``next_period``,
+  ``next_step``; the records before it are not repeated after it;
 * ``summary`` — the final summary printed by ``rhodec-gcs run`` (and recomputed by replay).
 """
 
@@ -81,6 +84,26 @@ class MissionLog:
         self._dirty = False
         self._seq = 0
         self._lock = threading.Lock()
+
+    @classmethod
+    def resume(cls, path: str | Path, *, sync: str = "batch"
+               ) -> tuple[MissionLog, list[dict[str, Any]], list[str]]:
+        """Reopen an existing log to append to it: (log, its records, problems).
+
+        A torn last line (the writer was killed mid-write) is cut off first, so the next
+        record starts on a line of its own; numbering continues after the last record."""
+        p = Path(path)
+        records, problems = read_log(p)
+        data = p.read_bytes()
+        if data and not data.endswith(b"\n"):
+            cut = data.rfind(b"\n") + 1
+            with open(p, "r+b") as fh:
+                fh.truncate(cut)
+                fh.flush()
+                os.fsync(fh.fileno())
+        log = cls(p, sync=sync, exist_ok=True)
+        log._seq = max(int(r.get("seq", -1)) for r in records) + 1
+        return log, records, problems
 
     def write(self, kind: str, **fields: Any) -> int:  # noqa: ANN401
         """Append one record; returns its seq (durable once this returns)."""

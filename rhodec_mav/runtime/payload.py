@@ -129,13 +129,26 @@ class DetectionTimeout(PayloadError):
 
 
 class StepMissed(PayloadError):
-    """The world resolved the step without this MAV (it was late): no observation."""
+    """The world resolved the step without this MAV (it was late): no observation of it.
 
-    def __init__(self, system: int, step: int) -> None:
+    ``booked``: the later step the vehicle booked the measurement for instead (None: the step
+    itself, the world resolved it without this MAV's measurement), with the ``observation``
+    of that booked step (None: none delivered) and the ``action`` the world counted there —
+    so a late agent keeps the observation it did get."""
+
+    def __init__(self, system: int, step: int, booked: int | None = None,
+                 observation: int | None = None, action: int | None = None) -> None:
         self.system = system
         self.step = step
+        self.booked = booked
+        self.observation = observation
+        self.action = action
+        extra = ""
+        if booked is not None and booked != step:
+            extra = (f"; the measurement was booked for step {booked}"
+                     + (f" (observation {observation})" if observation is not None else ""))
         super().__init__(f"system {system} missed step {step}: the world counted it as camera "
-                         "without an observation")
+                         f"without an observation{extra}")
 
 
 class ConnectionTimeout(PayloadError):
@@ -243,7 +256,8 @@ class PayloadController(abc.ABC):
         if det.step != k:
             # The world resolved step k without us; our measurement was booked for det.step.
             self.next_step = det.step + 1
-            raise StepMissed(self.system_id, k)
+            z = None if det.observation == NO_OBSERVATION else det.observation
+            raise StepMissed(self.system_id, k, det.step, z, det.action)
         if det.observation == NO_OBSERVATION:
             raise StepMissed(self.system_id, k)
         return det.observation

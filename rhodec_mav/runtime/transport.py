@@ -379,6 +379,136 @@ class MemoryTransport(Transport):
         self._handles.clear()
 
 
+# ---- fault injection ------------------------------------------------------------------------
+
+
+class FaultyTransport(Transport):
+    """Seeded packet loss and delay on top of another transport (for tests and soak runs).
+
+    Every ``put`` is dropped with probability ``loss``, else delivered after a delay drawn
+    uniformly from [0, ``delay``] seconds (so packets may also arrive out of order); every
+    reply of a ``query`` is dropped with probability ``loss``. Liveliness is not touched (it is
+    the session's own keep-alive). The decisions come from one ``random.Random`` seeded with
+    ``(seed, name)``: the keep/drop sequence of a process is reproducible, which packet meets
+    which decision depends on the traffic order. Delayed packets still pending at
+    :meth:`close` are dropped (counted in ``dropped``).
+    """
+
+    def __init__(self, inner: Transport, *, loss: float = 0.0, delay: float = 0.0,
+                 seed: int = 0, name: str = "") -> None:
+        import random
+
+        if not 0.0 <= loss < 1.0:
+            raise TransportError(f"zenoh loss must be in [0, 1), got {loss}")
+        if not delay >= 0.0:
+            raise TransportError(f"zenoh delay must be ≥ 0 s, got {delay}")
+        self.inner = inner
+        self.loss = float(loss)
+        self.delay = float(delay)
+        self._rng = random.Random(f"rhodec-zenoh-faults/{seed}/{name}")
+        self._lock = threading.Lock()
+        self._cond = threading.Condition(self._lock)
+        self._heap: list[tuple[float, int, str, bytes]] = []
+        self._n = 0
+        self._closed = False
+        self.sent = 0
+        self.dropped = 0
+        self.delayed = 0
+        self._thread: threading.Thread | None = None
+        if self.delay > 0:
+            self._thread = threading.Thread(target=self._deliver, name="zenoh-delay",
+                                            daemon=True)
+            self._thread.start()
+
+    def _draw(self) -> tuple[bool, float]:
+        with self._lock:
+            lost = self.loss > 0 and self._rng.random() < self.loss
+            d = self._rng.random() * self.delay if self.delay > 0 and not lost else 0.0
+        return lost, d
+
+    def put(self, key: str, payload: bytes) -> None:
+        import heapq
+        import time
+
+        lost, d = self._draw()
+        with self._lock:
+            if self._closed:
+                return
+            self.sent += 1
+            if lost:
+                self.dropped += 1
+                return
+            if d > 0:
+                self.delayed += 1
+                self._n += 1
+                heapq.heappush(self._heap, (time.monotonic() + d, self._n, key, bytes(payload)))
+                self._cond.notify()
+                return
+        self.inner.put(key, payload)
+
+    def _deliver(self) -> None:
+        import heapq
+        import time
+
+        while True:
+            with self._lock:
+                while not self._closed and (
+                        not self._heap or self._heap[0][0] > time.monotonic()):
+                    wait = (self._heap[0][0] - time.monotonic()) if self._heap else 0.5
+                    self._cond.wait(max(0.0, min(wait, 0.5)))
+                if self._closed:
+                    return
+                _, _, key, payload = heapq.heappop(self._heap)
+            _safe(self.inner.put, key, payload)
+
+    def subscribe(self, keyexpr: str, callback: Callback) -> Handle:
+        return self.inner.subscribe(keyexpr, callback)
+
+    def queryable(self, keyexpr: str, handler: QueryHandler) -> Handle:
+        return self.inner.queryable(keyexpr, handler)
+
+    def query(self, selector: str, payload: bytes = b"", timeout: float = 1.0
+              ) -> list[tuple[str, bytes]]:
+        out = []
+        for reply in self.inner.query(selector, payload, timeout):
+            lost, _ = self._draw()
+            if lost:
+                with self._lock:
+                    self.dropped += 1
+                continue
+            out.append(reply)
+        return out
+
+    def declare_token(self, key: str) -> Handle:
+        return self.inner.declare_token(key)
+
+    def subscribe_liveliness(self, keyexpr: str, callback: LivelinessCallback) -> Handle:
+        return self.inner.subscribe_liveliness(keyexpr, callback)
+
+    def alive(self, keyexpr: str, timeout: float = 1.0) -> list[str]:
+        return self.inner.alive(keyexpr, timeout)
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self.dropped += len(self._heap)
+            self._heap.clear()
+            self._cond.notify_all()
+        if self._thread is not None:
+            self._thread.join(2.0)
+        self.inner.close()
+
+
+def with_faults(inner: Transport, loss: float, delay: float, seed: int, name: str
+                ) -> Transport:
+    """``inner`` itself when there is nothing to inject, else a :class:`FaultyTransport`."""
+    if loss <= 0 and delay <= 0:
+        return inner
+    return FaultyTransport(inner, loss=loss, delay=delay, seed=seed, name=name)
+
+
 def open_transport(listen: Sequence[str] = (), connect: Sequence[str] = (),
                    config_file: str | Path | None = None) -> Transport:
     """A :class:`ZenohTransport` for a runtime process."""
