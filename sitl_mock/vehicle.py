@@ -181,10 +181,14 @@ class MockVehicle:
     def relay_on(self) -> bool:
         return bool(self._relay_on & (1 << RADAR_RELAY))
 
+    #: Set True to take the vehicle down (it sends and answers nothing, as if killed) and
+    #: False to bring it back; the world goes on without it meanwhile.
+    down: bool = False
+
     @property
     def silent(self) -> bool:
         k = self.faults.silent_at_step
-        return k is not None and self.world.step >= k
+        return self.down or (k is not None and self.world.step >= k)
 
     def start(self) -> MockVehicle:
         if self._thread is None:

@@ -732,10 +732,13 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
                    help="extra uniform [0, JITTER) delay of every outgoing datagram")
     p.add_argument("--fault-seed", type=int, default=None,
                    help="seed of the MAVLink faults (default: the world seed)")
-    args = p.parse_args(argv)
     from rhodec_mav.mission import MissionError, load_mission
     from sitl_mock.mission import SitlMission
 
+    p.add_argument("--toggle-mav", type=int, default=1, metavar="SYS",
+                   help="SIGUSR1 takes this MAV down (it goes silent, as if killed), SIGUSR2 "
+                        "brings it back (default 1)")
+    args = p.parse_args(argv)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -762,6 +765,17 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
     sitl = SitlMission(mission.model, seed, step_timeout=args.step_timeout, n_steps=steps,
                        ground_truth=args.ground_truth, signing_key=key,
                        heartbeat_interval=0.2, faults=faults, fault_seed=args.fault_seed)
+    if 1 <= args.toggle_mav <= len(sitl.vehicles):
+        mav = sitl.vehicle(args.toggle_mav)
+
+        def down(*_: object) -> None:
+            mav.down = True
+
+        def up(*_: object) -> None:
+            mav.down = False
+
+        signal.signal(signal.SIGUSR1, down)
+        signal.signal(signal.SIGUSR2, up)
     with sitl:
         print(json.dumps({"ports": [port for _, port in sitl.addresses]}), flush=True)
         end_of_life: float | None = None

@@ -247,6 +247,23 @@ class Agent:
     #: ground station ignores copies it already has).
     RESEND_PERIODS = 2
 
+    #: Unacknowledged histories sent again at most (periods back).
+    MAX_RESEND = 30
+
+    def resend_periods(self, newest: int) -> list[int]:
+        """Earlier periods whose history goes out again with period ``newest``'s: the last
+        :data:`RESEND_PERIODS`, and every period the ground station has not acknowledged — a
+        policy of epoch e means periods < e are closed — e.g. while it was down."""
+        acked = self.policy.epoch if self.policy is not None else 0
+        lo = max(0, newest - self.MAX_RESEND, self.first_step // self.s.c
+                 if self.first_step is not None else 0)
+        return [p for p in range(lo, newest)
+                if p >= acked or p >= newest - self.RESEND_PERIODS]
+
+    def _on_link(self, event: object, system: int) -> None:
+        self._say(f"MAVLink link to MAV {system} {str(event).upper()}"
+                  + (" (no HEARTBEAT)" if str(event) == "lost" else ""))
+
     def publish_history(self, period: int, resend: bool = False) -> None:
         c = self.s.c
         start = period * c
@@ -280,6 +297,9 @@ class Agent:
 
     # ---- the run -----------------------------------------------------------------------------
     def start(self) -> None:
+        on_link = getattr(self.payload, "on_link_event", None)
+        if on_link is not None:
+            on_link(self._on_link)
         self._handles.append(self.transport.subscribe(
             self.keys.policy(self.id), lambda k, p: self._inbox.put((k, p))))
         self._handles.append(self.transport.declare_token(self.keys.alive(self.id)))
@@ -324,9 +344,8 @@ class Agent:
             for b in range(boundary + 1, k + 1):
                 if b % s.c == 0:
                     self.publish_history(b // s.c - 1)
-                    for back in range(2, self.RESEND_PERIODS + 2):
-                        if b // s.c - back >= 0:
-                            self.publish_history(b // s.c - back, resend=True)
+                    for p in self.resend_periods(b // s.c - 1):
+                        self.publish_history(p, resend=True)
             boundary = k
             if k % s.c == 0 and k > self.first_step and not behind:
                 if not self._wait_policy(k, s.policy_timeout):
@@ -409,6 +428,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_options(p)
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key file (default: the mission's runtime.signing_key)")
+    p.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="SECONDS",
+                   help="report the vehicle's link LOST after this long without its "
+                        "HEARTBEAT (default 3)")
     p.add_argument("--quiet", action="store_true", help="do not log one line per step")
     return p
 
@@ -444,7 +466,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def make_payload(backend: str, connection: str, agent: int, mission_runtime: dict[str, Any],
-                 signing_key: str | None) -> PayloadController:
+                 signing_key: str | None, heartbeat_timeout: float = 3.0) -> PayloadController:
     timeout = float(mission_runtime["command_timeout"])
     retries = int(mission_runtime["command_retries"])
     if backend == "mavsdk":
@@ -455,7 +477,8 @@ def make_payload(backend: str, connection: str, agent: int, mission_runtime: dic
 
     return MavlinkPayload(connection, agent, command_timeout=min(timeout, 0.05),
                           command_attempts=max(1, retries + 1),
-                          signing_key_file=signing_key or None)
+                          signing_key_file=signing_key or None,
+                          heartbeat_timeout=heartbeat_timeout)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -488,7 +511,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             mission.runtime["zenoh_config"])
         if not 1 <= args.agent <= mission.model.n_agents:
             raise AgentError(f"--agent {args.agent} is not one of 1..{mission.model.n_agents}")
-        payload = make_payload(backend, args.mavlink, args.agent, mission.runtime, key)
+        payload = make_payload(backend, args.mavlink, args.agent, mission.runtime, key,
+                               args.heartbeat_timeout)
         try:
             payload.connect(timeout=min(10.0, args.startup_timeout))
             with ZenohTransport(args.listen, args.connect, zcfg or None) as zt, \

@@ -1,0 +1,121 @@
+"""Crashes (issue #8): kill -9 the ground station mid-mission and restart it — it rebuilds its
+state from the mission log and the agents' republished histories and continues; kill -9 an
+agent and restart it; take the SITL mock's MAV down and bring it back — its agent reports the
+link lost and recovers. In every case the mission completes and the replay of the log finds
+every step, period and policy exactly once and every recomputed value equal."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from rhodec_mav.cli.run import Processes
+from rhodec_mav.runtime.mission_log import read_log
+from tests.runtime_harness import launch, lines, true_outcome, wait_until
+
+
+@pytest.fixture
+def procs():
+    p = Processes()
+    yield p
+    p.stop_all()
+
+
+def closed_steps(log) -> int:
+    try:
+        recs, _ = read_log(log)
+    except Exception:  # noqa: BLE001 - being written
+        return -1
+    return max((r["step"] for r in recs if r["kind"] == "step"), default=-1)
+
+
+def assert_log_intact(run, steps: int, c: int, restarts: int = 0) -> list[dict]:
+    rep = run.replay()
+    assert rep.returncode == 0, rep.stdout + rep.stderr
+    assert "everything matches the log" in rep.stdout and "(the run did not finish)" not in \
+        rep.stdout
+    if restarts:
+        assert f"restarted {restarts} time(s)" in rep.stdout
+    recs = run.records()
+    assert sorted(r["step"] for r in recs if r["kind"] == "step") == list(range(steps))
+    n_periods = (steps - 1) // c  # periods that end before the mission does are planned for
+    assert sorted(r["period"] for r in recs if r["kind"] == "period") == list(range(n_periods))
+    assert sorted(r["epoch"] for r in recs if r["kind"] == "policy") == \
+        list(range(n_periods + 1))
+    seqs = [r["seq"] for r in recs]
+    assert seqs == sorted(set(seqs))
+    assert sum(1 for r in recs if r["kind"] == "restart") == restarts
+    return recs
+
+
+def test_ground_station_kill_and_restart_resumes_from_the_log(procs, tmp_path):
+    steps, c = 45, 3
+    run = launch(procs, tmp_path, c=c, steps=steps, period=0.1, step_timeout=0.5,
+                 history_timeout=0.5, policy_timeout=0.3)
+    wait_until(lambda: closed_steps(run.log) >= 12, 40, "12 steps closed")
+    assert run.gcs is not None
+    os.kill(run.gcs.pid, signal.SIGKILL)
+    run.gcs.wait(5)
+    killed_at = closed_steps(run.log)
+    time.sleep(0.3)
+    run.start_gcs()
+    assert run.gcs.wait(90) == 0, run.gcs_out()
+    for a in run.agents:
+        assert a.wait(30) == 0
+    recs = assert_log_intact(run, steps, c, restarts=1)
+    restart = next(r for r in recs if r["kind"] == "restart")
+    assert restart["next_step"] == killed_at + 1 and restart["epoch"] >= 3
+    # the agents went back to planned policies after the restart ...
+    later = [x for x in lines(tmp_path / "agent1.out")
+             if " step " in x and " policy:" in x
+             and int(x.split(" step ")[1].split()[0]) > killed_at + 9]
+    assert later, "no planned step after the restart"
+    # ... and the monitor knows what the MAVs did while the ground station was down (from
+    # their republished histories): its actions are the world's
+    assert run.summary()["joint_actions"] == true_outcome(tmp_path)["joint_actions"]
+
+
+def test_agent_kill_and_restart_keeps_the_log_intact(procs, tmp_path):
+    steps, c = 36, 3
+    run = launch(procs, tmp_path, c=c, steps=steps, period=0.05, step_timeout=0.25,
+                 history_timeout=0.4)
+    wait_until(lambda: any(" step 8 " in x for x in lines(tmp_path / "agent2.out")), 30,
+               "agent 2 at step 8")
+    os.kill(run.agents[1].pid, signal.SIGKILL)
+    run.agents[1].wait(5)
+    time.sleep(0.4)
+    restarted = run.start_agent(2, tag="b")
+    assert run.gcs is not None and run.gcs.wait(90) == 0, run.gcs_out()
+    assert run.agents[0].wait(20) == 0 and restarted.wait(20) == 0
+    recs = assert_log_intact(run, steps, c)
+    assert any(r["kind"] == "period" and 2 in r["missing"] for r in recs)
+    text = lines(tmp_path / "agent2b.out")
+    assert any("starting at step" in x for x in text) and any(" policy:" in x for x in text)
+
+
+def test_mav_down_link_lost_and_recovered(procs, tmp_path):
+    steps, c = 45, 3
+    run = launch(procs, tmp_path, c=c, steps=steps, period=0.1, step_timeout=0.3,
+                 history_timeout=0.5, policy_timeout=0.3,
+                 agent_extra=["--heartbeat-timeout", "0.8"])
+    a1 = tmp_path / "agent1.out"
+    wait_until(lambda: any(" step 5 " in x for x in lines(a1)), 30, "agent 1 at step 5")
+    assert run.sitl is not None
+    os.kill(run.sitl.pid, signal.SIGUSR1)  # MAV 1 goes dark
+    wait_until(lambda: any("link to MAV 1 LOST" in x for x in lines(a1)), 10, "link lost")
+    time.sleep(0.5)
+    os.kill(run.sitl.pid, signal.SIGUSR2)  # and comes back
+    wait_until(lambda: any("link to MAV 1 REGAINED" in x for x in lines(a1)), 10,
+               "link regained")
+    assert run.gcs is not None and run.gcs.wait(90) == 0, run.gcs_out()
+    for a in run.agents:
+        assert a.wait(30) == 0
+    text = lines(a1)
+    back = next(i for i, x in enumerate(text) if "REGAINED" in x)
+    assert any(" z=" in x and " z=-" not in x for x in text[back:])  # observations again
+    world = true_outcome(tmp_path)
+    assert world["steps"] == steps and world["missed"] >= 1  # the world went on without it
+    assert_log_intact(run, steps, c)
