@@ -201,7 +201,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--heuristic",
         choices=("auto", *HEURISTICS),
-        help="MAA* heuristic (default: the mission's, else auto: mpomdp for h <= 3, qbg beyond)",
+        help="MAA* heuristic (default: the mission's, else auto: qbg for 2 agents and h > 3, "
+        "else mpomdp)",
     )
     p.add_argument(
         "--deadline",

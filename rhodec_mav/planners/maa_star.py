@@ -179,8 +179,9 @@ def cluster_histories(p: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
 class MAAStar:
     """Optimal planner: MAA* (GMAA*-ICE) with an admissible heuristic.
 
-    ``heuristic``: ``auto`` (default: ``mpomdp`` up to horizon 3, ``qbg`` beyond — the
-    cheaper one where it is fast enough, the tighter one where the search dominates),
+    ``heuristic``: ``auto`` (default: ``mpomdp`` up to horizon 3 and for more than two
+    agents, ``qbg`` beyond — the cheaper one where it is fast enough, the tighter one where
+    the search dominates),
     ``mpomdp`` (centralized value), ``qbg`` (one-step-delayed communication, tighter),
     ``hybrid`` (mpomdp for the last 2 steps, MDP backups beyond) or ``mdp`` (cheap, loose).
     ``clustering``: lossless history clustering (default on). ``incremental``: lazy children
@@ -210,14 +211,16 @@ class MAAStar:
         self.name = f"maa*({','.join(flags)})"
         self._bounds: dict[tuple[int, str], tuple[RhoDecPOMDP, Bound]] = {}
 
-    def heuristic_for(self, horizon: int) -> str:
+    def heuristic_for(self, horizon: int, n_agents: int = 2) -> str:
+        """The bound used: ``auto`` picks qbg for two agents beyond horizon 3 (its backups
+        enumerate the joint rules of n − 1 agents, too costly for more), else mpomdp."""
         if self.heuristic != "auto":
             return self.heuristic
-        return "mpomdp" if horizon <= AUTO_MPOMDP_UP_TO else "qbg"
+        return "qbg" if horizon > AUTO_MPOMDP_UP_TO and n_agents == 2 else "mpomdp"
 
     def bound_for(self, model: RhoDecPOMDP, horizon: int = 1) -> Bound:
         """The heuristic of ``model``, kept between solves (its memo is belief-keyed)."""
-        name = self.heuristic_for(horizon)
+        name = self.heuristic_for(horizon, model.n_agents)
         key = (id(model), name)
         entry = self._bounds.get(key)
         if entry is None or entry[0] is not model:
@@ -330,7 +333,7 @@ class MAAStar:
             bg_nodes=bg_stats.nodes,
             bg_leaves=bg_stats.leaves,
             root_bound=root_bound,
-            heuristic=self.heuristic_for(h),
+            heuristic=self.heuristic_for(h, n),
             stopped=stopped or "optimal",
             seconds=time.perf_counter() - start,
         )
