@@ -380,6 +380,9 @@ class Agent:
                 self._say(f"step {t} epoch {epoch} {rule if entry is None else entry.rule}: "
                           f"{desc} ({1000 * (self.clock() - last_start):.1f} ms)")
             k = nxt
+            # bounded memory: nothing older than the resend window is needed again
+            for t in [t for t in self.entries if t < k - s.c * (self.MAX_RESEND + 2)]:
+                del self.entries[t]
         if k >= s.steps and not self.stop.is_set():
             for b in range(boundary + 1, s.steps + 1):
                 if b % s.c == 0:

@@ -791,6 +791,10 @@ class GroundStation:
             self._say(format_step(self.model, t, acts, obs, rules, ent, rho))
         self.steps.pop(t, None)
         self.next_step = t + 1
+        if self.next_step % self.s.c == 0:  # bounded memory: histories the monitor is past
+            oldest = self.next_step // self.s.c - 1
+            for key in [k for k in self._hist_index if k[1] < oldest]:
+                del self._hist_index[key]
         if self.next_step >= self.s.steps:
             self._finish()
         return True

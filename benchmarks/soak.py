@@ -1,0 +1,255 @@
+"""Soak and fault benchmarks of the running system (issue #8); not part of the CI suite.
+
+Two reports, each a run of real processes on loopback (SITL mock, ground station, one agent
+per MAV), every process stopped by its PID at the end:
+
+``--loss-table``
+    The paper's 51-step mission (c = 3, h = 3) at 0 %, 10 %, 30 % and 50 % zenoh *and*
+    MAVLink packet loss, with delays up to 2 step periods (zenoh: U[0, 2T] per put; MAVLink:
+    T + U[0, T) per datagram from the mock), step period T = 0.02 s. Per loss rate: steps on
+    the planned policy and on fallback (from the agents' own logs), steps the world resolved
+    without a MAV, periods the ground station marginalised, the team's true total reward (from
+    the SITL ground truth: beliefs filtered with what the world delivered) against the
+    loss-free run, wall time, and whether the replay of the log matches.
+
+``--load``
+    N MAVs (default 8; the domain with 2 locations so that the joint model stays small),
+    c = 1, h = 1, step period 0.2 s for ``--minutes`` (default 10): resident memory of every
+    process sampled every 10 s (growth after a warm-up), steps the world resolved by its
+    deadline (a MAV late: a missed period), policies that came too late (agent fallback), and
+    latency percentiles — history-in → policy-out at the ground station, the payload step
+    (MAVLink command round trips) at the agents, and the interval between closed steps::
+
+        .venv/bin/python benchmarks/soak.py --loss-table
+        .venv/bin/python benchmarks/soak.py --load --mavs 8 --minutes 3
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from rhodec_mav.cli.run import Processes  # noqa: E402
+from tests.runtime_harness import (  # noqa: E402
+    MISSION,
+    agent_rules,
+    launch,
+    lines,
+    true_outcome,
+    truth,
+)
+
+
+def rss_mb(pid: int) -> float | None:
+    """Resident set size of a process in MB (None if it is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except OSError:
+        return None
+    return None
+
+
+def pct(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+# ---- loss table -------------------------------------------------------------------------------
+
+
+def loss_run(work: Path, loss: float, steps: int, period: float, seed: int) -> dict[str, Any]:
+    delay = 2 * period if loss > 0 else 0.0
+    z = ["--zenoh-loss", str(loss), "--zenoh-delay", str(delay), "--fault-seed", str(seed)]
+    sitl = ["--loss", str(loss), "--delay", str(delay / 2), "--jitter", str(delay / 2),
+            "--fault-seed", str(seed)]
+    t0 = time.monotonic()
+    with Processes() as procs:
+        run = launch(procs, work, c=3, steps=steps, period=period, seed=0, sitl_extra=sitl,
+                     agent_extra=z, gcs_extra=z, step_timeout=0.5, history_timeout=0.3,
+                     policy_timeout=0.2, timeout=600)
+        assert run.gcs is not None
+        code = run.gcs.wait(900)
+        for a in run.agents:
+            a.wait(60)
+    wall = time.monotonic() - t0
+    out: dict[str, Any] = {"loss": loss, "delay_s": delay, "gcs_exit": code, "wall_s": wall}
+    if code != 0:
+        return out
+    summary = run.summary()
+    world = true_outcome(work)
+    rules = agent_rules(work, 2, steps)
+    rep = run.replay()
+    out |= {"steps": world["steps"], "policy_steps": rules["policy"],
+            "fallback_steps": rules["fallback"], "world_missed_steps": world["missed"],
+            "marginalised_periods": len(summary["marginalised_periods"]),
+            "true_reward": world["total_reward"], "monitor_reward": summary["total_reward"],
+            "replay_ok": rep.returncode == 0 and "everything matches the log" in rep.stdout}
+    return out
+
+
+def loss_table(args: argparse.Namespace) -> list[dict[str, Any]]:
+    rows = []
+    base = tempfile.mkdtemp(prefix="rhodec-soak-loss-")
+    for loss in args.losses:
+        work = Path(base) / f"loss{int(loss * 100)}"
+        work.mkdir()
+        r = loss_run(work, loss, args.steps, args.period, args.seed)
+        rows.append(r)
+        print(json.dumps(r), flush=True)
+    ref = next((r["true_reward"] for r in rows if r["loss"] == 0 and "true_reward" in r), None)
+    print()
+    print(f"51-step mission (c = 3, h = 3), step period {args.period:g} s, zenoh + MAVLink loss, "
+          f"delays up to 2 periods, fault seed {args.seed}")
+    print("| loss | steps | on policy | on fallback | world missed | marginalised | "
+          "true reward | vs loss-free | replay | wall s |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|:---:|---:|")
+    for r in rows:
+        if "true_reward" not in r:
+            print(f"| {r['loss']:.0%} | FAILED (gcs exit {r['gcs_exit']}) |")
+            continue
+        diff = "" if ref is None else f"{r['true_reward'] - ref:+.3f}"
+        print(f"| {r['loss']:.0%} | {r['steps']} | {r['policy_steps']} | {r['fallback_steps']} | "
+              f"{r['world_missed_steps']} | {r['marginalised_periods']} | "
+              f"{r['true_reward']:.3f} | {diff} | {'ok' if r['replay_ok'] else 'MISMATCH'} | "
+              f"{r['wall_s']:.1f} |")
+    return rows
+
+
+# ---- load -------------------------------------------------------------------------------------
+
+
+def fleet_mission(work: Path, n: int, locations: int, horizon: int) -> Path:
+    text = Path(MISSION).read_text()
+    positions = [0 if i % 2 == 0 else locations - 1 for i in range(n)]
+    text = (text.replace("mav_positions = [0, 3]", f"mav_positions = {positions}")
+            .replace("n_locations = 4", f"n_locations = {locations}")
+            .replace('name = "two_mav_tracking"', f'name = "fleet_{n}"'))
+    text = re.sub(r"^horizon = \d+", f"horizon = {horizon}", text, flags=re.M)
+    text = re.sub(r"^communication_period = \d+", "communication_period = 1", text, flags=re.M)
+    path = work / f"fleet{n}.toml"
+    path.write_text(text)
+    return path
+
+
+def load(args: argparse.Namespace) -> dict[str, Any]:
+    work = Path(tempfile.mkdtemp(prefix="rhodec-soak-load-"))
+    mission = fleet_mission(work, args.mavs, args.locations, args.horizon)
+    steps = int(args.minutes * 60 / args.period)
+    samples: dict[str, list[tuple[float, float]]] = {}
+    t0 = time.monotonic()
+    with Processes() as procs:
+        run = launch(procs, work, c=1, steps=steps, period=args.period, seed=args.seed,
+                     mission=str(mission), exact=False, step_timeout=2 * args.period,
+                     history_timeout=0.5 * args.period, policy_timeout=0.5 * args.period,
+                     timeout=args.minutes * 60 + 300)
+        assert run.gcs is not None
+        next_sample = time.monotonic()
+        while run.gcs.poll() is None and time.monotonic() - t0 < args.minutes * 60 + 300:
+            if time.monotonic() >= next_sample:
+                next_sample += 10.0
+                for name, proc in procs.procs:
+                    r = rss_mb(proc.pid)
+                    if r is not None:
+                        samples.setdefault(name, []).append((time.monotonic() - t0, r))
+            time.sleep(0.5)
+        code = run.gcs.wait(60)
+        for a in run.agents:
+            a.wait(60)
+    wall = time.monotonic() - t0
+    recs = run.records() if run.log.exists() else []
+    policies = [r for r in recs if r["kind"] == "policy"][1:]
+    lat = [1000 * r["latency_seconds"] for r in policies if r.get("latency_seconds") is not None]
+    solve = [1000 * r["solve_seconds"] for r in policies]
+    step_t = [r["t"] for r in recs if r["kind"] == "step"]
+    gaps = [1000 * (b - a) for a, b in zip(step_t, step_t[1:], strict=False)]
+    world = truth(work)
+    deadline_steps = sum(1 for r in world if r["reason"] != "all")
+    trig = []
+    fallback = 0
+    for i in range(1, args.mavs + 1):
+        for line in lines(work / f"agent{i}.out"):
+            m = re.search(r" step \d+ epoch -?\d+ (\w+): .*\(([\d.]+) ms\)$", line)
+            if m:
+                trig.append(float(m.group(2)))
+                fallback += m.group(1) != "policy"
+    warm = max(30.0, 0.2 * args.minutes * 60)
+    growth = {}
+    for name, ss in samples.items():
+        after = [r for t, r in ss if t >= warm]
+        if len(after) >= 2:
+            growth[name] = (after[0], after[-1], max(after))
+    out = {
+        "mavs": args.mavs, "period_s": args.period, "minutes": args.minutes, "steps": steps,
+        "gcs_exit": code, "wall_s": wall, "world_steps": len(world),
+        "steps_resolved_by_deadline": deadline_steps, "agent_steps_not_on_policy": fallback,
+        "policy_latency_ms": {q: pct(lat, q) for q in (50, 95, 99, 100)},
+        "solve_ms": {q: pct(solve, q) for q in (50, 95, 99, 100)},
+        "payload_step_ms": {q: pct(trig, q) for q in (50, 95, 99, 100)},
+        "step_interval_ms": {q: pct(gaps, q) for q in (1, 50, 95, 99, 100)},
+        "rss_mb_after_warmup": {k: {"first": round(a, 1), "last": round(b, 1),
+                                    "max": round(c, 1)} for k, (a, b, c) in growth.items()},
+    }
+    print(json.dumps(out, indent=1))
+    print()
+    print(f"{args.mavs} MAVs, c = 1, h = {args.horizon}, {args.locations} locations, step period "
+          f"{args.period:g} s, {args.minutes:g} min ({steps} steps): ground station exit {code}, "
+          f"wall {wall:.0f} s")
+    print(f"  world steps {len(world)}, resolved by the deadline (a MAV late) "
+          f"{deadline_steps}; agent steps not on the planned policy {fallback} of "
+          f"{len(trig)}")
+    for label, key in (("history-in → policy-out (ms)", "policy_latency_ms"),
+                       ("solve (ms)", "solve_ms"), ("payload step at the agent (ms)",
+                                                    "payload_step_ms"),
+                       ("interval between closed steps (ms)", "step_interval_ms")):
+        print(f"  {label}: " + ", ".join(f"p{q} {v:.1f}" for q, v in out[key].items()))
+    print("  resident memory after the warm-up, first / last / max MB:")
+    for k, v in out["rss_mb_after_warmup"].items():
+        print(f"    {k:8s} {v['first']:7.1f} {v['last']:7.1f} {v['max']:7.1f}  "
+              f"(growth {v['last'] - v['first']:+.1f})")
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--loss-table", action="store_true", help="the loss/delay table")
+    p.add_argument("--losses", type=float, nargs="+", default=[0.0, 0.1, 0.3, 0.5])
+    p.add_argument("--steps", type=int, default=51, help="steps per loss run (51)")
+    p.add_argument("--load", action="store_true", help="the fleet load run")
+    p.add_argument("--mavs", type=int, default=8)
+    p.add_argument("--locations", type=int, default=2)
+    p.add_argument("--horizon", type=int, default=1)
+    p.add_argument("--minutes", type=float, default=10.0)
+    p.add_argument("--period", type=float, default=None,
+                   help="step period (default 0.02 s for the loss table, 0.2 s for the load)")
+    p.add_argument("--seed", type=int, default=5)
+    p.add_argument("--json", metavar="PATH", default=None)
+    args = p.parse_args(argv)
+    if not (args.loss_table or args.load):
+        p.error("choose --loss-table and/or --load")
+    result: dict[str, Any] = {}
+    if args.loss_table:
+        period = args.period
+        args.period = 0.02 if period is None else period
+        result["loss_table"] = loss_table(args)
+        args.period = period
+    if args.load:
+        args.period = 0.2 if args.period is None else args.period
+        result["load"] = load(args)
+    if args.json:
+        Path(args.json).write_text(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
