@@ -119,3 +119,58 @@ def test_mav_down_link_lost_and_recovered(procs, tmp_path):
     world = true_outcome(tmp_path)
     assert world["steps"] == steps and world["missed"] >= 1  # the world went on without it
     assert_log_intact(run, steps, c)
+
+
+# ---- units behind the crash tests ---------------------------------------------------------------
+
+
+def test_mission_log_resume_cuts_a_torn_line_and_continues_the_numbering(tmp_path):
+    from rhodec_mav.runtime.mission_log import LOG_VERSION, MissionLog
+
+    path = tmp_path / "log.jsonl"
+    with MissionLog(path) as log:
+        log.write("header", log_version=LOG_VERSION, mission="m")
+        log.write("step", step=0)
+    with open(path, "ab") as fh:
+        fh.write(b'{"seq": 2, "kind": "st')  # killed mid-write
+    log, records, problems = MissionLog.resume(path)
+    with log:
+        assert [r["seq"] for r in records] == [0, 1] and len(problems) == 1
+        assert log.write("restart", epoch=0) == 2
+    recs, problems = read_log(path)
+    assert [r["seq"] for r in recs] == [0, 1, 2] and not problems
+
+
+def test_step_missed_keeps_the_booked_steps_observation():
+    from rhodec_mav.runtime.payload import Detection, PayloadController, StepMissed
+
+    class Late(PayloadController):
+        def connect(self, timeout: float = 5.0) -> None: ...
+        def close(self) -> None: ...
+        def set_radar(self, on: bool) -> None: ...
+
+        def measure(self, action: int, step: int, deadline: float) -> Detection:
+            return Detection(1, 100, step + 2, 3, action)  # booked two steps later
+
+    p = Late(1)
+    with pytest.raises(StepMissed) as info:
+        p.trigger(0, step=5)
+    e = info.value
+    assert (e.step, e.booked, e.observation, e.action) == (5, 7, 3, 0)
+    assert p.next_step == 8 and "booked for step 7 (observation 3)" in str(e)
+    # the agent records that observation for the booked step (and the skipped one as missed)
+    from rhodec_mav.mission import load_mission
+    from rhodec_mav.runtime import messages as msg
+    from rhodec_mav.runtime.agent import Agent
+    from rhodec_mav.runtime.ground_station import runtime_settings
+    from rhodec_mav.runtime.transport import MemoryBus
+    from tests.runtime_harness import MISSION
+
+    agent = Agent(runtime_settings(load_mission(MISSION)), 1, MemoryBus().transport(), Late(1),
+                  out=None)
+    agent.fresh = False
+    nxt, settled = agent.trigger(5, 1, "policy")
+    assert nxt == 8
+    assert settled == [(5, msg.HistoryEntry(5, 0, None, "missed")),
+                       (6, msg.HistoryEntry(6, 0, None, "missed")),
+                       (7, msg.HistoryEntry(7, 1, 3, "missed"))]
