@@ -164,3 +164,13 @@ def test_anytime_bounds_bracket_the_optimum(problems_dir, deadline, heuristic):
     sol = solve(MAAStar(heuristic), model, 5, deadline=deadline)
     assert sol.value - 1e-9 <= 2.9704960768 <= sol.upper_bound + 1e-9
     assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)
+
+
+def test_deadline_fallback_on_a_long_horizon_is_not_overrun_by_its_evaluation():
+    model = mav_tracking_model()
+    t = time.perf_counter()
+    sol = solve(MAAStar(), model, 7, deadline=0.3)
+    assert time.perf_counter() - t < 0.3 + 3.0  # was ~12 s when the fallback was valued exactly
+    assert sol.stats["stopped"] == "deadline"
+    assert sol.stats["fallback_value"].startswith("monte-carlo")
+    assert sol.upper_bound >= sol.value and sol.policy.horizon == 7

@@ -62,6 +62,9 @@ ENUMERATE_LIMIT = 4096
 DEFAULT_MEMORY_MB = 4096.0
 #: ``heuristic="auto"`` uses the MPOMDP bound up to this horizon and Q_BG beyond.
 AUTO_MPOMDP_UP_TO = 3
+#: The deadline fallback is valued exactly up to this many joint histories, else estimated.
+FALLBACK_EXACT_HISTORIES = 1 << 16
+FALLBACK_EPISODES = 128
 #: Rounding used to detect probabilistically equivalent histories.
 CLUSTER_DECIMALS = 12
 
@@ -324,7 +327,7 @@ class MAAStar:
         else:
             upper = best_value
         if best_rules is None or best is None:
-            policy, value = self._fallback(model, h, b0)
+            policy, value = self._fallback(model, h, b0, stats)
             stats["fallback"] = "constant joint action"
         else:
             policy = self._policy(model, best, best_rules)
@@ -478,16 +481,28 @@ class MAAStar:
         return JointPolicy(tuple(local))
 
     @staticmethod
-    def _fallback(model: RhoDecPOMDP, h: int, b0: np.ndarray) -> tuple[JointPolicy, float]:
-        """A constant joint action, the best by the MDP Q-value at b0, valued exactly."""
+    def _fallback(
+        model: RhoDecPOMDP, h: int, b0: np.ndarray, stats: dict[str, float | int | str]
+    ) -> tuple[JointPolicy, float]:
+        """A constant joint action, the best by the MDP Q-value at b0.
+
+        Valued exactly when its joint histories are few (≤ ``FALLBACK_EXACT_HISTORIES`` at the
+        last stage); otherwise by a seeded Monte-Carlo estimate, so that a deadline is not
+        overrun by the evaluation itself (``stats["fallback_value"]`` says which).
+        """
         from rhodec_mav.planners.heuristics import MDPBound
-        from rhodec_mav.policy import constant_policy
+        from rhodec_mav.policy import constant_policy, simulate
 
         U = MDPBound(model).U(h - 1)
         q = np.asarray(b0) @ (model.R + model.discount * np.einsum("ast,t->sa", model.T, U))
         a = int(np.argmax(q))
         policy = constant_policy(model, h, model.individual_actions(a))
-        return policy, evaluate_batch(model, [policy], b0)[0].value
+        if math.prod(model.n_observations) ** (h - 1) <= FALLBACK_EXACT_HISTORIES:
+            stats["fallback_value"] = "exact"
+            return policy, evaluate_batch(model, [policy], b0)[0].value
+        returns = simulate(model, policy, FALLBACK_EPISODES, seed=0, b0=b0)
+        stats["fallback_value"] = f"monte-carlo estimate ({FALLBACK_EPISODES} episodes)"
+        return policy, float(returns.mean())
 
     @staticmethod
     def _cheap_root_bound(model: RhoDecPOMDP, h: int, b0: np.ndarray) -> float:
