@@ -506,6 +506,9 @@ class MAAStar:
 
     @staticmethod
     def _cheap_root_bound(model: RhoDecPOMDP, h: int, b0: np.ndarray) -> float:
-        from rhodec_mav.planners.heuristics import MDPBound
+        """An admissible bound at b0 that is quick whatever h: the hybrid bound (exact MPOMDP
+        for the last two steps from point beliefs, MDP backups before) — tighter than the MDP
+        bound, which it never exceeds."""
+        from rhodec_mav.planners.heuristics import HybridBound
 
-        return float(MDPBound(model).value(np.asarray(b0)[None], h)[0])
+        return float(HybridBound(model, depth=min(2, h)).value(np.asarray(b0)[None], h)[0])
