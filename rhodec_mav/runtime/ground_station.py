@@ -252,10 +252,8 @@ class GroundStation:
         self.resumed: dict[str, Any] | None = None
 
     # ---- wiring ------------------------------------------------------------------------------
-    def start(self) -> None:
-        """Subscribe, declare the queryables and the token, plan epoch 0."""
-        if self.log is not None:
-            self._log_header()
+    def _declare(self) -> None:
+        """Subscribe to histories, statuses and liveliness; declare the queryables and token."""
         t = self.transport
         self._handles += [
             t.subscribe(self.keys.all_histories, lambda k, p: self._push("history", k, p)),
@@ -265,6 +263,12 @@ class GroundStation:
             t.queryable(self.keys.gcs_status, self._answer_status),
             t.declare_token(self.keys.gcs_alive),
         ]
+
+    def start(self) -> None:
+        """Subscribe, declare the queryables and the token, plan epoch 0."""
+        if self.log is not None:
+            self._log_header()
+        self._declare()
         self._plan(0, self.beliefs[0], reason="start", ready_at=self.clock())
 
     def resume(self, records: list[dict[str, Any]]) -> None:
@@ -362,15 +366,7 @@ class GroundStation:
                     v.epoch = max(v.epoch, pkt.epoch)
         self.resumed = {"epoch": self.epoch, "next_period": self.next_period,
                         "next_step": self.next_step, "records": len(records)}
-        t = self.transport
-        self._handles += [
-            t.subscribe(self.keys.all_histories, lambda k, p: self._push("history", k, p)),
-            t.subscribe(self.keys.all_statuses, lambda k, p: self._push("status", k, p)),
-            t.subscribe_liveliness(self.keys.all_alive, lambda k, a: self._push("alive", k, a)),
-            t.queryable(self.keys.all_policies, self._answer_policy),
-            t.queryable(self.keys.gcs_status, self._answer_status),
-            t.declare_token(self.keys.gcs_alive),
-        ]
+        self._declare()
         if self.log is not None:
             self.log.write("restart", **self.resumed)
         if self.epoch < 0:  # killed before epoch 0 went out: start as new

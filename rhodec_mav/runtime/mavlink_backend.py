@@ -27,7 +27,13 @@ from rhodec_mav.runtime.payload import (  # noqa: E402
     CAMERA,
     CAMERA_COMPONENT,
     DETECTION_NAME,
+    MAV_CMD_DO_SET_RELAY,
+    MAV_CMD_IMAGE_START_CAPTURE,
     MAV_CMD_RADAR_MEASURE,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    MSG_ID_DEBUG_VECT,
     RADAR_RELAY,
     CommandRejected,
     CommandTimeout,
@@ -39,12 +45,6 @@ from rhodec_mav.runtime.payload import (  # noqa: E402
 )
 from rhodec_mav.runtime.signing import load_key  # noqa: E402
 
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_IN_PROGRESS = 5
-MAV_CMD_IMAGE_START_CAPTURE = 2000
-MAV_CMD_DO_SET_RELAY = 181
-MAV_CMD_REQUEST_MESSAGE = 512
-MSG_ID_DEBUG_VECT = 250.0
 MAV_TYPE_ONBOARD_CONTROLLER = 18
 MAV_AUTOPILOT_INVALID = 8
 MAV_COMP_ID_ONBOARD_COMPUTER = 191

@@ -27,7 +27,12 @@ from rhodec_mav.runtime.payload import (
     CAMERA,
     CAMERA_COMPONENT,
     DETECTION_NAME,
+    MAV_CMD_DO_SET_RELAY,
+    MAV_CMD_IMAGE_START_CAPTURE,
     MAV_CMD_RADAR_MEASURE,
+    MAV_CMD_REQUEST_MESSAGE,
+    MAV_RESULT_ACCEPTED,
+    MSG_ID_DEBUG_VECT,
     RADAR_RELAY,
     CommandRejected,
     CommandTimeout,
@@ -38,11 +43,6 @@ from rhodec_mav.runtime.payload import (
     PayloadError,
 )
 
-MAV_CMD_DO_SET_RELAY = 181
-MAV_CMD_IMAGE_START_CAPTURE = 2000
-MAV_CMD_REQUEST_MESSAGE = 512
-MSG_ID_DEBUG_VECT = 250.0
-MAV_RESULT_ACCEPTED = 0
 # CameraResult names that mean the camera answered (not a transport failure).
 _CAMERA_REJECTIONS = {"DENIED": 2, "ERROR": 4, "BUSY": 1, "PROTOCOL_UNSUPPORTED": 3}
 

@@ -40,6 +40,13 @@ CAMERA_COMPONENT = 100
 RADAR_RELAY = 0
 #: Radar measurement command (MAV_CMD_USER_1): param1 = capture sequence number (step + 1).
 MAV_CMD_RADAR_MEASURE = 31010
+#: MAVLink command and message ids the backends use (common.xml).
+MAV_CMD_DO_SET_RELAY = 181
+MAV_CMD_REQUEST_MESSAGE = 512
+MAV_CMD_IMAGE_START_CAPTURE = 2000
+MSG_ID_DEBUG_VECT = 250.0
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_IN_PROGRESS = 5
 #: DEBUG_VECT name of a detection report.
 DETECTION_NAME = "RDEC_DET"
 #: Observation value meaning "no observation" (the world counted the MAV absent).
