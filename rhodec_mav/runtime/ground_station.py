@@ -264,6 +264,20 @@ class GroundStation:
             t.declare_token(self.keys.gcs_alive),
         ]
 
+    def _record_step(self, t: int, acts: list[int], obs: list[int | None],
+                     rules: Any) -> None:
+        """Advance the monitor's joint belief b_t → b_{t+1} on step t's actions and observations
+        (ignoring observations that are impossible under the model) and record the step."""
+        b = self.step_beliefs[t]
+        try:
+            post, _ = step_belief(self.model, b, acts, obs)
+        except ZeroProbabilityHistory:
+            post, _ = step_belief(self.model, b, acts, [None] * self.n)
+        self.step_beliefs.append(post)
+        self.step_actions.append(tuple(acts))
+        self.step_observations.append(tuple(obs))
+        self.step_rules.append(tuple(rules))
+
     def start(self) -> None:
         """Subscribe, declare the queryables and the token, plan epoch 0."""
         if self.log is not None:
@@ -330,15 +344,7 @@ class GroundStation:
                     continue
                 acts = [int(a) for a in r["actions"]]
                 obs = [None if z is None else int(z) for z in r["observations"]]
-                b = self.step_beliefs[t]
-                try:
-                    post, _ = step_belief(self.model, b, acts, obs)
-                except ZeroProbabilityHistory:
-                    post, _ = step_belief(self.model, b, acts, [None] * self.n)
-                self.step_beliefs.append(post)
-                self.step_actions.append(tuple(acts))
-                self.step_observations.append(tuple(obs))
-                self.step_rules.append(tuple(r["rules"]))
+                self._record_step(t, acts, obs, r["rules"])
                 self.next_step = t + 1
         now = self.clock()
         # the packets of what is still open, as if they had just arrived (no new log records)
@@ -771,14 +777,7 @@ class GroundStation:
         b = self.step_beliefs[t]
         rho = float(self.model.rho(b, self.model.joint_action(acts)))
         ent = float(_BITS(b))
-        try:
-            post, _ = step_belief(self.model, b, acts, obs)
-        except ZeroProbabilityHistory:
-            post, _ = step_belief(self.model, b, acts, [None] * self.n)
-        self.step_beliefs.append(post)
-        self.step_actions.append(tuple(acts))
-        self.step_observations.append(tuple(obs))
-        self.step_rules.append(tuple(rules))
+        self._record_step(t, acts, obs, rules)
         if self.log is not None:
             self.log.write("step", step=t, used=used, from_history=from_history,
                            actions=acts, observations=obs, rules=rules, belief=b,

@@ -101,9 +101,7 @@ class MavlinkPayload(PayloadController):
             self._conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None)
         self.signed = signing_key is not None
         self._send_lock = threading.Lock()
-        self._cond = threading.Condition()
         self._acks: dict[tuple[int, int], list[tuple[int, int, float]]] = {}
-        self._detections: dict[int, Detection] = {}
         self._last_heartbeat: float | None = None
         self.relay_status: tuple[int, int] | None = None
         self._rejected = 0
@@ -224,20 +222,6 @@ class MavlinkPayload(PayloadController):
             requests += 1
             self.stats.detection_requests += 1
             self.command(comp, MAV_CMD_REQUEST_MESSAGE, (MSG_ID_DEBUG_VECT, float(step)), deadline)
-
-    def _wait_detection(self, step: int, until: float) -> Detection | None:
-        """The detection of ``step`` — or of a later step (this MAV was late) — by ``until``."""
-        with self._cond:
-            while True:
-                if step in self._detections:
-                    return self._detections.pop(step)
-                later = [k for k in self._detections if k > step]
-                if later:
-                    return self._detections.pop(min(later))
-                left = until - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(left)
 
     def request_message(self, component: int, message_id: int, timeout: float = 2.0) -> object:
         """MAV_CMD_REQUEST_MESSAGE and wait for the message (returns the pymavlink message)."""

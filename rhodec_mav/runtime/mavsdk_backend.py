@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import threading
 import time
 from typing import Any
 
@@ -95,8 +94,6 @@ class MavsdkPayload(PayloadController):
         connection = mavsdk_url(connection)
         self.connection_string = connection
         self.detection_retry = detection_retry
-        self._cond = threading.Condition()
-        self._detections: dict[int, Detection] = {}
         self._closed = False
         config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
         self._sdk = Mavsdk(config)
@@ -220,20 +217,6 @@ class MavsdkPayload(PayloadController):
             self.stats.detection_requests += 1
             comp = CAMERA_COMPONENT if action == CAMERA else AUTOPILOT_COMPONENT
             self.command(comp, MAV_CMD_REQUEST_MESSAGE, (MSG_ID_DEBUG_VECT, float(step)))
-
-    def _wait_detection(self, step: int, until: float) -> Detection | None:
-        """The detection of ``step`` — or of a later step (this MAV was late) — by ``until``."""
-        with self._cond:
-            while True:
-                if step in self._detections:
-                    return self._detections.pop(step)
-                later = [k for k in self._detections if k > step]
-                if later:
-                    return self._detections.pop(min(later))
-                left = until - time.monotonic()
-                if left <= 0:
-                    return None
-                self._cond.wait(left)
 
     # ---- receiving (MAVSDK callback thread) --------------------------------------------------
     def _on_debug_vect(self, msg: Any, _user_data: Any = None) -> None:

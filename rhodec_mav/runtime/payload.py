@@ -224,6 +224,23 @@ class PayloadController(abc.ABC):
         self._link_listeners: list[LinkListener] = []
         self._link_lock = threading.Lock()
         self.link_up = False
+        # detections by step, filled by the backend's receiving thread under ``_cond``
+        self._cond = threading.Condition()
+        self._detections: dict[int, Detection] = {}
+
+    def _wait_detection(self, step: int, until: float) -> Detection | None:
+        """The detection of ``step`` — or of a later step (this MAV was late) — by ``until``."""
+        with self._cond:
+            while True:
+                if step in self._detections:
+                    return self._detections.pop(step)
+                later = [k for k in self._detections if k > step]
+                if later:
+                    return self._detections.pop(min(later))
+                left = until - time.monotonic()
+                if left <= 0:
+                    return None
+                self._cond.wait(left)
 
     # ---- the interface -------------------------------------------------------------------
     @abc.abstractmethod
