@@ -19,6 +19,7 @@ from rhodec_mav.experiments.simulate import PeriodicPlanner, simulate_episode
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime.mission_log import read_log
 from tests.conftest import REPO
+from tests.runtime_harness import lines, wait_until
 
 MISSION = str(REPO / "missions" / "two_mav_tracking.toml")
 PERIOD = 0.02
@@ -29,19 +30,6 @@ def procs():
     p = Processes()
     yield p
     p.stop_all()
-
-
-def wait_until(cond, timeout, what):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return
-        time.sleep(0.02)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
-def lines(path: Path) -> list[str]:
-    return path.read_text().splitlines() if path.exists() else []
 
 
 def launch(procs, tmp_path, c, steps, *, step_timeout=1.0, history_timeout=0.5, period=PERIOD):
