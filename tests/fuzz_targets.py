@@ -62,6 +62,12 @@ VALID_PACKETS: list[msg.Packet] = [
     msg.PolicyPacket(MISSION, 1, 0, 2, 6, 4, ((1,), (0, 1, 0, 1),
                                              (0,) * 16), -5.25, 3.0),
     msg.GcsStatusPacket(MISSION, 3, 2, 10, {"1": {"alive": True}}, {"malformed": 1}),
+    # the optional, versioned fields of the sector-tracking mission
+    msg.HistoryPacket(MISSION, 2, 5, 2, 6, 9, 1, (
+        msg.HistoryEntry(6, 0, 1), msg.HistoryEntry(7, 1, 0), None), 1.5, (
+        msg.SensorReport(51.25, (0.1, 1.05)), msg.SensorReport(-20.5), None)),
+    msg.PolicyPacket(MISSION, 2, 1, 2, 6, 4, ((1,), (0, 1, 0, 1), (0,) * 16), -5.25, 3.0,
+                     (81.3, 66.3)),
 ]
 KEYS = msg.Keys(MISSION)
 KEY_CHOICES = [None, KEYS.history(1), KEYS.history(2), KEYS.status(1), KEYS.status(2),
@@ -80,7 +86,7 @@ def mutated_packet(draw: st.DrawFn) -> bytes:
     """A valid packet with fields replaced, deleted, added or nested values changed."""
     d: dict[str, Any] = json.loads(msg.encode(draw(st.sampled_from(VALID_PACKETS))))
     for _ in range(draw(st.integers(1, 4))):
-        op = draw(st.sampled_from(["set", "del", "add", "entry", "rule"]))
+        op = draw(st.sampled_from(["set", "del", "add", "entry", "rule", "sensor"]))
         keys = sorted(d)
         if op == "set" and keys:
             d[draw(st.sampled_from(keys))] = draw(json_values)
@@ -98,6 +104,20 @@ def mutated_packet(draw: st.DrawFn) -> bytes:
         elif op == "rule" and isinstance(d.get("rules"), list) and d["rules"]:
             t = draw(st.integers(0, len(d["rules"]) - 1))
             d["rules"][t] = draw(json_values)
+        elif op == "sensor":  # inside the optional detections / gimbal objects
+            for name in ("detections", "gimbal"):
+                f = d.get(name)
+                if isinstance(f, dict) and f:
+                    key = draw(st.sampled_from(sorted(f)))
+                    v = f[key]
+                    if isinstance(v, list) and v and draw(st.booleans()):
+                        j = draw(st.integers(0, len(v) - 1))
+                        if isinstance(v[j], dict) and v[j] and draw(st.booleans()):
+                            v[j][draw(st.sampled_from(sorted(v[j])))] = draw(json_values)
+                        else:
+                            v[j] = draw(json_values)
+                    else:
+                        f[key] = draw(json_values)
     text = json.dumps(d)
     if draw(st.booleans()):
         return text.encode()

@@ -15,6 +15,13 @@ Key expressions (``<m>`` the mission name, ``<i>`` the 1-based agent id = MAVLin
 ``rhodec/<m>/alive/gcs``                    liveliness token of the ground station
 ==========================================  =======================================================
 
+Optional, versioned fields (the sector-tracking mission; absent in every other mission, so
+packets without them stay valid): a history's ``detections`` = ``{"version": 1, "reports":
+[null | {"yaw_deg": ψ, "point": null | [x, y]}, …]}`` (one report per entry, a report only
+where the entry is known, a point only where the entry has an observation) and a policy's
+``gimbal`` = ``{"version": 1, "yaw_deg": [ψ_0, …, ψ_{n−1}]}`` (the gimbal yaw of each action
+index of this epoch). Another version is rejected with reason ``version``.
+
 Packets are UTF-8 JSON objects with ``schema = "rhodec-mav/runtime"``, ``schema_version``,
 ``kind``, ``mission``, ``agent`` (1-based; 0 for the ground station), ``seq`` (per sender, counts
 up from 0) and the kind's own fields. :func:`decode` is strict: a wrong type, a missing or
@@ -156,6 +163,28 @@ class HistoryEntry:
 
 RULES = ("policy", "fallback", "replay", "missed")
 
+#: Version of the optional ``detections`` field of a history packet and of the optional
+#: ``gimbal`` field of a policy packet (the sector-tracking mission, docs/sector_tracking.md).
+#: Absent fields keep a packet valid for every mission; a present one must have this version.
+SENSOR_FIELD_VERSION = 1
+#: Largest |coordinate| (m) or |yaw| (deg) accepted in those fields.
+MAX_SENSOR_VALUE = 1e6
+
+
+@dataclass(frozen=True)
+class SensorReport:
+    """What agent i's sensor reported at one step (sector mission): the gimbal yaw it was
+    pointed at (degrees, MAVLink convention: clockwise from North, as ACKed by the vehicle)
+    and the detection position (x, y) in metres in the mission frame, or ``None`` when it
+    detected nothing."""
+
+    yaw_deg: float
+    point: tuple[float, float] | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"yaw_deg": self.yaw_deg,
+                "point": None if self.point is None else list(self.point)}
+
 
 @dataclass(frozen=True)
 class HistoryPacket:
@@ -173,6 +202,7 @@ class HistoryPacket:
     epoch: int
     entries: tuple[HistoryEntry | None, ...]
     sent_at: float = 0.0
+    detections: tuple[SensorReport | None, ...] | None = None
     kind: str = field(default="history", init=False)
 
     @property
@@ -180,11 +210,16 @@ class HistoryPacket:
         return all(e is not None for e in self.entries)
 
     def to_json(self) -> dict[str, Any]:
-        return _envelope(self) | {
+        out = _envelope(self) | {
             "period": self.period, "start_step": self.start_step, "end_step": self.end_step,
             "epoch": self.epoch, "sent_at": self.sent_at,
             "entries": [None if e is None else e.to_json() for e in self.entries],
         }
+        if self.detections is not None:  # optional (sector mission); absent = old packets
+            out["detections"] = {
+                "version": SENSOR_FIELD_VERSION,
+                "reports": [None if r is None else r.to_json() for r in self.detections]}
+        return out
 
 
 @dataclass(frozen=True)
@@ -226,6 +261,7 @@ class PolicyPacket:
     rules: tuple[tuple[int, ...], ...]
     value: float = 0.0
     issued_at: float = 0.0
+    gimbal_yaw_deg: tuple[float, ...] | None = None
     kind: str = field(default="policy", init=False)
 
     @property
@@ -233,11 +269,15 @@ class PolicyPacket:
         return len(self.rules)
 
     def to_json(self) -> dict[str, Any]:
-        return _envelope(self) | {
+        out = _envelope(self) | {
             "epoch": self.epoch, "start_step": self.start_step,
             "n_observations": self.n_observations, "rules": [list(r) for r in self.rules],
             "value": self.value, "issued_at": self.issued_at,
         }
+        if self.gimbal_yaw_deg is not None:  # optional (sector mission): yaw of each action
+            out["gimbal"] = {"version": SENSOR_FIELD_VERSION,
+                             "yaw_deg": list(self.gimbal_yaw_deg)}
+        return out
 
 
 @dataclass(frozen=True)
@@ -317,8 +357,9 @@ def _str(d: Mapping[str, Any], key: str, allowed: Sequence[str] | None = None) -
     return v
 
 
-def _fields(d: Mapping[str, Any], allowed: set[str]) -> None:
-    extra = set(d) - allowed
+def _fields(d: Mapping[str, Any], allowed: set[str], optional: frozenset[str] = frozenset()
+            ) -> None:
+    extra = set(d) - allowed - optional
     if extra:
         raise _bad(f"unknown field(s) {', '.join(sorted(map(str, extra)))[:80]}")
     missing = allowed - set(d)
@@ -334,6 +375,8 @@ _FIELDS = {
                            "issued_at"},
     "gcs_status": _ENVELOPE | {"epoch", "last_step", "agents", "rejected"},
 }
+#: Fields a packet may carry or leave out (module docstring).
+_OPTIONAL = {"history": frozenset({"detections"}), "policy": frozenset({"gimbal"})}
 
 #: Bounds that keep a decoded packet usable (steps, epochs, policy sizes).
 MAX_STEP = 10**9
@@ -388,7 +431,7 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
     kind = _str(d, "kind", KINDS)
     if expect is not None and kind != expect:
         raise _bad(f"expected a {expect} packet, got {kind}")
-    _fields(d, _FIELDS[kind])
+    _fields(d, _FIELDS[kind], _OPTIONAL.get(kind, frozenset()))
     mission = _str(d, "mission")
     if mission != limits.mission:
         raise PacketError("wrong_mission", f"packet for mission {mission!r:.60}, this is "
@@ -450,8 +493,10 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
             entries.append(HistoryEntry(step, _int(e, "action", 0, n_act - 1),
                                         _opt_int(e, "observation", 0, n_obs - 1),
                                         _str(e, "rule", RULES)))
+        detections = _detections(d["detections"], entries) if "detections" in d else None
         return HistoryPacket(mission, agent, seq, period, start, end,
-                             _int(d, "epoch", -1, MAX_STEP), tuple(entries), _float(d, "sent_at"))
+                             _int(d, "epoch", -1, MAX_STEP), tuple(entries), _float(d, "sent_at"),
+                             detections)
     # policy
     n_o = _int(d, "n_observations", 1, n_obs if limits.n_observations else None)
     if limits.n_observations and n_o != n_obs:
@@ -471,9 +516,77 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
             if isinstance(a, bool) or not isinstance(a, int) or not 0 <= a < n_act:
                 raise _bad(f"rules[{t}] holds {a!r:.20}, not an action 0..{n_act - 1}")
         rules.append(tuple(r))
+    gimbal = _gimbal(d["gimbal"], n_act if limits.n_actions else None) if "gimbal" in d else None
     return PolicyPacket(mission, agent, seq, _int(d, "epoch", 0, MAX_STEP),
                         _int(d, "start_step", 0, MAX_STEP), n_o, tuple(rules),
-                        _float(d, "value"), _float(d, "issued_at"))
+                        _float(d, "value"), _float(d, "issued_at"), gimbal)
+
+
+def _versioned(v: object, name: str, fields: set[str]) -> Mapping[str, Any]:
+    """An optional field's object: exactly ``fields``, ``version`` = SENSOR_FIELD_VERSION."""
+    if not isinstance(v, dict):
+        raise _bad(f"field {name!r} must be an object")
+    ver = v.get("version", SENSOR_FIELD_VERSION)
+    if type(ver) is not int or ver != SENSOR_FIELD_VERSION:
+        raise PacketError("version", f"{name}.version {v['version']!r:.20} is not "
+                          f"{SENSOR_FIELD_VERSION}")
+    _fields(v, fields)
+    return v
+
+
+def _sensor_value(d: Mapping[str, Any], key: str, where: str) -> float:
+    x = _float(d, key)
+    if abs(x) > MAX_SENSOR_VALUE:
+        raise _bad(f"{where}.{key} = {x:.6g} is out of range")
+    return x
+
+
+def _detections(v: object, entries: Sequence[HistoryEntry | None]
+                ) -> tuple[SensorReport | None, ...]:
+    """The optional ``detections`` field of a history (module docstring)."""
+    d = _versioned(v, "detections", {"version", "reports"})
+    reports = d["reports"]
+    if not isinstance(reports, list) or len(reports) != len(entries):
+        raise _bad(f"field 'detections.reports' must be a list of {len(entries)} reports")
+    out: list[SensorReport | None] = []
+    for j, (r, e) in enumerate(zip(reports, entries, strict=True)):
+        where = f"detections.reports[{j}]"
+        if r is None:
+            out.append(None)
+            continue
+        if not isinstance(r, dict):
+            raise _bad(f"{where} must be an object or null")
+        if e is None:
+            raise _bad(f"{where}: a report for a step the agent does not know")
+        _fields(r, {"yaw_deg", "point"})
+        yaw = _sensor_value(r, "yaw_deg", where)
+        p = r["point"]
+        point: tuple[float, float] | None = None
+        if p is not None:
+            if e.observation is None:
+                raise _bad(f"{where}: a detection point for a step without an observation")
+            if not isinstance(p, list) or len(p) != 2:
+                raise _bad(f"{where}.point must be [x, y] or null")
+            xy = {"x": p[0], "y": p[1]}
+            point = (_sensor_value(xy, "x", where), _sensor_value(xy, "y", where))
+        out.append(SensorReport(yaw, point))
+    return tuple(out)
+
+
+def _gimbal(v: object, n_actions: int | None) -> tuple[float, ...]:
+    """The optional ``gimbal`` field of a policy: one yaw (deg) per action index."""
+    d = _versioned(v, "gimbal", {"version", "yaw_deg"})
+    yaws = d["yaw_deg"]
+    n = n_actions if n_actions is not None else (len(yaws) if isinstance(yaws, list) else -1)
+    if not isinstance(yaws, list) or len(yaws) != n or not 1 <= n <= 1024:
+        raise _bad(f"field 'gimbal.yaw_deg' must list one yaw per action ({n_actions})")
+    out = []
+    for j, y in enumerate(yaws):
+        if isinstance(y, bool) or not isinstance(y, int | float) or not math.isfinite(y) \
+                or abs(y) > 360.0:
+            raise _bad(f"gimbal.yaw_deg[{j}] = {y!r:.20} is not an angle in [-360, 360]")
+        out.append(float(y))
+    return tuple(out)
 
 
 def _reject_constant(name: str) -> None:
