@@ -20,7 +20,9 @@ class SitlMission:
     addresses MAV i + 1 sends to unasked; ``faults`` maps MAVLink system id → :class:`MavFaults`.
     Other keywords go to :class:`World` (``step_timeout``, ``n_steps``, ``b0``,
     ``ground_truth``) and :class:`MockVehicle` (``signing_key``, ``heartbeat_interval``,
-    ``telemetry_interval``).
+    ``telemetry_interval``). ``world`` / ``vehicle_class``: another world and vehicle kind
+    (the sector-tracking mission's :mod:`sitl_mock.sector`); then ``model`` only gives the
+    number of MAVs and the world keywords are not used.
     """
 
     def __init__(
@@ -40,8 +42,10 @@ class SitlMission:
         heartbeat_interval: float = 1.0,
         telemetry_interval: float = 0.25,
         host: str = "127.0.0.1",
+        world: World | None = None,
+        vehicle_class: type[MockVehicle] = MockVehicle,
     ) -> None:
-        self.world = World(
+        self.world = world if world is not None else World(
             model, model.n_agents, seed, step_timeout=step_timeout, n_steps=n_steps, b0=b0,
             ground_truth=ground_truth,
         )
@@ -51,7 +55,7 @@ class SitlMission:
                 sysid = i + 1
                 port = ports[i] if ports is not None and i < len(ports) else 0
                 self.vehicles.append(
-                    MockVehicle(
+                    vehicle_class(
                         self.world, i, host=host, port=port,
                         peers=(peers or {}).get(sysid, ()),
                         faults=(faults or {}).get(sysid),

@@ -762,9 +762,18 @@ def sitl_main(argv: Sequence[str] | None = None) -> int:
         print(f"sitl: error: {exc}", file=sys.stderr)
         return 2
     faults = {i: MavFaults(link=link) for i in range(1, mission.model.n_agents + 1)}
+    kinds: dict[str, Any] = {}
+    if mission.domain_kind == "sector_tracking":  # target + gimbal sensors (sitl_mock/sector.py)
+        from rhodec_mav.domains.sector_tracking import SectorTrackingParams
+        from sitl_mock.sector import SectorVehicle, SectorWorld
+
+        kinds = {"vehicle_class": SectorVehicle, "world": SectorWorld(
+            SectorTrackingParams.from_mapping(mission.domain_params), seed,
+            step_timeout=args.step_timeout, n_steps=steps, ground_truth=args.ground_truth)}
     sitl = SitlMission(mission.model, seed, step_timeout=args.step_timeout, n_steps=steps,
                        ground_truth=args.ground_truth, signing_key=key,
-                       heartbeat_interval=0.2, faults=faults, fault_seed=args.fault_seed)
+                       heartbeat_interval=0.2, faults=faults, fault_seed=args.fault_seed,
+                       **kinds)
     if 1 <= args.toggle_mav <= len(sitl.vehicles):
         mav = sitl.vehicle(args.toggle_mav)
 

@@ -90,6 +90,7 @@ class Agent:
         self.policy: msg.PolicyPacket | None = None
         self.pending: dict[int, msg.PolicyPacket] = {}
         self.entries: dict[int, msg.HistoryEntry | None] = {}
+        self.reports: dict[int, msg.SensorReport] = {}  # sensor reports (sector mission)
         self.first_step: int | None = None
         self.fresh = True  # no step acted yet by this process
         self.seq = 0
@@ -211,6 +212,8 @@ class Agent:
         An entry of ``None`` is an unknown outcome (payload error).
         """
         end = self.clock() + max(5.0, 4 * self.s.step_period)
+        # what the action indices mean in the policy in force (the sector mission's gimbal yaws)
+        self.payload.set_action_parameters(self.policy.gimbal_yaw_deg if self.policy else None)
         while True:
             try:
                 z = self.payload.trigger(action, step=step)
@@ -273,8 +276,11 @@ class Agent:
         epoch = -1
         if self.policy is not None:
             epoch = self.policy.epoch
+        reports = tuple(self.reports.get(t) if e is not None else None
+                        for t, e in zip(range(start, start + c), entries, strict=True))
         pkt = msg.HistoryPacket(self.s.name, self.id, self._next_seq(), period, start,
-                                start + c, epoch, entries, time.time())
+                                start + c, epoch, entries, time.time(),
+                                reports if any(r is not None for r in reports) else None)
         self.transport.put(self.keys.history(self.id), msg.encode(pkt))
         self.last_history = period
         if resend:
@@ -365,6 +371,8 @@ class Agent:
                 if t >= s.steps:
                     continue
                 self.entries[t] = entry
+                if (report := self.payload.sensor_report(t)) is not None:
+                    self.reports[t] = report
                 if entry is not None:
                     self.publish_status(entry)
                     behind = behind or entry.rule == "missed"
@@ -383,6 +391,7 @@ class Agent:
             # bounded memory: nothing older than the resend window is needed again
             for t in [t for t in self.entries if t < k - s.c * (self.MAX_RESEND + 2)]:
                 del self.entries[t]
+                self.reports.pop(t, None)
         if k >= s.steps and not self.stop.is_set():
             for b in range(boundary + 1, s.steps + 1):
                 if b % s.c == 0:
@@ -469,9 +478,19 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 
 
 def make_payload(backend: str, connection: str, agent: int, mission_runtime: dict[str, Any],
-                 signing_key: str | None, heartbeat_timeout: float = 3.0) -> PayloadController:
+                 signing_key: str | None, heartbeat_timeout: float = 3.0,
+                 domain_kind: str = "mav_tracking") -> PayloadController:
     timeout = float(mission_runtime["command_timeout"])
     retries = int(mission_runtime["command_retries"])
+    if domain_kind == "sector_tracking":  # a gimbal-pointed detector (docs/mavlink.md)
+        if backend != "pymavlink":
+            raise AgentError("the sector-tracking mission needs --backend pymavlink")
+        from rhodec_mav.runtime.sector_payload import SectorPayload
+
+        return SectorPayload(connection, agent, command_timeout=min(timeout, 0.05),
+                             command_attempts=max(1, retries + 1),
+                             signing_key_file=signing_key or None,
+                             heartbeat_timeout=heartbeat_timeout)
     if backend == "mavsdk":
         from rhodec_mav.runtime.mavsdk_backend import MavsdkPayload
 
@@ -515,7 +534,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if not 1 <= args.agent <= mission.model.n_agents:
             raise AgentError(f"--agent {args.agent} is not one of 1..{mission.model.n_agents}")
         payload = make_payload(backend, args.mavlink, args.agent, mission.runtime, key,
-                               args.heartbeat_timeout)
+                               args.heartbeat_timeout, mission.domain_kind)
         try:
             payload.connect(timeout=min(10.0, args.startup_timeout))
             with ZenohTransport(args.listen, args.connect, zcfg or None) as zt, \

@@ -33,6 +33,8 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from rhodec_mav.runtime.messages import SensorReport
+
 #: MAVLink component ids of the payloads.
 AUTOPILOT_COMPONENT = 1
 CAMERA_COMPONENT = 100
@@ -44,11 +46,19 @@ MAV_CMD_RADAR_MEASURE = 31010
 MAV_CMD_DO_SET_RELAY = 181
 MAV_CMD_REQUEST_MESSAGE = 512
 MAV_CMD_IMAGE_START_CAPTURE = 2000
+MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW = 1000
 MSG_ID_DEBUG_VECT = 250.0
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_IN_PROGRESS = 5
 #: DEBUG_VECT name of a detection report.
 DETECTION_NAME = "RDEC_DET"
+#: DEBUG_VECT name of a sector-mission detection report (x, y = position, z = detected flag;
+#: docs/mavlink.md, "Sector-tracking mission").
+SECTOR_DETECTION_NAME = "RDEC_SEC"
+#: MAVLink component of the gimbal device (MAV_COMP_ID_GIMBAL); the autopilot is the manager.
+GIMBAL_COMPONENT = 154
+#: GIMBAL_MANAGER_FLAGS_YAW_LOCK: the yaw is absolute (earth frame, clockwise from North).
+GIMBAL_MANAGER_FLAGS_YAW_LOCK = 16
 #: Observation value meaning "no observation" (the world counted the MAV absent).
 NO_OBSERVATION = -1
 
@@ -72,6 +82,7 @@ COMMAND_NAMES = {
     511: "MAV_CMD_SET_MESSAGE_INTERVAL",
     512: "MAV_CMD_REQUEST_MESSAGE",
     530: "MAV_CMD_SET_CAMERA_MODE",
+    1000: "MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW",
     2000: "MAV_CMD_IMAGE_START_CAPTURE",
     MAV_CMD_RADAR_MEASURE: "MAV_CMD_RADAR_MEASURE(MAV_CMD_USER_1)",
 }
@@ -285,6 +296,17 @@ class PayloadController(abc.ABC):
         if det.observation == NO_OBSERVATION:
             raise StepMissed(self.system_id, k)
         return det.observation
+
+    # ---- per-epoch action parameters and sensor reports (the sector mission) ---------------
+    def set_action_parameters(self, gimbal_yaw_deg: tuple[float, ...] | None) -> None:
+        """What each action index means in the policy in force: the gimbal yaw (deg) of each
+        sector (PolicyPacket.gimbal_yaw_deg). Camera/radar payloads have none: ignored."""
+        return None
+
+    def sensor_report(self, step: int) -> SensorReport | None:
+        """The sensor report of ``step`` for the history packet (yaw and detection point);
+        ``None`` for payloads without one (camera/radar)."""
+        return None
 
     # ---- link supervision ------------------------------------------------------------------
     def on_link_event(self, listener: LinkListener) -> None:
