@@ -253,6 +253,7 @@ def replay(log_path: str | Path, mission_path: str | None = None
     from rhodec_mav.runtime.ground_station import camera_actions, runtime_settings, summarise
     from rhodec_mav.runtime.joint_belief import period_belief, step_belief
     from rhodec_mav.runtime.mission_log import read_log
+    from rhodec_mav.runtime.model_provider import make_provider
 
     records, problems = read_log(log_path)
     header = records[0]
@@ -269,6 +270,7 @@ def replay(log_path: str | Path, mission_path: str | None = None
         raise RunError(f"{path} describes another model than the log: {model.describe()}")
     limits = s.limits
     by_seq = {r["seq"]: r for r in records}
+    provider = make_provider(s)  # the model of each epoch (re-mapped per planning step)
 
     def packet(seq: int | None, kind: str) -> Any:  # noqa: ANN401
         if seq is None:
@@ -278,14 +280,15 @@ def replay(log_path: str | Path, mission_path: str | None = None
 
     policies: dict[int, JointPolicy] = {}
     plans: list[dict[str, Any]] = []
-    beliefs = {0: np.array(model.b0, dtype=float)}
+    beliefs = {0: provider.step_prior(0, np.array(model.b0, dtype=float))}
     max_db = 0.0
+    max_dkf = 0.0
     max_drho = 0.0
     periods = 0
     marginalised: list[tuple[int, tuple[int, ...]]] = []
     rejected: dict[str, int] = {}
     late = 0
-    step_beliefs = [np.array(model.b0, dtype=float)]
+    step_beliefs = [beliefs[0]]
     actions: list[tuple[int, ...]] = []
     observations: list[tuple[int | None, ...]] = []
     rules: list[tuple[str, ...]] = []
@@ -328,9 +331,17 @@ def replay(log_path: str | Path, mission_path: str | None = None
             pols = list(policies[k].local)
             if r.get("note"):
                 hist = [None if h is None else [(a, None) for a, _ in h] for h in hist]
-            res = period_belief(model, beliefs[k], pols, hist, s.c)
+            res = period_belief(provider.model(k), beliefs[k], pols, hist, s.c)
             beliefs[k + 1] = res.belief
             max_db = max(max_db, float(np.abs(res.belief - np.asarray(r["belief"])).max()))
+            state = r.get("model_state")
+            if state is not None:  # the provider's state (sector KF) recomputed from packets
+                fed = {int(a): (packet(q, "history"), q) for a, q in state["packets"].items()}
+                beliefs[k + 1], again = provider.next_epoch(k, res.belief, fed)
+                max_dkf = max(max_dkf, *(float(np.abs(np.asarray(again[key], dtype=float)
+                                                      - np.asarray(state[key])).max())
+                                         for key in ("mean", "cov", "anchor")))
+                max_db = max(max_db, float(np.abs(beliefs[k + 1] - r["plan_belief"]).max()))
             if res.missing:
                 marginalised.append((k, tuple(m + 1 for m in res.missing)))
             periods += 1
@@ -354,11 +365,12 @@ def replay(log_path: str | Path, mission_path: str | None = None
                     acts.append(pkt.action)
                     obs.append(pkt.observation)
                     rl.append(pkt.rule)
-            b = step_beliefs[t]
+            m_t = provider.model(t // s.c) or model
+            b = step_beliefs[t] = provider.step_prior(t, step_beliefs[t])
             max_db = max(max_db, float(np.abs(b - np.asarray(r["belief"])).max()))
-            rho = float(model.rho(b, model.joint_action(acts)))
+            rho = float(m_t.rho(b, m_t.joint_action(acts)))
             max_drho = max(max_drho, abs(rho - r["rho"]))
-            post, _ = step_belief(model, b, acts, obs)
+            post, _ = step_belief(m_t, b, acts, obs)
             step_beliefs.append(post)
             actions.append(tuple(acts))
             observations.append(tuple(obs))
@@ -367,6 +379,8 @@ def replay(log_path: str | Path, mission_path: str | None = None
         raise RunError(f"{log_path}: no step was recorded")
     summary = summarise(model, s, step_beliefs, actions, observations, plans, marginalised,
                         rejected, late, rules)
+    if extra := provider.summary():
+        summary["model"] = extra
     closed = sorted(seen_steps)
     duplicates = {
         "steps": sorted(k for k, v in seen_steps.items() if v > 1),
@@ -383,8 +397,8 @@ def replay(log_path: str | Path, mission_path: str | None = None
     }
     intact = not any(duplicates.values()) and not any(missing.values())
     checks = {"periods": periods, "steps": len(actions), "max_belief_diff": max_db,
-              "max_rho_diff": max_drho,
-              "matches": max_db <= 1e-12 and max_drho <= 1e-12 and intact,
+              "max_rho_diff": max_drho, "max_model_state_diff": max_dkf,
+              "matches": max_db <= 1e-12 and max_drho <= 1e-12 and max_dkf <= 1e-12 and intact,
               "complete": len(actions) == s.steps, "duplicates": duplicates,
               "missing": missing, "intact": intact, "restarts": restarts}
     logged = [r for r in records if r["kind"] == "summary"]
@@ -409,6 +423,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if checks["restarts"]:
         print(f"  the ground station was restarted {checks['restarts']} time(s) from this log; "
               "no step, period or policy record is missing or duplicated")
+    if "model" in summary:
+        print(f"  model states (sector KF) recomputed from the logged history packets: max "
+              f"|difference| {checks['max_model_state_diff']:.3g}")
     print(f"  recomputed {checks['periods']} period beliefs and {checks['steps']} steps: max "
           f"|belief difference| {checks['max_belief_diff']:.3g}, max |rho difference| "
           f"{checks['max_rho_diff']:.3g}; "
@@ -589,8 +606,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     s = runtime_settings(mission, c=args.c, steps=args.steps, seed=args.seed,
                          step_period=args.period, exact=args.exact)
+    sector = mission.domain_kind == "sector_tracking"  # compared with the experiment instead
     try:
-        baseline = heuristic_controller(args.baseline, s.model)
+        baseline = None if sector else heuristic_controller(args.baseline, s.model)
     except PlannerError as exc:
         raise RunError(f"--baseline: {exc}") from None
     options = ["--c", str(s.c), "--steps", str(s.steps), "--seed", str(s.seed),
@@ -645,6 +663,18 @@ def cmd_demo(args: argparse.Namespace) -> int:
         if code != 0 or not summary_path.exists():
             raise RunError(f"the ground station exited with status {code}; see {work}")
         summary = json.loads(summary_path.read_text())
+        if baseline is None:
+            from rhodec_mav.runtime.sector_planning import demo_report
+
+            print()
+            print(demo_report(s, summary, log, work / "ground-truth.jsonl"))
+            print()
+            print(format_summary(summary))
+            print(f"  wall time {wall:.1f} s for {s.steps} steps at {s.step_period:g} s per step "
+                  f"({s.steps / wall:.1f} steps/s)")
+            if args.workdir:
+                print(f"  mission log: {log} (replay: rhodec-gcs replay {log})")
+            return 0
         base = simulate_episode(s.model, baseline, s.seed, s.steps)
         check = simulate_episode(s.model, PeriodicPlanner(mission.planner, mission.horizon, s.c),
                                  s.seed, s.steps)
@@ -700,7 +730,7 @@ def _relay(src: IO[str] | None, dst: IO[str]) -> None:
         return
     for line in src:
         if line.startswith("distributed run:") or line.startswith("  "):
-            if not line.startswith("  plan") and not line.startswith("  MAV"):
+            if not line.startswith(("  plan", "  MAV", "  KF")):
                 continue  # the summary block: the demo prints it itself
         dst.write(line)
         dst.flush()

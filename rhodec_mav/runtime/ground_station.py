@@ -46,6 +46,7 @@ from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.joint_belief import period_belief, step_belief
 from rhodec_mav.runtime.mission_log import LOG_VERSION, MissionLog
+from rhodec_mav.runtime.model_provider import make_provider
 from rhodec_mav.runtime.transport import Transport
 
 _BITS = shannon_entropy(2.0)
@@ -212,6 +213,8 @@ class GroundStation:
     ) -> None:
         self.s = settings
         self.model = settings.model
+        # the model of each epoch and the belief it is planned from (model_provider.py)
+        self.provider = make_provider(settings)
         self.transport = transport
         self.log = log
         self.view = view
@@ -268,11 +271,12 @@ class GroundStation:
                      rules: Any) -> None:
         """Advance the monitor's joint belief b_t → b_{t+1} on step t's actions and observations
         (ignoring observations that are impossible under the model) and record the step."""
-        b = self.step_beliefs[t]
+        model = self.provider.model(t // self.s.c) or self.model
+        b = self.step_beliefs[t] = self.provider.step_prior(t, self.step_beliefs[t])
         try:
-            post, _ = step_belief(self.model, b, acts, obs)
+            post, _ = step_belief(model, b, acts, obs)
         except ZeroProbabilityHistory:
-            post, _ = step_belief(self.model, b, acts, [None] * self.n)
+            post, _ = step_belief(model, b, acts, [None] * self.n)
         self.step_beliefs.append(post)
         self.step_actions.append(tuple(acts))
         self.step_observations.append(tuple(obs))
@@ -331,10 +335,12 @@ class GroundStation:
                         self._policy_packets[i + 1] = msg.encode(msg.PolicyPacket(
                             self.s.name, i + 1, self._next_seq(), e, int(r["start_step"]),
                             lp.n_observations, tuple(tuple(int(x) for x in rr) for rr in lp.rules),
-                            float(r["value"] or 0.0), time.time()))
+                            float(r["value"] or 0.0), time.time(),
+                            **self.provider.policy_fields(e, i + 1)))
             elif kind == "period":
                 k = int(r["period"])
-                self.beliefs[k + 1] = np.asarray(r["belief"], dtype=float)
+                self.provider.restore(k + 1, r.get("model_state"))
+                self.beliefs[k + 1] = np.asarray(r.get("plan_belief", r["belief"]), dtype=float)
                 self.next_period = max(self.next_period, k + 1)
                 if r["missing"]:
                     self.marginalised.append((k, tuple(r["missing"])))
@@ -632,28 +638,31 @@ class GroundStation:
         pols: list[LocalPolicy | None] = list(joint.local)
         note = ""
         try:
-            res = period_belief(self.model, prior, pols, histories, c)
+            res = period_belief(self.provider.model(k), prior, pols, histories, c)
         except ZeroProbabilityHistory:
             # The known observations are impossible under the assumed policies (an agent that
             # did not follow them): keep only the actions, forget the observations.
             blind = [None if h is None else [(a, None) for a, _ in h] for h in histories]
-            res = period_belief(self.model, prior, pols, blind, c)
+            res = period_belief(self.provider.model(k), prior, pols, blind, c)
             note = "observations inconsistent with the missing agents' policies: dropped"
         missing = tuple(m + 1 for m in res.missing)
         if missing:
             self.marginalised.append((k, missing))
         post = res.belief
-        self.beliefs[k + 1] = post
+        # the provider may re-map: epoch k+1's model and the belief it is planned from
+        plan_b, state = self.provider.next_epoch(k, post, per.histories)
+        self.beliefs[k + 1] = plan_b
         self.next_period = k + 1
         self.periods.pop(k, None)
-        self._plan(k + 1, post, reason=reason, ready_at=ready_at, missing=missing)
+        self._plan(k + 1, plan_b, reason=reason, ready_at=ready_at, missing=missing)
         # Publish first, then make the period and the policy durable: the fsyncs are not on
         # the history-in -> policy-out path (a kill in between loses only this period's
         # records; every packet received is already in the log).
         self._publish_epoch(k + 1, period_record={
             "period": k, "start_step": k * c, "reason": reason, "used": used,
             "missing": list(missing), "prior": prior, "belief": post,
-            "probability": res.probability, "note": note})
+            "probability": res.probability, "note": note, **({} if state is None else {
+                "model_state": state, "plan_belief": plan_b})})
 
     def _plan(self, epoch: int, belief: np.ndarray, *, reason: str, ready_at: float,
               missing: tuple[int, ...] = ()) -> None:
@@ -663,8 +672,8 @@ class GroundStation:
         deadline = None if epoch == 0 else self.s.solve_deadline
         t0 = self.clock()
         try:
-            sol = solve(self.s.mission.planner(), self.model, self.s.mission.horizon,
-                        belief, deadline=deadline)
+            sol = solve(self.s.mission.planner(), self.provider.model(epoch),
+                        self.s.mission.horizon, belief, deadline=deadline)
         except Exception as exc:  # noqa: BLE001 - the service must go on: plan the fallback
             sol = self._fallback_solution(epoch, belief, exc)
         solve_s = self.clock() - t0
@@ -675,7 +684,7 @@ class GroundStation:
                 pkt = msg.PolicyPacket(
                     self.s.name, i + 1, self._next_seq(), epoch, start, lp.n_observations,
                     tuple(tuple(int(x) for x in r) for r in lp.rules), float(sol.value),
-                    time.time())
+                    time.time(), **self.provider.policy_fields(epoch, i + 1))
                 self._policy_packets[i + 1] = msg.encode(pkt)
         record = {"epoch": epoch, "start_step": start, "value": float(sol.value),
                   "upper_bound": float(sol.upper_bound), "solve_seconds": solve_s,
@@ -736,14 +745,17 @@ class GroundStation:
                       f"{record['start_step'] + self.s.c - 1}: value {sol.value:.4f}, solve "
                       f"{1000 * record['solve_seconds']:.1f} ms, history-in→policy-out "
                       f"{1000 * latency:.1f} ms ({record['reason']}{miss})")
+            extra = self.provider.view(e)
+            if extra:
+                self._say(extra)
 
     def _close_step_if_ready(self, now: float) -> bool:
         t = self.next_step
         if t >= self.s.steps:
             return False
         st = self.steps.get(t)
-        if st is None or st.first_seen is None:
-            return False
+        if st is None or st.first_seen is None or self.provider.model(t // self.s.c) is None:
+            return False  # (the monitor waits for the model of the step's epoch)
         known = sum(1 for a in range(1, self.n + 1)
                     if a in st.statuses or self._from_history(a, t) is not None)
         if known < self.n and now < st.first_seen + self.s.history_timeout:
@@ -774,8 +786,9 @@ class GroundStation:
                 obs.append(p.observation)
                 rules.append(p.rule)
                 used[str(a)] = got[1]
-        b = self.step_beliefs[t]
-        rho = float(self.model.rho(b, self.model.joint_action(acts)))
+        model = self.provider.model(t // self.s.c) or self.model
+        b = self.provider.step_prior(t, self.step_beliefs[t])
+        rho = float(model.rho(b, model.joint_action(acts)))
         ent = float(_BITS(b))
         self._record_step(t, acts, obs, rules)
         if self.log is not None:
@@ -799,6 +812,8 @@ class GroundStation:
             self.model, self.s, self.step_beliefs, self.step_actions, self.step_observations,
             self.plans, self.marginalised, dict(self.rejects.counts), self.late,
             self.step_rules)
+        if extra := self.provider.summary():
+            self.summary["model"] = extra
         if self.log is not None:
             self.log.write("summary", summary=self.summary)
 
@@ -898,6 +913,7 @@ def summarise(model: RhoDecPOMDP, s: RuntimeSettings, beliefs: list[np.ndarray],
                                                        for x in r)),
         "solves": len(plans),
         "solve_ms_median": 1000 * percentile(solves, 50),
+        "solve_ms_p95": 1000 * percentile(solves, 95),
         "solve_ms_max": 1000 * max(solves) if solves else float("nan"),
         "latency_ms_median": 1000 * percentile(lat, 50),
         "latency_ms_p95": 1000 * percentile(lat, 95),
@@ -920,14 +936,15 @@ def format_summary(summary: dict[str, Any], title: str = "distributed run") -> s
         f"{s['interference_steps']} steps",
         f"  steps on policy: {s['policy_steps']}, with fallback/missed/silent: "
         f"{s['fallback_steps']}",
-        f"  solves: {s['solves']} (median {s['solve_ms_median']:.2f} ms, max "
-        f"{s['solve_ms_max']:.2f} ms)",
+        f"  solves: {s['solves']} (median {s['solve_ms_median']:.2f} ms, p95 "
+        f"{s.get('solve_ms_p95', float('nan')):.2f} ms, max {s['solve_ms_max']:.2f} ms)",
         f"  history-in -> policy-out: median {s['latency_ms_median']:.2f} ms, p95 "
         f"{s['latency_ms_p95']:.2f} ms (excluding the solve: median "
         f"{s['latency_excl_solve_ms_median']:.2f} ms, p95 {s['latency_excl_solve_ms_p95']:.2f} ms)",
         f"  periods marginalised over a missing history: "
         f"{', '.join(_marg(k, m) for k, m in s['marginalised_periods']) or 'none'}",
         f"  rejected packets: {s['rejected'] or 'none'}; late packets: {s['late_packets']}",
+        *s.get("model", {}).get("lines", []),
     ]
     return "\n".join(lines)
 
