@@ -10,7 +10,7 @@ import numpy as np
 from rhodec_mav.model import RhoDecPOMDP
 from sitl_mock.faults import MavFaults
 from sitl_mock.vehicle import Address, MockVehicle
-from sitl_mock.world import World
+from sitl_mock.world import RECORD_WINDOW, World
 
 
 class SitlMission:
@@ -19,7 +19,8 @@ class SitlMission:
     ``ports[i]`` is the UDP port of MAV i + 1 (0 / missing = ephemeral); ``peers[i]`` the
     addresses MAV i + 1 sends to unasked; ``faults`` maps MAVLink system id → :class:`MavFaults`.
     Other keywords go to :class:`World` (``step_timeout``, ``n_steps``, ``b0``,
-    ``ground_truth``) and :class:`MockVehicle` (``signing_key``, ``heartbeat_interval``,
+    ``ground_truth``, ``record_window``: the steps kept in memory by the world and by each
+    vehicle) and :class:`MockVehicle` (``signing_key``, ``heartbeat_interval``,
     ``telemetry_interval``). ``world`` / ``vehicle_class``: another world and vehicle kind
     (the sector-tracking mission's :mod:`sitl_mock.sector`); then ``model`` only gives the
     number of MAVs and the world keywords are not used.
@@ -39,6 +40,7 @@ class SitlMission:
         n_steps: int | None = None,
         b0: np.ndarray | None = None,
         ground_truth: str | Path | None = None,
+        record_window: int = RECORD_WINDOW,
         heartbeat_interval: float = 1.0,
         telemetry_interval: float = 0.25,
         host: str = "127.0.0.1",
@@ -47,7 +49,7 @@ class SitlMission:
     ) -> None:
         self.world = world if world is not None else World(
             model, model.n_agents, seed, step_timeout=step_timeout, n_steps=n_steps, b0=b0,
-            ground_truth=ground_truth,
+            ground_truth=ground_truth, record_window=record_window,
         )
         self.vehicles: list[MockVehicle] = []
         try:

@@ -679,6 +679,22 @@ class MockVehicle:
             if cap is not None and cap.record is None:
                 cap.record = rec
                 self._send_detection(rec.step)
+            self._forget_before(rec.step + 1 - self.world.record_window)
+
+    def _forget_before(self, oldest: int) -> None:
+        """Bounded memory: drop the captures, capture bookings and image records of steps
+        before ``oldest`` (the world's record window; requests for them are DENIED).
+        Amortised: runs when a table holds 64 entries more than the window."""
+        limit = self.world.record_window + 64
+        if len(self._captures) > limit:
+            for k in [k for k in self._captures if k < oldest]:
+                del self._captures[k]
+        if len(self._booked) > limit:
+            for key in [key for key, k in self._booked.items() if k < oldest]:
+                del self._booked[key]
+        if len(self._images) > limit:
+            for i in [i for i, (k, _) in self._images.items() if k < oldest]:
+                del self._images[i]
 
     def _send_detection(self, step: int) -> None:
         cap = self._captures[step]

@@ -19,6 +19,9 @@ has not acted then counts as camera (no interference) and gets no observation. R
 
 Observations of MAVs that did not act are still drawn (so the random streams stay aligned)
 but are not delivered. The ground-truth log is JSON Lines (see :meth:`World.write_header`).
+
+Memory is bounded: the world keeps the records of the last ``record_window`` steps (for MAVs
+that act late or ask again); the complete ground truth is the ground-truth file.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -38,6 +42,9 @@ from rhodec_mav.model import RhoDecPOMDP
 
 #: Version of the ground-truth file layout.
 GROUND_TRUTH_VERSION = 1
+
+#: Steps whose records the world (and each mock vehicle, its captures) keeps by default.
+RECORD_WINDOW = 256
 
 
 class WorldError(RuntimeError):
@@ -113,7 +120,9 @@ class World:
     resolves without the missing MAVs; ``None`` waits for all), ``n_steps`` (mission length;
     ``None`` unbounded), ``b0`` (initial belief to draw s_0 from; the model's by default),
     ``ground_truth`` (a path: the JSON Lines log is written there, one line per step,
-    flushed), ``clock`` (monotonic seconds; injectable for tests).
+    flushed), ``clock`` (monotonic seconds; injectable for tests), ``record_window`` (how
+    many of the latest resolved steps' records are kept in memory; older steps are only in
+    the ground-truth file, and acting in or waiting for them raises :class:`WorldError`).
     """
 
     def __init__(
@@ -127,6 +136,7 @@ class World:
         b0: np.ndarray | None = None,
         ground_truth: str | Path | None = None,
         clock: Callable[[], float] = time.monotonic,
+        record_window: int = RECORD_WINDOW,
     ) -> None:
         if n_mavs is None:
             n_mavs = model.n_agents
@@ -136,6 +146,8 @@ class World:
             raise WorldError(f"step_timeout must be ≥ 0 or None, got {step_timeout}")
         if n_steps is not None and n_steps < 0:
             raise WorldError(f"n_steps must be ≥ 0 or None, got {n_steps}")
+        if record_window < 1:
+            raise WorldError(f"record_window must be ≥ 1, got {record_window}")
         self.model = model
         self.n_mavs = int(n_mavs)
         self.seed = int(seed)
@@ -148,7 +160,8 @@ class World:
         self._step = 0
         self._pending: dict[int, int] = {}
         self._first_act: float | None = None
-        self._records: list[StepRecord] = []
+        self.record_window = int(record_window)
+        self._records: deque[StepRecord] = deque(maxlen=self.record_window)
         self._listeners: list[Listener] = []
         self._file: IO[str] | None = None
         if ground_truth is not None:
@@ -170,9 +183,21 @@ class World:
 
     @property
     def records(self) -> list[StepRecord]:
-        """Copy of the ground truth of every resolved step, in order."""
+        """Copy of the ground truth of the resolved steps still in memory (the last
+        ``record_window``; every step while the mission is shorter), in order."""
         with self._cond:
             return list(self._records)
+
+    def _record_locked(self, step: int) -> StepRecord | None:
+        """The record of resolved ``step`` (caller holds the lock); None if it has not
+        resolved; :class:`WorldError` if it is older than the window."""
+        if step >= self._step:
+            return None
+        first = self._step - len(self._records)
+        if step < first:
+            raise WorldError(f"step {step} is older than the {self.record_window} steps the "
+                             f"world keeps (it is at step {self._step}); see the ground truth")
+        return self._records[step - first]
 
     @property
     def done(self) -> bool:
@@ -220,7 +245,8 @@ class World:
         with self._cond:
             self._tick_locked()
             if step < self._step:
-                rec = self._records[step]
+                rec = self._record_locked(step)
+                assert rec is not None
                 return ActResult(step, rec, rec.delivered[mav], repeated=True)
             if self.n_steps is not None and self._step >= self.n_steps:
                 raise WorldError(f"the mission is over after {self.n_steps} steps (step {step})")
@@ -259,17 +285,19 @@ class World:
         while True:
             self.tick()
             with self._cond:
-                if step < len(self._records):
-                    return self._records[step]
+                rec = self._record_locked(step)
+                if rec is not None:
+                    return rec
                 left = end - time.monotonic()
                 if left <= 0:
                     return None
                 self._cond.wait(min(left, 0.01))
 
     def result(self, step: int) -> StepRecord | None:
-        """The record of ``step`` if it has resolved."""
+        """The record of ``step`` if it has resolved (:class:`WorldError` if it is older than
+        the window)."""
         with self._cond:
-            return self._records[step] if step < len(self._records) else None
+            return self._record_locked(step)
 
     def deadline(self) -> float | None:
         """Clock time at which the current step resolves without the missing MAVs."""

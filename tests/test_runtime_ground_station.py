@@ -50,7 +50,7 @@ class WorldPayload(PayloadController):
         return Detection(self.mav + 1, 1, step, -1 if z is None else z, action)
 
 
-def run(tmp_path, c=3, steps=51, drop=None, inject=None, history_timeout=0.3):
+def run(tmp_path, c=3, steps=51, drop=None, inject=None, history_timeout=0.3, watch=None):
     mission = load_mission(MISSION)
     s = runtime_settings(mission, c=c, steps=steps, seed=0, step_period=0.0,
                          policy_timeout=5.0, history_timeout=history_timeout, exact=True)
@@ -63,6 +63,8 @@ def run(tmp_path, c=3, steps=51, drop=None, inject=None, history_timeout=0.3):
                   lambda k, p: statuses.append(msg.decode(p, s.limits, "status", k)))
     log = MissionLog(tmp_path / "log.jsonl")
     gs = GroundStation(s, bus.transport(), log)
+    if watch is not None:
+        watch(gs)
     gs.start()
     agents = [Agent(s, i + 1, bus.transport(), WorldPayload(world, i), out=None)
               for i in range(2)]
@@ -78,6 +80,12 @@ def run(tmp_path, c=3, steps=51, drop=None, inject=None, history_timeout=0.3):
     return s, gs, agents, summary, statuses, spy
 
 
+def logged(kind: str, tmp_path) -> list[dict]:
+    """The records of one kind in the run's mission log (the ground station keeps none of the
+    per-step history in memory)."""
+    return [r for r in read_log(tmp_path / "log.jsonl")[0] if r["kind"] == kind]
+
+
 @pytest.mark.parametrize("c", [1, 2, 3])
 def test_same_run_as_the_simulator_and_one_solve_per_period(tmp_path, c):
     s, gs, agents, summary, statuses, _ = run(tmp_path, c=c)
@@ -87,19 +95,54 @@ def test_same_run_as_the_simulator_and_one_solve_per_period(tmp_path, c):
                           s.seed, s.steps)
     assert summary["joint_actions"] == ep.joint_actions.tolist()
     assert summary["total_reward"] == pytest.approx(ep.total(), abs=1e-12)
-    np.testing.assert_array_equal(np.array(gs.step_beliefs), ep.beliefs)
+    # every step's b_t as logged, and b_T the monitor holds at the end
+    beliefs = [r["belief"] for r in logged("step", tmp_path)]
+    assert [r["step"] for r in logged("step", tmp_path)] == list(range(s.steps))
+    np.testing.assert_array_equal(np.array([*beliefs, gs.belief]), ep.beliefs)
+    # the running totals agree with the summary computed from the log
+    assert gs.totals.steps == s.steps and gs.totals.policy_steps == summary["policy_steps"]
+    assert gs.totals.discounted_rho == pytest.approx(summary["total_reward"], abs=1e-9)
     # one solve per period, epoch k starting at step kc
     n_periods = -(-s.steps // c)
-    assert [p["epoch"] for p in gs.plans] == list(range(n_periods))
-    assert [p["start_step"] for p in gs.plans] == [k * c for k in range(n_periods)]
+    plans = logged("policy", tmp_path)
+    assert [p["epoch"] for p in plans] == list(range(n_periods))
+    assert [p["start_step"] for p in plans] == [k * c for k in range(n_periods)]
+    assert gs.totals.solves == summary["solves"] == n_periods
     assert len(ep.plans) == n_periods
-    for mine, theirs in zip(gs.plans, ep.plans, strict=True):
+    for mine, theirs in zip(plans, ep.plans, strict=True):
         assert mine["value"] == pytest.approx(theirs.value, abs=1e-12)
     # every agent acted at every step on the policy of epoch t // c
     assert len(statuses) == 2 * s.steps
     for p in statuses:
         assert p.epoch == p.step // c and p.rule == "policy"
     assert all(a.rejects.total == 0 for a in agents)
+
+
+def test_ground_station_state_stays_bounded(tmp_path):
+    """c = 1, 100 steps: at every closed step the ground station holds at most the open
+    period's and the next epoch's belief and policy, a few open steps and periods, and a
+    window of history packets — nothing that grows with the mission (the history is in the
+    log, which has all of it)."""
+    sizes: list[tuple[int, ...]] = []
+
+    def watch(gs):
+        record = gs._record_step
+
+        def spy(*args):
+            out = record(*args)
+            sizes.append((len(gs.beliefs), len(gs.policies), len(gs.periods), len(gs.steps),
+                          len(gs._hist_index), len(gs._policy_packets)))
+            return out
+
+        gs._record_step = spy
+
+    s, gs, _, summary, _, _ = run(tmp_path, c=1, steps=100, watch=watch)
+    assert summary is not None and summary["steps"] == 100 and len(sizes) == 100
+    worst = tuple(max(x[i] for x in sizes) for i in range(6))
+    assert worst[0] <= 2 and worst[1] <= 2 and worst[2] <= 3 and worst[3] <= 3, worst
+    assert worst[4] <= 2 * 4 and worst[5] == 2, worst
+    assert not hasattr(gs, "step_beliefs") and not hasattr(gs, "plans")
+    assert len(logged("step", tmp_path)) == 100 and len(logged("policy", tmp_path)) == 100
 
 
 def test_lost_history_is_marginalised_with_the_agents_policy(tmp_path):
@@ -120,13 +163,17 @@ def test_lost_history_is_marginalised_with_the_agents_policy(tmp_path):
     assert period2["used"]["2"] is None and period2["missing"] == [2]
     assert period2["reason"] == "deadline"
     # the logged belief is the exact marginal over agent 2's histories under its policy
-    pols = list(gs.policies[2].local)
+    from rhodec_mav.policy import JointPolicy
+
+    epoch2 = next(r for r in records if r["kind"] == "policy" and r["epoch"] == 2)
+    pols = list(JointPolicy.from_dict(epoch2["policy"]).local)
     h1 = [(p.action, p.observation) for p in sorted(statuses, key=lambda p: p.step)
           if p.agent == 1 and 6 <= p.step < 9]
     want = period_belief(s.model, np.array(period2["prior"]), pols, [h1, None], 3)
     np.testing.assert_allclose(period2["belief"], want.belief, atol=1e-15)
     # the mission carried on: every step by policy, every period planned
-    assert len(gs.plans) == 17
+    assert [r["epoch"] for r in records if r["kind"] == "policy"] == list(range(17))
+    assert gs.totals.solves == summary["solves"] == 17
     from rhodec_mav.cli.run import replay
 
     again, checks, _ = replay(tmp_path / "log.jsonl")

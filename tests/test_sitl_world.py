@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -33,6 +35,53 @@ def test_world_reproduces_the_shared_sampler(tmp_path):
         assert (recs[k].state, recs[k].joint_action, recs[k].next_state) == (s, a, s2)
         assert recs[k].observations == z and recs[k].delivered == z
         s = s2
+
+
+def test_world_keeps_a_bounded_window_and_the_file_everything(tmp_path):
+    path = tmp_path / "truth.jsonl"
+    world = World(MODEL, 2, 3, step_timeout=None, ground_truth=path, record_window=5)
+    full = World(MODEL, 2, 3, step_timeout=None)  # same seed, default window
+    for k in range(30):
+        world.run_joint((k % 2, 1))
+        full.run_joint((k % 2, 1))
+    world.close()
+    _, recs = read_ground_truth(path)
+    assert recs == full.records and len(recs) == 30
+    assert world.records == recs[-5:]
+    assert world.result(29) == recs[29] and world.result(25) == recs[25]
+    late = world.act(0, 1, 26)  # a late MAV inside the window still learns its step's outcome
+    assert late.repeated and late.record == recs[26]
+    for old in (world.result, lambda k: world.act(0, 0, k), lambda k: world.wait(k, 0.1)):
+        with pytest.raises(WorldError, match="older than the 5 steps"):
+            old(24)
+    with pytest.raises(WorldError, match="record_window"):
+        World(MODEL, 2, 0, record_window=0)
+
+
+def test_vehicles_forget_captures_outside_the_window():
+    from sitl_mock.mission import SitlMission
+    from sitl_mock.vehicle import CAMERA, CAMERA_COMPONENT, DENIED, mavlink
+
+    window = 4
+    m = SitlMission(MODEL, seed=2, step_timeout=None, record_window=window)  # not started
+    try:
+        cmd = mavlink.MAV_CMD_IMAGE_START_CAPTURE
+        for k in range(300):
+            for v in m.vehicles:  # one camera capture per MAV and step, sequence key k + 1
+                v._capture(CAMERA_COMPONENT, CAMERA, float(k + 1), (255, 190), cmd)
+            for v in m.vehicles:
+                v._drain_resolved()
+                with contextlib.suppress(BlockingIOError):  # the thread's wake-ups: not running
+                    v._wake_r.recv(4096)
+        assert m.world.step == 300 and len(m.world.records) == window
+        for v in m.vehicles:
+            for table in (v._captures, v._booked, v._images):
+                assert 0 < len(table) <= window + 64 + 1
+            assert max(v._captures) == 299 and min(v._captures) >= 299 - window - 64
+            assert v._request_detection(CAMERA_COMPONENT, 3, (255, 190)) == DENIED
+            assert v._request_detection(CAMERA_COMPONENT, 299, (255, 190)) != DENIED
+    finally:
+        m.stop()
 
 
 def test_deadline_counts_missing_mav_as_camera_without_observation():

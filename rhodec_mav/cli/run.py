@@ -214,6 +214,7 @@ def cmd_run(args: argparse.Namespace) -> int:
                     gs.resume(records)
                 except MissionError as exc:
                     raise RunError(f"{log_path}: {exc}") from None
+                records = []  # rebuilt; the ground station keeps no copy of the log
                 if not args.quiet:
                     print(f"resumed from {log_path}: epoch {gs.epoch}, next period "
                           f"{gs.next_period}, next step {gs.next_step}", flush=True)

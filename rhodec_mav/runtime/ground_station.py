@@ -21,6 +21,13 @@ starts at step kc:
 5. Everything received and computed goes to the durable :class:`.MissionLog`; the run ends
    when the monitor has closed step T−1, with a summary (:func:`format_summary`).
 
+Memory is bounded, whatever the mission's length: the process keeps only what it still needs
+— the planning belief and joint policy of the open period, the monitor's current joint belief,
+the packets of periods and steps still open, a window of recent history packets and a few
+running totals (:attr:`GroundStation.totals`). The per-step history (beliefs, actions,
+observations, plans) lives in the mission log; the final summary is computed from the log
+(:func:`history_from_log`), as ``rhodec-gcs replay`` and a restart read it.
+
 Malformed packets, packets for another mission or from an unknown agent are rejected, counted
 and logged; nothing a peer sends can stop the service.
 """
@@ -35,6 +42,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, TextIO
 
 import numpy as np
@@ -45,7 +53,7 @@ from rhodec_mav.model import Objective, RhoDecPOMDP, shannon_entropy
 from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.joint_belief import period_belief, step_belief
-from rhodec_mav.runtime.mission_log import LOG_VERSION, MissionLog
+from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog, iter_records
 from rhodec_mav.runtime.model_provider import make_provider
 from rhodec_mav.runtime.transport import Transport
 
@@ -194,12 +202,40 @@ class _Step:
     first_seen: float | None = None
 
 
+@dataclass
+class _Totals:
+    """Running aggregates the ground station keeps instead of the per-step history (which is
+    in the mission log): closed steps, steps on the planned policy and on fallback (as the
+    summary counts them), Σ_t γ^t ρ(b_t, a_t) over the closed steps (the monitor's reward so
+    far; the total reward of the paper objective once the mission is over), solves and
+    marginalised periods."""
+
+    steps: int = 0
+    policy_steps: int = 0
+    fallback_steps: int = 0
+    discounted_rho: float = 0.0
+    solves: int = 0
+    marginalised_periods: int = 0
+
+    def add_step(self, t: int, rho: float, discount: float, rules: Any) -> None:  # noqa: ANN401
+        self.steps += 1
+        self.discounted_rho += discount**t * rho
+        self.policy_steps += all(r == "policy" for r in rules)
+        self.fallback_steps += any(r in ("fallback", "missed", "silent") for r in rules)
+
+
 class GroundStation:
     """One mission's planner service on a :class:`Transport` (module docstring).
 
     ``view``: a stream for the live per-step view (None: quiet); ``log``: the mission log
-    (None: no log, for unit tests). Call :meth:`run` (blocks until the mission is over or
+    (None: no log file — the records are kept in a :class:`.MemoryLog`, which grows with the
+    mission; for unit tests). Call :meth:`run` (blocks until the mission is over or
     ``timeout`` seconds pass; returns the summary) or drive it with :meth:`poll`.
+
+    State (bounded; module docstring): ``beliefs`` / ``policies`` hold the planning belief and
+    joint policy of the open period (and the next epoch's once planned), ``belief`` the
+    monitor's joint belief b_t at its next step t, ``totals`` the running counts; the history
+    is read back from ``log``.
     """
 
     def __init__(
@@ -216,7 +252,7 @@ class GroundStation:
         # the model of each epoch and the belief it is planned from (model_provider.py)
         self.provider = make_provider(settings)
         self.transport = transport
-        self.log = log
+        self.log: MissionLog | MemoryLog = MemoryLog() if log is None else log
         self.view = view
         self.clock = clock
         self.keys = settings.keys
@@ -232,21 +268,17 @@ class GroundStation:
         self._started = False
         self._seq = 0
         self._t0 = clock()
-        # planning state
+        # planning state: only the open period's (closed ones are in the log)
         self.epoch = -1
         self.beliefs: dict[int, np.ndarray] = {0: np.array(self.model.b0, dtype=float)}
         self.policies: dict[int, JointPolicy] = {}
-        self.plans: list[dict[str, Any]] = []
         self.periods: dict[int, _Period] = {}
         self.next_period = 0
-        self.marginalised: list[tuple[int, tuple[int, ...]]] = []
-        # monitor state
+        # monitor state: the joint belief b_t at the next step t to close
         self.steps: dict[int, _Step] = {}
         self.next_step = 0
-        self.step_beliefs: list[np.ndarray] = [np.array(self.model.b0, dtype=float)]
-        self.step_actions: list[tuple[int, ...]] = []
-        self.step_observations: list[tuple[int | None, ...]] = []
-        self.step_rules: list[tuple[str, ...]] = []
+        self.belief = np.array(self.model.b0, dtype=float)
+        self.totals = _Totals()
         self.summary: dict[str, Any] | None = None
         self._camera = camera_actions(self.model)
         self._handles: list[Any] = []
@@ -268,19 +300,20 @@ class GroundStation:
         ]
 
     def _record_step(self, t: int, acts: list[int], obs: list[int | None],
-                     rules: Any) -> None:
+                     rules: Any) -> tuple[np.ndarray, float]:  # noqa: ANN401
         """Advance the monitor's joint belief b_t → b_{t+1} on step t's actions and observations
-        (ignoring observations that are impossible under the model) and record the step."""
+        (ignoring observations that are impossible under the model) and count the step in the
+        totals; returns (b_t, ρ(b_t, a_t)). The step itself goes to the log (caller)."""
         model = self.provider.model(t // self.s.c) or self.model
-        b = self.step_beliefs[t] = self.provider.step_prior(t, self.step_beliefs[t])
+        b = self.provider.step_prior(t, self.belief)
+        rho = float(model.rho(b, model.joint_action(acts)))
         try:
             post, _ = step_belief(model, b, acts, obs)
         except ZeroProbabilityHistory:
             post, _ = step_belief(model, b, acts, [None] * self.n)
-        self.step_beliefs.append(post)
-        self.step_actions.append(tuple(acts))
-        self.step_observations.append(tuple(obs))
-        self.step_rules.append(tuple(rules))
+        self.belief = post
+        self.totals.add_step(t, rho, self.model.discount, rules)
+        return b, rho
 
     def start(self) -> None:
         """Subscribe, declare the queryables and the token, plan epoch 0."""
@@ -294,10 +327,10 @@ class GroundStation:
         (call instead of :meth:`start`; the log must be reopened with
         :meth:`.MissionLog.resume`).
 
-        Restored: every published epoch's joint policy and the policy packets (so restarting
-        agents get their current policy), the planning beliefs of every closed period, the
-        monitor's closed steps (beliefs, actions, observations, rules), the history and status
-        packets of periods and steps still open, the marginalised periods, reject and late
+        Restored: the current epoch's joint policy and policy packets (so restarting agents get
+        their current policy), the planning belief of the open period, the monitor's joint
+        belief after its last closed step (recomputed step by step from b0) and the totals,
+        the history and status packets of periods and steps still open, reject and late
         counters. The agents' histories republished at the next boundaries (and the history
         entries that stand in for statuses lost while this process was down) fill in the rest.
         Raises :class:`MissionError` for a log of another mission or a finished one."""
@@ -312,12 +345,23 @@ class GroundStation:
         if any(r["kind"] == "summary" for r in records):
             raise MissionError("the existing mission log is of a finished mission; use a new "
                                "--log path")
-        packets: dict[int, dict[str, Any]] = {}
+        # accepted packets of periods and steps that may still be open, pruned as the log's
+        # period and step records close them (the state stays bounded on a long log)
+        packets: list[tuple[int, msg.HistoryPacket | msg.StatusPacket]] = []
+        kept = 256
         for r in records:
             kind = r["kind"]
             if kind == "packet":
                 if r["accepted"]:
-                    packets[int(r["seq"])] = r
+                    try:
+                        pkt = msg.decode(r["packet"].encode(), self.limits, key=r["key"])
+                    except msg.PacketError:
+                        continue
+                    if isinstance(pkt, msg.HistoryPacket | msg.StatusPacket):
+                        packets.append((int(r["seq"]), pkt))
+                    if len(packets) > 2 * kept:
+                        packets = [x for x in packets if self._maybe_open(x[1])]
+                        kept = max(256, len(packets))
                 else:
                     self.rejects.counts[r["reason"]] = self.rejects.counts.get(r["reason"], 0) + 1
             elif kind == "late":
@@ -325,11 +369,10 @@ class GroundStation:
             elif kind == "policy":
                 e = int(r["epoch"])
                 pol = JointPolicy.from_dict(r["policy"], "mission log policy")
-                self.policies[e] = pol
+                if e >= self.next_period:  # older epochs' periods are closed: not needed
+                    self.policies[e] = pol
                 self.epoch = max(self.epoch, e)
-                self.plans.append({k: r.get(k) for k in (
-                    "epoch", "start_step", "value", "upper_bound", "solve_seconds",
-                    "latency_seconds", "latency_excl_solve_seconds", "reason", "missing")})
+                self.totals.solves += 1
                 with self._lock:
                     for i, lp in enumerate(pol.local):
                         self._policy_packets[i + 1] = msg.encode(msg.PolicyPacket(
@@ -342,8 +385,9 @@ class GroundStation:
                 self.provider.restore(k + 1, r.get("model_state"))
                 self.beliefs[k + 1] = np.asarray(r.get("plan_belief", r["belief"]), dtype=float)
                 self.next_period = max(self.next_period, k + 1)
+                self._prune_planning()
                 if r["missing"]:
-                    self.marginalised.append((k, tuple(r["missing"])))
+                    self.totals.marginalised_periods += 1
             elif kind == "step":
                 t = int(r["step"])
                 if t != self.next_step:
@@ -354,10 +398,8 @@ class GroundStation:
                 self.next_step = t + 1
         now = self.clock()
         # the packets of what is still open, as if they had just arrived (no new log records)
-        for seq, r in sorted(packets.items()):
-            try:
-                pkt = msg.decode(r["packet"].encode(), self.limits, key=r["key"])
-            except msg.PacketError:
+        for seq, pkt in packets:
+            if not self._maybe_open(pkt):
                 continue
             if isinstance(pkt, msg.HistoryPacket):
                 prev = self._hist_index.get((pkt.agent, pkt.period))
@@ -378,6 +420,7 @@ class GroundStation:
                     v.epoch = max(v.epoch, pkt.epoch)
         self.resumed = {"epoch": self.epoch, "next_period": self.next_period,
                         "next_step": self.next_step, "records": len(records)}
+        self._prune_planning()
         self._declare()
         if self.log is not None:
             self.log.write("restart", **self.resumed)
@@ -395,6 +438,22 @@ class GroundStation:
         # the current epoch again, for agents that missed it while this process was down
         for agent, payload in sorted(self._policy_packets.items()):
             self.transport.put(self.keys.policy(agent), payload)
+
+    def _maybe_open(self, pkt: msg.HistoryPacket | msg.StatusPacket) -> bool:
+        """Whether a packet read from the log at :meth:`resume` can still matter: a status of
+        a step the monitor has not closed, a history of a period not closed or in the window
+        the live service keeps (:meth:`_from_history`, duplicate detection)."""
+        if isinstance(pkt, msg.StatusPacket):
+            return pkt.step >= self.next_step
+        return pkt.period >= min(self.next_period, self.next_step // self.s.c - 1)
+
+    def _prune_planning(self) -> None:
+        """Forget the planning beliefs and joint policies of closed periods (they are in the
+        log); what is left is the open period's and, once planned, the next epoch's."""
+        k = self.next_period
+        for d in (self.beliefs, self.policies):
+            for e in [e for e in d if e < k]:
+                del d[e]
 
     def _push(self, kind: str, key: str, payload: Any) -> None:  # noqa: ANN401
         self._events.put((kind, key, payload, self.clock()))
@@ -647,7 +706,7 @@ class GroundStation:
             note = "observations inconsistent with the missing agents' policies: dropped"
         missing = tuple(m + 1 for m in res.missing)
         if missing:
-            self.marginalised.append((k, missing))
+            self.totals.marginalised_periods += 1
         post = res.belief
         # the provider may re-map: epoch k+1's model and the belief it is planned from
         plan_b, state = self.provider.next_epoch(k, post, per.histories)
@@ -655,6 +714,7 @@ class GroundStation:
         self.next_period = k + 1
         self.periods.pop(k, None)
         self._plan(k + 1, plan_b, reason=reason, ready_at=ready_at, missing=missing)
+        self._prune_planning()
         # Publish first, then make the period and the policy durable: the fsyncs are not on
         # the history-in -> policy-out path (a kill in between loses only this period's
         # records; every packet received is already in the log).
@@ -690,7 +750,7 @@ class GroundStation:
                   "upper_bound": float(sol.upper_bound), "solve_seconds": solve_s,
                   "ready_at": ready_at, "reason": reason, "missing": list(missing),
                   "stats": {k: v for k, v in sol.stats.items()}}
-        self.plans.append(record)
+        self.totals.solves += 1
         self._pending_log = (epoch, belief, sol, record)
 
     def _fallback_solution(self, epoch: int, belief: np.ndarray, exc: Exception) -> Any:  # noqa: ANN401
@@ -786,11 +846,8 @@ class GroundStation:
                 obs.append(p.observation)
                 rules.append(p.rule)
                 used[str(a)] = got[1]
-        model = self.provider.model(t // self.s.c) or self.model
-        b = self.provider.step_prior(t, self.step_beliefs[t])
-        rho = float(model.rho(b, model.joint_action(acts)))
+        b, rho = self._record_step(t, acts, obs, rules)
         ent = float(_BITS(b))
-        self._record_step(t, acts, obs, rules)
         if self.log is not None:
             self.log.write("step", step=t, used=used, from_history=from_history,
                            actions=acts, observations=obs, rules=rules, belief=b,
@@ -808,10 +865,16 @@ class GroundStation:
         return True
 
     def _finish(self) -> None:
+        """The summary, from the per-step history read back from the log (this process does
+        not keep it) and the final joint belief b_T it holds."""
+        h = history_from_log(self.log)
+        if len(h.actions) != self.totals.steps or len(h.plans) != self.totals.solves:
+            print(f"rhodec-gcs: warning: the mission log {self.log.path} has "
+                  f"{len(h.actions)} step and {len(h.plans)} policy records, this process "
+                  f"counted {self.totals.steps} and {self.totals.solves}", file=sys.stderr)
         self.summary = summarise(
-            self.model, self.s, self.step_beliefs, self.step_actions, self.step_observations,
-            self.plans, self.marginalised, dict(self.rejects.counts), self.late,
-            self.step_rules)
+            self.model, self.s, [*h.beliefs, self.belief], h.actions, h.observations, h.plans,
+            h.marginalised, dict(self.rejects.counts), self.late, h.rules)
         if extra := self.provider.summary():
             self.summary["model"] = extra
         if self.log is not None:
@@ -877,6 +940,47 @@ def episode_total(model: RhoDecPOMDP, beliefs: np.ndarray, joint_actions: np.nda
     if objective.terminal:
         total -= model.alpha * model.discount**T * float(uncertainty[T])
     return total, expected, uncertainty
+
+
+@dataclass
+class LoggedHistory:
+    """The per-step history of a run as its mission log has it (:func:`history_from_log`):
+    b_t, actions, observations and rules of every closed step (the first record of a step
+    counts), every policy record's solve and latency figures, the marginalised periods."""
+
+    beliefs: list[np.ndarray] = field(default_factory=list)
+    actions: list[tuple[int, ...]] = field(default_factory=list)
+    observations: list[tuple[int | None, ...]] = field(default_factory=list)
+    rules: list[tuple[str, ...]] = field(default_factory=list)
+    plans: list[dict[str, Any]] = field(default_factory=list)
+    marginalised: list[tuple[int, tuple[int, ...]]] = field(default_factory=list)
+
+
+def history_from_log(log: str | Path | MissionLog | MemoryLog) -> LoggedHistory:
+    """Read the per-step history back from a mission log (streamed: only the step, period and
+    policy records are parsed, one at a time). The ground station's summary is computed from
+    it; ``rhodec-gcs replay`` recomputes the same values from the packets instead."""
+    h = LoggedHistory()
+    seen: set[int] = set()
+    for r in iter_records(log, ("step", "period", "policy")):
+        kind = r["kind"]
+        if kind == "step":
+            t = int(r["step"])
+            if t in seen:
+                continue
+            seen.add(t)
+            h.beliefs.append(np.asarray(r["belief"], dtype=float))
+            h.actions.append(tuple(int(a) for a in r["actions"]))
+            h.observations.append(tuple(None if z is None else int(z)
+                                        for z in r["observations"]))
+            h.rules.append(tuple(str(x) for x in r["rules"]))
+        elif kind == "policy":
+            h.plans.append({k: r.get(k) for k in (
+                "epoch", "start_step", "value", "upper_bound", "solve_seconds",
+                "latency_seconds", "latency_excl_solve_seconds", "reason", "missing")})
+        elif r["missing"]:
+            h.marginalised.append((int(r["period"]), tuple(int(m) for m in r["missing"])))
+    return h
 
 
 def summarise(model: RhoDecPOMDP, s: RuntimeSettings, beliefs: list[np.ndarray],

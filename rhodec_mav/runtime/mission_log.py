@@ -30,6 +30,12 @@ Record kinds (fields besides seq, t, kind):
   (:meth:`MissionLog.resume`, ``GroundStation.resume``): ``epoch``, ``next_period``,
   ``next_step``; the records before it are not repeated after it;
 * ``summary`` — the final summary printed by ``rhodec-gcs run`` (and recomputed by replay).
+
+The log is the ground station's only record of the mission's history: the running process
+keeps just its current state (``GroundStation``), and whatever needs the whole history — the
+final summary, ``rhodec-gcs replay``, a restart — reads it back from here (:func:`iter_records`
+streams a log without holding it in memory). :class:`MemoryLog` is the stand-in of a ground
+station that runs without a log file (unit tests): it keeps every record in memory.
 """
 
 from __future__ import annotations
@@ -39,6 +45,7 @@ import math
 import os
 import threading
 import time
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -141,6 +148,67 @@ class MissionLog:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class MemoryLog:
+    """A mission log kept in memory (a ground station without a log file): the same
+    :meth:`write` / :meth:`sync` / :meth:`close` as :class:`MissionLog`, the records in
+    :attr:`records`. It grows with the mission; meant for unit tests."""
+
+    path: Path | None = None
+
+    def __init__(self) -> None:
+        self.records: list[dict[str, Any]] = []
+        self._lock = threading.Lock()
+
+    def write(self, kind: str, **fields: Any) -> int:  # noqa: ANN401
+        """Append one record (JSON-clean, as the file log would store it); returns its seq."""
+        with self._lock:
+            seq = len(self.records)
+            self.records.append(json.loads(json.dumps(
+                {"seq": seq, "t": time.time(), "kind": kind} | _clean(fields),
+                allow_nan=False)))
+            return seq
+
+    def sync(self) -> None:
+        """Nothing to make durable."""
+
+    def close(self) -> None:
+        """Nothing to close."""
+
+
+def iter_records(log: str | Path | MissionLog | MemoryLog, kinds: Iterable[str] | None = None
+                 ) -> Iterator[dict[str, Any]]:
+    """The complete records of a log, in order, optionally only those of some ``kinds``,
+    streamed line by line (a file log is never held in memory as a whole). Torn or
+    unreadable lines are skipped (:func:`read_log` reports them). A :class:`MissionLog` is
+    read from its file: every record it wrote is there (each write is flushed)."""
+    wanted = None if kinds is None else frozenset(kinds)
+    if isinstance(log, MemoryLog):
+        with log._lock:
+            records = list(log.records)
+        yield from (r for r in records if wanted is None or r["kind"] in wanted)
+        return
+    path = log.path if isinstance(log, MissionLog) else Path(log)
+    if path is None:
+        return
+    # MissionLog writes "seq", "t", "kind" first: a line whose first 120 bytes do not name a
+    # wanted kind is skipped without parsing it.
+    needles = None if wanted is None else [f'"{k}"'.encode() for k in wanted]
+    try:
+        fh = open(path, "rb")  # noqa: SIM115 - closed below (generator)
+    except OSError as exc:
+        raise MissionLogError(f"{path}: cannot read ({exc.strerror})") from None
+    with fh:
+        for raw in fh:
+            if needles is not None and not any(n in raw[:120] for n in needles):
+                continue
+            try:
+                rec = json.loads(raw.decode("utf-8"))
+            except (UnicodeDecodeError, ValueError):
+                continue
+            if isinstance(rec, dict) and (wanted is None or rec.get("kind") in wanted):
+                yield rec
 
 
 def read_log(path: str | Path) -> tuple[list[dict[str, Any]], list[str]]:
