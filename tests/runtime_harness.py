@@ -58,12 +58,16 @@ class Run:
     def summary_path(self) -> Path:
         return self.work / "summary.json"
 
-    def start_gcs(self, extra: Sequence[str] = ()) -> subprocess.Popen[Any]:
+    def start_gcs(self, extra: Sequence[str] = (), env: dict[str, str] | None = None
+                  ) -> subprocess.Popen[Any]:
+        """(Re)start the ground station on the run's log; ``env``: extra environment (the
+        ground station's test hooks)."""
         self.gcs_starts += 1
         out = open(self.work / f"gcs{self.gcs_starts}.out", "w")  # noqa: SIM115
         self.gcs = self.procs.start(
             f"gcs{self.gcs_starts}", gcs_cmd(self.mission, self.endpoint, self.log,
-                                             self.gcs_options + list(extra)), out)
+                                             self.gcs_options + list(extra)), out,
+            extra_env=env)
         return self.gcs
 
     def start_agent(self, i: int, tag: str = "", extra: Sequence[str] = ()
@@ -99,9 +103,10 @@ def launch(procs: Processes, work: Path, *, c: int = 3, steps: int = 51, period:
            policy_timeout: float = 5.0, mission: str = MISSION, exact: bool = True,
            sitl_extra: Sequence[str] = (), agent_extra: Sequence[str] = (),
            gcs_extra: Sequence[str] = (), n_agents: int | None = None,
-           start_agents: bool = True, timeout: float = 120.0, endpoint: str | None = None
-           ) -> Run:
-    """Start SITL, ground station and the agents of one mission; returns the :class:`Run`."""
+           start_agents: bool = True, timeout: float = 120.0, endpoint: str | None = None,
+           gcs_env: dict[str, str] | None = None) -> Run:
+    """Start SITL, ground station (with ``gcs_env`` added to its environment) and the agents
+    of one mission; returns the :class:`Run`."""
     options = ["--c", str(c), "--steps", str(steps), "--seed", str(seed),
                "--step-period", str(period), "--policy-timeout", str(policy_timeout),
                "--history-timeout", str(history_timeout), "--startup-timeout", "30"]
@@ -113,7 +118,7 @@ def launch(procs: Processes, work: Path, *, c: int = 3, steps: int = 51, period:
         *gcs_extra]
     run = Run(procs, work, mission, options, gcs_options, endpoint, ports, sitl=sitl,
               agent_extra=list(agent_extra))
-    run.start_gcs()
+    run.start_gcs(env=gcs_env)
     if start_agents:
         for i in range(1, (n_agents or len(ports)) + 1):
             run.start_agent(i)

@@ -7,12 +7,14 @@ every step, period and policy exactly once and every recomputed value equal."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import time
 
 import pytest
 
 from rhodec_mav.cli.run import Processes
+from rhodec_mav.runtime.ground_station import KILL_AFTER_PERIOD_ENV
 from rhodec_mav.runtime.mission_log import read_log
 from tests.runtime_harness import launch, lines, true_outcome, wait_until
 
@@ -75,6 +77,43 @@ def test_ground_station_kill_and_restart_resumes_from_the_log(procs, tmp_path):
     assert later, "no planned step after the restart"
     # ... and the monitor knows what the MAVs did while the ground station was down (from
     # their republished histories): its actions are the world's
+    assert run.summary()["joint_actions"] == true_outcome(tmp_path)["joint_actions"]
+
+
+def test_ground_station_killed_between_period_and_policy_records(procs, tmp_path):
+    """The crash window inside a re-plan: the period record of period k is in the log, the
+    policy record of epoch k + 1 is not (and that epoch never went out). The test hook makes
+    the ground station SIGKILL itself at exactly that point; restarted, it plans epoch k + 1
+    from the logged period belief and publishes it, and the log has every step, period and
+    epoch exactly once."""
+    steps, c, k = 45, 3, 4
+    run = launch(procs, tmp_path, c=c, steps=steps, period=0.1, step_timeout=0.5,
+                 history_timeout=0.5, policy_timeout=0.3, gcs_env={KILL_AFTER_PERIOD_ENV: str(k)})
+    assert run.gcs is not None
+    assert run.gcs.wait(40) == -signal.SIGKILL, run.gcs_out()  # killed itself, at period k
+    recs = run.records()
+    assert max(r["period"] for r in recs if r["kind"] == "period") == k
+    assert max(r["epoch"] for r in recs if r["kind"] == "policy") == k  # epoch k+1: not logged
+    time.sleep(0.3)
+    run.start_gcs()  # the same log, without the hook
+    assert run.gcs.wait(90) == 0, run.gcs_out()
+    for a in run.agents:
+        assert a.wait(30) == 0
+    recs = assert_log_intact(run, steps, c, restarts=1)
+    restart = next(i for i, r in enumerate(recs) if r["kind"] == "restart")
+    assert (recs[restart]["epoch"], recs[restart]["next_period"]) == (k, k + 1)
+    # epoch k + 1 was planned once, after the restart, from the logged belief of period k
+    period_k = next(r for r in recs if r["kind"] == "period" and r["period"] == k)
+    epoch_k1 = [(i, r) for i, r in enumerate(recs) if r["kind"] == "policy"
+                and r["epoch"] == k + 1]
+    assert len(epoch_k1) == 1 and epoch_k1[0][0] > restart
+    assert epoch_k1[0][1]["reason"] == "resume"
+    assert epoch_k1[0][1]["belief"] == period_k.get("plan_belief", period_k["belief"])
+    # the agents flew planned policies of the epochs after it, and the monitor equals the world
+    for i in (1, 2):
+        flown = {int(m.group(1)) for x in lines(tmp_path / f"agent{i}.out")
+                 if (m := re.match(r"agent \d+: step \d+ epoch (\d+) policy:", x))}
+        assert max(flown) == (steps - 1) // c and any(e > k for e in flown), flown
     assert run.summary()["joint_actions"] == true_outcome(tmp_path)["joint_actions"]
 
 

@@ -525,8 +525,10 @@ class Processes:
         self.procs: list[tuple[str, subprocess.Popen[Any]]] = []
 
     def start(self, name: str, cmd: list[str], stdout: IO[Any] | int | None,
-              stderr: IO[Any] | int | None = subprocess.STDOUT) -> subprocess.Popen[Any]:
-        env = dict(os.environ)
+              stderr: IO[Any] | int | None = subprocess.STDOUT,
+              extra_env: dict[str, str] | None = None) -> subprocess.Popen[Any]:
+        """Start one child (its own session) with this environment plus ``extra_env``."""
+        env = dict(os.environ) | (extra_env or {})
         env["PYTHONUNBUFFERED"] = "1"
         root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH")

@@ -36,7 +36,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import queue
+import signal
 import sys
 import threading
 import time
@@ -58,6 +60,12 @@ from rhodec_mav.runtime.model_provider import make_provider
 from rhodec_mav.runtime.transport import Transport
 
 _BITS = shannon_entropy(2.0)
+
+#: Test hook, inert unless set: with ``RHODEC_GCS_KILL_AFTER_PERIOD=k`` in its environment the
+#: ground station SIGKILLs itself right after writing the ``period`` record of period k and
+#: before the ``policy`` record of epoch k + 1 (the crash window of
+#: tests/test_faults_crash.py). Never set it in the field.
+KILL_AFTER_PERIOD_ENV = "RHODEC_GCS_KILL_AFTER_PERIOD"
 
 
 # ---- settings shared by every runtime process ---------------------------------------------------
@@ -280,6 +288,8 @@ class GroundStation:
         self.belief = np.array(self.model.b0, dtype=float)
         self.totals = _Totals()
         self.summary: dict[str, Any] | None = None
+        kill = os.environ.get(KILL_AFTER_PERIOD_ENV, "").strip()
+        self._kill_after_period = int(kill) if kill.lstrip("-").isdigit() else None
         self._camera = camera_actions(self.model)
         self._handles: list[Any] = []
         self._hist_index: dict[tuple[int, int], tuple[msg.HistoryPacket, int]] = {}
@@ -788,6 +798,8 @@ class GroundStation:
         record["latency_excl_solve_seconds"] = max(0.0, latency - record["solve_seconds"])
         if self.log is not None and period_record is not None:
             self.log.write("period", **period_record)
+            if period_record["period"] == self._kill_after_period:  # test hook (inert if unset)
+                os.kill(os.getpid(), signal.SIGKILL)
         if self.log is not None:
             self.log.write("policy", epoch=e, start_step=record["start_step"], belief=belief,
                            policy=sol.policy.to_dict(self.model), value=sol.value,
