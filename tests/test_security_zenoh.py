@@ -4,7 +4,8 @@ and ``access_control``, the agents its clients — with certificates made here b
 ``cryptography`` package. A mission runs through it unchanged; a peer without credentials (or
 with a wrong password) cannot connect; an authenticated peer that is not an agent, or an agent
 using another agent's keys, gets no policy, cannot publish a history the ground station
-accepts, and cannot put a policy."""
+accepts, and cannot put a policy. ``rhodec-gcs status`` works with its own read-only identity,
+which gets no policy and can put nothing the ground station or an agent accepts."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import time
 
 import pytest
 
-from rhodec_mav.cli.run import Processes, free_port
+from rhodec_mav.cli.run import Processes, free_port, python_cmd
 from rhodec_mav.experiments.simulate import PeriodicPlanner, simulate_episode
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime import messages as msg
@@ -47,7 +48,7 @@ def test_secured_mission_refuses_outsiders_and_foreign_keys(procs, tmp_path):
     endpoint = f"tls/127.0.0.1:{free_port()}"
     certs = tmp_path / "secure"
     paths = write_demo(NAME, 2, certs, endpoint, extra_identities=["intruder"])
-    steps, c = 15, 3
+    steps, c = 30, 3
     run = launch(procs, tmp_path, c=c, steps=steps, period=0.15, start_agents=False,
                  endpoint=endpoint, gcs_extra=["--zenoh-config", str(paths["gcs"])])
     assert run.gcs is not None
@@ -55,6 +56,14 @@ def test_secured_mission_refuses_outsiders_and_foreign_keys(procs, tmp_path):
         run.start_agent(i, extra=["--zenoh-config", str(paths[f"agent-{i}"])])
     wait_until(lambda: any(" step 3 " in x for x in lines(tmp_path / "agent1.out")), 40,
                "agent 1 flying with the secured configuration")
+    # the operator's rhodec-gcs status while the mission flies: with its read-only identity,
+    # and (control) with the intruder's, which the access control gives no status
+    outs = {who: open(tmp_path / f"status-{who}.out", "w")  # noqa: SIM115 - closed below
+            for who in ("status", "intruder")}
+    status = {who: procs.start(f"status-{who}", python_cmd(
+        "rhodec_mav.cli.main", "status", "--mission", MISSION, "--zenoh-config",
+        str(paths[who]), "--timeout", "15" if who == "status" else "3"), fh)
+        for who, fh in outs.items()}
 
     # no credentials at all, and the right certificate with a wrong password: no link
     outsider = tmp_path / "outsider.json5"
@@ -69,13 +78,18 @@ def test_secured_mission_refuses_outsiders_and_foreign_keys(procs, tmp_path):
 
     # authenticated but not agent 1: an intruder identity, and agent 2's own identity
     with ZenohTransport(config_file=paths["intruder"]) as intr, \
-            ZenohTransport(config_file=paths["agent-2"]) as a2:
+            ZenohTransport(config_file=paths["agent-2"]) as a2, \
+            ZenohTransport(config_file=paths["status"]) as op:
         time.sleep(0.5)
         assert intr.query(KEYS.policy(1), timeout=1.0) == []  # gets no policy
         assert a2.query(KEYS.policy(1), timeout=1.0) == []    # nor another agent's
+        assert op.query(KEYS.policy(1), timeout=1.0) == []    # the operator neither
         own = a2.query(KEYS.policy(2), timeout=1.0)            # control: its own it gets
         assert own and msg.decode(own[0][1], msg.Limits(NAME, 2)).agent == 2
-        for t in (intr, a2):
+        seen = op.query(KEYS.gcs_status, timeout=1.0)         # control: status it may ask
+        assert seen and isinstance(msg.decode(seen[0][1], msg.Limits(NAME, 2)),
+                                   msg.GcsStatusPacket)
+        for t in (intr, a2, op):
             for r in range(3):
                 t.put(KEYS.history(1), forged_history(1, FORGED_SEQ + r))
                 t.put(KEYS.status(1), msg.encode(msg.StatusPacket(
@@ -84,6 +98,17 @@ def test_secured_mission_refuses_outsiders_and_foreign_keys(procs, tmp_path):
                 t.put(KEYS.policy(2), forged_policy(2))
                 time.sleep(0.05)
         time.sleep(0.3)
+    assert run.gcs.poll() is None  # the forgeries were put while the agents were listening
+    codes = {who: proc.wait(30) for who, proc in status.items()}
+    for fh in outs.values():
+        fh.close()
+    shown = (tmp_path / "status-status.out").read_text()
+    assert codes["status"] == 0, shown
+    assert f"mission {NAME}: ground station up" in shown, shown
+    assert "agents alive (liveliness): 1, 2" in shown and "tokens seen from here: 1, 2, gcs" \
+        in shown, shown
+    assert codes["intruder"] == 1 and "no ground station answered" in \
+        (tmp_path / "status-intruder.out").read_text()
 
     assert run.gcs.wait(60) == 0, run.gcs_out()
     for a in run.agents:

@@ -7,22 +7,27 @@ extra):
 * ``ca.pem`` — a private certificate authority (``ca-key.pem`` stays in DIR: move it away);
 * ``gcs.pem`` / ``gcs-key.pem`` — the ground station's certificate, common name ``gcs``,
   valid for the endpoint's host; ``agent-<i>.pem`` / ``agent-<i>-key.pem`` — agent i's client
-  certificate, common name ``agent-<i>``;
-* ``credentials.txt`` — the user/password dictionary (``agent-<i>:<random password>``);
+  certificate, common name ``agent-<i>``; ``status.pem`` / ``status-key.pem`` — the operator's
+  (``rhodec-gcs status``), common name ``status``;
+* ``credentials.txt`` — the user/password dictionary (``agent-<i>:<random password>``,
+  ``status:…``);
 * ``gcs.json5`` — the ground station as a zenoh **router**: listens only on the TLS endpoint,
   requires client certificates (``enable_mtls``) *and* a user/password from the dictionary,
   and enforces ``access_control`` with ``default_permission: "deny"``;
 * ``agent-<i>.json5`` — agent i as a zenoh **client** of that router, with its certificate and
-  its user/password.
+  its user/password; ``status.json5`` — the same for ``rhodec-gcs status``.
 
 The access-control rules (design.md §5): nobody may put on any ``…/agent/*/policy`` key (only
 the router's own session — the ground station — publishes policies, and local publications are
 not subject to the rules); the subject ``agent-<i>`` (user name *and* certificate common name
 must both match) may put only on ``rhodec/<m>/agent/<i>/history`` and ``…/status``, declare its
 liveliness token ``rhodec/<m>/alive/<i>``, subscribe to and query only its own ``…/policy``
-key, and receive only its own policy. A peer without a certificate signed by the CA or without
-a valid user/password cannot even open a link; an authenticated agent that tries another
-agent's keys is dropped by the router.
+key, and receive only its own policy. The subject ``status`` (the operator running
+``rhodec-gcs status``) is read-only: it may query the ground station's ``…/gcs/status``
+queryable and the agents' liveliness tokens (``…/alive/*``) and receive the replies — it may
+put nothing, declare nothing and query no policy. A peer without a certificate signed by the
+CA or without a valid user/password cannot even open a link; an authenticated agent that tries
+another agent's keys is dropped by the router.
 """
 
 from __future__ import annotations
@@ -42,6 +47,9 @@ from rhodec_mav.runtime.messages import Keys
 
 ALL_MESSAGES = ["put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
                 "liveliness_token", "declare_liveliness_subscriber", "liveliness_query"]
+
+#: The read-only identity of ``rhodec-gcs status`` (user name and certificate common name).
+STATUS_IDENTITY = "status"
 
 
 @dataclass(frozen=True)
@@ -95,13 +103,18 @@ def _write_key_cert(out: Path, name: str, cn: str, ca: tuple[Any, Any] | None,
     return key, cert
 
 
+def identities(n_agents: int, extra: Sequence[str] = ()) -> list[str]:
+    """Every identity of a demo configuration: ``gcs``, ``agent-1`` …, ``status``, ``extra``."""
+    return ["gcs", *[f"agent-{i}" for i in range(1, n_agents + 1)], STATUS_IDENTITY, *extra]
+
+
 def make_certificates(out: Path, n_agents: int, host: str = "127.0.0.1",
                       extra: Sequence[str] = ()) -> dict[str, Identity]:
-    """A CA and one certificate per process (``gcs``, ``agent-1`` …, plus ``extra`` names)."""
+    """A CA and one certificate per identity (:func:`identities`)."""
     out.mkdir(parents=True, exist_ok=True)
     ca = _write_key_cert(out, "ca", "rhodec-mav demo CA", None, None)
     ids = {}
-    for cn in ["gcs", *[f"agent-{i}" for i in range(1, n_agents + 1)], *extra]:
+    for cn in identities(n_agents, extra):
         _write_key_cert(out, cn, cn, ca, host)
         ids[cn] = Identity(cn, out / f"{cn}.pem", out / f"{cn}-key.pem")
     return ids
@@ -137,6 +150,17 @@ def access_control(mission: str, n_agents: int) -> dict[str, Any]:
         policies.append({"id": f"agent-{i}", "subjects": [f"agent-{i}"],
                          "rules": ["declarations", f"agent-{i}-publish", f"agent-{i}-own-policy",
                                    f"agent-{i}-liveliness", f"agent-{i}-receive"]})
+    # rhodec-gcs status: ask the status queryable and the liveliness tokens, read the replies
+    st = STATUS_IDENTITY
+    rules += [
+        {"id": f"{st}-query", "permission": "allow", "flows": ["ingress"],
+         "messages": ["query", "liveliness_query"], "key_exprs": [k.gcs_status, k.all_alive]},
+        {"id": f"{st}-receive", "permission": "allow", "flows": ["egress"],
+         "messages": ["reply", "liveliness_token"], "key_exprs": [k.gcs_status, k.all_alive]},
+    ]
+    subjects.append({"id": st, "usernames": [st], "cert_common_names": [st]})
+    policies.append({"id": st, "subjects": [st],
+                     "rules": ["declarations", f"{st}-query", f"{st}-receive"]})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 
@@ -193,10 +217,10 @@ def _password_of(dictionary: Path, user: str) -> str:
 def write_demo(mission: str, n_agents: int, out: Path, endpoint: str,
                extra_identities: Sequence[str] = ()) -> dict[str, Path]:
     """Write certificates, dictionary and JSON5 configs (module docstring); returns the
-    config paths by process name (``gcs``, ``agent-1`` …)."""
+    config paths by identity (``gcs``, ``agent-1`` …, ``status``, the extra ones)."""
     host = endpoint.partition("/")[2].rpartition(":")[0] or "127.0.0.1"
     make_certificates(out, n_agents, host, extra_identities)
-    users = ["gcs", *[f"agent-{i}" for i in range(1, n_agents + 1)], *extra_identities]
+    users = identities(n_agents, extra_identities)
     dictionary = out / "credentials.txt"
     dictionary.write_text("".join(f"{u}:{secrets.token_urlsafe(18)}\n" for u in users))
     dictionary.chmod(0o600)
