@@ -225,3 +225,19 @@ def test_initial_estimate_is_epoch_zero():
     est = prov.estimate(0)
     ref = initial_estimate(prov.params)
     assert np.array_equal(est.mean, ref.mean) and np.array_equal(est.cov, ref.cov)
+
+
+def test_provider_memory_is_bounded_and_its_totals_count_every_period(monkeypatch):
+    import rhodec_mav.runtime.sector_planning as sp
+
+    monkeypatch.setattr(sp, "STATE_WINDOW", 3)
+    prov = SectorModelProvider(_settings())
+    b = prov.model(0).b0
+    for k in range(10):
+        b, _ = prov.next_epoch(k, b, {})  # nothing detected: predictions only
+    assert sorted(prov._states) == [7, 8, 9, 10] and sorted(prov._records) == [7, 8, 9, 10]
+    assert len(prov._models) <= sp.MODEL_CACHE
+    summary = prov.summary()
+    assert summary["kf_steps"] == 10 * prov.c and summary["detections"] == 0
+    # the KF's position entropy only grows without detections
+    assert summary["final_position_entropy_nats"] > summary["mean_position_entropy_nats"]

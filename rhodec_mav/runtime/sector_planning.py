@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from collections.abc import Sequence
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
@@ -68,6 +68,9 @@ if TYPE_CHECKING:
 STATE_VERSION = 1
 #: Sector models kept built (older epochs are rebuilt from their logged estimate on demand).
 MODEL_CACHE = 4
+#: Epochs whose estimate and record are kept (memory stays bounded on a long mission; the
+#: monitor never lags this far behind planning, the log has them all).
+STATE_WINDOW = 512
 
 
 # ---- gimbal <-> sector ------------------------------------------------------------------------
@@ -135,7 +138,11 @@ class SectorModelProvider(ModelProvider):
             0: (est.mean.copy(), est.cov.copy(), est.position.copy())}
         self._models: OrderedDict[int, SectorModel] = OrderedDict()
         self._records: dict[int, dict[str, Any]] = {}
-        self.build_seconds: list[float] = []
+        self.build_seconds: deque[float] = deque(maxlen=4096)
+        # running totals over every closed period (for the summary)
+        self.totals = {"steps": 0, "entropy_sum": 0.0, "final_entropy": float("nan"),
+                       "fixes": 0, "detections": 0, "overlap": 0}
+        self._period_builds: deque[float] = deque(maxlen=4096)
 
     # ---- models ----------------------------------------------------------------------------
     def sector_model(self, epoch: int) -> SectorModel | None:
@@ -220,7 +227,7 @@ class SectorModelProvider(ModelProvider):
         mean = np.array(kf.x[:, 0], dtype=float)
         cov = np.array(kf.P, dtype=float)
         epoch = period + 1
-        self._states[epoch] = (mean, cov, mean[:2].copy())
+        self._keep(epoch, (mean, cov, mean[:2].copy()))
         sm = self.sector_model(epoch)
         assert sm is not None
         record = {
@@ -234,8 +241,32 @@ class SectorModelProvider(ModelProvider):
             "packets": {str(a): int(seq) for a, (_, seq) in sorted(histories.items())},
             "build_seconds": self.build_seconds[-1] if self.build_seconds else None,
         }
-        self._records[epoch] = record
+        self._account(epoch, record)
         return np.array(sm.model.b0, dtype=float), record
+
+    def _keep(self, epoch: int, state: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+        self._states[epoch] = state
+        for old in [e for e in self._states if e < epoch - STATE_WINDOW]:
+            del self._states[old]
+            self._records.pop(old, None)
+
+    def _account(self, epoch: int, record: dict[str, Any]) -> None:
+        """Keep the record and add its period to the running totals (once per period)."""
+        self._records[epoch] = record
+        t = self.totals
+        ent = record["step_entropy_nats"]
+        t["steps"] += len(ent)
+        t["entropy_sum"] += float(sum(ent))
+        if ent:
+            t["final_entropy"] = float(ent[-1])
+        t["fixes"] += sum(len(f) for f in record["fed"])
+        t["detections"] += int(record["detections"])
+        for yaw_t in record["reported_yaw_deg"]:
+            if len(yaw_t) == 2 and all(y is not None for y in yaw_t):
+                s1, s2 = (sector_for_yaw(self.params, k, float(y)) for k, y in enumerate(yaw_t))
+                t["overlap"] += overlap_area(s1, s2) > 0.0
+        if record.get("build_seconds") is not None:
+            self._period_builds.append(float(record["build_seconds"]))
 
     def restore(self, epoch: int, record: dict[str, Any] | None) -> None:
         """Epoch ``epoch``'s estimate from its logged record; the KF continues from the
@@ -247,9 +278,9 @@ class SectorModelProvider(ModelProvider):
                                f"sector KF state of version {STATE_VERSION}")
         mean = np.asarray(record["mean"], dtype=float)
         cov = np.asarray(record["cov"], dtype=float)
-        self._states[epoch] = (mean, cov, np.asarray(record["anchor"], dtype=float))
+        self._keep(epoch, (mean, cov, np.asarray(record["anchor"], dtype=float)))
         self._models.pop(epoch, None)
-        self._records[epoch] = record
+        self._account(epoch, record)
         if epoch >= max(self._states):
             self.kf.x = mean.reshape(4, 1).copy()
             self.kf.P = cov.copy()
@@ -277,31 +308,23 @@ class SectorModelProvider(ModelProvider):
                 f"{dx:.3f}×{dy:.3f} m; gimbal yaw {fan}")
 
     def summary(self) -> dict[str, Any]:
-        recs = [self._records[e] for e in sorted(self._records)]
-        ent = [h for r in recs for h in r["step_entropy_nats"]]
-        fixes = sum(len(f) for r in recs for f in r["fed"])
-        dets = sum(int(r["detections"]) for r in recs)
-        overlap = 0
-        for r in recs:
-            for yaw_t in r["reported_yaw_deg"]:
-                if len(yaw_t) == 2 and all(y is not None for y in yaw_t):
-                    s1, s2 = (sector_for_yaw(self.params, k, float(y))  # type: ignore[arg-type]
-                              for k, y in enumerate(yaw_t))
-                    overlap += overlap_area(s1, s2) > 0.0
-        builds = [float(r["build_seconds"]) for r in recs if r.get("build_seconds") is not None]
+        t = self.totals
+        n = int(t["steps"])
+        builds = list(self._period_builds)
         out: dict[str, Any] = {
-            "kind": "sector_tracking", "kf_steps": len(ent),
-            "mean_position_entropy_nats": float(np.mean(ent)) if ent else float("nan"),
-            "final_position_entropy_nats": ent[-1] if ent else float("nan"),
-            "detections": dets, "fixes": fixes, "overlap_steps": overlap,
+            "kind": "sector_tracking", "kf_steps": n,
+            "mean_position_entropy_nats": t["entropy_sum"] / n if n else float("nan"),
+            "final_position_entropy_nats": t["final_entropy"],
+            "detections": int(t["detections"]), "fixes": int(t["fixes"]),
+            "overlap_steps": int(t["overlap"]),
             "build_ms_median": 1000 * float(np.median(builds)) if builds else float("nan"),
         }
         out["lines"] = [
-            f"  sector KF (steps 1..{len(ent)}): mean position entropy "
+            f"  sector KF (steps 1..{n}): mean position entropy "
             f"{out['mean_position_entropy_nats']:.3f} nats, final "
-            f"{out['final_position_entropy_nats']:.3f}; detections {dets}, fed {fixes} "
-            f"(in sector and gated); steps with overlapping sectors {overlap}; model build "
-            f"median {out['build_ms_median']:.1f} ms"]
+            f"{out['final_position_entropy_nats']:.3f}; detections {out['detections']}, fed "
+            f"{out['fixes']} (in sector and gated); steps with overlapping sectors "
+            f"{out['overlap_steps']}; model build median {out['build_ms_median']:.1f} ms"]
         return out
 
 
