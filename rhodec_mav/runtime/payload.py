@@ -30,6 +30,7 @@ import abc
 import enum
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -191,13 +192,18 @@ class LinkEvent(enum.StrEnum):
 
 @dataclass
 class CommandStats:
-    """Counters of one controller (for tests and the benchmark)."""
+    """Counters of one controller (for tests and the benchmark); ``round_trips``: the
+    seconds of the last :data:`ROUND_TRIPS_KEPT` command round trips (bounded memory)."""
 
     commands: int = 0
     attempts: int = 0
     retries: int = 0
     detection_requests: int = 0
-    round_trips: list[float] = field(default_factory=list)
+    round_trips: deque[float] = field(default_factory=lambda: deque(maxlen=ROUND_TRIPS_KEPT))
+
+
+#: Command round trips a controller's statistics keep.
+ROUND_TRIPS_KEPT = 1024
 
 
 LinkListener = Callable[[LinkEvent, int], None]
