@@ -42,8 +42,11 @@ def check_against_brute_force(params, n_agents, horizon, n_states, n_actions, n_
         sparse=params["sparse"],
     )
     bf = solve(BruteForce(), m, horizon)
-    for heuristic in ("mpomdp", "qbg", "mdp", "hybrid"):
-        sol = solve(MAAStar(heuristic), m, horizon)
+    planners = [MAAStar(h) for h in ("mpomdp", "qbg", "mdp", "hybrid", "grid")]
+    planners.append(MAAStar("qbg", two_stage=False))  # last stage by one-stage games only
+    for planner in planners:
+        heuristic = planner.name
+        sol = solve(planner, m, horizon)
         assert sol.value == pytest.approx(bf.value, abs=1e-9), heuristic
         # the returned policy really has that value, and the root bound is admissible
         assert evaluate(m, sol.policy) == pytest.approx(sol.value, abs=1e-9)

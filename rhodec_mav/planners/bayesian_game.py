@@ -24,20 +24,28 @@ import heapq
 import itertools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
+from rhodec_mav.planners.heuristics import DeadlineReached
+
 #: Relative tolerance: a bound within it of the incumbent cannot improve on it.
 TOLERANCE = 1e-12
-#: Partial assignments expanded together (vectorised) in the depth-first search.
+#: Partial assignments expanded together (vectorised) in the depth-first search, at most;
+#: fewer when a partial's table is large, so that one expansion stays near BATCH_FLOATS.
 BATCH = 512
+BATCH_FLOATS = 1 << 18
 
 
 @dataclass
 class BGStats:
     nodes: int = 0
     leaves: int = 0
+    #: The best joint policy the last :func:`solve_bayesian_game` call found so far, as
+    #: (value, policy) — still useful when that call was cut off by its deadline.
+    incumbent: tuple[float, tuple[np.ndarray, ...]] | None = None
 
 
 def _tol(x: float) -> float:
@@ -132,16 +140,23 @@ def solve_bayesian_game(
     u: np.ndarray,
     lower_bound: float = -math.inf,
     stats: BGStats | None = None,
+    stop_at: float | None = None,
 ) -> tuple[float, tuple[np.ndarray, ...]] | None:
     """Optimal joint BG policy of ``u`` (n type axes, then n action axes).
 
     Returns (value, (β^1, …, β^n)) with β^i an int array over agent i's types, or None if no
-    joint policy is worth more than ``lower_bound``.
+    joint policy is worth more than ``lower_bound``. Raises DeadlineReached once
+    ``time.perf_counter()`` passes ``stop_at`` (checked between batches of the search).
     """
     if u.ndim % 2:
         raise ValueError("payoff tensor needs n type axes followed by n action axes")
     stats = stats if stats is not None else BGStats()
+    stats.incumbent = None
     n = u.ndim // 2
+
+    def record(value: float, policy: tuple[np.ndarray, ...]) -> None:
+        stats.incumbent = (value, policy)
+
     centralised = float(u.reshape(math.prod(u.shape[:n]), -1).max(axis=1).sum())
     if centralised <= lower_bound + _tol(lower_bound):
         return None  # not even a centralized team beats the incumbent
@@ -153,14 +168,25 @@ def solve_bayesian_game(
         if min(ub1, ub2) <= lower_bound + _tol(lower_bound):
             return None
         if ub2 < ub1:
-            res = _solve_bayesian_game(u.transpose(1, 0, 3, 2), lower_bound, stats)
+
+            def record_swapped(value: float, policy: tuple[np.ndarray, ...]) -> None:
+                stats.incumbent = (value, (policy[1], policy[0]))
+
+            res = _solve_bayesian_game(
+                u.transpose(1, 0, 3, 2), lower_bound, stats, stop_at, record_swapped
+            )
             return None if res is None else (res[0], (res[1][1], res[1][0]))
-    return _solve_bayesian_game(u, lower_bound, stats)
+    return _solve_bayesian_game(u, lower_bound, stats, stop_at, record)
 
 
 def _solve_bayesian_game(
-    u: np.ndarray, lower_bound: float, stats: BGStats
+    u: np.ndarray,
+    lower_bound: float,
+    stats: BGStats,
+    stop_at: float | None = None,
+    on_best: Callable[[float, tuple[np.ndarray, ...]], None] | None = None,
 ) -> tuple[float, tuple[np.ndarray, ...]] | None:
+    """Branch and bound on agent 1's types; ``on_best`` hears every improvement."""
     n = u.ndim // 2
     if n == 1:
         beta = np.argmax(u, axis=1).astype(np.int64)
@@ -172,6 +198,8 @@ def _solve_bayesian_game(
     lb = lower_bound
     if am_value > lb + _tol(lb):
         best, lb = (am_value, am_policy), am_value
+        if on_best is not None:
+            on_best(am_value, am_policy)
 
     H0, A0 = u.shape[0], u.shape[n]
     rest_types = u.shape[1:n]
@@ -189,11 +217,16 @@ def _solve_bayesian_game(
     for d in range(m - 1, -1, -1):
         suffix[d] = suffix[d + 1] + Wmax[active[d]]
 
+    batch = max(1, min(BATCH, BATCH_FLOATS // (A0 * RT * RA)))
     # depth-first over batches: (depth, C[B, RT, RA], assignment[B, depth])
     stack: list[tuple[int, np.ndarray, np.ndarray]] = [
         (0, np.zeros((1, RT, RA)), np.zeros((1, 0), dtype=np.int64))
     ]
+    spins = 0
     while stack:
+        spins += 1
+        if stop_at is not None and spins % 16 == 1 and time.perf_counter() > stop_at:
+            raise DeadlineReached
         d, C, assign = stack.pop()
         if d < m:
             h = active[d]
@@ -210,9 +243,9 @@ def _solve_bayesian_game(
             order = np.argsort(-ub, kind="stable")
             Cn, an = Cn[order], an[order]
             if d + 1 < m:
-                chunks = range(0, len(order), BATCH)
+                chunks = range(0, len(order), batch)
                 for start in reversed(chunks):  # best chunk on top of the stack
-                    stack.append((d + 1, Cn[start : start + BATCH], an[start : start + BATCH]))
+                    stack.append((d + 1, Cn[start : start + batch], an[start : start + batch]))
                 continue
             C, assign = Cn, an
         # leaves: agent 1 fully assigned; the rest is an (n−1)-agent game
@@ -225,13 +258,18 @@ def _solve_bayesian_game(
                     continue
                 rest_policy: tuple[np.ndarray, ...] = (np.argmax(sub, axis=1).astype(np.int64),)
             else:
-                res = solve_bayesian_game(sub, lb, stats)
+                sub_stats = BGStats()
+                res = solve_bayesian_game(sub, lb, sub_stats, stop_at)
+                stats.nodes += sub_stats.nodes
+                stats.leaves += sub_stats.leaves
                 if res is None:
                     continue
                 v, rest_policy = res
             beta0 = np.zeros(H0, dtype=np.int64)
             beta0[active] = assign[j]
             best, lb = (v, (beta0, *rest_policy)), v
+            if on_best is not None:
+                on_best(*best)
     return best
 
 
@@ -305,8 +343,6 @@ class BGPolicyStream:
         while heap:
             spins += 1
             if self.stop_at is not None and spins % 64 == 0 and time.perf_counter() > self.stop_at:
-                from rhodec_mav.planners.heuristics import DeadlineReached
-
                 raise DeadlineReached
             negub, _, el = heap[0]
             if -negub <= threshold + _tol(threshold):

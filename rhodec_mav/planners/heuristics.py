@@ -43,7 +43,16 @@ MEMO_LIMIT = 2_000_000
 
 
 class DeadlineReached(Exception):
-    """A bound computation passed the planner's deadline."""
+    """A bound computation passed the planner's deadline.
+
+    ``incumbent`` may carry the best complete policy found by the interrupted work.
+    """
+
+    incumbent: object = None
+
+
+class BudgetExceeded(Exception):
+    """An exact bound would need more belief backups than its ``budget``."""
 
 
 def history_masses(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -233,6 +242,8 @@ class MPOMDPBound(Bound):
         super().__init__(model)
         self._memo: dict[int, BeliefMemo] = {}
         self.backups = 0
+        #: When set, a call that would take :attr:`backups` past it raises BudgetExceeded.
+        self.budget: int | None = None
 
     def value(self, beliefs: np.ndarray, k: int) -> np.ndarray:
         if k == 0:
@@ -263,6 +274,8 @@ class MPOMDPBound(Bound):
             miss = np.flatnonzero(~found)
             uk, first, inverse = np.unique(keys[miss], return_index=True, return_inverse=True)
             rows = miss[first]
+            if self.budget is not None and self.backups + rows.size > self.budget:
+                raise BudgetExceeded
             vals = np.empty((rows.size, A))
             step = max(1, CHUNK // max(1, A * self.model.n_joint_observations) * 8)
             for c in range(0, rows.size, step):
@@ -402,7 +415,207 @@ class HybridBound(Bound):
         self.exact.stop_at = value
 
 
-HEURISTICS = {"mpomdp": MPOMDPBound, "qbg": QBGBound, "mdp": MDPBound, "hybrid": HybridBound}
+#: Interpolations at most per backed-up level of :class:`GridBound` (M·|A|·|Z| for M
+#: vertices): sets the grid resolution.
+GRID_POINTS_PER_LEVEL = 1 << 19
+#: Largest grid resolution :class:`GridBound` picks.
+GRID_MAX_RESOLUTION = 64
+
+
+def grid_vertices(n_states: int, resolution: int) -> np.ndarray:
+    """Every belief whose entries are multiples of 1/r: ``[M, S]``, M = C(r+S−1, S−1)."""
+    S, r = n_states, resolution
+    rows = []
+    for bars in itertools.combinations(range(r + S - 1), S - 1):
+        edges = (-1, *bars, r + S - 1)
+        rows.append([edges[i + 1] - edges[i] - 1 for i in range(S)])
+    return np.array(rows, dtype=float).reshape(-1, S) / r
+
+
+def grid_resolution(n_states: int, max_vertices: int) -> int:
+    """The finest resolution r ≤ GRID_MAX_RESOLUTION with at most ``max_vertices`` vertices
+    (at least 1: the corners, which gives the state-revealing bound)."""
+    r = 1
+    while r < GRID_MAX_RESOLUTION and math.comb(r + n_states, n_states - 1) <= max_vertices:
+        r += 1
+    return r
+
+
+class FreudenthalGrid:
+    """Piecewise-linear interpolation on Freudenthal's triangulation of the belief simplex
+    (Lovejoy 1991) at resolution r.
+
+    A belief b[S] maps to x_i = r Σ_{j≥i} b_j (x_0 = r, non-increasing); with v = ⌊x⌋,
+    d = x − v and p the order of d descending (index 0 last), the simplex containing x has
+    the vertices v^1 = v, v^{k+1} = v^k + e_{p_k} and barycentric weights
+    λ_{k+1} = d_{p_k} − d_{p_{k+1}}, λ_1 = 1 − Σ_{k>1} λ_k, so x = Σ_k λ_k v^k. Vertices are
+    grid beliefs (entries multiples of 1/r). For a convex V and values V̄(v) ≥ V(v) at the
+    vertices, Σ_k λ_k V̄(v^k) ≥ V(b) (Jensen), which is what :class:`GridBound` needs.
+    """
+
+    def __init__(self, n_states: int, resolution: int) -> None:
+        self.S, self.r = n_states, resolution
+        self.beliefs = grid_vertices(n_states, resolution)  # [M, S]
+        x = self._x(self.beliefs)
+        v = np.rint(x).astype(np.int64)
+        rng = np.random.default_rng(0xF2E0)
+        self._mult = rng.integers(1, 2**62, size=n_states, dtype=np.int64) | 1
+        codes = self._code(v)
+        order = np.argsort(codes)
+        self._codes, self._index = codes[order], order
+        if np.unique(codes).size != codes.size:  # pragma: no cover - 2^-64 per pair
+            raise RuntimeError("grid vertex hash collision")
+
+    @property
+    def size(self) -> int:
+        return self.beliefs.shape[0]
+
+    def _x(self, beliefs: np.ndarray) -> np.ndarray:
+        x = self.r * np.cumsum(beliefs[:, ::-1], axis=1)[:, ::-1]
+        x[:, 0] = self.r
+        return x
+
+    def _code(self, v: np.ndarray) -> np.ndarray:
+        with np.errstate(over="ignore"):
+            return (v * self._mult).sum(axis=-1)
+
+    def weights(self, beliefs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(vertex indices ``[N, S]``, weights ``[N, S]``) with b = Σ_k w_k · vertex_k."""
+        N, S = beliefs.shape
+        x = np.minimum(self._x(beliefs), self.r)
+        v = np.floor(x)
+        d = x - v
+        key = d.copy()
+        key[:, 0] = -1.0  # x_0 = r is a vertex coordinate: never stepped
+        p = np.argsort(-key, axis=1, kind="stable")
+        ds = np.take_along_axis(d, p, axis=1)
+        ds[:, -1] = 0.0
+        lam = np.empty((N, S))
+        lam[:, 1:] = ds[:, :-1] - ds[:, 1:]
+        lam[:, 0] = 1.0 - lam[:, 1:].sum(axis=1)
+        steps = np.zeros((N, S, S), dtype=np.int64)  # steps[n, k] = Σ_{j<k} e_{p_j}
+        onehot = np.zeros((N, S), dtype=np.int64)
+        vi = v.astype(np.int64)
+        for k in range(1, S):
+            onehot[np.arange(N), p[:, k - 1]] += 1
+            steps[:, k] = onehot
+        verts = vi[:, None, :] + steps  # [N, S(k), S]
+        codes = self._code(verts.reshape(-1, S))
+        pos = np.searchsorted(self._codes, codes)
+        pos[pos == self._codes.size] = 0
+        idx = self._index[pos].reshape(N, S)
+        # zero-weight steps may leave the grid (e.g. past x_0); their weight is 0 anyway
+        bad = self._codes[pos].reshape(N, S) != codes.reshape(N, S)
+        if np.any(bad & (lam > 1e-12)):  # pragma: no cover - guarded by construction
+            raise RuntimeError("belief outside the grid simplex")
+        idx[bad] = 0
+        lam[bad] = 0.0
+        return idx, lam
+
+    def interpolate(self, values: np.ndarray, beliefs: np.ndarray) -> np.ndarray:
+        """Σ_k λ_k values[vertex_k] for beliefs ``B[N, S]`` (values ``[M]``) → ``[N]``."""
+        idx, lam = self.weights(beliefs)
+        return (values[idx] * lam).sum(axis=1)
+
+
+class GridBound(Bound):
+    """Exact (``exact``: mpomdp or qbg) for the last ``depth`` steps; before them the
+    grid-interpolated centralized value (Lovejoy's upper bound), tighter than revealing the
+    state because beliefs are kept at resolution 1/r:
+
+        V̄_k(v) = V_k(v) (exact)                                     for k ≤ depth,
+        V̄_k(v) = max_a [ Σ_s v(s) R(s,a) − α[per-step] g(v)
+                          + γ Σ_z η(z|v,a) I[V̄_{k−1}](τ(v,a,z)) ]      for k > depth,
+        V̂_k(b) = V_k(b) for k ≤ depth,     V̂_k(b) = I[V̄_k](b) for k > depth,
+
+    at the grid vertices v, I[·] the interpolation of :class:`FreudenthalGrid`. Admissible:
+    V_k is convex (ρ convex), so by induction V̄_k(v) ≥ V_k(v) and I[V̄_k](b) ≥ V_k(b).
+    Cost per level: M·|A|·|Z| interpolations (M vertices), whatever the horizon.
+    """
+
+    name = "grid"
+
+    def __init__(
+        self,
+        model: RhoDecPOMDP,
+        depth: int = 1,
+        exact: str = "mpomdp",
+        resolution: int | None = None,
+    ) -> None:
+        super().__init__(model)
+        self.depth = depth
+        self.exact: MPOMDPBound = QBGBound(model) if exact == "qbg" else MPOMDPBound(model)
+        self.resolution = resolution or grid_resolution(
+            model.n_states,
+            GRID_POINTS_PER_LEVEL // (model.n_joint_actions * model.n_joint_observations),
+        )
+        self._grid: FreudenthalGrid | None = None
+        self._V: list[np.ndarray] = []  # V̄_k at the vertices, k = 0, 1, …
+
+    def grid(self) -> FreudenthalGrid:
+        if self._grid is None:
+            self._grid = FreudenthalGrid(self.model.n_states, self.resolution)
+        return self._grid
+
+    def vertex_values(self, k: int) -> np.ndarray:
+        """V̄_k at the grid vertices, ``[M]``."""
+        grid = self.grid()
+        while len(self._V) <= k:
+            j = len(self._V)
+            if j <= self.depth:
+                self._V.append(self.exact.value(grid.beliefs, j))
+                continue
+            if self.stop_at is not None and time.perf_counter() > self.stop_at:
+                raise DeadlineReached
+            m = self.model
+            q = grid.beliefs @ m.R
+            if self.per_step:
+                q = q - m.alpha * m.g(grid.beliefs)[:, None]
+            q = q + m.discount * self._interp_future(grid.beliefs, j - 1)
+            self._V.append(q.max(axis=1))
+        return self._V[k]
+
+    def _interp_future(self, p: np.ndarray, k: int) -> np.ndarray:
+        """Σ_z P(z, ·|a) I[V̄_k](τ) for mass ``p[N, s]`` → ``[N, A]``."""
+        values = self.vertex_values(k)
+        m = self.model
+        out = np.empty((p.shape[0], m.n_joint_actions))
+        step = max(1, (1 << 16) // (m.n_joint_actions * m.n_joint_observations))
+        for c in range(0, p.shape[0], step):
+            J = predict_all(m, p[c : c + step])  # [n, A, Z, S']
+            eta = J.sum(axis=-1)
+            ok = eta > 1e-300
+            vals = np.zeros_like(eta)
+            vals[ok] = eta[ok] * self.grid().interpolate(values, J[ok] / eta[ok][:, None])
+            out[c : c + step] = vals.sum(axis=-1)
+        return out
+
+    def value(self, beliefs: np.ndarray, k: int) -> np.ndarray:
+        if k <= self.depth:
+            return self.exact.value(beliefs, k)
+        return self.grid().interpolate(self.vertex_values(k), beliefs)
+
+    def future_mass(self, p: np.ndarray, k: int) -> np.ndarray:
+        if k <= self.depth:
+            return self.exact.future_mass(p, k)
+        return self._interp_future(p, k)
+
+    @property
+    def stop_at(self) -> float | None:  # type: ignore[override]
+        return self.exact.stop_at
+
+    @stop_at.setter
+    def stop_at(self, value: float | None) -> None:
+        self.exact.stop_at = value
+
+
+HEURISTICS = {
+    "mpomdp": MPOMDPBound,
+    "qbg": QBGBound,
+    "mdp": MDPBound,
+    "hybrid": HybridBound,
+    "grid": GridBound,
+}
 
 
 def make_bound(name: str, model: RhoDecPOMDP) -> Bound:

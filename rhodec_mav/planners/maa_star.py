@@ -49,10 +49,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from rhodec_mav.belief import predict_all
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.base import PlannerError, Solution
 from rhodec_mav.planners.bayesian_game import BGPolicyStream, BGStats, solve_bayesian_game
-from rhodec_mav.planners.heuristics import Bound, DeadlineReached, make_bound
+from rhodec_mav.planners.heuristics import (
+    Bound,
+    BudgetExceeded,
+    DeadlineReached,
+    MPOMDPBound,
+    make_bound,
+)
 from rhodec_mav.policy import JointPolicy, LocalPolicy, evaluate_batch, joint_action_grid, propagate
 
 #: Children per node up to which they are enumerated and sorted (vectorised) instead of
@@ -62,11 +69,17 @@ ENUMERATE_LIMIT = 4096
 DEFAULT_MEMORY_MB = 4096.0
 #: ``heuristic="auto"`` uses the MPOMDP bound up to this horizon and Q_BG beyond.
 AUTO_MPOMDP_UP_TO = 3
+#: ``heuristic="auto"`` switches to the grid bound when the exact bound at the root would
+#: need more belief backups than this (each costs |A|·|Z| belief updates).
+AUTO_EXACT_BACKUPS = 1 << 20
 #: The deadline fallback is valued exactly up to this many joint histories, else estimated.
 FALLBACK_EXACT_HISTORIES = 1 << 16
 FALLBACK_EPISODES = 128
 #: Rounding used to detect probabilistically equivalent histories.
 CLUSTER_DECIMALS = 12
+#: A node two stages from the end is completed by one Bayesian game over two-stage
+#: macro-actions (:func:`two_stage_payoff`) when its tensors have at most this many entries.
+TWO_STAGE_LIMIT = 1 << 20
 
 
 def _tol(x: float) -> float:
@@ -179,6 +192,66 @@ def cluster_histories(p: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
     return p, maps
 
 
+def last_rule_tables(model: RhoDecPOMDP) -> list[np.ndarray]:
+    """Per agent i every map β^i: Z_i → A_i of its last observation, as rows ``[B_i, Z_i]``
+    (B_i = |A_i|^|Z_i|, the first observation most significant)."""
+    return [
+        np.array(list(itertools.product(range(A), repeat=Z)), dtype=np.int64).reshape(-1, Z)
+        for A, Z in zip(model.n_actions, model.n_observations, strict=True)
+    ]
+
+
+def two_stage_size(model: RhoDecPOMDP, n_joint_types: int) -> int:
+    """Entries of the largest tensor :func:`two_stage_payoff` builds for this many types."""
+    A, Z, S = model.n_joint_actions, model.n_joint_observations, model.n_states
+    macros = math.prod(a * a**z for a, z in zip(model.n_actions, model.n_observations, strict=True))
+    return n_joint_types * max(A * Z * max(S, A), macros)
+
+
+def two_stage_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray) -> np.ndarray:
+    """The Bayesian game of the last two stages from a node two stages before the end.
+
+    ``p[θ^1, …, θ^n, s]`` is the node's joint mass over (clustered) histories at stage
+    t = h − 2. Agent i's macro-action m^i = a^i·B_i + b^i chooses its action a^i at stage t and
+    the rule β^i = ``last_rule_tables(model)[i][b^i]`` of its last observation z^i for stage
+    t + 1; every completion of the node is one joint macro-action per joint type, worth
+
+        u[θ, m] = r(θ, a) + γ Σ_z Q₁(J_{θ,a,z}, β^1(z^1), …, β^n(z^n)),
+        r(θ, a) = Σ_s p(θ,s) R(s,a) − α[per-step] G(p_θ),
+        Q₁(J, a') = Σ_s J(s) R(s,a') − α[per-step] G(J) + γ·[terminal]·(−α Σ_{z'} G(J'_{a',z'})),
+
+    J_{θ,a,z}[s'] = P(θ, z, s' | a) the unnormalised successor mass (G(J) = η g(J/η) is
+    1-homogeneous, so every term is mass-weighted) and Q₁ the exact one-step-to-go payoff
+    (:meth:`Bound.stage_payoff` with k = 1 is exact for every bound). Hence
+    V(φ_t) + γ^t Σ_θ u[θ, m(θ)] is the exact value of the completed policy and the best
+    completion is the solution of this game. Returns ``u[θ^1..θ^n, m^1..m^n]``.
+    """
+    n, S = model.n_agents, model.n_states
+    hist = p.shape[:-1]
+    P = p.reshape(-1, S)
+    N, A = P.shape[0], model.n_joint_actions
+    r = P @ model.R  # [N, A]
+    if bound.per_step:
+        r = r - model.alpha * model.uncertainty.mass_weighted(P)[:, None]
+    J = predict_all(model, P)  # [N, A, Z, S']
+    q1 = bound.stage_payoff(J.reshape(-1, S), 1)  # [N·A·Z, A'] exact
+    # x axes: [N, a, b^1..b^{i-1}, z^i..z^n, a'^i..a'^n]; contract (z^i, a'^i) with β^i
+    x = q1.reshape(N, A, *model.n_observations, *model.n_actions)
+    tables = last_rule_tables(model)
+    for i in range(n):
+        B, Zi = tables[i].shape
+        X = np.zeros((B, Zi, model.n_actions[i]))
+        X[np.arange(B)[:, None], np.arange(Zi)[None, :], tables[i]] = 1.0
+        x = np.tensordot(x, X, axes=([2 + i, 2 + n], [1, 2]))
+        x = np.moveaxis(x, -1, 2 + i)
+    u = r.reshape(N, A, *([1] * n)) + model.discount * x  # [N, a, b^1..b^n]
+    u = u.reshape(N, *model.n_actions, *[t.shape[0] for t in tables])
+    u = u.transpose(0, *itertools.chain.from_iterable((1 + i, 1 + n + i) for i in range(n)))
+    macros = [model.n_actions[i] * tables[i].shape[0] for i in range(n)]
+    u = u.reshape(N, *macros)
+    return u.reshape(*hist, *macros)
+
+
 class MAAStar:
     """Optimal planner: MAA* (GMAA*-ICE) with an admissible heuristic.
 
@@ -189,7 +262,11 @@ class MAAStar:
     ``hybrid`` (mpomdp for the last 2 steps, MDP backups beyond) or ``mdp`` (cheap, loose).
     ``clustering``: lossless history clustering (default on). ``incremental``: lazy children
     by branch and bound when a node has more than ``ENUMERATE_LIMIT`` (default on; off means
-    every node's children are enumerated). ``memory_mb``: stop (anytime answer) above it.
+    every node's children are enumerated). ``two_stage``: a node two stages before the end
+    is completed exactly by one Bayesian game over two-stage macro-actions
+    (:func:`two_stage_payoff`) instead of by searching its children (default on; used when
+    the game has at most ``TWO_STAGE_LIMIT`` entries). ``memory_mb``: stop (anytime answer)
+    above it.
     """
 
     def __init__(
@@ -198,18 +275,21 @@ class MAAStar:
         *,
         clustering: bool = True,
         incremental: bool = True,
+        two_stage: bool = True,
         memory_mb: float = DEFAULT_MEMORY_MB,
         max_children: int = 1 << 22,
     ) -> None:
         self.heuristic = heuristic
         self.clustering = clustering
         self.incremental = incremental
+        self.two_stage = two_stage
         self.memory_mb = memory_mb
         self.max_children = max_children
         flags = (
             [heuristic]
             + (["no-cluster"] if not clustering else [])
             + (["no-ice"] if not incremental else [])
+            + (["one-stage"] if not two_stage else [])
         )
         self.name = f"maa*({','.join(flags)})"
         self._bounds: dict[tuple[int, str], tuple[RhoDecPOMDP, Bound]] = {}
@@ -221,9 +301,10 @@ class MAAStar:
             return self.heuristic
         return "qbg" if horizon > AUTO_MPOMDP_UP_TO and n_agents == 2 else "mpomdp"
 
-    def bound_for(self, model: RhoDecPOMDP, horizon: int = 1) -> Bound:
-        """The heuristic of ``model``, kept between solves (its memo is belief-keyed)."""
-        name = self.heuristic_for(horizon, model.n_agents)
+    def bound_for(self, model: RhoDecPOMDP, horizon: int = 1, name: str | None = None) -> Bound:
+        """The heuristic ``name`` (default: :meth:`heuristic_for`) of ``model``, kept between
+        solves (its memo is belief-keyed)."""
+        name = name or self.heuristic_for(horizon, model.n_agents)
         key = (id(model), name)
         entry = self._bounds.get(key)
         if entry is None or entry[0] is not model:
@@ -239,9 +320,10 @@ class MAAStar:
     ) -> Solution:
         start = time.perf_counter()
         stop_at = None if deadline is None else start + float(deadline)
-        bound = self.bound_for(model, horizon)
-        bound.stop_at = stop_at
         n, h, gamma = model.n_agents, horizon, model.discount
+        bound_name = self.heuristic_for(h, n)
+        bound = self.bound_for(model, h, bound_name)
+        bound.stop_at = stop_at
         bg_stats = BGStats()
         counter = itertools.count()
         stats: dict[str, float | int | str] = {"expanded": 0, "generated": 0, "bg_solves": 0}
@@ -265,15 +347,28 @@ class MAAStar:
         in_flight = -math.inf
         root_bound = math.inf
         try:
-            if h == 1:
-                res = self._solve_last_stage(model, bound, root, h, gamma, best_value, bg_stats)
+            if self._completes(model, root, h):
+                res = self._complete(model, bound, root, h, gamma, best_value, bg_stats)
                 stats["bg_solves"] = 1
                 assert res is not None
                 best_value, best_rules = res
                 best = root
                 root_bound = best_value
             else:
-                self._expand(model, bound, root, h, gamma, stats)
+                if self.heuristic == "auto" and isinstance(bound, MPOMDPBound):
+                    bound.budget = bound.backups + AUTO_EXACT_BACKUPS
+                    try:
+                        self._expand(model, bound, root, h, gamma, stats)
+                    except BudgetExceeded:
+                        bound.stop_at, bound_name = None, "grid"
+                        bound = self.bound_for(model, h, bound_name)
+                        bound.stop_at = stop_at
+                        self._expand(model, bound, root, h, gamma, stats)
+                    finally:
+                        if isinstance(bound, MPOMDPBound):
+                            bound.budget = None
+                else:
+                    self._expand(model, bound, root, h, gamma, stats)
                 f0 = root.children.peek(-math.inf) if root.children else None
                 root_bound = math.inf if f0 is None else f0
                 self._push(heap, root, counter, best_value)
@@ -295,10 +390,8 @@ class MAAStar:
                 node.floats = node.p.size + node.children.floats()
                 mem += node.floats
                 self._push(heap, node, counter, best_value)
-                if child.stage == h - 1:
-                    res = self._solve_last_stage(
-                        model, bound, child, h, gamma, best_value, bg_stats
-                    )
+                if self._completes(model, child, h):
+                    res = self._complete(model, bound, child, h, gamma, best_value, bg_stats)
                     stats["bg_solves"] = int(stats["bg_solves"]) + 1
                     stats["expanded"] = int(stats["expanded"]) + 1
                     if res is not None:
@@ -311,8 +404,10 @@ class MAAStar:
                 mem += child.floats
                 self._push(heap, child, counter, best_value)
                 in_flight = -math.inf
-        except DeadlineReached:
+        except DeadlineReached as exc:
             stopped = "deadline"
+            if exc.incumbent is not None:  # the interrupted completion's best policy so far
+                best_value, best_rules, best = exc.incumbent  # type: ignore[misc]
         finally:
             bound.stop_at = None
 
@@ -336,7 +431,7 @@ class MAAStar:
             bg_nodes=bg_stats.nodes,
             bg_leaves=bg_stats.leaves,
             root_bound=root_bound,
-            heuristic=self.heuristic_for(h, n),
+            heuristic=bound_name,
             stopped=stopped or "optimal",
             seconds=time.perf_counter() - start,
         )
@@ -441,7 +536,17 @@ class MAAStar:
             tuple(node.maps[i] + (cmaps[i],) for i in range(n)),
         )
 
-    def _solve_last_stage(
+    def _completes(self, model: RhoDecPOMDP, node: _Node, h: int) -> bool:
+        """Is ``node`` completed by one exact Bayesian game (last stage, or two-stage)?"""
+        if node.stage == h - 1:
+            return True
+        return (
+            self.two_stage
+            and node.stage == h - 2
+            and two_stage_size(model, math.prod(node.p.shape[:-1])) <= TWO_STAGE_LIMIT
+        )
+
+    def _complete(
         self,
         model: RhoDecPOMDP,
         bound: Bound,
@@ -451,18 +556,50 @@ class MAAStar:
         best_value: float,
         bg_stats: BGStats,
     ) -> tuple[float, tuple[tuple[np.ndarray, ...], ...]] | None:
-        """Best completion of φ_{h−1} by an exact Bayesian-game solve, if better than best."""
-        u = self._payoff(model, bound, node, h)
+        """Best completion of ``node`` by an exact Bayesian-game solve, if better than best.
+
+        At stage h − 1 the game is the last stage's (payoff exact with k = 1); at stage h − 2
+        it is the two-stage game of :func:`two_stage_payoff`, whose macro-actions are split
+        into the stage-(h−2) rule and a stage-(h−1) rule over the children c·|Z_i| + z_i of
+        the node's clusters c.
+        """
+        last = node.stage == h - 1
+        u = (
+            self._payoff(model, bound, node, h)
+            if last
+            else two_stage_payoff(model, bound, node.p)
+        )
         scale = gamma**node.stage
         need = (best_value - node.value) / scale if math.isfinite(best_value) else -math.inf
-        res = solve_bayesian_game(u, need, bg_stats)
+        try:
+            res = solve_bayesian_game(u, need, bg_stats, bound.stop_at)
+        except DeadlineReached as exc:
+            if bg_stats.incumbent is not None:
+                value = node.value + scale * bg_stats.incumbent[0]
+                if value > best_value + _tol(best_value):
+                    rules = self._completion_rules(model, node, bg_stats.incumbent[1], last)
+                    exc.incumbent = (value, rules, node)
+            raise
         if res is None:
             return None
         v, betas = res
         value = node.value + scale * v
         if value <= best_value + _tol(best_value):
             return None
-        return value, tuple(node.rules[i] + (betas[i],) for i in range(model.n_agents))
+        return value, self._completion_rules(model, node, betas, last)
+
+    @staticmethod
+    def _completion_rules(
+        model: RhoDecPOMDP, node: _Node, betas: tuple[np.ndarray, ...], last: bool
+    ) -> tuple[tuple[np.ndarray, ...], ...]:
+        """The node's rules completed by a BG policy of its last (or last two) stage(s)."""
+        if last:
+            return tuple(node.rules[i] + (betas[i],) for i in range(model.n_agents))
+        rules = []
+        for i, table in enumerate(last_rule_tables(model)):
+            act, rule = np.divmod(betas[i], table.shape[0])
+            rules.append(node.rules[i] + (act, table[rule].reshape(-1)))
+        return tuple(rules)
 
     @staticmethod
     def _policy(
@@ -475,7 +612,8 @@ class MAAStar:
             cl = np.zeros(1, dtype=np.int64)  # cluster of each original history at stage t
             for t in range(1, len(rules[i])):
                 child = (cl[:, None] * no + np.arange(no)[None, :]).reshape(-1)
-                cl = node.maps[i][t - 1][child]
+                # a two-stage completion's last rule is over unclustered children (no map)
+                cl = node.maps[i][t - 1][child] if t - 1 < len(node.maps[i]) else child
                 full.append(np.asarray(rules[i][t], dtype=np.int64)[cl])
             local.append(LocalPolicy(tuple(full), no))
         return JointPolicy(tuple(local))
