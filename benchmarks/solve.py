@@ -7,8 +7,12 @@ over BruteForce measured in the same run where BruteForce finishes. Each run is 
 process with a time limit (default 60 s); a variant that times out is skipped at longer
 horizons of the same problem.
 
-Variants: auto (the default: mpomdp bound for h <= 3, qbg beyond), mpomdp, qbg, hybrid, mdp,
-qbg without clustering (no-cluster), mpomdp without incremental expansion (no-ice).
+Variants: auto (the default: mpomdp bound for h <= 3, qbg beyond, the grid bound when the
+exact bound at the root would need more than 2^20 belief backups), mpomdp, qbg, hybrid, grid,
+mdp, qbg without clustering (no-cluster), mpomdp without incremental expansion (no-ice), qbg
+without two-stage completions (one-stage: every last-stage node is searched and solved alone).
+A run that does not finish within the limit is repeated once with ``deadline`` = 0.9 × limit
+and its anytime answer printed: best value found, upper bound, gap.
 
     python benchmarks/solve.py [--limit 60] [--repeat 3] [--quick] [--variants auto,qbg]
 """
@@ -33,6 +37,9 @@ MAV_POINTS = [
     ("mav_line", 1, 3, -7.087850),
     ("mav_ring", 1, 4, None),
     ("mav_ring", 1, 5, None),
+    ("mav_ring_final", 1, 3, None),
+    ("mav_ring_final", 1, 4, None),
+    ("mav_ring_final", 1, 5, None),
 ]
 
 
@@ -64,6 +71,8 @@ VARIANTS = {
     "mdp": dict(heuristic="mdp"),
     "no-cluster": dict(heuristic="qbg", clustering=False),
     "no-ice": dict(heuristic="mpomdp", incremental=False),
+    "grid": dict(heuristic="grid"),
+    "one-stage": dict(heuristic="qbg", two_stage=False),
 }
 #: The C++ MADP toolbox's GMAA*-ICE on this machine type (Q computation plus planning, best
 #: heuristic), as given in issue #3 — context only, not measured in this run.
@@ -89,11 +98,16 @@ def run_point(
     repeat: int,
     budget: float,
     out: mp.Queue,
+    deadline: float | None = None,
 ) -> None:
     from rhodec_mav.planners import BruteForce, MAAStar, solve
     from rhodec_mav.planners.base import PlannerError
 
     model = load(problem, discount)
+    if deadline is not None:
+        sol = solve(MAAStar(**VARIANTS[heuristic]), model, horizon, deadline=deadline)
+        out.put(("anytime", sol.value, sol.upper_bound, float(sol.stats["seconds"])))
+        return
     times, sol = [], None
     start = time.perf_counter()
     for _ in range(repeat):
@@ -126,11 +140,12 @@ def timed(
     heuristic: str,
     repeat: int,
     limit: float,
-) -> tuple[float, int, float, int] | str:
+    deadline: float | None = None,
+) -> tuple | str:
     q: mp.Queue = mp.Queue()
     proc = mp.Process(
         target=run_point,
-        args=(problem, discount, horizon, planner, heuristic, repeat, limit / 4, q),
+        args=(problem, discount, horizon, planner, heuristic, repeat, limit / 4, q, deadline),
     )
     proc.start()
     proc.join(limit)
@@ -154,7 +169,7 @@ def main() -> int:
     )
     ap.add_argument(
         "--variants",
-        default="auto,mpomdp,qbg,hybrid,no-cluster,no-ice",
+        default="auto,mpomdp,qbg,hybrid,grid,no-cluster,no-ice,one-stage",
         help="comma-separated planner variants (default: all but mdp)",
     )
     ap.add_argument("--quick", action="store_true", help="only points with horizon <= 4")
@@ -219,8 +234,19 @@ def main() -> int:
                 continue
             res = timed(problem, disc, h, "maa", variant, args.repeat, args.limit)
             if isinstance(res, str):
-                print(f"{tag} {res[:80]}")
                 dead.add((problem, disc, variant))
+                anytime = (
+                    timed(problem, disc, h, "maa", variant, 1, 2 * args.limit, 0.9 * args.limit)
+                    if res == "timeout"
+                    else res
+                )
+                if isinstance(anytime, tuple):
+                    _, lo, hi, secs = anytime
+                    res = (
+                        f"not optimal in {args.limit:g} s; with deadline {0.9 * args.limit:g} s "
+                        f"({secs:.1f} s): best {lo:.6f}, bound {hi:.6f}, gap {hi - lo:.4f}"
+                    )
+                print(f"{tag} {res[:120]}", flush=True)
                 continue
             value, nodes, med, runs = res
             values.append(value)

@@ -13,7 +13,7 @@
 
     [planner]
     name = "maa_star"             # maa_star | brute_force
-    heuristic = "auto"            # auto | mpomdp | qbg | hybrid | mdp
+    heuristic = "auto"            # auto | mpomdp | qbg | hybrid | grid | mdp
 
     [domain]
     kind = "mav_tracking"         # mav_tracking | dpomdp

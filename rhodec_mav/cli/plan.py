@@ -202,7 +202,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--heuristic",
         choices=("auto", *HEURISTICS),
         help="MAA* heuristic (default: the mission's, else auto: qbg for 2 agents and h > 3, "
-        "else mpomdp)",
+        "else mpomdp; grid when the exact bound's belief tree is too large)",
     )
     p.add_argument(
         "--deadline",

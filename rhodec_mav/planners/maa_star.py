@@ -11,7 +11,11 @@ u[θ, a] = P(θ)·Q̂_{h−t}(b_θ, a) (heuristics.py), so that
 
 (admissible because Q̂ uses an upper bound for the stages after t). At the last stage the
 payoff is exact and the best completion of φ_{h−1} is found by solving its Bayesian game
-exactly (bayesian_game.py). The search stops when no open F beats the best complete policy.
+exactly (bayesian_game.py). A node φ_{h−2} whose two-stage game is small is completed the same
+way in one step: its agents' actions are macro-actions (a^i, β^i) — an action now and a rule
+β^i: Z_i → A_i for the last stage — with the exact two-step payoff (:func:`two_stage_payoff`),
+so the search never opens the (many, nearly equal) last-stage nodes below it. The search
+stops when no open F beats the best complete policy.
 
 Incremental expansion: a node's children are produced lazily in descending F, either from a
 sorted full enumeration (few children) or from a best-first branch and bound over the stage
@@ -257,7 +261,9 @@ class MAAStar:
 
     ``heuristic``: ``auto`` (default: ``mpomdp`` up to horizon 3 and for more than two
     agents, ``qbg`` beyond — the cheaper one where it is fast enough, the tighter one where
-    the search dominates),
+    the search dominates — and ``grid`` when the exact bound at the root would need more than
+    ``AUTO_EXACT_BACKUPS`` belief backups), ``grid`` (exact last step, grid-interpolated
+    centralized value before it),
     ``mpomdp`` (centralized value), ``qbg`` (one-step-delayed communication, tighter),
     ``hybrid`` (mpomdp for the last 2 steps, MDP backups beyond) or ``mdp`` (cheap, loose).
     ``clustering``: lossless history clustering (default on). ``incremental``: lazy children
