@@ -610,6 +610,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     s = runtime_settings(mission, c=args.c, steps=args.steps, seed=args.seed,
                          step_period=args.period, exact=args.exact)
     sector = mission.domain_kind == "sector_tracking"  # compared with the experiment instead
+    if sector:
+        from rhodec_mav.runtime.sector_planning import mission_params
+
+        mission_params(mission)  # what the running system cannot run: one line, before starting
     try:
         baseline = None if sector else heuristic_controller(args.baseline, s.model)
     except PlannerError as exc:
