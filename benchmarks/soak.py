@@ -186,9 +186,11 @@ def load(args: argparse.Namespace) -> dict[str, Any]:
     warm = max(30.0, 0.2 * args.minutes * 60)
     growth = {}
     for name, ss in samples.items():
-        after = [r for t, r in ss if t >= warm]
+        after = [(t, r) for t, r in ss if t >= warm]
         if len(after) >= 2:
-            growth[name] = (after[0], after[-1], max(after))
+            (t_a, a), (t_b, b) = after[0], after[-1]
+            per_step = 1024.0 * (b - a) / max(1.0, (t_b - t_a) / args.period)  # KB per step
+            growth[name] = (a, b, max(r for _, r in after), per_step, t_a, t_b)
     out = {
         "mavs": args.mavs, "period_s": args.period, "minutes": args.minutes, "steps": steps,
         "gcs_exit": code, "wall_s": wall, "world_steps": len(world),
@@ -198,7 +200,9 @@ def load(args: argparse.Namespace) -> dict[str, Any]:
         "payload_step_ms": {q: pct(trig, q) for q in (50, 95, 99, 100)},
         "step_interval_ms": {q: pct(gaps, q) for q in (1, 50, 95, 99, 100)},
         "rss_mb_after_warmup": {k: {"first": round(a, 1), "last": round(b, 1),
-                                    "max": round(c, 1)} for k, (a, b, c) in growth.items()},
+                                    "max": round(c, 1), "kb_per_step": round(g, 2),
+                                    "first_s": round(ta), "last_s": round(tb)}
+                                for k, (a, b, c, g, ta, tb) in growth.items()},
     }
     print(json.dumps(out, indent=1))
     print()
@@ -213,10 +217,11 @@ def load(args: argparse.Namespace) -> dict[str, Any]:
                                                     "payload_step_ms"),
                        ("interval between closed steps (ms)", "step_interval_ms")):
         print(f"  {label}: " + ", ".join(f"p{q} {v:.1f}" for q, v in out[key].items()))
-    print("  resident memory after the warm-up, first / last / max MB:")
+    print(f"  resident memory after the {warm:.0f} s warm-up, first / last / max MB:")
     for k, v in out["rss_mb_after_warmup"].items():
         print(f"    {k:8s} {v['first']:7.1f} {v['last']:7.1f} {v['max']:7.1f}  "
-              f"(growth {v['last'] - v['first']:+.1f})")
+              f"(growth {v['last'] - v['first']:+.1f} MB from {v['first_s']} s to "
+              f"{v['last_s']} s, {v['kb_per_step']:+.2f} KB per step)")
     return out
 
 
