@@ -222,8 +222,9 @@ class BeliefMemo:
         self.size = 0
 
 
-#: Beliefs backed up together at most (bounds the memory of one expansion level).
-CHUNK = 8192
+#: Floats of successor mass J[n, A, Z, S'] computed together at most: bounds the memory of
+#: one expansion level and the time between two deadline checks (≈ 2 MB, a few ms).
+CHUNK_FLOATS = 1 << 18
 
 
 class MPOMDPBound(Bound):
@@ -277,7 +278,8 @@ class MPOMDPBound(Bound):
             if self.budget is not None and self.backups + rows.size > self.budget:
                 raise BudgetExceeded
             vals = np.empty((rows.size, A))
-            step = max(1, CHUNK // max(1, A * self.model.n_joint_observations) * 8)
+            m = self.model
+            step = max(1, CHUNK_FLOATS // (A * m.n_joint_observations * m.n_states))
             for c in range(0, rows.size, step):
                 if self.stop_at is not None and time.perf_counter() > self.stop_at:
                     raise DeadlineReached
@@ -582,6 +584,8 @@ class GridBound(Bound):
         out = np.empty((p.shape[0], m.n_joint_actions))
         step = max(1, (1 << 16) // (m.n_joint_actions * m.n_joint_observations))
         for c in range(0, p.shape[0], step):
+            if self.stop_at is not None and time.perf_counter() > self.stop_at:
+                raise DeadlineReached
             J = predict_all(m, p[c : c + step])  # [n, A, Z, S']
             eta = J.sum(axis=-1)
             ok = eta > 1e-300

@@ -650,9 +650,10 @@ class MAAStar:
 
     @staticmethod
     def _cheap_root_bound(model: RhoDecPOMDP, h: int, b0: np.ndarray) -> float:
-        """An admissible bound at b0 that is quick whatever h: the hybrid bound (exact MPOMDP
-        for the last two steps from point beliefs, MDP backups before) — tighter than the MDP
-        bound, which it never exceeds."""
+        """An admissible bound at b0 that is quick whatever h and model size: the hybrid bound
+        with one exact step (the exact last step from every point belief, MDP backups before)
+        — never above the MDP bound, and S·|A|·|Z| belief updates only (depth 2 cost 0.1 s on
+        the 25-state sector model, past a 50 ms deadline)."""
         from rhodec_mav.planners.heuristics import HybridBound
 
-        return float(HybridBound(model, depth=min(2, h)).value(np.asarray(b0)[None], h)[0])
+        return float(HybridBound(model, depth=1).value(np.asarray(b0)[None], h)[0])
