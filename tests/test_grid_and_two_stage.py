@@ -136,3 +136,16 @@ def test_deadline_inside_a_completion_returns_that_completion(monkeypatch):
     assert sol.stats["stopped"] == "deadline" and "fallback" not in sol.stats
     assert evaluate(m, sol.policy) == pytest.approx(sol.value, abs=1e-9)
     assert sol.value - 1e-9 <= optimum <= sol.upper_bound + 1e-9
+
+
+def test_first_incumbent_from_a_large_two_stage_game_keeps_the_search_exact(monkeypatch):
+    """With two-stage completion off by size, the first stage-(h−2) node still seeds an
+    incumbent (its game's alternating maximisation); the search then proves the optimum."""
+    m = random_model(np.random.default_rng(21), n_states=3, alpha=1.0, objective="final")
+    optimum = solve(BruteForce(), m, 3).value
+    monkeypatch.setattr(maa_module, "TWO_STAGE_LIMIT", 0)
+    sol = solve(MAAStar("mpomdp"), m, 3)
+    assert sol.optimal and sol.value == pytest.approx(optimum, abs=1e-9)
+    assert sol.stats["first_incumbent"] <= optimum + 1e-9
+    monkeypatch.setattr(maa_module, "FIRST_INCUMBENT_LIMIT", 0)
+    assert "first_incumbent" not in solve(MAAStar("mpomdp"), m, 3).stats

@@ -56,7 +56,12 @@ import numpy as np
 from rhodec_mav.belief import predict_all
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.base import PlannerError, Solution
-from rhodec_mav.planners.bayesian_game import BGPolicyStream, BGStats, solve_bayesian_game
+from rhodec_mav.planners.bayesian_game import (
+    BGPolicyStream,
+    BGStats,
+    alternating_maximisation,
+    solve_bayesian_game,
+)
 from rhodec_mav.planners.heuristics import (
     Bound,
     BudgetExceeded,
@@ -84,6 +89,9 @@ CLUSTER_DECIMALS = 12
 #: A node two stages from the end is completed by one Bayesian game over two-stage
 #: macro-actions (:func:`two_stage_payoff`) when its tensors have at most this many entries.
 TWO_STAGE_LIMIT = 1 << 20
+#: Without an incumbent yet, a node two stages from the end whose two-stage game is larger
+#: (up to this many entries) still gives one: the game's alternating-maximisation policy.
+FIRST_INCUMBENT_LIMIT = 1 << 23
 
 
 def _tol(x: float) -> float:
@@ -405,6 +413,12 @@ class MAAStar:
                         best = child
                     in_flight = -math.inf
                     continue
+                if best_rules is None and child.stage == h - 2:
+                    first = self._first_incumbent(model, bound, child, gamma)
+                    if first is not None:
+                        best_value, best_rules = first
+                        best = child
+                        stats["first_incumbent"] = best_value
                 self._expand(model, bound, child, h, gamma, stats)
                 child.floats = child.p.size + (child.children.floats() if child.children else 0)
                 mem += child.floats
@@ -593,6 +607,21 @@ class MAAStar:
         if value <= best_value + _tol(best_value):
             return None
         return value, self._completion_rules(model, node, betas, last)
+
+    def _first_incumbent(
+        self, model: RhoDecPOMDP, bound: Bound, node: _Node, gamma: float
+    ) -> tuple[float, tuple[tuple[np.ndarray, ...], ...]] | None:
+        """A complete policy for a search that has none yet: the alternating-maximisation
+        solution of ``node``'s two-stage game (exactly valued; not necessarily optimal), when
+        that game has at most ``FIRST_INCUMBENT_LIMIT`` entries."""
+        if (
+            not self.two_stage
+            or two_stage_size(model, math.prod(node.p.shape[:-1])) > FIRST_INCUMBENT_LIMIT
+        ):
+            return None
+        v, betas = alternating_maximisation(two_stage_payoff(model, bound, node.p))
+        value = node.value + gamma**node.stage * v
+        return value, self._completion_rules(model, node, betas, last=False)
 
     @staticmethod
     def _completion_rules(
