@@ -15,6 +15,7 @@ from rhodec_mav.planners.heuristics import (
     GridBound,
     MDPBound,
     MPOMDPBound,
+    count_backups,
     grid_vertices,
 )
 from rhodec_mav.planners.maa_star import last_rule_tables, two_stage_payoff
@@ -149,3 +150,25 @@ def test_first_incumbent_from_a_large_two_stage_game_keeps_the_search_exact(monk
     assert sol.stats["first_incumbent"] <= optimum + 1e-9
     monkeypatch.setattr(maa_module, "FIRST_INCUMBENT_LIMIT", 0)
     assert "first_incumbent" not in solve(MAAStar("mpomdp"), m, 3).stats
+
+
+@pytest.mark.parametrize("objective, horizon", [("paper", 4), ("final", 4), ("final", 3)])
+def test_backup_count_predicts_the_exact_bounds_work(problems_dir, objective, horizon):
+    """count_backups (auto's probe) says whether the mpomdp bound's root backups pass a limit,
+    and gives their number when they do not — by the unmerged tree size when that fits, by
+    counting distinct beliefs (merged as the memo merges them) otherwise."""
+    from rhodec_mav.domains.dpomdp import read_dpomdp
+
+    for m in (
+        mav_tracking_model(objective=objective),
+        read_dpomdp(problems_dir / "dectiger.dpomdp"),
+    ):
+        bound = MPOMDPBound(m)
+        bound.stage_payoff(m.b0[None], horizon)
+        depth = horizon - 1 if m.alpha and m.objective.terminal else horizon - 2
+        unmerged = sum((m.n_joint_actions * m.n_joint_observations) ** d for d in range(depth + 1))
+        for limit in (3, 10, 100, 5000, 300_000):
+            n = count_backups(m, m.b0, horizon, limit)
+            assert (n > limit) == (bound.backups > limit), (limit, n, bound.backups)
+            if bound.backups <= limit < unmerged:
+                assert n == bound.backups

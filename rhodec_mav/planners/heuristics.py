@@ -51,8 +51,6 @@ class DeadlineReached(Exception):
     incumbent: object = None
 
 
-class BudgetExceeded(Exception):
-    """An exact bound would need more belief backups than its ``budget``."""
 
 
 def history_masses(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -243,8 +241,6 @@ class MPOMDPBound(Bound):
         super().__init__(model)
         self._memo: dict[int, BeliefMemo] = {}
         self.backups = 0
-        #: When set, a call that would take :attr:`backups` past it raises BudgetExceeded.
-        self.budget: int | None = None
 
     def value(self, beliefs: np.ndarray, k: int) -> np.ndarray:
         if k == 0:
@@ -275,8 +271,6 @@ class MPOMDPBound(Bound):
             miss = np.flatnonzero(~found)
             uk, first, inverse = np.unique(keys[miss], return_index=True, return_inverse=True)
             rows = miss[first]
-            if self.budget is not None and self.backups + rows.size > self.budget:
-                raise BudgetExceeded
             vals = np.empty((rows.size, A))
             m = self.model
             step = max(1, CHUNK_FLOATS // (A * m.n_joint_observations * m.n_states))
@@ -305,6 +299,54 @@ class MPOMDPBound(Bound):
     def future_mass(self, p: np.ndarray, k: int) -> np.ndarray:
         mass, b = history_masses(p)
         return mass[:, None] * self.future(b, k)
+
+
+def count_backups(
+    model: RhoDecPOMDP, b0: np.ndarray, horizon: int, limit: int, stop_at: float | None = None
+) -> int:
+    """Distinct beliefs the exact (mpomdp/qbg) bound backs up for the root of a horizon-h
+    search: those at depths 0..h−1 of the belief tree under every joint action (0..h−2 when
+    there is no terminal term — the last step needs no expansion). Counted level by level
+    (distinct per level, as the per-k memo stores them), in chunks; stops as soon as the count
+    passes ``limit`` and returns it, so the probe itself costs at most ≈ limit belief updates
+    of |A|·|Z| successors each. When the tree without merging fits the limit, that size
+    Σ_d (|A|·|Z|)^d is returned without building anything."""
+    terminal = bool(model.alpha) and model.objective.terminal
+    depth = horizon - 1 if terminal else horizon - 2
+    branching = model.n_joint_actions * model.n_joint_observations
+    nominal = sum(branching**d for d in range(max(0, depth) + 1))
+    if nominal <= limit:  # the whole tree, without merging equal beliefs, fits
+        return nominal
+    memo = BeliefMemo(model.n_states)
+    level = np.asarray(b0, dtype=float).reshape(1, -1)
+    total = 1
+    S = model.n_states
+    step = max(1, CHUNK_FLOATS // (model.n_joint_actions * model.n_joint_observations * S))
+    for _ in range(max(0, depth)):
+        keys: list[np.ndarray] = []
+        nxt: list[np.ndarray] = []
+        distinct, pending = 0, 0  # distinct at the last count; keys added since (≥ new distinct)
+        for c in range(0, level.shape[0], step):
+            if stop_at is not None and time.perf_counter() > stop_at:
+                raise DeadlineReached
+            J = predict_all(model, level[c : c + step]).reshape(-1, S)
+            eta = J.sum(axis=1)
+            ok = eta > 1e-300
+            post = J[ok] / eta[ok][:, None]
+            k, first = np.unique(memo.keys(post), return_index=True)
+            keys.append(k)
+            nxt.append(post[first])
+            pending += k.size
+            if total + distinct + pending > limit:  # maybe past the limit: count exactly
+                distinct, pending = int(np.unique(np.concatenate(keys)).size), 0
+                if total + distinct > limit:
+                    return total + distinct
+        k_all, first = np.unique(np.concatenate(keys), return_index=True)
+        level = np.concatenate(nxt)[first]
+        total += int(k_all.size)
+        if total > limit:
+            return total
+    return total
 
 
 def _rule_table(model: RhoDecPOMDP) -> np.ndarray:
@@ -582,7 +624,7 @@ class GridBound(Bound):
         values = self.vertex_values(k)
         m = self.model
         out = np.empty((p.shape[0], m.n_joint_actions))
-        step = max(1, (1 << 16) // (m.n_joint_actions * m.n_joint_observations))
+        step = max(1, (1 << 14) // (m.n_joint_actions * m.n_joint_observations))
         for c in range(0, p.shape[0], step):
             if self.stop_at is not None and time.perf_counter() > self.stop_at:
                 raise DeadlineReached

@@ -62,13 +62,7 @@ from rhodec_mav.planners.bayesian_game import (
     alternating_maximisation,
     solve_bayesian_game,
 )
-from rhodec_mav.planners.heuristics import (
-    Bound,
-    BudgetExceeded,
-    DeadlineReached,
-    MPOMDPBound,
-    make_bound,
-)
+from rhodec_mav.planners.heuristics import Bound, DeadlineReached, count_backups, make_bound
 from rhodec_mav.policy import JointPolicy, LocalPolicy, evaluate_batch, joint_action_grid, propagate
 
 #: Children per node up to which they are enumerated and sorted (vectorised) instead of
@@ -79,7 +73,8 @@ DEFAULT_MEMORY_MB = 4096.0
 #: ``heuristic="auto"`` uses the MPOMDP bound up to this horizon and Q_BG beyond.
 AUTO_MPOMDP_UP_TO = 3
 #: ``heuristic="auto"`` switches to the grid bound when the exact bound at the root would
-#: need more belief backups than this (each costs |A|·|Z| belief updates).
+#: need more belief backups than this (each costs |A|·|Z| belief updates), as counted by
+#: :func:`~rhodec_mav.planners.heuristics.count_backups` before the search starts.
 AUTO_EXACT_BACKUPS = 1 << 20
 #: The deadline fallback is valued exactly up to this many joint histories, else estimated.
 FALLBACK_EXACT_HISTORIES = 1 << 16
@@ -369,20 +364,13 @@ class MAAStar:
                 best = root
                 root_bound = best_value
             else:
-                if self.heuristic == "auto" and isinstance(bound, MPOMDPBound):
-                    bound.budget = bound.backups + AUTO_EXACT_BACKUPS
-                    try:
-                        self._expand(model, bound, root, h, gamma, stats)
-                    except BudgetExceeded:
+                if self.heuristic == "auto":
+                    n_backups = count_backups(model, b0, h, AUTO_EXACT_BACKUPS, stop_at)
+                    if n_backups > AUTO_EXACT_BACKUPS:
                         bound.stop_at, bound_name = None, "grid"
                         bound = self.bound_for(model, h, bound_name)
                         bound.stop_at = stop_at
-                        self._expand(model, bound, root, h, gamma, stats)
-                    finally:
-                        if isinstance(bound, MPOMDPBound):
-                            bound.budget = None
-                else:
-                    self._expand(model, bound, root, h, gamma, stats)
+                self._expand(model, bound, root, h, gamma, stats)
                 f0 = root.children.peek(-math.inf) if root.children else None
                 root_bound = math.inf if f0 is None else f0
                 self._push(heap, root, counter, best_value)
