@@ -648,7 +648,7 @@ class MAAStar:
         """A constant joint action, the best by the MDP Q-value at b0.
 
         Valued exactly when its joint histories are few (≤ ``FALLBACK_EXACT_HISTORIES`` at the
-        last stage); otherwise by a seeded Monte-Carlo estimate, so that a deadline is not
+        deepest stage the evaluation reaches: h − 1, or h with a terminal term); otherwise by a seeded Monte-Carlo estimate, so that a deadline is not
         overrun by the evaluation itself (``stats["fallback_value"]`` says which).
         """
         from rhodec_mav.planners.heuristics import MDPBound
@@ -658,7 +658,9 @@ class MAAStar:
         q = np.asarray(b0) @ (model.R + model.discount * np.einsum("ast,t->sa", model.T, U))
         a = int(np.argmax(q))
         policy = constant_policy(model, h, model.individual_actions(a))
-        if math.prod(model.n_observations) ** (h - 1) <= FALLBACK_EXACT_HISTORIES:
+        # evaluation propagates to the last stage, or one further for a terminal term
+        depth = h if model.alpha and model.objective.terminal else h - 1
+        if math.prod(model.n_observations) ** depth <= FALLBACK_EXACT_HISTORIES:
             stats["fallback_value"] = "exact"
             return policy, evaluate_batch(model, [policy], b0)[0].value
         returns = simulate(model, policy, FALLBACK_EPISODES, seed=0, b0=b0)
