@@ -34,6 +34,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
@@ -98,7 +99,7 @@ class Agent:
         self._handles: list[Any] = []
         self.steps_done = 0
         self.last_history = -1
-        self.log_lines: list[str] = []
+        self.log_lines: deque[str] = deque(maxlen=256)  # the last lines logged (bounded)
 
     # ---- messages ---------------------------------------------------------------------------
     def _next_seq(self) -> int:
