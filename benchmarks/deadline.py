@@ -28,6 +28,7 @@ POINTS = [
     ("mav_ring_final", 4),
     ("mav_ring_final", 5),
     ("mav_ring_3mav", 4),
+    ("mav_ring_4mav_final", 3),
 ]
 
 

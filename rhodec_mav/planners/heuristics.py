@@ -309,8 +309,8 @@ def count_backups(
     there is no terminal term — the last step needs no expansion). Counted level by level
     (distinct per level, as the per-k memo stores them), in chunks; stops as soon as the count
     passes ``limit`` and returns it, so the probe itself costs at most ≈ limit belief updates
-    of |A|·|Z| successors each. When the tree without merging fits the limit, that size
-    Σ_d (|A|·|Z|)^d is returned without building anything."""
+    of |A|·|Z| successors each. When the rest of the tree fits the limit even without merging
+    equal beliefs, that (larger) size is returned without building it."""
     terminal = bool(model.alpha) and model.objective.terminal
     depth = horizon - 1 if terminal else horizon - 2
     branching = model.n_joint_actions * model.n_joint_observations
@@ -322,7 +322,10 @@ def count_backups(
     total = 1
     S = model.n_states
     step = max(1, CHUNK_FLOATS // (model.n_joint_actions * model.n_joint_observations * S))
-    for _ in range(max(0, depth)):
+    for d in range(max(0, depth)):
+        rest = sum(level.shape[0] * branching**j for j in range(1, depth - d + 1))
+        if total + rest <= limit:  # the rest of the tree fits even without merging
+            return total + rest
         keys: list[np.ndarray] = []
         nxt: list[np.ndarray] = []
         distinct, pending = 0, 0  # distinct at the last count; keys added since (≥ new distinct)
@@ -338,9 +341,12 @@ def count_backups(
             nxt.append(post[first])
             pending += k.size
             if total + distinct + pending > limit:  # maybe past the limit: count exactly
-                distinct, pending = int(np.unique(np.concatenate(keys)).size), 0
+                x = np.sort(np.concatenate(keys))
+                distinct, pending = 1 + int(np.count_nonzero(x[1:] != x[:-1])), 0
                 if total + distinct > limit:
                     return total + distinct
+                if stop_at is not None and time.perf_counter() > stop_at:
+                    raise DeadlineReached
         k_all, first = np.unique(np.concatenate(keys), return_index=True)
         level = np.concatenate(nxt)[first]
         total += int(k_all.size)

@@ -648,7 +648,8 @@ class MAAStar:
         """A constant joint action, the best by the MDP Q-value at b0.
 
         Valued exactly when its joint histories are few (≤ ``FALLBACK_EXACT_HISTORIES`` at the
-        deepest stage the evaluation reaches: h − 1, or h with a terminal term); otherwise by a seeded Monte-Carlo estimate, so that a deadline is not
+        deepest stage the evaluation reaches: h − 1, or h with a terminal term); otherwise by
+        a seeded Monte-Carlo estimate, so that a deadline is not
         overrun by the evaluation itself (``stats["fallback_value"]`` says which).
         """
         from rhodec_mav.planners.heuristics import MDPBound
