@@ -221,8 +221,8 @@ class BeliefMemo:
 
 
 #: Floats of successor mass J[n, A, Z, S'] computed together at most: bounds the memory of
-#: one expansion level and the time between two deadline checks (≈ 2 MB, a few ms).
-CHUNK_FLOATS = 1 << 18
+#: one expansion level and the time between two deadline checks (≈ 8 MB, ~10 ms).
+CHUNK_FLOATS = 1 << 20
 
 
 class MPOMDPBound(Bound):
