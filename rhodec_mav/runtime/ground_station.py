@@ -725,9 +725,9 @@ class GroundStation:
         self.periods.pop(k, None)
         self._plan(k + 1, plan_b, reason=reason, ready_at=ready_at, missing=missing)
         self._prune_planning()
-        # Publish first, then make the period and the policy durable: the fsyncs are not on
-        # the history-in -> policy-out path (a kill in between loses only this period's
-        # records; every packet received is already in the log).
+        # _publish_epoch writes the period and policy records (flushed to the OS) before the
+        # puts and leaves the fsync off the history-in -> policy-out path (poll → sync); a
+        # kill between the two records is covered by resume (test_faults_crash.py).
         self._publish_epoch(k + 1, period_record={
             "period": k, "start_step": k * c, "reason": reason, "used": used,
             "missing": list(missing), "prior": prior, "belief": post,
