@@ -45,14 +45,12 @@ from rhodec_mav.domains.sector_tracking import (
 from rhodec_mav.experiments.sectors import make_world, sense
 from rhodec_mav.runtime.payload import (
     AUTOPILOT_COMPONENT,
-    CAMERA,
     GIMBAL_COMPONENT,
     MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
-    NO_OBSERVATION,
     SECTOR_DETECTION_NAME,
 )
 from rhodec_mav.runtime.sector_planning import sector_for_yaw
-from sitl_mock.vehicle import ACCEPTED, DENIED, MockVehicle
+from sitl_mock.vehicle import ACCEPTED, DENIED, MockVehicle, _Capture
 from sitl_mock.world import StepRecord, World, WorldError
 
 #: Yaw (deg) of a gimbal that has not been pointed yet (North).
@@ -162,18 +160,8 @@ class SectorWorld(World):
             overlap=float(inter), fractions=tuple(frac), corrupted=tuple(corrupt),
             detected=tuple(detected), points=tuple(points),
             gimbal_commands=tuple(self._accepted.get(i, 0) for i in range(n)))
-        self._records.append(rec)
-        self._step = k + 1
-        self._pending = {}
         self._act_yaw = {}
-        self._first_act = None
-        if self._file is not None:
-            import json
-
-            self._file.write(json.dumps(rec.to_json()) + "\n")
-            self._file.flush()
-        self._cond.notify_all()
-        return rec
+        return self._commit_locked(rec)
 
 
 def yaw_quaternion(yaw_deg: float) -> list[float]:
@@ -241,19 +229,12 @@ class SectorVehicle(MockVehicle):
             return ACCEPTED
         return super()._autopilot_command(command, p, src)
 
-    def _send_detection(self, step: int) -> None:
-        cap = self._captures[step]
-        rec = cap.record
-        if rec is None:
-            return
-        z = rec.delivered[self.mav]
-        obs = NO_OBSERVATION if z is None else int(z)
+    def _detection_message(
+        self, step: int, cap: _Capture, rec: StepRecord, obs: int
+    ) -> mavlink.MAVLink_message:
+        """``RDEC_SEC``: x, y = the detection's position (0, 0 without one), z = observation."""
         pts = getattr(rec, "points", ())
         xy = pts[self.mav] if obs == 1 and self.mav < len(pts) and pts[self.mav] else (0.0, 0.0)
-        if cap.action == CAMERA and cap.image_index is not None:
-            self._images[cap.image_index] = (step, obs)
-            self._send_image_captured(cap.image_index)
-        self.stats.detections_sent += 1
-        self._send(cap.component, mavlink.MAVLink_debug_vect_message(
-            SECTOR_DETECTION_NAME.encode(), step, float(xy[0]), float(xy[1]), float(obs)))
+        return mavlink.MAVLink_debug_vect_message(
+            SECTOR_DETECTION_NAME.encode(), step, float(xy[0]), float(xy[1]), float(obs))
 

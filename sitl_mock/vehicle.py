@@ -707,11 +707,15 @@ class MockVehicle:
             self._images[cap.image_index] = (step, obs)
             self._send_image_captured(cap.image_index)
         self.stats.detections_sent += 1
-        self._send(
-            cap.component,
-            mavlink.MAVLink_debug_vect_message(
-                DETECTION_NAME.encode(), step, float(obs), float(cap.action), 0.0
-            ),
+        self._send(cap.component, self._detection_message(step, cap, rec, obs))
+
+    def _detection_message(
+        self, step: int, cap: _Capture, rec: StepRecord, obs: int
+    ) -> mavlink.MAVLink_message:
+        """The detection of ``step`` as sent: DEBUG_VECT ``RDEC_DET`` (x = observation,
+        y = action) — subclasses send other fields."""
+        return mavlink.MAVLink_debug_vect_message(
+            DETECTION_NAME.encode(), step, float(obs), float(cap.action), 0.0
         )
 
 

@@ -350,9 +350,14 @@ class World:
             delivered=tuple(int(z) if a else None for z, a in zip(obs, acted, strict=True)),
             reason=reason,
         )
-        self._records.append(rec)
         self._state = nxt
-        self._step = k + 1
+        return self._commit_locked(rec)
+
+    def _commit_locked(self, rec: StepRecord) -> StepRecord:
+        """Close step ``rec.step``: keep and write its record, open the next step, wake the
+        waiters (under ``_cond``)."""
+        self._records.append(rec)
+        self._step = rec.step + 1
         self._pending = {}
         self._first_act = None
         if self._file is not None:

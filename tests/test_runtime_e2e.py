@@ -200,11 +200,17 @@ def _children(pid: int) -> list[int]:
     return kids
 
 
+def _interactive_sigint() -> None:
+    """In the child: SIGINT as in a terminal. A shell without job control starts background
+    jobs with SIGINT ignored, and Python keeps an inherited SIG_IGN (no KeyboardInterrupt)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_demo_stops_every_process_on_ctrl_c(tmp_path):
     proc = subprocess.Popen(
         python_cmd("rhodec_mav.cli.main", "demo", "--period", "0.5", "--workdir", str(tmp_path)),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
-        env=dict(os.environ, PYTHONPATH=str(REPO)))
+        env=dict(os.environ, PYTHONPATH=str(REPO)), preexec_fn=_interactive_sigint)
     try:
         wait_until(lambda: len(_children(proc.pid)) >= 4, 30, "the demo's 4 processes")
         kids = _children(proc.pid)

@@ -429,7 +429,22 @@ class QBGBound(MPOMDPBound):
         return self._bg_max(Q)
 
 
-class HybridBound(Bound):
+class _WithExactPart(Bound):
+    """A bound that is exact near the end through ``self.exact`` (an MPOMDPBound); the
+    planner's deadline is the exact part's."""
+
+    exact: MPOMDPBound
+
+    @property
+    def stop_at(self) -> float | None:  # type: ignore[override]
+        return self.exact.stop_at
+
+    @stop_at.setter
+    def stop_at(self, value: float | None) -> None:
+        self.exact.stop_at = value
+
+
+class HybridBound(_WithExactPart):
     """Exact MPOMDP for the last ``depth`` steps, MDP backups of V_depth(e_s) before them."""
 
     name = "hybrid"
@@ -455,14 +470,6 @@ class HybridBound(Bound):
         if k <= self.depth:
             return self.exact.future_mass(p, k)
         return p @ np.einsum("ast,t->sa", self.model.T, self._far_bound().U(k - self.depth))
-
-    @property
-    def stop_at(self) -> float | None:  # type: ignore[override]
-        return self.exact.stop_at
-
-    @stop_at.setter
-    def stop_at(self, value: float | None) -> None:
-        self.exact.stop_at = value
 
 
 #: Interpolations at most per backed-up level of :class:`GridBound` (M·|A|·|Z| for M
@@ -568,7 +575,7 @@ class FreudenthalGrid:
         return (values[idx] * lam).sum(axis=1)
 
 
-class GridBound(Bound):
+class GridBound(_WithExactPart):
     """Exact (``exact``: mpomdp or qbg) for the last ``depth`` steps; before them the
     grid-interpolated centralized value (Lovejoy's upper bound), tighter than revealing the
     state because beliefs are kept at resolution 1/r:
@@ -651,14 +658,6 @@ class GridBound(Bound):
         if k <= self.depth:
             return self.exact.future_mass(p, k)
         return self._interp_future(p, k)
-
-    @property
-    def stop_at(self) -> float | None:  # type: ignore[override]
-        return self.exact.stop_at
-
-    @stop_at.setter
-    def stop_at(self, value: float | None) -> None:
-        self.exact.stop_at = value
 
 
 HEURISTICS = {

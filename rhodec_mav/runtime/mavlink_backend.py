@@ -39,7 +39,6 @@ from rhodec_mav.runtime.payload import (  # noqa: E402
     CommandTimeout,
     ConnectionTimeout,
     Detection,
-    DetectionTimeout,
     PayloadController,
     PayloadError,
 )
@@ -207,21 +206,12 @@ class MavlinkPayload(PayloadController):
         else:
             comp, cmd = AUTOPILOT_COMPONENT, MAV_CMD_RADAR_MEASURE
             params = (float(step + 1),)
-        start = time.monotonic()
-        requests = 1
-        self.stats.detection_requests += 1
-        self.command(comp, cmd, params, deadline)
-        while True:
-            det = self._wait_detection(step, min(deadline, time.monotonic() + self.detection_retry))
-            if det is not None:
-                return det
-            if time.monotonic() >= deadline:
-                raise DetectionTimeout(self.system_id, step, action, requests,
-                                       time.monotonic() - start)
-            # The detection was lost (or the step is still open): ask for it again.
-            requests += 1
-            self.stats.detection_requests += 1
-            self.command(comp, MAV_CMD_REQUEST_MESSAGE, (MSG_ID_DEBUG_VECT, float(step)), deadline)
+        return self._detect(
+            step, action, deadline,
+            send=lambda: self.command(comp, cmd, params, deadline),
+            resend=lambda: self.command(
+                comp, MAV_CMD_REQUEST_MESSAGE, (MSG_ID_DEBUG_VECT, float(step)), deadline),
+        )
 
     def request_message(self, component: int, message_id: int, timeout: float = 2.0) -> object:
         """MAV_CMD_REQUEST_MESSAGE and wait for the message (returns the pymavlink message)."""

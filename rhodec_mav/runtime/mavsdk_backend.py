@@ -37,7 +37,6 @@ from rhodec_mav.runtime.payload import (
     CommandTimeout,
     ConnectionTimeout,
     Detection,
-    DetectionTimeout,
     PayloadController,
     PayloadError,
 )
@@ -199,24 +198,19 @@ class MavsdkPayload(PayloadController):
     def measure(self, action: int, step: int, deadline: float) -> Detection:
         if self._direct is None:
             raise PayloadError("MavsdkPayload.connect() has not been called")
-        start = time.monotonic()
-        requests = 1
-        self.stats.detection_requests += 1
-        if action == CAMERA:
-            self.take_photo()
-        else:
-            self.command(AUTOPILOT_COMPONENT, MAV_CMD_RADAR_MEASURE, (float(step + 1),))
-        while True:
-            det = self._wait_detection(step, min(deadline, time.monotonic() + self.detection_retry))
-            if det is not None:
-                return det
-            if time.monotonic() >= deadline:
-                raise DetectionTimeout(self.system_id, step, action, requests,
-                                       time.monotonic() - start)
-            requests += 1
-            self.stats.detection_requests += 1
-            comp = CAMERA_COMPONENT if action == CAMERA else AUTOPILOT_COMPONENT
-            self.command(comp, MAV_CMD_REQUEST_MESSAGE, (MSG_ID_DEBUG_VECT, float(step)))
+        comp = CAMERA_COMPONENT if action == CAMERA else AUTOPILOT_COMPONENT
+
+        def send() -> None:
+            if action == CAMERA:
+                self.take_photo()
+            else:
+                self.command(AUTOPILOT_COMPONENT, MAV_CMD_RADAR_MEASURE, (float(step + 1),))
+
+        return self._detect(
+            step, action, deadline, send=send,
+            resend=lambda: self.command(
+                comp, MAV_CMD_REQUEST_MESSAGE, (MSG_ID_DEBUG_VECT, float(step))),
+        )
 
     # ---- receiving (MAVSDK callback thread) --------------------------------------------------
     def _on_debug_vect(self, msg: Any, _user_data: Any = None) -> None:

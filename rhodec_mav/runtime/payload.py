@@ -218,6 +218,9 @@ class PayloadController(abc.ABC):
     transmissions of one command; ``trigger_timeout`` bounds a whole step.
     """
 
+    #: Seconds to wait for a detection before asking for it again (backends set their own).
+    detection_retry: float = 0.1
+
     def __init__(
         self,
         system_id: int,
@@ -258,6 +261,26 @@ class PayloadController(abc.ABC):
                 if left <= 0:
                     return None
                 self._cond.wait(left)
+
+    def _detect(self, step: int, action: int, deadline: float, send: Callable[[], None],
+                resend: Callable[[], None]) -> Detection:
+        """``send()`` the measurement command of ``step``, then wait for its detection; each
+        ``detection_retry`` seconds without one (lost, or the step still open) ``resend()`` a
+        request for it, until ``deadline`` (time.monotonic) → :class:`DetectionTimeout`."""
+        start = time.monotonic()
+        requests = 1
+        self.stats.detection_requests += 1
+        send()
+        while True:
+            det = self._wait_detection(step, min(deadline, time.monotonic() + self.detection_retry))
+            if det is not None:
+                return det
+            if time.monotonic() >= deadline:
+                raise DetectionTimeout(self.system_id, step, action, requests,
+                                       time.monotonic() - start)
+            requests += 1
+            self.stats.detection_requests += 1
+            resend()
 
     # ---- the interface -------------------------------------------------------------------
     @abc.abstractmethod

@@ -44,7 +44,6 @@ from rhodec_mav.runtime.payload import (
     NO_OBSERVATION,
     SECTOR_DETECTION_NAME,
     Detection,
-    DetectionTimeout,
     PayloadError,
     StepMissed,
 )
@@ -126,22 +125,13 @@ class SectorPayload(MavlinkPayload):
 
     def measure(self, action: int, step: int, deadline: float) -> Detection:
         """Capture with the gimbal camera and wait for the ``RDEC_SEC`` detection."""
-        start = time.monotonic()
-        requests = 1
-        self.stats.detection_requests += 1
-        self.command(CAMERA_COMPONENT, MAV_CMD_IMAGE_START_CAPTURE,
-                     (0.0, 0.0, 1.0, float(step + 1)), deadline)
-        while True:
-            det = self._wait_detection(step, min(deadline, time.monotonic() + self.detection_retry))
-            if det is not None:
-                return det
-            if time.monotonic() >= deadline:
-                raise DetectionTimeout(self.system_id, step, action, requests,
-                                       time.monotonic() - start)
-            requests += 1
-            self.stats.detection_requests += 1
-            self.command(CAMERA_COMPONENT, MAV_CMD_REQUEST_MESSAGE,
-                         (MSG_ID_DEBUG_VECT, float(step)), deadline)
+        return self._detect(
+            step, action, deadline,
+            send=lambda: self.command(CAMERA_COMPONENT, MAV_CMD_IMAGE_START_CAPTURE,
+                                      (0.0, 0.0, 1.0, float(step + 1)), deadline),
+            resend=lambda: self.command(CAMERA_COMPONENT, MAV_CMD_REQUEST_MESSAGE,
+                                        (MSG_ID_DEBUG_VECT, float(step)), deadline),
+        )
 
     def _dispatch(self, msg: object) -> None:
         mtype = msg.get_type()  # type: ignore[attr-defined]
