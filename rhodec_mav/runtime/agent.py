@@ -46,7 +46,7 @@ from rhodec_mav.runtime.payload import (
     PayloadError,
     StepMissed,
 )
-from rhodec_mav.runtime.transport import Transport
+from rhodec_mav.runtime.transport import Transport, undeclare_all
 
 TEMPORARILY_REJECTED = 1
 
@@ -312,12 +312,7 @@ class Agent:
         self._handles.append(self.transport.declare_token(self.keys.alive(self.id)))
 
     def close(self) -> None:
-        for h in reversed(self._handles):
-            try:
-                h.undeclare()
-            except Exception:  # noqa: BLE001
-                pass
-        self._handles.clear()
+        undeclare_all(self._handles)
 
     def run(self) -> int:
         """Fly the mission; returns the number of steps acted."""

@@ -57,7 +57,7 @@ from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.joint_belief import period_belief, step_belief
 from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog, iter_records
 from rhodec_mav.runtime.model_provider import make_provider
-from rhodec_mav.runtime.transport import Transport
+from rhodec_mav.runtime.transport import Transport, undeclare_all
 
 _BITS = shannon_entropy(2.0)
 
@@ -469,12 +469,7 @@ class GroundStation:
         self._events.put((kind, key, payload, self.clock()))
 
     def close(self) -> None:
-        for h in reversed(self._handles):
-            try:
-                h.undeclare()
-            except Exception:  # noqa: BLE001
-                pass
-        self._handles.clear()
+        undeclare_all(self._handles)
 
     # ---- queryables (transport threads) --------------------------------------------------
     def _answer_policy(self, key: str, payload: bytes) -> bytes | None:

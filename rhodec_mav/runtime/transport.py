@@ -45,6 +45,17 @@ class Handle(Protocol):
     def undeclare(self) -> None: ...
 
 
+def undeclare_all(handles: list[Handle]) -> None:
+    """Undeclare ``handles`` in reverse order of declaration and empty the list; a handle that
+    fails (its session already gone) does not stop the others."""
+    for h in reversed(handles):
+        try:
+            h.undeclare()
+        except Exception:  # noqa: BLE001
+            pass
+    handles.clear()
+
+
 class Transport:
     """Base class (see module docstring); subclasses implement the operations."""
 
