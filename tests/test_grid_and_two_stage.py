@@ -172,3 +172,28 @@ def test_backup_count_predicts_the_exact_bounds_work(problems_dir, objective, ho
             assert (n > limit) == (bound.backups > limit), (limit, n, bound.backups)
             if bound.backups <= limit < unmerged:
                 assert n == bound.backups
+
+
+def test_a_growing_branch_and_bound_frontier_stops_at_the_memory_limit():
+    """The lazy children of one node can grow without bound inside a single peek (a 12×12
+    game has 2^24 joint policies): the stream measures itself and stops at its limit."""
+    from rhodec_mav.planners.bayesian_game import BGPolicyStream
+    from rhodec_mav.planners.heuristics import SearchMemoryExceeded
+
+    u = np.random.default_rng(8).normal(size=(12, 12, 2, 2))
+    stream = BGPolicyStream(u, max_floats=2000)
+    with pytest.raises(SearchMemoryExceeded):
+        for _ in range(10_000):
+            assert stream.peek() is not None
+            stream.pop()
+    assert stream.floats() > 2000
+    unlimited = BGPolicyStream(u)
+    assert unlimited.peek() == pytest.approx(solve_bayesian_game(u)[0])
+
+
+def test_memory_limit_inside_a_stream_gives_a_clear_anytime_answer():
+    m = mav_tracking_model(objective="final")
+    sol = solve(MAAStar("qbg", two_stage=False, memory_mb=1.0), m, 4)
+    assert sol.stats["stopped"] == "memory"
+    assert evaluate(m, sol.policy) == pytest.approx(sol.value, abs=1e-9)
+    assert sol.value - 1e-9 <= -1.895471892 <= sol.upper_bound + 1e-9

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rhodec_mav.planners.heuristics import DeadlineReached
+from rhodec_mav.planners.heuristics import DeadlineReached, SearchMemoryExceeded
 
 #: Relative tolerance: a bound within it of the incumbent cannot improve on it.
 TOLERANCE = 1e-12
@@ -315,23 +315,33 @@ class BGPolicyStream:
     generated first.
     """
 
-    def __init__(self, u: np.ndarray, stop_at: float | None = None) -> None:
+    def __init__(
+        self, u: np.ndarray, stop_at: float | None = None, max_floats: float | None = None
+    ) -> None:
         if u.ndim % 2:
             raise ValueError("payoff tensor needs n type axes followed by n action axes")
         self.n = u.ndim // 2
         #: perf_counter() time after which :meth:`peek` raises DeadlineReached.
         self.stop_at = stop_at
+        #: :meth:`peek` raises SearchMemoryExceeded when :meth:`floats` passes it.
+        self.max_floats = max_floats
         self._seq = itertools.count()
         self.nodes = 0
         # heap of (-ub, seq, element); element = (level, depth, C, assigned, partial)
         self._heap: list[tuple[float, int, tuple]] = []
         lvl = _Level(u)
+        #: Memory of one open element, in floats: its table C plus ≈ 32 for the tuples.
+        self.element_floats = int(np.prod(lvl.suffix.shape[1:])) + 32
         C = np.zeros(lvl.suffix.shape[1:])
         ub = float((C + lvl.suffix[0]).max(axis=1).sum())
         self._push(ub, (lvl, 0, C, (), None))
 
     def __len__(self) -> int:
         return len(self._heap)
+
+    def floats(self) -> int:
+        """Memory of the open elements, in floats (an estimate: tables plus tuples)."""
+        return len(self._heap) * self.element_floats
 
     def _push(self, ub: float, element: tuple) -> None:
         heapq.heappush(self._heap, (-ub, next(self._seq), element))
@@ -342,8 +352,11 @@ class BGPolicyStream:
         spins = 0
         while heap:
             spins += 1
-            if self.stop_at is not None and spins % 64 == 0 and time.perf_counter() > self.stop_at:
-                raise DeadlineReached
+            if spins % 64 == 0:
+                if self.stop_at is not None and time.perf_counter() > self.stop_at:
+                    raise DeadlineReached
+                if self.max_floats is not None and self.floats() > self.max_floats:
+                    raise SearchMemoryExceeded
             negub, _, el = heap[0]
             if -negub <= threshold + _tol(threshold):
                 heap.clear()

@@ -42,6 +42,10 @@ from rhodec_mav.model import RhoDecPOMDP
 MEMO_LIMIT = 2_000_000
 
 
+class SearchMemoryExceeded(Exception):
+    """A search structure (a branch-and-bound frontier) grew past the planner's memory limit."""
+
+
 class DeadlineReached(Exception):
     """A bound computation passed the planner's deadline.
 

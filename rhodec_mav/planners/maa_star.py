@@ -62,7 +62,13 @@ from rhodec_mav.planners.bayesian_game import (
     alternating_maximisation,
     solve_bayesian_game,
 )
-from rhodec_mav.planners.heuristics import Bound, DeadlineReached, count_backups, make_bound
+from rhodec_mav.planners.heuristics import (
+    Bound,
+    DeadlineReached,
+    SearchMemoryExceeded,
+    count_backups,
+    make_bound,
+)
 from rhodec_mav.policy import JointPolicy, LocalPolicy, evaluate_batch, joint_action_grid, propagate
 
 #: Children per node up to which they are enumerated and sorted (vectorised) instead of
@@ -123,9 +129,14 @@ class _StreamChildren:
     """Children from the stage game's best-first branch and bound, in BG units."""
 
     def __init__(
-        self, u: np.ndarray, offset: float, scale: float, stop_at: float | None = None
+        self,
+        u: np.ndarray,
+        offset: float,
+        scale: float,
+        stop_at: float | None = None,
+        max_floats: float | None = None,
     ) -> None:
-        self.stream = BGPolicyStream(u, stop_at)
+        self.stream = BGPolicyStream(u, stop_at, max_floats)
         self.offset, self.scale = offset, scale
 
     def peek(self, threshold: float) -> float | None:
@@ -137,7 +148,7 @@ class _StreamChildren:
         return self.offset + self.scale * v, rules
 
     def floats(self) -> int:
-        return 64 * len(self.stream)
+        return self.stream.floats()
 
 
 @dataclass(eq=False)
@@ -370,10 +381,11 @@ class MAAStar:
                         bound.stop_at, bound_name = None, "grid"
                         bound = self.bound_for(model, h, bound_name)
                         bound.stop_at = stop_at
-                self._expand(model, bound, root, h, gamma, stats)
+                self._expand(model, bound, root, h, gamma, stats, mem_limit)
                 f0 = root.children.peek(-math.inf) if root.children else None
                 root_bound = math.inf if f0 is None else f0
                 self._push(heap, root, counter, best_value)
+                mem += self._refresh_floats(root)
             while heap:
                 if stop_at is not None and time.perf_counter() >= stop_at:
                     stopped = "deadline"
@@ -388,10 +400,8 @@ class MAAStar:
                     break  # no open node can beat the incumbent: it is optimal
                 assert node.children is not None
                 child = self._materialise(model, node, gamma)
-                mem -= node.floats
-                node.floats = node.p.size + node.children.floats()
-                mem += node.floats
-                self._push(heap, node, counter, best_value)
+                self._push(heap, node, counter, best_value)  # its next child: the stream grows
+                mem += self._refresh_floats(node)
                 if self._completes(model, child, h):
                     res = self._complete(model, bound, child, h, gamma, best_value, bg_stats)
                     stats["bg_solves"] = int(stats["bg_solves"]) + 1
@@ -407,15 +417,16 @@ class MAAStar:
                         best_value, best_rules = first
                         best = child
                         stats["first_incumbent"] = best_value
-                self._expand(model, bound, child, h, gamma, stats)
-                child.floats = child.p.size + (child.children.floats() if child.children else 0)
-                mem += child.floats
+                self._expand(model, bound, child, h, gamma, stats, mem_limit)
                 self._push(heap, child, counter, best_value)
+                mem += self._refresh_floats(child)
                 in_flight = -math.inf
         except DeadlineReached as exc:
             stopped = "deadline"
             if exc.incumbent is not None:  # the interrupted completion's best policy so far
                 best_value, best_rules, best = exc.incumbent  # type: ignore[misc]
+        except SearchMemoryExceeded:  # one node's lazy children outgrew the limit
+            stopped = "memory"
         finally:
             bound.stop_at = None
 
@@ -478,6 +489,14 @@ class MAAStar:
             for i in range(n)
         ]
 
+    @staticmethod
+    def _refresh_floats(node: _Node) -> int:
+        """Re-measure the floats ``node`` holds (its mass and its lazy children's frontier);
+        returns the change."""
+        now = node.p.size + (node.children.floats() if node.children is not None else 0)
+        delta, node.floats = now - node.floats, now
+        return delta
+
     def _expand(
         self,
         model: RhoDecPOMDP,
@@ -486,8 +505,10 @@ class MAAStar:
         h: int,
         gamma: float,
         stats: dict[str, float | int | str],
+        max_floats: float | None = None,
     ) -> None:
-        """Set up the lazy children of ``node`` (stage t < h − 1)."""
+        """Set up the lazy children of ``node`` (stage t < h − 1); a branch-and-bound frontier
+        larger than ``max_floats`` raises SearchMemoryExceeded."""
         n = model.n_agents
         u = self._payoff(model, bound, node, h)
         active = self._active_histories(node.p)
@@ -497,7 +518,7 @@ class MAAStar:
         stats["expanded"] = int(stats["expanded"]) + 1
         scale = gamma**node.stage
         if self.incremental and total > ENUMERATE_LIMIT:
-            node.children = _StreamChildren(u, node.value, scale, bound.stop_at)
+            node.children = _StreamChildren(u, node.value, scale, bound.stop_at, max_floats)
             return
         if total > self.max_children:
             raise PlannerError(
