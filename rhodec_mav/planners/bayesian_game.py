@@ -16,6 +16,15 @@ A complete assignment of agent 1 leaves an (n−1)-agent game, solved recursivel
 left, the bound is exact: each type takes its best action). Types whose payoffs are all zero
 (probability-zero histories) take action 0 without branching. Ties are broken towards the lower
 action index, so the answer is deterministic.
+
+Two agents: before branching, the payoffs are *reparametrised* (:func:`tighten_two_agent`),
+u'[θ^1, θ^2, a^1, a^2] = u[θ^1, θ^2, a^1, a^2] + μ[θ^1, θ^2, a^1] with Σ_{θ^2} μ[θ^1, θ^2, a^1] = 0
+for every (θ^1, a^1). Every joint policy keeps its value (its μ terms sum to zero over θ^2), so
+the game is the same, but the bound above — with u' in place of u — can be much tighter: at the
+root it is the dual of the game's LP relaxation in which agent 1's rule is copied once per θ^2,
+and μ is chosen by exact block-coordinate descent on that dual. On the MAV tracking model's
+two-stage games (64 × 64 types, 32 × 32 macro-actions) the reparametrised root bound meets the
+alternating-maximisation value, so those games are solved without branching.
 """
 
 from __future__ import annotations
@@ -43,6 +52,8 @@ BATCH_FLOATS = 1 << 18
 class BGStats:
     nodes: int = 0
     leaves: int = 0
+    #: Games whose payoffs were reparametrised by :func:`tighten_two_agent`.
+    tightened: int = 0
     #: The best joint policy the last :func:`solve_bayesian_game` call found so far, as
     #: (value, policy) — still useful when that call was cut off by its deadline.
     incumbent: tuple[float, tuple[np.ndarray, ...]] | None = None
@@ -136,17 +147,74 @@ def _alternating_two(u: np.ndarray, rounds: int) -> tuple[float, tuple[np.ndarra
     return best, (b1.astype(np.int64), b2.astype(np.int64))
 
 
+#: Sweeps of block-coordinate descent in :func:`tighten_two_agent`, at most.
+TIGHTEN_SWEEPS = 64
+#: A sweep that lowers the bound by less than this fraction of the remaining gap ends it.
+TIGHTEN_MIN_GAIN = 1e-3
+
+
+def one_sided_bound(u: np.ndarray) -> float:
+    """The branch-and-bound root bound of ``u[θ1, θ2, a1, a2]`` branching on agent 1:
+    Σ_{θ2} max_{a2} Σ_{θ1} max_{a1} u — agent 1 may pick a different action per θ2."""
+    return float(u.max(axis=2).sum(axis=0).max(axis=1).sum())
+
+
+def tighten_two_agent(
+    u: np.ndarray,
+    target: float = -math.inf,
+    stop_at: float | None = None,
+    sweeps: int = TIGHTEN_SWEEPS,
+) -> tuple[np.ndarray, float]:
+    """Reparametrise a two-agent game ``u[θ1, θ2, a1, a2]`` for a tighter one-sided bound.
+
+    Returns (u', D) with u' = u + μ[θ1, θ2, a1, None], Σ_{θ2} μ[θ1, θ2, a1] = 0, so
+    V_{u'}(β) = V_u(β) for every joint policy β, and D = :func:`one_sided_bound` (u') ≥ max_β V(β).
+    D(μ) is the Lagrangian dual of the game in which agent 1 chooses an action per (θ1, θ2)
+    with the copies of one type tied together; it is convex in μ, and a block θ1 is minimised
+    exactly: with rest[θ2, a2] = Σ_{θ1' ≠ θ1} max_{a1} u'[θ1', θ2, a1, a2] and
+    w[θ2, a1] = max_{a2} (rest[θ2, a2] + u[θ1, θ2, a1, a2]), the block's minimum is
+    max_{a1} Σ_{θ2} w[θ2, a1], reached at μ[θ1, θ2, a1] = mean_{θ2'} w[θ2', a1] − w[θ2, a1].
+    Sweeps over θ1 never raise D; they stop when D ≤ ``target`` (nothing can beat it), when a
+    sweep gains under ``TIGHTEN_MIN_GAIN`` of D − ``target`` (or of |D| without a target),
+    after ``sweeps`` sweeps, or at ``stop_at`` (perf_counter; then u' is still valid).
+    """
+    T1 = u.shape[0]
+    mu = np.zeros(u.shape[:3])
+    rowmax = u.max(axis=2)  # [θ1, θ2, a2]: max_{a1} u'
+    S = rowmax.sum(axis=0)  # [θ2, a2]
+    D = float(S.max(axis=1).sum())
+    for _ in range(sweeps):
+        before = D
+        S = rowmax.sum(axis=0)  # afresh each sweep: no drift from the updates below
+        for t1 in range(T1):
+            rest = S - rowmax[t1]
+            w = (rest[:, None, :] + u[t1]).max(axis=2)  # [θ2, a1]
+            mu[t1] = w.mean(axis=0, keepdims=True) - w
+            rowmax[t1] = (u[t1] + mu[t1][:, :, None]).max(axis=1)
+            S = rest + rowmax[t1]
+        D = float(rowmax.sum(axis=0).max(axis=1).sum())
+        scale = D - target if math.isfinite(target) else max(abs(D), 1e-300)
+        if D <= target + _tol(target) or before - D < TIGHTEN_MIN_GAIN * scale:
+            break
+        if stop_at is not None and time.perf_counter() > stop_at:
+            break
+    return u + mu[:, :, :, None], D
+
+
 def solve_bayesian_game(
     u: np.ndarray,
     lower_bound: float = -math.inf,
     stats: BGStats | None = None,
     stop_at: float | None = None,
+    tighten: bool = True,
 ) -> tuple[float, tuple[np.ndarray, ...]] | None:
     """Optimal joint BG policy of ``u`` (n type axes, then n action axes).
 
     Returns (value, (β^1, …, β^n)) with β^i an int array over agent i's types, or None if no
     joint policy is worth more than ``lower_bound``. Raises DeadlineReached once
     ``time.perf_counter()`` passes ``stop_at`` (checked between batches of the search).
+    ``tighten``: with two agents, branch on the reparametrised payoffs of
+    :func:`tighten_two_agent` (the same game, a tighter bound).
     """
     if u.ndim % 2:
         raise ValueError("payoff tensor needs n type axes followed by n action axes")
@@ -163,19 +231,34 @@ def solve_bayesian_game(
     if n == 2:
         # the root bounds of branching on agent 1 (agent 2 best-responds per type) and on
         # agent 2: exit if either cannot beat the incumbent, else branch on the tighter side
-        ub1 = float(u.max(axis=2).sum(axis=0).max(axis=1).sum())
-        ub2 = float(u.max(axis=3).sum(axis=1).max(axis=1).sum())
+        ub1 = one_sided_bound(u)
+        ub2 = one_sided_bound(u.transpose(1, 0, 3, 2))
         if min(ub1, ub2) <= lower_bound + _tol(lower_bound):
             return None
-        if ub2 < ub1:
+        swapped = ub2 < ub1
 
-            def record_swapped(value: float, policy: tuple[np.ndarray, ...]) -> None:
-                stats.incumbent = (value, (policy[1], policy[0]))
+        def unswap(policy: tuple[np.ndarray, ...]) -> tuple[np.ndarray, ...]:
+            return (policy[1], policy[0]) if swapped else policy
 
-            res = _solve_bayesian_game(
-                u.transpose(1, 0, 3, 2), lower_bound, stats, stop_at, record_swapped
-            )
-            return None if res is None else (res[0], (res[1][1], res[1][0]))
+        def record_oriented(value: float, policy: tuple[np.ndarray, ...]) -> None:
+            stats.incumbent = (value, unswap(policy))
+
+        w = u.transpose(1, 0, 3, 2) if swapped else u
+        start = alternating_maximisation(w)
+        target = max(lower_bound, start[0])
+        if tighten and min(ub1, ub2) > target + _tol(target):
+            w, dual = tighten_two_agent(w, target, stop_at)
+            stats.tightened += 1
+            if dual <= target + _tol(target):  # the reparametrised bound closes the game
+                if start[0] <= lower_bound + _tol(lower_bound):
+                    return None
+                record_oriented(*start)
+                return start[0], unswap(start[1])
+        res = _solve_bayesian_game(w, lower_bound, stats, stop_at, record_oriented, start)
+        if res is None:
+            return None
+        policy = unswap(res[1])
+        return policy_value(u, policy), policy
     return _solve_bayesian_game(u, lower_bound, stats, stop_at, record)
 
 
@@ -185,15 +268,17 @@ def _solve_bayesian_game(
     stats: BGStats,
     stop_at: float | None = None,
     on_best: Callable[[float, tuple[np.ndarray, ...]], None] | None = None,
+    start: tuple[float, tuple[np.ndarray, ...]] | None = None,
 ) -> tuple[float, tuple[np.ndarray, ...]] | None:
-    """Branch and bound on agent 1's types; ``on_best`` hears every improvement."""
+    """Branch and bound on agent 1's types; ``on_best`` hears every improvement; ``start``
+    is a feasible policy with its value (default: alternating maximisation)."""
     n = u.ndim // 2
     if n == 1:
         beta = np.argmax(u, axis=1).astype(np.int64)
         v = float(u.max(axis=1).sum())
         stats.leaves += 1
         return (v, (beta,)) if v > lower_bound + _tol(lower_bound) else None
-    am_value, am_policy = alternating_maximisation(u)
+    am_value, am_policy = start if start is not None else alternating_maximisation(u)
     best: tuple[float, tuple[np.ndarray, ...]] | None = None
     lb = lower_bound
     if am_value > lb + _tol(lb):

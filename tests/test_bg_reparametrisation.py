@@ -1,0 +1,104 @@
+"""The reparametrised (dual-tightened) bound of two-agent Bayesian games."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from rhodec_mav.domains.mav_tracking import mav_tracking_model
+from rhodec_mav.planners import maa_star as maa_module
+from rhodec_mav.planners.bayesian_game import (
+    BGStats,
+    one_sided_bound,
+    policy_value,
+    solve_bayesian_game,
+    tighten_two_agent,
+)
+from rhodec_mav.planners.maa_star import two_stage_payoff
+
+
+def _all_policies(H1: int, H2: int, A1: int, A2: int):
+    for b1 in itertools.product(range(A1), repeat=H1):
+        for b2 in itertools.product(range(A2), repeat=H2):
+            yield np.array(b1), np.array(b2)
+
+
+def test_reparametrisation_keeps_every_policy_value_and_stays_a_bound():
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        H1, H2 = (int(x) for x in rng.integers(1, 4, size=2))
+        A1, A2 = (int(x) for x in rng.integers(2, 4, size=2))
+        u = rng.normal(size=(H1, H2, A1, A2))
+        if trial % 3 == 0:
+            u *= rng.random((H1, H2, 1, 1)) < 0.6  # some joint types of probability zero
+        w, dual = tighten_two_agent(u)
+        values = [policy_value(u, p) for p in _all_policies(H1, H2, A1, A2)]
+        for p, v in zip(_all_policies(H1, H2, A1, A2), values, strict=True):
+            assert policy_value(w, p) == pytest.approx(v, abs=1e-12)
+        best = max(values)
+        assert dual == pytest.approx(one_sided_bound(w), abs=1e-12)
+        assert best <= dual + 1e-12  # still an upper bound
+        assert dual <= one_sided_bound(u) + 1e-12  # never looser than the plain bound
+
+
+def test_reparametrisation_closes_a_game_the_plain_bound_cannot():
+    # each agent is paid 1/4 for guessing the other's type, which it cannot see: the best
+    # team gets 1/2 + 1/2, but either plain bound lets the branching agent pick a different
+    # action per type of the other and says 3/2
+    u = np.zeros((2, 2, 2, 2))
+    for t1, t2, a1, a2 in itertools.product(range(2), repeat=4):
+        u[t1, t2, a1, a2] = 0.25 * ((a1 == t2) + (a2 == t1))
+    assert one_sided_bound(u) == pytest.approx(1.5)
+    assert one_sided_bound(u.transpose(1, 0, 3, 2)) == pytest.approx(1.5)
+    _, dual = tighten_two_agent(u)
+    assert dual == pytest.approx(1.0, abs=1e-12)
+    stats = BGStats()
+    value, _ = solve_bayesian_game(u, stats=stats)
+    assert value == pytest.approx(1.0)
+    assert stats.tightened == 1 and stats.nodes == 0  # closed by the dual, no branching
+    plain = BGStats()
+    assert solve_bayesian_game(u, stats=plain, tighten=False)[0] == pytest.approx(1.0)
+    assert plain.nodes > 0
+
+
+def test_tightened_and_plain_solvers_agree_on_random_games():
+    rng = np.random.default_rng(11)
+    for _ in range(30):
+        H1, H2 = (int(x) for x in rng.integers(2, 6, size=2))
+        A1, A2 = (int(x) for x in rng.integers(2, 4, size=2))
+        u = rng.normal(size=(H1, H2, A1, A2)) * rng.random((H1, H2, 1, 1))
+        tight = solve_bayesian_game(u)
+        plain = solve_bayesian_game(u, tighten=False)
+        assert tight is not None and plain is not None
+        assert tight[0] == pytest.approx(plain[0], abs=1e-12)
+        assert policy_value(u, tight[1]) == pytest.approx(tight[0], abs=1e-12)
+        assert solve_bayesian_game(u, lower_bound=plain[0] + 1e-9) is None
+
+
+def test_mav_two_stage_game_is_closed_with_far_fewer_nodes():
+    """A two-stage game of MAV final (h = 4, a node at stage 2): the reparametrised bound
+    needs far less branching than the plain one, for the same value."""
+    model = mav_tracking_model(objective="final")
+    solver = maa_module.MAAStar(heuristic="mpomdp")
+    bound = solver.bound_for(model, 4)
+    captured = {}
+
+    orig = maa_module.MAAStar._complete
+
+    def capture(self, model, bound, node, h, gamma, best_value, bg_stats):
+        if node.stage == h - 2:
+            captured.setdefault("p", node.p)
+        return orig(self, model, bound, node, h, gamma, best_value, bg_stats)
+
+    maa_module.MAAStar._complete = capture
+    try:
+        solver.solve(model, 4, np.full(model.n_states, 1 / model.n_states), deadline=30)
+    finally:
+        maa_module.MAAStar._complete = orig
+    u = two_stage_payoff(model, bound, captured["p"])
+    tight, plain = BGStats(), BGStats()
+    v_tight = solve_bayesian_game(u, stats=tight)
+    v_plain = solve_bayesian_game(u, stats=plain, tighten=False)
+    assert v_tight is not None and v_plain is not None
+    assert v_tight[0] == pytest.approx(v_plain[0], abs=1e-12)
+    assert tight.nodes * 10 <= plain.nodes
