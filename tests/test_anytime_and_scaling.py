@@ -151,7 +151,8 @@ def test_anytime_policy_found_before_deadline_is_reported_with_its_value(problem
 
 def test_memory_limit_stops_with_a_clear_result():
     model = mav_tracking_model()
-    sol = solve(MAAStar("mpomdp", memory_mb=0.01), model, 4)
+    # without the delayed payoff: with it, the search is too small to reach any limit
+    sol = solve(MAAStar("mpomdp", memory_mb=0.01, delayed=False), model, 4)
     assert sol.stats["stopped"] == "memory"
     assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)
     assert sol.upper_bound >= -8.922516928 - 1e-9

@@ -44,6 +44,7 @@ def check_against_brute_force(params, n_agents, horizon, n_states, n_actions, n_
     bf = solve(BruteForce(), m, horizon)
     planners = [MAAStar(h) for h in ("mpomdp", "qbg", "mdp", "hybrid", "grid")]
     planners.append(MAAStar("qbg", two_stage=False))  # last stage by one-stage games only
+    planners.append(MAAStar("qbg", delayed=False))  # children scored by Q_BG itself
     for planner in planners:
         heuristic = planner.name
         sol = solve(planner, m, horizon)

@@ -89,10 +89,15 @@ FALLBACK_EPISODES = 128
 CLUSTER_DECIMALS = 12
 #: A node two stages from the end is completed by one Bayesian game over two-stage
 #: macro-actions (:func:`two_stage_payoff`) when its tensors have at most this many entries.
-TWO_STAGE_LIMIT = 1 << 20
+TWO_STAGE_LIMIT = 1 << 23
+#: Entries of the inner two-stage games :func:`delayed_payoff` builds at once, at most.
+DELAYED_CHUNK = 1 << 21
+#: The two-step-delayed payoff is used for a node whose inner games have at most this many
+#: entries in all (their number is the node's joint histories × joint actions).
+DELAYED_LIMIT = 1 << 25
 #: Without an incumbent yet, a node two stages from the end whose two-stage game is larger
 #: (up to this many entries) still gives one: the game's alternating-maximisation policy.
-FIRST_INCUMBENT_LIMIT = 1 << 23
+FIRST_INCUMBENT_LIMIT = 1 << 24
 
 
 def _tol(x: float) -> float:
@@ -226,7 +231,7 @@ def two_stage_size(model: RhoDecPOMDP, n_joint_types: int) -> int:
     return n_joint_types * max(A * Z * max(S, A), macros)
 
 
-def two_stage_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray) -> np.ndarray:
+def two_stage_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray, k: int = 2) -> np.ndarray:
     """The Bayesian game of the last two stages from a node two stages before the end.
 
     ``p[θ^1, …, θ^n, s]`` is the node's joint mass over (clustered) histories at stage
@@ -243,6 +248,9 @@ def two_stage_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray) -> np.ndar
     (:meth:`Bound.stage_payoff` with k = 1 is exact for every bound). Hence
     V(φ_t) + γ^t Σ_θ u[θ, m(θ)] is the exact value of the completed policy and the best
     completion is the solution of this game. Returns ``u[θ^1..θ^n, m^1..m^n]``.
+
+    With ``k`` > 2 steps to go at stage t, Q₁ is replaced by the bound's payoff Q̂_{k−1} of
+    stage t + 1 (:meth:`Bound.stage_payoff`), and u is an upper bound instead of exact.
     """
     n, S = model.n_agents, model.n_states
     hist = p.shape[:-1]
@@ -252,7 +260,7 @@ def two_stage_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray) -> np.ndar
     if bound.per_step:
         r = r - model.alpha * model.uncertainty.mass_weighted(P)[:, None]
     J = predict_all(model, P)  # [N, A, Z, S']
-    q1 = bound.stage_payoff(J.reshape(-1, S), 1)  # [N·A·Z, A'] exact
+    q1 = bound.stage_payoff(J.reshape(-1, S), k - 1)  # [N·A·Z, A'] (exact for k = 2)
     # x axes: [N, a, b^1..b^{i-1}, z^i..z^n, a'^i..a'^n]; contract (z^i, a'^i) with β^i
     x = q1.reshape(N, A, *model.n_observations, *model.n_actions)
     tables = last_rule_tables(model)
@@ -270,6 +278,50 @@ def two_stage_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray) -> np.ndar
     return u.reshape(*hist, *macros)
 
 
+def delayed_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray, k: int) -> np.ndarray:
+    """A tighter stage payoff for a node with k ≥ 3 steps to go: two-step-delayed sharing.
+
+    ``p[N, s]`` is the mass of the node's N joint histories θ. As the bound's Q̂ does, the
+    relaxation lets the team share θ; but where Q_BG shares each new joint observation one
+    step later, here the next *two* stages are played decentralised — each agent acts on its
+    own new observations z^i, z'^i only — and only then is the joint history shared:
+
+        u[θ, a] = r(θ, a) + γ · max_{β^i: (z^i) ↦ a'^i, (z^i, z'^i) ↦ a''^i}
+                  Σ_{z, z'} [stage t+1 and t+2 payoffs of J_{θ,a,z}, J_{θ,a,z,z'}],
+
+    the inner max being the two-stage Bayesian game :func:`two_stage_payoff` (with ``k − 1``
+    steps to go) of the successor mass J_{θ,a}[z^1, …, z^n, s'] = P(θ, z, s' | a), solved
+    exactly. Admissible — sharing θ can only help the team, and the stages after t + 2 use
+    the bound — and never looser than Q_BG or the MPOMDP value with the same bound after
+    t + 2, which share z before stage t + 2. Returns ``u[N, A]``.
+    """
+    n, S = model.n_agents, model.n_states
+    N, A = p.shape[0], model.n_joint_actions
+    r = p @ model.R  # [N, A]
+    if bound.per_step:
+        r = r - model.alpha * model.uncertainty.mass_weighted(p)[:, None]
+    Zs = model.n_observations
+    per_game = two_stage_size(model, math.prod(Zs))
+    step = max(1, DELAYED_CHUNK // (A * per_game))  # joint histories per chunk
+    values = np.zeros((N, A))
+    for c in range(0, N, step):
+        if bound.stop_at is not None and time.perf_counter() > bound.stop_at:
+            raise DeadlineReached
+        J = predict_all(model, p[c : c + step])  # [n, A, Z, S']
+        games = J.shape[0] * A
+        inner = two_stage_payoff(model, bound, J.reshape(games * Zs[0], *Zs[1:], S), k - 1)
+        inner = inner.reshape(games, *Zs, *inner.shape[n:])
+        flat = values[c : c + step].reshape(-1)
+        for j in range(games):
+            if not inner[j].any():
+                continue  # a joint history of probability zero
+            res = solve_bayesian_game(inner[j], stop_at=bound.stop_at)
+            assert res is not None
+            flat[j] = res[0]
+        values[c : c + step] = flat.reshape(-1, A)
+    return r + model.discount * values
+
+
 class MAAStar:
     """Optimal planner: MAA* (GMAA*-ICE) with an admissible heuristic.
 
@@ -285,8 +337,10 @@ class MAAStar:
     every node's children are enumerated). ``two_stage``: a node two stages before the end
     is completed exactly by one Bayesian game over two-stage macro-actions
     (:func:`two_stage_payoff`) instead of by searching its children (default on; used when
-    the game has at most ``TWO_STAGE_LIMIT`` entries). ``memory_mb``: stop (anytime answer)
-    above it.
+    the game has at most ``TWO_STAGE_LIMIT`` entries). ``delayed``: with two agents, a node
+    three or more stages before the end scores its children by the two-step-delayed payoff
+    (:func:`delayed_payoff`, tighter than the heuristic's own; default on, used up to
+    ``DELAYED_LIMIT`` inner-game entries). ``memory_mb``: stop (anytime answer) above it.
     """
 
     def __init__(
@@ -296,6 +350,7 @@ class MAAStar:
         clustering: bool = True,
         incremental: bool = True,
         two_stage: bool = True,
+        delayed: bool = True,
         memory_mb: float = DEFAULT_MEMORY_MB,
         max_children: int = 1 << 22,
     ) -> None:
@@ -303,6 +358,7 @@ class MAAStar:
         self.clustering = clustering
         self.incremental = incremental
         self.two_stage = two_stage
+        self.delayed = delayed
         self.memory_mb = memory_mb
         self.max_children = max_children
         flags = (
@@ -310,6 +366,7 @@ class MAAStar:
             + (["no-cluster"] if not clustering else [])
             + (["no-ice"] if not incremental else [])
             + (["one-stage"] if not two_stage else [])
+            + (["no-delay"] if not delayed else [])
         )
         self.name = f"maa*({','.join(flags)})"
         self._bounds: dict[tuple[int, str], tuple[RhoDecPOMDP, Bound]] = {}
@@ -476,10 +533,23 @@ class MAAStar:
             node.children = None
 
     def _payoff(self, model: RhoDecPOMDP, bound: Bound, node: _Node, h: int) -> np.ndarray:
-        """u[θ^1..θ^n, a^1..a^n] of the node's stage Bayesian game."""
+        """u[θ^1..θ^n, a^1..a^n] of the node's stage Bayesian game: the two-step-delayed
+        payoff (:func:`delayed_payoff`) where it applies and is affordable, else the bound's."""
         hist_shape = node.p.shape[:-1]
-        u = bound.stage_payoff(node.p.reshape(-1, model.n_states), h - node.stage)  # [N, A]
+        k = h - node.stage
+        P = node.p.reshape(-1, model.n_states)
+        if self._use_delayed(model, P.shape[0], k):
+            u = delayed_payoff(model, bound, P, k)
+        else:
+            u = bound.stage_payoff(P, k)  # [N, A]
         return u.reshape(*hist_shape, *model.n_actions)
+
+    def _use_delayed(self, model: RhoDecPOMDP, n_joint_types: int, k: int) -> bool:
+        """Two agents, k ≥ 3 steps to go, and at most ``DELAYED_LIMIT`` inner-game entries."""
+        if not self.delayed or model.n_agents != 2 or k < 3:
+            return False
+        per_game = two_stage_size(model, math.prod(model.n_observations))
+        return n_joint_types * model.n_joint_actions * per_game <= DELAYED_LIMIT
 
     @staticmethod
     def _active_histories(p: np.ndarray) -> list[np.ndarray]:
