@@ -10,7 +10,8 @@ horizons of the same problem.
 Variants: auto (the default: mpomdp bound for h <= 3, qbg beyond, the grid bound when the
 exact bound at the root would need more than 2^20 belief backups), mpomdp, qbg, hybrid, grid,
 mdp, qbg without clustering (no-cluster), mpomdp without incremental expansion (no-ice), qbg
-without two-stage completions (one-stage: every last-stage node is searched and solved alone).
+without two-stage completions (one-stage: every last-stage node is searched and solved alone),
+qbg without the two-step-delayed payoff (no-delay: children scored by Q_BG itself).
 A run that does not finish within the limit is repeated once with ``deadline`` = 0.9 × limit
 and its anytime answer printed: best value found, upper bound, gap.
 
@@ -73,6 +74,7 @@ VARIANTS = {
     "no-ice": dict(heuristic="mpomdp", incremental=False),
     "grid": dict(heuristic="grid"),
     "one-stage": dict(heuristic="qbg", two_stage=False),
+    "no-delay": dict(heuristic="qbg", delayed=False),
 }
 #: The C++ MADP toolbox's GMAA*-ICE on this machine type (Q computation plus planning, best
 #: heuristic), as given in issue #3 — context only, not measured in this run.

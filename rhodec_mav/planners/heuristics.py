@@ -38,8 +38,9 @@ import numpy as np
 from rhodec_mav.belief import predict_all
 from rhodec_mav.model import RhoDecPOMDP
 
-#: Memo entries kept per bound before it is cleared (bounds memory in long runs).
-MEMO_LIMIT = 2_000_000
+#: Memo values (beliefs × joint actions) kept per bound; past it the levels nearest the end
+#: are evicted first (bounds memory in long runs: ≈ 10 bytes per value with the keys).
+MEMO_LIMIT = 16_000_000
 
 
 class SearchMemoryExceeded(Exception):
@@ -266,9 +267,15 @@ class MPOMDPBound(Bound):
         memo = self._memo.get(k)
         if memo is None:
             memo = self._memo[k] = BeliefMemo(self.model.n_states)
-        if sum(x.size for x in self._memo.values()) * A > MEMO_LIMIT:
-            for x in self._memo.values():
-                x.clear()
+        total = sum(x.size for x in self._memo.values()) * A
+        if total > MEMO_LIMIT:
+            # evict the levels with the fewest steps to go first: they are the largest and
+            # the cheapest to recompute, the shallow ones are what the search reuses
+            for kk in sorted(self._memo):
+                total -= self._memo[kk].size * A
+                self._memo[kk].clear()
+                if total <= MEMO_LIMIT // 2:
+                    break
         keys = memo.keys(beliefs)
         out, found = memo.lookup(keys, A)
         if not found.all():

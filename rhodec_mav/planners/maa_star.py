@@ -49,6 +49,7 @@ import heapq
 import itertools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -63,6 +64,7 @@ from rhodec_mav.planners.bayesian_game import (
     solve_bayesian_game,
 )
 from rhodec_mav.planners.heuristics import (
+    BeliefMemo,
     Bound,
     DeadlineReached,
     SearchMemoryExceeded,
@@ -95,6 +97,8 @@ DELAYED_CHUNK = 1 << 21
 #: The two-step-delayed payoff is used for a node whose inner games have at most this many
 #: entries in all (their number is the node's joint histories × joint actions).
 DELAYED_LIMIT = 1 << 25
+#: Floats of two-stage payoff rows memoised per search (:class:`TwoStageRows`; 256 MB).
+TWO_STAGE_ROWS_FLOATS = 1 << 25
 #: Without an incumbent yet, a node two stages from the end whose two-stage game is larger
 #: (up to this many entries) still gives one: the game's alternating-maximisation policy.
 FIRST_INCUMBENT_LIMIT = 1 << 24
@@ -231,7 +235,13 @@ def two_stage_size(model: RhoDecPOMDP, n_joint_types: int) -> int:
     return n_joint_types * max(A * Z * max(S, A), macros)
 
 
-def two_stage_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray, k: int = 2) -> np.ndarray:
+def two_stage_payoff(
+    model: RhoDecPOMDP,
+    bound: Bound,
+    p: np.ndarray,
+    k: int = 2,
+    cache: TwoStageRows | None = None,
+) -> np.ndarray:
     """The Bayesian game of the last two stages from a node two stages before the end.
 
     ``p[θ^1, …, θ^n, s]`` is the node's joint mass over (clustered) histories at stage
@@ -251,10 +261,22 @@ def two_stage_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray, k: int = 2
 
     With ``k`` > 2 steps to go at stage t, Q₁ is replaced by the bound's payoff Q̂_{k−1} of
     stage t + 1 (:meth:`Bound.stage_payoff`), and u is an upper bound instead of exact.
+    ``cache``: rows memoised by joint belief (:class:`TwoStageRows`), same values.
     """
-    n, S = model.n_agents, model.n_states
     hist = p.shape[:-1]
-    P = p.reshape(-1, S)
+    P = p.reshape(-1, model.n_states)
+    macros = [a * a**z for a, z in zip(model.n_actions, model.n_observations, strict=True)]
+    if cache is None:
+        u = _two_stage_rows(model, bound, P, k)
+    else:
+        width = math.prod(macros)
+        u = cache.rows(P, k, width, lambda beliefs: _two_stage_rows(model, bound, beliefs, k))
+    return u.reshape(*hist, *macros)
+
+
+def _two_stage_rows(model: RhoDecPOMDP, bound: Bound, P: np.ndarray, k: int) -> np.ndarray:
+    """:func:`two_stage_payoff` for masses ``P[N, s]`` → ``u[N, M]`` (flat joint macros)."""
+    n, S = model.n_agents, model.n_states
     N, A = P.shape[0], model.n_joint_actions
     r = P @ model.R  # [N, A]
     if bound.per_step:
@@ -273,12 +295,58 @@ def two_stage_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray, k: int = 2
     u = r.reshape(N, A, *([1] * n)) + model.discount * x  # [N, a, b^1..b^n]
     u = u.reshape(N, *model.n_actions, *[t.shape[0] for t in tables])
     u = u.transpose(0, *itertools.chain.from_iterable((1 + i, 1 + n + i) for i in range(n)))
-    macros = [model.n_actions[i] * tables[i].shape[0] for i in range(n)]
-    u = u.reshape(N, *macros)
-    return u.reshape(*hist, *macros)
+    return u.reshape(N, -1)
 
 
-def delayed_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray, k: int) -> np.ndarray:
+class TwoStageRows:
+    """A memo of two-stage payoff rows by joint belief, shared by the completions of a search.
+
+    u[θ, ·] of :func:`two_stage_payoff` is 1-homogeneous in the mass p(θ, ·) — every term is
+    linear in it or mass-weighted — so u[θ, ·] = P(θ)·w(b_θ), w the row of the normalised
+    belief. Sibling nodes two stages from the end differ only in some histories' actions,
+    so most of their joint beliefs recur; rows w are kept per (belief, steps to go) up to
+    ``max_floats`` floats in all (then the memo starts afresh).
+    """
+
+    def __init__(self, n_states: int, max_floats: int) -> None:
+        self.n_states = n_states
+        self.max_floats = max_floats
+        self._memo: dict[int, BeliefMemo] = {}
+        self.hits = self.misses = 0
+
+    def rows(
+        self, P: np.ndarray, k: int, width: int, compute: Callable[[np.ndarray], np.ndarray]
+    ) -> np.ndarray:
+        """``P[N, s]`` → u[N, width] = P(θ)·w(b_θ), the missing w computed by ``compute``."""
+        mass = P.sum(axis=1)
+        live = np.flatnonzero(mass > 0.0)
+        beliefs = P[live] / mass[live][:, None]
+        memo = self._memo.setdefault(k, BeliefMemo(self.n_states))
+        keys = memo.keys(beliefs)
+        w, found = memo.lookup(keys, width)
+        miss = np.flatnonzero(~found)
+        self.hits += live.size - miss.size
+        self.misses += miss.size
+        if miss.size:
+            uk, first, inverse = np.unique(keys[miss], return_index=True, return_inverse=True)
+            fresh = compute(beliefs[miss[first]])
+            w[miss] = fresh[inverse.reshape(-1)]
+            if sum(m.size for m in self._memo.values()) * width > self.max_floats:
+                for m in self._memo.values():
+                    m.clear()
+            memo.insert(uk, fresh)
+        u = np.zeros((P.shape[0], width))
+        u[live] = mass[live][:, None] * w
+        return u
+
+
+def delayed_payoff(
+    model: RhoDecPOMDP,
+    bound: Bound,
+    p: np.ndarray,
+    k: int,
+    cache: TwoStageRows | None = None,
+) -> np.ndarray:
     """A tighter stage payoff for a node with k ≥ 3 steps to go: two-step-delayed sharing.
 
     ``p[N, s]`` is the mass of the node's N joint histories θ. As the bound's Q̂ does, the
@@ -293,7 +361,8 @@ def delayed_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray, k: int) -> n
     steps to go) of the successor mass J_{θ,a}[z^1, …, z^n, s'] = P(θ, z, s' | a), solved
     exactly. Admissible — sharing θ can only help the team, and the stages after t + 2 use
     the bound — and never looser than Q_BG or the MPOMDP value with the same bound after
-    t + 2, which share z before stage t + 2. Returns ``u[N, A]``.
+    t + 2, which share z before stage t + 2. Returns ``u[N, A]``. ``cache``: see
+    :class:`TwoStageRows` (the inner rows with k − 1 = 2 are those of the completions).
     """
     n, S = model.n_agents, model.n_states
     N, A = p.shape[0], model.n_joint_actions
@@ -309,7 +378,9 @@ def delayed_payoff(model: RhoDecPOMDP, bound: Bound, p: np.ndarray, k: int) -> n
             raise DeadlineReached
         J = predict_all(model, p[c : c + step])  # [n, A, Z, S']
         games = J.shape[0] * A
-        inner = two_stage_payoff(model, bound, J.reshape(games * Zs[0], *Zs[1:], S), k - 1)
+        inner = two_stage_payoff(
+            model, bound, J.reshape(games * Zs[0], *Zs[1:], S), k - 1, cache
+        )
         inner = inner.reshape(games, *Zs, *inner.shape[n:])
         flat = values[c : c + step].reshape(-1)
         for j in range(games):
@@ -370,6 +441,7 @@ class MAAStar:
         )
         self.name = f"maa*({','.join(flags)})"
         self._bounds: dict[tuple[int, str], tuple[RhoDecPOMDP, Bound]] = {}
+        self._rows: TwoStageRows | None = None
 
     def heuristic_for(self, horizon: int, n_agents: int = 2) -> str:
         """The bound used: ``auto`` picks qbg for two agents beyond horizon 3 (its backups
@@ -402,6 +474,7 @@ class MAAStar:
         bound = self.bound_for(model, h, bound_name)
         bound.stop_at = stop_at
         bg_stats = BGStats()
+        self._rows = TwoStageRows(model.n_states, TWO_STAGE_ROWS_FLOATS)
         counter = itertools.count()
         stats: dict[str, float | int | str] = {"expanded": 0, "generated": 0, "bg_solves": 0}
         mem_limit = self.memory_mb * 1e6 / 8.0  # floats
@@ -506,6 +579,9 @@ class MAAStar:
         stats.update(
             bg_nodes=bg_stats.nodes,
             bg_leaves=bg_stats.leaves,
+            bg_tightened=bg_stats.tightened,
+            two_stage_row_hits=self._rows.hits,
+            two_stage_row_misses=self._rows.misses,
             root_bound=root_bound,
             heuristic=bound_name,
             stopped=stopped or "optimal",
@@ -539,7 +615,7 @@ class MAAStar:
         k = h - node.stage
         P = node.p.reshape(-1, model.n_states)
         if self._use_delayed(model, P.shape[0], k):
-            u = delayed_payoff(model, bound, P, k)
+            u = delayed_payoff(model, bound, P, k, self._rows)
         else:
             u = bound.stage_payoff(P, k)  # [N, A]
         return u.reshape(*hist_shape, *model.n_actions)
@@ -666,7 +742,7 @@ class MAAStar:
         u = (
             self._payoff(model, bound, node, h)
             if last
-            else two_stage_payoff(model, bound, node.p)
+            else two_stage_payoff(model, bound, node.p, cache=self._rows)
         )
         scale = gamma**node.stage
         need = (best_value - node.value) / scale if math.isfinite(best_value) else -math.inf
@@ -698,7 +774,8 @@ class MAAStar:
             or two_stage_size(model, math.prod(node.p.shape[:-1])) > FIRST_INCUMBENT_LIMIT
         ):
             return None
-        v, betas = alternating_maximisation(two_stage_payoff(model, bound, node.p))
+        u = two_stage_payoff(model, bound, node.p, cache=self._rows)
+        v, betas = alternating_maximisation(u)
         value = node.value + gamma**node.stage * v
         return value, self._completion_rules(model, node, betas, last=False)
 
