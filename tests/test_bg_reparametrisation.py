@@ -102,3 +102,42 @@ def test_mav_two_stage_game_is_closed_with_far_fewer_nodes():
     assert v_tight is not None and v_plain is not None
     assert v_tight[0] == pytest.approx(v_plain[0], abs=1e-12)
     assert tight.nodes * 10 <= plain.nodes
+
+
+def test_any_warm_start_is_projected_and_keeps_the_game():
+    """Multipliers of another game — or arbitrary ones, not summing to zero — are projected
+    onto Σ_θ2 μ = 0 before use: every policy keeps its value and the dual stays a bound."""
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        H1, H2 = (int(x) for x in rng.integers(1, 4, size=2))
+        A1, A2 = (int(x) for x in rng.integers(2, 4, size=2))
+        u = rng.normal(size=(H1, H2, A1, A2))
+        mu = rng.normal(size=(H1, H2, A1)) * 3.0
+        w, dual = tighten_two_agent(u, mu=mu, sweeps=1)
+        assert np.allclose(mu.sum(axis=1), 0.0)  # updated in place, still zero-sum
+        values = [policy_value(u, p) for p in _all_policies(H1, H2, A1, A2)]
+        for p, v in zip(_all_policies(H1, H2, A1, A2), values, strict=True):
+            assert policy_value(w, p) == pytest.approx(v, abs=1e-9)
+        assert max(values) <= dual + 1e-9
+        assert dual <= one_sided_bound(u) + 1e-12  # a worse warm start is dropped
+
+
+def test_warm_start_from_a_similar_game_tightens_faster_with_the_same_answers():
+    rng = np.random.default_rng(8)
+    H, A = 12, 3
+    base = rng.normal(size=(H, H, A, A))
+    games = [base + 0.05 * rng.normal(size=base.shape) for _ in range(8)]
+    mu = np.zeros((H, H, A))
+    tighten_two_agent(games[0], mu=mu)  # converged multipliers of the first game
+    for u in games[1:]:
+        _, cold = tighten_two_agent(u, sweeps=1)
+        _, warm = tighten_two_agent(u, mu=mu.copy(), sweeps=1)
+        assert warm < cold  # one sweep from a neighbour's optimum beats one from zero
+    duals: dict = {}
+    for u in games:
+        cold = solve_bayesian_game(u)
+        warm = solve_bayesian_game(u, warm=duals)
+        assert cold is not None and warm is not None
+        assert warm[0] == pytest.approx(cold[0], abs=1e-12)
+        assert policy_value(u, warm[1]) == pytest.approx(warm[0], abs=1e-12)
+    assert duals  # the multipliers were kept for the next game

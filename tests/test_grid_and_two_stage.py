@@ -130,8 +130,8 @@ def test_deadline_inside_a_completion_returns_that_completion(monkeypatch):
     optimum = solve(BruteForce(), m, 2).value
     real = maa_module.solve_bayesian_game
 
-    def cut_off(u, need, stats, stop_at):  # noqa: ANN001, ANN202
-        return real(u, need, stats, 0.0)
+    def cut_off(u, need, stats, stop_at, **kw):  # noqa: ANN001, ANN003, ANN202
+        return real(u, need, stats, 0.0, **kw)
 
     monkeypatch.setattr(maa_module, "solve_bayesian_game", cut_off)
     sol = solve(MAAStar("mpomdp"), m, 2)

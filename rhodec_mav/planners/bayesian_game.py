@@ -164,6 +164,7 @@ def tighten_two_agent(
     target: float = -math.inf,
     stop_at: float | None = None,
     sweeps: int = TIGHTEN_SWEEPS,
+    mu: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float]:
     """Reparametrise a two-agent game ``u[θ1, θ2, a1, a2]`` for a tighter one-sided bound.
 
@@ -177,13 +178,27 @@ def tighten_two_agent(
     Sweeps over θ1 never raise D; they stop when D ≤ ``target`` (nothing can beat it), when a
     sweep gains under ``TIGHTEN_MIN_GAIN`` of D − ``target`` (or of |D| without a target),
     after ``sweeps`` sweeps, or at ``stop_at`` (perf_counter; then u' is still valid).
+
+    ``mu[θ1, θ2, a1]``: multipliers to start from — any array of that shape is projected onto
+    Σ_{θ2} μ = 0, so a similar game's final μ is a valid warm start (used when its bound is
+    below the cold one) — and updated in place to the final μ.
     """
     T1 = u.shape[0]
-    mu = np.zeros(u.shape[:3])
     rowmax = u.max(axis=2)  # [θ1, θ2, a2]: max_{a1} u'
-    S = rowmax.sum(axis=0)  # [θ2, a2]
-    D = float(S.max(axis=1).sum())
+    D = float(rowmax.sum(axis=0).max(axis=1).sum())
+    if mu is None:
+        mu = np.zeros(u.shape[:3])
+    else:
+        mu -= mu.mean(axis=1, keepdims=True)
+        warm = (u + mu[:, :, :, None]).max(axis=2)
+        warm_D = float(warm.sum(axis=0).max(axis=1).sum())
+        if warm_D < D:
+            rowmax, D = warm, warm_D
+        else:
+            mu[...] = 0.0
     for _ in range(sweeps):
+        if D <= target + _tol(target):
+            break
         before = D
         S = rowmax.sum(axis=0)  # afresh each sweep: no drift from the updates below
         for t1 in range(T1):
@@ -207,6 +222,7 @@ def solve_bayesian_game(
     stats: BGStats | None = None,
     stop_at: float | None = None,
     tighten: bool = True,
+    warm: dict[tuple[int, ...], np.ndarray] | None = None,
 ) -> tuple[float, tuple[np.ndarray, ...]] | None:
     """Optimal joint BG policy of ``u`` (n type axes, then n action axes).
 
@@ -214,7 +230,10 @@ def solve_bayesian_game(
     joint policy is worth more than ``lower_bound``. Raises DeadlineReached once
     ``time.perf_counter()`` passes ``stop_at`` (checked between batches of the search).
     ``tighten``: with two agents, branch on the reparametrised payoffs of
-    :func:`tighten_two_agent` (the same game, a tighter bound).
+    :func:`tighten_two_agent` (the same game, a tighter bound). ``warm``: the multipliers μ
+    of earlier games by (oriented) shape, the warm start of the next game of that shape —
+    a sequence of similar games (sibling nodes of a search) mostly starts near its
+    optimum; updated in place.
     """
     if u.ndim % 2:
         raise ValueError("payoff tensor needs n type axes followed by n action axes")
@@ -247,7 +266,13 @@ def solve_bayesian_game(
         start = alternating_maximisation(w)
         target = max(lower_bound, start[0])
         if tighten and min(ub1, ub2) > target + _tol(target):
-            w, dual = tighten_two_agent(w, target, stop_at)
+            mu = None
+            if warm is not None:  # keyed by orientation too: the two sides differ
+                key = (int(swapped), *w.shape[:3])
+                mu = warm.get(key)
+                if mu is None:
+                    mu = warm[key] = np.zeros(w.shape[:3])
+            w, dual = tighten_two_agent(w, target, stop_at, mu=mu)
             stats.tightened += 1
             if dual <= target + _tol(target):  # the reparametrised bound closes the game
                 if start[0] <= lower_bound + _tol(lower_bound):

@@ -346,6 +346,7 @@ def delayed_payoff(
     p: np.ndarray,
     k: int,
     cache: TwoStageRows | None = None,
+    warm: dict[tuple[int, ...], np.ndarray] | None = None,
 ) -> np.ndarray:
     """A tighter stage payoff for a node with k ≥ 3 steps to go: two-step-delayed sharing.
 
@@ -363,6 +364,7 @@ def delayed_payoff(
     the bound — and never looser than Q_BG or the MPOMDP value with the same bound after
     t + 2, which share z before stage t + 2. Returns ``u[N, A]``. ``cache``: see
     :class:`TwoStageRows` (the inner rows with k − 1 = 2 are those of the completions).
+    ``warm``: multipliers carried from game to game (see :func:`solve_bayesian_game`).
     """
     n, S = model.n_agents, model.n_states
     N, A = p.shape[0], model.n_joint_actions
@@ -386,7 +388,7 @@ def delayed_payoff(
         for j in range(games):
             if not inner[j].any():
                 continue  # a joint history of probability zero
-            res = solve_bayesian_game(inner[j], stop_at=bound.stop_at)
+            res = solve_bayesian_game(inner[j], stop_at=bound.stop_at, warm=warm)
             assert res is not None
             flat[j] = res[0]
         values[c : c + step] = flat.reshape(-1, A)
@@ -442,6 +444,8 @@ class MAAStar:
         self.name = f"maa*({','.join(flags)})"
         self._bounds: dict[tuple[int, str], tuple[RhoDecPOMDP, Bound]] = {}
         self._rows: TwoStageRows | None = None
+        #: Multipliers of the last tightened game per shape (warm starts, per solve).
+        self._duals: dict[tuple[int, ...], np.ndarray] = {}
 
     def heuristic_for(self, horizon: int, n_agents: int = 2) -> str:
         """The bound used: ``auto`` picks qbg for two agents beyond horizon 3 (its backups
@@ -475,6 +479,7 @@ class MAAStar:
         bound.stop_at = stop_at
         bg_stats = BGStats()
         self._rows = TwoStageRows(model.n_states, TWO_STAGE_ROWS_FLOATS)
+        self._duals = {}
         counter = itertools.count()
         stats: dict[str, float | int | str] = {"expanded": 0, "generated": 0, "bg_solves": 0}
         mem_limit = self.memory_mb * 1e6 / 8.0  # floats
@@ -615,7 +620,7 @@ class MAAStar:
         k = h - node.stage
         P = node.p.reshape(-1, model.n_states)
         if self._use_delayed(model, P.shape[0], k):
-            u = delayed_payoff(model, bound, P, k, self._rows)
+            u = delayed_payoff(model, bound, P, k, self._rows, self._duals)
         else:
             u = bound.stage_payoff(P, k)  # [N, A]
         return u.reshape(*hist_shape, *model.n_actions)
@@ -747,7 +752,7 @@ class MAAStar:
         scale = gamma**node.stage
         need = (best_value - node.value) / scale if math.isfinite(best_value) else -math.inf
         try:
-            res = solve_bayesian_game(u, need, bg_stats, bound.stop_at)
+            res = solve_bayesian_game(u, need, bg_stats, bound.stop_at, warm=self._duals)
         except DeadlineReached as exc:
             if bg_stats.incumbent is not None:
                 value = node.value + scale * bg_stats.incumbent[0]
