@@ -22,6 +22,14 @@ sorted full enumeration (few children) or from a best-first branch and bound ove
 game (:class:`~rhodec_mav.planners.bayesian_game.BGPolicyStream`); a node waits in the open
 list under the F of its next child, so no node ever materialises all its children.
 
+Re-scoring: a node that keeps giving children that beat the incumbent sits on a plateau of
+nearly equal F. After ``UPGRADE_AFTER`` children its remaining children are re-scored by a
+tighter admissible payoff — the two-step-delayed payoff (:func:`delayed_payoff`: the joint
+history is shared, then two stages are played decentralised), and three stages from the end
+that payoff with Lagrange multipliers on the consistency it relaxes
+(:func:`lagrangian_delayed_payoff`) — and the children already taken are skipped
+(:class:`_UnseenChildren`). Every child's F is still an upper bound, so the search stays exact.
+
 Lossless clustering: two histories θ^i, θ'^i of agent i are merged when
 P(s, θ^{−i} | θ^i) = P(s, θ^{−i} | θ'^i) for all (s, θ^{−i}). Then for every θ^{−i} the joint
 beliefs b(θ^i, θ^{−i}) and b(θ'^i, θ^{−i}) are equal and the conditional distributions of
@@ -91,12 +99,29 @@ FALLBACK_EPISODES = 128
 CLUSTER_DECIMALS = 12
 #: A node two stages from the end is completed by one Bayesian game over two-stage
 #: macro-actions (:func:`two_stage_payoff`) when its tensors have at most this many entries.
-TWO_STAGE_LIMIT = 1 << 23
+TWO_STAGE_LIMIT = 1 << 20
+#: ... and, up to this many entries, after a screen: the node's children are scored by the
+#: bound first, and the game is solved only if the best of them still beats the incumbent.
+TWO_STAGE_SCREENED_LIMIT = 1 << 23
+#: A node three or more stages from the end is re-scored by the two-step-delayed payoff
+#: (tightened by Lagrange multipliers three stages from the end) once this many of its
+#: children have been taken and it still has children that beat the incumbent.
+UPGRADE_AFTER = 64
 #: Entries of the inner two-stage games :func:`delayed_payoff` builds at once, at most.
 DELAYED_CHUNK = 1 << 21
 #: The two-step-delayed payoff is used for a node whose inner games have at most this many
 #: entries in all (their number is the node's joint histories × joint actions).
 DELAYED_LIMIT = 1 << 25
+#: Subgradient steps of :func:`lagrangian_delayed_payoff`, at most (each solves the node's
+#: joint histories × joint actions inner games once).
+LAGRANGE_STEPS = 60
+#: Polyak step factor of that descent (in (0, 2); 1.8 measured fastest on MAV final h5).
+LAGRANGE_STEP = 1.8
+#: ... and it stops once the bound's excess over the target is this fraction of the first.
+LAGRANGE_GAP = 0.02
+#: The Lagrangian tightening is used for a node whose inner games have at most this many
+#: entries in all (they are all kept at once).
+LAGRANGE_LIMIT = 1 << 25
 #: Floats of two-stage payoff rows memoised per search (:class:`TwoStageRows`; 256 MB).
 TWO_STAGE_ROWS_FLOATS = 1 << 25
 #: Without an incumbent yet, a node two stages from the end whose two-stage game is larger
@@ -144,6 +169,7 @@ class _StreamChildren:
         scale: float,
         stop_at: float | None = None,
         max_floats: float | None = None,
+        best_value: float = -math.inf,
     ) -> None:
         self.stream = BGPolicyStream(u, stop_at, max_floats)
         self.offset, self.scale = offset, scale
@@ -167,8 +193,51 @@ class _Node:
     value: float  # V(φ_t), discounted, stages < t
     rules: tuple[tuple[np.ndarray, ...], ...]  # rules[i][t] over agent i's clusters at stage t
     maps: tuple[tuple[np.ndarray, ...], ...]  # maps[i][t-1]: (cluster_{t-1}·Z_i + z) → cluster_t
-    children: _SortedChildren | _StreamChildren | None = None
+    children: _SortedChildren | _StreamChildren | _UnseenChildren | None = None
     floats: int = field(default=0)
+    #: Children taken so far; keys of their rules (on active histories) when the node may
+    #: be re-scored; whether it has been.
+    taken: int = 0
+    seen: set[bytes] | None = None
+    rescored: bool = False
+
+
+def _rules_key(rules: tuple[np.ndarray, ...], active: list[np.ndarray]) -> bytes:
+    """A child's identity: its rules' actions at the node's histories of positive mass."""
+    return b"|".join(
+        np.asarray(r, dtype=np.int64)[a].tobytes() for r, a in zip(rules, active, strict=True)
+    )
+
+
+class _UnseenChildren:
+    """A re-scored node's children (from a tighter table) less those already taken."""
+
+    def __init__(
+        self,
+        inner: _SortedChildren | _StreamChildren,
+        seen: set[bytes],
+        active: list[np.ndarray],
+    ) -> None:
+        self.inner, self.seen, self.active = inner, seen, active
+        self.pending: tuple[float, tuple[np.ndarray, ...]] | None = None
+
+    def peek(self, threshold: float) -> float | None:
+        while self.pending is None:
+            if self.inner.peek(threshold) is None:
+                return None
+            f, rules = self.inner.pop()
+            if _rules_key(rules, self.active) not in self.seen:
+                self.pending = (f, rules)
+        f = self.pending[0]
+        return f if f > threshold + _tol(threshold) else None
+
+    def pop(self) -> tuple[float, tuple[np.ndarray, ...]]:
+        assert self.pending is not None, "pop() without a successful peek()"
+        item, self.pending = self.pending, None
+        return item
+
+    def floats(self) -> int:
+        return self.inner.floats() + 8 * len(self.seen)
 
 
 def _choice_table(n_actions: int, active: np.ndarray, n_hist: int) -> np.ndarray:
@@ -395,6 +464,138 @@ def delayed_payoff(
     return r + model.discount * values
 
 
+def lagrangian_delayed_payoff(
+    model: RhoDecPOMDP,
+    bound: Bound,
+    p: np.ndarray,
+    target: float,
+    cache: TwoStageRows | None = None,
+    warm: dict[tuple[int, ...], np.ndarray] | None = None,
+    stop_at: float | None = None,
+    steps: int | None = None,
+) -> tuple[np.ndarray, dict[str, float]]:
+    """The two-step-delayed payoff of a two-agent node three stages from the end, tightened
+    by Lagrange multipliers on the consistency :func:`delayed_payoff` relaxes.
+
+    ``p[θ^1, θ^2, s]`` is the node's mass. :func:`delayed_payoff` lets agent 1 choose its
+    two-stage macro m^1 = (a'^1, β^1) per new observation z^1 *and per θ^2* (it shares θ).
+    With multipliers λ^1[θ^1, θ^2, a^1, z^1, m^1], Σ_{θ^2} λ^1 = 0 over the θ^2 of positive
+    mass for every (θ^1, a^1, z^1, m^1), and λ^2[θ^1, θ^2, a^2, z^2, m^2] likewise over θ^1,
+
+        u_λ[θ, a] = r(θ, a) + γ · max_{β} Σ_{z} ( G_{θ,a}[z, β(z)]
+                    + λ^1[θ, a^1, z^1, β^1(z^1)] / |Z_2| + λ^2[θ, a^2, z^2, β^2(z^2)] / |Z_1| ),
+
+    G_{θ,a} the inner two-stage game. Every child δ and consistent completion β (agent i's
+    macro a function of (θ^i, z^i) only) gets the λ terms Σ_{θ^i, z^i} Σ_{θ^{−i}} λ^i = 0, so
+    Σ_θ u_λ[θ, δ(θ)] ≥ the value of δ's best completion for *any* such λ: u_λ is as
+    admissible as u_0 = :func:`delayed_payoff`. λ is chosen by projected subgradient descent
+    (Polyak steps towards ``target``, the incumbent's value in payoff units: every child
+    worth less is pruned) on max_δ Σ_θ u_λ[θ, δ(θ)], the bound on the node's best child.
+
+    Without an incumbent (``target`` = −∞) the target is the value of one completion: the
+    best child of u_0 completed by its two-stage game's alternating maximisation. Stops when
+    the bound's excess over the target is ``LAGRANGE_GAP`` of what it was, after ``steps``
+    (default ``LAGRANGE_STEPS``), or at ``stop_at``. Returns (u_λ[N, A] of the best λ found,
+    stats ``{"steps", "start", "bound", "target"}``) — table units, before V(φ) and γ^t.
+    """
+    H1, H2, S = p.shape
+    A1, A2 = model.n_actions
+    Z1, Z2 = model.n_observations
+    gamma = model.discount
+    P = p.reshape(-1, S)
+    N, A = P.shape[0], model.n_joint_actions
+    live = np.flatnonzero(P.sum(axis=1) > 0.0)
+    r = P @ model.R  # [N, A]
+    if bound.per_step:
+        r = r - model.alpha * model.uncertainty.mass_weighted(P)[:, None]
+    J = predict_all(model, P[live])  # [L, A, Z, S']
+    inner = two_stage_payoff(model, bound, J.reshape(-1, Z2, S), 2, cache)
+    M1, M2 = inner.shape[-2:]
+    inner = inner.reshape(live.size, A, Z1, Z2, M1, M2)
+    t1s, t2s = np.divmod(live, H2)
+    lam1 = np.zeros((H1, H2, A1, Z1, M1))
+    lam2 = np.zeros((H1, H2, A2, Z2, M2))
+    mask = np.zeros((H1, H2, 1, 1, 1))
+    mask.reshape(-1)[live] = 1.0
+    per_t1 = np.maximum(mask.sum(axis=1, keepdims=True), 1.0)
+    per_t2 = np.maximum(mask.sum(axis=0, keepdims=True), 1.0)
+    z1, z2 = np.arange(Z1), np.arange(Z2)
+
+    best_u: np.ndarray | None = None
+    best = start = math.inf
+    n_steps = LAGRANGE_STEPS if steps is None else steps
+    done = 0
+    for done in range(n_steps + 1):
+        ig = np.zeros((N, A))
+        pol1 = np.zeros((live.size, A, Z1), dtype=np.int64)
+        pol2 = np.zeros((live.size, A, Z2), dtype=np.int64)
+        for j, (t1, t2) in enumerate(zip(t1s, t2s, strict=True)):
+            for a in range(A):
+                a1, a2 = divmod(a, A2)
+                g = (
+                    inner[j, a]
+                    + lam1[t1, t2, a1][:, None, :, None] / Z2
+                    + lam2[t1, t2, a2][None, :, None, :] / Z1
+                )
+                res = solve_bayesian_game(g, warm=warm)
+                assert res is not None
+                ig[live[j], a] = res[0]
+                pol1[j, a], pol2[j, a] = res[1]
+        u = r + gamma * ig
+        res = solve_bayesian_game(u.reshape(H1, H2, A1, A2))
+        assert res is not None
+        ub, (d1, d2) = res
+        if done == 0:
+            start = ub
+            if not math.isfinite(target):
+                target = _completion_value(model, bound, p, r, d1, d2, cache)
+        if ub < best:
+            best, best_u = ub, u
+        if (
+            best <= target + _tol(target)  # no child can beat the target: all are pruned
+            or best - target <= LAGRANGE_GAP * (start - target)
+            or done == n_steps
+            or (stop_at is not None and time.perf_counter() > stop_at)
+        ):
+            break
+        # subgradient of the bound at λ: the multipliers the chosen child and inner policies use
+        a1s, a2s = d1[t1s], d2[t2s]
+        a_star = a1s * A2 + a2s
+        rows = np.arange(live.size)
+        g1 = np.zeros_like(lam1)
+        g2 = np.zeros_like(lam2)
+        g1[t1s[:, None], t2s[:, None], a1s[:, None], z1[None, :], pol1[rows, a_star]] = gamma
+        g2[t1s[:, None], t2s[:, None], a2s[:, None], z2[None, :], pol2[rows, a_star]] = gamma
+        g1 = (g1 - (g1 * mask).sum(axis=1, keepdims=True) / per_t1) * mask  # Σ_θ2 g1 = 0
+        g2 = (g2 - (g2 * mask).sum(axis=0, keepdims=True) / per_t2) * mask  # Σ_θ1 g2 = 0
+        norm = float((g1**2).sum() + (g2**2).sum())
+        if norm <= 0.0:
+            break  # the relaxed choice is consistent: the bound is exact for this node
+        step = LAGRANGE_STEP * (ub - target) / norm
+        lam1 -= step * g1
+        lam2 -= step * g2
+    assert best_u is not None
+    return best_u, {"steps": done, "start": start, "bound": best, "target": target}
+
+
+def _completion_value(
+    model: RhoDecPOMDP,
+    bound: Bound,
+    p: np.ndarray,
+    r: np.ndarray,
+    d1: np.ndarray,
+    d2: np.ndarray,
+    cache: TwoStageRows | None,
+) -> float:
+    """Value (payoff units) of one complete continuation of the node ``p``: the rules
+    (d1, d2) now, then the alternating-maximisation policy of the child's two-stage game."""
+    acts = d1[:, None] * model.n_actions[1] + d2[None, :]
+    now = float(r[np.arange(r.shape[0]), acts.reshape(-1)].sum())
+    p1 = propagate(model, p[None], acts[None])[0]
+    later, _ = alternating_maximisation(two_stage_payoff(model, bound, p1, 2, cache))
+    return now + model.discount * later
+
+
 class MAAStar:
     """Optimal planner: MAA* (GMAA*-ICE) with an admissible heuristic.
 
@@ -410,10 +611,15 @@ class MAAStar:
     every node's children are enumerated). ``two_stage``: a node two stages before the end
     is completed exactly by one Bayesian game over two-stage macro-actions
     (:func:`two_stage_payoff`) instead of by searching its children (default on; used when
-    the game has at most ``TWO_STAGE_LIMIT`` entries). ``delayed``: with two agents, a node
-    three or more stages before the end scores its children by the two-step-delayed payoff
-    (:func:`delayed_payoff`, tighter than the heuristic's own; default on, used up to
-    ``DELAYED_LIMIT`` inner-game entries). ``memory_mb``: stop (anytime answer) above it.
+    the game has at most ``TWO_STAGE_LIMIT`` entries, and up to ``TWO_STAGE_SCREENED_LIMIT``
+    when the bound's best child of the node still beats the incumbent). ``delayed``: with two
+    agents, a node three or more stages before the end that has given ``UPGRADE_AFTER``
+    children and still has better ones is re-scored by the two-step-delayed payoff
+    (:func:`delayed_payoff`, tighter than the heuristic's own; default on, up to
+    ``DELAYED_LIMIT`` inner-game entries) — ``lagrangian`` (default on): three stages
+    before the end, tightened further by Lagrange multipliers towards the incumbent
+    (:func:`lagrangian_delayed_payoff`). Nodes that are left quickly never pay for it.
+    ``memory_mb``: stop (anytime answer) above it.
     """
 
     def __init__(
@@ -424,6 +630,7 @@ class MAAStar:
         incremental: bool = True,
         two_stage: bool = True,
         delayed: bool = True,
+        lagrangian: bool = True,
         memory_mb: float = DEFAULT_MEMORY_MB,
         max_children: int = 1 << 22,
     ) -> None:
@@ -432,6 +639,7 @@ class MAAStar:
         self.incremental = incremental
         self.two_stage = two_stage
         self.delayed = delayed
+        self.lagrangian = lagrangian
         self.memory_mb = memory_mb
         self.max_children = max_children
         flags = (
@@ -440,6 +648,7 @@ class MAAStar:
             + (["no-ice"] if not incremental else [])
             + (["one-stage"] if not two_stage else [])
             + (["no-delay"] if not delayed else [])
+            + (["no-lagrange"] if delayed and not lagrangian else [])
         )
         self.name = f"maa*({','.join(flags)})"
         self._bounds: dict[tuple[int, str], tuple[RhoDecPOMDP, Bound]] = {}
@@ -516,7 +725,7 @@ class MAAStar:
                         bound.stop_at, bound_name = None, "grid"
                         bound = self.bound_for(model, h, bound_name)
                         bound.stop_at = stop_at
-                self._expand(model, bound, root, h, gamma, stats, mem_limit)
+                self._expand(model, bound, root, h, gamma, stats, mem_limit, best_value)
                 f0 = root.children.peek(-math.inf) if root.children else None
                 root_bound = math.inf if f0 is None else f0
                 self._push(heap, root, counter, best_value)
@@ -535,6 +744,8 @@ class MAAStar:
                     break  # no open node can beat the incumbent: it is optimal
                 assert node.children is not None
                 child = self._materialise(model, node, gamma)
+                if node.seen is not None and not node.rescored and node.taken >= UPGRADE_AFTER:
+                    self._rescore(model, bound, node, h, gamma, stats, mem_limit, best_value)
                 self._push(heap, node, counter, best_value)  # its next child: the stream grows
                 mem += self._refresh_floats(node)
                 if self._completes(model, child, h):
@@ -552,7 +763,19 @@ class MAAStar:
                         best_value, best_rules = first
                         best = child
                         stats["first_incumbent"] = best_value
-                self._expand(model, bound, child, h, gamma, stats, mem_limit)
+                self._expand(model, bound, child, h, gamma, stats, mem_limit, best_value)
+                if child.stage == h - 2 and self._completes(model, child, h, screened=True):
+                    # a large two-stage game, solved only if the bound's best child of the
+                    # node still beats the incumbent
+                    if child.children is not None and child.children.peek(best_value) is not None:
+                        res = self._complete(model, bound, child, h, gamma, best_value, bg_stats)
+                        stats["bg_solves"] = int(stats["bg_solves"]) + 1
+                        if res is not None:
+                            best_value, best_rules = res
+                            best = child
+                    child.children = None
+                    in_flight = -math.inf
+                    continue
                 self._push(heap, child, counter, best_value)
                 mem += self._refresh_floats(child)
                 in_flight = -math.inf
@@ -613,17 +836,69 @@ class MAAStar:
         else:
             node.children = None
 
-    def _payoff(self, model: RhoDecPOMDP, bound: Bound, node: _Node, h: int) -> np.ndarray:
-        """u[θ^1..θ^n, a^1..a^n] of the node's stage Bayesian game: the two-step-delayed
-        payoff (:func:`delayed_payoff`) where it applies and is affordable, else the bound's."""
+    def _payoff(
+        self,
+        model: RhoDecPOMDP,
+        bound: Bound,
+        node: _Node,
+        h: int,
+        best_value: float = -math.inf,
+        stats: dict[str, float | int | str] | None = None,
+    ) -> np.ndarray:
+        """u[θ^1..θ^n, a^1..a^n] of the node's stage Bayesian game: the bound's, or — for a
+        re-scored node (:meth:`_rescore`) — the two-step-delayed payoff
+        (:func:`delayed_payoff`), tightened by Lagrange multipliers
+        (:func:`lagrangian_delayed_payoff`, towards the incumbent ``best_value``) three
+        stages from the end."""
         hist_shape = node.p.shape[:-1]
         k = h - node.stage
         P = node.p.reshape(-1, model.n_states)
-        if self._use_delayed(model, P.shape[0], k):
+        if node.rescored and k == 3 and self._use_lagrangian(model, P.shape[0]):
+            scale = model.discount**node.stage
+            target = (best_value - node.value) / scale if math.isfinite(best_value) else -math.inf
+            u, info = lagrangian_delayed_payoff(
+                model, bound, node.p, target, self._rows, self._duals, bound.stop_at
+            )
+            if stats is not None:
+                stats["lagrange_nodes"] = int(stats.get("lagrange_nodes", 0)) + 1
+                stats["lagrange_steps"] = int(stats.get("lagrange_steps", 0)) + info["steps"]
+        elif node.rescored:
             u = delayed_payoff(model, bound, P, k, self._rows, self._duals)
         else:
             u = bound.stage_payoff(P, k)  # [N, A]
         return u.reshape(*hist_shape, *model.n_actions)
+
+    def _rescorable(self, model: RhoDecPOMDP, node: _Node, h: int) -> bool:
+        """Can the node be re-scored by the delayed payoff (two agents, k ≥ 3, affordable)?"""
+        return self._use_delayed(model, math.prod(node.p.shape[:-1]), h - node.stage)
+
+    def _rescore(
+        self,
+        model: RhoDecPOMDP,
+        bound: Bound,
+        node: _Node,
+        h: int,
+        gamma: float,
+        stats: dict[str, float | int | str],
+        max_floats: float | None,
+        best_value: float,
+    ) -> None:
+        """Replace the node's remaining children by those of the tighter payoff, less the
+        ones already taken (both tables are admissible, so every child's F stays a bound)."""
+        assert node.seen is not None
+        node.rescored = True
+        stats["rescored"] = int(stats.get("rescored", 0)) + 1
+        self._expand(model, bound, node, h, gamma, stats, max_floats, best_value)
+        assert node.children is not None
+        node.children = _UnseenChildren(node.children, node.seen, self._active_histories(node.p))
+
+    def _use_lagrangian(self, model: RhoDecPOMDP, n_joint_types: int) -> bool:
+        """Two agents, the delayed payoff on, and at most ``LAGRANGE_LIMIT`` inner-game
+        entries (held at once)."""
+        if not (self.lagrangian and self._use_delayed(model, n_joint_types, 3)):
+            return False
+        per_game = two_stage_size(model, math.prod(model.n_observations))
+        return n_joint_types * model.n_joint_actions * per_game <= LAGRANGE_LIMIT
 
     def _use_delayed(self, model: RhoDecPOMDP, n_joint_types: int, k: int) -> bool:
         """Two agents, k ≥ 3 steps to go, and at most ``DELAYED_LIMIT`` inner-game entries."""
@@ -657,11 +932,14 @@ class MAAStar:
         gamma: float,
         stats: dict[str, float | int | str],
         max_floats: float | None = None,
+        best_value: float = -math.inf,
     ) -> None:
         """Set up the lazy children of ``node`` (stage t < h − 1); a branch-and-bound frontier
         larger than ``max_floats`` raises SearchMemoryExceeded."""
         n = model.n_agents
-        u = self._payoff(model, bound, node, h)
+        u = self._payoff(model, bound, node, h, best_value, stats)
+        if node.seen is None and self._rescorable(model, node, h):
+            node.seen = set()  # its children are remembered: it may be re-scored later
         active = self._active_histories(node.p)
         hist = node.p.shape[:-1]
         sizes = [model.n_actions[i] ** len(active[i]) for i in range(n)]
@@ -695,6 +973,9 @@ class MAAStar:
         assert node.children is not None
         _, rules = node.children.pop()
         rules = tuple(np.asarray(r, dtype=np.int64) for r in rules)
+        node.taken += 1
+        if node.seen is not None:
+            node.seen.add(_rules_key(rules, self._active_histories(node.p)))
         acts = joint_action_grid(model, [r[None, :] for r in rules])[0]
         p = node.p
         S = model.n_states
@@ -716,14 +997,18 @@ class MAAStar:
             tuple(node.maps[i] + (cmaps[i],) for i in range(n)),
         )
 
-    def _completes(self, model: RhoDecPOMDP, node: _Node, h: int) -> bool:
-        """Is ``node`` completed by one exact Bayesian game (last stage, or two-stage)?"""
+    def _completes(
+        self, model: RhoDecPOMDP, node: _Node, h: int, screened: bool = False
+    ) -> bool:
+        """Is ``node`` completed by one exact Bayesian game (last stage, or two-stage up to
+        ``TWO_STAGE_LIMIT`` entries — ``TWO_STAGE_SCREENED_LIMIT`` with ``screened``)?"""
         if node.stage == h - 1:
             return True
+        limit = TWO_STAGE_SCREENED_LIMIT if screened else TWO_STAGE_LIMIT
         return (
             self.two_stage
             and node.stage == h - 2
-            and two_stage_size(model, math.prod(node.p.shape[:-1])) <= TWO_STAGE_LIMIT
+            and two_stage_size(model, math.prod(node.p.shape[:-1])) <= limit
         )
 
     def _complete(
