@@ -99,10 +99,7 @@ FALLBACK_EPISODES = 128
 CLUSTER_DECIMALS = 12
 #: A node two stages from the end is completed by one Bayesian game over two-stage
 #: macro-actions (:func:`two_stage_payoff`) when its tensors have at most this many entries.
-TWO_STAGE_LIMIT = 1 << 20
-#: ... and, up to this many entries, after a screen: the node's children are scored by the
-#: bound first, and the game is solved only if the best of them still beats the incumbent.
-TWO_STAGE_SCREENED_LIMIT = 1 << 23
+TWO_STAGE_LIMIT = 1 << 23
 #: A node three or more stages from the end is re-scored by the two-step-delayed payoff
 #: (tightened by Lagrange multipliers three stages from the end) once this many of its
 #: children have been taken and it still has children that beat the incumbent.
@@ -611,8 +608,7 @@ class MAAStar:
     every node's children are enumerated). ``two_stage``: a node two stages before the end
     is completed exactly by one Bayesian game over two-stage macro-actions
     (:func:`two_stage_payoff`) instead of by searching its children (default on; used when
-    the game has at most ``TWO_STAGE_LIMIT`` entries, and up to ``TWO_STAGE_SCREENED_LIMIT``
-    when the bound's best child of the node still beats the incumbent). ``delayed``: with two
+    the game has at most ``TWO_STAGE_LIMIT`` entries). ``delayed``: with two
     agents, a node three or more stages before the end that has given ``UPGRADE_AFTER``
     children and still has better ones is re-scored by the two-step-delayed payoff
     (:func:`delayed_payoff`, tighter than the heuristic's own; default on, up to
@@ -764,18 +760,6 @@ class MAAStar:
                         best = child
                         stats["first_incumbent"] = best_value
                 self._expand(model, bound, child, h, gamma, stats, mem_limit, best_value)
-                if child.stage == h - 2 and self._completes(model, child, h, screened=True):
-                    # a large two-stage game, solved only if the bound's best child of the
-                    # node still beats the incumbent
-                    if child.children is not None and child.children.peek(best_value) is not None:
-                        res = self._complete(model, bound, child, h, gamma, best_value, bg_stats)
-                        stats["bg_solves"] = int(stats["bg_solves"]) + 1
-                        if res is not None:
-                            best_value, best_rules = res
-                            best = child
-                    child.children = None
-                    in_flight = -math.inf
-                    continue
                 self._push(heap, child, counter, best_value)
                 mem += self._refresh_floats(child)
                 in_flight = -math.inf
@@ -997,18 +981,14 @@ class MAAStar:
             tuple(node.maps[i] + (cmaps[i],) for i in range(n)),
         )
 
-    def _completes(
-        self, model: RhoDecPOMDP, node: _Node, h: int, screened: bool = False
-    ) -> bool:
-        """Is ``node`` completed by one exact Bayesian game (last stage, or two-stage up to
-        ``TWO_STAGE_LIMIT`` entries — ``TWO_STAGE_SCREENED_LIMIT`` with ``screened``)?"""
+    def _completes(self, model: RhoDecPOMDP, node: _Node, h: int) -> bool:
+        """Is ``node`` completed by one exact Bayesian game (last stage, or two-stage)?"""
         if node.stage == h - 1:
             return True
-        limit = TWO_STAGE_SCREENED_LIMIT if screened else TWO_STAGE_LIMIT
         return (
             self.two_stage
             and node.stage == h - 2
-            and two_stage_size(model, math.prod(node.p.shape[:-1])) <= limit
+            and two_stage_size(model, math.prod(node.p.shape[:-1])) <= TWO_STAGE_LIMIT
         )
 
     def _complete(
