@@ -96,3 +96,13 @@ def test_search_with_rescored_nodes_keeps_the_optimum_and_takes_no_child_twice(m
         rescored += tight.stats.get("rescored", 0)
         lagrange += tight.stats.get("lagrange_nodes", 0)
     assert rescored >= 3 and lagrange >= 1
+
+
+def test_a_passed_deadline_interrupts_the_tightening():
+    from rhodec_mav.planners.heuristics import DeadlineReached
+
+    rng = np.random.default_rng(2)
+    m = random_model(rng, n_states=3, alpha=1.0, objective="final")
+    p = rng.dirichlet(np.ones(3), size=(2, 2))
+    with pytest.raises(DeadlineReached):
+        lagrangian_delayed_payoff(m, make_bound("mpomdp", m), p, -np.inf, stop_at=0.0)

@@ -492,7 +492,8 @@ def lagrangian_delayed_payoff(
     Without an incumbent (``target`` = −∞) the target is the value of one completion: the
     best child of u_0 completed by its two-stage game's alternating maximisation. Stops when
     the bound's excess over the target is ``LAGRANGE_GAP`` of what it was, after ``steps``
-    (default ``LAGRANGE_STEPS``), or at ``stop_at``. Returns (u_λ[N, A] of the best λ found,
+    (default ``LAGRANGE_STEPS``), or at ``stop_at`` (checked per joint history; before the
+    first table is complete it raises DeadlineReached). Returns (u_λ[N, A] of the best λ found,
     stats ``{"steps", "start", "bound", "target"}``) — table units, before V(φ) and γ^t.
     """
     H1, H2, S = p.shape
@@ -527,6 +528,11 @@ def lagrangian_delayed_payoff(
         pol1 = np.zeros((live.size, A, Z1), dtype=np.int64)
         pol2 = np.zeros((live.size, A, Z2), dtype=np.int64)
         for j, (t1, t2) in enumerate(zip(t1s, t2s, strict=True)):
+            if stop_at is not None and time.perf_counter() > stop_at:
+                if best_u is None:
+                    raise DeadlineReached
+                # the best table so far is admissible: return it
+                return best_u, {"steps": done, "start": start, "bound": best, "target": target}
             for a in range(A):
                 a1, a2 = divmod(a, A2)
                 g = (
