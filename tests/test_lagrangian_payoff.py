@@ -106,3 +106,14 @@ def test_a_passed_deadline_interrupts_the_tightening():
     p = rng.dirichlet(np.ones(3), size=(2, 2))
     with pytest.raises(DeadlineReached):
         lagrangian_delayed_payoff(m, make_bound("mpomdp", m), p, -np.inf, stop_at=0.0)
+
+
+def test_mav_final_h4_with_every_node_rescored_keeps_its_optimum(monkeypatch):
+    """The MAV domain under `final`, h = 4, re-scoring each node after its first child (the
+    stage-1 nodes take the Lagrangian table): the known optimum, proven."""
+    from rhodec_mav.domains.mav_tracking import mav_tracking_model
+
+    monkeypatch.setattr(maa_module, "UPGRADE_AFTER", 1)
+    sol = solve(MAAStar("qbg"), mav_tracking_model(objective="final"), 4)
+    assert sol.optimal and sol.value == pytest.approx(-1.895471892, abs=1e-8)
+    assert sol.stats["rescored"] >= 1 and sol.stats["lagrange_nodes"] >= 1
