@@ -8,7 +8,8 @@ process with a time limit (default 60 s); a variant that times out is skipped at
 horizons of the same problem.
 
 Variants: auto (the default: mpomdp bound for h <= 3, qbg beyond, the grid bound when the
-exact bound at the root would need more than 2^20 belief backups), mpomdp, qbg, hybrid, grid,
+exact bound at the root would need more than 2^20 belief backups — 2^25 for two agents
+without a deadline), mpomdp, qbg, hybrid, grid,
 mdp, qbg without clustering (no-cluster), mpomdp without incremental expansion (no-ice), qbg
 without two-stage completions (one-stage: every last-stage node is searched and solved alone),
 qbg without the two-step-delayed payoff (no-delay: children scored by Q_BG itself).

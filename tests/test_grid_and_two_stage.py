@@ -105,11 +105,15 @@ def test_auto_switches_to_the_grid_bound_when_the_exact_bound_is_too_big(monkeyp
     m = random_model(np.random.default_rng(11), n_states=3, alpha=1.0, objective="final")
     optimum = solve(BruteForce(), m, 3).value
     monkeypatch.setattr(maa_module, "AUTO_EXACT_BACKUPS", 2)
-    sol = solve(MAAStar(), m, 3)
+    sol = solve(MAAStar(), m, 3, deadline=60)
     assert sol.stats["heuristic"] == "grid"
     assert sol.value == pytest.approx(optimum, abs=1e-9) and sol.optimal
-    monkeypatch.setattr(maa_module, "AUTO_EXACT_BACKUPS", 1 << 20)
+    # without a deadline two agents keep the exact bound up to the larger budget
     assert solve(MAAStar(), m, 3).stats["heuristic"] == "mpomdp"
+    monkeypatch.setattr(maa_module, "AUTO_EXACT_BACKUPS_UNTIMED", 2)
+    assert solve(MAAStar(), m, 3).stats["heuristic"] == "grid"
+    monkeypatch.setattr(maa_module, "AUTO_EXACT_BACKUPS", 1 << 20)
+    assert solve(MAAStar(), m, 3, deadline=60).stats["heuristic"] == "mpomdp"
 
 
 def test_interrupted_bayesian_game_keeps_its_best_policy_so_far():

@@ -92,6 +92,11 @@ AUTO_MPOMDP_UP_TO = 3
 #: need more belief backups than this (each costs |A|·|Z| belief updates), as counted by
 #: :func:`~rhodec_mav.planners.heuristics.count_backups` before the search starts.
 AUTO_EXACT_BACKUPS = 1 << 20
+#: ... or this many for two agents without a deadline: a search that must prove optimality
+#: is long anyway, and the exact bound makes it far shorter (MAV final h5: 2^24 backups,
+#: 132 s at the root; optimal in 336 s with qbg, while grid's F was still 0.12 too high
+#: after 240 s).
+AUTO_EXACT_BACKUPS_UNTIMED = 1 << 25
 #: The deadline fallback is valued exactly up to this many joint histories, else estimated.
 FALLBACK_EXACT_HISTORIES = 1 << 16
 FALLBACK_EPISODES = 128
@@ -605,7 +610,8 @@ class MAAStar:
     ``heuristic``: ``auto`` (default: ``mpomdp`` up to horizon 3 and for more than two
     agents, ``qbg`` beyond — the cheaper one where it is fast enough, the tighter one where
     the search dominates — and ``grid`` when the exact bound at the root would need more than
-    ``AUTO_EXACT_BACKUPS`` belief backups), ``grid`` (exact last step, grid-interpolated
+    ``AUTO_EXACT_BACKUPS`` belief backups, ``AUTO_EXACT_BACKUPS_UNTIMED`` for two agents
+    without a deadline), ``grid`` (exact last step, grid-interpolated
     centralized value before it),
     ``mpomdp`` (centralized value), ``qbg`` (one-step-delayed communication, tighter),
     ``hybrid`` (mpomdp for the last 2 steps, MDP backups beyond) or ``mdp`` (cheap, loose).
@@ -722,8 +728,11 @@ class MAAStar:
                 root_bound = best_value
             else:
                 if self.heuristic == "auto":
-                    n_backups = count_backups(model, b0, h, AUTO_EXACT_BACKUPS, stop_at)
-                    if n_backups > AUTO_EXACT_BACKUPS:
+                    limit = AUTO_EXACT_BACKUPS
+                    if deadline is None and n == 2:
+                        limit = AUTO_EXACT_BACKUPS_UNTIMED
+                    n_backups = count_backups(model, b0, h, limit, stop_at)
+                    if n_backups > limit:
                         bound.stop_at, bound_name = None, "grid"
                         bound = self.bound_for(model, h, bound_name)
                         bound.stop_at = stop_at
