@@ -119,7 +119,7 @@ DELAYED_LIMIT = 1 << 25
 LAGRANGE_STEPS = 60
 #: Polyak step factor of that descent (in (0, 2); 1.8 measured fastest on MAV final h5).
 LAGRANGE_STEP = 1.8
-#: ... and it stops once the bound's excess over the target is this fraction of the first.
+#: The descent stops once the bound's excess over the target is this fraction of the first.
 LAGRANGE_GAP = 0.02
 #: The Lagrangian tightening is used for a node whose inner games have at most this many
 #: entries in all (they are all kept at once).
