@@ -239,7 +239,9 @@ class _UnseenChildren:
         return item
 
     def floats(self) -> int:
-        return self.inner.floats() + 8 * len(self.seen)
+        # the keys (all of one length) and ≈ 64 bytes of set slot and object header each
+        per_key = (len(next(iter(self.seen))) + 64) // 8 if self.seen else 0
+        return self.inner.floats() + per_key * len(self.seen)
 
 
 def _choice_table(n_actions: int, active: np.ndarray, n_hist: int) -> np.ndarray:
