@@ -347,13 +347,20 @@ def two_stage_payoff(
     return u.reshape(*hist, *macros)
 
 
+def _stage_reward(model: RhoDecPOMDP, bound: Bound, P: np.ndarray) -> np.ndarray:
+    """r[N, a] = Σ_s P[N, s] R(s, a) − α[per-step] G(P[N]): this stage's mass-weighted reward
+    of unnormalised masses ``P[N, s]`` (G(J) = η g(J/η), 1-homogeneous)."""
+    r = P @ model.R
+    if bound.per_step:
+        r = r - model.alpha * model.uncertainty.mass_weighted(P)[:, None]
+    return r
+
+
 def _two_stage_rows(model: RhoDecPOMDP, bound: Bound, P: np.ndarray, k: int) -> np.ndarray:
     """:func:`two_stage_payoff` for masses ``P[N, s]`` → ``u[N, M]`` (flat joint macros)."""
     n, S = model.n_agents, model.n_states
     N, A = P.shape[0], model.n_joint_actions
-    r = P @ model.R  # [N, A]
-    if bound.per_step:
-        r = r - model.alpha * model.uncertainty.mass_weighted(P)[:, None]
+    r = _stage_reward(model, bound, P)  # [N, A]
     J = predict_all(model, P)  # [N, A, Z, S']
     q1 = bound.stage_payoff(J.reshape(-1, S), k - 1)  # [N·A·Z, A'] (exact for k = 2)
     # x axes: [N, a, b^1..b^{i-1}, z^i..z^n, a'^i..a'^n]; contract (z^i, a'^i) with β^i
@@ -441,9 +448,7 @@ def delayed_payoff(
     """
     n, S = model.n_agents, model.n_states
     N, A = p.shape[0], model.n_joint_actions
-    r = p @ model.R  # [N, A]
-    if bound.per_step:
-        r = r - model.alpha * model.uncertainty.mass_weighted(p)[:, None]
+    r = _stage_reward(model, bound, p)  # [N, A]
     Zs = model.n_observations
     per_game = two_stage_size(model, math.prod(Zs))
     step = max(1, DELAYED_CHUNK // (A * per_game))  # joint histories per chunk
@@ -510,9 +515,7 @@ def lagrangian_delayed_payoff(
     P = p.reshape(-1, S)
     N, A = P.shape[0], model.n_joint_actions
     live = np.flatnonzero(P.sum(axis=1) > 0.0)
-    r = P @ model.R  # [N, A]
-    if bound.per_step:
-        r = r - model.alpha * model.uncertainty.mass_weighted(P)[:, None]
+    r = _stage_reward(model, bound, P)  # [N, A]
     J = predict_all(model, P[live])  # [L, A, Z, S']
     inner = two_stage_payoff(model, bound, J.reshape(-1, Z2, S), 2, cache)
     M1, M2 = inner.shape[-2:]
