@@ -280,11 +280,11 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
     if pname not in PLANNERS:
         raise MissionError(f"planner.name: expected one of {', '.join(PLANNERS)}, got {pname!r}")
     heuristic = str(planner.get("heuristic", "auto"))
-    from rhodec_mav.planners.heuristics import HEURISTICS
+    from rhodec_mav.planners.bounds import BOUNDS
 
-    if heuristic not in HEURISTICS and heuristic != "auto":
+    if heuristic not in BOUNDS and heuristic != "auto":
         raise MissionError(
-            f"planner.heuristic: expected auto or one of {', '.join(HEURISTICS)}, got {heuristic!r}"
+            f"planner.heuristic: expected auto or one of {', '.join(BOUNDS)}, got {heuristic!r}"
         )
     model = DOMAIN_BUILDERS[str(kind)](params, base, "domain")
     model = model.replace(objective=objective)

@@ -335,11 +335,66 @@ class RhoDecPOMDP:
 
     def rho(self, beliefs: np.ndarray, joint_action: int | np.ndarray) -> np.ndarray:
         """ρ(b, a) = Σ_s R(s, a) b(s) − α g(b) for beliefs ``B[..., s]`` and joint actions."""
+        return self.stage_reward(beliefs, joint_action, belief_term=True, normalised=True)
+
+    def belief_cost(self, beliefs: np.ndarray, *, normalised: bool = False) -> np.ndarray:
+        """The belief term of ρ weighted by mass: α·m·g(β/m) for unnormalised beliefs.
+
+        Parameters
+        ----------
+        beliefs
+            ``β[..., s]`` (last axis the state), mass m = Σ_s β(s) per row; a row of mass 0
+            costs 0. P(θ)·g(b_θ) of a joint history θ is the row β = P(θ, ·).
+        normalised
+            The rows already sum to 1 (m = 1): α·g(β) is evaluated directly, without the
+            mass division (the same value up to rounding).
+
+        Returns ``[...]``. α·m·g(β/m) is 1-homogeneous in β, so a sum over histories of it is
+        the expected belief cost E[α g(b_θ)].
+        """
         beliefs = np.asarray(beliefs, dtype=float)
-        linear = np.einsum("...s,...s->...", beliefs, self.R.T[np.asarray(joint_action)])
-        if self.alpha == 0.0:
-            return linear
-        return linear - self.alpha * self.g(beliefs)
+        g = self.g(beliefs) if normalised else self.uncertainty.mass_weighted(beliefs)
+        return self.alpha * g
+
+    def stage_reward(
+        self,
+        beliefs: np.ndarray,
+        actions: int | np.ndarray | None = None,
+        *,
+        belief_term: bool | None = None,
+        normalised: bool = False,
+    ) -> np.ndarray:
+        """The stage reward weighted by mass, r(β, a) = Σ_s R(s, a) β(s) − α·m·g(β/m).
+
+        For a normalised belief (m = 1) this is ρ(b, a); for the mass β = P(θ, ·) of a joint
+        history it is P(θ)·ρ(b_θ, a), the history's contribution to the expected stage reward
+        (1-homogeneous in β: rows of mass 0 give 0).
+
+        Parameters
+        ----------
+        beliefs
+            ``β[..., s]``, unnormalised beliefs of any batch shape (last axis the state).
+        actions
+            None: every joint action, returning ``r[..., a]`` (joint index last agent
+            fastest, as in ``R[s, a]``). Otherwise flat joint actions broadcastable to
+            ``β.shape[:-1]``, returning ``r[...]`` for those actions.
+        belief_term
+            Whether −α·m·g(β/m) is charged; default: when the objective charges it at every
+            stage (``objective.per_step``). Nothing is charged when α = 0.
+        normalised
+            The rows already sum to 1: g(β) is evaluated without the mass division (see
+            :meth:`belief_cost`).
+        """
+        beliefs = np.asarray(beliefs, dtype=float)
+        if actions is None:
+            r = beliefs @ self.R
+        else:
+            r = np.einsum("...s,...s->...", beliefs, self.R.T[np.asarray(actions)])
+        charge = self.objective.per_step if belief_term is None else belief_term
+        if not (charge and self.alpha):
+            return r
+        cost = self.belief_cost(beliefs, normalised=normalised)
+        return r - (cost[..., None] if actions is None else cost)
 
     # ---- variants ----------------------------------------------------------------------
     def replace(self, **changes: object) -> RhoDecPOMDP:

@@ -370,7 +370,7 @@ def evaluate(model: RhoDecPOMDP, policy: JointPolicy, b0: np.ndarray | None = No
 
 
 @dataclass(frozen=True)
-class Episode:
+class SampledEpisode:
     """One sampled run: ``states[t]`` (t = 0..h), ``actions[t]``, ``observations[t]`` (t = 1..h
     stored at index t−1) and the realised return Σ_t γ^t ρ-terms with the true joint belief."""
 
@@ -399,7 +399,7 @@ def simulate_episodes(
     episodes: int,
     seed: int = 0,
     b0: np.ndarray | None = None,
-) -> Iterator[Episode]:
+) -> Iterator[SampledEpisode]:
     from rhodec_mav import sampling  # local import: sampling depends on model only
 
     policy.check_fits(model)
@@ -417,7 +417,7 @@ def simulate_episodes(
             a = model.joint_action(ind)
             total += gamma**t * float(model.R[s, a])
             if alpha and obj.per_step:
-                total -= gamma**t * alpha * float(model.g(b))
+                total -= gamma**t * float(model.belief_cost(b, normalised=True))
             s = sampling.next_state(model, s, a, ep_seed, t + 1)
             z_ind = sampling.observations(model, s, a, ep_seed, t + 1)
             joint = model.TO[a, :, model.joint_observation(z_ind), :]
@@ -429,8 +429,8 @@ def simulate_episodes(
             acts.append(ind)
             obs.append(z_ind)
         if alpha and obj.terminal:
-            total -= gamma**policy.horizon * alpha * float(model.g(b))
-        yield Episode(tuple(states), tuple(acts), tuple(obs), total)
+            total -= gamma**policy.horizon * float(model.belief_cost(b, normalised=True))
+        yield SampledEpisode(tuple(states), tuple(acts), tuple(obs), total)
 
 
 def count_local_policies(n_actions: int, n_observations: int, horizon: int) -> int:

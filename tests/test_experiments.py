@@ -18,9 +18,9 @@ from rhodec_mav.experiments.common import ExperimentSource, resolve_mission_path
 from rhodec_mav.experiments.fig2 import FIG2_POLICIES, default_p_values, format_fig2, run_fig2
 from rhodec_mav.experiments.parallel import Progress
 from rhodec_mav.experiments.simulate import (
-    Controller,
     PeriodicPlanner,
-    RandomController,
+    RandomTeamController,
+    TeamController,
     episode_seed,
     heuristic_controller,
     simulate_episode,
@@ -59,7 +59,7 @@ def test_action_streams_are_seeded_and_apart_from_the_world_streams():
 
 
 # ---- the simulator ----------------------------------------------------------------------
-class Recorder(Controller):
+class Recorder(TeamController):
     """Cameras/radar by a fixed rule; records exactly what each agent was shown."""
 
     name = "recorder"
@@ -108,7 +108,7 @@ def test_episode_record_is_consistent_with_the_filter_and_the_sampler(model):
 
 
 def test_episode_totals_follow_the_objective(model):
-    ep = simulate_episode(model, RandomController(), seed=3, steps=7)
+    ep = simulate_episode(model, RandomTeamController(), seed=3, steps=7)
     T = ep.steps
     g = model.alpha * ep.uncertainty
     assert ep.total("paper") == pytest.approx(ep.rho.sum())
@@ -117,8 +117,8 @@ def test_episode_totals_follow_the_objective(model):
 
 
 def test_same_seed_same_episode_and_common_random_numbers(model):
-    a = simulate_episode(model, RandomController(), seed=5, steps=12)
-    b = simulate_episode(model, RandomController(), seed=5, steps=12)
+    a = simulate_episode(model, RandomTeamController(), seed=5, steps=12)
+    b = simulate_episode(model, RandomTeamController(), seed=5, steps=12)
     assert np.array_equal(a.actions, b.actions) and np.array_equal(a.observations, b.observations)
     assert np.array_equal(a.beliefs, b.beliefs)
     # T does not depend on the action in the MAV domain: every controller sees one target path.
@@ -128,7 +128,7 @@ def test_same_seed_same_episode_and_common_random_numbers(model):
 
 
 def test_random_controller_draws_from_the_action_streams(model):
-    ep = simulate_episode(model, RandomController(), seed=9, steps=40)
+    ep = simulate_episode(model, RandomTeamController(), seed=9, steps=40)
     for t in range(ep.steps):
         for i in range(model.n_agents):
             u = sampling.action_stream(9, t, i).random()

@@ -13,7 +13,7 @@ import numpy as np
 from rhodec_mav.mission import MissionError, load_mission
 from rhodec_mav.model import RhoDecPOMDP, belief_from
 from rhodec_mav.planners.base import PlannerError, Solution, solve
-from rhodec_mav.planners.heuristics import HEURISTICS
+from rhodec_mav.planners.bounds import BOUNDS as HEURISTICS
 
 DEFAULT_DPOMDP_HORIZON = 3
 

@@ -7,7 +7,7 @@ One episode of ``steps`` decisions, t = 0 … T−1 (T = ``steps``):
   histories, so the joint history θ_t is common knowledge and the controller may act on
   b_t = τ(θ_t, b0) (for a planner: compute a new policy from b_t, histories restarting at t).
 * Each agent i picks a_t^i from **its own** observations z^i since the last communication step
-  (:meth:`Controller.action` sees nothing else), giving the joint action a_t.
+  (:meth:`TeamController.action` sees nothing else), giving the joint action a_t.
 * The world moves: s_{t+1} ~ T[a_t, s_t, ·] (:func:`~rhodec_mav.sampling.next_state`) and
   z_{t+1} ~ O[a_t, s_{t+1}, ·] (:func:`~rhodec_mav.sampling.observations`); the belief given the
   true joint history is updated exactly, b_{t+1} = τ(b_t, a_t, z_{t+1}) (the paper's Eq. 2).
@@ -19,7 +19,7 @@ through :func:`~rhodec_mav.sampling.action_stream`; so the same seed gives the s
 under every controller (common random numbers; in the MAV domain T does not depend on a) and a
 distributed run of the same seed reproduces an episode step for step.
 
-Episode totals (with γ the model's discount; :meth:`Episode.total`):
+Episode totals (with γ the model's discount; :meth:`SimulatedEpisode.total`):
 
 * ``paper``:               Σ_{t<T} γ^t ρ(b_t, a_t)
 * ``final``:               Σ_{t<T} γ^t Σ_s R(s, a_t) b_t(s) − α γ^T g(b_T)
@@ -56,7 +56,7 @@ class PlanRecord:
 
 
 @dataclass(frozen=True)
-class Episode:
+class SimulatedEpisode:
     """Everything that happened in one simulated episode of T = ``steps`` decisions.
 
     Arrays (n agents, S states):
@@ -103,7 +103,7 @@ class Episode:
         return total
 
 
-class Controller(ABC):
+class TeamController(ABC):
     """Chooses each agent's action under periodic communication.
 
     ``period`` is the communication period c (None: the controller never uses shared data).
@@ -128,7 +128,7 @@ class Controller(ABC):
         communication step (all its observations if the controller never communicates)."""
 
 
-class PeriodicPlanner(Controller):
+class PeriodicPlanner(TeamController):
     """Re-plan every c steps: at t ≡ 0 (mod c) solve the ρDec-POMDP of horizon h from b_t
     (``solve(planner, model, h, b0=b_t)``) and apply its decision rules δ_0 … δ_{c−1}, each
     agent's local history restarting at t. Requires 1 ≤ c ≤ h."""
@@ -181,7 +181,7 @@ class PeriodicPlanner(Controller):
         return int(self._policy.local[agent].action(own_observations))
 
 
-class ScheduleController(Controller):
+class ScheduleController(TeamController):
     """An open-loop policy applied by absolute step t: agent i takes ``schedule(t)[i]``.
 
     :func:`heuristic_controller` builds one for a heuristic of
@@ -197,7 +197,7 @@ class ScheduleController(Controller):
         return int(self.schedule(step)[agent])
 
 
-class RandomController(Controller):
+class RandomTeamController(TeamController):
     """Each agent draws its action uniformly at random at every step from its own stream
     :func:`rhodec_mav.sampling.action_stream` (seed, t, i), apart from the world's streams."""
 
@@ -227,15 +227,15 @@ def heuristic_controller(name: str, model: RhoDecPOMDP) -> ScheduleController:
 
 def simulate_episode(
     model: RhoDecPOMDP,
-    controller: Controller,
+    controller: TeamController,
     seed: int,
     steps: int,
     b0: np.ndarray | None = None,
-) -> Episode:
+) -> SimulatedEpisode:
     """Run one episode of ``steps`` decisions of ``controller`` with world seed ``seed``.
 
     ``b0`` (default ``model.b0``) is both the distribution of s_0 and the initial belief.
-    See the module docstring for the order of events and :class:`Episode` for the record.
+    See the module docstring for the order of events and :class:`SimulatedEpisode` for the record.
     """
     if steps < 0:
         raise ValueError(f"steps must be ≥ 0, got {steps}")
@@ -273,10 +273,10 @@ def simulate_episode(
         beliefs[t + 1] = post
 
     uncertainty = np.asarray(model.g(beliefs), dtype=float)
-    expected = np.einsum("ts,st->t", beliefs[:T], model.R[:, joint_actions]) if T else np.zeros(0)
-    rho = expected - model.alpha * uncertainty[:T]
+    expected = model.stage_reward(beliefs[:T], joint_actions, belief_term=False)
+    rho = model.stage_reward(beliefs[:T], joint_actions, belief_term=True, normalised=True)
     state_reward = model.R[states[:T], joint_actions] if T else np.zeros(0)
-    return Episode(
+    return SimulatedEpisode(
         controller=controller.name,
         seed=int(seed),
         steps=T,

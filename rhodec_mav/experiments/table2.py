@@ -12,8 +12,10 @@ For each episode e (world seed :func:`~rhodec_mav.experiments.simulate.episode_s
 * ``random``: a uniformly random action per agent per step (its own seeded streams).
 
 The episode's total reward is Σ_{t<T} ρ(b_t, a_t) with b_t the joint belief given the true
-joint history (objective ``paper``; :meth:`Episode.total` for the others). Rows report the mean
-± the 95 % CI half-width over episodes; ``fixed_roles`` and ``turn_taking`` pool both orders.
+joint history (objective ``paper``;
+:meth:`~rhodec_mav.experiments.simulate.SimulatedEpisode.total` for the others). Rows report
+the mean ± the 95 % CI half-width over episodes; ``fixed_roles`` and ``turn_taking`` pool
+both orders.
 """
 
 from __future__ import annotations
@@ -28,9 +30,9 @@ import numpy as np
 from rhodec_mav.experiments.common import ExperimentSource
 from rhodec_mav.experiments.parallel import Progress, parallel_map
 from rhodec_mav.experiments.simulate import (
-    Controller,
     PeriodicPlanner,
-    RandomController,
+    RandomTeamController,
+    TeamController,
     episode_seed,
     heuristic_controller,
     simulate_episode,
@@ -118,7 +120,7 @@ def make_controller(
     model: RhoDecPOMDP,
     horizon: int,
     planner_factory: Callable[[], Any] | None = None,
-) -> Controller:
+) -> TeamController:
     """The controller of a simulated row (see the module docstring). ``planner_factory``
     makes a fresh planner for every solve (default ``MAAStar()``; the mission's ``planner``)."""
     if row.startswith("optimal_c"):
@@ -129,7 +131,7 @@ def make_controller(
         period = int(row.removeprefix("optimal_c"))
         return PeriodicPlanner(planner_factory, horizon, period, name=row)
     if row == "random":
-        return RandomController()
+        return RandomTeamController()
     return heuristic_controller(row, model)
 
 

@@ -82,13 +82,10 @@ def random_policy_value(model: RhoDecPOMDP, horizon: int, b0: np.ndarray | None 
 
 
 def _random_value(model: RhoDecPOMDP, B: np.ndarray, k: int) -> np.ndarray:
-    per = bool(model.alpha) and model.objective.per_step
     term = bool(model.alpha) and model.objective.terminal
     if k == 0:
-        return -model.alpha * model.g(B) if term else np.zeros(B.shape[0])
-    q = (B @ model.R).mean(axis=1)
-    if per:
-        q = q - model.alpha * model.g(B)
+        return -model.belief_cost(B, normalised=True) if term else np.zeros(B.shape[0])
+    q = model.stage_reward(B, normalised=True).mean(axis=1)  # E_a ρ(b, a), a uniform
     if k > 1 or term:
         J = predict_all(model, B)  # [N, A, Z, S]
         eta = J.sum(axis=-1)

@@ -38,9 +38,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rhodec_mav.planners.heuristics import DeadlineReached, SearchMemoryExceeded
+from rhodec_mav.planners.errors import DeadlineReached, SearchMemoryExceeded
 
-#: Relative tolerance: a bound within it of the incumbent cannot improve on it.
+#: Relative tolerance of the game solver: a bound within it of the incumbent cannot improve
+#: on it (:func:`_bg_margin`; the search's own is ``search_nodes.SEARCH_TOLERANCE``).
 TOLERANCE = 1e-12
 #: Partial assignments expanded together (vectorised) in the depth-first search, at most;
 #: fewer when a partial's table is large, so that one expansion stays near BATCH_FLOATS.
@@ -59,7 +60,9 @@ class BGStats:
     incumbent: tuple[float, tuple[np.ndarray, ...]] | None = None
 
 
-def _tol(x: float) -> float:
+def _bg_margin(x: float) -> float:
+    """How much a game bound or policy value must exceed ``x`` (the incumbent, a lower bound
+    or a target) to count as better: ``TOLERANCE``·max(1, |x|), 0 when x is not finite."""
     return TOLERANCE * max(1.0, abs(x)) if math.isfinite(x) else 0.0
 
 
@@ -123,7 +126,7 @@ def alternating_maximisation(
             cand = list(policy)
             cand[i] = best_response(u, policy, i)
             v = policy_value(u, tuple(cand))
-            if v > best + _tol(best):
+            if v > best + _bg_margin(best):
                 best, policy, improved = v, cand, True
         if not improved:
             break
@@ -141,7 +144,7 @@ def _alternating_two(u: np.ndarray, rounds: int) -> tuple[float, tuple[np.ndarra
         n1 = np.argmax(u[:, r2, :, b2].sum(axis=0), axis=1)  # u[:, r2, :, b2] -> [H2, H1, A1]
         n2 = np.argmax(u[r1, :, n1, :].sum(axis=0), axis=1)
         v = float(u[r1[:, None], r2[None, :], n1[:, None], n2[None, :]].sum())
-        if v <= best + _tol(best):
+        if v <= best + _bg_margin(best):
             break
         best, b1, b2 = v, n1, n2
     return best, (b1.astype(np.int64), b2.astype(np.int64))
@@ -197,7 +200,7 @@ def tighten_two_agent(
         else:
             mu[...] = 0.0
     for _ in range(sweeps):
-        if D <= target + _tol(target):
+        if D <= target + _bg_margin(target):
             break
         before = D
         S = rowmax.sum(axis=0)  # afresh each sweep: no drift from the updates below
@@ -209,7 +212,7 @@ def tighten_two_agent(
             S = rest + rowmax[t1]
         D = float(rowmax.sum(axis=0).max(axis=1).sum())
         scale = D - target if math.isfinite(target) else max(abs(D), 1e-300)
-        if D <= target + _tol(target) or before - D < TIGHTEN_MIN_GAIN * scale:
+        if D <= target + _bg_margin(target) or before - D < TIGHTEN_MIN_GAIN * scale:
             break
         if stop_at is not None and time.perf_counter() > stop_at:
             break
@@ -245,14 +248,14 @@ def solve_bayesian_game(
         stats.incumbent = (value, policy)
 
     centralised = float(u.reshape(math.prod(u.shape[:n]), -1).max(axis=1).sum())
-    if centralised <= lower_bound + _tol(lower_bound):
+    if centralised <= lower_bound + _bg_margin(lower_bound):
         return None  # not even a centralized team beats the incumbent
     if n == 2:
         # the root bounds of branching on agent 1 (agent 2 best-responds per type) and on
         # agent 2: exit if either cannot beat the incumbent, else branch on the tighter side
         ub1 = one_sided_bound(u)
         ub2 = one_sided_bound(u.transpose(1, 0, 3, 2))
-        if min(ub1, ub2) <= lower_bound + _tol(lower_bound):
+        if min(ub1, ub2) <= lower_bound + _bg_margin(lower_bound):
             return None
         swapped = ub2 < ub1
 
@@ -265,7 +268,7 @@ def solve_bayesian_game(
         w = u.transpose(1, 0, 3, 2) if swapped else u
         start = alternating_maximisation(w)
         target = max(lower_bound, start[0])
-        if tighten and min(ub1, ub2) > target + _tol(target):
+        if tighten and min(ub1, ub2) > target + _bg_margin(target):
             mu = None
             if warm is not None:  # keyed by orientation too: the two sides differ
                 key = (int(swapped), *w.shape[:3])
@@ -274,8 +277,8 @@ def solve_bayesian_game(
                     mu = warm[key] = np.zeros(w.shape[:3])
             w, dual = tighten_two_agent(w, target, stop_at, mu=mu)
             stats.tightened += 1
-            if dual <= target + _tol(target):  # the reparametrised bound closes the game
-                if start[0] <= lower_bound + _tol(lower_bound):
+            if dual <= target + _bg_margin(target):  # the reparametrised bound closes the game
+                if start[0] <= lower_bound + _bg_margin(lower_bound):
                     return None
                 record_oriented(*start)
                 return start[0], unswap(start[1])
@@ -302,11 +305,11 @@ def _solve_bayesian_game(
         beta = np.argmax(u, axis=1).astype(np.int64)
         v = float(u.max(axis=1).sum())
         stats.leaves += 1
-        return (v, (beta,)) if v > lower_bound + _tol(lower_bound) else None
+        return (v, (beta,)) if v > lower_bound + _bg_margin(lower_bound) else None
     am_value, am_policy = start if start is not None else alternating_maximisation(u)
     best: tuple[float, tuple[np.ndarray, ...]] | None = None
     lb = lower_bound
-    if am_value > lb + _tol(lb):
+    if am_value > lb + _bg_margin(lb):
         best, lb = (am_value, am_policy), am_value
         if on_best is not None:
             on_best(am_value, am_policy)
@@ -346,7 +349,7 @@ def _solve_bayesian_game(
             )
             ub = (Cn + suffix[d + 1]).max(axis=2).sum(axis=1)
             stats.nodes += ub.size
-            keep = ub > lb + _tol(lb)
+            keep = ub > lb + _bg_margin(lb)
             if not keep.any():
                 continue
             Cn, an, ub = Cn[keep], an[keep], ub[keep]
@@ -364,7 +367,7 @@ def _solve_bayesian_game(
             sub = C[j].reshape(*rest_types, *rest_actions)
             if n == 2:
                 v = float(sub.max(axis=1).sum())
-                if v <= lb + _tol(lb):
+                if v <= lb + _bg_margin(lb):
                     continue
                 rest_policy: tuple[np.ndarray, ...] = (np.argmax(sub, axis=1).astype(np.int64),)
             else:
@@ -468,7 +471,7 @@ class BGPolicyStream:
                 if self.max_floats is not None and self.floats() > self.max_floats:
                     raise SearchMemoryExceeded
             negub, _, el = heap[0]
-            if -negub <= threshold + _tol(threshold):
+            if -negub <= threshold + _bg_margin(threshold):
                 heap.clear()
                 return None
             if el[0] == "done":
@@ -498,7 +501,7 @@ class BGPolicyStream:
             self.nodes += lvl.A
             best_a = int(np.argmax(ubs))
             best_ub = float(ubs[best_a])
-            cut = threshold + _tol(threshold)
+            cut = threshold + _bg_margin(threshold)
             for a in range(lvl.A):
                 ub = float(ubs[a])
                 if a != best_a and ub > cut:
@@ -527,5 +530,5 @@ class BGPolicyStream:
         nxt = _Level(C.reshape(*lvl.rest_types, *lvl.rest_actions))
         C0 = np.zeros(nxt.suffix.shape[1:])
         ub = float((C0 + nxt.suffix[0]).max(axis=1).sum())
-        if ub > threshold + _tol(threshold):
+        if ub > threshold + _bg_margin(threshold):
             self._push(ub, (nxt, 0, C0, (*assigned, beta), None))

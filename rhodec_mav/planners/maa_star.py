@@ -5,41 +5,40 @@ expanded form of Oliehoek et al. (GMAA*-ICE): best-first search over partial joi
 A node φ_t carries its joint mass p_t[θ^1, …, θ^n, s] = P(θ_t, s_t | φ_t, b0) over (clustered)
 individual histories and its exact value V(φ_t) of stages 0..t−1. Its children
 φ_{t+1} = (φ_t, δ_t) are the joint policies of the stage-t Bayesian game with payoff
-u[θ, a] = P(θ)·Q̂_{h−t}(b_θ, a) (heuristics.py), so that
+u[θ, a] = P(θ)·Q̂_{h−t}(b_θ, a) (:mod:`~rhodec_mav.planners.bounds`), so that
 
     F(φ_{t+1}) = V(φ_t) + γ^t Σ_θ u[θ, δ_t(θ)]   ≥   the value of every completion of φ_{t+1}
 
 (admissible because Q̂ uses an upper bound for the stages after t). At the last stage the
 payoff is exact and the best completion of φ_{h−1} is found by solving its Bayesian game
-exactly (bayesian_game.py). A node φ_{h−2} whose two-stage game is small is completed the same
-way in one step: its agents' actions are macro-actions (a^i, β^i) — an action now and a rule
-β^i: Z_i → A_i for the last stage — with the exact two-step payoff (:func:`two_stage_payoff`),
-so the search never opens the (many, nearly equal) last-stage nodes below it. The search
-stops when no open F beats the best complete policy.
+exactly (:mod:`~rhodec_mav.planners.bayesian_game`). A node φ_{h−2} whose two-stage game is
+small is completed the same way in one step: its agents' actions are macro-actions
+(a^i, β^i) — an action now and a rule β^i: Z_i → A_i for the last stage — with the exact
+two-step payoff (:func:`~rhodec_mav.planners.two_stage.two_stage_payoff`), so the search
+never opens the (many, nearly equal) last-stage nodes below it. The search stops when no open
+F beats the best complete policy.
 
 Incremental expansion: a node's children are produced lazily in descending F, either from a
 sorted full enumeration (few children) or from a best-first branch and bound over the stage
-game (:class:`~rhodec_mav.planners.bayesian_game.BGPolicyStream`); a node waits in the open
+game (:mod:`~rhodec_mav.planners.search_nodes`); a node waits in the open
 list under the F of its next child, so no node ever materialises all its children.
 
 Re-scoring: a node that keeps giving children that beat the incumbent sits on a plateau of
 nearly equal F. After ``UPGRADE_AFTER`` children its remaining children are re-scored by a
-tighter admissible payoff — the two-step-delayed payoff (:func:`delayed_payoff`: the joint
-history is shared, then two stages are played decentralised), and three stages from the end
-that payoff with Lagrange multipliers on the consistency it relaxes
-(:func:`lagrangian_delayed_payoff`) — and the children already taken are skipped
-(:class:`_UnseenChildren`). Every child's F is still an upper bound, so the search stays exact.
+tighter admissible payoff (:mod:`~rhodec_mav.planners.delayed_payoff`) — the two-step-delayed
+payoff (the joint history is shared, then two stages are played decentralised), and three
+stages from the end that payoff with Lagrange multipliers on the consistency it relaxes — and
+the children already taken are skipped
+(:class:`~rhodec_mav.planners.search_nodes.UnseenChildren`). Every child's F is still an
+upper bound, so the search stays exact.
 
-Lossless clustering: two histories θ^i, θ'^i of agent i are merged when
-P(s, θ^{−i} | θ^i) = P(s, θ^{−i} | θ'^i) for all (s, θ^{−i}). Then for every θ^{−i} the joint
-beliefs b(θ^i, θ^{−i}) and b(θ'^i, θ^{−i}) are equal and the conditional distributions of
-everything that follows are equal under any continuation, so both histories have the same
-value under the same continuation — including the belief terms −α g(b), which depend on the
-history only through the joint belief. Giving them one continuation loses nothing; histories
-of probability zero form one cluster (their actions do not matter).
+Lossless clustering (:mod:`~rhodec_mav.planners.clustering`): histories of an agent with the
+same conditional distribution over (s, θ^{−i}) are merged after every stage, which loses
+nothing (they have the same value under the same continuation).
 
-Belief-dependent rewards need nothing else: −α g(b_θ) of the current stage is exact in u and
-the bounds treat it as part of the centralized value.
+Belief-dependent rewards need nothing else: −α g(b_θ) of the current stage is exact in u
+(:meth:`~rhodec_mav.model.RhoDecPOMDP.stage_reward`) and the bounds treat it as part of the
+centralized value.
 
 Anytime: with a deadline the search returns the best complete policy found so far with its
 exact value and the current upper bound (the best open F), or — when none is complete yet — a
@@ -57,27 +56,35 @@ import heapq
 import itertools
 import math
 import time
-from collections.abc import Callable
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from rhodec_mav.belief import predict_all
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.base import PlannerError, Solution
 from rhodec_mav.planners.bayesian_game import (
-    BGPolicyStream,
     BGStats,
     alternating_maximisation,
     solve_bayesian_game,
 )
-from rhodec_mav.planners.heuristics import (
-    BeliefMemo,
-    Bound,
-    DeadlineReached,
-    SearchMemoryExceeded,
-    count_backups,
-    make_bound,
+from rhodec_mav.planners.bounds import Bound, count_backups, make_bound
+from rhodec_mav.planners.clustering import cluster_histories
+from rhodec_mav.planners.delayed_payoff import delayed_payoff, lagrangian_delayed_payoff
+from rhodec_mav.planners.errors import DeadlineReached, SearchMemoryExceeded
+from rhodec_mav.planners.search_nodes import (
+    SearchNode,
+    SortedChildren,
+    StreamChildren,
+    UnseenChildren,
+    choice_table,
+    rules_key,
+    search_margin,
+)
+from rhodec_mav.planners.two_stage import (
+    TWO_STAGE_ROWS_FLOATS,
+    TwoStageRows,
+    last_rule_tables,
+    two_stage_payoff,
+    two_stage_size,
 )
 from rhodec_mav.policy import JointPolicy, LocalPolicy, evaluate_batch, joint_action_grid, propagate
 
@@ -90,523 +97,31 @@ DEFAULT_MEMORY_MB = 4096.0
 AUTO_MPOMDP_UP_TO = 3
 #: ``heuristic="auto"`` switches to the grid bound when the exact bound at the root would
 #: need more belief backups than this (each costs |A|·|Z| belief updates), as counted by
-#: :func:`~rhodec_mav.planners.heuristics.count_backups` before the search starts.
+#: :func:`~rhodec_mav.planners.bounds.count_backups` before the search starts.
 AUTO_EXACT_BACKUPS = 1 << 20
-#: ... or this many for two agents without a deadline: a search that must prove optimality
-#: is long anyway, and the exact bound makes it far shorter (MAV final h5: 2^24 backups,
-#: 132 s at the root; optimal in 336 s with qbg, while grid's F was still 0.12 too high
-#: after 240 s).
+#: ... or this many for two agents without a deadline (a search that must prove optimality,
+#: where the exact bound's tighter F shortens the search more than its backups cost).
 AUTO_EXACT_BACKUPS_UNTIMED = 1 << 25
 #: The deadline fallback is valued exactly up to this many joint histories, else estimated.
 FALLBACK_EXACT_HISTORIES = 1 << 16
 FALLBACK_EPISODES = 128
-#: Rounding used to detect probabilistically equivalent histories.
-CLUSTER_DECIMALS = 12
 #: A node two stages from the end is completed by one Bayesian game over two-stage
-#: macro-actions (:func:`two_stage_payoff`) when its tensors have at most this many entries.
+#: macro-actions (:func:`~rhodec_mav.planners.two_stage.two_stage_payoff`) when its tensors
+#: have at most this many entries.
 TWO_STAGE_LIMIT = 1 << 23
 #: A node three or more stages from the end is re-scored by the two-step-delayed payoff
 #: (tightened by Lagrange multipliers three stages from the end) once this many of its
 #: children have been taken and it still has children that beat the incumbent.
 UPGRADE_AFTER = 64
-#: Entries of the inner two-stage games :func:`delayed_payoff` builds at once, at most.
-DELAYED_CHUNK = 1 << 21
 #: The two-step-delayed payoff is used for a node whose inner games have at most this many
 #: entries in all (their number is the node's joint histories × joint actions).
 DELAYED_LIMIT = 1 << 25
-#: Subgradient steps of :func:`lagrangian_delayed_payoff`, at most (each solves the node's
-#: joint histories × joint actions inner games once).
-LAGRANGE_STEPS = 60
-#: Polyak step factor of that descent (in (0, 2); 1.8 measured fastest on MAV final h5).
-LAGRANGE_STEP = 1.8
-#: The descent stops once the bound's excess over the target is this fraction of the first.
-LAGRANGE_GAP = 0.02
 #: The Lagrangian tightening is used for a node whose inner games have at most this many
 #: entries in all (they are all kept at once).
 LAGRANGE_LIMIT = 1 << 25
-#: Floats of two-stage payoff rows memoised per search (:class:`TwoStageRows`; 256 MB).
-TWO_STAGE_ROWS_FLOATS = 1 << 25
 #: Without an incumbent yet, a node two stages from the end whose two-stage game is larger
 #: (up to this many entries) still gives one: the game's alternating-maximisation policy.
 FIRST_INCUMBENT_LIMIT = 1 << 24
-
-
-def _tol(x: float) -> float:
-    return 1e-9 * max(1.0, abs(x)) if math.isfinite(x) else 0.0
-
-
-class _SortedChildren:
-    """All children scored by one tensor contraction, sorted by F (for few children)."""
-
-    def __init__(self, f: np.ndarray, choices: list[np.ndarray]) -> None:
-        self.order = np.argsort(-f, kind="stable")
-        self.f = f[self.order]
-        self.choices = choices
-        self.rank = 0
-
-    def peek(self, threshold: float) -> float | None:
-        if self.rank < self.f.size and self.f[self.rank] > threshold + _tol(threshold):
-            return float(self.f[self.rank])
-        self.rank = self.f.size
-        return None
-
-    def pop(self) -> tuple[float, tuple[np.ndarray, ...]]:
-        cid = int(self.order[self.rank])
-        v = float(self.f[self.rank])
-        self.rank += 1
-        picks = np.unravel_index(cid, [c.shape[0] for c in self.choices])
-        return v, tuple(self.choices[i][picks[i]] for i in range(len(self.choices)))
-
-    def floats(self) -> int:
-        return self.f.size * 2
-
-
-class _StreamChildren:
-    """Children from the stage game's best-first branch and bound, in BG units."""
-
-    def __init__(
-        self,
-        u: np.ndarray,
-        offset: float,
-        scale: float,
-        stop_at: float | None = None,
-        max_floats: float | None = None,
-        best_value: float = -math.inf,
-    ) -> None:
-        self.stream = BGPolicyStream(u, stop_at, max_floats)
-        self.offset, self.scale = offset, scale
-
-    def peek(self, threshold: float) -> float | None:
-        v = self.stream.peek((threshold - self.offset) / self.scale)
-        return None if v is None else self.offset + self.scale * v
-
-    def pop(self) -> tuple[float, tuple[np.ndarray, ...]]:
-        v, rules = self.stream.pop()
-        return self.offset + self.scale * v, rules
-
-    def floats(self) -> int:
-        return self.stream.floats()
-
-
-@dataclass(eq=False)
-class _Node:
-    stage: int
-    p: np.ndarray  # [C_1, ..., C_n, S] over clusters
-    value: float  # V(φ_t), discounted, stages < t
-    rules: tuple[tuple[np.ndarray, ...], ...]  # rules[i][t] over agent i's clusters at stage t
-    maps: tuple[tuple[np.ndarray, ...], ...]  # maps[i][t-1]: (cluster_{t-1}·Z_i + z) → cluster_t
-    children: _SortedChildren | _StreamChildren | _UnseenChildren | None = None
-    floats: int = field(default=0)
-    #: Children taken so far; keys of their rules (on active histories) when the node may
-    #: be re-scored; whether it has been.
-    taken: int = 0
-    seen: set[bytes] | None = None
-    rescored: bool = False
-
-
-def _rules_key(rules: tuple[np.ndarray, ...], active: list[np.ndarray]) -> bytes:
-    """A child's identity: its rules' actions at the node's histories of positive mass."""
-    return b"|".join(
-        np.asarray(r, dtype=np.int64)[a].tobytes() for r, a in zip(rules, active, strict=True)
-    )
-
-
-class _UnseenChildren:
-    """A re-scored node's children (from a tighter table) less those already taken."""
-
-    def __init__(
-        self,
-        inner: _SortedChildren | _StreamChildren,
-        seen: set[bytes],
-        active: list[np.ndarray],
-    ) -> None:
-        self.inner, self.seen, self.active = inner, seen, active
-        self.pending: tuple[float, tuple[np.ndarray, ...]] | None = None
-
-    def peek(self, threshold: float) -> float | None:
-        while self.pending is None:
-            if self.inner.peek(threshold) is None:
-                return None
-            f, rules = self.inner.pop()
-            if _rules_key(rules, self.active) not in self.seen:
-                self.pending = (f, rules)
-        f = self.pending[0]
-        return f if f > threshold + _tol(threshold) else None
-
-    def pop(self) -> tuple[float, tuple[np.ndarray, ...]]:
-        assert self.pending is not None, "pop() without a successful peek()"
-        item, self.pending = self.pending, None
-        return item
-
-    def floats(self) -> int:
-        # the keys (all of one length) and ≈ 64 bytes of set slot and object header each
-        per_key = (len(next(iter(self.seen))) + 64) // 8 if self.seen else 0
-        return self.inner.floats() + per_key * len(self.seen)
-
-
-def _choice_table(n_actions: int, active: np.ndarray, n_hist: int) -> np.ndarray:
-    """All decision rules of one agent over its histories: [R, H]; inactive histories → 0."""
-    if len(active) == 0:
-        return np.zeros((1, n_hist), dtype=np.int64)
-    combos = np.array(list(itertools.product(range(n_actions), repeat=len(active))), dtype=np.int64)
-    table = np.zeros((combos.shape[0], n_hist), dtype=np.int64)
-    table[:, active] = combos
-    return table
-
-
-def cluster_histories(p: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Merge probabilistically equivalent histories of every agent (lossless clustering).
-
-    ``p[H_1, …, H_n, s]`` → (clustered mass ``p'[C_1, …, C_n, s]``, per agent the map
-    history → cluster). Agents are clustered in turn; zero-mass histories form one cluster.
-    """
-    n = p.ndim - 1
-    maps = []
-    for i in range(n):
-        x = np.moveaxis(p, i, 0)
-        H = x.shape[0]
-        flat = x.reshape(H, -1)
-        mass = flat.sum(axis=1)
-        keys: dict[bytes, int] = {}
-        cmap = np.empty(H, dtype=np.int64)
-        zero_cluster = -1
-        normed = np.round(flat / np.where(mass > 0, mass, 1.0)[:, None], CLUSTER_DECIMALS) + 0.0
-        for h in range(H):
-            if mass[h] <= 0.0:
-                if zero_cluster < 0:
-                    zero_cluster = len(keys)
-                    keys[b"zero"] = zero_cluster
-                cmap[h] = zero_cluster
-                continue
-            k = normed[h].tobytes()
-            c = keys.get(k)
-            if c is None:
-                c = keys[k] = len(keys)
-            cmap[h] = c
-        nc = len(keys)
-        if nc < H:
-            merged = np.zeros((nc,) + x.shape[1:])
-            np.add.at(merged, cmap, x)
-            p = np.moveaxis(merged, 0, i)
-        maps.append(cmap)
-    return p, maps
-
-
-def last_rule_tables(model: RhoDecPOMDP) -> list[np.ndarray]:
-    """Per agent i every map β^i: Z_i → A_i of its last observation, as rows ``[B_i, Z_i]``
-    (B_i = |A_i|^|Z_i|, the first observation most significant)."""
-    return [
-        np.array(list(itertools.product(range(A), repeat=Z)), dtype=np.int64).reshape(-1, Z)
-        for A, Z in zip(model.n_actions, model.n_observations, strict=True)
-    ]
-
-
-def two_stage_size(model: RhoDecPOMDP, n_joint_types: int) -> int:
-    """Entries of the largest tensor :func:`two_stage_payoff` builds for this many types."""
-    A, Z, S = model.n_joint_actions, model.n_joint_observations, model.n_states
-    macros = math.prod(a * a**z for a, z in zip(model.n_actions, model.n_observations, strict=True))
-    return n_joint_types * max(A * Z * max(S, A), macros)
-
-
-def two_stage_payoff(
-    model: RhoDecPOMDP,
-    bound: Bound,
-    p: np.ndarray,
-    k: int = 2,
-    cache: TwoStageRows | None = None,
-) -> np.ndarray:
-    """The Bayesian game of the last two stages from a node two stages before the end.
-
-    ``p[θ^1, …, θ^n, s]`` is the node's joint mass over (clustered) histories at stage
-    t = h − 2. Agent i's macro-action m^i = a^i·B_i + b^i chooses its action a^i at stage t and
-    the rule β^i = ``last_rule_tables(model)[i][b^i]`` of its last observation z^i for stage
-    t + 1; every completion of the node is one joint macro-action per joint type, worth
-
-        u[θ, m] = r(θ, a) + γ Σ_z Q₁(J_{θ,a,z}, β^1(z^1), …, β^n(z^n)),
-        r(θ, a) = Σ_s p(θ,s) R(s,a) − α[per-step] G(p_θ),
-        Q₁(J, a') = Σ_s J(s) R(s,a') − α[per-step] G(J) + γ·[terminal]·(−α Σ_{z'} G(J'_{a',z'})),
-
-    J_{θ,a,z}[s'] = P(θ, z, s' | a) the unnormalised successor mass (G(J) = η g(J/η) is
-    1-homogeneous, so every term is mass-weighted) and Q₁ the exact one-step-to-go payoff
-    (:meth:`Bound.stage_payoff` with k = 1 is exact for every bound). Hence
-    V(φ_t) + γ^t Σ_θ u[θ, m(θ)] is the exact value of the completed policy and the best
-    completion is the solution of this game. Returns ``u[θ^1..θ^n, m^1..m^n]``.
-
-    With ``k`` > 2 steps to go at stage t, Q₁ is replaced by the bound's payoff Q̂_{k−1} of
-    stage t + 1 (:meth:`Bound.stage_payoff`), and u is an upper bound instead of exact.
-    ``cache``: rows memoised by joint belief (:class:`TwoStageRows`), same values.
-    """
-    hist = p.shape[:-1]
-    P = p.reshape(-1, model.n_states)
-    macros = [a * a**z for a, z in zip(model.n_actions, model.n_observations, strict=True)]
-    if cache is None:
-        u = _two_stage_rows(model, bound, P, k)
-    else:
-        width = math.prod(macros)
-        u = cache.rows(P, k, width, lambda beliefs: _two_stage_rows(model, bound, beliefs, k))
-    return u.reshape(*hist, *macros)
-
-
-def _stage_reward(model: RhoDecPOMDP, bound: Bound, P: np.ndarray) -> np.ndarray:
-    """r[N, a] = Σ_s P[N, s] R(s, a) − α[per-step] G(P[N]): this stage's mass-weighted reward
-    of unnormalised masses ``P[N, s]`` (G(J) = η g(J/η), 1-homogeneous)."""
-    r = P @ model.R
-    if bound.per_step:
-        r = r - model.alpha * model.uncertainty.mass_weighted(P)[:, None]
-    return r
-
-
-def _two_stage_rows(model: RhoDecPOMDP, bound: Bound, P: np.ndarray, k: int) -> np.ndarray:
-    """:func:`two_stage_payoff` for masses ``P[N, s]`` → ``u[N, M]`` (flat joint macros)."""
-    n, S = model.n_agents, model.n_states
-    N, A = P.shape[0], model.n_joint_actions
-    r = _stage_reward(model, bound, P)  # [N, A]
-    J = predict_all(model, P)  # [N, A, Z, S']
-    q1 = bound.stage_payoff(J.reshape(-1, S), k - 1)  # [N·A·Z, A'] (exact for k = 2)
-    # x axes: [N, a, b^1..b^{i-1}, z^i..z^n, a'^i..a'^n]; contract (z^i, a'^i) with β^i
-    x = q1.reshape(N, A, *model.n_observations, *model.n_actions)
-    tables = last_rule_tables(model)
-    for i in range(n):
-        B, Zi = tables[i].shape
-        X = np.zeros((B, Zi, model.n_actions[i]))
-        X[np.arange(B)[:, None], np.arange(Zi)[None, :], tables[i]] = 1.0
-        x = np.tensordot(x, X, axes=([2 + i, 2 + n], [1, 2]))
-        x = np.moveaxis(x, -1, 2 + i)
-    u = r.reshape(N, A, *([1] * n)) + model.discount * x  # [N, a, b^1..b^n]
-    u = u.reshape(N, *model.n_actions, *[t.shape[0] for t in tables])
-    u = u.transpose(0, *itertools.chain.from_iterable((1 + i, 1 + n + i) for i in range(n)))
-    return u.reshape(N, -1)
-
-
-class TwoStageRows:
-    """A memo of two-stage payoff rows by joint belief, shared by the completions of a search.
-
-    u[θ, ·] of :func:`two_stage_payoff` is 1-homogeneous in the mass p(θ, ·) — every term is
-    linear in it or mass-weighted — so u[θ, ·] = P(θ)·w(b_θ), w the row of the normalised
-    belief. Sibling nodes two stages from the end differ only in some histories' actions,
-    so most of their joint beliefs recur; rows w are kept per (belief, steps to go) up to
-    ``max_floats`` floats in all (then the memo starts afresh).
-    """
-
-    def __init__(self, n_states: int, max_floats: int) -> None:
-        self.n_states = n_states
-        self.max_floats = max_floats
-        self._memo: dict[int, BeliefMemo] = {}
-        self.hits = self.misses = 0
-
-    def rows(
-        self, P: np.ndarray, k: int, width: int, compute: Callable[[np.ndarray], np.ndarray]
-    ) -> np.ndarray:
-        """``P[N, s]`` → u[N, width] = P(θ)·w(b_θ), the missing w computed by ``compute``."""
-        mass = P.sum(axis=1)
-        live = np.flatnonzero(mass > 0.0)
-        beliefs = P[live] / mass[live][:, None]
-        memo = self._memo.setdefault(k, BeliefMemo(self.n_states))
-        keys = memo.keys(beliefs)
-        w, found = memo.lookup(keys, width)
-        miss = np.flatnonzero(~found)
-        self.hits += live.size - miss.size
-        self.misses += miss.size
-        if miss.size:
-            uk, first, inverse = np.unique(keys[miss], return_index=True, return_inverse=True)
-            fresh = compute(beliefs[miss[first]])
-            w[miss] = fresh[inverse.reshape(-1)]
-            if sum(m.size for m in self._memo.values()) * width > self.max_floats:
-                for m in self._memo.values():
-                    m.clear()
-            memo.insert(uk, fresh)
-        u = np.zeros((P.shape[0], width))
-        u[live] = mass[live][:, None] * w
-        return u
-
-
-def delayed_payoff(
-    model: RhoDecPOMDP,
-    bound: Bound,
-    p: np.ndarray,
-    k: int,
-    cache: TwoStageRows | None = None,
-    warm: dict[tuple[int, ...], np.ndarray] | None = None,
-) -> np.ndarray:
-    """A tighter stage payoff for a node with k ≥ 3 steps to go: two-step-delayed sharing.
-
-    ``p[N, s]`` is the mass of the node's N joint histories θ. As the bound's Q̂ does, the
-    relaxation lets the team share θ; but where Q_BG shares each new joint observation one
-    step later, here the next *two* stages are played decentralised — each agent acts on its
-    own new observations z^i, z'^i only — and only then is the joint history shared:
-
-        u[θ, a] = r(θ, a) + γ · max_{β^i: (z^i) ↦ a'^i, (z^i, z'^i) ↦ a''^i}
-                  Σ_{z, z'} [stage t+1 and t+2 payoffs of J_{θ,a,z}, J_{θ,a,z,z'}],
-
-    the inner max being the two-stage Bayesian game :func:`two_stage_payoff` (with ``k − 1``
-    steps to go) of the successor mass J_{θ,a}[z^1, …, z^n, s'] = P(θ, z, s' | a), solved
-    exactly. Admissible — sharing θ can only help the team, and the stages after t + 2 use
-    the bound — and never looser than Q_BG or the MPOMDP value with the same bound after
-    t + 2, which share z before stage t + 2. Returns ``u[N, A]``. ``cache``: see
-    :class:`TwoStageRows` (the inner rows with k − 1 = 2 are those of the completions).
-    ``warm``: multipliers carried from game to game (see :func:`solve_bayesian_game`).
-    """
-    n, S = model.n_agents, model.n_states
-    N, A = p.shape[0], model.n_joint_actions
-    r = _stage_reward(model, bound, p)  # [N, A]
-    Zs = model.n_observations
-    per_game = two_stage_size(model, math.prod(Zs))
-    step = max(1, DELAYED_CHUNK // (A * per_game))  # joint histories per chunk
-    values = np.zeros((N, A))
-    for c in range(0, N, step):
-        if bound.stop_at is not None and time.perf_counter() > bound.stop_at:
-            raise DeadlineReached
-        J = predict_all(model, p[c : c + step])  # [n, A, Z, S']
-        games = J.shape[0] * A
-        inner = two_stage_payoff(
-            model, bound, J.reshape(games * Zs[0], *Zs[1:], S), k - 1, cache
-        )
-        inner = inner.reshape(games, *Zs, *inner.shape[n:])
-        flat = values[c : c + step].reshape(-1)
-        for j in range(games):
-            if not inner[j].any():
-                continue  # a joint history of probability zero
-            res = solve_bayesian_game(inner[j], stop_at=bound.stop_at, warm=warm)
-            assert res is not None
-            flat[j] = res[0]
-        values[c : c + step] = flat.reshape(-1, A)
-    return r + model.discount * values
-
-
-def lagrangian_delayed_payoff(
-    model: RhoDecPOMDP,
-    bound: Bound,
-    p: np.ndarray,
-    target: float,
-    cache: TwoStageRows | None = None,
-    warm: dict[tuple[int, ...], np.ndarray] | None = None,
-    stop_at: float | None = None,
-    steps: int | None = None,
-) -> tuple[np.ndarray, dict[str, float]]:
-    """The two-step-delayed payoff of a two-agent node three stages from the end, tightened
-    by Lagrange multipliers on the consistency :func:`delayed_payoff` relaxes.
-
-    ``p[θ^1, θ^2, s]`` is the node's mass. :func:`delayed_payoff` lets agent 1 choose its
-    two-stage macro m^1 = (a'^1, β^1) per new observation z^1 *and per θ^2* (it shares θ).
-    With multipliers λ^1[θ^1, θ^2, a^1, z^1, m^1], Σ_{θ^2} λ^1 = 0 over the θ^2 of positive
-    mass for every (θ^1, a^1, z^1, m^1), and λ^2[θ^1, θ^2, a^2, z^2, m^2] likewise over θ^1,
-
-        u_λ[θ, a] = r(θ, a) + γ · max_{β} Σ_{z} ( G_{θ,a}[z, β(z)]
-                    + λ^1[θ, a^1, z^1, β^1(z^1)] / |Z_2| + λ^2[θ, a^2, z^2, β^2(z^2)] / |Z_1| ),
-
-    G_{θ,a} the inner two-stage game. Every child δ and consistent completion β (agent i's
-    macro a function of (θ^i, z^i) only) gets the λ terms Σ_{θ^i, z^i} Σ_{θ^{−i}} λ^i = 0, so
-    Σ_θ u_λ[θ, δ(θ)] ≥ the value of δ's best completion for *any* such λ: u_λ is as
-    admissible as u_0 = :func:`delayed_payoff`. λ is chosen by projected subgradient descent
-    (Polyak steps towards ``target``, the incumbent's value in payoff units: every child
-    worth less is pruned) on max_δ Σ_θ u_λ[θ, δ(θ)], the bound on the node's best child.
-
-    Without an incumbent (``target`` = −∞) the target is the value of one completion: the
-    best child of u_0 completed by its two-stage game's alternating maximisation. Stops when
-    the bound's excess over the target is ``LAGRANGE_GAP`` of what it was, after ``steps``
-    (default ``LAGRANGE_STEPS``), or at ``stop_at`` (checked per joint history; before the
-    first table is complete it raises DeadlineReached). Returns (u_λ[N, A] of the best λ found,
-    stats ``{"steps", "start", "bound", "target"}``) — table units, before V(φ) and γ^t.
-    """
-    H1, H2, S = p.shape
-    A1, A2 = model.n_actions
-    Z1, Z2 = model.n_observations
-    gamma = model.discount
-    P = p.reshape(-1, S)
-    N, A = P.shape[0], model.n_joint_actions
-    live = np.flatnonzero(P.sum(axis=1) > 0.0)
-    r = _stage_reward(model, bound, P)  # [N, A]
-    J = predict_all(model, P[live])  # [L, A, Z, S']
-    inner = two_stage_payoff(model, bound, J.reshape(-1, Z2, S), 2, cache)
-    M1, M2 = inner.shape[-2:]
-    inner = inner.reshape(live.size, A, Z1, Z2, M1, M2)
-    t1s, t2s = np.divmod(live, H2)
-    lam1 = np.zeros((H1, H2, A1, Z1, M1))
-    lam2 = np.zeros((H1, H2, A2, Z2, M2))
-    mask = np.zeros((H1, H2, 1, 1, 1))
-    mask.reshape(-1)[live] = 1.0
-    per_t1 = np.maximum(mask.sum(axis=1, keepdims=True), 1.0)
-    per_t2 = np.maximum(mask.sum(axis=0, keepdims=True), 1.0)
-    z1, z2 = np.arange(Z1), np.arange(Z2)
-
-    best_u: np.ndarray | None = None
-    best = start = math.inf
-    n_steps = LAGRANGE_STEPS if steps is None else steps
-    done = 0
-    for done in range(n_steps + 1):
-        ig = np.zeros((N, A))
-        pol1 = np.zeros((live.size, A, Z1), dtype=np.int64)
-        pol2 = np.zeros((live.size, A, Z2), dtype=np.int64)
-        for j, (t1, t2) in enumerate(zip(t1s, t2s, strict=True)):
-            if stop_at is not None and time.perf_counter() > stop_at:
-                if best_u is None:
-                    raise DeadlineReached
-                # the best table so far is admissible: return it
-                return best_u, {"steps": done, "start": start, "bound": best, "target": target}
-            for a in range(A):
-                a1, a2 = divmod(a, A2)
-                g = (
-                    inner[j, a]
-                    + lam1[t1, t2, a1][:, None, :, None] / Z2
-                    + lam2[t1, t2, a2][None, :, None, :] / Z1
-                )
-                res = solve_bayesian_game(g, warm=warm)
-                assert res is not None
-                ig[live[j], a] = res[0]
-                pol1[j, a], pol2[j, a] = res[1]
-        u = r + gamma * ig
-        res = solve_bayesian_game(u.reshape(H1, H2, A1, A2))
-        assert res is not None
-        ub, (d1, d2) = res
-        if done == 0:
-            start = ub
-            if not math.isfinite(target):
-                target = _completion_value(model, bound, p, r, d1, d2, cache)
-        if ub < best:
-            best, best_u = ub, u
-        if (
-            best <= target + _tol(target)  # no child can beat the target: all are pruned
-            or best - target <= LAGRANGE_GAP * (start - target)
-            or done == n_steps
-            or (stop_at is not None and time.perf_counter() > stop_at)
-        ):
-            break
-        # subgradient of the bound at λ: the multipliers the chosen child and inner policies use
-        a1s, a2s = d1[t1s], d2[t2s]
-        a_star = a1s * A2 + a2s
-        rows = np.arange(live.size)
-        g1 = np.zeros_like(lam1)
-        g2 = np.zeros_like(lam2)
-        g1[t1s[:, None], t2s[:, None], a1s[:, None], z1[None, :], pol1[rows, a_star]] = gamma
-        g2[t1s[:, None], t2s[:, None], a2s[:, None], z2[None, :], pol2[rows, a_star]] = gamma
-        g1 = (g1 - (g1 * mask).sum(axis=1, keepdims=True) / per_t1) * mask  # Σ_θ2 g1 = 0
-        g2 = (g2 - (g2 * mask).sum(axis=0, keepdims=True) / per_t2) * mask  # Σ_θ1 g2 = 0
-        norm = float((g1**2).sum() + (g2**2).sum())
-        if norm <= 0.0:
-            break  # the relaxed choice is consistent: the bound is exact for this node
-        step = LAGRANGE_STEP * (ub - target) / norm
-        lam1 -= step * g1
-        lam2 -= step * g2
-    assert best_u is not None
-    return best_u, {"steps": done, "start": start, "bound": best, "target": target}
-
-
-def _completion_value(
-    model: RhoDecPOMDP,
-    bound: Bound,
-    p: np.ndarray,
-    r: np.ndarray,
-    d1: np.ndarray,
-    d2: np.ndarray,
-    cache: TwoStageRows | None,
-) -> float:
-    """Value (payoff units) of one complete continuation of the node ``p``: the rules
-    (d1, d2) now, then the alternating-maximisation policy of the child's two-stage game."""
-    acts = d1[:, None] * model.n_actions[1] + d2[None, :]
-    now = float(r[np.arange(r.shape[0]), acts.reshape(-1)].sum())
-    p1 = propagate(model, p[None], acts[None])[0]
-    later, _ = alternating_maximisation(two_stage_payoff(model, bound, p1, 2, cache))
-    return now + model.discount * later
 
 
 class MAAStar:
@@ -707,7 +222,7 @@ class MAAStar:
         mem_limit = self.memory_mb * 1e6 / 8.0  # floats
         mem = 0
 
-        root = _Node(
+        root = SearchNode(
             0,
             np.asarray(b0, dtype=float).reshape((1,) * n + (-1,)),
             0.0,
@@ -715,9 +230,9 @@ class MAAStar:
             tuple(() for _ in range(n)),
         )
         best_value = -math.inf
-        best: _Node | None = None
+        best: SearchNode | None = None
         best_rules: tuple[tuple[np.ndarray, ...], ...] | None = None
-        heap: list[tuple[float, int, int, _Node]] = []
+        heap: list[tuple[float, int, int, SearchNode]] = []
         stopped = ""
         # F of the entry being processed: if the deadline interrupts its expansion, its
         # subtree is in neither the heap nor the incumbent, so the upper bound must include it
@@ -755,7 +270,7 @@ class MAAStar:
                     break
                 negf, _, _, node = heapq.heappop(heap)
                 in_flight = -negf
-                if -negf <= best_value + _tol(best_value):
+                if -negf <= best_value + search_margin(best_value):
                     heap.clear()
                     break  # no open node can beat the incumbent: it is optimal
                 assert node.children is not None
@@ -826,8 +341,8 @@ class MAAStar:
     # ---------------------------------------------------------------------------------
     @staticmethod
     def _push(
-        heap: list[tuple[float, int, int, _Node]],
-        node: _Node,
+        heap: list[tuple[float, int, int, SearchNode]],
+        node: SearchNode,
         counter: itertools.count,
         best_value: float,
     ) -> None:
@@ -844,7 +359,7 @@ class MAAStar:
         self,
         model: RhoDecPOMDP,
         bound: Bound,
-        node: _Node,
+        node: SearchNode,
         h: int,
         best_value: float = -math.inf,
         stats: dict[str, float | int | str] | None = None,
@@ -872,7 +387,7 @@ class MAAStar:
             u = bound.stage_payoff(P, k)  # [N, A]
         return u.reshape(*hist_shape, *model.n_actions)
 
-    def _rescorable(self, model: RhoDecPOMDP, node: _Node, h: int) -> bool:
+    def _rescorable(self, model: RhoDecPOMDP, node: SearchNode, h: int) -> bool:
         """Can the node be re-scored by the delayed payoff (two agents, k ≥ 3, affordable)?"""
         return self._use_delayed(model, math.prod(node.p.shape[:-1]), h - node.stage)
 
@@ -880,7 +395,7 @@ class MAAStar:
         self,
         model: RhoDecPOMDP,
         bound: Bound,
-        node: _Node,
+        node: SearchNode,
         h: int,
         gamma: float,
         stats: dict[str, float | int | str],
@@ -894,7 +409,7 @@ class MAAStar:
         stats["rescored"] = int(stats.get("rescored", 0)) + 1
         self._expand(model, bound, node, h, gamma, stats, max_floats, best_value)
         assert node.children is not None
-        node.children = _UnseenChildren(node.children, node.seen, self._active_histories(node.p))
+        node.children = UnseenChildren(node.children, node.seen, self._active_histories(node.p))
 
     def _use_lagrangian(self, model: RhoDecPOMDP, n_joint_types: int) -> bool:
         """Two agents, the delayed payoff on, and at most ``LAGRANGE_LIMIT`` inner-game
@@ -920,7 +435,7 @@ class MAAStar:
         ]
 
     @staticmethod
-    def _refresh_floats(node: _Node) -> int:
+    def _refresh_floats(node: SearchNode) -> int:
         """Re-measure the floats ``node`` holds (its mass and its lazy children's frontier);
         returns the change."""
         now = node.p.size + (node.children.floats() if node.children is not None else 0)
@@ -931,7 +446,7 @@ class MAAStar:
         self,
         model: RhoDecPOMDP,
         bound: Bound,
-        node: _Node,
+        node: SearchNode,
         h: int,
         gamma: float,
         stats: dict[str, float | int | str],
@@ -951,14 +466,14 @@ class MAAStar:
         stats["expanded"] = int(stats["expanded"]) + 1
         scale = gamma**node.stage
         if self.incremental and total > ENUMERATE_LIMIT:
-            node.children = _StreamChildren(u, node.value, scale, bound.stop_at, max_floats)
+            node.children = StreamChildren(u, node.value, scale, bound.stop_at, max_floats)
             return
         if total > self.max_children:
             raise PlannerError(
                 f"stage {node.stage} has {total} joint decision rules per node "
                 f"(> {self.max_children}); enable incremental expansion"
             )
-        choices = [_choice_table(model.n_actions[i], active[i], hist[i]) for i in range(n)]
+        choices = [choice_table(model.n_actions[i], active[i], hist[i]) for i in range(n)]
         x = u
         for i in range(n):
             X = np.zeros((sizes[i], hist[i], model.n_actions[i]))
@@ -970,22 +485,19 @@ class MAAStar:
             x = np.moveaxis(np.tensordot(X.reshape(sizes[i], -1), x, axes=([1], [i])), 0, i)
         f = node.value + scale * x.reshape(-1)
         stats["generated"] = int(stats["generated"]) + f.size
-        node.children = _SortedChildren(f, choices)
+        node.children = SortedChildren(f, choices)
 
-    def _materialise(self, model: RhoDecPOMDP, node: _Node, gamma: float) -> _Node:
+    def _materialise(self, model: RhoDecPOMDP, node: SearchNode, gamma: float) -> SearchNode:
         """Build the node's next child φ_{t+1} = (φ_t, δ_t) with its exact value."""
         assert node.children is not None
         _, rules = node.children.pop()
         rules = tuple(np.asarray(r, dtype=np.int64) for r in rules)
         node.taken += 1
         if node.seen is not None:
-            node.seen.add(_rules_key(rules, self._active_histories(node.p)))
+            node.seen.add(rules_key(rules, self._active_histories(node.p)))
         acts = joint_action_grid(model, [r[None, :] for r in rules])[0]
         p = node.p
-        S = model.n_states
-        stage_r = float((p * model.R.T[acts]).sum())
-        if model.alpha and model.objective.per_step:
-            stage_r -= model.alpha * float(model.uncertainty.mass_weighted(p.reshape(-1, S)).sum())
+        stage_r = float(model.stage_reward(p, acts).sum())  # Σ_θ P(θ)·ρ(b_θ, δ_t(θ))
         value = node.value + gamma**node.stage * stage_r
         p1 = propagate(model, p[None], acts[None])[0]
         n = model.n_agents
@@ -993,7 +505,7 @@ class MAAStar:
             p1, cmaps = cluster_histories(p1)
         else:
             cmaps = [np.arange(p1.shape[i]) for i in range(n)]
-        return _Node(
+        return SearchNode(
             node.stage + 1,
             p1,
             value,
@@ -1001,7 +513,7 @@ class MAAStar:
             tuple(node.maps[i] + (cmaps[i],) for i in range(n)),
         )
 
-    def _completes(self, model: RhoDecPOMDP, node: _Node, h: int) -> bool:
+    def _completes(self, model: RhoDecPOMDP, node: SearchNode, h: int) -> bool:
         """Is ``node`` completed by one exact Bayesian game (last stage, or two-stage)?"""
         if node.stage == h - 1:
             return True
@@ -1015,7 +527,7 @@ class MAAStar:
         self,
         model: RhoDecPOMDP,
         bound: Bound,
-        node: _Node,
+        node: SearchNode,
         h: int,
         gamma: float,
         best_value: float,
@@ -1041,7 +553,7 @@ class MAAStar:
         except DeadlineReached as exc:
             if bg_stats.incumbent is not None:
                 value = node.value + scale * bg_stats.incumbent[0]
-                if value > best_value + _tol(best_value):
+                if value > best_value + search_margin(best_value):
                     rules = self._completion_rules(model, node, bg_stats.incumbent[1], last)
                     exc.incumbent = (value, rules, node)
             raise
@@ -1049,12 +561,12 @@ class MAAStar:
             return None
         v, betas = res
         value = node.value + scale * v
-        if value <= best_value + _tol(best_value):
+        if value <= best_value + search_margin(best_value):
             return None
         return value, self._completion_rules(model, node, betas, last)
 
     def _first_incumbent(
-        self, model: RhoDecPOMDP, bound: Bound, node: _Node, gamma: float
+        self, model: RhoDecPOMDP, bound: Bound, node: SearchNode, gamma: float
     ) -> tuple[float, tuple[tuple[np.ndarray, ...], ...]] | None:
         """A complete policy for a search that has none yet: the alternating-maximisation
         solution of ``node``'s two-stage game (exactly valued; not necessarily optimal), when
@@ -1071,7 +583,7 @@ class MAAStar:
 
     @staticmethod
     def _completion_rules(
-        model: RhoDecPOMDP, node: _Node, betas: tuple[np.ndarray, ...], last: bool
+        model: RhoDecPOMDP, node: SearchNode, betas: tuple[np.ndarray, ...], last: bool
     ) -> tuple[tuple[np.ndarray, ...], ...]:
         """The node's rules completed by a BG policy of its last (or last two) stage(s)."""
         if last:
@@ -1084,7 +596,7 @@ class MAAStar:
 
     @staticmethod
     def _policy(
-        model: RhoDecPOMDP, node: _Node, rules: tuple[tuple[np.ndarray, ...], ...]
+        model: RhoDecPOMDP, node: SearchNode, rules: tuple[tuple[np.ndarray, ...], ...]
     ) -> JointPolicy:
         """Expand cluster-indexed rules to full own-observation-history trees."""
         local = []
@@ -1110,7 +622,7 @@ class MAAStar:
         a seeded Monte-Carlo estimate, so that a deadline is not
         overrun by the evaluation itself (``stats["fallback_value"]`` says which).
         """
-        from rhodec_mav.planners.heuristics import MDPBound
+        from rhodec_mav.planners.bounds import MDPBound
         from rhodec_mav.policy import constant_policy, simulate
 
         U = MDPBound(model).U(h - 1)
@@ -1132,6 +644,6 @@ class MAAStar:
         with one exact step (the exact last step from every point belief, MDP backups before)
         — never above the MDP bound, and S·|A|·|Z| belief updates only (depth 2 cost 0.1 s on
         the 25-state sector model, past a 50 ms deadline)."""
-        from rhodec_mav.planners.heuristics import HybridBound
+        from rhodec_mav.planners.bounds import HybridBound
 
         return float(HybridBound(model, depth=1).value(np.asarray(b0)[None], h)[0])

@@ -1,4 +1,4 @@
-"""The reparametrised (dual-tightened) bound of two-agent Bayesian games."""
+"""The Bayesian-game solver: exactness, reparametrisation, warm starts, the lazy policy stream."""
 
 import itertools
 
@@ -8,19 +8,84 @@ import pytest
 from rhodec_mav.domains.mav_tracking import mav_tracking_model
 from rhodec_mav.planners import maa_star as maa_module
 from rhodec_mav.planners.bayesian_game import (
+    BGPolicyStream,
     BGStats,
     one_sided_bound,
     policy_value,
     solve_bayesian_game,
     tighten_two_agent,
 )
-from rhodec_mav.planners.maa_star import two_stage_payoff
+from rhodec_mav.planners.errors import DeadlineReached
+from rhodec_mav.planners.two_stage import two_stage_payoff
 
 
 def _all_policies(H1: int, H2: int, A1: int, A2: int):
     for b1 in itertools.product(range(A1), repeat=H1):
         for b2 in itertools.product(range(A2), repeat=H2):
             yield np.array(b1), np.array(b2)
+
+
+def test_bayesian_game_solver_equals_enumeration():
+    rng = np.random.default_rng(0)
+    for _ in range(60):
+        n = int(rng.integers(2, 4))
+        H = tuple(int(x) for x in rng.integers(1, 4, size=n))
+        A = tuple(int(x) for x in rng.integers(1, 4, size=n))
+        if np.prod([a**h for a, h in zip(A, H, strict=True)]) > 3000:
+            continue
+        u = rng.normal(size=H + A)
+        if rng.random() < 0.3:
+            u[0] = 0.0  # a probability-zero type
+        best = max(
+            policy_value(u, tuple(np.array(p) for p in pol))
+            for pol in itertools.product(
+                *[list(itertools.product(range(a), repeat=h)) for a, h in zip(A, H, strict=True)]
+            )
+        )
+        value, pol = solve_bayesian_game(u)
+        assert value == pytest.approx(best, abs=1e-9)
+        assert policy_value(u, pol) == pytest.approx(value, abs=1e-12)
+        assert solve_bayesian_game(u, lower_bound=best + 1e-6) is None
+
+
+def test_stream_yields_all_children_in_descending_order():
+    rng = np.random.default_rng(2)
+    u = rng.normal(size=(3, 2, 2, 3)).round(2)
+    stream = BGPolicyStream(u)
+    got = []
+    while stream.peek() is not None:
+        v, pol = stream.pop()
+        assert policy_value(u, pol) == pytest.approx(v)
+        got.append(v)
+    assert len(got) == 2**3 * 3**2 and got == sorted(got, reverse=True)
+
+
+def test_interrupted_bayesian_game_keeps_its_best_policy_so_far():
+    rng = np.random.default_rng(5)
+    u = rng.normal(size=(6, 6, 3, 3))
+    stats = BGStats()
+    with pytest.raises(DeadlineReached):
+        solve_bayesian_game(u, stats=stats, stop_at=0.0)
+    value, policy = stats.incumbent
+    assert policy_value(u, policy) == pytest.approx(value)
+    assert value <= solve_bayesian_game(u)[0] + 1e-12
+
+
+def test_a_growing_branch_and_bound_frontier_stops_at_the_memory_limit():
+    """The lazy children of one node can grow without bound inside a single peek (a 12×12
+    game has 2^24 joint policies): the stream measures itself and stops at its limit."""
+    from rhodec_mav.planners.bayesian_game import BGPolicyStream
+    from rhodec_mav.planners.errors import SearchMemoryExceeded
+
+    u = np.random.default_rng(8).normal(size=(12, 12, 2, 2))
+    stream = BGPolicyStream(u, max_floats=2000)
+    with pytest.raises(SearchMemoryExceeded):
+        for _ in range(10_000):
+            assert stream.peek() is not None
+            stream.pop()
+    assert stream.floats() > 2000
+    unlimited = BGPolicyStream(u)
+    assert unlimited.peek() == pytest.approx(solve_bayesian_game(u)[0])
 
 
 def test_reparametrisation_keeps_every_policy_value_and_stays_a_bound():

@@ -8,7 +8,6 @@ from rhodec_mav.domains.dpomdp import read_dpomdp
 from rhodec_mav.planners import MAAStar, solve
 from tests.conftest import PROBLEMS
 
-#: (problem, horizon) points the CI suite checks; longer ones are in benchmarks/solve.py.
 CI_POINTS = {
     ("dectiger", 2),
     ("dectiger", 3),
@@ -25,6 +24,8 @@ CI_POINTS = {
     ("2generals", 2),
     ("prisoners", 2),
 }
+
+
 SLOW_POINTS = {("recycling", 5)}
 
 

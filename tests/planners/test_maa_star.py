@@ -1,6 +1,4 @@
-"""Optimal planners cross-checked against brute force on random models (property-based)."""
-
-import itertools
+"""MAA* against brute force on random models (property-based), input checks, tie-breaking."""
 
 import numpy as np
 import pytest
@@ -8,12 +6,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rhodec_mav.planners import BruteForce, MAAStar, PlannerError, solve
-from rhodec_mav.planners.bayesian_game import policy_value, solve_bayesian_game
-from rhodec_mav.planners.heuristics import MDPBound, MPOMDPBound
 from rhodec_mav.policy import evaluate
 from tests.conftest import random_model
 
 SETTINGS = dict(derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
 
 model_params = st.fixed_dictionaries(
     {
@@ -75,39 +72,6 @@ def test_maa_star_equals_brute_force_two_agents_h3(params):
 @given(params=model_params, horizon=st.integers(1, 2))
 def test_maa_star_equals_brute_force_three_agents(params, horizon):
     check_against_brute_force(params, 3, horizon, 2, 2, 2)
-
-
-def test_bayesian_game_solver_equals_enumeration():
-    rng = np.random.default_rng(0)
-    for _ in range(60):
-        n = int(rng.integers(2, 4))
-        H = tuple(int(x) for x in rng.integers(1, 4, size=n))
-        A = tuple(int(x) for x in rng.integers(1, 4, size=n))
-        if np.prod([a**h for a, h in zip(A, H, strict=True)]) > 3000:
-            continue
-        u = rng.normal(size=H + A)
-        if rng.random() < 0.3:
-            u[0] = 0.0  # a probability-zero type
-        best = max(
-            policy_value(u, tuple(np.array(p) for p in pol))
-            for pol in itertools.product(
-                *[list(itertools.product(range(a), repeat=h)) for a, h in zip(A, H, strict=True)]
-            )
-        )
-        value, pol = solve_bayesian_game(u)
-        assert value == pytest.approx(best, abs=1e-9)
-        assert policy_value(u, pol) == pytest.approx(value, abs=1e-12)
-        assert solve_bayesian_game(u, lower_bound=best + 1e-6) is None
-
-
-@pytest.mark.parametrize("objective", ["paper", "final", "each_step_and_final"])
-def test_mpomdp_bound_is_tighter_than_mdp_and_both_admissible(objective):
-    rng = np.random.default_rng(3)
-    m = random_model(rng, n_states=3, alpha=1.0, objective=objective)
-    opt = solve(BruteForce(), m, 2).value
-    mp = MPOMDPBound(m).value(m.b0[None], 2)[0]
-    md = MDPBound(m).value(m.b0[None], 2)[0]
-    assert opt - 1e-9 <= mp <= md + 1e-9
 
 
 def test_solve_validates_horizon_and_belief():

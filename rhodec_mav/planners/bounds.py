@@ -37,25 +37,11 @@ import numpy as np
 
 from rhodec_mav.belief import predict_all
 from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.planners.errors import DeadlineReached
 
 #: Memo values (beliefs × joint actions) kept per bound; past it the levels nearest the end
 #: are evicted first (bounds memory in long runs: ≈ 10 bytes per value with the keys).
 MEMO_LIMIT = 16_000_000
-
-
-class SearchMemoryExceeded(Exception):
-    """A search structure (a branch-and-bound frontier) grew past the planner's memory limit."""
-
-
-class DeadlineReached(Exception):
-    """A bound computation passed the planner's deadline.
-
-    ``incumbent`` may carry the best complete policy found by the interrupted work.
-    """
-
-    incumbent: object = None
-
-
 
 
 def history_masses(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -83,7 +69,7 @@ class Bound:
         """V_0(b) = −α [terminal] g(b) for beliefs ``B[N, s]``."""
         if not self.terminal:
             return np.zeros(beliefs.shape[0])
-        return -self.model.alpha * self.model.g(beliefs)
+        return -self.model.belief_cost(beliefs, normalised=True)
 
     def future_mass(self, p: np.ndarray, k: int) -> np.ndarray:
         """Σ_z P(θ, z | a) V̂_k(τ(b_θ, a, z)) for every joint action: ``p[N, s]`` → ``[N, A]``."""
@@ -100,9 +86,7 @@ class Bound:
         with k = 1 the future part is the exact terminal term. Returns ``u[N, A]``.
         """
         m = self.model
-        u = p @ m.R  # [N, A]
-        if self.per_step:
-            u = u - m.alpha * m.uncertainty.mass_weighted(p)[:, None]
+        u = m.stage_reward(p, belief_term=self.per_step)  # [N, A]
         if k - 1 > 0 or self.terminal:
             u = u + m.discount * self.future_mass(p, k - 1)
         return u
@@ -117,10 +101,7 @@ class Bound:
         """
         m = self.model
         J = predict_all(m, p)  # [N, A, Z, S']
-        out = (J @ m.R).max(axis=-1).sum(axis=-1)
-        if self.per_step:
-            out = out - m.alpha * m.uncertainty.mass_weighted(J).sum(axis=-1)
-        return out
+        return m.stage_reward(J, belief_term=self.per_step).max(axis=-1).sum(axis=-1)
 
 
 class MDPBound(Bound):
@@ -132,10 +113,10 @@ class MDPBound(Bound):
         super().__init__(model)
         S = model.n_states
         eye = np.eye(S)
-        g_point = model.g(eye) if model.alpha else np.zeros(S)
-        self._g_point = g_point
+        #: r(e_s, a)[a, s]: the stage reward at point beliefs (g(e_s) instead of g(b)).
+        self._point_reward = model.stage_reward(eye, belief_term=self.per_step, normalised=True).T
         if start is None:
-            start = -model.alpha * g_point if self.terminal else np.zeros(S)
+            start = -model.belief_cost(eye, normalised=True) if self.terminal else np.zeros(S)
         self._U: list[np.ndarray] = [np.asarray(start, dtype=float)]
 
     def U(self, k: int) -> np.ndarray:  # noqa: N802 - paper notation
@@ -143,9 +124,7 @@ class MDPBound(Bound):
         m = self.model
         while len(self._U) <= k:
             prev = self._U[-1]
-            q = m.R.T + m.discount * np.einsum("ast,t->as", m.T, prev)  # [A, S]
-            if self.per_step:
-                q = q - m.alpha * self._g_point[None, :]
+            q = self._point_reward + m.discount * np.einsum("ast,t->as", m.T, prev)  # [A, S]
             self._U.append(q.max(axis=0))
         return self._U[k]
 
@@ -165,12 +144,7 @@ class MDPBound(Bound):
 def _exact_terminal_future(bound: Bound, p: np.ndarray) -> np.ndarray:
     """Σ_z P(θ,z|a)·(−α g(τ(b_θ,a,z))) for ``p[N, s]`` → ``[N, A]``."""
     J = predict_all(bound.model, p)  # [N, A, Z, S']
-    eta = J.sum(axis=-1)
-    ok = eta > 0
-    post = np.zeros_like(J)
-    post[ok] = J[ok] / eta[ok][:, None]
-    g = np.where(ok, bound.model.g(post), 0.0)
-    return -(bound.model.alpha * eta * g).sum(axis=-1)
+    return -bound.model.belief_cost(J).sum(axis=-1)
 
 
 class BeliefMemo:
@@ -251,9 +225,7 @@ class MPOMDPBound(Bound):
         if k == 0:
             return self.terminal_value(beliefs)
         m = self.model
-        q = beliefs @ m.R
-        if self.per_step:
-            q = q - m.alpha * m.g(beliefs)[:, None]
+        q = m.stage_reward(beliefs, belief_term=self.per_step, normalised=True)
         if k - 1 > 0 or self.terminal:
             q = q + m.discount * self.future(beliefs, k - 1)
         return q.max(axis=1)
@@ -300,7 +272,7 @@ class MPOMDPBound(Bound):
             return self.last_step_future(beliefs)
         J = predict_all(m, beliefs)  # [n, A, Z, S']
         if k == 0:  # terminal term only
-            return -m.alpha * m.uncertainty.mass_weighted(J).sum(axis=-1)
+            return -m.belief_cost(J).sum(axis=-1)
         eta = J.sum(axis=-1)
         ok = eta > 1e-300
         vals = np.zeros_like(eta)
@@ -422,19 +394,14 @@ class QBGBound(MPOMDPBound):
         m = self.model
         J = predict_all(m, beliefs)  # [n, A, Z, S']
         if k == 0:
-            return -m.alpha * m.uncertainty.mass_weighted(J).sum(axis=-1)
+            return -m.belief_cost(J).sum(axis=-1)
         if k == 1 and not self.terminal:
-            out = self._bg_max(J @ m.R)  # η·Q_1 without the belief term
-            if self.per_step:
-                out = out - m.alpha * m.uncertainty.mass_weighted(J).sum(axis=-1)
-            return out
+            return self._bg_max(m.stage_reward(J, belief_term=self.per_step))  # η·Q_1
         eta = J.sum(axis=-1)
         ok = eta > 1e-300
         Q = np.zeros(eta.shape + (m.n_joint_actions,))
         posts = J[ok] / eta[ok][:, None]
-        q = posts @ m.R
-        if self.per_step:
-            q = q - m.alpha * m.g(posts)[:, None]
+        q = m.stage_reward(posts, belief_term=self.per_step, normalised=True)
         q = q + m.discount * self.future(posts, k - 1)
         Q[ok] = eta[ok][:, None] * q
         return self._bg_max(Q)
@@ -636,9 +603,7 @@ class GridBound(_WithExactPart):
             if self.stop_at is not None and time.perf_counter() > self.stop_at:
                 raise DeadlineReached
             m = self.model
-            q = grid.beliefs @ m.R
-            if self.per_step:
-                q = q - m.alpha * m.g(grid.beliefs)[:, None]
+            q = m.stage_reward(grid.beliefs, belief_term=self.per_step, normalised=True)
             q = q + m.discount * self._interp_future(grid.beliefs, j - 1)
             self._V.append(q.max(axis=1))
         return self._V[k]
@@ -671,7 +636,9 @@ class GridBound(_WithExactPart):
         return self._interp_future(p, k)
 
 
-HEURISTICS = {
+#: The bounds by the name the planner's ``heuristic`` option (CLI ``--heuristic``, mission
+#: key ``planner.heuristic``) takes.
+BOUNDS: dict[str, type[Bound]] = {
     "mpomdp": MPOMDPBound,
     "qbg": QBGBound,
     "mdp": MDPBound,
@@ -681,7 +648,9 @@ HEURISTICS = {
 
 
 def make_bound(name: str, model: RhoDecPOMDP) -> Bound:
+    """The bound ``name`` (a key of :data:`BOUNDS`) of ``model``, with its default options;
+    an unknown name raises ValueError listing the known ones."""
     try:
-        return HEURISTICS[name](model)
+        return BOUNDS[name](model)
     except KeyError:
-        raise ValueError(f"heuristic {name!r} is not one of: {', '.join(HEURISTICS)}") from None
+        raise ValueError(f"heuristic {name!r} is not one of: {', '.join(BOUNDS)}") from None

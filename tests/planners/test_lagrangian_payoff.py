@@ -1,4 +1,4 @@
-"""The Lagrangian tightening of the two-step-delayed payoff (maa_star.lagrangian_delayed_payoff)."""
+"""The Lagrangian tightening of the two-step-delayed payoff (delayed_payoff.py)."""
 
 import itertools
 
@@ -6,14 +6,13 @@ import numpy as np
 import pytest
 
 from rhodec_mav.planners import MAAStar, solve
+from rhodec_mav.planners import delayed_payoff as delayed_module
 from rhodec_mav.planners import maa_star as maa_module
 from rhodec_mav.planners.bayesian_game import solve_bayesian_game
-from rhodec_mav.planners.heuristics import make_bound
-from rhodec_mav.planners.maa_star import (
-    delayed_payoff,
-    lagrangian_delayed_payoff,
-    two_stage_payoff,
-)
+from rhodec_mav.planners.bounds import make_bound
+from rhodec_mav.planners.delayed_payoff import delayed_payoff, lagrangian_delayed_payoff
+from rhodec_mav.planners.search_nodes import rules_key
+from rhodec_mav.planners.two_stage import two_stage_payoff
 from rhodec_mav.policy import propagate
 from tests.conftest import random_model
 
@@ -69,7 +68,7 @@ def test_search_with_rescored_nodes_keeps_the_optimum_and_takes_no_child_twice(m
     """MAA* re-scoring nodes (delayed payoff, Lagrangian three stages from the end) after
     their first child, with the Lagrangian run to every step, finds the same optimum at
     h = 4 as the search without the delayed payoff; no node yields the same child twice."""
-    monkeypatch.setattr(maa_module, "LAGRANGE_GAP", 0.0)
+    monkeypatch.setattr(delayed_module, "LAGRANGE_GAP", 0.0)
     monkeypatch.setattr(maa_module, "UPGRADE_AFTER", 1)
     taken: dict[bytes, list[bytes]] = {}
     real = maa_module.MAAStar._materialise
@@ -79,7 +78,7 @@ def test_search_with_rescored_nodes_keeps_the_optimum_and_takes_no_child_twice(m
         last = tuple(r[-1] for r in child.rules)
         active = self._active_histories(node.p)
         parent = b"/".join(np.asarray(r).tobytes() for rs in node.rules for r in rs)
-        taken.setdefault(parent, []).append(maa_module._rules_key(last, active))
+        taken.setdefault(parent, []).append(rules_key(last, active))
         return child
 
     monkeypatch.setattr(maa_module.MAAStar, "_materialise", record)
@@ -99,7 +98,7 @@ def test_search_with_rescored_nodes_keeps_the_optimum_and_takes_no_child_twice(m
 
 
 def test_a_passed_deadline_interrupts_the_tightening():
-    from rhodec_mav.planners.heuristics import DeadlineReached
+    from rhodec_mav.planners.errors import DeadlineReached
 
     rng = np.random.default_rng(2)
     m = random_model(rng, n_states=3, alpha=1.0, objective="final")

@@ -1,0 +1,1 @@
+"""Tests of the planners (rhodec_mav/planners), one module per technique."""
