@@ -90,6 +90,47 @@ def test_rho_is_linear_minus_alpha_g():
     )
 
 
+@pytest.mark.parametrize("g", [shannon_entropy(), one_minus_max(), one_minus_sum_squares()])
+def test_stage_reward_is_mass_times_rho_row_by_row(g):
+    """r(β, a) = Σ_s R(s,a) β(s) − α m g(β/m), checked one row and one action at a time
+    against ρ of the normalised belief; mass-0 rows give 0; every batch shape."""
+    rng = np.random.default_rng(3)
+    R = rng.normal(size=(2, 4))
+    m = tiny(R=R, alpha=0.7, uncertainty=g)
+    beta = rng.random((3, 5, 2)) * rng.random((3, 5, 1))  # unnormalised, masses in (0, 1)
+    beta[1, 2] = 0.0  # a history of probability zero
+    r = m.stage_reward(beta)
+    assert r.shape == (3, 5, 4)
+    for i, j in np.ndindex(3, 5):
+        mass = beta[i, j].sum()
+        for a in range(4):
+            want = 0.0 if mass == 0 else mass * float(m.rho(beta[i, j] / mass, a))
+            assert r[i, j, a] == pytest.approx(want, abs=1e-12)
+    assert np.all(r[1, 2] == 0.0)
+    acts = rng.integers(0, 4, size=(3, 5))
+    picked = m.stage_reward(beta, acts)
+    assert np.allclose(picked, np.take_along_axis(r, acts[..., None], axis=-1)[..., 0], atol=1e-12)
+    assert m.belief_cost(beta)[1, 2] == 0.0
+
+
+def test_stage_reward_charges_the_belief_term_as_the_objective_says():
+    R = np.array([[1.0, 2.0, 3.0, 4.0], [-1.0, 0.0, 0.0, 0.0]])
+    b = np.array([[0.25, 0.75]])
+    linear = b @ R
+    h = float(shannon_entropy()(b[0]))
+    for objective, charged in [("paper", True), ("final", False), ("each_step_and_final", True)]:
+        m = tiny(R=R, alpha=2.0, objective=objective)
+        want = linear - 2.0 * h if charged else linear
+        assert np.allclose(m.stage_reward(b), want, atol=1e-12)
+        assert np.allclose(m.stage_reward(b, belief_term=True), linear - 2.0 * h, atol=1e-12)
+        assert np.array_equal(m.stage_reward(b, belief_term=False), linear)
+    assert np.array_equal(tiny(R=R, alpha=0.0).stage_reward(b), linear)
+    m = tiny(R=R, alpha=2.0)
+    # normalised rows: the same value by g(b) directly (ρ of the belief)
+    assert np.allclose(m.stage_reward(b, normalised=True), m.stage_reward(b), atol=1e-12)
+    assert np.array_equal(m.stage_reward(b, 1, normalised=True), m.rho(b, 1))
+
+
 def test_objective_flags():
     assert Objective.PAPER.per_step and not Objective.PAPER.terminal
     assert Objective.FINAL.terminal and not Objective.FINAL.per_step
