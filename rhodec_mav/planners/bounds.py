@@ -25,6 +25,11 @@ The hybrid bound is exact (MPOMDP) for the last K steps and cheap before them:
 It is admissible because V_k is convex in b (ρ is convex: g concave), so revealing the state
 can only raise the value (Jensen), step by step for the first k − K steps; the MDP bound is
 the case K = 0.
+
+Every stage term Σ_s R(s,a) β(s) − α·m·g(β/m) of a (possibly unnormalised) belief β is the
+model's :meth:`~rhodec_mav.model.RhoDecPOMDP.stage_reward`, every terminal term its
+:meth:`~rhodec_mav.model.RhoDecPOMDP.belief_cost`. :data:`BOUNDS` maps the names the planner's
+``heuristic`` option takes to the classes; :func:`make_bound` builds one.
 """
 
 from __future__ import annotations
