@@ -1,11 +1,11 @@
 """The SITL mock of the sector-tracking mission (paper Sec. VI; docs/sector_tracking.md).
 
 :class:`SectorWorld` is the lockstep :class:`~sitl_mock.world.World` with the simulated target
-and sensors of :mod:`rhodec_mav.experiments.sectors` instead of a finite model: the target
+and sensors of :mod:`rhodec_mav.domains.sector_simulation` instead of a finite model: the target
 trajectory and every sensor draw come from ``make_world(params, seed, steps)`` and each
-observer's report from ``sense`` — the experiment's own functions, so the mock's target and
-noise are the experiment's for the same seed. Step k resolves (all MAVs measured, or the step
-deadline) as follows, with x_{k+1} = ``positions[k + 1]``:
+observer's report from ``sense`` — the functions the in-process experiment uses, so the mock's
+target and noise are the experiment's for the same seed. Step k resolves (all MAVs measured,
+or the step deadline) as follows, with x_{k+1} = ``positions[k + 1]``:
 
 * each MAV i that measured senses with the sector of the gimbal yaw ψ_i it was pointed at when
   it measured: S_i = ``sector_for_yaw(params, i, ψ_i)`` (apex o_i, direction θ(ψ_i) =
@@ -37,13 +37,13 @@ from typing import Any
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from rhodec_mav.domains.sector_simulation import make_world, sense
 from rhodec_mav.domains.sector_tracking import (
     SectorTrackingParams,
     overlap_area,
     sector_tracking_model,
 )
-from rhodec_mav.experiments.sectors import make_world, sense
-from rhodec_mav.runtime.payload import (
+from rhodec_mav.runtime.protocol import (
     AUTOPILOT_COMPONENT,
     GIMBAL_COMPONENT,
     MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from rhodec_mav.runtime.payload import (  # noqa: E402
+from rhodec_mav.runtime.protocol import (  # noqa: E402
     AUTOPILOT_COMPONENT,
     CAMERA,
     CAMERA_COMPONENT,

@@ -18,7 +18,7 @@ from collections import Counter
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from rhodec_mav.runtime.payload import (  # noqa: E402
+from rhodec_mav.runtime.protocol import (  # noqa: E402
     AUTOPILOT_COMPONENT,
     CAMERA_COMPONENT,
     MAV_CMD_RADAR_MEASURE,

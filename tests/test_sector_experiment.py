@@ -10,7 +10,7 @@ import pytest
 
 from rhodec_mav.domains.sector_tracking import SectorTrackingParams, sector_fan
 from rhodec_mav.experiments.sectors import (
-    RandomController,
+    RandomSectorController,
     SweepController,
     make_world,
     position_entropy,
@@ -82,8 +82,9 @@ def test_common_random_numbers_and_sweep_pattern():
     e2 = run_episode(P, w, SweepController(), 3, ref)
     np.testing.assert_array_equal(e1.means, e2.means)
     assert e1.actions[:6].tolist() == [[0, 4], [1, 3], [2, 2], [3, 1], [4, 0], [0, 4]]
-    r = run_episode(P, w, RandomController(3), 3, ref)
-    assert r.actions.tolist() == run_episode(P, w, RandomController(3), 3, ref).actions.tolist()
+    r = run_episode(P, w, RandomSectorController(3), 3, ref)
+    again = run_episode(P, w, RandomSectorController(3), 3, ref)
+    assert r.actions.tolist() == again.actions.tolist()
     # interference needs overlap
     assert not np.any(e1.interference & ~e1.overlap)
 

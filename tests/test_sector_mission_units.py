@@ -13,13 +13,14 @@ import threading
 import numpy as np
 import pytest
 
+from rhodec_mav.domains.sector_kf import gated, make_kf, project_to_box
+from rhodec_mav.domains.sector_simulation import make_world, sense
 from rhodec_mav.domains.sector_tracking import (
     SectorTrackingParams,
     initial_estimate,
     sector_fan,
     sector_tracking_model,
 )
-from rhodec_mav.experiments.sectors import gated, make_kf, make_world, project_to_box, sense
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.ground_station import runtime_settings

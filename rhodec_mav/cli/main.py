@@ -11,6 +11,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from rhodec_mav.errors import user_errors
+
 #: Modules that add subcommands, in --help order.
 COMMAND_MODULES = ("rhodec_mav.cli.plan", "rhodec_mav.cli.experiment", "rhodec_mav.cli.run")
 
@@ -35,31 +37,6 @@ def build_parser() -> argparse.ArgumentParser:
             raise
         module.register(sub)
     return parser
-
-
-def user_errors() -> tuple[type[BaseException], ...]:
-    """Exception types that are the user's mistake: reported in one line, no traceback."""
-    from rhodec_mav.mission import MissionError
-    from rhodec_mav.model import ModelError
-    from rhodec_mav.planners.base import PlannerError
-    from rhodec_mav.policy import PolicyError
-
-    errors: list[type[BaseException]] = [
-        MissionError,
-        ModelError,
-        PlannerError,
-        PolicyError,
-        FileNotFoundError,
-        IsADirectoryError,
-        PermissionError,
-    ]
-    try:
-        from rhodec_mav.domains.dpomdp import DPOMDPError
-
-        errors.append(DPOMDPError)
-    except ImportError:
-        pass
-    return tuple(errors)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

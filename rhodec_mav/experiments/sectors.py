@@ -46,18 +46,16 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
+from rhodec_mav.domains.sector_kf import gated, make_kf, position_entropy, project_to_box
+from rhodec_mav.domains.sector_simulation import SectorTrajectory, make_world, sense
 from rhodec_mav.domains.sector_tracking import (
     Estimate,
     Sector,
     SectorTrackingParams,
-    cv_matrices,
-    initial_estimate,
     overlap_area,
     sector_fan,
     sector_tracking_model,
-    uniform_in_sector,
 )
 from rhodec_mav.experiments.stats import Summary, summarize
 from rhodec_mav.sampling import action_stream
@@ -74,145 +72,10 @@ POLICY_LABELS = {
 #: The paper's real-robot figures (Sec. VI): SSE vs the all-data KF and interference steps.
 PAPER_FIGURES = {"rho": (143.4, 2), "sweep": (178.4, 41), "random": (519.7, 5)}
 
-_TAG = 0x53454354  # "SECT": separates these streams from rhodec_mav.sampling's
-TARGET = 0
-SENSOR = (1, 2)
-
-
-def stream(seed: int, step: int, purpose: int) -> np.random.Generator:
-    """The generator of (seed, step, purpose)."""
-    return np.random.default_rng(
-        np.random.SeedSequence([int(seed) & 0xFFFFFFFF, int(step), int(purpose), _TAG])
-    )
-
-
-# ---------------------------------------------------------------------------------------------
-# World
-# ---------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class World:
-    """One seed's target trajectory and sensor draws.
-
-    ``positions[t]`` = x_t (t = 0..steps), ``draws[t, k]`` = (u_corrupt, u_detect, n_x, n_y,
-    u_r, u_θ) of observer k's report about x_t (row 0 unused).
-    """
-
-    positions: np.ndarray
-    velocities: np.ndarray
-    draws: np.ndarray
-
-
-def _reflect(x: np.ndarray, v: np.ndarray, box: Sequence[float]) -> None:
-    for axis, (lo, hi) in enumerate(((box[0], box[1]), (box[2], box[3]))):
-        for _ in range(4):
-            if x[axis] < lo:
-                x[axis] = 2 * lo - x[axis]
-                v[axis] = abs(v[axis])
-            elif x[axis] > hi:
-                x[axis] = 2 * hi - x[axis]
-                v[axis] = -abs(v[axis])
-            else:
-                break
-
-
-def make_world(params: SectorTrackingParams, seed: int, steps: int | None = None) -> World:
-    """Target trajectory and sensor draws of ``seed`` (module docstring, item 1 and 3)."""
-    n = params.steps if steps is None else steps
-    pos = np.zeros((n + 1, 2))
-    vel = np.zeros((n + 1, 2))
-    heading = stream(seed, 0, TARGET).uniform(-math.pi, math.pi)
-    pos[0] = params.target_start
-    vel[0] = params.target_speed * np.array([math.cos(heading), math.sin(heading)])
-    for t in range(1, n + 1):
-        a = stream(seed, t, TARGET).normal(0.0, params.accel_sigma, 2)
-        v = vel[t - 1] + a * params.dt
-        v *= params.target_speed / max(float(np.hypot(*v)), 1e-12)
-        x = pos[t - 1] + 0.5 * (vel[t - 1] + v) * params.dt
-        _reflect(x, v, params.box)
-        pos[t], vel[t] = x, v
-    draws = np.zeros((n + 1, 2, 6))
-    for t in range(1, n + 1):
-        for k in range(2):
-            g = stream(seed, t, SENSOR[k])
-            draws[t, k] = [g.random(), g.random(), g.normal(), g.normal(), g.random(), g.random()]
-    return World(pos, vel, draws)
-
-
-@dataclass(frozen=True)
-class Report:
-    """One observer's sensor outcome at one step."""
-
-    corrupted: bool
-    detected: bool
-    point: np.ndarray | None
-    fed: bool
-
-
-def sense(params: SectorTrackingParams, sector: Sector, target: np.ndarray, fraction: float,
-          draws: np.ndarray) -> Report:
-    """Observer report for the true position ``target`` (module docstring, item 3)."""
-    u_c, u_d, nx, ny, u_r, u_th = draws
-    corrupted = bool(u_c < fraction)
-    if corrupted:
-        detected = bool(u_d < 0.5)
-        point = uniform_in_sector(sector, u_r, u_th) if detected else None
-    elif bool(sector.contains(target)):
-        detected = bool(u_d < 1.0 - params.p_false_negative)
-        point = target + params.fix_sigma * np.array([nx, ny]) if detected else None
-    else:
-        detected = bool(u_d < params.p_false_positive)
-        point = uniform_in_sector(sector, u_r, u_th) if detected else None
-    fed = point is not None and bool(sector.contains(point))
-    return Report(corrupted, detected, point, fed)
-
-
-def make_kf(params: SectorTrackingParams) -> KalmanFilter:
-    """filterpy KF: state (x, y, vx, vy), F and Q of ``cv_matrices``, H = [I 0], R = σ_fix² I."""
-    est = initial_estimate(params)
-    kf = KalmanFilter(dim_x=4, dim_z=2)
-    kf.F, kf.Q = cv_matrices(params.dt, params.accel_sigma)
-    kf.H = np.hstack([np.eye(2), np.zeros((2, 2))])
-    kf.R = params.fix_sigma**2 * np.eye(2)
-    kf.x = est.mean.reshape(4, 1).copy()
-    kf.P = est.cov.copy()
-    return kf
-
-
-def gated(kf: KalmanFilter, point: np.ndarray | None, gate: float) -> bool:
-    """True if ``point`` passes the validation gate: innovation ν = z − H x̂ with
-    ν' S⁻¹ ν ≤ ``gate`` (S = H P H' + R); ``gate = 0`` accepts everything."""
-    if point is None:
-        return False
-    if gate <= 0.0:
-        return True
-    nu = np.asarray(point, dtype=float).reshape(2) - (kf.H @ kf.x)[:, 0]
-    S = kf.H @ kf.P @ kf.H.T + kf.R
-    return float(nu @ np.linalg.solve(S, nu)) <= gate
-
-
-def project_to_box(kf: KalmanFilter, box: Sequence[float]) -> None:
-    """Estimate projection onto the known arena: a mean position outside the box is clamped onto
-    it and the velocity component pointing out of the box is set to 0 (the covariance is kept).
-    Without it a KF that has lost the target extrapolates its velocity out of the arena."""
-    for axis, (lo, hi) in enumerate(((box[0], box[1]), (box[2], box[3]))):
-        if kf.x[axis, 0] < lo:
-            kf.x[axis, 0] = lo
-            kf.x[axis + 2, 0] = max(0.0, kf.x[axis + 2, 0])
-        elif kf.x[axis, 0] > hi:
-            kf.x[axis, 0] = hi
-            kf.x[axis + 2, 0] = min(0.0, kf.x[axis + 2, 0])
-
-
-def position_entropy(P: np.ndarray) -> float:
-    """Differential entropy (nats) of the position marginal: ½ ln((2πe)² det P[:2, :2])."""
-    det = float(np.linalg.det(np.asarray(P)[:2, :2]))
-    return 0.5 * math.log((2.0 * math.pi * math.e) ** 2 * det)
-
-
 # ---------------------------------------------------------------------------------------------
 # Controllers
 # ---------------------------------------------------------------------------------------------
-class Controller:
+class SectorController:
     """Chooses (a^1, a^2) each step; ``observe`` receives each observer's z^k."""
 
     name = "controller"
@@ -227,7 +90,7 @@ class Controller:
         """Own observations z^k ∈ {0, 1} after step t."""
 
 
-class SweepController(Controller):
+class SweepController(SectorController):
     """Observer 1 cycles a1..a5, observer 2 a5..a1."""
 
     name = "sweep"
@@ -240,7 +103,7 @@ class SweepController(Controller):
         return (j, self.n - 1 - j)
 
 
-class RandomController(Controller):
+class RandomSectorController(SectorController):
     """Uniform sectors from ``action_stream(seed, t, k)``."""
 
     name = "random"
@@ -253,7 +116,7 @@ class RandomController(Controller):
         return (a1, a2)
 
 
-class RhoController(Controller):
+class RhoController(SectorController):
     """Plans the h-step ρDec-POMDP at each planning step and follows it with own histories."""
 
     def __init__(self, params: SectorTrackingParams, objective: str, name: str,
@@ -301,7 +164,7 @@ class RhoController(Controller):
 
 
 def make_controller(name: str, params: SectorTrackingParams, seed: int,
-                    deadline: float | None = None) -> Controller:
+                    deadline: float | None = None) -> SectorController:
     if name == "rho":
         return RhoController(params, params.objective, "rho", deadline)
     if name == "rho_paper":
@@ -309,7 +172,7 @@ def make_controller(name: str, params: SectorTrackingParams, seed: int,
     if name == "sweep":
         return SweepController(params.n_sectors)
     if name == "random":
-        return RandomController(seed, params.n_sectors)
+        return RandomSectorController(seed, params.n_sectors)
     raise ValueError(f"unknown policy {name!r} (known: {', '.join(POLICIES)})")
 
 
@@ -317,7 +180,7 @@ def make_controller(name: str, params: SectorTrackingParams, seed: int,
 # Episodes
 # ---------------------------------------------------------------------------------------------
 @dataclass
-class Episode:
+class SectorEpisode:
     """One policy on one seed. Arrays over t = 0..steps (index 0 = the initial estimate)."""
 
     policy: str
@@ -351,7 +214,7 @@ class Episode:
         return int(np.sum(self.fed))
 
 
-def run_all_data(params: SectorTrackingParams, world: World, seed: int) -> Episode:
+def run_all_data(params: SectorTrackingParams, world: SectorTrajectory, seed: int) -> SectorEpisode:
     """The reference KF: both observers' true fixes every step."""
     kf = make_kf(params)
     n = len(world.positions) - 1
@@ -366,12 +229,13 @@ def run_all_data(params: SectorTrackingParams, world: World, seed: int) -> Episo
             kf.update((x + params.fix_sigma * np.array([nx, ny])).reshape(2, 1))
         ent[t + 1], means[t + 1] = position_entropy(kf.P), kf.x[:2, 0]
     sse_truth = float(np.sum((means[1:] - world.positions[1:]) ** 2))
-    return Episode("all_data", seed, ent, means, sse_truth=sse_truth,
+    return SectorEpisode("all_data", seed, ent, means, sse_truth=sse_truth,
                    fed=np.ones((n, 2), dtype=bool))
 
 
-def run_episode(params: SectorTrackingParams, world: World, controller: Controller, seed: int,
-                reference: Episode | None = None, period: int | None = None) -> Episode:
+def run_episode(params: SectorTrackingParams, world: SectorTrajectory,
+                controller: SectorController, seed: int, reference: SectorEpisode | None = None,
+                period: int | None = None) -> SectorEpisode:
     """``controller`` on ``world`` (module docstring); SSE against ``reference`` if given."""
     c = params.horizon if period is None else period
     kf = make_kf(params)
@@ -415,7 +279,7 @@ def run_episode(params: SectorTrackingParams, world: World, controller: Controll
             project_to_box(kf, params.box)
         controller.observe(t, (z[0], z[1]))
         ent[t + 1], means[t + 1] = position_entropy(kf.P), kf.x[:2, 0]
-    ep = Episode(controller.name, seed, ent, means, actions, interference, overlap, fed)
+    ep = SectorEpisode(controller.name, seed, ent, means, actions, interference, overlap, fed)
     ep.sse_truth = float(np.sum((means[1:] - world.positions[1:]) ** 2))
     if reference is not None:
         ep.sse_all = float(np.sum((means[1:] - reference.means[1:]) ** 2))
@@ -427,11 +291,11 @@ def run_episode(params: SectorTrackingParams, world: World, controller: Controll
 
 
 def run_seed(params: SectorTrackingParams, seed: int, policies: Sequence[str] = POLICIES,
-             steps: int | None = None, deadline: float | None = None) -> dict[str, Episode]:
+             steps: int | None = None, deadline: float | None = None) -> dict[str, SectorEpisode]:
     """Every policy on the same world of ``seed``."""
     world = make_world(params, seed, steps)
     ref = run_all_data(params, world, seed)
-    out: dict[str, Episode] = {}
+    out: dict[str, SectorEpisode] = {}
     for name in policies:
         if name == "all_data":
             out[name] = ref
@@ -454,7 +318,7 @@ class SectorsResult:
     params: SectorTrackingParams
     seeds: list[int]
     policies: list[str]
-    episodes: dict[str, list[Episode]]
+    episodes: dict[str, list[SectorEpisode]]
     wall_seconds: float = 0.0
 
     def metric(self, policy: str, name: str) -> np.ndarray:
@@ -516,7 +380,7 @@ def run_sectors(params: SectorTrackingParams | None = None, seeds: Sequence[int]
     if steps is not None:
         params = replace(params, steps=steps)
     t0 = time.perf_counter()
-    episodes: dict[str, list[Episode]] = {p: [] for p in policies}
+    episodes: dict[str, list[SectorEpisode]] = {p: [] for p in policies}
     seeds = list(seeds)
     for i, seed in enumerate(seeds):
         for name, ep in run_seed(params, seed, policies, deadline=deadline).items():

@@ -39,12 +39,17 @@ from collections.abc import Callable, Sequence
 from typing import Any, TextIO
 
 from rhodec_mav.runtime import messages as msg
-from rhodec_mav.runtime.ground_station import RuntimeSettings, camera_actions, runtime_settings
 from rhodec_mav.runtime.payload import (
     CommandRejected,
     PayloadController,
     PayloadError,
     StepMissed,
+)
+from rhodec_mav.runtime.settings import (
+    RuntimeSettings,
+    add_run_options,
+    camera_actions,
+    settings_from_args,
 )
 from rhodec_mav.runtime.transport import Transport, undeclare_all
 
@@ -74,7 +79,7 @@ class Agent:
         if not 1 <= agent_id <= n:
             raise AgentError(f"agent id {agent_id} is not one of 1..{n} of mission "
                              f"{settings.name}")
-        self.s = settings
+        self.settings = settings
         self.id = agent_id
         self.i = agent_id - 1
         self.model = settings.model
@@ -163,9 +168,9 @@ class Agent:
                 return False
             if now >= next_query:
                 self._query_policy()
-                if start_step > 0 and start_step % self.s.c == 0:
+                if start_step > 0 and start_step % self.settings.c == 0:
                     # the history may have been lost: send it again with the query
-                    self.publish_history(start_step // self.s.c - 1, resend=True)
+                    self.publish_history(start_step // self.settings.c - 1, resend=True)
                 next_query = now + 0.25
                 continue
             try:
@@ -192,7 +197,7 @@ class Agent:
         return self.fallback_action(step), "fallback"
 
     def fallback_action(self, step: int) -> int:
-        name = self.s.mission.fallback
+        name = self.settings.mission.fallback
         if name == "first_action":
             return int(self.policy.rules[0][0]) if self.policy is not None else self.camera
         from rhodec_mav.planners.baselines import heuristic_actions
@@ -212,7 +217,7 @@ class Agent:
         earlier steps are *unknown* instead (before a restart it may have acted in them).
         An entry of ``None`` is an unknown outcome (payload error).
         """
-        end = self.clock() + max(5.0, 4 * self.s.step_period)
+        end = self.clock() + max(5.0, 4 * self.settings.step_period)
         # what the action indices mean in the policy in force (the sector mission's gimbal yaws)
         self.payload.set_action_parameters(self.policy.gimbal_yaw_deg if self.policy else None)
         while True:
@@ -259,7 +264,7 @@ class Agent:
         :data:`RESEND_PERIODS`, and every period the ground station has not acknowledged — a
         policy of epoch e means periods < e are closed — e.g. while it was down."""
         acked = self.policy.epoch if self.policy is not None else 0
-        lo = max(0, newest - self.MAX_RESEND, self.first_step // self.s.c
+        lo = max(0, newest - self.MAX_RESEND, self.first_step // self.settings.c
                  if self.first_step is not None else 0)
         return [p for p in range(lo, newest)
                 if p >= acked or p >= newest - self.RESEND_PERIODS]
@@ -269,7 +274,7 @@ class Agent:
                   + (" (no HEARTBEAT)" if str(event) == "lost" else ""))
 
     def publish_history(self, period: int, resend: bool = False) -> None:
-        c = self.s.c
+        c = self.settings.c
         start = period * c
         entries = tuple(self.entries.get(t) for t in range(start, start + c))
         if all(e is None for e in entries):
@@ -279,7 +284,7 @@ class Agent:
             epoch = self.policy.epoch
         reports = tuple(self.reports.get(t) if e is not None else None
                         for t, e in zip(range(start, start + c), entries, strict=True))
-        pkt = msg.HistoryPacket(self.s.name, self.id, self._next_seq(), period, start,
+        pkt = msg.HistoryPacket(self.settings.name, self.id, self._next_seq(), period, start,
                                 start + c, epoch, entries, time.time(),
                                 reports if any(r is not None for r in reports) else None)
         self.transport.put(self.keys.history(self.id), msg.encode(pkt))
@@ -291,7 +296,7 @@ class Agent:
                   f"{known}/{c} known)")
 
     def publish_status(self, entry: msg.HistoryEntry) -> None:
-        pkt = msg.StatusPacket(self.s.name, self.id, self._next_seq(), entry.step,
+        pkt = msg.StatusPacket(self.settings.name, self.id, self._next_seq(), entry.step,
                                self.policy.epoch if self.policy else -1, entry.action,
                                entry.observation, entry.rule, time.time())
         self.transport.put(self.keys.status(self.id), msg.encode(pkt))
@@ -323,7 +328,7 @@ class Agent:
             self.close()
 
     def _run(self) -> int:
-        s = self.s
+        s = self.settings
         self._say(f"waiting for a policy from the ground station (up to {s.startup_timeout:g} s)")
         if not self._wait_policy(0, s.startup_timeout):
             if self.stop.is_set():
@@ -443,36 +448,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def add_run_options(p: argparse.ArgumentParser) -> None:
-    """Options every runtime process shares (they must agree across processes)."""
-    p.add_argument("--c", type=int, default=None, metavar="C",
-                   help="communication period c, 1 ≤ c ≤ horizon (default: the mission's)")
-    p.add_argument("--steps", type=int, default=None, help="steps of the mission (default: "
-                   "the mission's)")
-    p.add_argument("--seed", type=int, default=None, help="world seed (default: the mission's)")
-    p.add_argument("--step-period", "--period", dest="step_period", type=float, default=None,
-                   metavar="SECONDS",
-                   help="seconds per step, 0 = as fast as possible (default: the mission's "
-                        "runtime.step_period)")
-    p.add_argument("--policy-timeout", type=float, default=None, metavar="SECONDS",
-                   help="how long an agent waits for the next policy at a period boundary "
-                        "(default: the mission's runtime.policy_timeout)")
-    p.add_argument("--history-timeout", type=float, default=None, metavar="SECONDS",
-                   help="how long the ground station waits for missing histories "
-                        "(default: the mission's runtime.history_timeout)")
-    p.add_argument("--startup-timeout", type=float, default=30.0, metavar="SECONDS",
-                   help="how long to wait for the other processes at start (default 30)")
-    p.add_argument("--zenoh-loss", type=float, default=None, metavar="P",
-                   help="fault injection for tests: drop each zenoh put / query reply of this "
-                        "process with probability P (default: the mission's runtime.zenoh_loss, "
-                        "0)")
-    p.add_argument("--zenoh-delay", type=float, default=None, metavar="SECONDS",
-                   help="fault injection for tests: delay each zenoh put by U[0, SECONDS] "
-                        "(default: the mission's runtime.zenoh_delay, 0)")
-    p.add_argument("--fault-seed", type=int, default=None,
-                   help="seed of the injected zenoh faults (default: the world seed)")
-
-
 def make_payload(backend: str, connection: str, agent: int, mission_runtime: dict[str, Any],
                  signing_key: str | None, heartbeat_timeout: float = 3.0,
                  domain_kind: str = "mav_tracking") -> PayloadController:
@@ -508,7 +483,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         stop.set()
 
     signal.signal(signal.SIGTERM, on_signal)
-    from rhodec_mav.cli.main import user_errors
+    from rhodec_mav.errors import user_errors
     from rhodec_mav.mission import load_mission
     from rhodec_mav.runtime.signing import SigningKeyError
     from rhodec_mav.runtime.transport import TransportError, ZenohTransport, with_faults
@@ -517,11 +492,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               ValueError)
     try:
         mission = load_mission(args.mission)
-        settings = runtime_settings(
-            mission, c=args.c, steps=args.steps, seed=args.seed, step_period=args.step_period,
-            policy_timeout=args.policy_timeout, history_timeout=args.history_timeout,
-            startup_timeout=args.startup_timeout, zenoh_loss=args.zenoh_loss,
-            zenoh_delay=args.zenoh_delay, fault_seed=args.fault_seed)
+        settings = settings_from_args(mission, args)
         backend = args.backend or str(mission.runtime["mavlink_backend"])
         key = args.signing_key if args.signing_key is not None else str(
             mission.runtime["signing_key"])

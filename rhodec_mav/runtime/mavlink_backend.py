@@ -23,6 +23,14 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from rhodec_mav.runtime.payload import (  # noqa: E402
+    CommandRejected,
+    CommandTimeout,
+    ConnectionTimeout,
+    Detection,
+    PayloadController,
+    PayloadError,
+)
+from rhodec_mav.runtime.protocol import (  # noqa: E402
     AUTOPILOT_COMPONENT,
     CAMERA,
     CAMERA_COMPONENT,
@@ -35,12 +43,6 @@ from rhodec_mav.runtime.payload import (  # noqa: E402
     MAV_RESULT_IN_PROGRESS,
     MSG_ID_DEBUG_VECT,
     RADAR_RELAY,
-    CommandRejected,
-    CommandTimeout,
-    ConnectionTimeout,
-    Detection,
-    PayloadController,
-    PayloadError,
 )
 from rhodec_mav.runtime.signing import load_key  # noqa: E402
 

@@ -22,6 +22,14 @@ import time
 from typing import Any
 
 from rhodec_mav.runtime.payload import (
+    CommandRejected,
+    CommandTimeout,
+    ConnectionTimeout,
+    Detection,
+    PayloadController,
+    PayloadError,
+)
+from rhodec_mav.runtime.protocol import (
     AUTOPILOT_COMPONENT,
     CAMERA,
     CAMERA_COMPONENT,
@@ -33,12 +41,6 @@ from rhodec_mav.runtime.payload import (
     MAV_RESULT_ACCEPTED,
     MSG_ID_DEBUG_VECT,
     RADAR_RELAY,
-    CommandRejected,
-    CommandTimeout,
-    ConnectionTimeout,
-    Detection,
-    PayloadController,
-    PayloadError,
 )
 
 # CameraResult names that mean the camera answered (not a transport failure).

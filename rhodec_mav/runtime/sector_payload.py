@@ -32,7 +32,8 @@ import numpy as np
 
 from rhodec_mav.runtime.mavlink_backend import MavlinkPayload
 from rhodec_mav.runtime.messages import SensorReport
-from rhodec_mav.runtime.payload import (
+from rhodec_mav.runtime.payload import Detection, PayloadError, StepMissed
+from rhodec_mav.runtime.protocol import (
     AUTOPILOT_COMPONENT,
     CAMERA_COMPONENT,
     GIMBAL_COMPONENT,
@@ -43,9 +44,6 @@ from rhodec_mav.runtime.payload import (
     MSG_ID_DEBUG_VECT,
     NO_OBSERVATION,
     SECTOR_DETECTION_NAME,
-    Detection,
-    PayloadError,
-    StepMissed,
 )
 
 #: Sensor reports kept (steps back); the agent copies them into its own history.

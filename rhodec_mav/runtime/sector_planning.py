@@ -13,7 +13,7 @@ k's action j (0-based) has θ_kj = ∠(μ̂_e − o_k) + (j − (n−1)/2)·w (:
 agent k's policy packet carries ψ(θ_k0) … ψ(θ_k,n−1) in its ``gimbal`` field.
 
 **Ground station** (:class:`SectorModelProvider`, the ground station's model provider): a
-filterpy KF (:func:`rhodec_mav.experiments.sectors.make_kf`: state (x, y, vx, vy), constant
+filterpy KF (:func:`rhodec_mav.domains.sector_kf.make_kf`: state (x, y, vx, vy), constant
 velocity, Δt, white acceleration σ_a, R = σ_fix² I). When period k (steps kc … kc+c−1) closes,
 for each step t of it: predict; then for agent 1, 2, … in turn, if its history entry of t has
 observation *detected* and its sensor report a point p: update with p if p lies in the sector
@@ -44,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from rhodec_mav.domains.sector_kf import gated, make_kf, position_entropy, project_to_box
 from rhodec_mav.domains.sector_tracking import (
     DETECTED,
     Estimate,
@@ -56,7 +57,6 @@ from rhodec_mav.domains.sector_tracking import (
     sector_tracking_model,
     wrap_angle,
 )
-from rhodec_mav.experiments.sectors import gated, make_kf, position_entropy, project_to_box
 from rhodec_mav.mission import Mission, MissionError
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.runtime.model_provider import Histories, ModelProvider
