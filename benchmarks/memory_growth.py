@@ -28,7 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.soak import fleet_mission, rss_mb  # noqa: E402
-from rhodec_mav.cli.run import Processes  # noqa: E402
+from rhodec_mav.runtime.processes import Processes  # noqa: E402
 from tests.runtime_harness import launch  # noqa: E402
 
 

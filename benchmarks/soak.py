@@ -39,7 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rhodec_mav.cli.run import Processes  # noqa: E402
+from rhodec_mav.runtime.processes import Processes  # noqa: E402
 from tests.runtime_harness import (  # noqa: E402
     MISSION,
     agent_rules,

@@ -12,8 +12,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rhodec_mav.cli.run import Processes, agent_cmd, free_port, gcs_cmd, python_cmd, start_sitl
 from rhodec_mav.runtime.mission_log import read_log
+from rhodec_mav.runtime.processes import (
+    Processes,
+    agent_cmd,
+    free_port,
+    gcs_cmd,
+    python_cmd,
+    start_sitl,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 MISSION = str(REPO / "missions" / "two_mav_tracking.toml")
@@ -139,8 +146,8 @@ def true_outcome(work: Path, mission: str = MISSION) -> dict[str, Any]:
 
     from rhodec_mav.belief import ZeroProbabilityHistory
     from rhodec_mav.mission import load_mission
-    from rhodec_mav.runtime.ground_station import episode_total
     from rhodec_mav.runtime.joint_belief import step_belief
+    from rhodec_mav.runtime.summary import episode_total
 
     model = load_mission(mission).model
     recs = truth(work)

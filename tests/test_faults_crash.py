@@ -13,9 +13,9 @@ import time
 
 import pytest
 
-from rhodec_mav.cli.run import Processes
 from rhodec_mav.runtime.ground_station import KILL_AFTER_PERIOD_ENV
 from rhodec_mav.runtime.mission_log import read_log
+from rhodec_mav.runtime.processes import Processes
 from tests.runtime_harness import launch, lines, true_outcome, wait_until
 
 
@@ -201,7 +201,7 @@ def test_step_missed_keeps_the_booked_steps_observation():
     from rhodec_mav.mission import load_mission
     from rhodec_mav.runtime import messages as msg
     from rhodec_mav.runtime.agent import Agent
-    from rhodec_mav.runtime.ground_station import runtime_settings
+    from rhodec_mav.runtime.settings import runtime_settings
     from rhodec_mav.runtime.transport import MemoryBus
     from tests.runtime_harness import MISSION
 

@@ -11,9 +11,9 @@ import time
 
 import pytest
 
-from rhodec_mav.cli.run import Processes
 from rhodec_mav.mission import MissionError, load_mission
-from rhodec_mav.runtime.ground_station import runtime_settings
+from rhodec_mav.runtime.processes import Processes
+from rhodec_mav.runtime.settings import runtime_settings
 from rhodec_mav.runtime.transport import FaultyTransport, MemoryBus, TransportError
 from tests.runtime_harness import MISSION, agent_rules, launch, true_outcome
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from rhodec_mav.cli.run import Processes
+from rhodec_mav.runtime.processes import Processes
 from tests.test_faults_loss import lossy_run
 
 

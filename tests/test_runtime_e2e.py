@@ -14,10 +14,17 @@ from pathlib import Path
 
 import pytest
 
-from rhodec_mav.cli.run import Processes, agent_cmd, free_port, gcs_cmd, python_cmd, start_sitl
 from rhodec_mav.experiments.simulate import PeriodicPlanner, simulate_episode
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime.mission_log import read_log
+from rhodec_mav.runtime.processes import (
+    Processes,
+    agent_cmd,
+    free_port,
+    gcs_cmd,
+    python_cmd,
+    start_sitl,
+)
 from tests.conftest import REPO
 from tests.runtime_harness import lines, wait_until
 

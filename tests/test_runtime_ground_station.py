@@ -16,10 +16,11 @@ from rhodec_mav.experiments.simulate import PeriodicPlanner, simulate_episode
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.agent import Agent
-from rhodec_mav.runtime.ground_station import GroundStation, runtime_settings
+from rhodec_mav.runtime.ground_station import GroundStation
 from rhodec_mav.runtime.joint_belief import period_belief
 from rhodec_mav.runtime.mission_log import MissionLog, read_log
 from rhodec_mav.runtime.payload import Detection, PayloadController
+from rhodec_mav.runtime.settings import runtime_settings
 from rhodec_mav.runtime.transport import MemoryBus
 from sitl_mock.world import World
 from tests.conftest import REPO
@@ -98,7 +99,7 @@ def test_same_run_as_the_simulator_and_one_solve_per_period(tmp_path, c):
     # every step's b_t as logged, and b_T the monitor holds at the end
     beliefs = [r["belief"] for r in logged("step", tmp_path)]
     assert [r["step"] for r in logged("step", tmp_path)] == list(range(s.steps))
-    np.testing.assert_array_equal(np.array([*beliefs, gs.belief]), ep.beliefs)
+    np.testing.assert_array_equal(np.array([*beliefs, gs.monitor_belief]), ep.beliefs)
     # the running totals agree with the summary computed from the log
     assert gs.totals.steps == s.steps and gs.totals.policy_steps == summary["policy_steps"]
     assert gs.totals.discounted_rho == pytest.approx(summary["total_reward"], abs=1e-9)
@@ -130,7 +131,7 @@ def test_ground_station_state_stays_bounded(tmp_path):
 
         def spy(*args):
             out = record(*args)
-            sizes.append((len(gs.beliefs), len(gs.policies), len(gs.periods), len(gs.steps),
+            sizes.append((len(gs.plan_beliefs), len(gs.plan_policies), len(gs.periods), len(gs.steps),
                           len(gs._hist_index), len(gs._policy_packets)))
             return out
 
@@ -174,9 +175,9 @@ def test_lost_history_is_marginalised_with_the_agents_policy(tmp_path):
     # the mission carried on: every step by policy, every period planned
     assert [r["epoch"] for r in records if r["kind"] == "policy"] == list(range(17))
     assert gs.totals.solves == summary["solves"] == 17
-    from rhodec_mav.cli.run import replay
+    from rhodec_mav.runtime.replay import verify_log
 
-    again, checks, _ = replay(tmp_path / "log.jsonl")
+    again, checks, _ = verify_log(tmp_path / "log.jsonl")
     assert checks["matches"] and checks["summary_matches"]
     assert again["marginalised_periods"] == [[2, [2]]]
 
@@ -222,9 +223,9 @@ def test_log_survives_a_torn_last_line_and_replays(tmp_path):
     assert len(problems) == 1 and "torn" in problems[0]
     kinds = {r["kind"] for r in records}
     assert {"header", "packet", "period", "policy", "step", "summary", "alive"} <= kinds
-    from rhodec_mav.cli.run import replay
+    from rhodec_mav.runtime.replay import verify_log
 
-    again, checks, _ = replay(path)
+    again, checks, _ = verify_log(path)
     assert checks["matches"] and checks["complete"]
     assert again["total_reward"] == summary["total_reward"]
     # a restarting agent's policy query is answered with the current policy

@@ -15,14 +15,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rhodec_mav.cli.run import Processes
 from rhodec_mav.domains.sector_tracking import Estimate, sector_tracking_model
 from rhodec_mav.experiments.sectors import run_seed
 from rhodec_mav.mission import MissionError, load_mission, parse_mission
 from rhodec_mav.runtime import messages as msg
-from rhodec_mav.runtime.ground_station import runtime_settings
+from rhodec_mav.runtime.processes import Processes
 from rhodec_mav.runtime.sector_payload import as_float32
 from rhodec_mav.runtime.sector_planning import SectorModelProvider, fan_yaws, mission_params
+from rhodec_mav.runtime.settings import runtime_settings
 from tests.conftest import REPO
 from tests.runtime_harness import launch, lines, truth, wait_until
 
@@ -137,7 +137,7 @@ def test_sector_mission_points_gimbals_remaps_the_model_resumes_and_replays(proc
 
 def test_fan_anchor_step_is_refused_with_the_key_named(tmp_path, capsys):
     from rhodec_mav.cli.main import main
-    from rhodec_mav.cli.run import free_port
+    from rhodec_mav.runtime.processes import free_port
 
     text = Path(SECTOR).read_text().replace('fan_anchor = "plan"', 'fan_anchor = "step"')
     bad = tmp_path / "bad.toml"

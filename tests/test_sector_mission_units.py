@@ -23,7 +23,6 @@ from rhodec_mav.domains.sector_tracking import (
 )
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime import messages as msg
-from rhodec_mav.runtime.ground_station import runtime_settings
 from rhodec_mav.runtime.payload import CommandRejected
 from rhodec_mav.runtime.sector_payload import SectorPayload, as_float32
 from rhodec_mav.runtime.sector_planning import (
@@ -34,6 +33,7 @@ from rhodec_mav.runtime.sector_planning import (
     sector_index,
     yaw_from_direction,
 )
+from rhodec_mav.runtime.settings import runtime_settings
 from sitl_mock.mission import SitlMission
 from sitl_mock.sector import SectorVehicle, SectorWorld
 from tests.conftest import REPO

@@ -11,9 +11,9 @@ import subprocess
 
 import pytest
 
-from rhodec_mav.cli.run import Processes, python_cmd
 from rhodec_mav.experiments.simulate import PeriodicPlanner, simulate_episode
 from rhodec_mav.mission import load_mission
+from rhodec_mav.runtime.processes import Processes, python_cmd
 from tests.runtime_harness import MISSION, REPO, launch, lines, truth, wait_until
 
 

@@ -14,10 +14,10 @@ import time
 
 import pytest
 
-from rhodec_mav.cli.run import Processes, free_port, python_cmd
 from rhodec_mav.experiments.simulate import PeriodicPlanner, simulate_episode
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime import messages as msg
+from rhodec_mav.runtime.processes import Processes, free_port, python_cmd
 from rhodec_mav.runtime.secure import client_config, write_demo
 from rhodec_mav.runtime.transport import TransportError, ZenohTransport
 from tests.runtime_harness import MISSION, launch, lines, wait_until

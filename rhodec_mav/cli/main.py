@@ -14,7 +14,8 @@ from collections.abc import Sequence
 from rhodec_mav.errors import user_errors
 
 #: Modules that add subcommands, in --help order.
-COMMAND_MODULES = ("rhodec_mav.cli.plan", "rhodec_mav.cli.experiment", "rhodec_mav.cli.run")
+COMMAND_MODULES = ("rhodec_mav.cli.plan", "rhodec_mav.cli.experiment", "rhodec_mav.cli.run",
+                   "rhodec_mav.cli.demo")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -39,6 +39,7 @@ import numpy as np
 from rhodec_mav import sampling
 from rhodec_mav.belief import update
 from rhodec_mav.model import ModelError, Objective, RhoDecPOMDP, shannon_entropy
+from rhodec_mav.returns import objective_total
 
 _ENTROPY_BITS = shannon_entropy(2.0)
 
@@ -92,15 +93,8 @@ class Episode:
 
     def total(self, objective: Objective | str = Objective.PAPER) -> float:
         """The episode's total reward under ``objective`` (module docstring)."""
-        objective = Objective.parse(objective)
-        T = self.steps
-        w = self.discount ** np.arange(T)
-        total = float(np.dot(w, self.expected_reward))
-        if objective.per_step:
-            total -= self.alpha * float(np.dot(w, self.uncertainty[:T]))
-        if objective.terminal:
-            total -= self.alpha * self.discount**T * float(self.uncertainty[T])
-        return total
+        return objective_total(self.expected_reward[:self.steps], self.uncertainty,
+                               self.alpha, self.discount, objective)
 
 
 class Controller(ABC):

@@ -26,18 +26,16 @@ the mission's ``domain.kind``.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from rhodec_mav.model import RhoDecPOMDP
-
-if TYPE_CHECKING:
-    from rhodec_mav.runtime.ground_station import RuntimeSettings
-    from rhodec_mav.runtime.messages import HistoryPacket
+from rhodec_mav.runtime.messages import HistoryPacket
+from rhodec_mav.runtime.settings import RuntimeSettings
 
 #: The histories of one closed period: agent id → (packet, log seq).
-Histories = Mapping[int, tuple["HistoryPacket", int]]
+Histories = Mapping[int, tuple[HistoryPacket, int]]
 
 
 class ModelProvider:

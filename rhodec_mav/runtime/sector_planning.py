@@ -40,7 +40,7 @@ import time
 from collections import OrderedDict, deque
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -60,9 +60,7 @@ from rhodec_mav.domains.sector_tracking import (
 from rhodec_mav.mission import Mission, MissionError
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.runtime.model_provider import Histories, ModelProvider
-
-if TYPE_CHECKING:
-    from rhodec_mav.runtime.ground_station import RuntimeSettings
+from rhodec_mav.runtime.settings import RuntimeSettings
 
 #: Version of the ``model_state`` record this module writes.
 STATE_VERSION = 1
@@ -331,77 +329,3 @@ class SectorModelProvider(ModelProvider):
 def _grid_centre(sm: SectorModel) -> list[float]:
     g = sm.grid
     return [0.5 * float(g.x_edges[0] + g.x_edges[-1]), 0.5 * float(g.y_edges[0] + g.y_edges[-1])]
-
-
-# ---- the demo's report ------------------------------------------------------------------------
-
-
-def demo_report(settings: RuntimeSettings, summary: dict[str, Any], log_path: Any,  # noqa: ANN401
-                truth_path: Any) -> str:  # noqa: ANN401
-    """``rhodec-gcs demo`` on a sector mission: the running system against the in-process
-    experiment (experiments/sectors.py, ρDec-POMDP and sweep) on the same seed and target.
-
-    Over the steps t = 1..K the ground station's KF covers (K = (number of closed periods)·c):
-    mean differential entropy of the KF position estimate (nats), steps with interference
-    (some observer's data corrupted, from the mock's ground truth) and with overlapping
-    sectors, Σ_t ‖μ_t − x_t‖² against the true position (m²), detections fed to the KF. The
-    in-process ρDec-POMDP observes "fed to the KF" (in sector *and* gated), the running
-    agents observe "detected in the sector" (they have no KF), so the two runs part at the
-    first detection the gate rejects; and it solves exactly, the running ground station under
-    its deadline when the step period is > 0."""
-    import json
-
-    from rhodec_mav.experiments.sectors import POLICY_LABELS, run_seed
-    from rhodec_mav.runtime.mission_log import read_log
-
-    c = settings.c
-    records, _ = read_log(log_path)
-    kf: dict[int, tuple[list[float], float]] = {}
-    for r in records:
-        st = r.get("model_state") if r["kind"] == "period" else None
-        if st:
-            t0 = int(r["period"]) * c
-            for j, (m, h) in enumerate(zip(st["step_means"], st["step_entropy_nats"],
-                                           strict=True)):
-                kf[t0 + j + 1] = (m, float(h))
-    truth: dict[int, dict[str, Any]] = {}
-    with open(truth_path, encoding="utf-8") as fh:
-        for line in fh:
-            d = json.loads(line)
-            if d.get("kind") == "step":
-                truth[int(d["step"])] = d
-    K = max(kf, default=0)
-    if K == 0:
-        return "sector tracking: no planning period closed; nothing to compare"
-    ts = range(1, K + 1)
-    sse = sum(float(np.sum((np.asarray(kf[t][0]) - np.asarray(truth[t - 1]["target"])) ** 2))
-              for t in ts)
-    rows = [("running system (distributed)", float(np.mean([kf[t][1] for t in ts])),
-             sum(any(truth[t]["corrupted"]) for t in range(K)),
-             sum(float(truth[t]["overlap"]) > 0.0 for t in range(K)), sse,
-             int(summary.get("model", {}).get("fixes", 0)))]
-    params = replace(mission_params(settings.mission), steps=settings.steps)
-    for name, ep in run_seed(params, settings.seed, ("rho", "sweep"), settings.steps).items():
-        rows.append((f"in-process {POLICY_LABELS[name]}", float(np.mean(ep.entropy[1:K + 1])),
-                     int(np.sum(ep.interference[:K])), int(np.sum(ep.overlap[:K])),
-                     float(np.sum((ep.means[1:K + 1] - np.asarray(
-                         [truth[t - 1]["target"] for t in ts])) ** 2)),
-                     int(np.sum(ep.fed[:K]))))
-    how = ("exact" if settings.solve_deadline is None
-           else f"under a {settings.solve_deadline:g} s deadline")
-    lines = [f"sector tracking, seed {settings.seed}, steps 1..{K} (the ground station's KF; "
-             f"same target and sensor draws for every row)",
-             f"{'':44s}{'mean H [nats]':>14s}{'interference':>14s}{'overlap':>9s}"
-             f"{'SSE vs true [m²]':>18s}{'fixes':>7s}"]
-    for label, h, inter, over, e, fixes in rows:
-        lines.append(f"{label:44s}{h:>14.3f}{inter:>14d}{over:>9d}{e:>18.3f}{fixes:>7d}")
-    lines.append(
-        f"solve per planning step (running ground station, {how}): n = {summary['solves']}, "
-        f"median {summary['solve_ms_median']:.0f} ms, p95 {summary.get('solve_ms_p95', 0):.0f} "
-        f"ms, max {summary['solve_ms_max']:.0f} ms; model build median "
-        f"{summary.get('model', {}).get('build_ms_median', float('nan')):.0f} ms; step period "
-        f"{settings.step_period:g} s")
-    lines.append("(the in-process ρDec-POMDP observes 'fed to the KF' — in sector and gated — the "
-                 "agents 'detected in the sector': the runs part at the first gated-out "
-                 "detection)")
-    return "\n".join(lines)

@@ -1,0 +1,199 @@
+"""What one closed step and one closed period are, computed once for the live ground station
+(:mod:`.ground_station`) and the log verification (:mod:`.replay`), so the two cannot drift.
+
+**A step t** (the monitor, docs/runtime.md): per agent i, in this order,
+
+1. its status packet of step t, if one arrived: (a_t^i, z_{t+1}^i, rule);
+2. else the entry of step t in its history packet of period ⌊t/c⌋ (a stand-in for a lost
+   status);
+3. else *silent*: the world counted it as using its camera, with no observation.
+
+The monitor's belief then moves b_t → b_{t+1} with the step's actions and the observations
+received (undelivered ones summed out); observations impossible under the model are dropped
+(:func:`advance_monitor`).
+
+**A period k** closes with b_{(k+1)c} = :func:`.joint_belief.period_belief` of the known
+histories, marginalising the missing ones with the epoch's policies; when the known
+observations are impossible under those policies (an agent that did not follow them), only the
+actions are kept (:func:`drop_observations`, :func:`close_period_belief`).
+
+**Counts**: a step is *on the policy* when every agent applied it (:func:`on_policy`), *off* it
+when some agent used the fallback rule, missed the step or was silent (:func:`off_policy`);
+radar uses per agent and steps with every radar on (interference, :func:`radar_counts`);
+:class:`StepTotals` keeps the running sums.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from rhodec_mav.belief import ZeroProbabilityHistory
+from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.policy import LocalPolicy
+from rhodec_mav.runtime import messages as msg
+from rhodec_mav.runtime.joint_belief import PeriodBelief, period_belief, step_belief
+
+if TYPE_CHECKING:
+    from rhodec_mav.runtime.model_provider import ModelProvider
+
+#: The rule of an agent the ground station heard nothing from for a step.
+SILENT = "silent"
+#: Rules that mean the agent was not on the planned policy at a step.
+OFF_POLICY_RULES = ("fallback", "missed", SILENT)
+#: Why a period's known observations were dropped (the ``note`` of its ``period`` record).
+DROPPED_NOTE = "observations inconsistent with the missing agents' policies: dropped"
+
+#: One agent's period history: (action, observation or None) per step; None = missing.
+History = list[tuple[int, int | None]] | None
+
+
+@dataclass(frozen=True)
+class ResolvedStep:
+    """Step t as the monitor counts it (module docstring): per agent (0-based) the action, the
+    observation (None: none delivered) and the rule; ``used`` = agent id → log seq of the status
+    packet used (None: none), ``from_history`` = agent id → log seq of the history packet whose
+    entry stood in for the status."""
+
+    actions: tuple[int, ...]
+    observations: tuple[int | None, ...]
+    rules: tuple[str, ...]
+    used: dict[str, int | None]
+    from_history: dict[str, int]
+
+
+def resolve_step(
+    n_agents: int,
+    camera: Sequence[int],
+    status_of: Callable[[int], tuple[msg.StatusPacket, int] | None],
+    entry_of: Callable[[int], tuple[msg.HistoryEntry, int] | None],
+) -> ResolvedStep:
+    """Resolve one step from what arrived (module docstring).
+
+    Parameters
+    ----------
+    n_agents : the team size n
+    camera : per agent (0-based) the index of its camera action (what a silent agent used)
+    status_of : agent id (1-based) → (status packet of the step, its log seq), or None
+    entry_of : agent id → (history entry of the step, the history packet's log seq), or None;
+        asked only when there is no status
+    """
+    acts: list[int] = []
+    obs: list[int | None] = []
+    rules: list[str] = []
+    used: dict[str, int | None] = {}
+    from_history: dict[str, int] = {}
+    for a in range(1, n_agents + 1):
+        got = status_of(a)
+        if got is not None:
+            p, seq = got
+            acts.append(p.action)
+            obs.append(p.observation)
+            rules.append(p.rule)
+            used[str(a)] = seq
+            continue
+        used[str(a)] = None
+        sub = entry_of(a)
+        if sub is not None:
+            e, hseq = sub
+            acts.append(e.action)
+            obs.append(e.observation)
+            rules.append(e.rule)
+            from_history[str(a)] = hseq
+        else:
+            acts.append(int(camera[a - 1]))
+            obs.append(None)
+            rules.append(SILENT)
+    return ResolvedStep(tuple(acts), tuple(obs), tuple(rules), used, from_history)
+
+
+def advance_monitor(provider: ModelProvider, default_model: RhoDecPOMDP, c: int, t: int,
+                    belief: np.ndarray, actions: Sequence[int],
+                    observations: Sequence[int | None]) -> tuple[np.ndarray, float, np.ndarray]:
+    """The monitor at step t: (b_t, ρ(b_t, a_t), b_{t+1}).
+
+    M = the provider's model of epoch ⌊t/c⌋ (``default_model`` while it has none);
+    b_t = ``provider.step_prior(t, belief)`` with ``belief`` the filtered belief after step
+    t − 1; b_{t+1} = the exact step update on M with the observations received, or with none
+    when they are impossible under M.
+    """
+    model = provider.model(t // c) or default_model
+    b = provider.step_prior(t, belief)
+    rho = float(model.rho(b, model.joint_action(list(actions))))
+    try:
+        post, _ = step_belief(model, b, list(actions), list(observations))
+    except ZeroProbabilityHistory:
+        post, _ = step_belief(model, b, list(actions), [None] * len(actions))
+    return b, rho, post
+
+
+def known_history(packet: msg.HistoryPacket | None) -> History:
+    """A complete history packet's (action, observation) per step; None for no packet or an
+    incomplete one (the period closes as if it were missing)."""
+    if packet is None or not packet.complete:
+        return None
+    return [(e.action, e.observation) for e in packet.entries if e]
+
+
+def drop_observations(histories: Sequence[History]) -> list[History]:
+    """The same histories with every observation removed (actions kept)."""
+    return [None if h is None else [(a, None) for a, _ in h] for h in histories]
+
+
+def close_period_belief(model: RhoDecPOMDP, prior: np.ndarray,
+                        policies: Sequence[LocalPolicy | None], histories: Sequence[History],
+                        c: int) -> tuple[PeriodBelief, str]:
+    """(b after the period, note): :func:`.joint_belief.period_belief` of ``histories`` from
+    ``prior``; if the known observations are impossible under ``policies``, the same with the
+    observations dropped and the note :data:`DROPPED_NOTE` (else the note is empty)."""
+    try:
+        return period_belief(model, prior, list(policies), list(histories), c), ""
+    except ZeroProbabilityHistory:
+        blind = drop_observations(histories)
+        return period_belief(model, prior, list(policies), blind, c), DROPPED_NOTE
+
+
+def on_policy(rules: Sequence[str]) -> bool:
+    """Every agent applied its planned policy at the step."""
+    return all(r == "policy" for r in rules)
+
+
+def off_policy(rules: Sequence[str]) -> bool:
+    """Some agent used the fallback rule, missed the step or was silent."""
+    return any(r in OFF_POLICY_RULES for r in rules)
+
+
+def radar_counts(model: RhoDecPOMDP, actions: Sequence[Sequence[int]]) -> tuple[list[int], int]:
+    """(radar uses per agent, steps with every agent on radar — interference) of per-step joint
+    actions; zeros for a model without a ``radar`` action name."""
+    names = model.action_names or ()
+    n = model.n_agents
+    radar = [sum(1 for a in actions if names and names[i][a[i]] == "radar") for i in range(n)]
+    both = sum(1 for a in actions if names and all(names[i][a[i]] == "radar" for i in range(n)))
+    return radar, both
+
+
+@dataclass
+class StepTotals:
+    """Running aggregates the ground station keeps instead of the per-step history (which is
+    in the mission log): closed steps, steps on the planned policy and off it (as the summary
+    counts them), Σ_t γ^t ρ(b_t, a_t) over the closed steps (the monitor's reward so far; the
+    total reward of the paper objective once the mission is over), solves and marginalised
+    periods."""
+
+    steps: int = 0
+    policy_steps: int = 0
+    fallback_steps: int = 0
+    discounted_rho: float = 0.0
+    solves: int = 0
+    marginalised_periods: int = 0
+
+    def add_step(self, t: int, rho: float, discount: float, rules: Sequence[str]) -> None:
+        """Count step t with reward ρ(b_t, a_t) = ``rho`` and the agents' ``rules``."""
+        self.steps += 1
+        self.discounted_rho += discount**t * rho
+        self.policy_steps += on_policy(rules)
+        self.fallback_steps += off_policy(rules)
