@@ -131,8 +131,8 @@ def test_ground_station_state_stays_bounded(tmp_path):
 
         def spy(*args):
             out = record(*args)
-            sizes.append((len(gs.plan_beliefs), len(gs.plan_policies), len(gs.periods), len(gs.steps),
-                          len(gs._hist_index), len(gs._policy_packets)))
+            sizes.append((len(gs.plan_beliefs), len(gs.plan_policies), len(gs.periods),
+                          len(gs.steps), len(gs._hist_index), len(gs._policy_packets)))
             return out
 
         gs._record_step = spy

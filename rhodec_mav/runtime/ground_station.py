@@ -54,7 +54,7 @@ from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.epoch_planning import PlannedEpoch, policy_packets, solve_epoch
 from rhodec_mav.runtime.gcs_state import AgentView, OpenPeriod, OpenStep
 from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog
-from rhodec_mav.runtime.model_provider import make_provider
+from rhodec_mav.runtime.providers import make_provider
 from rhodec_mav.runtime.settings import RuntimeSettings, camera_actions
 from rhodec_mav.runtime.step_resolution import (
     StepTotals,

@@ -19,8 +19,8 @@ the monitor's belief over M_e's states is at a step. With c the communication pe
 :class:`FixedModel` is the MAV mission's provider: M_e = the mission's model for every e,
 b_{(k+1)c} planned from as it is. The sector-tracking mission's provider (a Kalman filter
 re-mapped to a 5×5 grid per planning step) is
-:class:`rhodec_mav.runtime.sector_planning.SectorModelProvider`; :func:`make_provider` picks by
-the mission's ``domain.kind``.
+:class:`rhodec_mav.runtime.sector_planning.SectorModelProvider`;
+:func:`rhodec_mav.runtime.providers.make_provider` picks by the mission's ``domain.kind``.
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ import numpy as np
 
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.runtime.messages import HistoryPacket
-from rhodec_mav.runtime.settings import RuntimeSettings
 
 #: The histories of one closed period: agent id → (packet, log seq).
 Histories = Mapping[int, tuple[HistoryPacket, int]]
@@ -76,12 +75,3 @@ class ModelProvider:
 
 class FixedModel(ModelProvider):
     """M_e = the mission's model for every epoch (the MAV mission)."""
-
-
-def make_provider(settings: RuntimeSettings) -> ModelProvider:
-    """The provider of the mission's ``domain.kind``."""
-    if settings.mission.domain_kind == "sector_tracking":
-        from rhodec_mav.runtime.sector_planning import SectorModelProvider
-
-        return SectorModelProvider(settings)
-    return FixedModel(settings.model)

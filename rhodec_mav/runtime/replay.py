@@ -26,7 +26,7 @@ import numpy as np
 from rhodec_mav.policy import JointPolicy
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.mission_log import read_log
-from rhodec_mav.runtime.model_provider import make_provider
+from rhodec_mav.runtime.providers import make_provider
 from rhodec_mav.runtime.settings import camera_actions, runtime_settings
 from rhodec_mav.runtime.step_resolution import (
     advance_monitor,
