@@ -71,7 +71,7 @@ _BITS = shannon_entropy(2.0)
 #: Test hook, inert unless set: with ``RHODEC_GCS_KILL_AFTER_PERIOD=k`` in its environment the
 #: ground station SIGKILLs itself right after writing the ``period`` record of period k and
 #: before the ``policy`` record of epoch k + 1 (the crash window of
-#: tests/test_faults_crash.py). Never set it in the field.
+#: tests/e2e/test_crash_recovery.py). Never set it in the field.
 KILL_AFTER_PERIOD_ENV = "RHODEC_GCS_KILL_AFTER_PERIOD"
 
 
@@ -539,7 +539,7 @@ class GroundStation:
         self._prune_planning()
         # _publish_epoch writes the period and policy records (flushed to the OS) before the
         # puts and leaves the fsync off the history-in -> policy-out path (poll → sync); a
-        # kill between the two records is covered by resume (test_faults_crash.py).
+        # kill between the two records is covered by resume (tests/e2e/test_crash_recovery.py).
         self._publish_epoch(planned, period_record={
             "period": k, "start_step": k * c, "reason": reason, "used": used,
             "missing": list(missing), "prior": prior, "belief": post,

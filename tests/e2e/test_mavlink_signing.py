@@ -9,19 +9,10 @@ import json
 import os
 import subprocess
 
-import pytest
-
 from rhodec_mav.experiments.simulate import PeriodicPlanner, simulate_episode
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime.processes import Processes, python_cmd
 from tests.runtime_harness import MISSION, REPO, launch, lines, truth, wait_until
-
-
-@pytest.fixture
-def procs():
-    p = Processes()
-    yield p
-    p.stop_all()
 
 
 def intruder(procs: Processes, port: int, seconds: float, key: str | None = None

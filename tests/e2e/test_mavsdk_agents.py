@@ -6,7 +6,7 @@ from pathlib import Path
 
 from rhodec_mav.runtime.mavsdk_backend import mavsdk_url
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def test_pymavlink_connection_strings_become_mavsdk_urls():

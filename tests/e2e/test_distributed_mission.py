@@ -18,7 +18,6 @@ from rhodec_mav.experiments.simulate import PeriodicPlanner, simulate_episode
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime.mission_log import read_log
 from rhodec_mav.runtime.processes import (
-    Processes,
     agent_cmd,
     free_port,
     gcs_cmd,
@@ -30,13 +29,6 @@ from tests.runtime_harness import lines, wait_until
 
 MISSION = str(REPO / "missions" / "two_mav_tracking.toml")
 PERIOD = 0.02
-
-
-@pytest.fixture
-def procs():
-    p = Processes()
-    yield p
-    p.stop_all()
 
 
 def launch(procs, tmp_path, c, steps, *, step_timeout=1.0, history_timeout=0.5, period=PERIOD):

@@ -12,19 +12,11 @@ import time
 import pytest
 
 from rhodec_mav.mission import MissionError, load_mission
-from rhodec_mav.runtime.processes import Processes
 from rhodec_mav.runtime.settings import runtime_settings
 from rhodec_mav.runtime.transport import FaultyTransport, MemoryBus, TransportError
 from tests.runtime_harness import MISSION, agent_rules, launch, true_outcome
 
 PERIOD = 0.02
-
-
-@pytest.fixture
-def procs():
-    p = Processes()
-    yield p
-    p.stop_all()
 
 
 def _pattern(seed: int, loss: float, n: int = 2000) -> list[bool]:

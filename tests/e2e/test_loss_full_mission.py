@@ -6,15 +6,7 @@ from __future__ import annotations
 
 import pytest
 
-from rhodec_mav.runtime.processes import Processes
-from tests.test_faults_loss import lossy_run
-
-
-@pytest.fixture
-def procs():
-    p = Processes()
-    yield p
-    p.stop_all()
+from tests.e2e.test_loss_and_delay import lossy_run
 
 
 @pytest.mark.slow

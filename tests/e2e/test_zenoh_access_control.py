@@ -17,7 +17,7 @@ import pytest
 from rhodec_mav.experiments.simulate import PeriodicPlanner, simulate_episode
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime import messages as msg
-from rhodec_mav.runtime.processes import Processes, free_port, python_cmd
+from rhodec_mav.runtime.processes import free_port, python_cmd
 from rhodec_mav.runtime.secure import client_config, write_demo
 from rhodec_mav.runtime.transport import TransportError, ZenohTransport
 from tests.runtime_harness import MISSION, launch, lines, wait_until
@@ -25,13 +25,6 @@ from tests.runtime_harness import MISSION, launch, lines, wait_until
 NAME = "two_mav_tracking"
 KEYS = msg.Keys(NAME)
 FORGED_SEQ = 777_777
-
-
-@pytest.fixture
-def procs():
-    p = Processes()
-    yield p
-    p.stop_all()
 
 
 def forged_history(agent: int, seq: int) -> bytes:

@@ -15,15 +15,7 @@ import pytest
 
 from rhodec_mav.runtime.ground_station import KILL_AFTER_PERIOD_ENV
 from rhodec_mav.runtime.mission_log import read_log
-from rhodec_mav.runtime.processes import Processes
 from tests.runtime_harness import launch, lines, true_outcome, wait_until
-
-
-@pytest.fixture
-def procs():
-    p = Processes()
-    yield p
-    p.stop_all()
 
 
 def closed_steps(log) -> int:

@@ -19,7 +19,6 @@ from rhodec_mav.domains.sector_tracking import Estimate, sector_tracking_model
 from rhodec_mav.experiments.sectors import run_seed
 from rhodec_mav.mission import MissionError, load_mission, parse_mission
 from rhodec_mav.runtime import messages as msg
-from rhodec_mav.runtime.processes import Processes
 from rhodec_mav.runtime.sector_payload import as_float32
 from rhodec_mav.runtime.sector_planning import SectorModelProvider, fan_yaws, mission_params
 from rhodec_mav.runtime.settings import runtime_settings
@@ -28,13 +27,6 @@ from tests.runtime_harness import launch, lines, truth, wait_until
 
 SECTOR = str(REPO / "missions" / "sector_tracking.toml")
 STEPS, C = 15, 3
-
-
-@pytest.fixture
-def procs():
-    p = Processes()
-    yield p
-    p.stop_all()
 
 
 def acted(work, step: int) -> bool:

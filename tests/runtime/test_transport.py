@@ -106,5 +106,5 @@ def test_interpreter_exits_with_a_callback_subscriber():
         print("closed")
     """)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         timeout=20, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
+                         timeout=20, cwd=str(__import__("pathlib").Path(__file__).parents[2]))
     assert out.returncode == 0 and "closed" in out.stdout

@@ -1,0 +1,1 @@
+"""Tests of the sitl (see the module docstrings)."""
