@@ -1,6 +1,6 @@
 """Start a whole mission as processes on loopback (SITL mock, ground station, one agent per MAV)
 on free ports, for the issue-#8 tests and ``benchmarks/soak.py``. Every process is started
-through :class:`rhodec_mav.cli.run.Processes`, which stops each one by its PID."""
+through :class:`rhodec_mav.runtime.processes.Processes`, which stops each one by its PID."""
 
 from __future__ import annotations
 
