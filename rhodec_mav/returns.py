@@ -6,7 +6,7 @@ uncertainty (t = 0..T), α the uncertainty weight and γ the discount:
     total = Σ_{t<T} γ^t e_t − α Σ_{t<T} γ^t u_t   (if the objective has per-step terms)
                             − α γ^T u_T          (if it has the final term)
 
-The in-process simulator (``experiments.simulate.Episode.total``) and the running system's
+The in-process simulator (``experiments.simulate.SimulatedEpisode.total``) and the running system's
 summary (``runtime.summary.episode_total``) both call :func:`objective_total`, so the two
 totals are one formula.
 """

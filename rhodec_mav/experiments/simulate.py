@@ -19,7 +19,7 @@ through :func:`~rhodec_mav.sampling.action_stream`; so the same seed gives the s
 under every controller (common random numbers; in the MAV domain T does not depend on a) and a
 distributed run of the same seed reproduces an episode step for step.
 
-Episode totals (with γ the model's discount; :meth:`Episode.total`):
+Episode totals (with γ the model's discount; :meth:`SimulatedEpisode.total`):
 
 * ``paper``:               Σ_{t<T} γ^t ρ(b_t, a_t)
 * ``final``:               Σ_{t<T} γ^t Σ_s R(s, a_t) b_t(s) − α γ^T g(b_T)
@@ -57,7 +57,7 @@ class PlanRecord:
 
 
 @dataclass(frozen=True)
-class Episode:
+class SimulatedEpisode:
     """Everything that happened in one simulated episode of T = ``steps`` decisions.
 
     Arrays (n agents, S states):
@@ -225,11 +225,11 @@ def simulate_episode(
     seed: int,
     steps: int,
     b0: np.ndarray | None = None,
-) -> Episode:
+) -> SimulatedEpisode:
     """Run one episode of ``steps`` decisions of ``controller`` with world seed ``seed``.
 
     ``b0`` (default ``model.b0``) is both the distribution of s_0 and the initial belief.
-    See the module docstring for the order of events and :class:`Episode` for the record.
+    See the module docstring for the order of events and :class:`SimulatedEpisode` for the record.
     """
     if steps < 0:
         raise ValueError(f"steps must be ≥ 0, got {steps}")
@@ -270,7 +270,7 @@ def simulate_episode(
     expected = np.einsum("ts,st->t", beliefs[:T], model.R[:, joint_actions]) if T else np.zeros(0)
     rho = expected - model.alpha * uncertainty[:T]
     state_reward = model.R[states[:T], joint_actions] if T else np.zeros(0)
-    return Episode(
+    return SimulatedEpisode(
         controller=controller.name,
         seed=int(seed),
         steps=T,

@@ -81,32 +81,19 @@ def resolve_step(
     entry_of : agent id → (history entry of the step, the history packet's log seq), or None;
         asked only when there is no status
     """
-    acts: list[int] = []
-    obs: list[int | None] = []
-    rules: list[str] = []
+    picked: list[tuple[int, int | None, str]] = []
     used: dict[str, int | None] = {}
     from_history: dict[str, int] = {}
     for a in range(1, n_agents + 1):
         got = status_of(a)
-        if got is not None:
-            p, seq = got
-            acts.append(p.action)
-            obs.append(p.observation)
-            rules.append(p.rule)
-            used[str(a)] = seq
-            continue
-        used[str(a)] = None
-        sub = entry_of(a)
+        sub = entry_of(a) if got is None else None
+        used[str(a)] = None if got is None else got[1]
         if sub is not None:
-            e, hseq = sub
-            acts.append(e.action)
-            obs.append(e.observation)
-            rules.append(e.rule)
-            from_history[str(a)] = hseq
-        else:
-            acts.append(int(camera[a - 1]))
-            obs.append(None)
-            rules.append(SILENT)
+            from_history[str(a)] = sub[1]
+        known = got[0] if got is not None else (sub[0] if sub is not None else None)
+        picked.append((int(camera[a - 1]), None, SILENT) if known is None
+                      else (known.action, known.observation, known.rule))
+    acts, obs, rules = zip(*picked, strict=True) if picked else ((), (), ())
     return ResolvedStep(tuple(acts), tuple(obs), tuple(rules), used, from_history)
 
 
