@@ -10,7 +10,8 @@ step over the samples past the warm-up::
 
     .venv/bin/python benchmarks/memory_growth.py --mavs 8 --steps 900 --period 0.1
 
-Every process is started through :class:`rhodec_mav.runtime.processes.Processes` and stopped by its PID.
+Every process is started through :class:`rhodec_mav.runtime.processes.Processes` and stopped
+by its PID.
 """
 
 from __future__ import annotations

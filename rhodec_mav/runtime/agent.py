@@ -328,12 +328,12 @@ class Agent:
             self.close()
 
     def _run(self) -> int:
-        s = self.settings
-        self._say(f"waiting for a policy from the ground station (up to {s.startup_timeout:g} s)")
-        if not self._wait_policy(0, s.startup_timeout):
+        cfg = self.settings
+        self._say(f"waiting for a policy from the ground station (up to {cfg.startup_timeout:g} s)")
+        if not self._wait_policy(0, cfg.startup_timeout):
             if self.stop.is_set():
                 return 0
-            raise AgentError(f"no policy from the ground station within {s.startup_timeout:g} s "
+            raise AgentError(f"no policy from the ground station within {cfg.startup_timeout:g} s "
                              f"(is 'rhodec-gcs run' up and reachable?)")
         self._adopt(max(p.start_step for p in self.pending.values()))
         assert self.policy is not None
@@ -345,23 +345,23 @@ class Agent:
         boundary = k  # boundaries up to here are handled
         names = self.model.action_names[self.i] if self.model.action_names else ()
         onames = self.model.observation_names[self.i] if self.model.observation_names else ()
-        while k < s.steps and not self.stop.is_set():
+        while k < cfg.steps and not self.stop.is_set():
             self._drain()
             # every period boundary passed since the last step: publish its history
             for b in range(boundary + 1, k + 1):
-                if b % s.c == 0:
-                    self.publish_history(b // s.c - 1)
-                    for p in self.resend_periods(b // s.c - 1):
+                if b % cfg.c == 0:
+                    self.publish_history(b // cfg.c - 1)
+                    for p in self.resend_periods(b // cfg.c - 1):
                         self.publish_history(p, resend=True)
             boundary = k
-            if k % s.c == 0 and k > self.first_step and not behind:
-                if not self._wait_policy(k, s.policy_timeout):
-                    self._say(f"step {k}: no policy of epoch {k // s.c} within "
-                              f"{s.policy_timeout:g} s; continuing")
+            if k % cfg.c == 0 and k > self.first_step and not behind:
+                if not self._wait_policy(k, cfg.policy_timeout):
+                    self._say(f"step {k}: no policy of epoch {k // cfg.c} within "
+                              f"{cfg.policy_timeout:g} s; continuing")
             self._adopt(k)
             action, rule = self.decide(k)
-            if s.step_period > 0 and last_start is not None and not behind:
-                delay = last_start + s.step_period - self.clock()
+            if cfg.step_period > 0 and last_start is not None and not behind:
+                delay = last_start + cfg.step_period - self.clock()
                 if delay > 0:
                     self.stop.wait(delay)
             last_start = self.clock()
@@ -369,7 +369,7 @@ class Agent:
             self.fresh = False
             behind = False
             for t, entry in settled:
-                if t >= s.steps:
+                if t >= cfg.steps:
                     continue
                 self.entries[t] = entry
                 if (report := self.payload.sensor_report(t)) is not None:
@@ -390,19 +390,19 @@ class Agent:
                           f"{desc} ({1000 * (self.clock() - last_start):.1f} ms)")
             k = nxt
             # bounded memory: nothing older than the resend window is needed again
-            for t in [t for t in self.entries if t < k - s.c * (self.MAX_RESEND + 2)]:
+            for t in [t for t in self.entries if t < k - cfg.c * (self.MAX_RESEND + 2)]:
                 del self.entries[t]
                 self.reports.pop(t, None)
-        if k >= s.steps and not self.stop.is_set():
-            for b in range(boundary + 1, s.steps + 1):
-                if b % s.c == 0:
-                    self.publish_history(b // s.c - 1)
+        if k >= cfg.steps and not self.stop.is_set():
+            for b in range(boundary + 1, cfg.steps + 1):
+                if b % cfg.c == 0:
+                    self.publish_history(b // cfg.c - 1)
             # the last histories once more (nothing acknowledges them: no policy follows)
             for back in range(self.RESEND_PERIODS + 1):
                 if self.stop.wait(0.05):
                     break
-                if (s.steps - s.steps % s.c) // s.c - 1 - back >= 0:
-                    self.publish_history((s.steps - s.steps % s.c) // s.c - 1 - back,
+                if (cfg.steps - cfg.steps % cfg.c) // cfg.c - 1 - back >= 0:
+                    self.publish_history((cfg.steps - cfg.steps % cfg.c) // cfg.c - 1 - back,
                                          resend=True)
         self._say(f"mission over after step {k - 1}; rejected packets: "
                   f"{self.rejects.total}")
