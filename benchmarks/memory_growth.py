@@ -10,7 +10,8 @@ step over the samples past the warm-up::
 
     .venv/bin/python benchmarks/memory_growth.py --mavs 8 --steps 900 --period 0.1
 
-Every process is started through :class:`rhodec_mav.cli.run.Processes` and stopped by its PID.
+Every process is started through :class:`rhodec_mav.runtime.processes.Processes` and stopped
+by its PID.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.soak import fleet_mission, rss_mb  # noqa: E402
-from rhodec_mav.cli.run import Processes  # noqa: E402
+from rhodec_mav.runtime.processes import Processes  # noqa: E402
 from tests.runtime_harness import launch  # noqa: E402
 
 

@@ -13,16 +13,16 @@ import threading
 import numpy as np
 import pytest
 
+from rhodec_mav.domains.sector_kf import gated, make_kf, project_to_box
+from rhodec_mav.domains.sector_simulation import make_world, sense
 from rhodec_mav.domains.sector_tracking import (
     SectorTrackingParams,
     initial_estimate,
     sector_fan,
     sector_tracking_model,
 )
-from rhodec_mav.experiments.sectors import gated, make_kf, make_world, project_to_box, sense
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime import messages as msg
-from rhodec_mav.runtime.ground_station import runtime_settings
 from rhodec_mav.runtime.payload import CommandRejected
 from rhodec_mav.runtime.sector_payload import SectorPayload, as_float32
 from rhodec_mav.runtime.sector_planning import (
@@ -33,6 +33,7 @@ from rhodec_mav.runtime.sector_planning import (
     sector_index,
     yaw_from_direction,
 )
+from rhodec_mav.runtime.settings import runtime_settings
 from sitl_mock.mission import SitlMission
 from sitl_mock.sector import SectorVehicle, SectorWorld
 from tests.conftest import REPO
