@@ -1,4 +1,4 @@
-"""Planner benchmark: every row of optimal_values.tsv plus the MAV domain, per variant.
+"""Planner benchmark: every row of benchmark_values.tsv plus the MAV domain, per variant.
 
 For each point (problem, discount, horizon) and each planner variant it prints the value
 found, whether it matches the published value (1e-6) and every other variant, nodes
@@ -22,7 +22,6 @@ and its anytime answer printed: best value found, upper bound, gap.
 from __future__ import annotations
 
 import argparse
-import csv
 import multiprocessing as mp
 import statistics
 import sys
@@ -30,7 +29,6 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-PROBLEMS = REPO.parent / "shared" / "problems"
 sys.path.insert(0, str(REPO))
 
 MAV_POINTS = [
@@ -46,7 +44,8 @@ MAV_POINTS = [
 
 
 def load(problem: str, discount: float):  # noqa: ANN201
-    """A benchmark model: a shared .dpomdp name, or mav_<topology>[_<n>mav][_<objective>]."""
+    """A benchmark model: a benchmark name (domains/benchmarks.py) or
+    mav_<topology>[_<n>mav][_<objective>]."""
     if problem.startswith("mav_"):
         from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions
 
@@ -60,9 +59,9 @@ def load(problem: str, discount: float):  # noqa: ANN201
         return mav_tracking_model(
             topology=parts[1], objective=objective, mav_positions=spread_positions(n_mavs)
         )
-    from rhodec_mav.domains.dpomdp import read_dpomdp
+    from rhodec_mav.domains.benchmarks import benchmark_model
 
-    return read_dpomdp(PROBLEMS / f"{problem}.dpomdp", discount=discount)
+    return benchmark_model(problem, discount=discount)
 
 
 VARIANTS = {
@@ -180,7 +179,7 @@ def main() -> int:
         "--suite",
         choices=("published", "mav"),
         default="published",
-        help="published: optimal_values.tsv + the paper's MAV values (default); "
+        help="published: benchmark_values.tsv + the paper's MAV values (default); "
         "mav: the MAV domain with 2, 3, 4 MAVs, objectives paper and final, "
         "h = 2..6 until a horizon does not finish",
     )
@@ -196,12 +195,9 @@ def main() -> int:
         if v not in VARIANTS:
             ap.error(f"unknown variant {v!r} (known: {', '.join(VARIANTS)})")
 
-    with open(PROBLEMS / "optimal_values.tsv", newline="") as fh:
-        lines = [ln for ln in fh if ln.strip() and not ln.startswith("#")]
-    points = [
-        (r["problem"], float(r["discount"]), int(r["horizon"]), float(r["value"]))
-        for r in csv.DictReader(lines, delimiter="\t")
-    ]
+    from rhodec_mav.domains.benchmarks import benchmark_values
+
+    points = [(r.problem, r.discount, r.horizon, r.value) for r in benchmark_values()]
     points += MAV_POINTS
     if args.suite == "mav":
         points = [

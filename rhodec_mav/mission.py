@@ -186,13 +186,38 @@ def _replace(m: Mission, **changes: object) -> Mission:
     return dataclasses.replace(m, **changes)  # type: ignore[arg-type]
 
 
+def resolve_mission(path: str | Path) -> Path:
+    """The mission file that ``path`` names: the path itself when it exists; else the
+    packaged mission (:mod:`rhodec_mav.missions`) when ``path`` is a bare name
+    (``two_mav_tracking`` or ``two_mav_tracking.toml``) or ``missions/NAME.toml`` (the
+    checkout's spelling, also valid after a wheel install); else ``path`` unchanged."""
+    from rhodec_mav.missions import packaged_mission
+
+    p = Path(path)
+    if p.exists():
+        return p
+    parts = p.parts
+    if len(parts) == 1 or (len(parts) == 2 and parts[0] == "missions"):
+        found = packaged_mission(parts[-1])
+        if found is not None:
+            return found
+    return p
+
+
 def load_mission(path: str | Path) -> Mission:
-    """Read and validate a mission file (module docstring for the format)."""
-    path = Path(path)
+    """Read and validate a mission file (module docstring for the format).
+
+    ``path`` may also name a packaged mission (:func:`resolve_mission`).
+    """
+    from rhodec_mav.missions import mission_names
+
+    path = resolve_mission(path)
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
-        raise MissionError(f"{path}: no such mission file") from None
+        raise MissionError(
+            f"{path}: no such mission file (packaged missions: {', '.join(mission_names())})"
+        ) from None
     except OSError as exc:
         raise MissionError(f"{path}: cannot read ({exc.strerror})") from None
     return parse_mission(text, source=str(path), base=path.parent)

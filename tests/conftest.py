@@ -16,10 +16,13 @@ PROBLEMS = REPO.parent / "shared" / "problems"
 
 @pytest.fixture(scope="session")
 def problems_dir() -> Path:
-    if not (PROBLEMS / "optimal_values.tsv").exists():
-        pytest.fail(
-            f"benchmark problems not found at {PROBLEMS} (shared/ must sit beside the repo)"
-        )
+    """The MADP problem files (``../shared/problems``); tests that read them skip without.
+
+    Tests of planners use the generated models of :mod:`rhodec_mav.domains.benchmarks`
+    instead, which run in any clone.
+    """
+    if not (PROBLEMS / "dectiger.dpomdp").exists():
+        pytest.skip(f"MADP problem files not found at {PROBLEMS} (shared/ beside the repo)")
     return PROBLEMS
 
 

@@ -221,9 +221,19 @@ def mission_target(text: str, base: Path) -> str:
 
 # ---- .dpomdp ---------------------------------------------------------------------------------
 
-DPOMDP_TEXTS = [(PROBLEMS / f).read_text() for f in ("dectiger.dpomdp", "example.dpomdp",
-                                                      "2generals.dpomdp")
-                if (PROBLEMS / f).exists()]
+def _dpomdp_texts() -> list[str]:
+    """Seed texts: MADP's own files where ../shared is present, else generated ones."""
+    files = [PROBLEMS / f for f in ("dectiger.dpomdp", "example.dpomdp", "2generals.dpomdp")]
+    texts = [f.read_text() for f in files if f.exists()]
+    if not texts:
+        from rhodec_mav.domains.benchmarks import benchmark_model
+        from rhodec_mav.domains.dpomdp import dumps_dpomdp
+
+        texts = [dumps_dpomdp(benchmark_model(n)) for n in ("dectiger", "2generals")]
+    return texts
+
+
+DPOMDP_TEXTS = _dpomdp_texts()
 _tokens = st.sampled_from([
     "0", "1", "2", "-1", "1e-300", "1e300", "nan", "inf", "0.5", "*", ":", "uniform",
     "identity", "999999999999", "1e9", "states:", "agents:", "T:", "O:", "R:", "start:",

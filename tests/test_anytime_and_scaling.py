@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from rhodec_mav.domains.dpomdp import read_dpomdp
+from rhodec_mav.domains.benchmarks import benchmark_model
 from rhodec_mav.domains.mav_tracking import mav_tracking_model
 from rhodec_mav.planners import BruteForce, MAAStar, solve
 from rhodec_mav.planners.bayesian_game import BGPolicyStream, policy_value
@@ -38,9 +38,9 @@ VARIANTS = [
     "variant", VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items())
 )
 def test_every_variant_finds_the_published_value(
-    problems_dir, problem, discount, horizon, value, variant
+    problem, discount, horizon, value, variant
 ):
-    model = read_dpomdp(problems_dir / f"{problem}.dpomdp", discount=discount)
+    model = benchmark_model(problem, discount=discount)
     sol = solve(MAAStar(**variant), model, horizon)
     assert sol.value == pytest.approx(value, abs=1e-6)
     assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)
@@ -57,8 +57,8 @@ def test_every_variant_finds_the_published_value(
         ("GridSmall", 5, 2.9704960768),
     ],
 )
-def test_longer_horizons_with_qbg(problems_dir, problem, horizon, value):
-    model = read_dpomdp(problems_dir / f"{problem}.dpomdp", discount=1.0)
+def test_longer_horizons_with_qbg(problem, horizon, value):
+    model = benchmark_model(problem, discount=1.0)
     assert solve(MAAStar("qbg"), model, horizon).value == pytest.approx(value, abs=1e-6)
 
 
@@ -119,8 +119,8 @@ def test_clustering_merges_only_equivalent_histories():
     assert np.allclose(q[0], p[0] + p[2])
 
 
-def test_clustering_shrinks_the_search_of_broadcast_channel(problems_dir):
-    model = read_dpomdp(problems_dir / "broadcastChannel.dpomdp")
+def test_clustering_shrinks_the_search_of_broadcast_channel():
+    model = benchmark_model("broadcastChannel")
     on = solve(MAAStar("mpomdp"), model, 5)
     off = solve(MAAStar("mpomdp", clustering=False), model, 5)
     assert on.value == pytest.approx(off.value, abs=1e-9) == pytest.approx(4.79)
@@ -141,8 +141,8 @@ def test_deadline_answers_in_time_with_valid_policy_and_bound():
     assert sol.gap > 0 and not sol.optimal
 
 
-def test_anytime_policy_found_before_deadline_is_reported_with_its_value(problems_dir):
-    model = read_dpomdp(problems_dir / "dectiger.dpomdp")
+def test_anytime_policy_found_before_deadline_is_reported_with_its_value():
+    model = benchmark_model("dectiger")
     sol = solve(MAAStar("mpomdp"), model, 6, deadline=0.3)
     assert sol.stats["stopped"] in ("deadline", "optimal")
     assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)
@@ -160,8 +160,8 @@ def test_memory_limit_stops_with_a_clear_result():
 
 @pytest.mark.parametrize("deadline", [0.02, 0.1, 0.3])
 @pytest.mark.parametrize("heuristic", ["mpomdp", "qbg"])
-def test_anytime_bounds_bracket_the_optimum(problems_dir, deadline, heuristic):
-    model = read_dpomdp(problems_dir / "GridSmall.dpomdp", discount=1.0)
+def test_anytime_bounds_bracket_the_optimum(deadline, heuristic):
+    model = benchmark_model("GridSmall", discount=1.0)
     sol = solve(MAAStar(heuristic), model, 5, deadline=deadline)
     assert sol.value - 1e-9 <= 2.9704960768 <= sol.upper_bound + 1e-9
     assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)

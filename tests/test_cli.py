@@ -24,17 +24,17 @@ def test_solve_json_value_is_the_optimal_value(capsys):
     assert data["objective"] == "paper" and data["optimal"] and data["policy"]["horizon"] == 3
 
 
-def test_solve_options_change_the_problem(capsys, problems_dir):
+def test_solve_options_change_the_problem(capsys):
     code, out, _ = run(capsys, "solve", MISSION, "--json", "--horizon", "2")
     assert code == 0 and abs(json.loads(out)["value"] - (-5.267424)) < 1e-6
     code, out, _ = run(
-        capsys, "solve", str(problems_dir / "dectiger.dpomdp"), "--horizon", "3", "--json"
+        capsys, "solve", "dectiger", "--horizon", "3", "--json"
     )
     assert abs(json.loads(out)["value"] - 5.1908125) < 1e-6
     code, out, _ = run(
         capsys,
         "solve",
-        str(problems_dir / "recycling.dpomdp"),
+        "recycling",
         "--horizon",
         "3",
         "--discount",

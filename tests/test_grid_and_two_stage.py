@@ -158,15 +158,15 @@ def test_first_incumbent_from_a_large_two_stage_game_keeps_the_search_exact(monk
 
 
 @pytest.mark.parametrize("objective, horizon", [("paper", 4), ("final", 4), ("final", 3)])
-def test_backup_count_predicts_the_exact_bounds_work(problems_dir, objective, horizon):
+def test_backup_count_predicts_the_exact_bounds_work(objective, horizon):
     """count_backups (auto's probe) says whether the mpomdp bound's root backups pass a limit,
     and gives their number when they do not — by the unmerged tree size when that fits, by
     counting distinct beliefs (merged as the memo merges them) otherwise."""
-    from rhodec_mav.domains.dpomdp import read_dpomdp
+    from rhodec_mav.domains.benchmarks import benchmark_model
 
     for m in (
         mav_tracking_model(objective=objective),
-        read_dpomdp(problems_dir / "dectiger.dpomdp"),
+        benchmark_model("dectiger"),
     ):
         bound = MPOMDPBound(m)
         bound.stage_payoff(m.b0[None], horizon)

@@ -59,10 +59,14 @@ def test_missing_file_is_a_clear_error(tmp_path):
         load_mission(tmp_path / "nope.toml")
 
 
-def test_dpomdp_domain_kind(tmp_path, problems_dir):
+def test_dpomdp_domain_kind(tmp_path):
+    from rhodec_mav.domains.benchmarks import benchmark_model
+    from rhodec_mav.domains.dpomdp import write_dpomdp
+
+    write_dpomdp(benchmark_model("dectiger"), tmp_path / "dectiger.dpomdp")
     text = (
         '[mission]\nname = "tiger"\nhorizon = 2\nfallback = "first_action"\n'
-        f'[domain]\nkind = "dpomdp"\nfile = "{problems_dir / "dectiger.dpomdp"}"\n'
+        f'[domain]\nkind = "dpomdp"\nfile = "{tmp_path / "dectiger.dpomdp"}"\n'
     )
     m = parse_mission(text, source="t.toml", base=tmp_path)
     assert m.model.n_states == 2 and m.horizon == 2

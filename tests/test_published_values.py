@@ -1,12 +1,13 @@
-"""Published optimal values (shared/problems/optimal_values.tsv) reproduced to 1e-6."""
+"""Published optimal values (rhodec_mav/domains/benchmark_values.tsv) reproduced to 1e-6.
 
-import csv
+The models are the generated benchmarks of rhodec_mav.domains.benchmarks (equal to the MADP
+files entry by entry: tests/test_benchmark_domains.py), so this runs in any clone.
+"""
 
 import pytest
 
-from rhodec_mav.domains.dpomdp import read_dpomdp
+from rhodec_mav.domains.benchmarks import benchmark_model, benchmark_values
 from rhodec_mav.planners import MAAStar, solve
-from tests.conftest import PROBLEMS
 
 #: (problem, horizon) points the CI suite checks; longer ones are in benchmarks/solve.py.
 CI_POINTS = {
@@ -29,21 +30,19 @@ SLOW_POINTS = {("recycling", 5)}
 
 
 def rows():
-    with open(PROBLEMS / "optimal_values.tsv", newline="") as fh:
-        lines = [line for line in fh if line.strip() and not line.startswith("#")]
     out = []
-    for r in csv.DictReader(lines, delimiter="\t"):
-        key = (r["problem"], int(r["horizon"]))
+    for r in benchmark_values():
+        key = (r.problem, r.horizon)
         if key in CI_POINTS or key in SLOW_POINTS:
             marks = [pytest.mark.slow] if key in SLOW_POINTS else []
             out.append(
                 pytest.param(
-                    r["problem"],
-                    float(r["discount"]),
-                    int(r["horizon"]),
-                    float(r["value"]),
+                    r.problem,
+                    r.discount,
+                    r.horizon,
+                    r.value,
                     marks=marks,
-                    id=f"{r['problem']}-d{r['discount']}-h{r['horizon']}",
+                    id=f"{r.problem}-d{r.discount:g}-h{r.horizon}",
                 )
             )
     return out
@@ -51,8 +50,8 @@ def rows():
 
 @pytest.mark.parametrize("problem, discount, horizon, value", rows())
 @pytest.mark.parametrize("heuristic", ["mpomdp", "mdp"])
-def test_published_optimal_value(problems_dir, problem, discount, horizon, value, heuristic):
-    model = read_dpomdp(problems_dir / f"{problem}.dpomdp", discount=discount)
+def test_published_optimal_value(problem, discount, horizon, value, heuristic):
+    model = benchmark_model(problem, discount=discount)
     sol = solve(MAAStar(heuristic), model, horizon)
     assert sol.value == pytest.approx(value, abs=1e-6)
 

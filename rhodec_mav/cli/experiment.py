@@ -107,6 +107,9 @@ def _source(args: argparse.Namespace) -> Any:
 def run_fig2_command(args: argparse.Namespace) -> int:
     from rhodec_mav.experiments.fig2 import default_p_values, format_fig2, run_fig2
     from rhodec_mav.experiments.report import write_fig2_outputs
+    from rhodec_mav.extras import require_extra
+
+    require_extra("experiments", "matplotlib", "experiment fig2")
 
     source = _source(args)
     mission, _ = source.load()
@@ -127,6 +130,9 @@ def run_fig2_command(args: argparse.Namespace) -> int:
 def run_table2_command(args: argparse.Namespace) -> int:
     from rhodec_mav.experiments.report import write_table2_outputs
     from rhodec_mav.experiments.table2 import format_table2, run_table2
+    from rhodec_mav.extras import require_extra
+
+    require_extra("experiments", "matplotlib", "experiment table2")
 
     source = _source(args)
     mission, _ = source.load()

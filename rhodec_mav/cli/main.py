@@ -25,6 +25,9 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog="Run 'rhodec-gcs COMMAND --help' for the options of one command.",
     )
+    from rhodec_mav import __version__
+
+    parser.add_argument("--version", action="version", version=f"rhodec-gcs {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         try:
@@ -39,12 +42,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 def user_errors() -> tuple[type[BaseException], ...]:
     """Exception types that are the user's mistake: reported in one line, no traceback."""
+    from rhodec_mav.extras import MissingExtra
     from rhodec_mav.mission import MissionError
     from rhodec_mav.model import ModelError
     from rhodec_mav.planners.base import PlannerError
     from rhodec_mav.policy import PolicyError
 
     errors: list[type[BaseException]] = [
+        MissingExtra,
         MissionError,
         ModelError,
         PlannerError,

@@ -33,8 +33,8 @@ from typing import IO, Any
 
 import numpy as np
 
-REPO_MISSIONS = Path(__file__).resolve().parents[2] / "missions"
-DEFAULT_MISSION = REPO_MISSIONS / "two_mav_tracking.toml"
+from rhodec_mav.missions import DEFAULT_MISSION
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
@@ -602,7 +602,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         heuristic_controller,
         simulate_episode,
     )
-    from rhodec_mav.mission import load_mission
+    from rhodec_mav.mission import load_mission, resolve_mission
     from rhodec_mav.planners.base import PlannerError
     from rhodec_mav.runtime.ground_station import format_summary, runtime_settings
 
@@ -626,7 +626,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         log = work / "mission-log.jsonl"
         summary_path = work / "summary.json"
-        mission_path = str(Path(args.mission).resolve())
+        mission_path = str(resolve_mission(args.mission).resolve())
         print(f"demo: mission {s.name}, {s.steps} steps, c = {s.c}, step period "
               f"{s.step_period:g} s, seed {s.seed}; processes log to {work}", flush=True)
         t_start = time.monotonic()

@@ -62,6 +62,10 @@ def run_sectors_command(args: argparse.Namespace) -> int:
         run_sectors,
         write_sectors_outputs,
     )
+    from rhodec_mav.extras import require_extra
+
+    require_extra("gcs", "filterpy", "experiment sectors")
+    require_extra("experiments", "matplotlib", "experiment sectors")
 
     params = params_from_mission(args.mission)
     if args.objective is not None:

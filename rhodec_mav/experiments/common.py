@@ -13,18 +13,14 @@ from typing import Any
 
 from rhodec_mav.model import Objective, RhoDecPOMDP
 
-#: The mission file the experiments read unless told otherwise.
-DEFAULT_MISSION = Path("missions") / "two_mav_tracking.toml"
-
 
 def resolve_mission_path(path: str | Path | None) -> Path:
-    """``path`` if given; else ``missions/two_mav_tracking.toml`` in the working directory or,
-    failing that, beside the package (a source checkout)."""
-    if path is not None:
-        return Path(path)
-    if DEFAULT_MISSION.exists():
-        return DEFAULT_MISSION
-    return Path(__file__).resolve().parents[2] / DEFAULT_MISSION
+    """``path`` (a file, or a packaged mission's name) if given; else the packaged paper's
+    mission ``two_mav_tracking``."""
+    from rhodec_mav.mission import resolve_mission
+    from rhodec_mav.missions import DEFAULT_MISSION
+
+    return DEFAULT_MISSION if path is None else resolve_mission(path)
 
 
 @dataclass(frozen=True)

@@ -19,9 +19,9 @@ from rhodec_mav.experiments.table2 import (
 
 
 def _pyplot():  # noqa: ANN202 - matplotlib.pyplot module
-    import matplotlib
+    from rhodec_mav.extras import require_extra
 
-    matplotlib.use("Agg")
+    require_extra("experiments", "matplotlib", "plotting").use("Agg")
     import matplotlib.pyplot as plt
 
     return plt

@@ -43,10 +43,9 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from rhodec_mav.domains.sector_tracking import (
     Estimate,
@@ -61,6 +60,9 @@ from rhodec_mav.domains.sector_tracking import (
 )
 from rhodec_mav.experiments.stats import Summary, summarize
 from rhodec_mav.sampling import action_stream
+
+if TYPE_CHECKING:  # filterpy is the optional 'gcs' extra, imported when a KF is made
+    from filterpy.kalman import KalmanFilter
 
 #: Policies compared by default (``all_data`` is the reference KF).
 POLICIES = ("rho", "rho_paper", "sweep", "random", "all_data")
@@ -169,7 +171,10 @@ def sense(params: SectorTrackingParams, sector: Sector, target: np.ndarray, frac
 def make_kf(params: SectorTrackingParams) -> KalmanFilter:
     """filterpy KF: state (x, y, vx, vy), F and Q of ``cv_matrices``, H = [I 0], R = σ_fix² I."""
     est = initial_estimate(params)
-    kf = KalmanFilter(dim_x=4, dim_z=2)
+    from rhodec_mav.extras import require_extra
+
+    kalman = require_extra("gcs", "filterpy.kalman", "the sector-tracking Kalman filter")
+    kf = kalman.KalmanFilter(dim_x=4, dim_z=2)
     kf.F, kf.Q = cv_matrices(params.dt, params.accel_sigma)
     kf.H = np.hstack([np.eye(2), np.zeros((2, 2))])
     kf.R = params.fix_sigma**2 * np.eye(2)
@@ -579,9 +584,7 @@ def params_from_mission(path: str | None = None) -> SectorTrackingParams:
     from rhodec_mav.mission import MissionError, load_mission
 
     p = Path(path) if path is not None else Path(DEFAULT_SECTOR_MISSION)
-    if path is None and not p.exists():
-        p = Path(__file__).resolve().parents[2] / DEFAULT_SECTOR_MISSION
-    mission = load_mission(p)
+    mission = load_mission(p)  # missions/NAME.toml falls back to the packaged mission
     if mission.domain_kind != "sector_tracking":
         raise MissionError(
             f"{p}: domain.kind is {mission.domain_kind!r}, expected 'sector_tracking'")
@@ -625,9 +628,9 @@ def write_sectors_outputs(result: SectorsResult, out: Any) -> list[Any]:
 def plot_entropy(result: SectorsResult, path: Any) -> Any:
     """Differential entropy of the position estimate over time: mean over seeds per policy
     (line) with its 95% CI (band), and seed ``seeds[0]`` thin."""
-    import matplotlib
+    from rhodec_mav.extras import require_extra
 
-    matplotlib.use("Agg")
+    require_extra("experiments", "matplotlib", "plotting").use("Agg")
     import matplotlib.pyplot as plt
 
     from rhodec_mav.experiments.stats import student_t_quantile

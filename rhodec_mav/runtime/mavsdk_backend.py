@@ -88,7 +88,11 @@ class MavsdkPayload(PayloadController):
             system_id, start_step=start_step, trigger_timeout=trigger_timeout,
             heartbeat_timeout=heartbeat_timeout,
         )
-        from mavsdk import ComponentType, Configuration, Mavsdk
+        from rhodec_mav.extras import require_extra
+
+        mavsdk = require_extra("mavsdk", "mavsdk", "the MAVSDK payload backend")
+        ComponentType, Configuration, Mavsdk = (  # noqa: N806 - mavsdk's class names
+            mavsdk.ComponentType, mavsdk.Configuration, mavsdk.Mavsdk)
 
         connection = mavsdk_url(connection)
         self.connection_string = connection

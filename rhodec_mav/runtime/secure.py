@@ -252,8 +252,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"secure: error: {exc}", file=sys.stderr)
         return 2
     except ImportError:
-        print("secure: error: needs the 'cryptography' package (pip install cryptography)",
-              file=sys.stderr)
+        print("secure: error: needs the 'secure' extra (cryptography is not installed): "
+              "pip install 'rhodec-mav[secure]'", file=sys.stderr)
         return 2
     for name, path in paths.items():
         print(f"{name}: --zenoh-config {path}")
