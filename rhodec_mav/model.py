@@ -24,6 +24,8 @@ Objectives (design.md §2), with b_t the joint belief after joint history θ_t a
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -353,6 +355,23 @@ class RhoDecPOMDP:
             f"{'x'.join(map(str, self.n_observations))}, discount {self.discount:g}, "
             f"alpha {self.alpha:g}, g {self.uncertainty.name}, objective {self.objective.value}"
         )
+
+
+def model_hash(model: RhoDecPOMDP) -> str:
+    """A stable fingerprint of the model's dynamics and rewards (hex SHA-256).
+
+    Hashes the agent sizes ``n_actions``, ``n_observations`` and the bytes of ``T``, ``O``
+    and ``R`` (float64, little-endian, C order), so two models built the same way on any
+    machine hash alike. The settings a command can override (``b0``, ``discount``, ``alpha``,
+    ``uncertainty``, ``objective``) and the names are not part of it: a policy file records
+    them beside the hash.
+    """
+    h = hashlib.sha256()
+    h.update(json.dumps([list(model.n_actions), list(model.n_observations)]).encode())
+    for arr in (model.T, model.O, model.R):
+        h.update(json.dumps(list(arr.shape)).encode())
+        h.update(np.ascontiguousarray(arr, dtype="<f8").tobytes())
+    return h.hexdigest()
 
 
 def check_distribution(P: np.ndarray, what: str, axes: tuple[str, ...]) -> None:

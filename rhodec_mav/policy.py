@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from rhodec_mav.model import Objective, RhoDecPOMDP
+from rhodec_mav.model import Objective, RhoDecPOMDP, model_hash
 
 POLICY_SCHEMA_VERSION = 1
 
@@ -136,8 +136,14 @@ class JointPolicy:
         return hash(self.local)
 
     # ---- serialisation -----------------------------------------------------------------
-    def to_dict(self, model: RhoDecPOMDP | None = None) -> dict[str, object]:
-        """JSON-ready dict (schema ``POLICY_SCHEMA_VERSION``)."""
+    def to_dict(
+        self, model: RhoDecPOMDP | None = None, planned_for: dict[str, object] | None = None
+    ) -> dict[str, object]:
+        """JSON-ready dict (schema ``POLICY_SCHEMA_VERSION``).
+
+        ``planned_for`` (see :func:`planning_record`) is stored under that key: what the
+        policy was planned for, read back by :func:`read_planning_record`.
+        """
         out: dict[str, object] = {
             "schema": "rhodec-mav/policy",
             "schema_version": POLICY_SCHEMA_VERSION,
@@ -151,10 +157,14 @@ class JointPolicy:
             out["model"] = model.name
             out["action_names"] = [list(n) for n in model.action_names or ()]
             out["observation_names"] = [list(n) for n in model.observation_names or ()]
+        if planned_for is not None:
+            out["planned_for"] = planned_for
         return out
 
-    def to_json(self, model: RhoDecPOMDP | None = None) -> str:
-        return json.dumps(self.to_dict(model), separators=(",", ":"))
+    def to_json(
+        self, model: RhoDecPOMDP | None = None, planned_for: dict[str, object] | None = None
+    ) -> str:
+        return json.dumps(self.to_dict(model, planned_for), separators=(",", ":"))
 
     @classmethod
     def from_dict(cls, data: object, source: str = "policy") -> JointPolicy:
@@ -225,6 +235,55 @@ class JointPolicy:
                     act = anames[a] if anames else str(a)
                     lines.append(f"  t={t} ({hist}) -> {act}")
         return "\n".join(lines)
+
+
+#: Keys of a planning record and their JSON types.
+_RECORD_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "model_hash": str,
+    "objective": str,
+    "alpha": (int, float),
+    "uncertainty": str,
+    "discount": (int, float),
+    "horizon": int,
+    "b0": list,
+}
+
+
+def planning_record(model: RhoDecPOMDP, horizon: int, b0: np.ndarray | None = None) -> dict:
+    """What a policy was planned for, as stored in its JSON file under ``planned_for``.
+
+    ``model_hash`` (:func:`rhodec_mav.model.model_hash`: sizes, T, O, R) identifies the model;
+    ``objective``, ``alpha``, ``uncertainty`` (g's name), ``discount``, ``horizon`` and ``b0``
+    (the planning belief) are the settings, which ``rhodec-gcs evaluate`` applies unless its
+    options override them.
+    """
+    belief = model.b0 if b0 is None else np.asarray(b0, dtype=float)
+    return {
+        "model_hash": model_hash(model),
+        "objective": model.objective.value,
+        "alpha": model.alpha,
+        "uncertainty": model.uncertainty.name,
+        "discount": model.discount,
+        "horizon": int(horizon),
+        "b0": [float(x) for x in belief],
+    }
+
+
+def read_planning_record(data: object, source: str = "policy") -> dict | None:
+    """The ``planned_for`` record of a decoded policy file, validated; None when absent
+    (files written before the record existed). Raises PolicyError naming a bad field."""
+    if not isinstance(data, dict) or "planned_for" not in data:
+        return None
+    rec = data["planned_for"]
+    if not isinstance(rec, dict):
+        raise PolicyError(f"{source}: field 'planned_for' must be an object")
+    for key, kind in _RECORD_FIELDS.items():
+        value = rec.get(key)
+        if not isinstance(value, kind) or isinstance(value, bool):
+            raise PolicyError(f"{source}: field 'planned_for.{key}' is missing or malformed")
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in rec["b0"]):
+        raise PolicyError(f"{source}: field 'planned_for.b0' must be a list of numbers")
+    return rec
 
 
 def _unravel_history(h: int, t: int, n_obs: int) -> list[int]:

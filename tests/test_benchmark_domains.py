@@ -17,7 +17,7 @@ from rhodec_mav.domains.benchmarks import (
     is_benchmark,
 )
 from rhodec_mav.domains.dpomdp import dumps_dpomdp, parse_dpomdp, read_dpomdp
-from rhodec_mav.model import ModelError
+from rhodec_mav.model import ModelError, model_hash
 from tests.conftest import PROBLEMS
 
 needs_problems = pytest.mark.skipif(
@@ -40,8 +40,9 @@ def test_generated_model_equals_the_madp_file_entry_by_entry(name):
     for what in ("T", "O", "R", "b0"):
         a, b = getattr(gen, what), getattr(ref, what)
         assert a.shape == b.shape, what
-        worst = float(np.max(np.abs(a - b)))
-        assert worst <= 1e-12, f"{name}: {what} differs by {worst:g}"
+        differ = np.argwhere(a != b)
+        assert differ.size == 0, f"{name}: {what}{differ[0].tolist()} = {a[tuple(differ[0])]!r}"
+    assert model_hash(gen) == model_hash(ref)
 
 
 @needs_problems

@@ -12,7 +12,12 @@ import sys
 from collections.abc import Sequence
 
 #: Modules that add subcommands, in --help order.
-COMMAND_MODULES = ("rhodec_mav.cli.plan", "rhodec_mav.cli.experiment", "rhodec_mav.cli.run")
+COMMAND_MODULES = (
+    "rhodec_mav.cli.plan",
+    "rhodec_mav.cli.export",
+    "rhodec_mav.cli.experiment",
+    "rhodec_mav.cli.run",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

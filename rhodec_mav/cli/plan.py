@@ -1,4 +1,16 @@
-"""``rhodec-gcs solve`` and ``rhodec-gcs evaluate``."""
+"""``rhodec-gcs solve`` and ``rhodec-gcs evaluate``.
+
+A TARGET is a mission file (``.toml``), a packaged mission's name (``two_mav_tracking``), a
+MADP ``.dpomdp`` file or a benchmark's name (``dectiger``, see
+:mod:`rhodec_mav.domains.benchmarks`).
+
+``solve --policy-out`` records in the policy file what the policy was planned for
+(:func:`rhodec_mav.policy.planning_record`: model hash, objective, α, g, discount, horizon,
+b0). ``evaluate`` refuses a policy whose model hash differs from the target's, and applies the
+recorded settings unless an option overrides them. Policy files without the record (written
+before it existed) are still evaluated, with the target's settings as before, and a one-line
+note on stderr says so.
+"""
 
 from __future__ import annotations
 
@@ -11,9 +23,10 @@ from pathlib import Path
 import numpy as np
 
 from rhodec_mav.mission import MissionError, load_mission
-from rhodec_mav.model import RhoDecPOMDP, belief_from
+from rhodec_mav.model import RhoDecPOMDP, belief_from, model_hash
 from rhodec_mav.planners.base import PlannerError, Solution, solve
 from rhodec_mav.planners.heuristics import HEURISTICS
+from rhodec_mav.policy import planning_record, read_planning_record
 
 DEFAULT_DPOMDP_HORIZON = 3
 
@@ -30,10 +43,15 @@ class Problem:
 
 
 def add_target_options(p: argparse.ArgumentParser) -> None:
+    from rhodec_mav.domains.benchmarks import benchmark_names
+    from rhodec_mav.missions import mission_names
+
     p.add_argument(
         "target",
-        metavar="MISSION.toml|FILE.dpomdp",
-        help="a mission file, or a Dec-POMDP in the MADP .dpomdp format",
+        metavar="MISSION|FILE.dpomdp|BENCHMARK",
+        help="a mission file or packaged mission (" + ", ".join(mission_names()) + "), a "
+        "Dec-POMDP in the MADP .dpomdp format, or a benchmark problem by name ("
+        + ", ".join(benchmark_names()) + ")",
     )
     p.add_argument(
         "--horizon",
@@ -45,7 +63,8 @@ def add_target_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--belief",
         metavar="B",
-        help="initial joint belief: 'uniform' or |S| comma-separated probabilities "
+        help="initial joint belief: 'uniform', |S| comma-separated probabilities in the "
+        "order of the states 'solve' prints, or name=p,... (unnamed states 0) "
         "(default: the model's b0)",
     )
     p.add_argument(
@@ -65,21 +84,60 @@ def add_target_options(p: argparse.ArgumentParser) -> None:
         metavar="A",
         help="weight of the uncertainty term g (default: the model's; 0 for .dpomdp)",
     )
+    p.add_argument(
+        "--lenient",
+        action="store_true",
+        help=".dpomdp: skip entries whose indices are out of range (a warning per skipped "
+        "line) instead of refusing the file",
+    )
+
+
+def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
+    """Read a .dpomdp file; with ``lenient`` out-of-range entries are skipped, one warning
+    per skipped line on stderr."""
+    from rhodec_mav.domains.dpomdp import DPOMDPError, _OutOfRange, parse_dpomdp
+
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise DPOMDPError(path.name, 1, f"not UTF-8 text ({exc.reason})") from None
+    try:
+        parsed = parse_dpomdp(text, source=path.name, strict=not lenient)
+    except _OutOfRange as exc:
+        what = f"{exc.what} (--lenient skips such entries)"
+        raise DPOMDPError(exc.source, exc.line, what) from None
+    for warning in parsed.warnings:
+        print(f"rhodec-gcs: warning: {warning}", file=sys.stderr)
+    return parsed.to_model(name=path.stem)
+
+
+def load_target(target: str, lenient: bool = False) -> Problem:
+    """The Problem a TARGET names (module docstring)."""
+    from rhodec_mav.domains.benchmarks import benchmark_model, benchmark_names, is_benchmark
+    from rhodec_mav.mission import resolve_mission
+    from rhodec_mav.missions import mission_names
+
+    path = Path(target)
+    resolved = resolve_mission(path)
+    if path.suffix == ".toml" or resolved != path:
+        mission = load_mission(resolved)
+        return Problem(
+            mission.model, mission.horizon, mission.planner_name, mission.heuristic, target
+        )
+    if path.suffix == ".dpomdp":
+        model = read_dpomdp_file(path, lenient)
+        return Problem(model, DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", target)
+    if not path.suffix and is_benchmark(target):
+        model = benchmark_model(target)
+        return Problem(model, DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", target)
+    raise MissionError(
+        f"{target}: expected a .toml mission file, a .dpomdp file, a packaged mission "
+        f"({', '.join(mission_names())}) or a benchmark ({', '.join(benchmark_names())})"
+    )
 
 
 def load_problem(args: argparse.Namespace) -> tuple[Problem, np.ndarray]:
-    path = Path(args.target)
-    if path.suffix == ".toml":
-        mission = load_mission(path)
-        prob = Problem(
-            mission.model, mission.horizon, mission.planner_name, mission.heuristic, str(path)
-        )
-    elif path.suffix == ".dpomdp":
-        from rhodec_mav.domains.dpomdp import read_dpomdp
-
-        prob = Problem(read_dpomdp(path), DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", str(path))
-    else:
-        raise MissionError(f"{path}: expected a .toml mission file or a .dpomdp file")
+    prob = load_target(args.target, getattr(args, "lenient", False))
     changes: dict[str, object] = {}
     if args.discount is not None:
         changes["discount"] = args.discount
@@ -100,6 +158,8 @@ def parse_belief(text: str | None, model: RhoDecPOMDP) -> np.ndarray:
         return model.b0
     if text.strip() == "uniform":
         return np.full(model.n_states, 1.0 / model.n_states)
+    if "=" in text:
+        return _named_belief(text, model)
     try:
         values = [float(x) for x in text.replace(";", ",").split(",") if x.strip()]
     except ValueError:
@@ -108,6 +168,34 @@ def parse_belief(text: str | None, model: RhoDecPOMDP) -> np.ndarray:
             f"got {text!r}"
         ) from None
     return belief_from(values, model.n_states, "--belief")
+
+
+def _named_belief(text: str, model: RhoDecPOMDP) -> np.ndarray:
+    """``name=p,name=p,…`` → a belief (states not named get 0)."""
+    names = list(model.state_names or ())
+    b = np.zeros(model.n_states)
+    for item in (x.strip() for x in text.replace(";", ",").split(",")):
+        if not item:
+            continue
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in names:
+            shown = ", ".join(names[:12]) + (", ..." if len(names) > 12 else "")
+            raise PlannerError(
+                f"--belief: {item!r} is not name=p with a state name (states: {shown})"
+            )
+        try:
+            b[names.index(name)] = float(value)
+        except ValueError:
+            raise PlannerError(f"--belief: {item!r}: {value.strip()!r} is not a number") from None
+    return belief_from(b, model.n_states, "--belief")
+
+
+def state_listing(model: RhoDecPOMDP, limit: int = 32) -> str:
+    """``0=name 1=name …``: the state order of ``--belief`` (the first ``limit``)."""
+    names = list(model.state_names or ())
+    shown = " ".join(f"{i}={n}" for i, n in enumerate(names[:limit]))
+    return shown + (f" … ({len(names)} states)" if len(names) > limit else "")
 
 
 def make_planner(name: str, heuristic: str) -> object:
@@ -127,15 +215,20 @@ def cmd_solve(args: argparse.Namespace) -> int:
         deadline=args.deadline,
     )
     if args.policy_out:
-        Path(args.policy_out).write_text(sol.policy.to_json(prob.model) + "\n", encoding="utf-8")
+        record = planning_record(prob.model, prob.horizon, b0)
+        text = sol.policy.to_json(prob.model, planned_for=record)
+        Path(args.policy_out).write_text(text + "\n", encoding="utf-8")
     if args.json:
         out = sol.to_dict(prob.model)
         out["problem"] = prob.source
         out["model"] = prob.model.describe()
+        out["state_names"] = list(prob.model.state_names or ())
+        out["model_hash"] = model_hash(prob.model)
         json.dump(out, sys.stdout, default=float)
         sys.stdout.write("\n")
         return 0
     print(prob.model.describe())
+    print(f"states      {state_listing(prob.model)}")
     print(f"planner     {sol.planner}, horizon {sol.horizon}, objective {sol.objective}")
     print(f"value       {sol.value:.9f}")
     print(f"upper bound {sol.upper_bound:.9f} (gap {sol.gap:.3g})")
@@ -152,7 +245,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     prob, b0 = load_problem(args)
     path = Path(args.policy)
-    policy = JointPolicy.from_json(path.read_text(encoding="utf-8"), source=str(path))
+    text = path.read_text(encoding="utf-8")
+    policy = JointPolicy.from_json(text, source=str(path))
+    record = read_planning_record(json.loads(text), str(path))
+    if record is None:
+        print(
+            f"rhodec-gcs: note: {path} records no planning settings (an older file): "
+            "evaluated with the target's objective, alpha, g, discount and b0",
+            file=sys.stderr,
+        )
+    else:
+        prob.model, b0 = apply_planning_record(record, prob, args, b0, str(path))
     policy.check_fits(prob.model)
     ev = evaluate_batch(prob.model, [policy], b0)[0]
     out: dict[str, object] = {
@@ -179,6 +282,51 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             f"{args.episodes} episodes)"
         )
     return 0
+
+
+def apply_planning_record(
+    record: dict, prob: Problem, args: argparse.Namespace, b0: np.ndarray, source: str
+) -> tuple[RhoDecPOMDP, np.ndarray]:
+    """The target's model with the policy file's settings (those no option overrides),
+    and the belief to evaluate from. Raises PolicyError when the policy was planned for
+    another model (its model hash differs)."""
+    from rhodec_mav.policy import PolicyError
+
+    ours = model_hash(prob.model)
+    if record["model_hash"] != ours:
+        raise PolicyError(
+            f"{source}: planned for another model (model hash {record['model_hash'][:12]}, "
+            f"{prob.source} has {ours[:12]}); solve it again for this target"
+        )
+    changes: dict[str, object] = {}
+    if args.objective is None:
+        changes["objective"] = record["objective"]
+    if args.alpha is None:
+        changes["alpha"] = float(record["alpha"])
+    if args.discount is None:
+        changes["discount"] = float(record["discount"])
+    if record["uncertainty"] != prob.model.uncertainty.name:
+        changes["uncertainty"] = _uncertainty_named(record["uncertainty"], source)
+    model = prob.model.replace(**changes)
+    if args.belief is None:
+        b0 = belief_from(record["b0"], model.n_states, f"{source}: planned_for.b0")
+    return model, b0
+
+
+def _uncertainty_named(name: str, source: str) -> object:
+    """The built-in uncertainty function called ``name`` (``entropy(base=e)`` included)."""
+    import re
+
+    from rhodec_mav.model import uncertainty_by_name
+    from rhodec_mav.policy import PolicyError
+
+    m = re.fullmatch(r"entropy\(base=([0-9.e+-]+)\)", name)
+    try:
+        return uncertainty_by_name("entropy", float(m.group(1))) if m else uncertainty_by_name(name)
+    except (ValueError, PlannerError) as exc:
+        raise PolicyError(
+            f"{source}: planned with g = {name!r}, which cannot be rebuilt ({exc})"
+        ) from None
 
 
 def _fmt(v: object) -> str:

@@ -2,9 +2,10 @@
 
 Each builder returns the :class:`~rhodec_mav.model.RhoDecPOMDP` (α = 0, a standard
 Dec-POMDP) that the MADP toolbox's ``.dpomdp`` file of the same name defines — same state,
-action and observation names, same discount and start belief, T, O and R equal entry by entry
-(to 1e-12: products of the factored definitions below are rounded differently from the file's
-decimal literals). ``tests/test_benchmark_domains.py`` checks this against the files when the
+action and observation names, same discount and start belief, T, O and R equal entry by entry,
+bit for bit (probabilities are rounded to 12 decimals so that products of the factored
+definitions below equal the files' decimal literals), so :func:`rhodec_mav.model.model_hash`
+is the same too. ``tests/test_benchmark_domains.py`` checks this against the files when the
 MADP problem folder is available. Index conventions are those of :mod:`rhodec_mav.model`
 (joint indices last agent fastest, ``T[a, s, s']``, ``O[a, s', z]``, ``R[s, a]``).
 
@@ -84,6 +85,12 @@ def _table(n_states: int, n_actions: Sequence[int], entries: dict) -> np.ndarray
     return R
 
 
+def _decimal(x: np.ndarray) -> np.ndarray:
+    """Probabilities rounded to 12 decimals: products such as 0.85 · 0.85 then equal the
+    definitions' decimal literals (0.7225) bit for bit, as a reader of the file gets them."""
+    return np.round(np.asarray(x, dtype=float), 12)
+
+
 def dectiger() -> RhoDecPOMDP:
     """Dec-Tiger (module docstring)."""
     L, OL, OR = 0, 1, 2
@@ -112,7 +119,8 @@ def dectiger() -> RhoDecPOMDP:
     names = ("listen", "open-left", "open-right")
     obs = ("hear-left", "hear-right")
     return RhoDecPOMDP(
-        T=T, O=O, R=R, b0=[0.5, 0.5], n_actions=(3, 3), n_observations=(2, 2),
+        T=_decimal(T), O=_decimal(O), R=R,
+        b0=[0.5, 0.5], n_actions=(3, 3), n_observations=(2, 2),
         discount=1.0, name="dectiger", state_names=("tiger-left", "tiger-right"),
         action_names=(names, names), observation_names=(obs, obs),
     )  # fmt: skip
@@ -140,7 +148,8 @@ def broadcast_channel() -> RhoDecPOMDP:
     acts = ("send", "wait")
     obs = ("Collision", "No-Collision")
     return RhoDecPOMDP(
-        T=T, O=O, R=R, b0=[0.0, 0.0, 0.0, 1.0], n_actions=(2, 2), n_observations=(2, 2),
+        T=_decimal(T), O=_decimal(O), R=R,
+        b0=[0.0, 0.0, 0.0, 1.0], n_actions=(2, 2), n_observations=(2, 2),
         discount=1.0, name="broadcastChannel", state_names=("S00", "S01", "S10", "S11"),
         action_names=(acts, acts), observation_names=(obs, obs),
     )  # fmt: skip
@@ -171,7 +180,8 @@ def recycling() -> RhoDecPOMDP:
     O = np.broadcast_to(np.eye(4), (9, 4, 4)).copy()  # noqa: E741 - each robot sees its battery
     acts = ("searchbig", "searchlittle", "waitandrecharge")
     return RhoDecPOMDP(
-        T=T, O=O, R=RECYCLING_R, b0=[1.0, 0.0, 0.0, 0.0], n_actions=(3, 3),
+        T=_decimal(T), O=_decimal(O), R=RECYCLING_R,
+        b0=[1.0, 0.0, 0.0, 0.0], n_actions=(3, 3),
         n_observations=(2, 2), discount=0.9, name="recycling",
         action_names=(acts, acts),
     )  # fmt: skip
@@ -200,18 +210,21 @@ def _grid_moves() -> np.ndarray:
 def grid_small() -> RhoDecPOMDP:
     """Meeting on a 2 × 2 grid (module docstring)."""
     K = _grid_moves()
-    T = _joint(K, K)
+    T = _decimal(_joint(K, K))
     column = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, 1.0]])  # column[cell, z_i]
     obs_joint = np.einsum("px,qy->pqxy", column, column).reshape(16, 4)
     O = np.broadcast_to(obs_joint, (25, 16, 4)).copy()  # noqa: E741
-    meet = [0, 5, 10, 15]
-    R = T[:, :, meet].sum(axis=-1).T
+    meet = np.zeros(16)
+    meet[[0, 5, 10, 15]] = 1.0
+    # R(s, a) = Σ_s' T[a, s, s'] [same cell in s'] (computed as the .dpomdp reader does)
+    R = np.array([[float(T[a, s] @ meet) for a in range(25)] for s in range(16)])
     b0 = np.zeros(16)
     b0[4 * 1 + 2] = 1.0
     acts = ("up", "down", "left", "right", "stay")
     obs = ("nnnnnynnn", "nnnynnnnn")
     return RhoDecPOMDP(
-        T=T, O=O, R=R, b0=b0, n_actions=(5, 5), n_observations=(2, 2), discount=0.9,
+        T=_decimal(T), O=_decimal(O), R=R,
+        b0=b0, n_actions=(5, 5), n_observations=(2, 2), discount=0.9,
         name="GridSmall", action_names=(acts, acts), observation_names=(obs, obs),
     )  # fmt: skip
 
@@ -227,7 +240,8 @@ def two_generals() -> RhoDecPOMDP:
     acts = ("observe", "attack")
     obs = ("o_small", "o_large")
     return RhoDecPOMDP(
-        T=T, O=O, R=R, b0=[0.5, 0.5], n_actions=(2, 2), n_observations=(2, 2),
+        T=_decimal(T), O=_decimal(O), R=R,
+        b0=[0.5, 0.5], n_actions=(2, 2), n_observations=(2, 2),
         discount=1.0, name="2generals", state_names=("s_small", "s_large"),
         action_names=(acts, acts), observation_names=(obs, obs),
     )  # fmt: skip
