@@ -71,7 +71,7 @@ def test_solve_text_and_evaluate_round_trip(capsys, tmp_path):
         (["solve", MISSION, "--belief", "0.5,0.5"], "--belief has 2 entries, expected 8"),
         (["solve", MISSION, "--belief", "a,b"], "--belief: expected 'uniform'"),
         (["solve", MISSION, "--horizon", "0"], "horizon must be an integer ≥ 1"),
-        (["solve", "policy.txt"], "expected a .toml mission file or a .dpomdp file"),
+        (["solve", "policy.txt"], "expected a .toml mission file, a .dpomdp file"),
         (["solve", MISSION, "--discount", "2"], "discount must be in (0, 1]"),
     ],
 )

@@ -84,9 +84,19 @@ def test_benchmark_builds_a_valid_model(name: str) -> None:
     assert model.T.shape == (A, S, S) and model.O.shape == (A, S, Z) and model.R.shape == (S, A)
 
 
-@needs_problems
-def test_dectiger_entries() -> None:
-    m = read_dpomdp(problem("dectiger"))
+SOURCES = ["generated", pytest.param("file", marks=needs_problems)]
+
+
+def load(name: str, source: str) -> RhoDecPOMDP:
+    """The MADP file's model, or the generated one (rhodec_mav.domains.benchmarks)."""
+    from rhodec_mav.domains.benchmarks import benchmark_model
+
+    return read_dpomdp(problem(name)) if source == "file" else benchmark_model(name)
+
+
+@pytest.mark.parametrize("source", SOURCES)
+def test_dectiger_entries(source: str) -> None:
+    m = load("dectiger", source)
     assert m.state_names == ("tiger-left", "tiger-right")
     assert m.action_names == (("listen", "open-left", "open-right"),) * 2
     assert m.observation_names == (("hear-left", "hear-right"),) * 2
@@ -112,25 +122,25 @@ def test_dectiger_entries() -> None:
     assert R[right, m.joint_action([1, 0])] == 9.0  # "R: open-left listen: tiger-right"
 
 
-@needs_problems
-def test_other_benchmark_entries() -> None:
-    bc = read_dpomdp(problem("broadcastChannel"))
+@pytest.mark.parametrize("source", SOURCES)
+def test_other_benchmark_entries(source: str) -> None:
+    bc = load("broadcastChannel", source)
     np.testing.assert_array_equal(bc.b0, [0, 0, 0, 1])  # start: S11
     # "T: send send : * : S10 : 0.81" sets the column for every start state
     s10 = bc.state_names.index("S10")
     np.testing.assert_array_equal(bc.T[bc.joint_action([0, 0]), :, s10], 0.81)
-    rec = read_dpomdp(problem("recycling"))
+    rec = load("recycling", source)
     np.testing.assert_array_equal(rec.b0, [1, 0, 0, 0])
     assert rec.T[rec.joint_action([1, 1]), 0].tolist() == [0.49, 0.21, 0.21, 0.09]
     assert rec.R[0, rec.joint_action([2, 2])] == 5.0 and rec.R[0, 0] == 0.0
-    grid = read_dpomdp(problem("GridSmall"))
+    grid = load("GridSmall", source)
     assert grid.b0[6] == 1.0 and grid.b0.sum() == 1.0
     assert grid.T[grid.joint_action([0, 0]), 0, 0] == 0.64  # "T: up up : 0 : 0 : 0.64"
     # "R: * : * : s' : * : 1.0" for s' in {0, 5, 10, 15}: R(s, a) = P(meet | s, a)
     meet = grid.T[:, :, [0, 5, 10, 15]].sum(axis=-1).T
     np.testing.assert_allclose(grid.R, meet, rtol=0, atol=1e-15)
     assert grid.R[6].max() == pytest.approx(0.37)  # MADP's published h = 1 value
-    pris = read_dpomdp(problem("prisoners"))
+    pris = load("prisoners", source)
     assert pris.R[0].tolist() == [-1.0, -10.0, 0.0, -5.0]
 
 
