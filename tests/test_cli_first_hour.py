@@ -136,3 +136,11 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
     assert exc.value.code == 0 and capsys.readouterr().out.strip() == f"rhodec-gcs {__version__}"
+
+
+def test_solve_help_lists_the_names(capsys):
+    with pytest.raises(SystemExit):
+        main(["solve", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    for name in ("two_mav_tracking", "sector_tracking", "dectiger", "GridSmall", "2generals"):
+        assert name in out
