@@ -1,7 +1,7 @@
 """A secured zenoh deployment of one mission: mTLS + user/password + access control.
 
 ``python -m rhodec_mav.runtime.secure --mission FILE --out DIR [--endpoint tls/HOST:PORT]``
-writes a demo configuration into DIR (needs the ``cryptography`` package, in the ``test``
+writes a demo configuration into DIR (needs the ``cryptography`` package, the ``secure``
 extra):
 
 * ``ca.pem`` — a private certificate authority (``ca-key.pem`` stays in DIR: move it away);
