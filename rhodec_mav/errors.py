@@ -10,12 +10,14 @@ def user_errors() -> tuple[type[BaseException], ...]:
     Imported lazily so that a process that only needs this tuple does not load the planners
     and domains before it has parsed its arguments.
     """
+    from rhodec_mav.extras import MissingExtra
     from rhodec_mav.mission import MissionError
     from rhodec_mav.model import ModelError
     from rhodec_mav.planners.base import PlannerError
     from rhodec_mav.policy import PolicyError
 
     errors: list[type[BaseException]] = [
+        MissingExtra,
         MissionError,
         ModelError,
         PlannerError,

@@ -24,17 +24,17 @@ def test_solve_json_value_is_the_optimal_value(capsys):
     assert data["objective"] == "paper" and data["optimal"] and data["policy"]["horizon"] == 3
 
 
-def test_solve_options_change_the_problem(capsys, problems_dir):
+def test_solve_options_change_the_problem(capsys):
     code, out, _ = run(capsys, "solve", MISSION, "--json", "--horizon", "2")
     assert code == 0 and abs(json.loads(out)["value"] - (-5.267424)) < 1e-6
     code, out, _ = run(
-        capsys, "solve", str(problems_dir / "dectiger.dpomdp"), "--horizon", "3", "--json"
+        capsys, "solve", "dectiger", "--horizon", "3", "--json"
     )
     assert abs(json.loads(out)["value"] - 5.1908125) < 1e-6
     code, out, _ = run(
         capsys,
         "solve",
-        str(problems_dir / "recycling.dpomdp"),
+        "recycling",
         "--horizon",
         "3",
         "--discount",
@@ -71,7 +71,7 @@ def test_solve_text_and_evaluate_round_trip(capsys, tmp_path):
         (["solve", MISSION, "--belief", "0.5,0.5"], "--belief has 2 entries, expected 8"),
         (["solve", MISSION, "--belief", "a,b"], "--belief: expected 'uniform'"),
         (["solve", MISSION, "--horizon", "0"], "horizon must be an integer ≥ 1"),
-        (["solve", "policy.txt"], "expected a .toml mission file or a .dpomdp file"),
+        (["solve", "policy.txt"], "expected a .toml mission file, a .dpomdp file"),
         (["solve", MISSION, "--discount", "2"], "discount must be in (0, 1]"),
     ],
 )

@@ -67,7 +67,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         heuristic_controller,
         simulate_episode,
     )
-    from rhodec_mav.mission import load_mission
+    from rhodec_mav.mission import load_mission, resolve_mission
     from rhodec_mav.planners.base import PlannerError
     from rhodec_mav.runtime.settings import runtime_settings
     from rhodec_mav.runtime.step_resolution import radar_counts
@@ -93,7 +93,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         log = work / "mission-log.jsonl"
         summary_path = work / "summary.json"
-        mission_path = str(Path(args.mission).resolve())
+        mission_path = str(resolve_mission(args.mission).resolve())
         print(f"demo: mission {cfg.name}, {cfg.steps} steps, c = {cfg.c}, step period "
               f"{cfg.step_period:g} s, seed {cfg.seed}; processes log to {work}", flush=True)
         t_start = time.monotonic()

@@ -14,8 +14,13 @@ from collections.abc import Sequence
 from rhodec_mav.errors import user_errors
 
 #: Modules that add subcommands, in --help order.
-COMMAND_MODULES = ("rhodec_mav.cli.plan", "rhodec_mav.cli.experiment", "rhodec_mav.cli.run",
-                   "rhodec_mav.cli.demo")
+COMMAND_MODULES = (
+    "rhodec_mav.cli.plan",
+    "rhodec_mav.cli.export",
+    "rhodec_mav.cli.experiment",
+    "rhodec_mav.cli.run",
+    "rhodec_mav.cli.demo",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,6 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
         ),
         epilog="Run 'rhodec-gcs COMMAND --help' for the options of one command.",
     )
+    from rhodec_mav import __version__
+
+    parser.add_argument("--version", action="version", version=f"rhodec-gcs {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMAND_MODULES:
         try:

@@ -20,8 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-REPO_MISSIONS = Path(__file__).resolve().parents[2] / "missions"
-DEFAULT_MISSION = REPO_MISSIONS / "two_mav_tracking.toml"
+from rhodec_mav.missions import DEFAULT_MISSION
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 

@@ -9,17 +9,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from rhodec_mav.domains.sector_tracking import SectorTrackingParams, cv_matrices, initial_estimate
+
+if TYPE_CHECKING:  # filterpy is the optional 'gcs' extra, imported when a KF is made
+    from filterpy.kalman import KalmanFilter
 
 
 def make_kf(params: SectorTrackingParams) -> KalmanFilter:
     """filterpy KF: state (x, y, vx, vy), F and Q of ``cv_matrices``, H = [I 0], R = σ_fix² I."""
     est = initial_estimate(params)
-    kf = KalmanFilter(dim_x=4, dim_z=2)
+    from rhodec_mav.extras import require_extra
+
+    kalman = require_extra("gcs", "filterpy.kalman", "the sector-tracking Kalman filter")
+    kf = kalman.KalmanFilter(dim_x=4, dim_z=2)
     kf.F, kf.Q = cv_matrices(params.dt, params.accel_sigma)
     kf.H = np.hstack([np.eye(2), np.zeros((2, 2))])
     kf.R = params.fix_sigma**2 * np.eye(2)

@@ -1,7 +1,7 @@
 """A secured zenoh deployment of one mission: mTLS + user/password + access control.
 
 ``python -m rhodec_mav.runtime.secure --mission FILE --out DIR [--endpoint tls/HOST:PORT]``
-writes a demo configuration into DIR (needs the ``cryptography`` package, in the ``test``
+writes a demo configuration into DIR (needs the ``cryptography`` package, the ``secure``
 extra):
 
 * ``ca.pem`` — a private certificate authority (``ca-key.pem`` stays in DIR: move it away);
@@ -252,8 +252,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"secure: error: {exc}", file=sys.stderr)
         return 2
     except ImportError:
-        print("secure: error: needs the 'cryptography' package (pip install cryptography)",
-              file=sys.stderr)
+        print("secure: error: needs the 'secure' extra (cryptography is not installed): "
+              "pip install 'rhodec-mav[secure]'", file=sys.stderr)
         return 2
     for name, path in paths.items():
         print(f"{name}: --zenoh-config {path}")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rhodec_mav.domains.dpomdp import read_dpomdp
+from rhodec_mav.domains.benchmarks import benchmark_model
 from rhodec_mav.planners import MAAStar, solve
 from rhodec_mav.planners.clustering import cluster_histories
 
@@ -21,8 +21,8 @@ def test_clustering_merges_only_equivalent_histories():
     assert np.allclose(q[0], p[0] + p[2])
 
 
-def test_clustering_shrinks_the_search_of_broadcast_channel(problems_dir):
-    model = read_dpomdp(problems_dir / "broadcastChannel.dpomdp")
+def test_clustering_shrinks_the_search_of_broadcast_channel():
+    model = benchmark_model("broadcastChannel")
     on = solve(MAAStar("mpomdp"), model, 5)
     off = solve(MAAStar("mpomdp", clustering=False), model, 5)
     assert on.value == pytest.approx(off.value, abs=1e-9) == pytest.approx(4.79)

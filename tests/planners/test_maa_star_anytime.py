@@ -5,7 +5,7 @@ import time
 import numpy as np
 import pytest
 
-from rhodec_mav.domains.dpomdp import read_dpomdp
+from rhodec_mav.domains.benchmarks import benchmark_model
 from rhodec_mav.domains.mav_tracking import mav_tracking_model
 from rhodec_mav.planners import BruteForce, MAAStar, solve
 from rhodec_mav.planners import maa_star as maa_module
@@ -26,8 +26,8 @@ def test_deadline_answers_in_time_with_valid_policy_and_bound():
     assert sol.gap > 0 and not sol.optimal
 
 
-def test_anytime_policy_found_before_deadline_is_reported_with_its_value(problems_dir):
-    model = read_dpomdp(problems_dir / "dectiger.dpomdp")
+def test_anytime_policy_found_before_deadline_is_reported_with_its_value():
+    model = benchmark_model("dectiger")
     sol = solve(MAAStar("mpomdp"), model, 6, deadline=0.3)
     assert sol.stats["stopped"] in ("deadline", "optimal")
     assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)
@@ -45,8 +45,8 @@ def test_memory_limit_stops_with_a_clear_result():
 
 @pytest.mark.parametrize("deadline", [0.02, 0.1, 0.3])
 @pytest.mark.parametrize("heuristic", ["mpomdp", "qbg"])
-def test_anytime_bounds_bracket_the_optimum(problems_dir, deadline, heuristic):
-    model = read_dpomdp(problems_dir / "GridSmall.dpomdp", discount=1.0)
+def test_anytime_bounds_bracket_the_optimum(deadline, heuristic):
+    model = benchmark_model("GridSmall", discount=1.0)
     sol = solve(MAAStar(heuristic), model, 5, deadline=deadline)
     assert sol.value - 1e-9 <= 2.9704960768 <= sol.upper_bound + 1e-9
     assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)

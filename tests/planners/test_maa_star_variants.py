@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from rhodec_mav.domains.dpomdp import read_dpomdp
+from rhodec_mav.domains.benchmarks import benchmark_model
 from rhodec_mav.domains.mav_tracking import mav_tracking_model
 from rhodec_mav.planners import BruteForce, MAAStar, solve
 from rhodec_mav.planners import maa_star as maa_module
@@ -34,9 +34,9 @@ VARIANTS = [
     "variant", VARIANTS, ids=lambda v: ",".join(f"{k}={x}" for k, x in v.items())
 )
 def test_every_variant_finds_the_published_value(
-    problems_dir, problem, discount, horizon, value, variant
+    problem, discount, horizon, value, variant
 ):
-    model = read_dpomdp(problems_dir / f"{problem}.dpomdp", discount=discount)
+    model = benchmark_model(problem, discount=discount)
     sol = solve(MAAStar(**variant), model, horizon)
     assert sol.value == pytest.approx(value, abs=1e-6)
     assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)
@@ -53,8 +53,8 @@ def test_every_variant_finds_the_published_value(
         ("GridSmall", 5, 2.9704960768),
     ],
 )
-def test_longer_horizons_with_qbg(problems_dir, problem, horizon, value):
-    model = read_dpomdp(problems_dir / f"{problem}.dpomdp", discount=1.0)
+def test_longer_horizons_with_qbg(problem, horizon, value):
+    model = benchmark_model(problem, discount=1.0)
     assert solve(MAAStar("qbg"), model, horizon).value == pytest.approx(value, abs=1e-6)
 
 
