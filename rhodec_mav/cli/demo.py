@@ -26,7 +26,8 @@ from typing import IO, Any
 
 import numpy as np
 
-from rhodec_mav.cli.run import DEFAULT_MISSION, RunError, _wrap
+from rhodec_mav.cli.run import RunError, _wrap
+from rhodec_mav.missions import DEFAULT_MISSION
 from rhodec_mav.runtime.processes import Processes, agent_cmd, free_port, gcs_cmd, start_sitl
 from rhodec_mav.runtime.settings import RuntimeSettings
 

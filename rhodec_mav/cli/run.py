@@ -20,8 +20,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rhodec_mav.missions import DEFAULT_MISSION
-
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 

@@ -43,7 +43,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
@@ -59,9 +59,6 @@ from rhodec_mav.domains.sector_tracking import (
 )
 from rhodec_mav.experiments.stats import Summary, summarize
 from rhodec_mav.sampling import action_stream
-
-if TYPE_CHECKING:  # filterpy is the optional 'gcs' extra, imported when a KF is made
-    from filterpy.kalman import KalmanFilter
 
 #: Policies compared by default (``all_data`` is the reference KF).
 POLICIES = ("rho", "rho_paper", "sweep", "random", "all_data")
