@@ -29,6 +29,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: Layer of each rhodec_mav module (by the longest matching prefix); a module imports only
 #: modules of its own layer or below.
 LAYERS = {
+    "rhodec_mav.extras": 0,  # the optional-dependency guard, imports nothing of the package
+    "rhodec_mav.missions": 0,  # package data (the mission files) and their lookup
     "rhodec_mav.model": 0,
     "rhodec_mav.sampling": 0,
     "rhodec_mav.belief": 1,
@@ -41,7 +43,12 @@ LAYERS = {
     "rhodec_mav.experiments": 5,
     "rhodec_mav.runtime": 5,
     "rhodec_mav.cli": 6,
+    "rhodec_mav.__main__": 6,
 }
+#: The package itself (``rhodec_mav/__init__.py``) is the public facade: it re-exports names of
+#: every layer (imported on first use), so it sits on top, beside the CLI, and only the CLI may
+#: import it. Matched exactly, so that it is no catch-all for a module missing from LAYERS.
+FACADE = ("rhodec_mav", 6)
 LAYER_NAMES = ("model", "belief", "policy", "planners", "domains", "experiments/runtime", "cli")
 
 
@@ -91,6 +98,8 @@ def within(name: str, prefix: str) -> bool:
 
 
 def layer(name: str) -> int | None:
+    if name == FACADE[0]:
+        return FACADE[1]
     best = max((p for p in LAYERS if within(name, p)), key=len, default=None)
     return None if best is None else LAYERS[best]
 
@@ -176,10 +185,14 @@ def test_rhodec_mav_never_imports_sitl_mock():
             for i, line in imps if within(i, "sitl_mock")])
 
 
+#: Entry points that are the CLI under another name (``python -m rhodec_mav`` is rhodec-gcs).
+CLI_ENTRY_POINTS = ("rhodec_mav.__main__",)
+
+
 def test_nothing_outside_cli_imports_cli():
     mods, imports = graph("rhodec_mav", "sitl_mock", "benchmarks")
     report([f"{where(mods, m, line)}: {m} imports {i}" for m, imps in imports.items()
-            if not within(m, "rhodec_mav.cli")
+            if not within(m, "rhodec_mav.cli") and m not in CLI_ENTRY_POINTS
             for i, line in imps if within(i, "rhodec_mav.cli")])
 
 
