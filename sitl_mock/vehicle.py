@@ -4,22 +4,30 @@ Each :class:`MockVehicle` is MAVLink 2 system ``mav + 1`` on one UDP socket boun
 127.0.0.1 (an ephemeral port by default). It talks to every peer it has heard from plus the
 peers it was given (``peers``: addresses it sends to unasked, for clients that listen, e.g. a
 ``udpin:`` agent or MAVSDK's ``udpin://``). All vehicle state is owned by the vehicle's own
-thread; the world's step listener only queues the record and wakes the thread.
+thread; the world's step listener only queues the record and wakes the thread. It is the
+server side of the protocols a ground station uses, so MAVProxy, MAVSDK or QGroundControl
+accept it as a vehicle (docs/mavlink.md, "The mock as a vehicle"):
 
-Autopilot (component 1): HEARTBEAT (quadrotor, generic autopilot) every ``heartbeat_interval``
-s, SYS_STATUS 1 Hz, GLOBAL_POSITION_INT (holding station) every ``telemetry_interval`` s,
-RELAY_STATUS on change and 1 Hz; commands: DO_SET_RELAY (relay 0 = radar power),
-RADAR_MEASURE (MAV_CMD_USER_1), REQUEST_MESSAGE (AUTOPILOT_VERSION, SYS_STATUS,
-GLOBAL_POSITION_INT, RELAY_STATUS, HEARTBEAT), REQUEST_AUTOPILOT_CAPABILITIES,
-SET_MESSAGE_INTERVAL (accepted); any other command → UNSUPPORTED.
-
-Camera (component 100, MAVLink camera protocol): HEARTBEAT type CAMERA; REQUEST_MESSAGE of
-CAMERA_INFORMATION / CAMERA_SETTINGS / STORAGE_INFORMATION / CAMERA_CAPTURE_STATUS /
-CAMERA_IMAGE_CAPTURED (param2 = index), the legacy REQUEST_CAMERA_* commands,
-SET_CAMERA_MODE, IMAGE_START_CAPTURE (one image, booked for the world's current step;
-param4 = sequence number, a repeated one is the same capture) → COMMAND_ACK, then — when the
-world step resolves — CAMERA_IMAGE_CAPTURED and the DEBUG_VECT ``RDEC_DET`` detection.
-REQUEST_MESSAGE(DEBUG_VECT, param2 = step) repeats a detection. See docs/mavlink.md.
+* **Autopilot (component 1)**: HEARTBEAT MAV_TYPE_QUADROTOR / MAV_AUTOPILOT_GENERIC and the
+  telemetry streams of :mod:`sitl_mock.telemetry` (SYS_STATUS with sensor bits, ATTITUDE,
+  GPS_RAW_INT, GLOBAL_POSITION_INT, HOME_POSITION, BATTERY_STATUS, EXTENDED_SYS_STATE,
+  SYSTEM_TIME, RELAY_STATUS — on change too), each rate set by SET_MESSAGE_INTERVAL and read by
+  GET_MESSAGE_INTERVAL; REQUEST_MESSAGE of any of them or AUTOPILOT_VERSION; TIMESYNC replies;
+  the parameter protocol (:mod:`sitl_mock.params`); the mission protocol and FTP NAKs
+  (:mod:`sitl_mock.mission_protocol`); STATUSTEXT for payload faults. Commands: DO_SET_RELAY
+  (relay 0 = radar power), RADAR_MEASURE (MAV_CMD_USER_1), REQUEST_MESSAGE,
+  REQUEST_AUTOPILOT_CAPABILITIES, SET/GET_MESSAGE_INTERVAL; any other → UNSUPPORTED. Commands
+  are accepted from any source (a ground station at 255/190, a companion computer speaking as
+  the vehicle's own system with component 191).
+* **Camera (component 100, MAVLink camera protocol)**: a still camera without video
+  (CAMERA_CAP_FLAGS_CAPTURE_IMAGE only): HEARTBEAT type CAMERA; REQUEST_MESSAGE of
+  CAMERA_INFORMATION / CAMERA_SETTINGS / STORAGE_INFORMATION / CAMERA_CAPTURE_STATUS /
+  CAMERA_IMAGE_CAPTURED (param2 = index), the legacy REQUEST_CAMERA_* commands,
+  SET_CAMERA_MODE (image accepted, video DENIED), IMAGE_STOP_CAPTURE (accepted: single
+  captures are over when acknowledged), IMAGE_START_CAPTURE (one image, booked for the world's
+  current step; param4 = sequence number, a repeated one is the same capture) → COMMAND_ACK,
+  then — when the world step resolves — CAMERA_IMAGE_CAPTURED and the DEBUG_VECT ``RDEC_DET``
+  detection. REQUEST_MESSAGE(DEBUG_VECT, param2 = step) repeats a detection.
 """
 
 from __future__ import annotations
@@ -32,8 +40,8 @@ import select
 import socket
 import threading
 import time
-from collections.abc import Iterable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field, replace
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
@@ -48,7 +56,15 @@ from rhodec_mav.runtime.payload import (  # noqa: E402
     RADAR,
     RADAR_RELAY,
 )
-from sitl_mock.faults import LinkShaper, MavFaults, PayloadFault  # noqa: E402
+from sitl_mock import mission_protocol, telemetry  # noqa: E402
+from sitl_mock.faults import LinkFaults, LinkShaper, MavFaults, PayloadFault  # noqa: E402
+from sitl_mock.params import (  # noqa: E402
+    PARAM_TYPE_REAL32,
+    ParamRefused,
+    ParamTable,
+    param_id,
+    vehicle_params,
+)
 from sitl_mock.world import StepRecord, World, WorldError  # noqa: E402
 
 Address = tuple[str, int]
@@ -91,6 +107,8 @@ class VehicleStats:
     bad_data: int = 0
     detections_sent: int = 0
     last_params: dict[int, tuple[float, ...]] = field(default_factory=dict)
+    messages: dict[str, int] = field(default_factory=dict)  # non-command messages handled
+    last_command_source: tuple[int, int] | None = None
 
 
 class MockVehicle:
@@ -100,8 +118,15 @@ class MockVehicle:
     the UDP address to bind (port 0 = ephemeral; see :attr:`address`); ``peers``: addresses
     to send to without having heard from them; ``faults``; ``fault_seed``; ``signing_key``:
     32-byte MAVLink 2 secret (then unsigned / wrongly signed traffic is dropped and outgoing
-    traffic is signed); ``heartbeat_interval`` / ``telemetry_interval`` in seconds.
+    traffic is signed); ``heartbeat_interval`` / ``telemetry_interval``: default intervals (s)
+    of HEARTBEAT and GLOBAL_POSITION_INT (the other streams: :mod:`sitl_mock.telemetry`);
+    ``in_progress_delay``: seconds from IN_PROGRESS to the final ACK (fault ``in_progress``).
+    Sensor settings (parameters RDEC_GPS_FAIL, RDEC_BATT_PCT): :attr:`gps_fail`,
+    :attr:`battery_pct`.
     """
+
+    #: Hover height above home (m).
+    hover_agl: float = HOVER_AGL
 
     def __init__(
         self,
@@ -168,6 +193,20 @@ class MockVehicle:
         self._t0 = time.monotonic()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self.signed = signing_key is not None
+        self.gps_fail = False
+        self.battery_pct = 100.0
+        self._telemetry = telemetry.Telemetry(self._position, self._home, self._boot_ms,
+                                              lambda: not self.gps_fail,
+                                              lambda: self.battery_pct)
+        defaults: dict[int, float | None] = dict(telemetry.DEFAULT_INTERVALS)
+        defaults[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = heartbeat_interval
+        defaults[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] = telemetry_interval
+        self.streams = telemetry.Streams(defaults)
+        self.params: ParamTable = vehicle_params(self)
+        self._last_text: dict[str, float] = {}
+        self._announce_faults = True
+        self._sender_map: dict[int, Callable[[], None]] | None = None
         world.add_listener(self._on_resolved)
 
     # ---- lifecycle -------------------------------------------------------------------------
@@ -226,27 +265,21 @@ class MockVehicle:
 
     # ---- main loop ---------------------------------------------------------------------------
     def _run(self) -> None:
-        now = time.monotonic()
-        next_hb = now
-        next_tel = now
-        next_slow = now
         while not self._stop.is_set():
             now = time.monotonic()
-            if now >= next_hb:
-                next_hb = now + self.heartbeat_interval
-                self._send_heartbeats()
-            if now >= next_tel:
-                next_tel = now + self.telemetry_interval
-                self._send_position()
-            if now >= next_slow:
-                next_slow = now + 1.0
-                self._send_sys_status()
-                self._send_relay_status()
+            if self._announce_faults:
+                self._announce_faults = False
+                self._fault_texts()
+            for mid in self.streams.due(now):
+                self._stream(mid)
             self.world.tick()
             self._drain_resolved()
             self._run_later(now)
             self._flush_delayed(now)
-            wake = [next_hb, next_tel, next_slow, now + 0.05]
+            wake = [now + 0.05]
+            nxt = self.streams.next_wake()
+            if nxt is not None:
+                wake.append(nxt)
             if self._delayed:
                 wake.append(self._delayed[0][0])
             if self._later:
@@ -340,18 +373,29 @@ class MockVehicle:
     def _boot_ms(self) -> int:
         return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
 
+    def _senders(self) -> dict[int, Callable[[], None]]:
+        """Message id → send it now, for every message the autopilot streams or sends on
+        REQUEST_MESSAGE (subclasses extend it)."""
+        out: dict[int, Callable[[], None]] = {
+            mid: (lambda b=build: self._send(AUTOPILOT_COMPONENT, b()))
+            for mid, build in self._telemetry.builders().items()
+        }
+        out[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = self._send_heartbeats
+        out[mavlink.MAVLINK_MSG_ID_SYS_STATUS] = self._send_sys_status
+        out[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] = self._send_position
+        out[mavlink.MAVLINK_MSG_ID_RELAY_STATUS] = self._send_relay_status
+        out[mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION] = self._send_autopilot_version
+        return out
+
+    def _stream(self, message_id: int) -> None:
+        if self._sender_map is None:
+            self._sender_map = self._senders()
+        send = self._sender_map.get(message_id)
+        if send is not None:
+            send()
+
     def _send_heartbeats(self) -> None:
-        self._send(
-            AUTOPILOT_COMPONENT,
-            mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_QUADROTOR,
-                mavlink.MAV_AUTOPILOT_GENERIC,
-                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                0,
-                mavlink.MAV_STATE_ACTIVE,
-                3,
-            ),
-        )
+        self._send(AUTOPILOT_COMPONENT, self._telemetry.heartbeat())
         if self.faults.camera is not PayloadFault.SILENT:
             self._send(
                 CAMERA_COMPONENT,
@@ -364,24 +408,35 @@ class MockVehicle:
     def _position(self) -> tuple[int, int, int, int]:
         lat = HOME_LAT
         lon = HOME_LON + 0.0005 * self.mav
-        return int(lat * 1e7), int(lon * 1e7), int((HOME_ALT + HOVER_AGL) * 1000), int(
-            HOVER_AGL * 1000
+        return int(lat * 1e7), int(lon * 1e7), int((HOME_ALT + self.hover_agl) * 1000), int(
+            self.hover_agl * 1000
         )
+
+    def _home(self) -> tuple[int, int, int]:
+        lat, lon, _, _ = self._position()
+        return lat, lon, int(HOME_ALT * 1000)
 
     def _send_position(self) -> None:
-        lat, lon, alt, rel = self._position()
-        self._send(
-            AUTOPILOT_COMPONENT,
-            mavlink.MAVLink_global_position_int_message(
-                self._boot_ms(), lat, lon, alt, rel, 0, 0, 0, 0
-            ),
-        )
+        self._send(AUTOPILOT_COMPONENT, self._telemetry.global_position_int())
 
     def _send_sys_status(self) -> None:
-        self._send(
-            AUTOPILOT_COMPONENT,
-            mavlink.MAVLink_sys_status_message(0, 0, 0, 100, 12600, -1, 100, 0, 0, 0, 0, 0, 0),
-        )
+        self._send(AUTOPILOT_COMPONENT, self._telemetry.sys_status())
+
+    def _text(self, severity: int, text: str, key: str | None = None,
+              min_interval: float = 1.0) -> None:
+        """STATUSTEXT from the autopilot; with ``key``, at most one per ``min_interval`` s."""
+        if key is not None:
+            now = time.monotonic()
+            if now - self._last_text.get(key, -math.inf) < min_interval:
+                return
+            self._last_text[key] = now
+        self._send(AUTOPILOT_COMPONENT, telemetry.statustext(severity, text))
+
+    def _fault_texts(self) -> None:
+        """STATUSTEXT (WARNING) for each payload fault in force."""
+        for name, kind in (("camera", self.faults.camera), ("radar", self.faults.radar)):
+            if kind is not PayloadFault.NONE:
+                self._text(mavlink.MAV_SEVERITY_WARNING, f"RDEC: {name} payload fault {kind}")
 
     def _send_relay_status(self) -> None:
         if self.faults.radar is PayloadFault.SILENT:
@@ -392,9 +447,12 @@ class MockVehicle:
         )
 
     def _send_autopilot_version(self) -> None:
+        # No FTP, fence or rally capability: the vehicle has no files and no geofence (FTP
+        # requests are NAKed all the same, mission lists of every type are empty).
         caps = (
             mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
             | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
         )
         self._send(
@@ -458,8 +516,90 @@ class MockVehicle:
     # ---- message handling ----------------------------------------------------------------------
     def _handle(self, msg: mavlink.MAVLink_message) -> None:
         mtype = msg.get_type()
-        if mtype not in ("COMMAND_LONG", "COMMAND_INT"):
+        if mtype in ("COMMAND_LONG", "COMMAND_INT"):
+            self._handle_command(msg)
             return
+        if mtype == "TIMESYNC":
+            self._count(mtype)
+            reply = telemetry.timesync_reply(msg, time.monotonic_ns())
+            if reply is not None:
+                self._send(AUTOPILOT_COMPONENT, reply)
+            return
+        if mtype not in _AUTOPILOT_MESSAGES:
+            return
+        if getattr(msg, "target_system", 0) not in (0, self.system_id):
+            return
+        if getattr(msg, "target_component", 0) not in (0, AUTOPILOT_COMPONENT):
+            return
+        self._count(mtype)
+        if mtype.startswith("PARAM_"):
+            self._param_message(msg)
+        elif mtype == "FILE_TRANSFER_PROTOCOL":
+            ftp = mission_protocol.ftp_reply(msg)
+            if ftp is not None:
+                self._send(AUTOPILOT_COMPONENT, ftp)
+        else:
+            reply, refused = mission_protocol.mission_reply(msg)
+            if reply is not None:
+                self._send(AUTOPILOT_COMPONENT, reply)
+            if refused:
+                self._text(mavlink.MAV_SEVERITY_WARNING, mission_protocol.UPLOAD_REFUSED)
+
+    def _count(self, mtype: str) -> None:
+        self.stats.messages[mtype] = self.stats.messages.get(mtype, 0) + 1
+
+    # ---- parameter protocol (sitl_mock.params) -------------------------------------------------
+    def _param_value(self, index: int) -> None:
+        found = self.params.find(index=index)
+        if found is None:
+            return
+        p = found[1]
+        self._send(AUTOPILOT_COMPONENT, mavlink.MAVLink_param_value_message(
+            p.name.encode(), float(p.get()), PARAM_TYPE_REAL32, len(self.params), index))
+
+    def _param_message(self, msg: mavlink.MAVLink_message) -> None:
+        mtype = msg.get_type()
+        if mtype == "PARAM_REQUEST_LIST":
+            for i in range(len(self.params)):
+                self._param_value(i)
+        elif mtype == "PARAM_REQUEST_READ":
+            found = self.params.find(param_id(msg.param_id), int(msg.param_index))
+            if found is not None:
+                self._param_value(found[0])
+        elif mtype == "PARAM_SET":
+            name = param_id(msg.param_id)
+            found = self.params.find(name)
+            if found is None:
+                return  # unknown: no PARAM_VALUE (the client times out), as the spec says
+            try:
+                self.params.set(name, float(msg.param_value))
+            except ParamRefused as exc:
+                self._text(mavlink.MAV_SEVERITY_WARNING, f"PARAM_SET refused: {exc}")
+            self._param_value(found[0])
+
+    def set_payload_fault(self, payload: str, kind: PayloadFault) -> None:
+        """Change the fault of ``payload`` ("camera" or "radar") now (parameter
+        RDEC_CAM_FAULT / RDEC_RAD_FAULT); announced with a STATUSTEXT."""
+        if payload not in ("camera", "radar"):
+            raise ValueError(f"no payload {payload!r}")
+        before = getattr(self.faults, payload)
+        self.faults = replace(self.faults, **{payload: PayloadFault(kind)})
+        if before is not kind:
+            self._text(mavlink.MAV_SEVERITY_WARNING if kind is not PayloadFault.NONE
+                       else mavlink.MAV_SEVERITY_INFO, f"RDEC: {payload} payload fault {kind}")
+
+    def set_link_faults(self, link: LinkFaults) -> None:
+        """Replace the link faults (loss, delay, jitter, duplication) from now on."""
+        self.faults = replace(self.faults, link=link)
+        self._shaper.faults = link
+
+    def set_silent_at(self, step: int | None) -> None:
+        """Go silent from world step ``step`` on (None: never)."""
+        self.faults = replace(self.faults, silent_at_step=step)
+
+    # ---- commands --------------------------------------------------------------------------
+    def _handle_command(self, msg: mavlink.MAVLink_message) -> None:
+        mtype = msg.get_type()
         if msg.target_system not in (0, self.system_id):
             return
         comp = int(msg.target_component)
@@ -477,6 +617,7 @@ class MockVehicle:
         self.stats.commands[command] = self.stats.commands.get(command, 0) + 1
         self.stats.last_params[command] = params
         src = (msg.get_srcSystem(), msg.get_srcComponent())
+        self.stats.last_command_source = src
         if comp == 0:
             comp = CAMERA_COMPONENT if command in _CAMERA_COMMANDS else AUTOPILOT_COMPONENT
         payload = self._payload_of(comp, command)
@@ -486,6 +627,9 @@ class MockVehicle:
             return
         if payload is not None and fault is PayloadFault.DENY:
             self._ack(comp, command, DENIED, src)
+            name = "camera" if payload == CAMERA else "radar"
+            self._text(mavlink.MAV_SEVERITY_WARNING, f"RDEC: {name} fault deny: command "
+                       f"{command} denied", key=name)
             return
         # A retransmission (confirmation > 0) of the command just executed is answered with
         # the same result and not executed again (MAVLink command protocol).
@@ -532,16 +676,11 @@ class MockVehicle:
                 return DENIED
             return self._capture(C, RADAR, p[0], src, command)
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            senders = {
-                mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._send_autopilot_version,
-                mavlink.MAVLINK_MSG_ID_SYS_STATUS: self._send_sys_status,
-                mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._send_position,
-                mavlink.MAVLINK_MSG_ID_RELAY_STATUS: self._send_relay_status,
-                mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeats,
-            }
             if int(p[0]) == mavlink.MAVLINK_MSG_ID_DEBUG_VECT:
                 return self._request_detection(C, int(p[1]), src)
-            send = senders.get(int(p[0]))
+            if self._sender_map is None:
+                self._sender_map = self._senders()
+            send = self._sender_map.get(int(p[0]))
             if send is None:
                 self._ack(C, command, UNSUPPORTED, src)
                 return UNSUPPORTED
@@ -552,11 +691,35 @@ class MockVehicle:
             self._ack(C, command, ACCEPTED, src)
             self._send_autopilot_version()
             return ACCEPTED
-        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self._ack(C, command, ACCEPTED, src)
-            return ACCEPTED
+        if command in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL):
+            return self._message_interval(command, p, src)
         self._ack(C, command, UNSUPPORTED, src)
         return UNSUPPORTED
+
+    def _message_interval(self, command: int, p: tuple[float, ...], src: tuple[int, int]) -> int:
+        """SET_MESSAGE_INTERVAL (p1 = message id, p2 = µs: −1 off, 0 default) and
+        GET_MESSAGE_INTERVAL (→ MESSAGE_INTERVAL) for the messages of :meth:`_senders`."""
+        C = AUTOPILOT_COMPONENT
+        mid = int(p[0]) if math.isfinite(p[0]) else -1
+        if self._sender_map is None:
+            self._sender_map = self._senders()
+        if mid not in self._sender_map:
+            self._ack(C, command, UNSUPPORTED, src)
+            return UNSUPPORTED
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            try:
+                iv = telemetry.interval_from_command(p[1], self.streams.defaults.get(mid))
+            except ValueError:
+                self._ack(C, command, DENIED, src)
+                return DENIED
+            if p[1] == 0:
+                self.streams.reset(mid)
+            else:
+                self.streams.set(mid, iv)
+        self._ack(C, command, ACCEPTED, src)
+        self._send(C, mavlink.MAVLink_message_interval_message(
+            mid, telemetry.interval_us(self.streams.interval.get(mid))))
+        return ACCEPTED
 
     def _camera_command(self, command: int, p: tuple[float, ...], src: tuple[int, int]) -> int:
         C = CAMERA_COMPONENT
@@ -596,9 +759,12 @@ class MockVehicle:
             self._ack(C, command, ACCEPTED, src)
             legacy[command]()
             return ACCEPTED
+        if command == mavlink.MAV_CMD_IMAGE_STOP_CAPTURE:
+            self._ack(C, command, ACCEPTED, src)  # single captures end when acknowledged
+            return ACCEPTED
         if command == mavlink.MAV_CMD_SET_CAMERA_MODE:
-            mode = int(p[1])
-            if mode not in (mavlink.CAMERA_MODE_IMAGE, mavlink.CAMERA_MODE_VIDEO):
+            mode = int(p[1]) if math.isfinite(p[1]) else -1
+            if mode != mavlink.CAMERA_MODE_IMAGE:  # a still camera: no video mode
                 self._ack(C, command, DENIED, src)
                 return DENIED
             self._camera_mode = mode
@@ -719,9 +885,19 @@ class MockVehicle:
         )
 
 
+#: Messages (other than commands) the autopilot answers.
+_AUTOPILOT_MESSAGES = frozenset(
+    {
+        "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "FILE_TRANSFER_PROTOCOL",
+        "MISSION_REQUEST_LIST", "MISSION_COUNT", "MISSION_CLEAR_ALL", "MISSION_REQUEST_INT",
+        "MISSION_REQUEST", "MISSION_ITEM_INT", "MISSION_ITEM",
+    }
+)
+
 _CAMERA_COMMANDS = frozenset(
     {
         mavlink.MAV_CMD_IMAGE_START_CAPTURE,
+        mavlink.MAV_CMD_IMAGE_STOP_CAPTURE,
         mavlink.MAV_CMD_SET_CAMERA_MODE,
         mavlink.MAV_CMD_REQUEST_CAMERA_INFORMATION,
         mavlink.MAV_CMD_REQUEST_CAMERA_SETTINGS,
