@@ -21,9 +21,10 @@ GPS_RAW_INT          0.5 s      3-D fix, 12 satellites, HDOP 0.8 (no fix: RDEC_G
 GLOBAL_POSITION_INT  0.25 s     station of MAV i: home + (i − 1)·0.0005° east, 20 m AGL
 ATTITUDE             0.1 s      level, heading north, no rotation
 HOME_POSITION        2 s        the station's ground point (MSL altitude of home)
-BATTERY_STATUS       2 s        one 3-cell LiPo, 4.2 V per cell, remaining RDEC_BATT_PCT
+BATTERY_STATUS       1 s        one 3-cell LiPo, 4.2 V per cell, remaining RDEC_BATT_PCT
 ==================== ========== ======================================================
 
+A peer the vehicle has not heard from before gets every stream at once.
 ``MAV_CMD_REQUEST_MESSAGE`` sends any of these once (plus AUTOPILOT_VERSION), the vehicle
 answers ``TIMESYNC`` requests (tc1 = 0) with tc1 = its clock in ns and ts1 echoed, and sends
 ``STATUSTEXT`` for payload faults (module :mod:`sitl_mock.vehicle`).
@@ -40,10 +41,11 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 M = mavlink
-#: Sensors the mock autopilot reports present and enabled in SYS_STATUS (all healthy, the GPS
-#: unless RDEC_GPS_FAIL; PREARM_CHECK healthy = the pre-arm checks pass). The geofence bit is not present and not enabled, but *healthy*
-#: (no breach) — the convention of ArduPilot, which ground stations such as MAVProxy read:
-#: a cleared health bit there is announced as "fence breach".
+#: Sensors the mock autopilot reports present and enabled in SYS_STATUS (all healthy; the GPS
+#: unless RDEC_GPS_FAIL; PREARM_CHECK healthy = the pre-arm checks pass). The geofence bit is
+#: not present and not enabled, but *healthy* (no breach) — the convention of ArduPilot, which
+#: ground stations such as MAVProxy read: a cleared health bit there is announced as
+#: "fence breach".
 SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO
     | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -72,7 +74,7 @@ DEFAULT_INTERVALS: dict[int, float] = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.25,
     M.MAVLINK_MSG_ID_ATTITUDE: 0.1,
     M.MAVLINK_MSG_ID_HOME_POSITION: 2.0,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: 2.0,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
 }
 
 #: Shortest stream interval (s): SET_MESSAGE_INTERVAL asking for less gets this.
@@ -109,6 +111,12 @@ class Streams:
         self.set(message_id, self.defaults.get(message_id), now)
         if self.defaults.get(message_id) is None:
             self.interval.pop(message_id, None)
+
+    def kick(self, now: float | None = None) -> None:
+        """Make every stream due now (a new peer gets the whole picture at once)."""
+        t = time.monotonic() if now is None else now
+        for mid in self._next:
+            self._next[mid] = t
 
     def due(self, now: float) -> list[int]:
         out = []

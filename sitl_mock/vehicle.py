@@ -326,6 +326,7 @@ class MockVehicle:
                     continue
                 if peer not in self._peers:
                     self._peers.append(peer)
+                    self.streams.kick()
                 self._handle(msg)
 
     # ---- sending -----------------------------------------------------------------------------

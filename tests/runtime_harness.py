@@ -19,6 +19,11 @@ REPO = Path(__file__).resolve().parents[1]
 MISSION = str(REPO / "missions" / "two_mav_tracking.toml")
 
 
+#: Agent options of every loopback run: 50 ms per command attempt (the mission's 0.25 s
+#: default is sized for a telemetry radio; on loopback a lost datagram is retried sooner).
+LOOPBACK_AGENT = ["--command-timeout", "0.05"]
+
+
 def wait_until(cond: Callable[[], object], timeout: float, what: str) -> None:
     """Poll ``cond`` every 20 ms for at most ``timeout`` seconds."""
     end = time.monotonic() + timeout
@@ -75,7 +80,7 @@ class Run:
         out = open(self.work / f"agent{i}{tag}.out", "w")  # noqa: SIM115
         proc = self.procs.start(f"agent{i}{tag}", agent_cmd(
             self.mission, i, self.ports[i - 1], self.endpoint,
-            self.options + self.agent_extra + list(extra)), out)
+            self.options + LOOPBACK_AGENT + self.agent_extra + list(extra)), out)
         if len(self.agents) >= i:
             self.agents[i - 1] = proc
         else:

@@ -40,6 +40,7 @@ from typing import Any, TextIO
 
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.ground_station import RuntimeSettings, camera_actions, runtime_settings
+from rhodec_mav.runtime.links import parse_link
 from rhodec_mav.runtime.payload import (
     CommandRejected,
     PayloadController,
@@ -49,6 +50,8 @@ from rhodec_mav.runtime.payload import (
 from rhodec_mav.runtime.transport import Transport, undeclare_all
 
 TEMPORARILY_REJECTED = 1
+#: MAV_COMP_ID_ONBOARD_COMPUTER: the component the agent speaks as by default.
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
 
 
 class AgentError(RuntimeError):
@@ -418,10 +421,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--mission", required=True, metavar="FILE", help="mission TOML file")
     p.add_argument("--agent", required=True, type=int, metavar="N",
-                   help="this agent's id, 1..n (= its vehicle's MAVLink system id)")
-    p.add_argument("--mavlink", required=True, metavar="CONNECTION",
-                   help="vehicle connection: pymavlink string (e.g. udpout:127.0.0.1:14550) or "
-                        "MAVSDK URL (e.g. udpout://127.0.0.1:14550) with --backend mavsdk")
+                   help="this agent's id in the mission, 1..n")
+    p.add_argument("--mavlink", required=True, metavar="LINK",
+                   help="vehicle link: udpin:HOST:PORT (the vehicle sends to us), "
+                        "udpout:HOST:PORT (we send first), tcp:HOST:PORT, tcpin:HOST:PORT, a "
+                        "serial device /dev/ttyUSB0[:BAUD], or a MAVSDK URL (udpin://…)")
+    p.add_argument("--baud", type=int, default=None,
+                   help="serial baud rate when LINK gives none (default 57600)")
+    p.add_argument("--system-id", type=int, default=None, metavar="ID",
+                   help="the vehicle's MAVLink system id (MAV_SYS_ID / SYSID_THISMAV; "
+                        "default: the agent number); the agent speaks as this system")
+    p.add_argument("--component-id", type=int, default=MAV_COMP_ID_ONBOARD_COMPUTER,
+                   metavar="ID", help="the agent's own MAVLink component id (default 191, "
+                   "MAV_COMP_ID_ONBOARD_COMPUTER)")
+    p.add_argument("--command-timeout", type=float, default=None, metavar="SECONDS",
+                   help="wait for one COMMAND_ACK before retransmitting (default: the "
+                        "mission's runtime.command_timeout)")
+    p.add_argument("--command-retries", type=int, default=None, metavar="N",
+                   help="retransmissions of a command after the first (default: the mission's "
+                        "runtime.command_retries)")
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default=None,
                    help="payload-control backend (default: the mission's runtime.mavlink_backend)")
     p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
@@ -475,28 +493,51 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
 
 def make_payload(backend: str, connection: str, agent: int, mission_runtime: dict[str, Any],
                  signing_key: str | None, heartbeat_timeout: float = 3.0,
-                 domain_kind: str = "mav_tracking") -> PayloadController:
-    timeout = float(mission_runtime["command_timeout"])
-    retries = int(mission_runtime["command_retries"])
+                 domain_kind: str = "mav_tracking", *, system_id: int | None = None,
+                 component_id: int = MAV_COMP_ID_ONBOARD_COMPUTER, baud: int | None = None,
+                 command_timeout: float | None = None, command_retries: int | None = None,
+                 ) -> PayloadController:
+    """The payload controller of agent ``agent`` on link ``connection``.
+
+    Parameters
+    ----------
+    backend: "pymavlink" or "mavsdk"; signing (``signing_key``, a key file) needs pymavlink.
+    system_id: the vehicle's MAVLink system id (default ``agent``); the agent speaks as that
+        system with ``component_id`` (default 191, the onboard computer).
+    baud: serial baud rate when ``connection`` names none.
+    command_timeout, command_retries: per-attempt ACK wait (s) and retransmissions; default the
+        mission's ``runtime.command_timeout`` / ``command_retries``, used as given (attempts =
+        retries + 1).
+    """
+    timeout = float(mission_runtime["command_timeout"] if command_timeout is None
+                    else command_timeout)
+    retries = int(mission_runtime["command_retries"] if command_retries is None
+                  else command_retries)
+    if not timeout > 0:
+        raise AgentError(f"command timeout {timeout:g} s must be positive")
+    if retries < 0:
+        raise AgentError(f"command retries {retries} must be ≥ 0")
+    sysid = agent if system_id is None else int(system_id)
+    kw: dict[str, Any] = dict(command_timeout=timeout, command_attempts=retries + 1,
+                              signing_key_file=signing_key or None,
+                              heartbeat_timeout=heartbeat_timeout, source_component=component_id,
+                              baud=baud)
     if domain_kind == "sector_tracking":  # a gimbal-pointed detector (docs/mavlink.md)
         if backend != "pymavlink":
             raise AgentError("the sector-tracking mission needs --backend pymavlink")
         from rhodec_mav.runtime.sector_payload import SectorPayload
 
-        return SectorPayload(connection, agent, command_timeout=min(timeout, 0.05),
-                             command_attempts=max(1, retries + 1),
-                             signing_key_file=signing_key or None,
-                             heartbeat_timeout=heartbeat_timeout)
+        return SectorPayload(connection, sysid, **kw)
     if backend == "mavsdk":
-        from rhodec_mav.runtime.mavsdk_backend import MavsdkPayload
+        from rhodec_mav.runtime.mavsdk_backend import SIGNING_UNSUPPORTED, MavsdkPayload
 
-        return MavsdkPayload(connection, agent)
+        if signing_key:
+            raise AgentError(SIGNING_UNSUPPORTED)
+        return MavsdkPayload(connection, sysid, component_id=component_id, baud=baud,
+                             heartbeat_timeout=heartbeat_timeout)
     from rhodec_mav.runtime.mavlink_backend import MavlinkPayload
 
-    return MavlinkPayload(connection, agent, command_timeout=min(timeout, 0.05),
-                          command_attempts=max(1, retries + 1),
-                          signing_key_file=signing_key or None,
-                          heartbeat_timeout=heartbeat_timeout)
+    return MavlinkPayload(connection, sysid, **kw)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -529,8 +570,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             mission.runtime["zenoh_config"])
         if not 1 <= args.agent <= mission.model.n_agents:
             raise AgentError(f"--agent {args.agent} is not one of 1..{mission.model.n_agents}")
+        for flag, ident in (("--system-id", args.system_id), ("--component-id",
+                                                              args.component_id)):
+            if ident is not None and not 1 <= ident <= 255:
+                raise AgentError(f"{flag} {ident} is not a MAVLink id 1..255")
+        link = parse_link(args.mavlink, args.baud) if "://" not in args.mavlink else None
         payload = make_payload(backend, args.mavlink, args.agent, mission.runtime, key,
-                               args.heartbeat_timeout, mission.domain_kind)
+                               args.heartbeat_timeout, mission.domain_kind,
+                               system_id=args.system_id, component_id=args.component_id,
+                               baud=args.baud, command_timeout=args.command_timeout,
+                               command_retries=args.command_retries)
+        if not args.quiet:
+            print(f"agent {args.agent}: MAVLink system {payload.system_id} "
+                  f"on {link or args.mavlink} ({backend})", flush=True)
         try:
             payload.connect(timeout=min(10.0, args.startup_timeout))
             with ZenohTransport(args.listen, args.connect, zcfg or None) as zt, \

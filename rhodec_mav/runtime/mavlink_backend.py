@@ -1,8 +1,11 @@
 """Payload control over pymavlink (the default backend).
 
-Connection strings are pymavlink's (``mavutil.mavlink_connection``): ``udpin:0.0.0.0:14550``
-(listen; the vehicle sends to us), ``udpout:192.168.1.10:14555`` (we send first),
-``tcp:127.0.0.1:5760``, ``/dev/ttyUSB0`` (serial, with ``baud``). One reader thread owns the
+Link strings (:mod:`rhodec_mav.runtime.links`): ``udpin:0.0.0.0:14550`` (listen; the vehicle
+sends to us), ``udpout:192.168.1.10:14555`` (we send first), ``tcp:127.0.0.1:5760``,
+``tcpin:0.0.0.0:5760``, ``/dev/ttyUSB0:921600`` or ``/dev/ttyUSB0`` with ``baud`` (serial;
+pyserial). The agent speaks as the vehicle's own system (``source_system`` = ``system_id``)
+with component 191 (MAV_COMP_ID_ONBOARD_COMPUTER), as a companion computer does. One reader
+thread owns the
 receive side; it routes COMMAND_ACK, DEBUG_VECT detections, HEARTBEAT and RELAY_STATUS,
 sends our own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) at ``gcs_heartbeat_interval`` and
 supervises the vehicle's heartbeat (link lost after ``heartbeat_timeout`` s of silence,
@@ -22,6 +25,7 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
+from rhodec_mav.runtime.links import DEFAULT_BAUD, parse_link  # noqa: E402
 from rhodec_mav.runtime.payload import (  # noqa: E402
     AUTOPILOT_COMPONENT,
     CAMERA,
@@ -52,8 +56,11 @@ MAV_COMP_ID_ONBOARD_COMPUTER = 191
 class MavlinkPayload(PayloadController):
     """:class:`PayloadController` over a pymavlink connection to MAVLink system ``system_id``.
 
-    ``connection``: a pymavlink connection string; ``source_system`` / ``source_component``:
-    our own MAVLink ids (default 255 / 191 onboard computer); ``signing_key`` (bytes) or
+    ``connection``: a link string (:func:`~rhodec_mav.runtime.links.parse_link`; raises
+    :class:`~rhodec_mav.runtime.links.LinkError` for a bad one, :class:`PayloadError` when it
+    cannot be opened); ``baud``: serial baud rate when the string gives none (default 57600);
+    ``source_system`` / ``source_component``: our own MAVLink ids (default: the vehicle's
+    system id / 191 onboard computer); ``signing_key`` (bytes) or
     ``signing_key_file``; ``detection_retry``: seconds to wait for a detection before the
     measurement command is sent again; ``in_progress_timeout``: how long an IN_PROGRESS
     command may take to send its final ACK. Remaining keywords: see
@@ -65,11 +72,11 @@ class MavlinkPayload(PayloadController):
         connection: str,
         system_id: int = 1,
         *,
-        source_system: int = 255,
+        source_system: int | None = None,
         source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
         signing_key: bytes | None = None,
         signing_key_file: str | Path | None = None,
-        baud: int = 57600,
+        baud: int | None = None,
         gcs_heartbeat_interval: float = 1.0,
         detection_retry: float = 0.1,
         in_progress_timeout: float = 2.0,
@@ -88,14 +95,25 @@ class MavlinkPayload(PayloadController):
             signing_key = load_key(signing_key_file)
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"a MAVLink 2 signing key has 32 bytes, got {len(signing_key)}")
+        for name, ident in (("system id", system_id), ("source system", source_system),
+                            ("source component", source_component)):
+            if ident is not None and not 1 <= int(ident) <= 255:
+                raise ValueError(f"MAVLink {name} {ident} is not in 1..255")
+        self.link = parse_link(connection, baud)
         self.connection_string = connection
         self.detection_retry = detection_retry
         self.in_progress_timeout = in_progress_timeout
         self.gcs_heartbeat_interval = gcs_heartbeat_interval
-        self._conn = mavutil.mavlink_connection(
-            connection, baud=baud, source_system=source_system,
-            source_component=source_component, dialect="common", autoreconnect=True,
-        )
+        self.source = (self.system_id if source_system is None else int(source_system),
+                       int(source_component))
+        try:
+            self._conn = mavutil.mavlink_connection(
+                self.link.pymavlink(), baud=self.link.baud or DEFAULT_BAUD,
+                source_system=self.source[0], source_component=self.source[1],
+                dialect="common", autoreconnect=True,
+            )
+        except OSError as exc:
+            raise PayloadError(f"cannot open {self.link}: {exc}") from exc
         if signing_key is not None:
             self._conn.setup_signing(signing_key, sign_outgoing=True, allow_unsigned_callback=None)
         self.signed = signing_key is not None

@@ -10,8 +10,14 @@
   (param1 = 250 DEBUG_VECT, param2 = step) to the measuring component.
 
 Connection URLs are MAVSDK's: ``udpin://0.0.0.0:14540`` (listen), ``udpout://host:port``
-(send first), ``tcpout://host:port``, ``serial:///dev/ttyUSB0:57600``. No server process is
-involved: MAVSDK 4 runs in-process (ctypes), and :meth:`close` destroys the instance.
+(send first), ``tcpout://host:port``, ``serial:///dev/ttyUSB0:57600`` — or any link string of
+:mod:`rhodec_mav.runtime.links` (translated). MAVSDK speaks as the vehicle's own system with
+component 191 (onboard computer), like the pymavlink backend. No server process is involved:
+MAVSDK 4 runs in-process (ctypes), and :meth:`close` destroys the instance.
+
+Not supported: MAVLink 2 signing (the MAVSDK 4 Python API has no way to set a signing key — a
+key is refused with :class:`PayloadError` rather than flying unsigned), and the mission's
+``command_timeout`` / ``command_retries`` (MAVSDK retransmits commands with its own timeouts).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ import math
 import time
 from typing import Any
 
+from rhodec_mav.runtime.links import parse_link
 from rhodec_mav.runtime.payload import (
     AUTOPILOT_COMPONENT,
     CAMERA,
@@ -40,6 +47,13 @@ from rhodec_mav.runtime.payload import (
     PayloadController,
     PayloadError,
 )
+
+#: Why the MAVSDK backend refuses a signing key (one line for the agent's error message).
+SIGNING_UNSUPPORTED = ("MAVLink 2 signing is not available with the MAVSDK backend (its Python "
+                       "API cannot set a key); use --backend pymavlink for a signed link")
+
+#: MAV_COMP_ID_ONBOARD_COMPUTER: the component a companion computer speaks as.
+MAV_COMP_ID_ONBOARD_COMPUTER = 191
 
 # CameraResult names that mean the camera answered (not a transport failure).
 _CAMERA_REJECTIONS = {"DENIED": 2, "ERROR": 4, "BUSY": 1, "PROTOCOL_UNSUPPORTED": 3}
@@ -79,6 +93,9 @@ class MavsdkPayload(PayloadController):
         connection: str,
         system_id: int = 1,
         *,
+        component_id: int = MAV_COMP_ID_ONBOARD_COMPUTER,
+        baud: int | None = None,
+        signing_key: bytes | None = None,
         detection_retry: float = 0.2,
         start_step: int = 0,
         trigger_timeout: float = 5.0,
@@ -88,13 +105,19 @@ class MavsdkPayload(PayloadController):
             system_id, start_step=start_step, trigger_timeout=trigger_timeout,
             heartbeat_timeout=heartbeat_timeout,
         )
-        from mavsdk import ComponentType, Configuration, Mavsdk
+        if signing_key:
+            raise PayloadError(SIGNING_UNSUPPORTED)
+        for name, ident in (("system id", system_id), ("component id", component_id)):
+            if not 1 <= int(ident) <= 255:
+                raise ValueError(f"MAVLink {name} {ident} is not in 1..255")
+        from mavsdk import Configuration, Mavsdk
 
-        connection = mavsdk_url(connection)
+        if "://" not in connection:
+            connection = parse_link(connection, baud).mavsdk()
         self.connection_string = connection
         self.detection_retry = detection_retry
         self._closed = False
-        config = Configuration.create_with_component_type(ComponentType.COMPANION_COMPUTER)
+        config = Configuration.create_manual(int(system_id), int(component_id), True)
         self._sdk = Mavsdk(config)
         self._system: Any = None
         self._camera: Any = None
