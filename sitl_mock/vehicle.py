@@ -575,7 +575,7 @@ class MockVehicle:
             try:
                 self.params.set(name, float(msg.param_value))
             except ParamRefused as exc:
-                self._text(mavlink.MAV_SEVERITY_WARNING, f"PARAM_SET refused: {exc}")
+                self._text(mavlink.MAV_SEVERITY_WARNING, f"param refused: {exc}")
             self._param_value(found[0])
 
     def set_payload_fault(self, payload: str, kind: PayloadFault) -> None:

@@ -1,0 +1,1 @@
+"""The agent on real links (serial, TCP, UDP) and its link options."""
