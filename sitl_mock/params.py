@@ -51,10 +51,17 @@ the mission, and changing it under a running ground station would make its plans
 from __future__ import annotations
 
 import math
+import os
 import struct
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
+
+from rhodec_mav.runtime.payload import AUTOPILOT_COMPONENT  # noqa: E402
+from sitl_mock.faults import LinkFaults, PayloadFault  # noqa: E402
 
 #: MAV_PARAM_TYPE_REAL32.
 PARAM_TYPE_REAL32 = 9
@@ -193,10 +200,6 @@ class ParamHost(Protocol):
 def vehicle_params(v: ParamHost) -> ParamTable:
     """The parameter table of mock vehicle ``v`` (module docstring); the setters call the
     vehicle's own ``set_*`` methods or set its sensor attributes."""
-    from dataclasses import replace
-
-    from sitl_mock.faults import PayloadFault
-
     t = ParamTable()
 
     def ro(name: str, get: Callable[[], float], doc: str) -> None:
@@ -246,3 +249,57 @@ def vehicle_params(v: ParamHost) -> ParamTable:
     t.add(Param("RDEC_BATT_PCT", lambda: float(v.battery_pct), "battery remaining, %",
                 set_attr("battery_pct", float), 0.0, 100.0))
     return t
+
+
+class ParamProtocolMixin:
+    """The parameter protocol of :class:`sitl_mock.vehicle.MockVehicle` (module docstring;
+    mixed into it: uses its ``params`` table, ``_send``, ``_text``, ``faults`` and
+    ``_shaper``), and the setters the table calls."""
+
+    def _param_value(self, index: int) -> None:
+        found = self.params.find(index=index)
+        if found is None:
+            return
+        p = found[1]
+        self._send(AUTOPILOT_COMPONENT, mavlink.MAVLink_param_value_message(
+            p.name.encode(), float(p.get()), PARAM_TYPE_REAL32, len(self.params), index))
+
+    def _param_message(self, msg: mavlink.MAVLink_message) -> None:
+        mtype = msg.get_type()
+        if mtype == "PARAM_REQUEST_LIST":
+            for i in range(len(self.params)):
+                self._param_value(i)
+        elif mtype == "PARAM_REQUEST_READ":
+            found = self.params.find(param_id(msg.param_id), int(msg.param_index))
+            if found is not None:
+                self._param_value(found[0])
+        elif mtype == "PARAM_SET":
+            name = param_id(msg.param_id)
+            found = self.params.find(name)
+            if found is None:
+                return  # unknown: no PARAM_VALUE (the client times out), as the spec says
+            try:
+                self.params.set(name, float(msg.param_value))
+            except ParamRefused as exc:
+                self._text(mavlink.MAV_SEVERITY_WARNING, f"param refused: {exc}")
+            self._param_value(found[0])
+
+    def set_payload_fault(self, payload: str, kind: PayloadFault) -> None:
+        """Change the fault of ``payload`` ("camera" or "radar") now (parameter
+        RDEC_CAM_FAULT / RDEC_RAD_FAULT); announced with a STATUSTEXT."""
+        if payload not in ("camera", "radar"):
+            raise ValueError(f"no payload {payload!r}")
+        before = getattr(self.faults, payload)
+        self.faults = replace(self.faults, **{payload: PayloadFault(kind)})
+        if before is not kind:
+            self._text(mavlink.MAV_SEVERITY_WARNING if kind is not PayloadFault.NONE
+                       else mavlink.MAV_SEVERITY_INFO, f"RDEC: {payload} payload fault {kind}")
+
+    def set_link_faults(self, link: LinkFaults) -> None:
+        """Replace the link faults (loss, delay, jitter, duplication) from now on."""
+        self.faults = replace(self.faults, link=link)
+        self._shaper.faults = link
+
+    def set_silent_at(self, step: int | None) -> None:
+        """Go silent from world step ``step`` on (None: never)."""
+        self.faults = replace(self.faults, silent_at_step=step)

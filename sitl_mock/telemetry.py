@@ -35,12 +35,18 @@ from __future__ import annotations
 import math
 import os
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from rhodec_mav.runtime.payload import AUTOPILOT_COMPONENT  # noqa: E402
+from sitl_mock.faults import PayloadFault  # noqa: E402
+
 M = mavlink
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+DENIED = mavlink.MAV_RESULT_DENIED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 #: Sensors the mock autopilot reports present and enabled in SYS_STATUS (all healthy; the GPS
 #: unless RDEC_GPS_FAIL; PREARM_CHECK healthy = the pre-arm checks pass). The geofence bit is
 #: not present and not enabled, but *healthy* (no breach) — the convention of ArduPilot, which
@@ -257,6 +263,69 @@ def statustext(severity: int, text: str) -> mavlink.MAVLink_message:
     return M.MAVLink_statustext_message(severity, text.encode()[:50])
 
 
-def names(ids: Iterable[int]) -> list[str]:
-    """Message names of ``ids`` (for messages and docs)."""
-    return [M.mavlink_map[i].msgname for i in ids if i in M.mavlink_map]
+class StreamsMixin:
+    """Streams, REQUEST_MESSAGE targets, message intervals and STATUSTEXT of
+    :class:`sitl_mock.vehicle.MockVehicle` (mixed into it: uses its ``streams``,
+    ``_telemetry``, ``_send``, ``_ack``, ``faults`` and its ``_send_*`` methods)."""
+
+    def _senders(self) -> dict[int, Callable[[], None]]:
+        """Message id → send it now, for every message the autopilot streams or sends on
+        REQUEST_MESSAGE (subclasses extend it)."""
+        out: dict[int, Callable[[], None]] = {
+            mid: (lambda b=build: self._send(AUTOPILOT_COMPONENT, b()))
+            for mid, build in self._telemetry.builders().items()
+        }
+        out[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = self._send_heartbeats
+        out[mavlink.MAVLINK_MSG_ID_SYS_STATUS] = self._send_sys_status
+        out[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] = self._send_position
+        out[mavlink.MAVLINK_MSG_ID_RELAY_STATUS] = self._send_relay_status
+        out[mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION] = self._send_autopilot_version
+        return out
+
+    def _stream(self, message_id: int) -> None:
+        if self._sender_map is None:
+            self._sender_map = self._senders()
+        send = self._sender_map.get(message_id)
+        if send is not None:
+            send()
+
+    def _text(self, severity: int, text: str, key: str | None = None,
+              min_interval: float = 1.0) -> None:
+        """STATUSTEXT from the autopilot; with ``key``, at most one per ``min_interval`` s."""
+        if key is not None:
+            now = time.monotonic()
+            if now - self._last_text.get(key, -math.inf) < min_interval:
+                return
+            self._last_text[key] = now
+        self._send(AUTOPILOT_COMPONENT, statustext(severity, text))
+
+    def _fault_texts(self) -> None:
+        """STATUSTEXT (WARNING) for each payload fault in force."""
+        for name, kind in (("camera", self.faults.camera), ("radar", self.faults.radar)):
+            if kind is not PayloadFault.NONE:
+                self._text(mavlink.MAV_SEVERITY_WARNING, f"RDEC: {name} payload fault {kind}")
+
+    def _message_interval(self, command: int, p: tuple[float, ...], src: tuple[int, int]) -> int:
+        """SET_MESSAGE_INTERVAL (p1 = message id, p2 = µs: −1 off, 0 default) and
+        GET_MESSAGE_INTERVAL (→ MESSAGE_INTERVAL) for the messages of :meth:`_senders`."""
+        C = AUTOPILOT_COMPONENT
+        mid = int(p[0]) if math.isfinite(p[0]) else -1
+        if self._sender_map is None:
+            self._sender_map = self._senders()
+        if mid not in self._sender_map:
+            self._ack(C, command, UNSUPPORTED, src)
+            return UNSUPPORTED
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            try:
+                iv = interval_from_command(p[1], self.streams.defaults.get(mid))
+            except ValueError:
+                self._ack(C, command, DENIED, src)
+                return DENIED
+            if p[1] == 0:
+                self.streams.reset(mid)
+            else:
+                self.streams.set(mid, iv)
+        self._ack(C, command, ACCEPTED, src)
+        self._send(C, mavlink.MAVLink_message_interval_message(
+            mid, interval_us(self.streams.interval.get(mid))))
+        return ACCEPTED

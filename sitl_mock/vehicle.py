@@ -41,7 +41,7 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
@@ -57,14 +57,9 @@ from rhodec_mav.runtime.payload import (  # noqa: E402
     RADAR_RELAY,
 )
 from sitl_mock import mission_protocol, telemetry  # noqa: E402
-from sitl_mock.faults import LinkFaults, LinkShaper, MavFaults, PayloadFault  # noqa: E402
-from sitl_mock.params import (  # noqa: E402
-    PARAM_TYPE_REAL32,
-    ParamRefused,
-    ParamTable,
-    param_id,
-    vehicle_params,
-)
+from sitl_mock.camera import CAMERA_COMMANDS, CameraMixin  # noqa: E402
+from sitl_mock.faults import LinkShaper, MavFaults, PayloadFault  # noqa: E402
+from sitl_mock.params import ParamProtocolMixin, ParamTable, vehicle_params  # noqa: E402
 from sitl_mock.world import StepRecord, World, WorldError  # noqa: E402
 
 Address = tuple[str, int]
@@ -78,11 +73,6 @@ DENIED = mavlink.MAV_RESULT_DENIED
 UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 FAILED = mavlink.MAV_RESULT_FAILED
 IN_PROGRESS = mavlink.MAV_RESULT_IN_PROGRESS
-
-
-def _pad(text: str, n: int) -> list[int]:
-    raw = text.encode()[:n]
-    return list(raw) + [0] * (n - len(raw))
 
 
 @dataclass
@@ -111,7 +101,7 @@ class VehicleStats:
     last_command_source: tuple[int, int] | None = None
 
 
-class MockVehicle:
+class MockVehicle(CameraMixin, ParamProtocolMixin, telemetry.StreamsMixin):
     """A simulated MAV: MAVLink system ``mav + 1`` with autopilot, camera and radar.
 
     ``world``: the shared :class:`World`; ``mav``: 0-based agent index; ``host``/``port``:
@@ -374,27 +364,6 @@ class MockVehicle:
     def _boot_ms(self) -> int:
         return int((time.monotonic() - self._t0) * 1000) & 0xFFFFFFFF
 
-    def _senders(self) -> dict[int, Callable[[], None]]:
-        """Message id → send it now, for every message the autopilot streams or sends on
-        REQUEST_MESSAGE (subclasses extend it)."""
-        out: dict[int, Callable[[], None]] = {
-            mid: (lambda b=build: self._send(AUTOPILOT_COMPONENT, b()))
-            for mid, build in self._telemetry.builders().items()
-        }
-        out[mavlink.MAVLINK_MSG_ID_HEARTBEAT] = self._send_heartbeats
-        out[mavlink.MAVLINK_MSG_ID_SYS_STATUS] = self._send_sys_status
-        out[mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] = self._send_position
-        out[mavlink.MAVLINK_MSG_ID_RELAY_STATUS] = self._send_relay_status
-        out[mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION] = self._send_autopilot_version
-        return out
-
-    def _stream(self, message_id: int) -> None:
-        if self._sender_map is None:
-            self._sender_map = self._senders()
-        send = self._sender_map.get(message_id)
-        if send is not None:
-            send()
-
     def _send_heartbeats(self) -> None:
         self._send(AUTOPILOT_COMPONENT, self._telemetry.heartbeat())
         if self.faults.camera is not PayloadFault.SILENT:
@@ -423,22 +392,6 @@ class MockVehicle:
     def _send_sys_status(self) -> None:
         self._send(AUTOPILOT_COMPONENT, self._telemetry.sys_status())
 
-    def _text(self, severity: int, text: str, key: str | None = None,
-              min_interval: float = 1.0) -> None:
-        """STATUSTEXT from the autopilot; with ``key``, at most one per ``min_interval`` s."""
-        if key is not None:
-            now = time.monotonic()
-            if now - self._last_text.get(key, -math.inf) < min_interval:
-                return
-            self._last_text[key] = now
-        self._send(AUTOPILOT_COMPONENT, telemetry.statustext(severity, text))
-
-    def _fault_texts(self) -> None:
-        """STATUSTEXT (WARNING) for each payload fault in force."""
-        for name, kind in (("camera", self.faults.camera), ("radar", self.faults.radar)):
-            if kind is not PayloadFault.NONE:
-                self._text(mavlink.MAV_SEVERITY_WARNING, f"RDEC: {name} payload fault {kind}")
-
     def _send_relay_status(self) -> None:
         if self.faults.radar is PayloadFault.SILENT:
             return
@@ -460,49 +413,6 @@ class MockVehicle:
             AUTOPILOT_COMPONENT,
             mavlink.MAVLink_autopilot_version_message(
                 caps, 0x01000000, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1000 + self.system_id
-            ),
-        )
-
-    def _send_camera_information(self) -> None:
-        self._send(
-            CAMERA_COMPONENT,
-            mavlink.MAVLink_camera_information_message(
-                self._boot_ms(), _pad("rhodec", 32), _pad("sitl-camera", 32), 1, 4.0, 6.2, 4.6,
-                640, 480, 0, mavlink.CAMERA_CAP_FLAGS_CAPTURE_IMAGE, 0, b"",
-            ),
-        )
-
-    def _send_camera_settings(self) -> None:
-        self._send(
-            CAMERA_COMPONENT,
-            mavlink.MAVLink_camera_settings_message(self._boot_ms(), self._camera_mode, 1.0, 0.0),
-        )
-
-    def _send_storage_information(self) -> None:
-        self._send(
-            CAMERA_COMPONENT,
-            mavlink.MAVLink_storage_information_message(
-                self._boot_ms(), 1, 1, mavlink.STORAGE_STATUS_READY, 1024.0, 0.0, 1024.0, 10.0,
-                10.0,
-            ),
-        )
-
-    def _send_capture_status(self) -> None:
-        self._send(
-            CAMERA_COMPONENT,
-            mavlink.MAVLink_camera_capture_status_message(
-                self._boot_ms(), 0, 0, 0.0, 0, 1024.0, self._image_count
-            ),
-        )
-
-    def _send_image_captured(self, index: int) -> None:
-        step, obs = self._images[index]
-        lat, lon, alt, rel = self._position()
-        self._send(
-            CAMERA_COMPONENT,
-            mavlink.MAVLink_camera_image_captured_message(
-                self._boot_ms(), int(time.time() * 1e6), 0, lat, lon, alt, rel,
-                [1.0, 0.0, 0.0, 0.0], index, 1, f"rhodec://sys{self.system_id}/step{step}/z{obs}".encode(),
             ),
         )
 
@@ -549,54 +459,6 @@ class MockVehicle:
     def _count(self, mtype: str) -> None:
         self.stats.messages[mtype] = self.stats.messages.get(mtype, 0) + 1
 
-    # ---- parameter protocol (sitl_mock.params) -------------------------------------------------
-    def _param_value(self, index: int) -> None:
-        found = self.params.find(index=index)
-        if found is None:
-            return
-        p = found[1]
-        self._send(AUTOPILOT_COMPONENT, mavlink.MAVLink_param_value_message(
-            p.name.encode(), float(p.get()), PARAM_TYPE_REAL32, len(self.params), index))
-
-    def _param_message(self, msg: mavlink.MAVLink_message) -> None:
-        mtype = msg.get_type()
-        if mtype == "PARAM_REQUEST_LIST":
-            for i in range(len(self.params)):
-                self._param_value(i)
-        elif mtype == "PARAM_REQUEST_READ":
-            found = self.params.find(param_id(msg.param_id), int(msg.param_index))
-            if found is not None:
-                self._param_value(found[0])
-        elif mtype == "PARAM_SET":
-            name = param_id(msg.param_id)
-            found = self.params.find(name)
-            if found is None:
-                return  # unknown: no PARAM_VALUE (the client times out), as the spec says
-            try:
-                self.params.set(name, float(msg.param_value))
-            except ParamRefused as exc:
-                self._text(mavlink.MAV_SEVERITY_WARNING, f"param refused: {exc}")
-            self._param_value(found[0])
-
-    def set_payload_fault(self, payload: str, kind: PayloadFault) -> None:
-        """Change the fault of ``payload`` ("camera" or "radar") now (parameter
-        RDEC_CAM_FAULT / RDEC_RAD_FAULT); announced with a STATUSTEXT."""
-        if payload not in ("camera", "radar"):
-            raise ValueError(f"no payload {payload!r}")
-        before = getattr(self.faults, payload)
-        self.faults = replace(self.faults, **{payload: PayloadFault(kind)})
-        if before is not kind:
-            self._text(mavlink.MAV_SEVERITY_WARNING if kind is not PayloadFault.NONE
-                       else mavlink.MAV_SEVERITY_INFO, f"RDEC: {payload} payload fault {kind}")
-
-    def set_link_faults(self, link: LinkFaults) -> None:
-        """Replace the link faults (loss, delay, jitter, duplication) from now on."""
-        self.faults = replace(self.faults, link=link)
-        self._shaper.faults = link
-
-    def set_silent_at(self, step: int | None) -> None:
-        """Go silent from world step ``step`` on (None: never)."""
-        self.faults = replace(self.faults, silent_at_step=step)
 
     # ---- commands --------------------------------------------------------------------------
     def _handle_command(self, msg: mavlink.MAVLink_message) -> None:
@@ -620,7 +482,7 @@ class MockVehicle:
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         self.stats.last_command_source = src
         if comp == 0:
-            comp = CAMERA_COMPONENT if command in _CAMERA_COMMANDS else AUTOPILOT_COMPONENT
+            comp = CAMERA_COMPONENT if command in CAMERA_COMMANDS else AUTOPILOT_COMPONENT
         payload = self._payload_of(comp, command)
         faults = {CAMERA: self.faults.camera, RADAR: self.faults.radar}
         fault = faults.get(payload, PayloadFault.NONE) if payload is not None else PayloadFault.NONE
@@ -694,90 +556,6 @@ class MockVehicle:
             return ACCEPTED
         if command in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_GET_MESSAGE_INTERVAL):
             return self._message_interval(command, p, src)
-        self._ack(C, command, UNSUPPORTED, src)
-        return UNSUPPORTED
-
-    def _message_interval(self, command: int, p: tuple[float, ...], src: tuple[int, int]) -> int:
-        """SET_MESSAGE_INTERVAL (p1 = message id, p2 = µs: −1 off, 0 default) and
-        GET_MESSAGE_INTERVAL (→ MESSAGE_INTERVAL) for the messages of :meth:`_senders`."""
-        C = AUTOPILOT_COMPONENT
-        mid = int(p[0]) if math.isfinite(p[0]) else -1
-        if self._sender_map is None:
-            self._sender_map = self._senders()
-        if mid not in self._sender_map:
-            self._ack(C, command, UNSUPPORTED, src)
-            return UNSUPPORTED
-        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            try:
-                iv = telemetry.interval_from_command(p[1], self.streams.defaults.get(mid))
-            except ValueError:
-                self._ack(C, command, DENIED, src)
-                return DENIED
-            if p[1] == 0:
-                self.streams.reset(mid)
-            else:
-                self.streams.set(mid, iv)
-        self._ack(C, command, ACCEPTED, src)
-        self._send(C, mavlink.MAVLink_message_interval_message(
-            mid, telemetry.interval_us(self.streams.interval.get(mid))))
-        return ACCEPTED
-
-    def _camera_command(self, command: int, p: tuple[float, ...], src: tuple[int, int]) -> int:
-        C = CAMERA_COMPONENT
-        if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            mid = int(p[0])
-            if mid == mavlink.MAVLINK_MSG_ID_DEBUG_VECT:
-                return self._request_detection(C, int(p[1]), src)
-            if mid == mavlink.MAVLINK_MSG_ID_CAMERA_IMAGE_CAPTURED:
-                index = int(p[1])
-                if index not in self._images:
-                    self._ack(C, command, DENIED, src)
-                    return DENIED
-                self._ack(C, command, ACCEPTED, src)
-                self._send_image_captured(index)
-                return ACCEPTED
-            senders = {
-                mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION: self._send_camera_information,
-                mavlink.MAVLINK_MSG_ID_CAMERA_SETTINGS: self._send_camera_settings,
-                mavlink.MAVLINK_MSG_ID_STORAGE_INFORMATION: self._send_storage_information,
-                mavlink.MAVLINK_MSG_ID_CAMERA_CAPTURE_STATUS: self._send_capture_status,
-                mavlink.MAVLINK_MSG_ID_HEARTBEAT: self._send_heartbeats,
-            }
-            send = senders.get(mid)
-            if send is None:
-                self._ack(C, command, UNSUPPORTED, src)
-                return UNSUPPORTED
-            self._ack(C, command, ACCEPTED, src)
-            send()
-            return ACCEPTED
-        legacy = {
-            mavlink.MAV_CMD_REQUEST_CAMERA_INFORMATION: self._send_camera_information,
-            mavlink.MAV_CMD_REQUEST_CAMERA_SETTINGS: self._send_camera_settings,
-            mavlink.MAV_CMD_REQUEST_STORAGE_INFORMATION: self._send_storage_information,
-            mavlink.MAV_CMD_REQUEST_CAMERA_CAPTURE_STATUS: self._send_capture_status,
-        }
-        if command in legacy:
-            self._ack(C, command, ACCEPTED, src)
-            legacy[command]()
-            return ACCEPTED
-        if command == mavlink.MAV_CMD_IMAGE_STOP_CAPTURE:
-            self._ack(C, command, ACCEPTED, src)  # single captures end when acknowledged
-            return ACCEPTED
-        if command == mavlink.MAV_CMD_SET_CAMERA_MODE:
-            mode = int(p[1]) if math.isfinite(p[1]) else -1
-            if mode != mavlink.CAMERA_MODE_IMAGE:  # a still camera: no video mode
-                self._ack(C, command, DENIED, src)
-                return DENIED
-            self._camera_mode = mode
-            self._ack(C, command, ACCEPTED, src)
-            self._send_camera_settings()
-            return ACCEPTED
-        if command == mavlink.MAV_CMD_IMAGE_START_CAPTURE:
-            total = p[2]
-            if not (math.isnan(total) or int(total) == 1):
-                self._ack(C, command, DENIED, src)  # only single captures (one per step)
-                return DENIED
-            return self._capture(C, CAMERA, p[3], src, command)
         self._ack(C, command, UNSUPPORTED, src)
         return UNSUPPORTED
 
@@ -895,14 +673,3 @@ _AUTOPILOT_MESSAGES = frozenset(
     }
 )
 
-_CAMERA_COMMANDS = frozenset(
-    {
-        mavlink.MAV_CMD_IMAGE_START_CAPTURE,
-        mavlink.MAV_CMD_IMAGE_STOP_CAPTURE,
-        mavlink.MAV_CMD_SET_CAMERA_MODE,
-        mavlink.MAV_CMD_REQUEST_CAMERA_INFORMATION,
-        mavlink.MAV_CMD_REQUEST_CAMERA_SETTINGS,
-        mavlink.MAV_CMD_REQUEST_STORAGE_INFORMATION,
-        mavlink.MAV_CMD_REQUEST_CAMERA_CAPTURE_STATUS,
-    }
-)
