@@ -434,6 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--component-id", type=int, default=MAV_COMP_ID_ONBOARD_COMPUTER,
                    metavar="ID", help="the agent's own MAVLink component id (default 191, "
                    "MAV_COMP_ID_ONBOARD_COMPUTER)")
+    p.add_argument("--radar-component", type=int, default=1, metavar="ID",
+                   help="component that switches the radar relay and measures (default 1, "
+                        "the autopilot; e.g. a companion radar process on PX4)")
     p.add_argument("--command-timeout", type=float, default=None, metavar="SECONDS",
                    help="wait for one COMMAND_ACK before retransmitting (default: the "
                         "mission's runtime.command_timeout)")
@@ -495,6 +498,7 @@ def make_payload(backend: str, connection: str, agent: int, mission_runtime: dic
                  signing_key: str | None, heartbeat_timeout: float = 3.0,
                  domain_kind: str = "mav_tracking", *, system_id: int | None = None,
                  component_id: int = MAV_COMP_ID_ONBOARD_COMPUTER, baud: int | None = None,
+                 radar_component: int = 1,
                  command_timeout: float | None = None, command_retries: int | None = None,
                  ) -> PayloadController:
     """The payload controller of agent ``agent`` on link ``connection``.
@@ -505,6 +509,7 @@ def make_payload(backend: str, connection: str, agent: int, mission_runtime: dic
     system_id: the vehicle's MAVLink system id (default ``agent``); the agent speaks as that
         system with ``component_id`` (default 191, the onboard computer).
     baud: serial baud rate when ``connection`` names none.
+    radar_component: the component that switches relay 0 and measures (default 1, autopilot).
     command_timeout, command_retries: per-attempt ACK wait (s) and retransmissions; default the
         mission's ``runtime.command_timeout`` / ``command_retries``, used as given (attempts =
         retries + 1).
@@ -521,7 +526,7 @@ def make_payload(backend: str, connection: str, agent: int, mission_runtime: dic
     kw: dict[str, Any] = dict(command_timeout=timeout, command_attempts=retries + 1,
                               signing_key_file=signing_key or None,
                               heartbeat_timeout=heartbeat_timeout, source_component=component_id,
-                              baud=baud)
+                              baud=baud, radar_component=radar_component)
     if domain_kind == "sector_tracking":  # a gimbal-pointed detector (docs/mavlink.md)
         if backend != "pymavlink":
             raise AgentError("the sector-tracking mission needs --backend pymavlink")
@@ -534,6 +539,7 @@ def make_payload(backend: str, connection: str, agent: int, mission_runtime: dic
         if signing_key:
             raise AgentError(SIGNING_UNSUPPORTED)
         return MavsdkPayload(connection, sysid, component_id=component_id, baud=baud,
+                             radar_component=radar_component,
                              heartbeat_timeout=heartbeat_timeout)
     from rhodec_mav.runtime.mavlink_backend import MavlinkPayload
 
@@ -570,15 +576,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             mission.runtime["zenoh_config"])
         if not 1 <= args.agent <= mission.model.n_agents:
             raise AgentError(f"--agent {args.agent} is not one of 1..{mission.model.n_agents}")
-        for flag, ident in (("--system-id", args.system_id), ("--component-id",
-                                                              args.component_id)):
+        for flag, ident in (("--system-id", args.system_id),
+                            ("--component-id", args.component_id),
+                            ("--radar-component", args.radar_component)):
             if ident is not None and not 1 <= ident <= 255:
                 raise AgentError(f"{flag} {ident} is not a MAVLink id 1..255")
         link = parse_link(args.mavlink, args.baud) if "://" not in args.mavlink else None
         payload = make_payload(backend, args.mavlink, args.agent, mission.runtime, key,
                                args.heartbeat_timeout, mission.domain_kind,
                                system_id=args.system_id, component_id=args.component_id,
-                               baud=args.baud, command_timeout=args.command_timeout,
+                               baud=args.baud, radar_component=args.radar_component,
+                               command_timeout=args.command_timeout,
                                command_retries=args.command_retries)
         if not args.quiet:
             print(f"agent {args.agent}: MAVLink system {payload.system_id} "

@@ -60,7 +60,9 @@ class MavlinkPayload(PayloadController):
     :class:`~rhodec_mav.runtime.links.LinkError` for a bad one, :class:`PayloadError` when it
     cannot be opened); ``baud``: serial baud rate when the string gives none (default 57600);
     ``source_system`` / ``source_component``: our own MAVLink ids (default: the vehicle's
-    system id / 191 onboard computer); ``signing_key`` (bytes) or
+    system id / 191 onboard computer); ``radar_component``: the component that switches the
+    radar relay and measures (default 1, the autopilot's relay 0; another id when a companion
+    process serves the radar, e.g. on PX4, which has no DO_SET_RELAY); ``signing_key`` (bytes) or
     ``signing_key_file``; ``detection_retry``: seconds to wait for a detection before the
     measurement command is sent again; ``in_progress_timeout``: how long an IN_PROGRESS
     command may take to send its final ACK. Remaining keywords: see
@@ -74,6 +76,7 @@ class MavlinkPayload(PayloadController):
         *,
         source_system: int | None = None,
         source_component: int = MAV_COMP_ID_ONBOARD_COMPUTER,
+        radar_component: int = AUTOPILOT_COMPONENT,
         signing_key: bytes | None = None,
         signing_key_file: str | Path | None = None,
         baud: int | None = None,
@@ -96,10 +99,12 @@ class MavlinkPayload(PayloadController):
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"a MAVLink 2 signing key has 32 bytes, got {len(signing_key)}")
         for name, ident in (("system id", system_id), ("source system", source_system),
-                            ("source component", source_component)):
+                            ("source component", source_component),
+                            ("radar component", radar_component)):
             if ident is not None and not 1 <= int(ident) <= 255:
                 raise ValueError(f"MAVLink {name} {ident} is not in 1..255")
         self.link = parse_link(connection, baud)
+        self.radar_component = int(radar_component)
         self.connection_string = connection
         self.detection_retry = detection_retry
         self.in_progress_timeout = in_progress_timeout
@@ -215,14 +220,15 @@ class MavlinkPayload(PayloadController):
 
     # ---- the payload operations -------------------------------------------------------------
     def set_radar(self, on: bool) -> None:
-        self.command(AUTOPILOT_COMPONENT, MAV_CMD_DO_SET_RELAY, (RADAR_RELAY, 1.0 if on else 0.0))
+        self.command(self.radar_component, MAV_CMD_DO_SET_RELAY,
+                     (RADAR_RELAY, 1.0 if on else 0.0))
 
     def measure(self, action: int, step: int, deadline: float) -> Detection:
         if action == CAMERA:
             comp, cmd = CAMERA_COMPONENT, MAV_CMD_IMAGE_START_CAPTURE
             params: tuple[float, ...] = (0.0, 0.0, 1.0, float(step + 1))
         else:
-            comp, cmd = AUTOPILOT_COMPONENT, MAV_CMD_RADAR_MEASURE
+            comp, cmd = self.radar_component, MAV_CMD_RADAR_MEASURE
             params = (float(step + 1),)
         return self._detect(
             step, action, deadline,

@@ -94,6 +94,7 @@ class MavsdkPayload(PayloadController):
         system_id: int = 1,
         *,
         component_id: int = MAV_COMP_ID_ONBOARD_COMPUTER,
+        radar_component: int = AUTOPILOT_COMPONENT,
         baud: int | None = None,
         signing_key: bytes | None = None,
         detection_retry: float = 0.2,
@@ -107,7 +108,8 @@ class MavsdkPayload(PayloadController):
         )
         if signing_key:
             raise PayloadError(SIGNING_UNSUPPORTED)
-        for name, ident in (("system id", system_id), ("component id", component_id)):
+        for name, ident in (("system id", system_id), ("component id", component_id),
+                            ("radar component", radar_component)):
             if not 1 <= int(ident) <= 255:
                 raise ValueError(f"MAVLink {name} {ident} is not in 1..255")
         from mavsdk import Configuration, Mavsdk
@@ -115,6 +117,7 @@ class MavsdkPayload(PayloadController):
         if "://" not in connection:
             connection = parse_link(connection, baud).mavsdk()
         self.connection_string = connection
+        self.radar_component = int(radar_component)
         self.detection_retry = detection_retry
         self._closed = False
         config = Configuration.create_manual(int(system_id), int(component_id), True)
@@ -198,7 +201,8 @@ class MavsdkPayload(PayloadController):
             raise CommandRejected(command, self.system_id, component, result, 1)
 
     def set_radar(self, on: bool) -> None:
-        self.command(AUTOPILOT_COMPONENT, MAV_CMD_DO_SET_RELAY, (RADAR_RELAY, 1.0 if on else 0.0))
+        self.command(self.radar_component, MAV_CMD_DO_SET_RELAY,
+                     (RADAR_RELAY, 1.0 if on else 0.0))
 
     def take_photo(self) -> None:
         """Camera.take_photo on component 100, errors mapped to payload errors."""
@@ -221,13 +225,13 @@ class MavsdkPayload(PayloadController):
     def measure(self, action: int, step: int, deadline: float) -> Detection:
         if self._direct is None:
             raise PayloadError("MavsdkPayload.connect() has not been called")
-        comp = CAMERA_COMPONENT if action == CAMERA else AUTOPILOT_COMPONENT
+        comp = CAMERA_COMPONENT if action == CAMERA else self.radar_component
 
         def send() -> None:
             if action == CAMERA:
                 self.take_photo()
             else:
-                self.command(AUTOPILOT_COMPONENT, MAV_CMD_RADAR_MEASURE, (float(step + 1),))
+                self.command(self.radar_component, MAV_CMD_RADAR_MEASURE, (float(step + 1),))
 
         return self._detect(
             step, action, deadline, send=send,

@@ -26,6 +26,7 @@ from sitl_mock.pty_bridge import PtyBridge
 from tests.runtime_harness import MISSION, REPO, agent_rules, launch, lines, truth
 
 RUNTIME = {"command_timeout": 0.25, "command_retries": 10}
+M_DO_SET_RELAY = 181
 
 
 @pytest.fixture
@@ -133,6 +134,23 @@ def test_link_options_and_the_command_timeout_used_as_given():
         assert (q.command_timeout, q.command_attempts, q.source) == (0.25, 11, (1, 191))
     finally:
         q.close()
+
+
+def test_radar_served_by_another_component():
+    """--radar-component: relay and radar measurement go to that component (a companion
+    radar process); the mock's autopilot (component 1) then never sees them."""
+    with SitlMission(mav_tracking_model(), seed=1, step_timeout=0.2) as mission:
+        h, port = mission.addresses[0]
+        p = make_payload("pymavlink", f"udpout:{h}:{port}", 1, RUNTIME, None,
+                         radar_component=158, command_timeout=0.05, command_retries=2)
+        try:
+            p.connect(5)
+            with pytest.raises(CommandTimeout, match="component 158"):
+                p.set_radar(True)
+            assert not mission.vehicle(1).relay_on
+            assert M_DO_SET_RELAY not in mission.vehicle(1).stats.commands
+        finally:
+            p.close()
 
 
 def test_link_strings():
