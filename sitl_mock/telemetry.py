@@ -305,27 +305,32 @@ class StreamsMixin:
             if kind is not PayloadFault.NONE:
                 self._text(mavlink.MAV_SEVERITY_WARNING, f"RDEC: {name} payload fault {kind}")
 
-    def _message_interval(self, command: int, p: tuple[float, ...], src: tuple[int, int]) -> int:
+    def _message_interval(self, command: int, p: tuple[float, ...], src: tuple[int, int],
+                          ack_command: int | None = None) -> int:
         """SET_MESSAGE_INTERVAL (p1 = message id, p2 = µs: −1 off, 0 default) and
-        GET_MESSAGE_INTERVAL (→ MESSAGE_INTERVAL) for the messages of :meth:`_senders`."""
+        GET_MESSAGE_INTERVAL (p1 = message id) → ACK (of ``ack_command``, default
+        ``command``) and MESSAGE_INTERVAL, for the messages of :meth:`_senders`. The interval
+        applies to every peer (the spec scopes it to the link it came on; the mock has one
+        socket)."""
         C = AUTOPILOT_COMPONENT
+        ack = command if ack_command is None else ack_command
         mid = int(p[0]) if math.isfinite(p[0]) else -1
         if self._sender_map is None:
             self._sender_map = self._senders()
         if mid not in self._sender_map:
-            self._ack(C, command, UNSUPPORTED, src)
+            self._ack(C, ack, UNSUPPORTED, src)
             return UNSUPPORTED
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             try:
                 iv = interval_from_command(p[1], self.streams.defaults.get(mid))
             except ValueError:
-                self._ack(C, command, DENIED, src)
+                self._ack(C, ack, DENIED, src)
                 return DENIED
             if p[1] == 0:
                 self.streams.reset(mid)
             else:
                 self.streams.set(mid, iv)
-        self._ack(C, command, ACCEPTED, src)
+        self._ack(C, ack, ACCEPTED, src)
         self._send(C, mavlink.MAVLink_message_interval_message(
             mid, interval_us(self.streams.interval.get(mid))))
         return ACCEPTED

@@ -541,6 +541,9 @@ class MockVehicle(CameraMixin, ParamProtocolMixin, telemetry.StreamsMixin):
         if command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             if int(p[0]) == mavlink.MAVLINK_MSG_ID_DEBUG_VECT:
                 return self._request_detection(C, int(p[1]), src)
+            if int(p[0]) == mavlink.MAVLINK_MSG_ID_MESSAGE_INTERVAL:  # p2 = the message id
+                return self._message_interval(mavlink.MAV_CMD_GET_MESSAGE_INTERVAL, p[1:], src,
+                                              ack_command=command)
             if self._sender_map is None:
                 self._sender_map = self._senders()
             send = self._sender_map.get(int(p[0]))

@@ -205,6 +205,8 @@ def test_set_message_interval_is_honoured_per_message(mission, gcs):
     # read back, reset to the default (0), unknown message
     assert command(gcs, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SYSTEM_TIME) == 0
     assert recv(gcs, "MESSAGE_INTERVAL", message_id=M.MAVLINK_MSG_ID_SYSTEM_TIME).interval_us == -1
+    assert command(gcs, 1, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_MESSAGE_INTERVAL, att) == 0
+    assert recv(gcs, "MESSAGE_INTERVAL", message_id=att).interval_us == 40_000
     assert command(gcs, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, pos, 0) == 0
     assert recv(gcs, "MESSAGE_INTERVAL", message_id=pos).interval_us == 250_000
     assert command(gcs, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000) == M.MAV_RESULT_UNSUPPORTED
