@@ -88,6 +88,24 @@ def register(subparsers: Any) -> None:
                     help="base seed of the episodes (default: the mission's)")
     t2.add_argument("--periods", type=_periods, default=(1, 2, 3),
                     help="communication periods c of the optimal rows (default: 1,2,3)")
+    t2.add_argument("--world-status", choices=["sampled", "hostile", "neutral"],
+                    default="sampled",
+                    help="the world's target status per episode, independent of the planner's "
+                         "b0 (sampled: s0 ~ b0, the default; hostile/neutral: every episode's "
+                         "target has that status, location uniform)")
+    t2.add_argument("--plan-from", choices=["shared", "b0", "location", "status"],
+                    default="shared",
+                    help="belief each re-plan starts from: shared (b_t, default), b0 (never "
+                         "the shared data), location (location marginal × status prior), "
+                         "status (status posterior × prior location)")
+    t2.add_argument("--plan-objective", choices=_OBJECTIVES, default=None,
+                    help="objective of each h-step solve, scoring unchanged "
+                         "(default: the scoring objective)")
+    t2.add_argument("--horizon-mode", choices=["constant", "shrinking"], default="constant",
+                    help="constant h (default) or min(h, T − t) near the episode's end")
+    t2.add_argument("--score", choices=["belief", "state"], default="belief",
+                    help="reward term of the score: belief Σ_s R(s,a_t) b_t(s) (default) or "
+                         "state R(s_t, a_t) of the true state")
     t2.set_defaults(func=run_table2_command)
 
     from rhodec_mav.cli.sectors import register_sectors
@@ -136,8 +154,14 @@ def run_table2_command(args: argparse.Namespace) -> int:
     bad = [c for c in args.periods if c > horizon]
     if bad:
         raise SystemExit(f"error: communication periods {bad} exceed the horizon h = {horizon}")
+    from rhodec_mav.experiments.readings import Reading
+
+    reading = Reading(world_status=args.world_status, plan_from=args.plan_from,
+                      plan_objective=args.plan_objective, horizon_mode=args.horizon_mode,
+                      score=args.score)
     result = run_table2(source, horizon=horizon, periods=args.periods, episodes=args.episodes,
-                        steps=steps, seed=seed, workers=args.workers, progress=not args.quiet)
+                        steps=steps, seed=seed, workers=args.workers, progress=not args.quiet,
+                        reading=reading)
     paths = write_table2_outputs(result, Path(args.out))
     if not args.quiet:
         print(format_table2(result))

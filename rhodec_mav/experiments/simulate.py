@@ -231,10 +231,13 @@ def simulate_episode(
     seed: int,
     steps: int,
     b0: np.ndarray | None = None,
+    world_b0: np.ndarray | None = None,
 ) -> Episode:
     """Run one episode of ``steps`` decisions of ``controller`` with world seed ``seed``.
 
-    ``b0`` (default ``model.b0``) is both the distribution of s_0 and the initial belief.
+    ``b0`` (default ``model.b0``) is the initial belief and, unless ``world_b0`` is given,
+    the distribution of s_0; ``world_b0`` draws s_0 from another distribution (e.g. b0
+    conditioned on a hostile target) while the belief still starts at ``b0``.
     See the module docstring for the order of events and :class:`Episode` for the record.
     """
     if steps < 0:
@@ -250,7 +253,7 @@ def simulate_episode(
     plans: list[PlanRecord] = []
 
     controller.start(model, seed)
-    states[0] = sampling.initial_state(model, seed, b)
+    states[0] = sampling.initial_state(model, seed, b if world_b0 is None else world_b0)
     beliefs[0] = b
     histories: list[list[int]] = [[] for _ in range(n)]
     period = controller.period

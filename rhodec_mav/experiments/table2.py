@@ -14,6 +14,11 @@ For each episode e (world seed :func:`~rhodec_mav.experiments.simulate.episode_s
 The episode's total reward is Σ_{t<T} ρ(b_t, a_t) with b_t the joint belief given the true
 joint history (objective ``paper``; :meth:`Episode.total` for the others). Rows report the mean
 ± the 95 % CI half-width over episodes; ``fixed_roles`` and ``turn_taking`` pool both orders.
+
+A :class:`~rhodec_mav.experiments.readings.Reading` varies the parts of the protocol the paper
+leaves open: the world's target status per episode (``world_status``, independent of the
+planner's b0), the belief and objective of each re-plan, the horizon near the end of the
+episode and the reward term of the score. The default reading is the protocol above.
 """
 
 from __future__ import annotations
@@ -27,9 +32,13 @@ import numpy as np
 
 from rhodec_mav.experiments.common import ExperimentSource
 from rhodec_mav.experiments.parallel import Progress, parallel_map
+from rhodec_mav.experiments.readings import (
+    Reading,
+    ReadingPlanner,
+    world_initial_distribution,
+)
 from rhodec_mav.experiments.simulate import (
     Controller,
-    PeriodicPlanner,
     RandomController,
     episode_seed,
     heuristic_controller,
@@ -95,6 +104,7 @@ class EpisodeResult:
     initial_state: int
     status: str
     expected_reward_sum: float
+    state_reward_sum: float
     uncertainty_sum: float
     final_uncertainty: float
     mean_entropy_bits: float
@@ -118,16 +128,20 @@ def make_controller(
     model: RhoDecPOMDP,
     horizon: int,
     planner_factory: Callable[[], Any] | None = None,
+    reading: Reading | None = None,
+    steps: int = 51,
 ) -> Controller:
     """The controller of a simulated row (see the module docstring). ``planner_factory``
-    makes a fresh planner for every solve (default ``MAAStar()``; the mission's ``planner``)."""
+    makes a fresh planner for every solve (default ``MAAStar()``; the mission's ``planner``);
+    ``reading`` and ``steps`` set how the optimal rows re-plan (:class:`ReadingPlanner`)."""
     if row.startswith("optimal_c"):
         if planner_factory is None:
             from rhodec_mav.planners import MAAStar
 
             planner_factory = MAAStar
         period = int(row.removeprefix("optimal_c"))
-        return PeriodicPlanner(planner_factory, horizon, period, name=row)
+        return ReadingPlanner(planner_factory, horizon, period, reading or Reading(), steps,
+                              name=row)
     if row == "random":
         return RandomController()
     return heuristic_controller(row, model)
@@ -140,23 +154,30 @@ def status_of(model: RhoDecPOMDP, state: int) -> str:
     return name.rsplit("-", 1)[1] if "-" in name else "all"
 
 
-def run_one(task: tuple[str, int, int, int]) -> EpisodeResult:
-    """Simulate (row, episode index, world seed, steps) in this worker."""
-    row, episode, seed, steps = task
+def run_one(task: tuple[str, int, int, int, Reading]) -> EpisodeResult:
+    """Simulate (row, episode index, world seed, steps, reading) in this worker."""
+    row, episode, seed, steps, reading = task
     model: RhoDecPOMDP = _WORKER["model"]
     mission = _WORKER["mission"]
-    controller = make_controller(row, model, _WORKER["horizon"], getattr(mission, "planner", None))
-    ep = simulate_episode(model, controller, seed, steps)
+    controller = make_controller(row, model, _WORKER["horizon"],
+                                 getattr(mission, "planner", None), reading, steps)
+    world_b0 = world_initial_distribution(model, reading.world_status)
+    ep = simulate_episode(model, controller, seed, steps, world_b0=world_b0)
     T = ep.steps
     radar = int(np.sum(ep.actions == 1))
+    total = ep.total(model.objective)
+    state_sum = float(np.dot(model.discount ** np.arange(T), ep.state_reward))
+    if reading.score == "state":
+        total += state_sum - float(np.dot(model.discount ** np.arange(T), ep.expected_reward))
     return EpisodeResult(
         row=row,
         episode=episode,
         seed=seed,
-        total=ep.total(model.objective),
+        total=total,
         initial_state=int(ep.states[0]),
         status=status_of(model, int(ep.states[0])),
         expected_reward_sum=float(ep.expected_reward.sum()),
+        state_reward_sum=float(ep.state_reward.sum()),
         uncertainty_sum=float(ep.uncertainty[:T].sum()),
         final_uncertainty=float(ep.uncertainty[T]),
         mean_entropy_bits=float(ep.entropy_bits[:T].mean()) if T else float("nan"),
@@ -181,6 +202,11 @@ class Table2Result:
     workers: int
     wall_seconds: float
     episodes_by_row: dict[str, list[EpisodeResult]] = field(default_factory=dict)
+    reading: Reading = field(default_factory=Reading)
+
+    @property
+    def world_status(self) -> str:
+        return self.reading.world_status
 
     def returns(self, row: str) -> np.ndarray:
         """Per-episode totals of a simulated row, or of both orders for a pooled row."""
@@ -221,6 +247,9 @@ class Table2Result:
         return {
             "mission": self.mission,
             "objective": self.objective,
+            "world_status": self.world_status,
+            "reading": asdict(self.reading),
+            "reading_label": self.reading.label(),
             "horizon": self.horizon,
             "communication_periods": list(self.periods),
             "episodes": self.episodes,
@@ -254,12 +283,16 @@ def run_table2(
     seed: int = 0,
     workers: int | None = None,
     progress: bool = False,
+    reading: Reading | None = None,
 ) -> Table2Result:
     """Simulate every row of Table II for ``episodes`` episodes of ``steps`` decisions.
 
     Episode e of every row uses world seed ``episode_seed(seed, e)``. Tasks are (row,
     episode) pairs, run on ``workers`` processes; the result does not depend on ``workers``.
+    ``reading`` (default ``Reading()``, the documented protocol) sets the world's
+    target status, what the optimal rows plan from and with, and the score's reward term.
     """
+    reading = reading or Reading()
     from rhodec_mav.experiments.parallel import default_workers
 
     periods = tuple(int(c) for c in periods)
@@ -269,8 +302,9 @@ def run_table2(
     if episodes < 1 or steps < 1:
         raise ValueError("episodes and steps must be ≥ 1")
     mission, model = source.load()
+    world_initial_distribution(model, reading.world_status)  # fail now, not in a worker
     rows = row_names(periods)
-    tasks: list[tuple[str, int, int, int]] = []
+    tasks: list[tuple[str, int, int, int, Reading]] = []
     weights: list[float] = []
     for row in rows:  # optimal rows first: they are the expensive ones
         if row.startswith("optimal_c"):
@@ -279,7 +313,7 @@ def run_table2(
         else:
             w = 0.02 * steps
         for e in range(episodes):
-            tasks.append((row, e, episode_seed(seed, e), steps))
+            tasks.append((row, e, episode_seed(seed, e), steps, reading))
             weights.append(float(w))
     n_workers = default_workers() if workers is None else int(workers)
     bar = Progress("table2", sum(weights), enabled=progress)
@@ -309,6 +343,7 @@ def run_table2(
         workers=n_workers,
         wall_seconds=wall,
         episodes_by_row=by_row,
+        reading=reading,
     )
 
 
@@ -338,7 +373,8 @@ def format_table2(result: Table2Result) -> str:
         head += f" {s + ' (n)':>20}"
     lines = [
         f"Table II — mission {result.mission}, objective {result.objective}, h = {result.horizon}, "
-        f"{result.episodes} episodes × {result.steps} steps, seed {result.seed}",
+        f"{result.episodes} episodes × {result.steps} steps, seed {result.seed}; "
+        f"{result.reading.label()} (planner's b0: the mission's)",
         head,
         "-" * len(head),
     ]
