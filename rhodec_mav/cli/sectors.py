@@ -46,6 +46,9 @@ def register_sectors(experiment_subparsers: Any) -> None:
                    help="comma-separated subset of rho,rho_paper,sweep,random,all_data")
     p.add_argument("--deadline", type=float, default=None,
                    help="anytime deadline per solve in seconds (default: none, exact)")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="worker processes, one seed per task (default: all cores); results "
+                        "do not depend on it")
     p.add_argument("--out", default="results/sectors", metavar="DIR",
                    help="directory for the CSV/JSON/PNG outputs (default: results/sectors)")
     p.add_argument("--quiet", action="store_true", help="no progress and no table")
@@ -71,13 +74,9 @@ def run_sectors_command(args: argparse.Namespace) -> int:
     if bad or not policies:
         raise SystemExit(f"error: unknown policies {bad} (known: {', '.join(POLICIES)})")
 
-    def progress(done: int, total: int) -> None:
-        print(f"\rseeds {done}/{total}", end="" if done < total else "\n", file=sys.stderr,
-              flush=True)
-
     result = run_sectors(params, seeds=range(args.seed, args.seed + args.seeds),
                          policies=policies, steps=args.steps, deadline=args.deadline,
-                         progress=None if args.quiet else progress)
+                         progress=not args.quiet, workers=args.workers)
     paths = write_sectors_outputs(result, Path(args.out))
     if not args.quiet:
         print(format_sectors(result))

@@ -39,26 +39,67 @@ def write_fig2_csv(result: Fig2Result, path: Path) -> Path:
     return path
 
 
+#: Two lines closer than this everywhere (value units) are drawn and labelled as overlapping.
+OVERLAP_TOLERANCE = 0.01
+
+
+def overlapping_lines(result: Fig2Result, tol: float = OVERLAP_TOLERANCE) -> dict[str, str]:
+    """policy → the first earlier policy whose line it overlaps (max |ΔV| over p ≤ ``tol``)."""
+    out: dict[str, str] = {}
+    for k, name in enumerate(FIG2_POLICIES):
+        for other in FIG2_POLICIES[:k]:
+            if other in out:
+                continue
+            if float(np.max(np.abs(result.values[name] - result.values[other]))) <= tol:
+                out[name] = other
+                break
+    return out
+
+
 def plot_fig2(result: Fig2Result, path: Path) -> Path:
-    """One line per policy, value against P(target neutral)."""
+    """The paper's Fig. 2: V(π) of each policy against P(target neutral), h = result.horizon.
+
+    Lines that overlap another one within ``OVERLAP_TOLERANCE`` everywhere are drawn with
+    their own dashes and hollow markers on top of it and labelled "overlaps …" in the legend.
+    """
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(10.5, 5.0))
+    fig, ax = plt.subplots(figsize=(11.0, 5.2))
     styles = {
         "optimal": {"color": "black", "lw": 2.5, "marker": "o", "ms": 4},
-        "cameras_only": {"color": "tab:blue", "marker": "s", "ms": 3},
-        "fixed_roles_cr": {"color": "tab:red", "ls": "-"},
-        "fixed_roles_rc": {"color": "tab:cyan", "ls": "--"},
-        "turn_taking_cr": {"color": "tab:green", "ls": "-."},
-        "turn_taking_rc": {"color": "tab:purple", "ls": ":"},
+        "cameras_only": {"color": "tab:blue", "marker": "s", "ms": 4},
+        "fixed_roles_cr": {"color": "tab:red", "ls": "-", "lw": 3.0, "alpha": 0.6},
+        "fixed_roles_rc": {"color": "tab:cyan", "ls": (0, (4, 3)), "lw": 1.6, "marker": "^",
+                           "ms": 6, "mfc": "none", "markevery": 2},
+        "turn_taking_cr": {"color": "tab:green", "ls": "-", "lw": 3.0, "alpha": 0.6},
+        "turn_taking_rc": {"color": "tab:purple", "ls": (0, (1, 2)), "lw": 1.8, "marker": "v",
+                           "ms": 6, "mfc": "none", "markevery": (1, 2)},
         "random": {"color": "tab:gray", "ls": "--", "marker": "x", "ms": 4},
     }
+    overlaps = overlapping_lines(result)
+    short = {"fixed_roles_cr": "2", "fixed_roles_rc": "3", "turn_taking_cr": "4",
+             "turn_taking_rc": "5", "cameras_only": "1", "optimal": "optimal", "random": "random"}
     for k in FIG2_POLICIES:
-        ax.plot(result.p_values, result.values[k], label=FIG2_LABELS[k], **styles[k])
-    ax.set_xlabel("initial probability that the target is neutral (location uniform)")
-    ax.set_ylabel(f"value V(π), h = {result.horizon}, objective '{result.objective}'")
-    ax.set_title(f"Fig. 2 reproduction — {result.mission}")
+        label = FIG2_LABELS[k]
+        if k in overlaps:
+            gap = float(np.max(np.abs(result.values[k] - result.values[overlaps[k]])))
+            how = "identical" if gap < 1e-9 else f"max |ΔV| = {gap:.3f}"
+            label += f"\n   (overlaps {short[overlaps[k]]}: {how})"
+        ax.plot(result.p_values, result.values[k], label=label, **styles[k])
+    ax.set_xlabel("initial probability that the target is neutral, P(neutral) (location uniform)")
+    ax.set_ylabel(f"value V(π) = E[Σ_{{t<{result.horizon}}} ρ(b_t, a_t)]\n"
+                  f"= expected reward − entropy of b_t [bits], h = {result.horizon}")
+    obj = "" if result.objective == "paper" else f", objective '{result.objective}'"
+    ax.set_title(f"Fig. 2 of Lauri et al. (ICRA 2017): optimal and heuristic policies, "
+                 f"h = {result.horizon}{obj}")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, framealpha=0.9)
+    radar_users = [k for k in FIG2_POLICIES if k.startswith(("fixed_roles", "turn_taking"))]
+    if radar_users:
+        V = np.vstack([result.values[k] for k in radar_users])
+        spread = float(np.max(V.max(axis=0) - V.min(axis=0)))
+        ax.text(1.02, 0.02, f"lines 2–5 lie within {spread:.3f} of each other\n"
+                f"at every P(neutral) (they overlap at this scale)",
+                transform=ax.transAxes, fontsize=8, va="bottom")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
@@ -67,27 +108,30 @@ def plot_fig2(result: Fig2Result, path: Path) -> Path:
 
 # ---- Table II ---------------------------------------------------------------------------
 def write_table2_episodes_csv(result: Table2Result, path: Path) -> Path:
-    """Every (row, episode): seed, total, status, reward parts, radar uses, solve time."""
+    """Every (row, episode): seed, total, status, reward parts, radar uses, solve time, and the
+    run's world status (``status`` is the episode's drawn target status)."""
     names = [f.name for f in fields(EpisodeResult)]
     with path.open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=names)
+        w = csv.DictWriter(fh, fieldnames=[*names, "world_status"])
         w.writeheader()
         for eps in result.episodes_by_row.values():
             for e in eps:
-                w.writerow(asdict(e))
+                w.writerow({**asdict(e), "world_status": result.world_status})
     return path
 
 
 def write_table2_summary_csv(result: Table2Result, path: Path) -> Path:
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["row", "label", "n", "mean", "std", "ci95", "paper_mean", "paper_ci95"])
+        w.writerow(["row", "label", "n", "mean", "std", "ci95", "paper_mean", "paper_ci95",
+                    "world_status", "reading"])
         for row in result.rows():
             s = result.summary(row)
             paper = PAPER_TABLE_II.get(row)
             w.writerow([
                 row, row_label(row), s.n, f"{s.mean:.6f}", f"{s.std:.6f}", f"{s.ci95:.6f}",
                 "" if paper is None else paper[0], "" if paper is None else paper[1],
+                result.world_status, result.reading.label(),
             ])
     return path
 
@@ -98,44 +142,67 @@ def write_table2_json(result: Table2Result, path: Path) -> Path:
 
 
 def plot_table2(result: Table2Result, path: Path) -> Path:
-    """Box plot of episode totals per row, one box per target status, paper means marked."""
+    """The paper's Table II as a figure, in two panels sharing the rows.
+
+    Top: each row's mean over all episodes with its 95 % CI (t-interval) and, beside it, the
+    paper's mean ± CI. Bottom: the same rows split by the world's target status (mean ± 95 %
+    CI per status, n in the legend), with the paper's means for reference.
+    """
     plt = _pyplot()
     rows = list(result.rows())
+    x = np.arange(len(rows))
     statuses = sorted({s for r in rows for s in result.statuses(r)})
     palette = {"hostile": "tab:red", "neutral": "tab:green"}
     extra = iter(["tab:blue", "tab:orange", "tab:purple", "tab:brown"])
-    colors = [palette.get(st) or next(extra, "tab:gray") for st in statuses]
-    first = rows[0]
-    fig, ax = plt.subplots(figsize=(11.0, 5.5))
-    width = 0.8 / max(1, len(statuses))
-    for j, st in enumerate(statuses):
-        data, pos = [], []
-        for k, row in enumerate(rows):
-            x = result.returns(row)[np.array(result.statuses(row)) == st]
-            if x.size:
-                data.append(x)
-                pos.append(k - 0.4 + width * (j + 0.5))
-        bp = ax.boxplot(data, positions=pos, widths=width * 0.9, patch_artist=True,
-                        manage_ticks=False, flierprops={"ms": 3})
-        for patch in bp["boxes"]:
-            patch.set_facecolor(colors[j])
-            patch.set_alpha(0.45)
-        n_st = result.statuses(first).count(st)
-        ax.plot([], [], color=colors[j], lw=8, alpha=0.45,
-                label=f"target {st} ({n_st} of {result.episodes} episodes)")
-    means = [result.summary(r).mean for r in rows]
-    ax.plot(range(len(rows)), means, "kD", ms=5, label="ours: mean of all episodes")
+    colors = {st: palette.get(st) or next(extra, "tab:gray") for st in statuses}
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(11.0, 8.6), sharex=True)
     paper_x = [k for k, r in enumerate(rows) if r in PAPER_TABLE_II]
-    ax.plot(paper_x, [PAPER_TABLE_II[rows[k]][0] for k in paper_x], "b*", ms=10,
-            label="paper's Table II mean")
-    ax.set_xticks(range(len(rows)))
-    ax.set_xticklabels([row_label(r) for r in rows], rotation=30, ha="right", fontsize=8)
-    ax.set_ylabel(f"episode total reward ({result.steps} steps, objective '{result.objective}')")
-    ax.set_title(f"Table II reproduction — {result.episodes} episodes, seed {result.seed}")
+    paper_m = [PAPER_TABLE_II[rows[k]][0] for k in paper_x]
+    paper_c = [PAPER_TABLE_II[rows[k]][1] for k in paper_x]
+
+    for axis in (ax, ax2):  # the rows the paper reports (both orders pooled) stand out
+        for k in paper_x:
+            axis.axvspan(k - 0.45, k + 0.45, color="tab:blue", alpha=0.05, lw=0)
+    sums = [result.summary(r) for r in rows]
+    ax.errorbar(x - 0.14, [s.mean for s in sums], yerr=[s.ci95 for s in sums], fmt="o",
+                color="black", capsize=4, ms=6, label="ours: mean ± 95% CI")
+    ax.errorbar(np.array(paper_x) + 0.14, paper_m, yerr=paper_c, fmt="*", color="tab:blue",
+                capsize=4, ms=10, label="paper's Table II: mean ± 95% CI")
+    for k, s in enumerate(sums):
+        ax.annotate(f"{s.mean:.1f}", (k - 0.14, s.mean), textcoords="offset points",
+                    xytext=(-4, 0), ha="right", va="center", fontsize=7, rotation=90)
+    for k, m in zip(paper_x, paper_m, strict=True):
+        ax.annotate(f"{m:.1f}", (k + 0.14, m), textcoords="offset points", xytext=(4, 0),
+                    ha="left", va="center", fontsize=7, color="tab:blue", rotation=90)
+    ax.set_ylabel(f"episode total Σ ρ(b_t, a_t)\n({result.steps} steps, '{result.objective}')")
+    ax.set_title(f"Table II of Lauri et al. (ICRA 2017) — {result.reading.label()}; "
+                 f"{result.episodes} episodes, seed {result.seed}", fontsize=10)
     ax.grid(True, axis="y", alpha=0.3)
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=8, loc="best")
+
+    width = 0.5 / max(1, len(statuses))
+    for j, st in enumerate(statuses):
+        xs, ms, cs, n_st = [], [], [], 0
+        for k, row in enumerate(rows):
+            sub = result.summary_by_status(row).get(st)
+            if sub is not None and sub.n:
+                xs.append(k - 0.25 + width * (j + 0.5))
+                ms.append(sub.mean)
+                cs.append(sub.ci95)
+                if k == 0:
+                    n_st = sub.n
+        ax2.errorbar(xs, ms, yerr=cs, fmt="o", color=colors[st], capsize=3, ms=5,
+                     label=f"ours, target {st} ({n_st} of {result.episodes} episodes)")
+    ax2.plot(np.array(paper_x) + 0.3, paper_m, "*", color="tab:blue", ms=9, alpha=0.7,
+             label="paper's mean")
+    ax2.set_ylabel("episode total by the world's\ntarget status (mean ± 95% CI)")
+    ax2.set_title("split by target status", fontsize=10)
+    ax2.grid(True, axis="y", alpha=0.3)
+    ax2.legend(fontsize=8, loc="best")
+    ax2.set_xticks(x)
+    ax2.set_xticklabels([row_label(r) for r in rows], rotation=30, ha="right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
 

@@ -507,22 +507,36 @@ def timing_summary(seconds: np.ndarray) -> dict[str, float]:
             "max": float(s.max()), "mean": float(s.mean())}
 
 
+def _run_seed_task(task: tuple[SectorTrackingParams, int, tuple[str, ...], float | None]
+                   ) -> dict[str, Episode]:
+    params, seed, policies, deadline = task
+    return run_seed(params, seed, policies, deadline=deadline)
+
+
 def run_sectors(params: SectorTrackingParams | None = None, seeds: Sequence[int] = range(10),
                 policies: Sequence[str] = POLICIES, steps: int | None = None,
                 deadline: float | None = None,
-                progress: Callable[[int, int], None] | None = None) -> SectorsResult:
-    """Every policy on every seed (serially; each seed's world is shared by all policies)."""
+                progress: bool = False, workers: int | None = 1) -> SectorsResult:
+    """Every policy on every seed (each seed's world is shared by all policies). ``progress``:
+    the bar with ETA of ``parallel.Progress`` on stderr; ``workers``: processes, one seed per
+    task (None: all cores). Draws are keyed by (seed, step, purpose) and results come back in
+    seed order, so they do not depend on ``workers`` (the anytime ``deadline`` aside)."""
+    from rhodec_mav.experiments.parallel import Progress, parallel_map
+
     params = params or SectorTrackingParams()
     if steps is not None:
         params = replace(params, steps=steps)
     t0 = time.perf_counter()
     episodes: dict[str, list[Episode]] = {p: [] for p in policies}
     seeds = list(seeds)
-    for i, seed in enumerate(seeds):
-        for name, ep in run_seed(params, seed, policies, deadline=deadline).items():
+    bar = Progress("sectors", len(seeds), enabled=bool(progress))
+    results = parallel_map(_run_seed_task,
+                           [(params, seed, tuple(policies), deadline) for seed in seeds],
+                           workers=workers, progress=bar)
+    bar.close()
+    for res in results:
+        for name, ep in res.items():
             episodes[name].append(ep)
-        if progress is not None:
-            progress(i + 1, len(seeds))
     return SectorsResult(params, seeds, list(policies), episodes, time.perf_counter() - t0)
 
 
@@ -622,44 +636,68 @@ def write_sectors_outputs(result: SectorsResult, out: Any) -> list[Any]:
     return [ep_path, h_path, j_path, png]
 
 
+#: Fewest seeds for which the entropy plot draws a 95 % CI band (below it: lines only).
+MIN_SEEDS_FOR_CI = 10
+
+
+def entropy_band(H: np.ndarray) -> np.ndarray | None:
+    """Half-width t_{0.975, n−1}·s/√n of the 95 % CI of the mean of H[seed, t] per t, or None
+    with fewer than ``MIN_SEEDS_FOR_CI`` seeds (no CI is drawn then)."""
+    from rhodec_mav.experiments.stats import student_t_quantile
+
+    n = H.shape[0]
+    if n < MIN_SEEDS_FOR_CI:
+        return None
+    return student_t_quantile(0.975, n - 1) * H.std(axis=0, ddof=1) / math.sqrt(n)
+
+
 def plot_entropy(result: SectorsResult, path: Any) -> Any:
-    """Differential entropy of the position estimate over time: mean over seeds per policy
-    (line) with its 95% CI (band), and seed ``seeds[0]`` thin."""
+    """Entropy of the position estimate over time. Left: mean over seeds per policy and, with
+    n ≥ ``MIN_SEEDS_FOR_CI`` seeds, its 95 % CI (:func:`entropy_band`) as a light band edged by
+    thin lines (overlapping bands stay apart). Right: seed ``seeds[0]``. Legend below both."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from rhodec_mav.experiments.stats import student_t_quantile
-
     colors = {"rho": "black", "rho_paper": "tab:purple", "sweep": "tab:red",
               "random": "tab:gray", "all_data": "tab:green"}
-    fig, axes = plt.subplots(1, 2, figsize=(12.5, 4.6), gridspec_kw={"width_ratios": [2, 1]})
+    styles = {"rho": "-", "rho_paper": "--", "sweep": "-", "random": ":", "all_data": "-."}
+    n = len(result.seeds)
+    with_ci = n >= MIN_SEEDS_FOR_CI
+    fig, axes = plt.subplots(1, 2, figsize=(12.5, 5.4), gridspec_kw={"width_ratios": [2, 1]})
     ax = axes[0]
     for p in result.policies:
         H = result.entropy_curves(p)
         t = np.arange(H.shape[1])
         m = H.mean(axis=0)
         col = colors.get(p)
-        ax.plot(t, m, color=col, lw=2.0, label=f"{POLICY_LABELS.get(p, p)} (mean)")
-        if H.shape[0] > 1:
-            half = student_t_quantile(0.975, H.shape[0] - 1) * H.std(axis=0, ddof=1) / math.sqrt(
-                H.shape[0])
-            ax.fill_between(t, m - half, m + half, color=col, alpha=0.15, lw=0)
+        ls = styles.get(p, "-")
+        label = POLICY_LABELS.get(p, p)
+        ax.plot(t, m, color=col, lw=2.0, ls=ls, label=label)
+        half = entropy_band(H)
+        if half is not None:
+            ax.fill_between(t, m - half, m + half, color=col, alpha=0.10, lw=0)
+            for edge in (m - half, m + half):
+                ax.plot(t, edge, color=col, lw=0.6, ls=ls, alpha=0.7)
     ax.set_xlabel("time step t [s]")
     ax.set_ylabel("differential entropy of the position estimate [nats]")
-    ax.set_title(f"Sector tracking: {len(result.seeds)} seeds, mean ± 95% CI")
+    what = ("mean, band = 95% CI of the mean" if with_ci
+            else f"mean only (no CI drawn for fewer than {MIN_SEEDS_FOR_CI} seeds)")
+    ax.set_title(f"Sector tracking (paper Sec. VI, simulated): {n} seeds, {what}", fontsize=10)
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="upper left")
     ax2 = axes[1]
     s0 = result.seeds[0]
     for p in result.policies:
         ax2.plot(result.episodes[p][0].entropy, color=colors.get(p), lw=1.0,
-                 label=POLICY_LABELS.get(p, p))
-    ax2.set_title(f"seed {s0}")
+                 ls=styles.get(p, "-"))
+    ax2.set_title(f"one episode: seed {s0}", fontsize=10)
     ax2.set_xlabel("time step t [s]")
     ax2.grid(True, alpha=0.3)
-    fig.tight_layout()
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(5, len(labels)), fontsize=9,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
