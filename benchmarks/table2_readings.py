@@ -118,7 +118,10 @@ CANDIDATES: tuple[Candidate, ...] = (
               "plan_status and score_state together"),
     Candidate("plan_each_final", Reading(world_status=H, plan_objective="each_step_and_final"),
               "each plan also values its last observation: paper − α g(b_h); scored Σ ρ",
-              episodes=10),
+              episodes=20),
+    Candidate("plan_final", Reading(world_status=H, plan_objective="final"),
+              "each plan optimises the final belief only: Σ R − α g(b_h); scored Σ ρ",
+              episodes=20),
     Candidate("penalty_any_sensor", Reading(world_status=H),
               "the hostile penalty is for being near a hostile target, whatever the sensor",
               transform=penalty_for_any_sensor),
@@ -204,7 +207,20 @@ def main() -> None:
                     help="comma list of: " + ",".join(BY_NAME) + " (default: all)")
     ap.add_argument("--json", default=None, help="write every candidate's rows here")
     ap.add_argument("--markdown", default=None, help="write the summary table here")
+    ap.add_argument("--from-json", nargs="+", default=None, metavar="FILE",
+                    help="no runs: print the summary of saved --json files (later files win)")
     args = ap.parse_args()
+    if args.from_json:
+        saved: dict[str, dict] = {}
+        for f in args.from_json:
+            saved.update(json.loads(Path(f).read_text()))
+        order = [n for n in BY_NAME if n in saved]
+        table = markdown_summary([(BY_NAME[n], saved[n]["episodes"], saved[n]["rows"])
+                                  for n in order])
+        print(table)
+        if args.markdown:
+            Path(args.markdown).write_text(table + "\n")
+        return
     names = list(BY_NAME) if args.candidates == "all" else args.candidates.split(",")
     unknown = [n for n in names if n not in BY_NAME]
     if unknown:

@@ -142,9 +142,10 @@ def run_fig2_command(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_table2_command(args: argparse.Namespace) -> int:
-    from rhodec_mav.experiments.report import write_table2_outputs
-    from rhodec_mav.experiments.table2 import format_table2, run_table2
+def table2_from_args(args: argparse.Namespace) -> Any:
+    """Run the Table II experiment the parsed ``experiment table2`` options describe (the
+    :class:`~rhodec_mav.experiments.table2.Table2Result`; nothing written or printed)."""
+    from rhodec_mav.experiments.table2 import run_table2
 
     source = _source(args)
     mission, _ = source.load()
@@ -159,9 +160,16 @@ def run_table2_command(args: argparse.Namespace) -> int:
     reading = Reading(world_status=args.world_status, plan_from=args.plan_from,
                       plan_objective=args.plan_objective, horizon_mode=args.horizon_mode,
                       score=args.score)
-    result = run_table2(source, horizon=horizon, periods=args.periods, episodes=args.episodes,
-                        steps=steps, seed=seed, workers=args.workers, progress=not args.quiet,
-                        reading=reading)
+    return run_table2(source, horizon=horizon, periods=args.periods, episodes=args.episodes,
+                      steps=steps, seed=seed, workers=args.workers, progress=not args.quiet,
+                      reading=reading)
+
+
+def run_table2_command(args: argparse.Namespace) -> int:
+    from rhodec_mav.experiments.report import write_table2_outputs
+    from rhodec_mav.experiments.table2 import format_table2
+
+    result = table2_from_args(args)
     paths = write_table2_outputs(result, Path(args.out))
     if not args.quiet:
         print(format_table2(result))

@@ -14,6 +14,7 @@ from rhodec_mav.experiments.table2 import (
     PAPER_TABLE_II,
     EpisodeResult,
     Table2Result,
+    markdown_table2,
     row_label,
 )
 
@@ -136,6 +137,12 @@ def write_table2_summary_csv(result: Table2Result, path: Path) -> Path:
     return path
 
 
+def write_table2_markdown(result: Table2Result, path: Path) -> Path:
+    """``table2.md``: the Markdown table of docs/reproduction.md (``markdown_table2``)."""
+    path.write_text(markdown_table2(result) + "\n")
+    return path
+
+
 def write_table2_json(result: Table2Result, path: Path) -> Path:
     path.write_text(json.dumps(result.to_json(), indent=1))
     return path
@@ -175,8 +182,9 @@ def plot_table2(result: Table2Result, path: Path) -> Path:
         ax.annotate(f"{m:.1f}", (k + 0.14, m), textcoords="offset points", xytext=(4, 0),
                     ha="left", va="center", fontsize=7, color="tab:blue", rotation=90)
     ax.set_ylabel(f"episode total Σ ρ(b_t, a_t)\n({result.steps} steps, '{result.objective}')")
-    ax.set_title(f"Table II of Lauri et al. (ICRA 2017) — {result.reading.label()}; "
-                 f"{result.episodes} episodes, seed {result.seed}", fontsize=10)
+    ax.set_title(f"Table II of Lauri et al. (ICRA 2017) — {result.reading.label()} "
+                 f"(the planner's b0: the mission's); {result.episodes} episodes × "
+                 f"{result.steps} steps, seed {result.seed}", fontsize=10)
     ax.grid(True, axis="y", alpha=0.3)
     ax.legend(fontsize=8, loc="best")
 
@@ -218,5 +226,6 @@ def write_table2_outputs(result: Table2Result, out: Path) -> list[Path]:
         write_table2_summary_csv(result, out / "table2_summary.csv"),
         write_table2_episodes_csv(result, out / "table2_episodes.csv"),
         write_table2_json(result, out / "table2.json"),
+        write_table2_markdown(result, out / "table2.md"),
         plot_table2(result, out / "table2.png"),
     ]

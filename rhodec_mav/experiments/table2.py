@@ -394,3 +394,26 @@ def format_table2(result: Table2Result) -> str:
         f"{result.total_solves} optimal solves, {result.total_solve_seconds:.1f} s solving in total"
     )
     return "\n".join(lines)
+
+
+def markdown_table2(result: Table2Result) -> str:
+    """The Markdown table of docs/reproduction.md (``table2.md`` of every run): per row n,
+    mean ± 95 % CI, sd, the paper's value and ours − paper; one mean ± CI (n) column per
+    target status when the episodes have more than one."""
+    statuses = sorted({e.status for eps in result.episodes_by_row.values() for e in eps})
+    split = statuses if len(statuses) > 1 else []
+    head = ["Policy", "c", "n", "ours: mean ± 95 % CI", "sd", "paper", "ours − paper",
+            *(f"target {s}" for s in split)]
+    lines = ["| " + " | ".join(head) + " |",
+             "|---|" + "---:|" * (len(head) - 1)]
+    for row in result.rows():
+        s = result.summary(row)
+        paper = PAPER_TABLE_II.get(row)
+        c = row.removeprefix("optimal_c") if row.startswith("optimal_c") else "-"
+        cells = [row_label(row), c, str(s.n), s.format(), f"{s.std:.1f}",
+                 f"{paper[0]:.1f} ± {paper[1]:.1f}" if paper else "",
+                 f"{s.mean - paper[0]:+.1f}" if paper else ""]
+        by = result.summary_by_status(row)
+        cells += [f"{by[st].format()} ({by[st].n})" if st in by else "" for st in split]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
