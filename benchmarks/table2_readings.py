@@ -243,6 +243,8 @@ def main() -> None:
             out[name] = {"why": c.why, "command": c.command(n), "episodes": n,
                          "reading": asdict(c.reading), "wall_seconds": wall, "rows": dist,
                          "fit": fit(dist)}
+            if args.json:  # after every candidate, so an interrupted run keeps what it has
+                Path(args.json).write_text(json.dumps(out, indent=1))
     best = min(runs, key=lambda x: fit(x[2])["rms"])
     print(f"\nbest fit (smallest rms d): {best[0].name}")
     print(markdown_summary(runs))
