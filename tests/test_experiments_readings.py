@@ -179,3 +179,11 @@ def test_sectors_do_not_depend_on_the_number_of_workers(tmp_path):
             np.testing.assert_array_equal(x.actions, y.actions)
     assert [e.seed for e in b.episodes["rho"]] == [0, 1]
     assert all(p.stat().st_size > 0 for p in write_sectors_outputs(b, tmp_path))
+
+
+def test_a_reading_does_not_depend_on_the_number_of_workers():
+    reading = Reading(world_status="hostile", plan_from="status", score="state")
+    a = run_table2(SOURCE, episodes=2, steps=5, seed=7, workers=1, reading=reading)
+    b = run_table2(SOURCE, episodes=2, steps=5, seed=7, workers=2, reading=reading)
+    for row, eps in a.episodes_by_row.items():
+        assert [e.total for e in eps] == [e.total for e in b.episodes_by_row[row]]
