@@ -6,6 +6,7 @@ import csv
 import json
 from dataclasses import asdict, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -211,6 +212,70 @@ def plot_table2(result: Table2Result, path: Path) -> Path:
     ax2.set_xticklabels([row_label(r) for r in rows], rotation=30, ha="right", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# ---- sector tracking --------------------------------------------------------------------
+def plot_sector_entropy(result: Any, path: Path) -> Path:
+    """Entropy of the KF position estimate over time, for a ``sectors.SectorsResult``.
+
+    Top left: the mean over seeds of every policy, overlaid (no bands). Top right: the episode
+    of seed ``seeds[0]``. Bottom: one small panel per policy (shared axes) with its mean and,
+    with n ≥ ``sectors.MIN_SEEDS_FOR_CI`` seeds, the 95 % CI of the mean
+    (``sectors.entropy_band``) as a band — one band per panel, so bands never overlap; with
+    fewer seeds no CI is drawn. One legend, below the plots.
+    """
+    from rhodec_mav.experiments.sectors import MIN_SEEDS_FOR_CI, POLICY_LABELS, entropy_band
+
+    plt = _pyplot()
+    colors = {"rho": "black", "rho_paper": "tab:purple", "sweep": "tab:red",
+              "random": "tab:gray", "all_data": "tab:green"}
+    styles = {"rho": "-", "rho_paper": "--", "sweep": "-", "random": ":", "all_data": "-."}
+    n = len(result.seeds)
+    k = max(1, len(result.policies))
+    fig = plt.figure(figsize=(13.0, 8.2))
+    grid = fig.add_gridspec(2, k * 2, height_ratios=[1.25, 1.0])
+    ax = fig.add_subplot(grid[0, : (k * 2 * 2) // 3])
+    ax2 = fig.add_subplot(grid[0, (k * 2 * 2) // 3:], sharey=ax)
+    small = [fig.add_subplot(grid[1, 2 * j: 2 * j + 2], sharey=ax) for j in range(k)]
+    for j, p in enumerate(result.policies):
+        H = result.entropy_curves(p)
+        t = np.arange(H.shape[1])
+        m = H.mean(axis=0)
+        col, ls = colors.get(p), styles.get(p, "-")
+        ax.plot(t, m, color=col, lw=1.6, ls=ls, label=POLICY_LABELS.get(p, p))
+        ax2.plot(result.episodes[p][0].entropy, color=col, lw=1.0, ls=ls)
+        half = entropy_band(H)
+        axp = small[j]
+        axp.plot(t, m, color=col, lw=1.2, ls=ls)
+        if half is not None:
+            axp.fill_between(t, m - half, m + half, color=col, alpha=0.25, lw=0)
+        axp.set_title(f"{POLICY_LABELS.get(p, p)}\nmean over t: {H[:, 1:].mean():.2f} nats",
+                      fontsize=8)
+        axp.set_xlabel("t [s]", fontsize=8)
+        axp.grid(True, alpha=0.3)
+        axp.tick_params(labelsize=7)
+        if j:
+            axp.tick_params(labelleft=False)
+    small[0].set_ylabel("mean ± 95% CI [nats]" if n >= MIN_SEEDS_FOR_CI else "mean [nats]",
+                        fontsize=8)
+    ax.set_xlabel("time step t [s]")
+    ax.set_ylabel("differential entropy of the\nposition estimate [nats]")
+    what = ("mean over seeds; below: each policy with its 95% CI band"
+            if n >= MIN_SEEDS_FOR_CI
+            else f"mean over seeds (no CI drawn for fewer than {MIN_SEEDS_FOR_CI} seeds)")
+    ax.set_title(f"Sector tracking (paper Sec. VI, simulated), {n} seeds: {what}", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax2.set_title(f"one episode: seed {result.seeds[0]}", fontsize=10)
+    ax2.set_xlabel("time step t [s]")
+    ax2.tick_params(labelleft=False)
+    ax2.grid(True, alpha=0.3)
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(5, len(labels)), fontsize=9,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
 

@@ -652,52 +652,7 @@ def entropy_band(H: np.ndarray) -> np.ndarray | None:
 
 
 def plot_entropy(result: SectorsResult, path: Any) -> Any:
-    """Entropy of the position estimate over time. Left: mean over seeds per policy and, with
-    n ≥ ``MIN_SEEDS_FOR_CI`` seeds, its 95 % CI (:func:`entropy_band`) as a light band edged by
-    thin lines (overlapping bands stay apart). Right: seed ``seeds[0]``. Legend below both."""
-    import matplotlib
+    """``entropy.png``: :func:`rhodec_mav.experiments.report.plot_sector_entropy`."""
+    from rhodec_mav.experiments.report import plot_sector_entropy
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    colors = {"rho": "black", "rho_paper": "tab:purple", "sweep": "tab:red",
-              "random": "tab:gray", "all_data": "tab:green"}
-    styles = {"rho": "-", "rho_paper": "--", "sweep": "-", "random": ":", "all_data": "-."}
-    n = len(result.seeds)
-    with_ci = n >= MIN_SEEDS_FOR_CI
-    fig, axes = plt.subplots(1, 2, figsize=(12.5, 5.4), gridspec_kw={"width_ratios": [2, 1]})
-    ax = axes[0]
-    for p in result.policies:
-        H = result.entropy_curves(p)
-        t = np.arange(H.shape[1])
-        m = H.mean(axis=0)
-        col = colors.get(p)
-        ls = styles.get(p, "-")
-        label = POLICY_LABELS.get(p, p)
-        ax.plot(t, m, color=col, lw=2.0, ls=ls, label=label)
-        half = entropy_band(H)
-        if half is not None:
-            ax.fill_between(t, m - half, m + half, color=col, alpha=0.10, lw=0)
-            for edge in (m - half, m + half):
-                ax.plot(t, edge, color=col, lw=0.6, ls=ls, alpha=0.7)
-    ax.set_xlabel("time step t [s]")
-    ax.set_ylabel("differential entropy of the position estimate [nats]")
-    what = ("mean, band = 95% CI of the mean" if with_ci
-            else f"mean only (no CI drawn for fewer than {MIN_SEEDS_FOR_CI} seeds)")
-    ax.set_title(f"Sector tracking (paper Sec. VI, simulated): {n} seeds, {what}", fontsize=10)
-    ax.grid(True, alpha=0.3)
-    ax2 = axes[1]
-    s0 = result.seeds[0]
-    for p in result.policies:
-        ax2.plot(result.episodes[p][0].entropy, color=colors.get(p), lw=1.0,
-                 ls=styles.get(p, "-"))
-    ax2.set_title(f"one episode: seed {s0}", fontsize=10)
-    ax2.set_xlabel("time step t [s]")
-    ax2.grid(True, alpha=0.3)
-    handles, labels = ax.get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(5, len(labels)), fontsize=9,
-               frameon=False)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return plot_sector_entropy(result, path)
