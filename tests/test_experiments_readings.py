@@ -167,7 +167,8 @@ def test_sector_entropy_band_only_from_ten_seeds():
 
 def test_sectors_do_not_depend_on_the_number_of_workers(tmp_path):
     from rhodec_mav.domains.sector_tracking import SectorTrackingParams
-    from rhodec_mav.experiments.sectors import run_sectors, write_sectors_outputs
+    from rhodec_mav.experiments.report import write_sectors_outputs
+    from rhodec_mav.experiments.sectors import run_sectors
 
     P = SectorTrackingParams()
     kw = dict(seeds=range(2), steps=3, policies=("rho", "sweep", "random", "all_data"))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from rhodec_mav.domains.sector_tracking import SectorTrackingParams, sector_fan
+from rhodec_mav.experiments.report import write_sectors_outputs
 from rhodec_mav.experiments.sectors import (
     RandomSectorController,
     SweepController,
@@ -18,7 +19,6 @@ from rhodec_mav.experiments.sectors import (
     run_episode,
     run_sectors,
     sense,
-    write_sectors_outputs,
 )
 
 P = SectorTrackingParams()

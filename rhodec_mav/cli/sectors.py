@@ -58,12 +58,12 @@ def register_sectors(experiment_subparsers: Any) -> None:
 def run_sectors_command(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from rhodec_mav.experiments.report import write_sectors_outputs
     from rhodec_mav.experiments.sectors import (
         POLICIES,
         format_sectors,
         params_from_mission,
         run_sectors,
-        write_sectors_outputs,
     )
     from rhodec_mav.extras import require_extra
 

@@ -11,6 +11,13 @@ from typing import Any
 import numpy as np
 
 from rhodec_mav.experiments.fig2 import FIG2_LABELS, FIG2_POLICIES, Fig2Result
+from rhodec_mav.experiments.sectors import (
+    METRICS,
+    MIN_SEEDS_FOR_CI,
+    POLICY_LABELS,
+    SectorsResult,
+    entropy_band,
+)
 from rhodec_mav.experiments.table2 import (
     PAPER_TABLE_II,
     EpisodeResult,
@@ -217,6 +224,32 @@ def plot_table2(result: Table2Result, path: Path) -> Path:
 
 
 # ---- sector tracking --------------------------------------------------------------------
+def write_sectors_outputs(result: SectorsResult, out: Any) -> list[Any]:
+    """``episodes.csv`` (one row per policy and seed), ``entropy.csv`` (H_t per policy, seed),
+    ``summary.json`` and ``entropy.png`` in directory ``out``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ep_path = out / "episodes.csv"
+    with ep_path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["policy", "seed", *METRICS])
+        for p in result.policies:
+            for e in result.episodes[p]:
+                w.writerow([p, e.seed, *(f"{float(getattr(e, m)):.10g}" for m in METRICS)])
+    h_path = out / "entropy.csv"
+    with h_path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        n = result.params.steps
+        w.writerow(["policy", "seed", *(f"t{t}" for t in range(n + 1))])
+        for p in result.policies:
+            for e in result.episodes[p]:
+                w.writerow([p, e.seed, *(f"{x:.6g}" for x in e.entropy)])
+    j_path = out / "summary.json"
+    j_path.write_text(json.dumps(result.to_json(), indent=2, default=float) + "\n")
+    png = plot_sector_entropy(result, out / "entropy.png")
+    return [ep_path, h_path, j_path, png]
+
+
 def plot_sector_entropy(result: Any, path: Path) -> Path:
     """Entropy of the KF position estimate over time, for a ``sectors.SectorsResult``.
 
@@ -226,7 +259,6 @@ def plot_sector_entropy(result: Any, path: Path) -> Path:
     (``sectors.entropy_band``) as a band — one band per panel, so bands never overlap; with
     fewer seeds no CI is drawn. One legend, below the plots.
     """
-    from rhodec_mav.experiments.sectors import MIN_SEEDS_FOR_CI, POLICY_LABELS, entropy_band
 
     plt = _pyplot()
     colors = {"rho": "black", "rho_paper": "tab:purple", "sweep": "tab:red",

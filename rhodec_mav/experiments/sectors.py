@@ -465,39 +465,6 @@ def params_from_mission(path: str | None = None) -> SectorTrackingParams:
     return replace(params, horizon=mission.horizon, objective=mission.objective.value)
 
 
-# ---------------------------------------------------------------------------------------------
-# Output files
-# ---------------------------------------------------------------------------------------------
-def write_sectors_outputs(result: SectorsResult, out: Any) -> list[Any]:
-    """``episodes.csv`` (one row per policy and seed), ``entropy.csv`` (H_t per policy, seed),
-    ``summary.json`` and ``entropy.png`` in directory ``out``."""
-    import csv
-    import json
-    from pathlib import Path
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    ep_path = out / "episodes.csv"
-    with ep_path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["policy", "seed", *METRICS])
-        for p in result.policies:
-            for e in result.episodes[p]:
-                w.writerow([p, e.seed, *(f"{float(getattr(e, m)):.10g}" for m in METRICS)])
-    h_path = out / "entropy.csv"
-    with h_path.open("w", newline="") as fh:
-        w = csv.writer(fh)
-        n = result.params.steps
-        w.writerow(["policy", "seed", *(f"t{t}" for t in range(n + 1))])
-        for p in result.policies:
-            for e in result.episodes[p]:
-                w.writerow([p, e.seed, *(f"{x:.6g}" for x in e.entropy)])
-    j_path = out / "summary.json"
-    j_path.write_text(json.dumps(result.to_json(), indent=2, default=float) + "\n")
-    png = plot_entropy(result, out / "entropy.png")
-    return [ep_path, h_path, j_path, png]
-
-
 #: Fewest seeds for which the entropy plot draws a 95 % CI band (below it: lines only).
 MIN_SEEDS_FOR_CI = 10
 
@@ -511,10 +478,3 @@ def entropy_band(H: np.ndarray) -> np.ndarray | None:
     if n < MIN_SEEDS_FOR_CI:
         return None
     return student_t_quantile(0.975, n - 1) * H.std(axis=0, ddof=1) / math.sqrt(n)
-
-
-def plot_entropy(result: SectorsResult, path: Any) -> Any:
-    """``entropy.png``: :func:`rhodec_mav.experiments.report.plot_sector_entropy`."""
-    from rhodec_mav.experiments.report import plot_sector_entropy
-
-    return plot_sector_entropy(result, path)
