@@ -82,7 +82,7 @@ def test_extras_match_pyproject():
         assert extra in extras
         for module in modules:
             assert module not in base
-    assert {"numpy", "pymavlink", "eclipse-zenoh"} == {
+    assert {"numpy", "pymavlink", "pyserial", "eclipse-zenoh"} == {
         d.split(">")[0].split("<")[0].split("=")[0] for d in PYPROJECT["project"]["dependencies"]
     }
     assert extras["all"] == ["rhodec-mav[mavsdk,gcs,experiments,secure]"]
