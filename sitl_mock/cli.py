@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import signal
 import sys
 import threading
@@ -25,8 +26,11 @@ from typing import Any
 from rhodec_mav.domains.mav_tracking import mav_tracking_model
 from rhodec_mav.mission import Mission, MissionError, load_mission
 from rhodec_mav.runtime.signing import SigningKeyError, load_key
+from rhodec_mav.runtime.world_check import mission_world_hash
 from sitl_mock.faults import LinkFaults, MavFaults, PayloadFault, parse_mav_list
 from sitl_mock.mission import SitlMission
+
+log = logging.getLogger("sitl_mock.cli")
 
 EPILOG = """\
 examples:
@@ -94,6 +98,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--toggle-mav", type=int, default=1, metavar="SYS",
                    help="SIGUSR1 takes this MAV down (it goes silent, as if killed), SIGUSR2 "
                         "brings it back (default 1)")
+    from rhodec_mav.logs import add_log_options
+
+    add_log_options(p)
     return p
 
 
@@ -149,6 +156,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Console entry point; returns the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    from rhodec_mav.logs import setup_from_args
+
+    try:
+        setup_from_args(args)
+    except OSError as exc:
+        print(f"rhodec-sitl: error: --log-file: {exc}", file=sys.stderr)
+        return 2
     mission = None
     if args.mission is not None:
         if args.mavs is not None or args.topology is not None:
@@ -159,6 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed = mission.seed if args.seed is None else args.seed
             steps = mission.steps if args.steps is None else args.steps
             kinds = mission_world(mission, seed, steps, args.step_timeout, args.ground_truth)
+            kinds["world_hash"] = mission_world_hash(mission)
         except (MissionError, OSError) as exc:
             print(f"rhodec-sitl: error: {exc}", file=sys.stderr)
             return 2
@@ -207,6 +222,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             host, port = v.address
             print(f"MAV {v.system_id}: MAVLink system {v.system_id} on udp {host}:{port} "
                   f"(agent: udpout:{host}:{port})", flush=True)
+        if sitl.world_hash:
+            print(f"world model {sitl.world_hash} (parameters RDEC_MHASH0..3)", flush=True)
+        log.info("%d MAVs on %s, seed %d, world model %s", len(sitl.vehicles),
+                  ", ".join(f"{h}:{p}" for h, p in sitl.addresses), seed, sitl.world_hash)
         end = None if args.duration is None else time.monotonic() + args.duration
         end_of_life: float | None = None
         while not stop.is_set():
@@ -218,6 +237,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 break
             stop.wait(0.05 if mission is not None else 0.1)
         print(f"rhodec-sitl: stopped at step {sitl.world.step}", flush=True)
+        log.info("stopped at step %d", sitl.world.step, extra={"step": sitl.world.step})
     return 0
 
 

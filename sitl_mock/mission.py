@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.runtime.world_check import world_hash as model_world_hash
 from sitl_mock.faults import MavFaults
 from sitl_mock.vehicle import Address, MockVehicle
 from sitl_mock.world import RECORD_WINDOW, World
@@ -23,7 +24,10 @@ class SitlMission:
     vehicle) and :class:`MockVehicle` (``signing_key``, ``heartbeat_interval``,
     ``telemetry_interval``). ``world`` / ``vehicle_class``: another world and vehicle kind
     (the sector-tracking mission's :mod:`sitl_mock.sector`); then ``model`` only gives the
-    number of MAVs and the world keywords are not used.
+    number of MAVs and the world keywords are not used. ``world_hash``: the world-model hash
+    the vehicles publish (parameters RDEC_MHASH0..3, :mod:`rhodec_mav.runtime.world_check`);
+    default the hash of ``model`` for the camera/radar world, none for another ``world``
+    unless given.
     """
 
     def __init__(
@@ -46,11 +50,16 @@ class SitlMission:
         host: str = "127.0.0.1",
         world: World | None = None,
         vehicle_class: type[MockVehicle] = MockVehicle,
+        world_hash: str | None = None,
     ) -> None:
         self.world = world if world is not None else World(
             model, model.n_agents, seed, step_timeout=step_timeout, n_steps=n_steps, b0=b0,
             ground_truth=ground_truth, record_window=record_window,
         )
+        if world_hash is None and world is None:
+            world_hash = model_world_hash(model)
+        self.world_hash = world_hash
+        self.world.world_hash = world_hash  # read by the vehicles' parameter tables
         self.vehicles: list[MockVehicle] = []
         try:
             for i in range(model.n_agents):

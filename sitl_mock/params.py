@@ -40,12 +40,17 @@ RDEC_JITTER     rw    extra uniform delay [0, RDEC_JITTER) s, 0 … 10
 RDEC_DUP        rw    probability an outgoing datagram is sent twice, 0 … 0.99
 RDEC_GPS_FAIL   rw    1: GPS failed (GPS_RAW_INT fix 0, SYS_STATUS GPS unhealthy)
 RDEC_BATT_PCT   rw    battery remaining, %, 0 … 100 (SYS_STATUS, BATTERY_STATUS)
+RDEC_MHASH0..3  ro    the world-model hash, 24 bits each, most significant first (whole
+                      numbers 0 … 2²⁴ − 1; rhodec_mav/runtime/world_check.py); present
+                      when the mission gives the world a hash (rhodec-sitl always does)
 =============== ===== ================================================================
 
 The writable entries are the fault-injection and sensor settings of ``rhodec-sitl`` (its
 ``--loss`` … ``--radar-fault`` flags set their initial values); like those flags they are for
 tests. The world's model (locations, sensor model, seed) is not a parameter: it is fixed for
-the mission, and changing it under a running ground station would make its plans wrong.
+the mission, and changing it under a running ground station would make its plans wrong; only
+its hash is published (read-only), so that the agents and the ground station can refuse a
+world that simulates another model.
 """
 
 from __future__ import annotations
@@ -248,6 +253,12 @@ def vehicle_params(v: ParamHost) -> ParamTable:
                 set_attr("gps_fail", bool), 0, 1, integer=True))
     t.add(Param("RDEC_BATT_PCT", lambda: float(v.battery_pct), "battery remaining, %",
                 set_attr("battery_pct", float), 0.0, 100.0))
+    whash = getattr(v.world, "world_hash", None)
+    if whash:
+        from rhodec_mav.runtime.world_check import HASH_PARAMS, hash_words
+
+        for pname, word in zip(HASH_PARAMS, hash_words(whash), strict=True):
+            ro(pname, lambda w=word: float(w), "world-model hash, 24 bits")
     return t
 
 

@@ -109,7 +109,7 @@ def test_lenient_reads_out_of_range_entries_with_a_warning_per_line(capsys, tmp_
     assert code == 2 and "--lenient skips such entries" in err
     code, out, err = run(capsys, "solve", str(f), "--horizon", "2", "--lenient")
     assert code == 0 and value_of(out) == pytest.approx(-4.0, abs=1e-9)
-    warnings = [ln for ln in err.splitlines() if "warning" in ln]
+    warnings = [ln for ln in err.splitlines() if "warning" in ln.lower()]
     assert len(warnings) == 2 and all("entry skipped" in w for w in warnings)
 
 

@@ -30,6 +30,7 @@ ROOT = Path(__file__).resolve().parents[1]
 #: modules of its own layer or below.
 LAYERS = {
     "rhodec_mav.extras": 0,  # the optional-dependency guard, imports nothing of the package
+    "rhodec_mav.logs": 0,  # logging setup (stdlib only), used by every entry point
     "rhodec_mav.missions": 0,  # package data (the mission files) and their lookup
     "rhodec_mav.model": 0,
     "rhodec_mav.sampling": 0,

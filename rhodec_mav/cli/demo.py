@@ -56,7 +56,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--exact", action="store_true", help="exact solves whatever the period")
     p.add_argument("--workdir", metavar="DIR", default=None,
                    help="keep the mission log, ground truth and process logs here "
-                        "(default: a temporary directory, removed afterwards)")
+                        "(mission-log.gcs.log, agent-<i>.log, sitl.log; default: a temporary "
+                        "directory, removed afterwards)")
     p.add_argument("--verbose", action="store_true", help="also show the agents' own logs")
     p.set_defaults(func=cmd_demo)
 
@@ -86,8 +87,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
         baseline = None if sector else heuristic_controller(args.baseline, cfg.model)
     except PlannerError as exc:
         raise RunError(f"--baseline: {exc}") from None
+    # every child logs at the demo's --log-level / --log-format (rhodec_mav/logs.py)
+    log_options = ["--log-level", getattr(args, "log_level", "info"),
+                   "--log-format", getattr(args, "log_format", "text")]
     options = ["--c", str(cfg.c), "--steps", str(cfg.steps), "--seed", str(cfg.seed),
-               "--step-period", repr(cfg.step_period)]
+               "--step-period", repr(cfg.step_period), *log_options]
     gcs_options = list(options) + (["--exact"] if args.exact else [])
     step_timeout = max(1.0, 3 * cfg.step_period)
     with _workdir(args.workdir) as work:
@@ -100,14 +104,15 @@ def cmd_demo(args: argparse.Namespace) -> int:
         t_start = time.monotonic()
         with Processes() as procs:
             try:
+                sitl_log = open(work / "sitl.log", "w")  # noqa: SIM115 - closed below
+                agent_logs = [sitl_log]  # each process's log records (its stderr)
                 _sitl, ports = start_sitl(procs, mission_path, cfg.seed, cfg.steps, step_timeout,
-                                          work / "ground-truth.jsonl")
+                                          work / "ground-truth.jsonl", log_options, sitl_log)
                 gcs = procs.start("gcs", gcs_cmd(mission_path, endpoint, log, gcs_options + [
                     "--summary-json", str(summary_path)]), subprocess.PIPE)
                 relay = threading.Thread(target=_relay, args=(gcs.stdout, sys.stdout),
                                          daemon=True)
                 relay.start()
-                agent_logs = []
                 for i, port in enumerate(ports, 1):
                     fh = open(work / f"agent-{i}.log", "w")  # noqa: SIM115 - closed below
                     agent_logs.append(fh)

@@ -45,13 +45,20 @@ def build_parser() -> argparse.ArgumentParser:
                 continue  # a command module not present in this build
             raise
         module.register(sub)
+    from rhodec_mav.logs import add_log_options
+
+    for command in sub.choices.values():  # --log-level / --log-format / --log-file everywhere
+        add_log_options(command)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from rhodec_mav.logs import setup_from_args
+
     try:
+        setup_from_args(args)  # 'run' adds its file next to the mission log (cli/run.py)
         return int(args.func(args) or 0)
     except user_errors() as exc:
         msg = str(exc)

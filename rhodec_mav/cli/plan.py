@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,8 @@ from rhodec_mav.model import RhoDecPOMDP, belief_from, model_hash
 from rhodec_mav.planners.base import PlannerError, Solution, solve
 from rhodec_mav.planners.bounds import BOUNDS as HEURISTICS
 from rhodec_mav.policy import planning_record, read_planning_record
+
+log = logging.getLogger(__name__)
 
 DEFAULT_DPOMDP_HORIZON = 3
 
@@ -107,7 +110,7 @@ def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
         what = f"{exc.what} (--lenient skips such entries)"
         raise DPOMDPError(exc.source, exc.line, what) from None
     for warning in parsed.warnings:
-        print(f"rhodec-gcs: warning: {warning}", file=sys.stderr)
+        log.warning("%s: %s", path.name, warning)
     return parsed.to_model(name=path.stem)
 
 

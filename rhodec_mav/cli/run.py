@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import signal
 import sys
 import threading
@@ -21,6 +22,8 @@ from pathlib import Path
 from typing import Any
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+log = logging.getLogger(__name__)
 
 
 class RunError(RuntimeError):
@@ -118,6 +121,11 @@ def _wrap(fn: Any) -> Any:  # noqa: ANN401
 # ---- run ------------------------------------------------------------------------------------
 
 
+def gcs_log_path(mission_log: Path) -> Path:
+    """The ground station's own log file beside the mission log ``x.jsonl``: ``x.gcs.log``."""
+    return mission_log.with_name(mission_log.stem + ".gcs.log")
+
+
 def _settings(args: argparse.Namespace, mission_path: str) -> Any:  # noqa: ANN401
     from rhodec_mav.mission import load_mission
     from rhodec_mav.runtime.settings import settings_from_args
@@ -140,6 +148,10 @@ def cmd_run(args: argparse.Namespace) -> int:
     listen = args.listen if args.listen is not None else ([] if zcfg else [DEFAULT_ENDPOINT])
     log_path = Path(args.log) if args.log else Path("runs") / (
         f"{s.name}-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
+    from rhodec_mav.logs import setup_from_args
+
+    # the ground station's own log, next to the mission log: <log-stem>.gcs.log
+    setup_from_args(args, default_file=gcs_log_path(log_path))
     timeout = args.timeout
     if timeout is None:
         timeout = s.startup_timeout + s.steps * (s.step_period + 1.0) + 60.0
@@ -149,7 +161,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         # a restart: rebuild from the log of this mission and carry on writing it
         log, records, problems = MissionLog.resume(log_path, sync="batch")
         for p in problems:
-            print(f"rhodec-gcs: warning: {p} (cut off)", file=sys.stderr)
+            log.warning("%s (cut off)", p)
     else:
         log = MissionLog(log_path, sync="batch")
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -207,7 +219,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     summary, checks, problems = verify_log(args.log, args.mission)
     for p in problems:
-        print(f"rhodec-gcs: warning: {p}", file=sys.stderr)
+        log.warning("%s", p)
     print(format_summary(summary, title="replay"))
     for line in format_verification(summary, checks):
         print(line)

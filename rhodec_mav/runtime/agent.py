@@ -29,6 +29,7 @@ up.
 from __future__ import annotations
 
 import argparse
+import logging
 import queue
 import signal
 import sys
@@ -53,6 +54,15 @@ from rhodec_mav.runtime.settings import (
     settings_from_args,
 )
 from rhodec_mav.runtime.transport import Transport, undeclare_all
+from rhodec_mav.runtime.world_check import (
+    WorldReport,
+    mismatch_message,
+    mission_world_hash,
+    read_vehicle_hash,
+    world_key,
+)
+
+log = logging.getLogger("rhodec_mav.runtime.agent")  # also when run as __main__
 
 TEMPORARILY_REJECTED = 1
 #: MAV_COMP_ID_ONBOARD_COMPUTER: the component the agent speaks as by default.
@@ -108,6 +118,8 @@ class Agent:
         self.steps_done = 0
         self.last_history = -1
         self.log_lines: deque[str] = deque(maxlen=256)  # the last lines logged (bounded)
+        self.step_lines = True  # log one line per step (rhodec-agent --quiet: False)
+        self.world_read_timeout = 0.5  # per attempt, reading the vehicle's world hash
 
     # ---- messages ---------------------------------------------------------------------------
     def _next_seq(self) -> int:
@@ -119,7 +131,7 @@ class Agent:
             pkt = msg.decode(payload, self.limits, expect="policy", key=key)
         except msg.PacketError as err:
             self.rejects.add(err, key)
-            self._say(f"rejected packet on {key}: {err.reason}: {err}")
+            self._say(f"rejected packet on {key}: {err.reason}: {err}", logging.WARNING)
             return
         assert isinstance(pkt, msg.PolicyPacket)
         if pkt.agent != self.id:
@@ -142,7 +154,7 @@ class Agent:
             replies = self.transport.query(self.keys.policy(self.id), b"",
                                            timeout=self.query_timeout)
         except Exception as exc:  # noqa: BLE001 - the transport may be going down
-            self._say(f"policy query failed: {exc}")
+            self._say(f"policy query failed: {exc}", logging.WARNING)
             return
         for key, payload in replies:
             self._receive(key, payload)
@@ -248,10 +260,11 @@ class Agent:
                         and not self.stop.is_set():
                     time.sleep(0.01)  # the world is not at this step yet
                     continue
-                self._say(f"step {step}: payload rejected the step: {exc}")
+                self._say(f"step {step}: payload rejected the step: {exc}", logging.WARNING,
+                          step=step)
                 return step + 1, [(step, None)]
             except PayloadError as exc:
-                self._say(f"step {step}: payload error: {exc}")
+                self._say(f"step {step}: payload error: {exc}", logging.WARNING, step=step)
                 return step + 1, [(step, None)]
 
     #: At every period boundary the histories of this many earlier periods are sent again
@@ -274,7 +287,8 @@ class Agent:
 
     def _on_link(self, event: object, system: int) -> None:
         self._say(f"MAVLink link to MAV {system} {str(event).upper()}"
-                  + (" (no HEARTBEAT)" if str(event) == "lost" else ""))
+                  + (" (no HEARTBEAT)" if str(event) == "lost" else ""),
+                  logging.WARNING if str(event) == "lost" else logging.INFO)
 
     def publish_history(self, period: int, resend: bool = False) -> None:
         c = self.settings.c
@@ -304,19 +318,50 @@ class Agent:
                                entry.observation, entry.rule, time.time())
         self.transport.put(self.keys.status(self.id), msg.encode(pkt))
 
-    def _say(self, line: str) -> None:
+    def _say(self, line: str, level: int = logging.INFO, **fields: Any) -> None:  # noqa: ANN401
+        """Log ``line`` (logger ``rhodec_mav.runtime.agent``, with ``agent`` and ``fields`` as
+        structured fields) and, when the agent has an ``out`` stream, print it there too."""
         text = f"agent {self.id}: {line}"
         self.log_lines.append(text)
+        log.log(level, text, extra={"agent": self.id, **fields})
         if self.out is not None:
             print(text, file=self.out, flush=True)
 
     # ---- the run -----------------------------------------------------------------------------
     def start(self) -> None:
+        """Subscribe, answer the world query (world_check.py), declare the liveliness token.
+
+        Raises :class:`AgentError` (naming both hashes) when the vehicle simulates another
+        world than the mission's, once the ground station has asked for the report or
+        ``startup_timeout`` has passed; the token is never declared then."""
         on_link = getattr(self.payload, "on_link_event", None)
         if on_link is not None:
             on_link(self._on_link)
         self._handles.append(self.transport.subscribe(
             self.keys.policy(self.id), lambda k, p: self._inbox.put((k, p))))
+        mine = mission_world_hash(self.settings.mission)
+        theirs = read_vehicle_hash(self.payload, who=f"agent {self.id}'s vehicle",
+                                   timeout=self.world_read_timeout)
+        report = WorldReport(self.id, theirs, mine).encode()
+        asked = threading.Event()
+
+        def answer(key: str, payload: bytes) -> bytes:
+            asked.set()
+            return report
+
+        self._handles.append(self.transport.queryable(world_key(self.keys.root, self.id), answer))
+        if theirs is not None and theirs != mine:
+            line = mismatch_message(self.settings.name, "the vehicle", theirs, mine)
+            self._say(f"{line}; waiting for the ground station to ask (up to "
+                      f"{self.settings.startup_timeout:g} s)", logging.ERROR)
+            end = self.clock() + self.settings.startup_timeout
+            while not asked.is_set() and not self.stop.is_set() and self.clock() < end:
+                asked.wait(0.05)
+            self.stop.wait(0.3)  # let the reply go out before the session closes
+            raise AgentError(line)
+        if theirs is not None:
+            self._say(f"the vehicle simulates this mission's world model {theirs}",
+                      logging.DEBUG)
         self._handles.append(self.transport.declare_token(self.keys.alive(self.id)))
 
     def close(self) -> None:
@@ -324,8 +369,8 @@ class Agent:
 
     def run(self) -> int:
         """Fly the mission; returns the number of steps acted."""
-        self.start()
         try:
+            self.start()
             return self._run()
         finally:
             self.close()
@@ -360,7 +405,7 @@ class Agent:
             if k % cfg.c == 0 and k > self.first_step and not behind:
                 if not self._wait_policy(k, cfg.policy_timeout):
                     self._say(f"step {k}: no policy of epoch {k // cfg.c} within "
-                              f"{cfg.policy_timeout:g} s; continuing")
+                              f"{cfg.policy_timeout:g} s; continuing", logging.WARNING, step=k)
             self._adopt(k)
             action, rule = self.decide(k)
             if cfg.step_period > 0 and last_start is not None and not behind:
@@ -389,8 +434,10 @@ class Agent:
                          (onames[entry.observation] if onames else str(entry.observation)))
                     desc = f"{a} z={z}"
                 epoch = self.policy.epoch if self.policy else -1
-                self._say(f"step {t} epoch {epoch} {rule if entry is None else entry.rule}: "
-                          f"{desc} ({1000 * (self.clock() - last_start):.1f} ms)")
+                if self.step_lines:
+                    self._say(f"step {t} epoch {epoch} {rule if entry is None else entry.rule}: "
+                              f"{desc} ({1000 * (self.clock() - last_start):.1f} ms)",
+                              step=t, epoch=epoch)
             k = nxt
             # bounded memory: nothing older than the resend window is needed again
             for t in [t for t in self.entries if t < k - cfg.c * (self.MAX_RESEND + 2)]:
@@ -466,6 +513,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="report the vehicle's link LOST after this long without its "
                         "HEARTBEAT (default 3)")
     p.add_argument("--quiet", action="store_true", help="do not log one line per step")
+    from rhodec_mav.logs import add_log_options
+
+    add_log_options(p)
+    p.add_argument("--log-dir", metavar="DIR", default=None,
+                   help="also log to DIR/agent-<N>.log (e.g. the mission log's directory; "
+                        "--log-file names the file instead)")
     return p
 
 
@@ -530,7 +583,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         stop.set()
 
     signal.signal(signal.SIGTERM, on_signal)
+    from pathlib import Path
+
     from rhodec_mav.errors import user_errors
+    from rhodec_mav.logs import setup_from_args
     from rhodec_mav.mission import load_mission
     from rhodec_mav.runtime.signing import SigningKeyError
     from rhodec_mav.runtime.transport import TransportError, ZenohTransport, with_faults
@@ -538,6 +594,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     errors = (*user_errors(), AgentError, TransportError, PayloadError, SigningKeyError,
               ValueError)
     try:
+        setup_from_args(args, default_file=None if args.log_dir is None
+                        else Path(args.log_dir) / f"agent-{args.agent}.log")
         mission = load_mission(args.mission)
         settings = settings_from_args(mission, args)
         backend = args.backend or str(mission.runtime["mavlink_backend"])
@@ -559,16 +617,15 @@ def main(argv: Sequence[str] | None = None) -> int:
                                baud=args.baud, radar_component=args.radar_component,
                                command_timeout=args.command_timeout,
                                command_retries=args.command_retries)
-        if not args.quiet:
-            print(f"agent {args.agent}: MAVLink system {payload.system_id} "
-                  f"on {link or args.mavlink} ({backend})", flush=True)
+        log.info("agent %d: MAVLink system %d on %s (%s)", args.agent, payload.system_id,
+                 link or args.mavlink, backend, extra={"agent": args.agent})
         try:
             payload.connect(timeout=min(10.0, args.startup_timeout))
             with ZenohTransport(args.listen, args.connect, zcfg or None) as zt, \
                     with_faults(zt, settings.zenoh_loss, settings.zenoh_delay,
                                 settings.fault_seed, f"agent-{args.agent}") as transport:
-                agent = Agent(settings, args.agent, transport, payload,
-                              out=None if args.quiet else sys.stdout, stop=stop)
+                agent = Agent(settings, args.agent, transport, payload, out=None, stop=stop)
+                agent.step_lines = not args.quiet
                 agent.run()
         finally:
             payload.close()

@@ -36,10 +36,10 @@ and logged; nothing a peer sends can stop the service.
 
 from __future__ import annotations
 
+import logging
 import os
 import queue
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -65,8 +65,11 @@ from rhodec_mav.runtime.step_resolution import (
 )
 from rhodec_mav.runtime.summary import format_step, history_from_log, summarise
 from rhodec_mav.runtime.transport import Transport, undeclare_all
+from rhodec_mav.runtime.world_check import WorldCheck, mission_world_hash
 
 _BITS = shannon_entropy(2.0)
+
+log = logging.getLogger(__name__)
 
 #: Test hook, inert unless set: with ``RHODEC_GCS_KILL_AFTER_PERIOD=k`` in its environment the
 #: ground station SIGKILLs itself right after writing the ``period`` record of period k and
@@ -143,6 +146,9 @@ class GroundStation:
         self.resumed: dict[str, Any] | None = None
         # epoch 0, planned at start, published once every agent is up (_timers)
         self._epoch0: PlannedEpoch | None = None
+        # the vehicles' world must simulate this mission's model (world_check.py)
+        self.world_check = WorldCheck(transport, self.keys.root, settings.name, self.n,
+                                      mission_world_hash(settings.mission), clock=clock)
 
     # ---- wiring ------------------------------------------------------------------------------
     def _declare(self) -> None:
@@ -377,6 +383,8 @@ class GroundStation:
             self.rejects.add(err, key)
             self.log.write("packet", key=key, accepted=False, reason=err.reason,
                            error=str(err), raw=_preview(payload))
+            log.warning("rejected packet on %s: %s: %s", key, err.reason, err,
+                        extra={"reason": err.reason})
             return
         seq = self.log.write("packet", key=key, accepted=True,
                              packet=bytes(payload).decode("utf-8"))
@@ -401,7 +409,7 @@ class GroundStation:
             self.agents[agent].alive = alive
         self.log.write("alive", agent=agent, alive=alive)
         if self.view is not None:
-            self._say(f"  MAV{agent} {'up' if alive else 'DOWN'} (liveliness)")
+            self._say(f"  MAV{agent} {'up' if alive else 'DOWN'} (liveliness)", agent=agent)
 
     def _on_history(self, pkt: msg.HistoryPacket, seq: int, at: float) -> None:
         with self._lock:
@@ -473,10 +481,12 @@ class GroundStation:
     def _timers(self) -> None:
         now = self.clock()
         if not self._started:
+            self.world_check.poll(now)  # raises WorldMismatch: refuse to start
             with self._lock:
                 all_alive = all(v.alive for v in self.agents.values())
             if all_alive or now - self._t0 >= self.settings.startup_timeout:
                 assert self._epoch0 is not None, "start() or resume() plans epoch 0"
+                self.world_check.finish()
                 self._publish_epoch(self._epoch0)
                 self._epoch0 = None
         if self._started and self.next_step < self.settings.steps:
@@ -553,6 +563,8 @@ class GroundStation:
         t0 = self.clock()
         sol, error = solve_epoch(self.settings, self.provider, epoch, belief)
         if error is not None:
+            log.warning("planner failed for epoch %d (%s); publishing the fallback", epoch, error,
+                        extra={"epoch": epoch})
             if self.view is not None:
                 self._say(f"  planner failed for epoch {epoch} ({error}); publishing the "
                           "fallback")
@@ -606,7 +618,7 @@ class GroundStation:
             self._say(f"  plan epoch {e} for steps {record['start_step']}.."
                       f"{record['start_step'] + self.settings.c - 1}: value {sol.value:.4f}, solve "
                       f"{1000 * record['solve_seconds']:.1f} ms, history-in→policy-out "
-                      f"{1000 * latency:.1f} ms ({record['reason']}{miss})")
+                      f"{1000 * latency:.1f} ms ({record['reason']}{miss})", epoch=e)
             extra = self.provider.view(e)
             if extra:
                 self._say(extra)
@@ -631,7 +643,7 @@ class GroundStation:
                        actions=list(acts), observations=list(obs), rules=list(rules), belief=b,
                        entropy_bits=ent, rho=rho)
         if self.view is not None:
-            self._say(format_step(self.model, t, acts, obs, rules, ent, rho))
+            self._say(format_step(self.model, t, acts, obs, rules, ent, rho), step=t)
         self.steps.pop(t, None)
         self.next_step = t + 1
         if self.next_step % self.settings.c == 0:  # bounded memory: histories the monitor is past
@@ -647,9 +659,9 @@ class GroundStation:
         not keep it) and the final joint belief b_T it holds."""
         h = history_from_log(self.log)
         if len(h.actions) != self.totals.steps or len(h.plans) != self.totals.solves:
-            print(f"rhodec-gcs: warning: the mission log {self.log.path} has "
-                  f"{len(h.actions)} step and {len(h.plans)} policy records, this process "
-                  f"counted {self.totals.steps} and {self.totals.solves}", file=sys.stderr)
+            log.warning("the mission log %s has %d step and %d policy records, this process "
+                        "counted %d and %d", self.log.path, len(h.actions), len(h.plans),
+                        self.totals.steps, self.totals.solves)
         self.summary = summarise(
             self.model, self.settings, [*h.beliefs, self.monitor_belief], h.actions,
             h.observations, h.plans, h.marginalised, dict(self.rejects.counts), self.late,
@@ -658,9 +670,13 @@ class GroundStation:
             self.summary["model"] = extra
         self.log.write("summary", summary=self.summary)
 
-    def _say(self, line: str) -> None:
+    def _say(self, line: str, level: int = logging.INFO, **fields: Any) -> None:  # noqa: ANN401
+        """A line of the live view: printed on ``view`` (stdout) and logged (logger
+        ``rhodec_mav.runtime.ground_station``, ``fields`` as structured fields) to the log
+        file only — the console has it on stdout already (rhodec_mav/logs.py)."""
         assert self.view is not None
         print(line, file=self.view, flush=True)
+        log.log(level, line.strip(), extra={"view": True, **fields})
 
     def _log_header(self) -> None:
         m, cfg = self.settings.mission, self.settings

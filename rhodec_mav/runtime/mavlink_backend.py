@@ -128,6 +128,7 @@ class MavlinkPayload(PayloadController):
         self._acks: dict[tuple[int, int], list[tuple[int, int, float]]] = {}
         self._last_heartbeat: float | None = None
         self.relay_status: tuple[int, int] | None = None
+        self._params: dict[str, float] = {}  # PARAM_VALUEs of the autopilot (read_params)
         self._rejected = 0
         self._stop = threading.Event()
         self._reader = threading.Thread(
@@ -257,6 +258,33 @@ class MavlinkPayload(PayloadController):
 
     _wanted: tuple[str, object | None] = ("", None)
 
+    def read_params(self, names: Sequence[str], timeout: float = 0.5, attempts: int = 3
+                    ) -> dict[str, float]:
+        """The autopilot's values of the parameters ``names`` (PARAM_REQUEST_READ by name,
+        https://mavlink.io/en/services/parameter.html): each missing one is asked again up to
+        ``attempts`` times, ``timeout`` s apart; names the vehicle never answers are absent
+        from the result (the spec: an unknown name gets no reply). Bounded by
+        ``attempts · timeout`` seconds."""
+        want = [str(n) for n in names]
+        for _ in range(max(1, attempts)):
+            with self._cond:
+                missing = [n for n in want if n not in self._params]
+            if not missing:
+                break
+            with self._send_lock:
+                for n in missing:
+                    self._conn.mav.param_request_read_send(
+                        self.system_id, AUTOPILOT_COMPONENT, n.encode(), -1)
+            end = time.monotonic() + timeout
+            with self._cond:
+                while any(n not in self._params for n in missing):
+                    left = end - time.monotonic()
+                    if left <= 0:
+                        break
+                    self._cond.wait(left)
+        with self._cond:
+            return {n: self._params[n] for n in want if n in self._params}
+
     @property
     def rejected_messages(self) -> int:
         """Incoming messages dropped for a missing or bad signature (signing on)."""
@@ -328,6 +356,13 @@ class MavlinkPayload(PayloadController):
                 self._cond.notify_all()
         elif mtype == "RELAY_STATUS":
             self.relay_status = (int(msg.on), int(msg.present))  # type: ignore[attr-defined]
+        elif mtype == "PARAM_VALUE" and comp == AUTOPILOT_COMPONENT:
+            pid = msg.param_id  # type: ignore[attr-defined]
+            if isinstance(pid, bytes):
+                pid = pid.decode(errors="replace")
+            with self._cond:
+                self._params[str(pid).split("\x00", 1)[0]] = float(msg.param_value)  # type: ignore[attr-defined]
+                self._cond.notify_all()
         with self._cond:
             if self._wanted[0] == mtype and self._wanted[1] is None:
                 self._wanted = (mtype, msg)

@@ -104,16 +104,18 @@ def read_ready_line(proc: subprocess.Popen[Any], timeout: float) -> dict[str, An
 
 
 def start_sitl(procs: Processes, mission: str, seed: int, steps: int, step_timeout: float,
-               ground_truth: Path | None = None, extra: Sequence[str] = ()
+               ground_truth: Path | None = None, extra: Sequence[str] = (),
+               stderr: IO[Any] | int | None = None,
                ) -> tuple[subprocess.Popen[Any], list[int]]:
     """``rhodec-sitl --mission`` as a child on ephemeral loopback ports (``extra``: more of its
-    options); returns the process and the vehicles' UDP ports once it is up."""
+    options; ``stderr``: where its log records go, default this process's stderr); returns the
+    process and the vehicles' UDP ports once it is up."""
     cmd = python_cmd("sitl_mock", "--mission", mission, "--seed", str(seed), "--steps",
                      str(steps), "--step-timeout", str(step_timeout), "--base-port", "0",
                      "--heartbeat", "0.2", *extra)
     if ground_truth is not None:
         cmd += ["--ground-truth", str(ground_truth)]
-    proc = procs.start("sitl", cmd, subprocess.PIPE, None)
+    proc = procs.start("sitl", cmd, subprocess.PIPE, stderr)
     ready = read_ready_line(proc, 20.0)
     return proc, [int(p) for p in ready["ports"]]
 
