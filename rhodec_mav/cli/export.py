@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import sys
+import logging
 from pathlib import Path
 
 from rhodec_mav.cli.plan import load_target, parse_belief
@@ -27,11 +27,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     if args.belief is not None:
         model = model.replace(b0=parse_belief(args.belief, model))
     if model.alpha > 0:
-        print(
-            f"rhodec-gcs: note: .dpomdp has no belief-dependent reward; wrote the alpha = 0 "
-            f"part of {model.name} (alpha {model.alpha:g}, g {model.uncertainty.name} omitted)",
-            file=sys.stderr,
-        )
+        logging.getLogger(__name__).warning(
+            ".dpomdp has no belief-dependent reward; wrote the alpha = 0 part of %s (alpha %g, "
+            "g %s omitted)", model.name, model.alpha, model.uncertainty.name)
     out = Path(args.out)
     try:
         write_dpomdp(model, out)

@@ -252,11 +252,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     policy = JointPolicy.from_json(text, source=str(path))
     record = read_planning_record(json.loads(text), str(path))
     if record is None:
-        print(
-            f"rhodec-gcs: note: {path} records no planning settings (an older file): "
-            "evaluated with the target's objective, alpha, g, discount and b0",
-            file=sys.stderr,
-        )
+        log.warning("%s records no planning settings (an older file): evaluated with the "
+                    "target's objective, alpha, g, discount and b0", path)
     else:
         prob.model, b0 = apply_planning_record(record, prob, args, b0, str(path))
     policy.check_fits(prob.model)

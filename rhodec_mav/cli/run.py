@@ -200,8 +200,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
     if summary is None:
         why = "stopped" if stop.is_set() else f"mission not over after {timeout:g} s"
-        print(f"rhodec-gcs: {why} at step {gs.next_step} of {s.steps}; log {log_path}",
-              file=sys.stderr)
+        log.error("%s at step %d of %d; log %s", why, gs.next_step, s.steps, log_path,
+                  extra={"step": gs.next_step})
         return 1
     print(format_summary(summary), flush=True)
     if args.summary_json:
