@@ -185,7 +185,7 @@ def agent_rules(work: Path, n_agents: int, steps: int, tag: str = "") -> dict[st
     for i in range(1, n_agents + 1):
         for f in sorted(work.glob(f"agent{i}{tag}*.out")):
             for line in lines(f):
-                m = pat.match(line)
+                m = pat.search(line)  # after the log record's time, level, logger
                 if m:
                     rules.setdefault(int(m.group(1)), {})[i] = m.group(2)
     on_policy = sum(1 for t in range(steps)

@@ -104,7 +104,7 @@ def test_ground_station_killed_between_period_and_policy_records(procs, tmp_path
     # the agents flew planned policies of the epochs after it, and the monitor equals the world
     for i in (1, 2):
         flown = {int(m.group(1)) for x in lines(tmp_path / f"agent{i}.out")
-                 if (m := re.match(r"agent \d+: step \d+ epoch (\d+) policy:", x))}
+                 if (m := re.search(r"agent \d+: step \d+ epoch (\d+) policy:", x))}
         assert max(flown) == (steps - 1) // c and any(e > k for e in flown), flown
     assert run.summary()["joint_actions"] == true_outcome(tmp_path)["joint_actions"]
 
