@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Sequence
 from typing import Any
 
 from rhodec_mav.runtime.links import parse_link
@@ -130,6 +131,7 @@ class MavsdkPayload(PayloadController):
         self._system: Any = None
         self._camera: Any = None
         self._direct: Any = None
+        self._param: Any = None
         try:
             self._sdk.add_any_connection_with_handle(connection)
         except Exception as exc:
@@ -204,6 +206,24 @@ class MavsdkPayload(PayloadController):
         result = int(json.loads(ack.fields_json or "{}").get("result", -1))
         if result != MAV_RESULT_ACCEPTED:
             raise CommandRejected(command, self.system_id, component, result, 1)
+
+    def read_params(self, names: Sequence[str], timeout: float = 0.5, attempts: int = 3
+                    ) -> dict[str, float]:
+        """The autopilot's REAL32 parameters ``names`` via MAVSDK's Param plugin (MAVSDK owns
+        the retransmission and timeout; ``timeout`` and ``attempts`` are not used). Stops at the
+        first name the vehicle does not answer (a real autopilot has none of the world-hash
+        parameters), so a missing set costs one MAVSDK parameter timeout."""
+        from mavsdk.plugins.param import Param, ParamError
+
+        if self._param is None:
+            self._param = Param(self._system)
+        out: dict[str, float] = {}
+        for name in names:
+            try:
+                out[str(name)] = float(self._param.get_param_float(str(name)))
+            except ParamError:
+                break
+        return out
 
     def set_radar(self, on: bool) -> None:
         self.command(self.radar_component, MAV_CMD_DO_SET_RELAY,

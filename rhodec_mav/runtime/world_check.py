@@ -10,9 +10,9 @@ silently wrong. So the three processes exchange a *world hash*:
    which reads the same under the C-cast and the byte-wise parameter encodings (every mock
    parameter is REAL32 for that reason, :mod:`sitl_mock.params`).
 2. **Agent.** At start, after the vehicle's heartbeat, the agent reads them with
-   ``PARAM_REQUEST_READ`` (:meth:`MavlinkPayload.read_params`, bounded: a few attempts of a
-   fraction of a second). A vehicle that does not answer (a real autopilot has no such
-   parameter, or the backend cannot read parameters) is *no hash*: the check is skipped with a
+   ``PARAM_REQUEST_READ`` (``read_params`` of the pymavlink backend, bounded: a few attempts
+   of a fraction of a second; the MAVSDK backend's through its Param plugin). A vehicle that
+   does not answer (a real autopilot has no such parameter) is *no hash*: the check is skipped with a
    logged warning and the agent flies as before. The agent answers the queryable
    ``rhodec/<m>/agent/<i>/world`` (:func:`world_key`) with a :class:`WorldReport` — its
    vehicle's hash (or null) and its own mission's — before it declares its liveliness token.
