@@ -32,6 +32,7 @@ answers ``TIMESYNC`` requests (tc1 = 0) with tc1 = its clock in ns and ts1 echoe
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import time
@@ -42,6 +43,8 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
 from rhodec_mav.runtime.protocol import AUTOPILOT_COMPONENT  # noqa: E402
 from sitl_mock.faults import PayloadFault  # noqa: E402
+
+_log = logging.getLogger("sitl_mock.vehicle")
 
 M = mavlink
 ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
@@ -297,6 +300,9 @@ class StreamsMixin:
             if now - self._last_text.get(key, -math.inf) < min_interval:
                 return
             self._last_text[key] = now
+        # the same text in the mock's log (MAV_SEVERITY ≤ 4 = warning or worse)
+        _log.log(logging.WARNING if severity <= 4 else logging.INFO, "MAV %d: %s",
+                 getattr(self, "system_id", 0), text)
         self._send(AUTOPILOT_COMPONENT, statustext(severity, text))
 
     def _fault_texts(self) -> None:

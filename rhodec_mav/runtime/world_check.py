@@ -12,8 +12,8 @@ silently wrong. So the three processes exchange a *world hash*:
 2. **Agent.** At start, after the vehicle's heartbeat, the agent reads them with
    ``PARAM_REQUEST_READ`` (``read_params`` of the pymavlink backend, bounded: a few attempts
    of a fraction of a second; the MAVSDK backend's through its Param plugin). A vehicle that
-   does not answer (a real autopilot has no such parameter) is *no hash*: the check is skipped with a
-   logged warning and the agent flies as before. The agent answers the queryable
+   does not answer (a real autopilot has no such parameter) is *no hash*: the check is
+   skipped with a logged warning and the agent flies as before. The agent answers the queryable
    ``rhodec/<m>/agent/<i>/world`` (:func:`world_key`) with a :class:`WorldReport` — its
    vehicle's hash (or null) and its own mission's — before it declares its liveliness token.
    If the vehicle's hash differs from its own mission's, it does not declare the token: it
