@@ -112,3 +112,18 @@ def test_the_sitl_simulates_an_edited_mission_and_publishes_its_hash(procs, tmp_
     got = hash_from_words([values[n] for n in HASH_PARAMS])
     assert got == mission_world_hash(load_mission(three)) != mission_world_hash(
         load_mission(MISSION))
+
+
+def test_the_sitl_refuses_a_dpomdp_file_as_its_mission_in_one_line(tmp_path):
+    import sys
+
+    from rhodec_mav.domains.benchmarks import benchmark_model
+    from rhodec_mav.domains.dpomdp import dumps_dpomdp
+
+    f = tmp_path / "dectiger.dpomdp"
+    f.write_text(dumps_dpomdp(benchmark_model("dectiger")))
+    out = subprocess.run([sys.executable, "-m", "sitl_mock", "--mission", str(f), "--base-port",
+                          "0"], capture_output=True, text=True, timeout=60, cwd=REPO)
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and out.stdout == "" and len(lines) == 1, out.stderr
+    assert "is a .dpomdp model, not a mission file" in lines[0]
