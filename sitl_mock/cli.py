@@ -175,11 +175,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             kinds = mission_world(mission, seed, steps, args.step_timeout, args.ground_truth)
             kinds["world_hash"] = mission_world_hash(mission)
         except (MissionError, OSError) as exc:
+            why = str(exc)
             if str(args.mission).endswith(".dpomdp"):  # a model, not a mission
-                exc = MissionError(f"{args.mission} is a .dpomdp model, not a mission file: the "
-                                   "SITL mock simulates MAV tracking and sector-tracking "
-                                   "missions (TOML)")
-            print(f"rhodec-sitl: error: {exc}", file=sys.stderr)
+                why = (f"{args.mission} is a .dpomdp model, not a mission file: the SITL mock "
+                       "simulates MAV tracking and sector-tracking missions (TOML)")
+            print(f"rhodec-sitl: error: {why}", file=sys.stderr)
             return 2
         model = mission.model
     else:
