@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,8 @@ from rhodec_mav.model import RhoDecPOMDP, belief_from, model_hash
 from rhodec_mav.planners.base import PlannerError, Solution, solve
 from rhodec_mav.planners.bounds import BOUNDS as HEURISTICS
 from rhodec_mav.policy import planning_record, read_planning_record
+
+log = logging.getLogger(__name__)
 
 DEFAULT_DPOMDP_HORIZON = 3
 
@@ -107,7 +110,7 @@ def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
         what = f"{exc.what} (--lenient skips such entries)"
         raise DPOMDPError(exc.source, exc.line, what) from None
     for warning in parsed.warnings:
-        print(f"rhodec-gcs: warning: {warning}", file=sys.stderr)
+        log.warning("%s: %s", path.name, warning)
     return parsed.to_model(name=path.stem)
 
 
@@ -249,11 +252,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     policy = JointPolicy.from_json(text, source=str(path))
     record = read_planning_record(json.loads(text), str(path))
     if record is None:
-        print(
-            f"rhodec-gcs: note: {path} records no planning settings (an older file): "
-            "evaluated with the target's objective, alpha, g, discount and b0",
-            file=sys.stderr,
-        )
+        log.warning("%s records no planning settings (an older file): evaluated with the "
+                    "target's objective, alpha, g, discount and b0", path)
     else:
         prob.model, b0 = apply_planning_record(record, prob, args, b0, str(path))
     policy.check_fits(prob.model)
