@@ -33,7 +33,7 @@ def test_signed_mission_ignores_an_intruder_without_the_key(procs, tmp_path):
     key.write_text(os.urandom(32).hex())
     steps, c = 15, 3
     run = launch(procs, tmp_path, c=c, steps=steps, period=0.1,
-                 sitl_extra=["--signing-key", str(key)],
+                 sitl_extra=["--signing-key", str(key), "--linger", "60"],
                  agent_extra=["--signing-key", str(key)])
     wait_until(lambda: any(" step 1 " in x for x in lines(tmp_path / "agent1.out")), 30,
                "agent 1 flying")
@@ -62,7 +62,7 @@ def test_agent_without_the_key_cannot_fly_a_signed_mav(procs, tmp_path):
     key = tmp_path / "mav.key"
     key.write_text("a passphrase for the test")
     run = launch(procs, tmp_path, c=3, steps=6, period=0.05,
-                 sitl_extra=["--signing-key", str(key)], start_agents=False)
+                 sitl_extra=["--signing-key", str(key), "--linger", "60"], start_agents=False)
     out = subprocess.run(
         python_cmd("rhodec_mav.runtime.agent", "--mission", MISSION, "--agent", "1",
                    "--mavlink", f"udpout:127.0.0.1:{run.ports[0]}", "--connect", run.endpoint,
