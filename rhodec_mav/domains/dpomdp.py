@@ -60,13 +60,20 @@ from __future__ import annotations
 import itertools
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
+from rhodec_mav.domains.dpomdp_bulk import (
+    OutcomeBlocks,
+    RewardRecords,
+    assign_scalars,
+    floats,
+    reduce_rewards,
+)
 from rhodec_mav.model import PROBABILITY_TOLERANCE, ModelError, RhoDecPOMDP, check_distribution
 
 __all__ = [
@@ -145,7 +152,7 @@ class ParsedDPOMDP:
     O: np.ndarray  # noqa: E741 - the paper's name
     R: np.ndarray
     b0: np.ndarray
-    reward_outcome: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)
+    reward_outcome: Mapping[tuple[int, int], np.ndarray] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     # Where things were last set, for located validation errors (0 = never set).
     T_lines: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), int), repr=False)
@@ -279,10 +286,13 @@ class _Parser:
         return float(token)
 
     def numbers(self, tokens: list[str], line: int, what: str) -> np.ndarray:
+        out = floats(tokens)
+        if out is not None:
+            return out
         for tok in tokens:
             if not _is_number(tok):
                 raise self.err(line, f"{what}: {tok!r} is not a number")
-        return np.array([float(t) for t in tokens], dtype=float)
+        raise AssertionError("unreachable: every token is a number")  # pragma: no cover
 
     def names_or_count(
         self, tokens: list[str], line: int, what: str, prefix: str
@@ -545,7 +555,8 @@ class _Parser:
     def row(self, entry_no: int, entry: str, n: int, unit: str) -> tuple[int, np.ndarray]:
         no, text = self.data_line(entry_no, entry, f"{n} numbers (one per {unit})")
         tokens = text.split()
-        if ":" in text or not all(_is_number(t) for t in tokens):
+        data = floats(tokens) if ":" not in text else None
+        if data is None:
             raise self.err(
                 no,
                 f"expected {n} numbers (one per {unit}) for {entry!r} "
@@ -557,7 +568,7 @@ class _Parser:
                 f"expected {n} numbers (one per {unit}) for {entry!r} "
                 f"(line {entry_no}), found {len(tokens)}",
             )
-        return no, self.numbers(tokens, no, entry)
+        return no, data
 
     def matrix(
         self,
@@ -591,7 +602,8 @@ class _Parser:
                 )
             no, text = item
             tokens = text.split()
-            if ":" in text or not all(_is_number(t) for t in tokens):
+            data = floats(tokens) if ":" not in text else None
+            if data is None:
                 pre = f"row {r + 1} of {rows} of " if r else ""
                 raise self.err(
                     no, f"expected {pre}{shape} for {entry!r} (line {entry_no}), found {text!r}"
@@ -602,7 +614,7 @@ class _Parser:
                     f"row {r + 1} of the matrix of {entry!r} (line {entry_no}) has "
                     f"{len(tokens)} numbers, expected {cols} (one per {col_unit})",
                 )
-            out[r] = self.numbers(tokens, no, entry)
+            out[r] = data
         return out
 
     # -- entries ------------------------------------------------------------------------
@@ -742,31 +754,90 @@ class _Parser:
         lines[np.ix_(aa, ss)] = line
 
     def _assign_reward(self, idx: list[tuple[int, ...]], value: float | np.ndarray) -> None:
+        """Queue the records of one general ``R`` entry (see :mod:`.dpomdp_bulk`)."""
         S, Z = len(self.states), self.O.shape[2]
-        aa, ss = idx[0], idx[1]
-        if len(idx) == 4 and len(idx[2]) == S and len(idx[3]) == Z:
-            # R(s, a) for every s', z: a plain state-action reward.
-            if len(aa) == 1 and len(ss) == 1:
-                self.R2[ss[0], aa[0]] = value
-            else:
-                self.R2[np.ix_(ss, aa)] = value
-            if self.detail:
-                for s in ss:
-                    for a in aa:
-                        self.detail.pop((s, a), None)
+        aa, ss = np.array(idx[0]), np.array(idx[1])
+        if len(idx) == 4:  # scalar: -1 stands for every s' / every z
+            xx = np.array([-1]) if len(idx[2]) == S else np.array(idx[2])
+            yy = np.array([-1]) if len(idx[3]) == Z else np.array(idx[3])
+            a, s, x, y = np.ix_(aa, ss, xx, yy)
+            self.rewards.add_block(a, s, x, y, np.asarray(value, dtype=float))
             return
-        for s in ss:
-            for a in aa:
-                block = self.detail.get((s, a))
-                if block is None:
-                    block = np.full((S, Z), self.R2[s, a])
-                    self.detail[(s, a)] = block
-                if len(idx) == 4:
-                    block[np.ix_(idx[2], idx[3])] = value
-                elif len(idx) == 3:
-                    block[list(idx[2]), :] = value
-                else:
-                    block[:, :] = value
+        block = np.asarray(value, dtype=float)
+        if len(idx) == 3:  # row over z for the listed s'
+            xx = np.array(idx[2])
+            a, s, x, y = np.ix_(aa, ss, xx, np.arange(Z))
+            self.rewards.add_block(a, s, x, y, block.reshape(1, 1, 1, Z))
+        else:  # matrix s' x z
+            a, s, x, y = np.ix_(aa, ss, np.arange(S), np.arange(Z))
+            self.rewards.add_block(a, s, x, y, block.reshape(1, 1, S, Z))
+
+    # -- fast path for single-line scalar entries ----------------------------------------
+    _SCALAR_KINDS = {"T": ("a", "s", "s"), "O": ("a", "s", "z"), "R": ("a", "s", "s", "z")}
+
+    def _scalar_field(self, kind: str, text: str, no: int) -> int | None:
+        """Index of one field of a scalar entry: k, -1 for every item, None for a subset
+        or an invalid field (then the entry takes the general path, which reports it)."""
+        cache = self._fast_cache[kind]
+        try:
+            return cache[text]
+        except KeyError:
+            pass
+        try:
+            got = self.field_indices(kind, text, no, "field")
+        except DPOMDPError:
+            return None
+        size = len(self.states) if kind == "s" else (
+            self.T.shape[0] if kind == "a" else self.O.shape[2]
+        )
+        out = got[0] if len(got) == 1 else (-1 if len(got) == size else None)
+        cache[text] = out
+        return out
+
+    def _queue_scalar(self, key: str, parts: list[str], pos: int) -> bool:
+        """Queue ``key: f1 : ... : value`` (already split at ':'); False if it needs the
+        general path (wildcards in T / O, subsets, a value that is not a plain number)."""
+        value = parts[-1].strip()
+        if not value or value[0] not in "0123456789+-.":
+            return False
+        kinds = self._SCALAR_KINDS[key]
+        no = self.lines[pos][0]
+        idx = [self._scalar_field(k, f, no) for k, f in zip(kinds, parts[1:-1], strict=True)]
+        if key == "R":
+            if idx[0] is None or idx[1] is None or idx[2] is None or idx[3] is None:
+                return False
+            if idx[0] < 0 or idx[1] < 0:
+                return False
+        elif None in idx or min(idx) < 0:  # type: ignore[type-var]
+            return False
+        queue = self._pending[key]
+        queue[0].append(idx)
+        queue[1].append(value)
+        queue[2].append(pos)
+        return True
+
+    def flush(self) -> None:
+        """Apply the queued scalar entries (file order; the first bad number is reported)."""
+        for key, (idx, values, pos) in self._pending.items():
+            if not idx:
+                continue
+            v = floats(values)
+            if v is None:
+                for tok, p in zip(values, pos, strict=True):
+                    if not _is_number(tok):
+                        no, text = self.lines[p]
+                        raise self.err(
+                            no, f"{text!r}: the {self._VALUE[key]}: {tok!r} is not a number"
+                        )
+            assert v is not None
+            cols = np.array(idx, dtype=np.int64).T
+            if key == "R":
+                self.rewards.add_block(cols[0], cols[1], cols[2], cols[3], v)
+            else:
+                P, lines = (self.T, self.T_lines) if key == "T" else (self.O, self.O_lines)
+                line_nos = np.array([self.lines[p][0] for p in pos], dtype=np.int64)
+                assign_scalars(P, lines, (cols[0], cols[1], cols[2]), v, line_nos)
+            self._pending[key] = ([], [], [])
 
     # -- driver -------------------------------------------------------------------------
     def parse(self) -> ParsedDPOMDP:
@@ -807,13 +878,22 @@ class _Parser:
                            f"than this reader accepts ({MAX_TENSOR_ENTRIES})")
         self.T = np.zeros((A, S, S))
         self.O = np.zeros((A, S, Z))
-        self.R2 = np.zeros((S, A))
         self.T_lines = np.zeros((A, S), dtype=np.int64)
         self.O_lines = np.zeros((A, S), dtype=np.int64)
-        self.detail: dict[tuple[int, int], np.ndarray] = {}
+        self.rewards = RewardRecords()
+        self._fast_cache: dict[str, dict[str, int | None]] = {"a": {}, "s": {}, "z": {}}
+        self._pending: dict[str, tuple[list[Any], list[str], list[int]]] = {
+            key: ([], [], []) for key in self._SCALAR_KINDS
+        }
+        n_parts = {key: len(kinds) + 2 for key, kinds in self._SCALAR_KINDS.items()}
 
         while (item := self.next_line()) is not None:
             no, text = item
+            parts = text.split(":")
+            key = parts[0].strip()
+            if n_parts.get(key) == len(parts) and self._queue_scalar(key, parts, self.pos - 1):
+                continue
+            self.flush()
             m = _KEY.match(text)
             if m is None or m.group(2) is not None:
                 tokens = text.split()
@@ -835,17 +915,19 @@ class _Parser:
                 raise self.err(no, f"unknown keyword {key!r} (expected 'T:', 'O:' or 'R:')")
             self.entry(key, no, text, text[m.end() :])
 
-        R = self.R2
-        outcome: dict[tuple[int, int], np.ndarray] = {}
-        for (s, a), block in sorted(self.detail.items()):
-            if np.all(block == block.flat[0]):
-                R[s, a] = block.flat[0]
-            else:
-                R[s, a] = float(self.T[a, s] @ (self.O[a] * block).sum(axis=1))
-                outcome[(s, a)] = block
+        self.flush()
+        R, detail = reduce_rewards(self.rewards, self.T, self.O)
+        sign = -1.0 if values == "cost" else 1.0
         if values == "cost":
             R = -R
-            outcome = {k: -v for k, v in outcome.items()}
+        keys = sorted(detail)
+        outcome = OutcomeBlocks(
+            keys,
+            {k: detail[k][0] for k in keys},
+            {k: detail[k][1] for k in keys},  # type: ignore[misc]
+            (S, Z),
+            sign,
+        )
         return ParsedDPOMDP(
             source=self.source,
             agent_names=agent_names,

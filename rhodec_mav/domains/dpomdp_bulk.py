@@ -1,0 +1,246 @@
+"""Vectorised parts of the ``.dpomdp`` reader (:mod:`rhodec_mav.domains.dpomdp`).
+
+Single-line entries ``T: a : s : s' : p``, ``O: a : s' : z : p`` and ``R: a : s : s' : z : r``
+are the bulk of big files (MADP writes one ``R`` line per (a, s, s')). The reader queues them
+and applies them here in one NumPy operation per batch, instead of one indexing operation per
+entry.
+
+Semantics kept exactly (module docstring of :mod:`rhodec_mav.domains.dpomdp`): later entries
+override earlier ones; an ``R`` entry is a record (a, s, x, y, r) where x = s' and y = z, -1
+meaning "every". For one (s, a) the reward block B(s', z) starts at the value b of the last
+record with x = y = -1 (0 if none), records before it are void, and each later record
+overwrites its cells. The model keeps the expectation
+
+    R(s, a) = Σ_{s', z} T[a, s, s'] O[a, s', z] B(s', z)
+            = b · m(a, s) + Σ_records (r − b) · w(record),
+
+with m(a, s) = Σ_{s', z} T O and w the probability of the record's cells (after removing
+cells that a later record overwrites). A block that is constant is that constant exactly.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator, Mapping
+
+import numpy as np
+
+#: A character that cannot occur in a number of the format.
+_NOT_NUMERIC = re.compile(r"[^0-9eE+\-.\s]")
+
+
+def floats(tokens: list[str]) -> np.ndarray | None:
+    """The tokens as float64, or None when one of them is not a ``.dpomdp`` NUMBER.
+
+    Within the characters ``0-9 e E + - .`` Python's ``float`` accepts exactly the format's
+    NUMBER grammar, so one character scan plus ``float`` replaces a regex per token.
+    """
+    if _NOT_NUMERIC.search(" ".join(tokens)):
+        return None
+    try:
+        return np.array([float(t) for t in tokens], dtype=float)
+    except ValueError:
+        return None
+
+
+def last_wins(keys: np.ndarray) -> np.ndarray:
+    """Positions of the last occurrence of each distinct key, in increasing order."""
+    rev = keys[::-1]
+    _, first = np.unique(rev, return_index=True)
+    return np.sort(len(keys) - 1 - first)
+
+
+def assign_scalars(
+    P: np.ndarray,
+    lines: np.ndarray,
+    idx: tuple[np.ndarray, np.ndarray, np.ndarray],
+    values: np.ndarray,
+    line_nos: np.ndarray,
+) -> None:
+    """``P[a, s, t] = v`` for queued entries in file order (last wins); ``lines[a, s]``
+    becomes the line of the last entry that touched the row."""
+    a, s, t = idx
+    flat = np.ravel_multi_index((a, s, t), P.shape)
+    keep = last_wins(flat)
+    P.reshape(-1)[flat[keep]] = values[keep]
+    rows = np.ravel_multi_index((a, s), lines.shape)
+    keep = last_wins(rows)
+    lines.reshape(-1)[rows[keep]] = line_nos[keep]
+
+
+class RewardRecords:
+    """The ``R`` entries of a file, in file order, as records (a, s, x, y, r)."""
+
+    def __init__(self) -> None:
+        self._chunks: list[tuple[np.ndarray, ...]] = []
+        self.a: list[int] = []
+        self.s: list[int] = []
+        self.x: list[int] = []
+        self.y: list[int] = []
+        self.r: list[float] = []
+
+    def add_block(
+        self, a: np.ndarray, s: np.ndarray, x: np.ndarray, y: np.ndarray, r: np.ndarray
+    ) -> None:
+        """Append records given as arrays (broadcast together), after the queued scalars."""
+        self._flush_lists()
+        a, s, x, y, r = np.broadcast_arrays(a, s, x, y, r)
+        self._chunks.append(tuple(np.asarray(v).ravel().copy() for v in (a, s, x, y)) + (
+            np.asarray(r, dtype=float).ravel().copy(),
+        ))
+
+    def _flush_lists(self) -> None:
+        if self.a:
+            self._chunks.append(
+                (
+                    np.array(self.a, dtype=np.int64),
+                    np.array(self.s, dtype=np.int64),
+                    np.array(self.x, dtype=np.int64),
+                    np.array(self.y, dtype=np.int64),
+                    np.array(self.r, dtype=float),
+                )
+            )
+            self.a, self.s, self.x, self.y, self.r = [], [], [], [], []
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        self._flush_lists()
+        if not self._chunks:
+            e = np.zeros(0, dtype=np.int64)
+            return e, e, e, e, np.zeros(0)
+        return tuple(np.concatenate([c[k] for c in self._chunks]) for k in range(5))
+
+
+class OutcomeBlocks(Mapping[tuple[int, int], np.ndarray]):
+    """``{(s, a): B(s', z)}`` for the pairs whose reward depends on s' or z, built on access.
+
+    Blocks are (|S|, |Z|) arrays; ``sign`` is −1 for ``values: cost`` files.
+    """
+
+    def __init__(
+        self,
+        keys: list[tuple[int, int]],
+        base: dict[tuple[int, int], float],
+        records: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray]],
+        shape: tuple[int, int],
+        sign: float,
+    ) -> None:
+        self._keys = keys
+        self._base = base
+        self._records = records
+        self._shape = shape
+        self._sign = sign
+
+    def __getitem__(self, key: tuple[int, int]) -> np.ndarray:
+        if key not in self._base:
+            raise KeyError(key)
+        block = np.full(self._shape, self._base[key])
+        x, y, r = self._records[key]
+        for xi, yi, ri in zip(x.tolist(), y.tolist(), r.tolist(), strict=True):
+            block[(slice(None) if xi < 0 else xi), (slice(None) if yi < 0 else yi)] = ri
+        return self._sign * block if self._sign != 1.0 else block
+
+    def __iter__(self) -> Iterator[tuple[int, int]]:
+        return iter(self._keys)
+
+    def __len__(self) -> int:
+        return len(self._keys)
+
+
+def reduce_rewards(
+    records: RewardRecords, T: np.ndarray, O: np.ndarray  # noqa: E741 - the paper's name
+) -> tuple[np.ndarray, dict[tuple[int, int], tuple[float, tuple[np.ndarray, ...]]]]:
+    """R[s, a] from the records (module docstring), and the outcome-dependent pairs.
+
+    Returns ``(R, detail)`` with ``detail[(s, a)] = (b, (x, y, r))`` for the pairs whose
+    block is not constant (records deduplicated, in an order where none overlaps another).
+    """
+    A, S, Z = O.shape
+    R = np.zeros((S, A))
+    a, s, x, y, r = records.arrays()
+    if len(a) == 0:
+        return R, {}
+    n = len(a)
+    seq = np.arange(n)
+    pair = s * A + a
+    full = (x < 0) & (y < 0)
+    base = np.zeros(S * A)
+    full_seq = np.full(S * A, -1, dtype=np.int64)
+    if full.any():
+        fi = np.flatnonzero(full)
+        keep = fi[last_wins(pair[fi])]
+        base[pair[keep]] = r[keep]
+        full_seq[pair[keep]] = seq[keep]
+    R.reshape(-1)[:] = base
+    live = ~full & (seq > full_seq[pair])
+    if not live.any():
+        return R, {}
+    a, s, x, y, r, pair = (v[live] for v in (a, s, x, y, r, pair))
+    kind = np.where(x < 0, 2, np.where(y < 0, 1, 0))  # 0 cell, 1 row (all z), 2 column
+    # pairs with several kinds: expand their rows and columns into cells
+    kinds_of_pair = np.zeros((S * A, 3), dtype=bool)
+    kinds_of_pair[pair, kind] = True
+    mixed = kinds_of_pair.sum(axis=1) > 1
+    if mixed.any():
+        m = mixed[pair]
+        keep_a = [a[~m]], [s[~m]], [x[~m]], [y[~m]], [r[~m]], [kind[~m]]
+        order: list[np.ndarray] = [np.flatnonzero(~m)]
+        for k, width in ((0, 1), (1, Z), (2, S)):
+            sel = np.flatnonzero(m & (kind == k))
+            if len(sel) == 0:
+                continue
+            rep = np.repeat(sel, width)
+            fill = np.tile(np.arange(width), len(sel))
+            xs = x[rep] if k != 2 else fill
+            ys = y[rep] if k != 1 else fill
+            for lst, val in zip(keep_a, (a[rep], s[rep], xs, ys, r[rep], np.zeros_like(rep))):
+                lst.append(val)
+            order.append(rep)
+        pos = np.concatenate(order)
+        ordering = np.argsort(pos, kind="stable")  # back to file order
+        a, s, x, y, r, kind = (np.concatenate(v)[ordering] for v in keep_a)
+        pair = s * A + a
+    key = (pair * 3 + kind) * ((S + 1) * (Z + 1)) + (x + 1) * (Z + 1) + (y + 1)
+    keep = last_wins(key)
+    a, s, x, y, r, kind, pair = (v[keep] for v in (a, s, x, y, r, kind, pair))
+    b = base[pair]
+    osum = O.sum(axis=2)  # (A, S')
+    w = np.empty(len(a))
+    c = kind == 0
+    w[c] = T[a[c], s[c], x[c]] * O[a[c], x[c], y[c]]
+    c = kind == 1
+    w[c] = T[a[c], s[c], x[c]] * osum[a[c], x[c]]
+    c = kind == 2
+    if c.any():
+        w[c] = np.einsum("ij,ij->i", T[a[c], s[c], :], O[a[c], :, y[c]])
+    mass = np.einsum("ast,at->as", T, osum)  # (A, S)
+    touched = np.unique(pair)
+    total = np.zeros(S * A)
+    np.add.at(total, pair, (r - b) * w)
+    ta, ts = touched % A, touched // A
+    value = base[touched] * mass[ta, ts] + total[touched]
+    # constant blocks: every record equal to the base, or one value covering every cell
+    rmin = np.full(S * A, np.inf)
+    rmax = np.full(S * A, -np.inf)
+    np.minimum.at(rmin, pair, r)
+    np.maximum.at(rmax, pair, r)
+    count = np.zeros(S * A, dtype=np.int64)
+    np.add.at(count, pair, 1)
+    cells = np.array([S * Z, S, Z])
+    pair_kind = np.zeros(S * A, dtype=np.int64)
+    pair_kind[pair] = kind
+    same = rmin[touched] == rmax[touched]
+    covers = count[touched] == cells[pair_kind[touched]]
+    const_value = np.where(rmin[touched] == base[touched], base[touched], rmin[touched])
+    constant = same & ((rmin[touched] == base[touched]) | covers)
+    R[ts, ta] = np.where(constant, const_value, value)
+    detail: dict[tuple[int, int], tuple[float, tuple[np.ndarray, ...]]] = {}
+    varying = touched[~constant]
+    if len(varying):
+        order = np.argsort(pair, kind="stable")
+        sp = pair[order]
+        starts = np.searchsorted(sp, varying, side="left")
+        ends = np.searchsorted(sp, varying, side="right")
+        for p_, lo, hi in zip(varying.tolist(), starts.tolist(), ends.tolist(), strict=True):
+            sel = order[lo:hi]
+            detail[(p_ // A, p_ % A)] = (float(base[p_]), (x[sel], y[sel], r[sel]))
+    return R, detail
