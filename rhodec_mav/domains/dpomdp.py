@@ -999,16 +999,24 @@ def _floats(values: np.ndarray) -> str:
     return " ".join(map(repr, np.asarray(values, dtype=float).tolist()))
 
 
-def dumps_dpomdp(model: RhoDecPOMDP) -> str:
+def dumps_dpomdp(
+    model: RhoDecPOMDP, *, form: str = "matrix", reward_next: np.ndarray | None = None
+) -> str:
     """The model as explicit ``.dpomdp`` text (``values: reward``, floats as ``repr``).
 
-    Writes the model's names, the start vector, one T matrix (rows s, columns s') and one
-    O matrix (rows s', columns joint observation) per joint action, and one
-    ``R: <joint action> : <s> : * : * : <reward>`` line per (joint action, state); joint
-    actions are written by their individual names. ``alpha``, the uncertainty function and
-    the objective are not part of the format. Raises ValueError for names that are not
-    valid ``.dpomdp`` identifiers.
+    Writes the model's names, the start vector, then with ``form="matrix"`` one T matrix
+    (rows s, columns s') and one O matrix (rows s', columns joint observation) per joint
+    action, and one ``R: <joint action> : <s> : * : * : <reward>`` line per (joint action,
+    state); joint actions are written by their individual names. With ``form="sparse"``
+    (the layout of MADP's generated files) one ``T: a : s : s' : p`` / ``O: a : s' : z : p``
+    line per non-zero entry, and, if ``reward_next[a, s, s']`` is given, one
+    ``R: a : s : s' : * : r`` line per (a, s, s') instead of R(s, a) (it must have
+    Σ_{s'} T r = R; the reader reduces it back, equal up to rounding).
+    ``alpha``, the uncertainty function and the objective are not part of the format.
+    Raises ValueError for names that are not valid ``.dpomdp`` identifiers or a bad form.
     """
+    if form not in ("matrix", "sparse"):
+        raise ValueError(f"form must be 'matrix' or 'sparse', got {form!r}")
     state_names = tuple(model.state_names or ())
     action_names = tuple(model.action_names or ())
     obs_names = tuple(model.observation_names or ())
@@ -1033,6 +1041,9 @@ def dumps_dpomdp(model: RhoDecPOMDP) -> str:
         *(" ".join(names) for names in obs_names),
     ]
     joint = [" ".join(c) for c in itertools.product(*action_names)]
+    if form == "sparse":
+        _sparse_entries(model, out, joint, state_names, obs_names, reward_next)
+        return "\n".join(out) + "\n"
     for a, ja in enumerate(joint):
         out.append(f"T: {ja} :")
         out.extend(_floats(row) for row in model.T[a])
@@ -1046,9 +1057,41 @@ def dumps_dpomdp(model: RhoDecPOMDP) -> str:
     return "\n".join(out) + "\n"
 
 
-def write_dpomdp(model: RhoDecPOMDP, path_or_file: str | Path | IO[str]) -> None:
-    """Write :func:`dumps_dpomdp` ``(model)`` to a path or an open text file."""
-    text = dumps_dpomdp(model)
+def _sparse_entries(
+    model: RhoDecPOMDP,
+    out: list[str],
+    joint: list[str],
+    state_names: tuple[str, ...],
+    obs_names: tuple[tuple[str, ...], ...],
+    reward_next: np.ndarray | None,
+) -> None:
+    jo = [" ".join(c) for c in itertools.product(*obs_names)]
+    for key, P, cols in (("T", model.T, state_names), ("O", model.O, jo)):
+        nz = np.argwhere(P > 0.0)
+        values = P[tuple(nz.T)].tolist()
+        for (a, s, t), v in zip(nz.tolist(), values, strict=True):
+            out.append(f"{key}: {joint[a]} : {state_names[s]} : {cols[t]} : {v!r}")
+    if reward_next is None:
+        R = model.R.tolist()
+        for a, ja in enumerate(joint):
+            for s, sname in enumerate(state_names):
+                out.append(f"R: {ja} : {sname} : * : * : {float(R[s][a])!r}")
+        return
+    r = np.asarray(reward_next, dtype=float).tolist()
+    for a, ja in enumerate(joint):
+        for s, sname in enumerate(state_names):
+            row = r[a][s]
+            out.extend(
+                f"R: {ja} : {sname} : {tname} : * : {row[t]!r}"
+                for t, tname in enumerate(state_names)
+            )
+
+
+def write_dpomdp(
+    model: RhoDecPOMDP, path_or_file: str | Path | IO[str], *, form: str = "matrix"
+) -> None:
+    """Write :func:`dumps_dpomdp` ``(model, form=form)`` to a path or an open text file."""
+    text = dumps_dpomdp(model, form=form)
     if hasattr(path_or_file, "write"):
         path_or_file.write(text)  # type: ignore[union-attr]
         return
