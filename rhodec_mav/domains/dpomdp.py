@@ -68,8 +68,11 @@ from typing import IO, Any
 import numpy as np
 
 from rhodec_mav.domains.dpomdp_bulk import (
+    GENERAL,
+    SCALAR_KINDS,
     OutcomeBlocks,
     RewardRecords,
+    ScalarEntries,
     assign_scalars,
     floats,
     reduce_rewards,
@@ -257,10 +260,11 @@ class _Parser:
         self.strict = strict
         self.lines: list[tuple[int, str]] = []
         physical = text.splitlines()
-        for no, raw in enumerate(physical, 1):
-            content = raw.split("#", 1)[0].strip()
-            if content:
-                self.lines.append((no, content))
+        if "#" in text:
+            physical_content = (raw.partition("#")[0].strip() for raw in physical)
+        else:
+            physical_content = (raw.strip() for raw in physical)
+        self.lines = [(no, c) for no, c in enumerate(physical_content, 1) if c]
         self.last_line = max(1, len(physical))
         self.pos = 0
         self.warnings: list[str] = []
@@ -773,71 +777,42 @@ class _Parser:
             self.rewards.add_block(a, s, x, y, block.reshape(1, 1, S, Z))
 
     # -- fast path for single-line scalar entries ----------------------------------------
-    _SCALAR_KINDS = {"T": ("a", "s", "s"), "O": ("a", "s", "z"), "R": ("a", "s", "s", "z")}
-
-    def _scalar_field(self, kind: str, text: str, no: int) -> int | None:
-        """Index of one field of a scalar entry: k, -1 for every item, None for a subset
-        or an invalid field (then the entry takes the general path, which reports it)."""
-        cache = self._fast_cache[kind]
+    def _scalar_field(self, kind: str, text: str) -> int:
+        """One field of a scalar entry: k, -1 for every item, GENERAL for a subset or an
+        invalid field (the entry then takes the general path, which reports it)."""
         try:
-            return cache[text]
-        except KeyError:
-            pass
-        try:
-            got = self.field_indices(kind, text, no, "field")
+            got = self.field_indices(kind, text, 0, "field")
         except DPOMDPError:
-            return None
+            return GENERAL
         size = len(self.states) if kind == "s" else (
             self.T.shape[0] if kind == "a" else self.O.shape[2]
         )
-        out = got[0] if len(got) == 1 else (-1 if len(got) == size else None)
-        cache[text] = out
-        return out
+        return got[0] if len(got) == 1 else (-1 if len(got) == size else GENERAL)
 
-    def _queue_scalar(self, key: str, parts: list[str], pos: int) -> bool:
-        """Queue ``key: f1 : ... : value`` (already split at ':'); False if it needs the
-        general path (wildcards in T / O, subsets, a value that is not a plain number)."""
-        value = parts[-1].strip()
-        if not value or value[0] not in "0123456789+-.":
-            return False
-        kinds = self._SCALAR_KINDS[key]
-        no = self.lines[pos][0]
-        idx = [self._scalar_field(k, f, no) for k, f in zip(kinds, parts[1:-1], strict=True)]
-        if key == "R":
-            if idx[0] is None or idx[1] is None or idx[2] is None or idx[3] is None:
-                return False
-            if idx[0] < 0 or idx[1] < 0:
-                return False
-        elif None in idx or min(idx) < 0:  # type: ignore[type-var]
-            return False
-        queue = self._pending[key]
-        queue[0].append(idx)
-        queue[1].append(value)
-        queue[2].append(pos)
-        return True
-
-    def flush(self) -> None:
-        """Apply the queued scalar entries (file order; the first bad number is reported)."""
-        for key, (idx, values, pos) in self._pending.items():
-            if not idx:
+    def flush(self, upto: int) -> None:
+        """Apply the fast entries before body index ``upto`` (file order within T, O, R;
+        the first bad number is reported)."""
+        for key in SCALAR_KINDS:
+            ids, values, where = self.scalars.take(key, upto)
+            if not values:
                 continue
             v = floats(values)
             if v is None:
-                for tok, p in zip(values, pos, strict=True):
+                for tok, b in zip(values, where.tolist(), strict=True):
                     if not _is_number(tok):
-                        no, text = self.lines[p]
+                        no, text = self.lines[self.body_start + b]
                         raise self.err(
                             no, f"{text!r}: the {self._VALUE[key]}: {tok!r} is not a number"
                         )
             assert v is not None
-            cols = np.array(idx, dtype=np.int64).T
             if key == "R":
-                self.rewards.add_block(cols[0], cols[1], cols[2], cols[3], v)
+                self.rewards.add_block(ids[0], ids[1], ids[2], ids[3], v)
             else:
                 P, lines = (self.T, self.T_lines) if key == "T" else (self.O, self.O_lines)
-                line_nos = np.array([self.lines[p][0] for p in pos], dtype=np.int64)
-                assign_scalars(P, lines, (cols[0], cols[1], cols[2]), v, line_nos)
-            self._pending[key] = ([], [], [])
+                nos = np.array(
+                    [self.lines[self.body_start + b][0] for b in where.tolist()], dtype=np.int64
+                )
+                assign_scalars(P, lines, (ids[0], ids[1], ids[2]), v, nos)
 
     # -- driver -------------------------------------------------------------------------
     def parse(self) -> ParsedDPOMDP:
@@ -881,19 +856,17 @@ class _Parser:
         self.T_lines = np.zeros((A, S), dtype=np.int64)
         self.O_lines = np.zeros((A, S), dtype=np.int64)
         self.rewards = RewardRecords()
-        self._fast_cache: dict[str, dict[str, int | None]] = {"a": {}, "s": {}, "z": {}}
-        self._pending: dict[str, tuple[list[Any], list[str], list[int]]] = {
-            key: ([], [], []) for key in self._SCALAR_KINDS
-        }
-        n_parts = {key: len(kinds) + 2 for key, kinds in self._SCALAR_KINDS.items()}
+        self.body_start = self.pos
+        self.scalars = ScalarEntries(self.lines[self.pos :], self._scalar_field)
 
-        while (item := self.next_line()) is not None:
+        while True:
+            b = self.scalars.next_general(self.pos - self.body_start)
+            self.pos = self.body_start + b
+            item = self.next_line()
+            if item is None:
+                break
+            self.flush(b)
             no, text = item
-            parts = text.split(":")
-            key = parts[0].strip()
-            if n_parts.get(key) == len(parts) and self._queue_scalar(key, parts, self.pos - 1):
-                continue
-            self.flush()
             m = _KEY.match(text)
             if m is None or m.group(2) is not None:
                 tokens = text.split()
@@ -915,7 +888,7 @@ class _Parser:
                 raise self.err(no, f"unknown keyword {key!r} (expected 'T:', 'O:' or 'R:')")
             self.entry(key, no, text, text[m.end() :])
 
-        self.flush()
+        self.flush(len(self.lines))
         R, detail = reduce_rewards(self.rewards, self.T, self.O)
         sign = -1.0 if values == "cost" else 1.0
         if values == "cost":

@@ -244,3 +244,76 @@ def reduce_rewards(
             sel = order[lo:hi]
             detail[(p_ // A, p_ % A)] = (float(base[p_]), (x[sel], y[sel], r[sel]))
     return R, detail
+
+
+#: The first character of a NUMBER.
+_NUMBER_START = frozenset("0123456789+-.")
+#: Field kinds of the single-line scalar entries.
+SCALAR_KINDS = {"T": ("a", "s", "s"), "O": ("a", "s", "z"), "R": ("a", "s", "s", "z")}
+#: A field that is a strict subset or invalid: the entry takes the general path.
+GENERAL = -9
+
+
+class ScalarEntries:
+    """The single-line scalar entries of a file body, found and indexed in bulk.
+
+    ``body`` is the list of (line number, text) after the header; ``resolve(kind, text)``
+    maps one field to k ≥ 0, −1 (every item) or :data:`GENERAL`. An entry is *fast* when
+    it is ``T: a : s : s' : p`` / ``O: a : s' : z : p`` with single items, or
+    ``R: a : s : x : y : r`` with single a, s and x, y single or ``*``, and its value starts
+    like a number. Fast entries are applied by the parser in file order, interleaved with
+    the general entries (:meth:`take`).
+    """
+
+    def __init__(self, body: list[tuple[int, str]], resolve) -> None:  # noqa: ANN001
+        parts = [text.split(":") for _, text in body]
+        n = len(parts)
+        self.fast = np.zeros(n, dtype=bool)
+        self.index: dict[str, np.ndarray] = {}
+        self.ids: dict[str, np.ndarray] = {}
+        self.values: dict[str, list[str]] = {}
+        self.done: dict[str, int] = {}
+        caches: dict[str, dict[str, int]] = {"a": {}, "s": {}, "z": {}}
+        shape = {(key, len(kinds) + 2): key for key, kinds in SCALAR_KINDS.items()}
+        heads = [shape.get((p[0].rstrip(), len(p))) for p in parts]
+        where: dict[str | None, list[int]] = {key: [] for key in SCALAR_KINDS}
+        for i, h in enumerate(heads):
+            if h is not None:
+                where[h].append(i)
+        for key, kinds in SCALAR_KINDS.items():
+            cand = where[key]
+            rows = [parts[i] for i in cand]
+            values = [p[-1].strip() for p in rows]
+            ok = np.array([v[:1] in _NUMBER_START for v in values], dtype=bool)
+            cols = []
+            for f, kind in enumerate(kinds, 1):
+                cache = caches[kind]
+                col = [p[f] for p in rows]
+                for text in set(col).difference(cache):
+                    cache[text] = resolve(kind, text)
+                cols.append(np.array([cache[x] for x in col], dtype=np.int64).reshape(-1))
+            ids = np.stack(cols) if cols and len(cand) else np.zeros((len(kinds), 0), np.int64)
+            if key == "R":
+                ok &= (ids[0] >= 0) & (ids[1] >= 0) & (ids[2] >= -1) & (ids[3] >= -1)
+            else:
+                ok &= (ids >= 0).all(axis=0)
+            keep = np.flatnonzero(ok)
+            self.index[key] = np.asarray(cand, dtype=np.int64)[keep]
+            self.ids[key] = ids[:, keep]
+            self.values[key] = [values[k] for k in keep.tolist()]
+            self.done[key] = 0
+            self.fast[self.index[key]] = True
+        self._general = np.flatnonzero(~self.fast)
+
+    def next_general(self, i: int) -> int:
+        """The first body index ≥ i that is not a fast entry (len(body) if none)."""
+        k = int(np.searchsorted(self._general, i))
+        return int(self._general[k]) if k < len(self._general) else len(self.fast)
+
+    def take(self, key: str, upto: int) -> tuple[np.ndarray, list[str], np.ndarray]:
+        """The not yet applied fast ``key`` entries before body index ``upto``:
+        (ids (k, n), value strings, body indices)."""
+        lo = self.done[key]
+        hi = int(np.searchsorted(self.index[key], upto))
+        self.done[key] = max(lo, hi)
+        return self.ids[key][:, lo:hi], self.values[key][lo:hi], self.index[key][lo:hi]
