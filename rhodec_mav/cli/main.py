@@ -22,8 +22,56 @@ COMMAND_MODULES = (
     "rhodec_mav.cli.demo",
 )
 
+#: Each subcommand: (module that registers it, its one-line help for ``rhodec-gcs --help``).
+#: Only the chosen subcommand's module is imported (start-up time: ``import zenoh``,
+#: ``pymavlink``, the runtime and the experiments cost more than numpy itself);
+#: tests/test_cli_lazy.py checks that these lines equal the modules' own help.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "solve": ("rhodec_mav.cli.plan", "compute an optimal joint policy"),
+    "evaluate": ("rhodec_mav.cli.plan", "value a policy file exactly"),
+    "export": ("rhodec_mav.cli.export", "write a mission's model as a MADP .dpomdp file"),
+    "experiment": (
+        "rhodec_mav.cli.experiment",
+        "run the paper's experiments (Fig. 2, Table II, sector tracking)",
+    ),
+    "run": ("rhodec_mav.cli.run", "run the ground-station planner service"),
+    "replay": ("rhodec_mav.cli.run", "recompute beliefs and rewards from a mission log"),
+    "status": ("rhodec_mav.cli.run", "show the live agents of a running mission"),
+    "demo": (
+        "rhodec_mav.cli.demo",
+        "SITL mock + agents + ground station on loopback, live view",
+    ),
+}
 
-def build_parser() -> argparse.ArgumentParser:
+
+def _chosen_command(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is not an option), if known.
+
+    The top-level options (``--help``, ``--version``) take no value, so the first
+    non-option word is the subcommand.
+    """
+    for word in argv:
+        if word == "--":
+            return None
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def _register(sub: argparse._SubParsersAction, module_name: str) -> bool:  # type: ignore[type-arg]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name == module_name:
+            return False  # a command module not present in this build
+        raise
+    module.register(sub)
+    return True
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; with ``argv`` only the chosen subcommand's module is imported (the
+    others get a placeholder with their help line), without it every module is."""
     parser = argparse.ArgumentParser(
         prog="rhodec-gcs",
         description=(
@@ -37,20 +85,28 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser.add_argument("--version", action="version", version=f"rhodec-gcs {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:
-                continue  # a command module not present in this build
-            raise
-        module.register(sub)
+    if argv is None:
+        for name in COMMAND_MODULES:
+            _register(sub, name)
+        return parser
+    chosen = _chosen_command(argv)
+    registered: set[str] = set()
+    for command, (module_name, help_line) in COMMANDS.items():
+        if command in registered:
+            continue
+        if chosen is not None and COMMANDS[chosen][0] == module_name:
+            if _register(sub, module_name):
+                registered |= {c for c, (m, _) in COMMANDS.items() if m == module_name}
+                continue
+        sub.add_parser(command, help=help_line)
+        registered.add(command)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(words)
+    args = parser.parse_args(words)
     try:
         return int(args.func(args) or 0)
     except user_errors() as exc:
