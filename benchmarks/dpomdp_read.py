@@ -30,8 +30,8 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "benchmarks"))
 
 import numpy as np  # noqa: E402
-
 from dpomdp_baseline import parse_dpomdp_baseline  # noqa: E402
+
 from rhodec_mav.domains.dpomdp import dumps_dpomdp, parse_dpomdp  # noqa: E402
 from rhodec_mav.domains.fire_fighting import (  # noqa: E402
     fire_fighting,

@@ -42,7 +42,7 @@ import numpy as np
 
 from rhodec_mav.belief import predict_all
 from rhodec_mav.model import RhoDecPOMDP
-from rhodec_mav.planners.errors import DeadlineReached
+from rhodec_mav.planners.errors import DeadlineReached, budget_floats, check_floats
 
 #: Memo values (beliefs × joint actions) kept per bound; past it the levels nearest the end
 #: are evicted first (bounds memory in long runs: ≈ 10 bytes per value with the keys).
@@ -346,22 +346,27 @@ def count_backups(
 def _rule_table(model: RhoDecPOMDP) -> np.ndarray:
     """One-hot X[r, z_f, a_f] over the joint rules of all agents but the last: each agent
     i < n maps its last observation z_i to an action β_i(z_i); z_f, a_f are the flat joint
-    observation and action of agents 1..n−1 (last agent fastest)."""
+    observation and action of agents 1..n−1 (last agent fastest; r enumerates the agents'
+    rules in the same order, each rule's first observation most significant)."""
     n = model.n_agents
-    per_agent = [
+    tables = [
         np.array(list(itertools.product(range(model.n_actions[i]), repeat=model.n_observations[i])))
+        .reshape(-1, model.n_observations[i])
         for i in range(n - 1)
     ]
-    Zf = math.prod(model.n_observations[: n - 1])
+    B = [len(t) for t in tables]
+    Zs = list(model.n_observations[: n - 1])
+    grids = np.meshgrid(*[np.arange(b) for b in B], *[np.arange(z) for z in Zs], indexing="ij")
+    acts = [tables[i][grids[i], grids[n - 1 + i]] for i in range(n - 1)]
+    af = np.ravel_multi_index(acts, model.n_actions[: n - 1]).reshape(math.prod(B), -1)
     Af = math.prod(model.n_actions[: n - 1])
-    combos = list(itertools.product(*[range(len(t)) for t in per_agent]))
-    X = np.zeros((len(combos), Zf, Af))
-    zs = list(itertools.product(*[range(model.n_observations[i]) for i in range(n - 1)]))
-    for r, combo in enumerate(combos):
-        for zf, z in enumerate(zs):
-            acts = tuple(int(per_agent[i][combo[i]][z[i]]) for i in range(n - 1))
-            X[r, zf, int(np.ravel_multi_index(acts, model.n_actions[: n - 1]))] = 1.0
+    X = np.zeros(af.shape + (Af,))
+    np.put_along_axis(X, af[..., None], 1.0, axis=-1)
     return X
+
+
+#: Floats of the Q_BG [rows, rules, Z_n, A_n] intermediate computed together at most (256 MB).
+BG_CHUNK_FLOATS = 1 << 25
 
 
 class QBGBound(MPOMDPBound):
@@ -381,19 +386,43 @@ class QBGBound(MPOMDPBound):
 
     def __init__(self, model: RhoDecPOMDP) -> None:
         super().__init__(model)
-        self._X = _rule_table(model) if model.n_agents > 1 else None
+        self._table: np.ndarray | None = None
+
+    @property
+    def _X(self) -> np.ndarray | None:
+        """The rule table of :func:`_rule_table`, built on first use (its size is checked
+        against the search's memory budget: |A_1|^|Z_1|·… rules can be huge)."""
+        m = self.model
+        if m.n_agents == 1:
+            return None
+        if self._table is None:
+            rules = math.prod(a**z for a, z in zip(m.n_actions[:-1], m.n_observations[:-1], strict=True))
+            zf, af = math.prod(m.n_observations[:-1]), math.prod(m.n_actions[:-1])
+            check_floats(float(rules) * zf * af, "the Q_BG rule table")
+            self._table = _rule_table(m)
+        return self._table
 
     def _bg_max(self, Q: np.ndarray) -> np.ndarray:
-        """``Q[..., z, a']`` (joint z, a') → the decentralised max over β, shape ``[...]``."""
+        """``Q[..., z, a']`` (joint z, a') → the decentralised max over β, shape ``[...]``.
+
+        Computed in row chunks so that the [rows, rules, Z_n, A_n] intermediate stays within
+        the memory budget (:func:`~rhodec_mav.planners.errors.check_floats`)."""
         m = self.model
-        if self._X is None:
+        X = self._X
+        if X is None:
             return Q.max(axis=-1).sum(axis=-1)
         lead = Q.shape[:-2]
         Zn, An = m.n_observations[-1], m.n_actions[-1]
-        R_, Zf, Af = self._X.shape
+        R_, Zf, Af = X.shape
         q = Q.reshape(-1, Zf, Zn, Af, An)
-        t = np.einsum("rza,mzyab->mryb", self._X, q, optimize=True)  # [M, R, Zn, An]
-        return t.max(axis=3).sum(axis=2).max(axis=1).reshape(lead)
+        per_row = R_ * Zn * An
+        check_floats(float(per_row), "one Q_BG game's payoffs")
+        step = max(1, int(min(budget_floats() / 2, BG_CHUNK_FLOATS) // per_row))
+        out = np.empty(q.shape[0])
+        for c in range(0, q.shape[0], step):
+            t = np.einsum("rza,mzyab->mryb", X, q[c : c + step], optimize=True)
+            out[c : c + step] = t.max(axis=3).sum(axis=2).max(axis=1)
+        return out.reshape(lead)
 
     def _future_direct(self, beliefs: np.ndarray, k: int) -> np.ndarray:
         m = self.model

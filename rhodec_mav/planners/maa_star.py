@@ -69,7 +69,7 @@ from rhodec_mav.planners.bayesian_game import (
 from rhodec_mav.planners.bounds import Bound, count_backups, make_bound
 from rhodec_mav.planners.clustering import cluster_histories
 from rhodec_mav.planners.delayed_payoff import delayed_payoff, lagrangian_delayed_payoff
-from rhodec_mav.planners.errors import DeadlineReached, SearchMemoryExceeded
+from rhodec_mav.planners.errors import DeadlineReached, SearchMemoryExceeded, memory_budget
 from rhodec_mav.planners.search_nodes import (
     SearchNode,
     SortedChildren,
@@ -207,6 +207,12 @@ class MAAStar:
     # ---------------------------------------------------------------------------------
     def solve(
         self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
+    ) -> Solution:
+        with memory_budget(self.memory_mb):
+            return self._solve(model, horizon, b0, deadline)
+
+    def _solve(
+        self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None
     ) -> Solution:
         start = time.perf_counter()
         stop_at = None if deadline is None else start + float(deadline)
