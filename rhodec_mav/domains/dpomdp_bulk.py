@@ -192,7 +192,8 @@ def reduce_rewards(
             fill = np.tile(np.arange(width), len(sel))
             xs = x[rep] if k != 2 else fill
             ys = y[rep] if k != 1 else fill
-            for lst, val in zip(keep_a, (a[rep], s[rep], xs, ys, r[rep], np.zeros_like(rep))):
+            extra = (a[rep], s[rep], xs, ys, r[rep], np.zeros_like(rep))
+            for lst, val in zip(keep_a, extra, strict=True):
                 lst.append(val)
             order.append(rep)
         pos = np.concatenate(order)

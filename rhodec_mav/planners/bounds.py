@@ -396,7 +396,8 @@ class QBGBound(MPOMDPBound):
         if m.n_agents == 1:
             return None
         if self._table is None:
-            rules = math.prod(a**z for a, z in zip(m.n_actions[:-1], m.n_observations[:-1], strict=True))
+            pairs = zip(m.n_actions[:-1], m.n_observations[:-1], strict=True)
+            rules = math.prod(a**z for a, z in pairs)
             zf, af = math.prod(m.n_observations[:-1]), math.prod(m.n_actions[:-1])
             check_floats(float(rules) * zf * af, "the Q_BG rule table")
             self._table = _rule_table(m)
