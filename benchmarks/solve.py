@@ -16,14 +16,21 @@ qbg without the two-step-delayed payoff (no-delay: children scored by Q_BG itsel
 A run that does not finish within the limit is repeated once with ``deadline`` = 0.9 × limit
 and its anytime answer printed: best value found, upper bound, gap.
 
+``median s`` is the solve alone (model in memory); ``process s`` the whole process, min of
+``--repeat`` runs of ``rhodec-gcs solve FILE --horizon H --json --discount D --heuristic X``
+(start-up, reading the shared ``.dpomdp`` file, planning, output; ``-`` for the MAV points and
+for variants without a command-line flag; ``DIFFERS`` if its value is not the solve's).
+
     python benchmarks/solve.py [--limit 60] [--repeat 3] [--quick] [--variants auto,qbg]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing as mp
 import statistics
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -161,6 +168,46 @@ def timed(
     return f"refused: {res}" if isinstance(res, str) else res
 
 
+SHARED = REPO.parent / "shared" / "problems"
+
+
+def cli_target(problem: str) -> str | None:
+    """What ``rhodec-gcs solve`` is given for a point: the shared ``.dpomdp`` file when
+    present (the reader is part of the whole process), else the benchmark's name; None for
+    the MAV points (a mission, not a file of the suite)."""
+    if problem.startswith("mav_"):
+        return None
+    path = SHARED / f"{problem}.dpomdp"
+    return str(path) if path.is_file() else problem
+
+
+def whole_process(
+    problem: str, discount: float, horizon: int, variant: str, repeat: int, limit: float
+) -> tuple[float, float] | str:
+    """(min wall seconds, value) of ``rhodec-gcs solve TARGET --horizon H --json`` as a
+    fresh process (start-up, reading and output included), ``repeat`` runs."""
+    target = cli_target(problem)
+    options = VARIANTS[variant]
+    if target is None or set(options) != {"heuristic"}:
+        return "-"
+    cmd = [
+        sys.executable, "-m", "rhodec_mav.cli.main", "solve", target, "--horizon", str(horizon),
+        "--json", "--discount", repr(float(discount)), "--heuristic", str(options["heuristic"]),
+    ]
+    best, value = float("inf"), float("nan")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=limit)
+        except subprocess.TimeoutExpired:
+            return "timeout"
+        took = time.perf_counter() - t0
+        if proc.returncode != 0:
+            return f"exit {proc.returncode}"
+        best, value = min(best, took), float(json.loads(proc.stdout)["value"])
+    return best, value
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -215,7 +262,8 @@ def main() -> int:
         points = [p for p in points if p[2] <= 4]
     header = (
         f"{'problem':17} {'disc':>4} {'h':>2} {'variant':>10} {'value':>13} {'ok':>3} "
-        f"{'nodes':>7} {'median s':>9} {'runs':>4} {'vs brute force':>15} {'MADP s':>7}"
+        f"{'nodes':>7} {'median s':>9} {'process s':>9} {'runs':>4} {'vs brute force':>15} "
+        f"{'MADP s':>7}"
     )
     print(
         f"limit {args.limit:g} s per run; ok = matches the published value (1e-6) and the "
@@ -262,9 +310,14 @@ def main() -> int:
                 else:
                     ratio = f"{bf[2] / med:.1f}x faster" if med > 0 else "-"
             ref = MADP_REFERENCE.get((problem, h), "") if disc == 1 else ""
+            proc = whole_process(problem, disc, h, variant, args.repeat, args.limit)
+            if isinstance(proc, tuple):
+                whole = f"{proc[0]:.3f}" if abs(proc[1] - value) <= 1e-6 else "DIFFERS"
+            else:
+                whole = proc
             print(
-                f"{tag} {value:>13.9f} {ok:>3} {nodes:>7} {med:>9.4f} {runs:>4} {ratio:>15} "
-                f"{ref:>7}",
+                f"{tag} {value:>13.9f} {ok:>3} {nodes:>7} {med:>9.4f} {whole:>9} {runs:>4} "
+                f"{ratio:>15} {ref:>7}",
                 flush=True,
             )
         if values and max(values) - min(values) > 1e-6:
