@@ -3,8 +3,9 @@
 Rows: ``python -c pass``, ``python -c 'import numpy'``, ``rhodec-gcs --help``,
 ``rhodec-gcs solve --help`` and ``rhodec-gcs solve dectiger --horizon 2`` (the whole
 process: start-up, model, search, output), each run as ``python -m rhodec_mav.cli.main``
-with this interpreter. The last column is the time above ``import numpy`` (issue #18's
-target: within 50 ms for ``solve``). ``--compare PATH`` adds a column for another checkout
+with this interpreter: wall time and CPU time (user + system of the child, which load on
+the machine disturbs less), each also above ``import numpy`` (issue #18's target: within
+50 ms for ``solve``). ``--compare PATH`` adds a column for another checkout
 (its ``PATH`` first on ``PYTHONPATH``, e.g. the main branch before the lazy imports).
 Runs alternate between the rows (and the trees), so load changes hit every row alike.
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -34,13 +36,18 @@ ROWS: list[tuple[str, list[str]]] = [
 ]
 
 
-def run_once(args: list[str], tree: Path) -> float:
+def run_once(args: list[str], tree: Path) -> tuple[float, float]:
+    """(wall seconds, CPU seconds user + system) of one child process."""
     env = dict(os.environ, PYTHONPATH=str(tree))
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(
         [sys.executable, *args], env=env, stdout=subprocess.DEVNULL, check=True, timeout=120
     )
-    return time.perf_counter() - t0
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
 
 
 def main() -> int:
@@ -49,21 +56,26 @@ def main() -> int:
     ap.add_argument("--compare", type=Path, help="another checkout to time beside this one")
     args = ap.parse_args()
     trees = [REPO] + ([args.compare.resolve()] if args.compare else [])
-    best = {(label, t): float("inf") for label, _ in ROWS for t in range(len(trees))}
+    inf = float("inf")
+    wall = {(label, t): inf for label, _ in ROWS for t in range(len(trees))}
+    cpu = dict(wall)
     for _ in range(args.runs):
         for label, cmd in ROWS:
             for t, tree in enumerate(trees):
-                best[label, t] = min(best[label, t], run_once(cmd, tree))
-    numpy_t = [best["python -c 'import numpy'", t] for t in range(len(trees))]
-    head = f"{'command (min of ' + str(args.runs) + ')':42} {'this tree ms':>13} {'- numpy ms':>11}"
-    if args.compare:
-        head += f" {'compare ms':>11} {'- numpy ms':>11}"
+                w, c = run_once(cmd, tree)
+                wall[label, t] = min(wall[label, t], w)
+                cpu[label, t] = min(cpu[label, t], c)
+    numpy_label = "python -c 'import numpy'"
+    head = f"{'command (min of ' + str(args.runs) + ')':40}"
+    for name in ["this tree"] + (["compare"] if args.compare else []):
+        head += f" | {name + ' wall ms':>16} {'- numpy':>8} {'CPU ms':>7} {'- numpy':>8}"
     print(head)
     for label, _ in ROWS:
-        line = f"{label:42}"
+        line = f"{label:40}"
         for t in range(len(trees)):
-            ms = 1000 * best[label, t]
-            line += f" {ms:13.0f} {ms - 1000 * numpy_t[t]:11.0f}"
+            w, c = 1000 * wall[label, t], 1000 * cpu[label, t]
+            w0, c0 = 1000 * wall[numpy_label, t], 1000 * cpu[numpy_label, t]
+            line += f" | {w:16.0f} {w - w0:8.0f} {c:7.0f} {c - c0:8.0f}"
         print(line)
     if args.compare:
         print(f"compare = {trees[1]}")

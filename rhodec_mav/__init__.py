@@ -95,10 +95,10 @@ def _version() -> str:
             return "0+unknown"
 
 
-__version__ = _version()
-
-
 def __getattr__(name: str) -> Any:
+    if name == "__version__":  # on first use: importlib.metadata costs ~30 ms of start-up
+        globals()["__version__"] = version = _version()
+        return version
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'rhodec_mav' has no attribute {name!r}")
@@ -112,6 +112,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load on first use
+    __version__: str
     from rhodec_mav.domains.benchmarks import benchmark_model
     from rhodec_mav.domains.dpomdp import read_dpomdp, write_dpomdp
     from rhodec_mav.domains.mav_tracking import mav_tracking_model

@@ -69,6 +69,20 @@ def _register(sub: argparse._SubParsersAction, module_name: str) -> bool:  # typ
     return True
 
 
+_VERSION_HELP = "show program's version number and exit"
+
+
+class _VersionAction(argparse.Action):
+    """``--version``: the version is looked up only when asked for (importlib.metadata
+    costs start-up time)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):  # noqa: ANN001, ANN204
+        import rhodec_mav
+
+        print(f"rhodec-gcs {rhodec_mav.__version__}")
+        parser.exit()
+
+
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The parser; with ``argv`` only the chosen subcommand's module is imported (the
     others get a placeholder with their help line), without it every module is."""
@@ -81,9 +95,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         ),
         epilog="Run 'rhodec-gcs COMMAND --help' for the options of one command.",
     )
-    from rhodec_mav import __version__
-
-    parser.add_argument("--version", action="version", version=f"rhodec-gcs {__version__}")
+    parser.add_argument("--version", action=_VersionAction, nargs=0, help=_VERSION_HELP)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     if argv is None:
         for name in COMMAND_MODULES:

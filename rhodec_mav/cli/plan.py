@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from rhodec_mav.mission import MissionError, load_mission
 from rhodec_mav.model import RhoDecPOMDP, belief_from, model_hash
 from rhodec_mav.planners.base import PlannerError, Solution, solve
 from rhodec_mav.planners.bounds import BOUNDS as HEURISTICS
@@ -114,7 +113,7 @@ def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
 def load_target(target: str, lenient: bool = False) -> Problem:
     """The Problem a TARGET names (module docstring)."""
     from rhodec_mav.domains.benchmarks import benchmark_model, benchmark_names, is_benchmark
-    from rhodec_mav.mission import resolve_mission
+    from rhodec_mav.mission import MissionError, load_mission, resolve_mission
     from rhodec_mav.missions import mission_names
 
     path = Path(target)
