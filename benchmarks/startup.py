@@ -8,6 +8,9 @@ the machine disturbs less), each also above ``import numpy`` (issue #18's target
 50 ms for ``solve``). ``--compare PATH`` adds a column for another checkout
 (its ``PATH`` first on ``PYTHONPATH``, e.g. the main branch before the lazy imports).
 Runs alternate between the rows (and the trees), so load changes hit every row alike.
+``PYTHONDONTWRITEBYTECODE`` is removed from the children's environment (an installed package
+has its ``__pycache__``; without it every module is compiled at every start-up); the caches go
+to ``PYTHONPYCACHEPREFIX`` in the temporary directory, written by one warm-up round.
 
     python benchmarks/startup.py [--runs 15] [--compare /work/main]
 
@@ -21,10 +24,13 @@ import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
+#: Bytecode caches of the children (PYTHONPYCACHEPREFIX: nothing is written into the trees).
+CACHE = Path(tempfile.gettempdir()) / "rhodec-startup-pycache"
 
 CLI = ["-m", "rhodec_mav.cli.main"]
 ROWS: list[tuple[str, list[str]]] = [
@@ -38,11 +44,17 @@ ROWS: list[tuple[str, list[str]]] = [
 
 def run_once(args: list[str], tree: Path) -> tuple[float, float]:
     """(wall seconds, CPU seconds user + system) of one child process."""
-    env = dict(os.environ, PYTHONPATH=str(tree))
+    env = dict(os.environ, PYTHONPATH=str(tree), PYTHONPYCACHEPREFIX=str(CACHE / tree.name))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: compiled modules are cached
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run(
-        [sys.executable, *args], env=env, stdout=subprocess.DEVNULL, check=True, timeout=120
+    subprocess.run(  # cwd = the tree: ``-m`` puts the working directory first on sys.path
+        [sys.executable, *args],
+        env=env,
+        cwd=tree,
+        stdout=subprocess.DEVNULL,
+        check=True,
+        timeout=120,
     )
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -59,6 +71,9 @@ def main() -> int:
     inf = float("inf")
     wall = {(label, t): inf for label, _ in ROWS for t in range(len(trees))}
     cpu = dict(wall)
+    for _label, cmd in ROWS:  # warm-up: write the bytecode caches
+        for tree in trees:
+            run_once(cmd, tree)
     for _ in range(args.runs):
         for label, cmd in ROWS:
             for t, tree in enumerate(trees):
