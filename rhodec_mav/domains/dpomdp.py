@@ -60,13 +60,23 @@ from __future__ import annotations
 import itertools
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 
+from rhodec_mav.domains.dpomdp_bulk import (
+    GENERAL,
+    SCALAR_KINDS,
+    OutcomeBlocks,
+    RewardRecords,
+    ScalarEntries,
+    assign_scalars,
+    floats,
+    reduce_rewards,
+)
 from rhodec_mav.model import PROBABILITY_TOLERANCE, ModelError, RhoDecPOMDP, check_distribution
 
 __all__ = [
@@ -145,7 +155,7 @@ class ParsedDPOMDP:
     O: np.ndarray  # noqa: E741 - the paper's name
     R: np.ndarray
     b0: np.ndarray
-    reward_outcome: dict[tuple[int, int], np.ndarray] = field(default_factory=dict)
+    reward_outcome: Mapping[tuple[int, int], np.ndarray] = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
     # Where things were last set, for located validation errors (0 = never set).
     T_lines: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), int), repr=False)
@@ -250,10 +260,11 @@ class _Parser:
         self.strict = strict
         self.lines: list[tuple[int, str]] = []
         physical = text.splitlines()
-        for no, raw in enumerate(physical, 1):
-            content = raw.split("#", 1)[0].strip()
-            if content:
-                self.lines.append((no, content))
+        if "#" in text:
+            physical_content = (raw.partition("#")[0].strip() for raw in physical)
+        else:
+            physical_content = (raw.strip() for raw in physical)
+        self.lines = [(no, c) for no, c in enumerate(physical_content, 1) if c]
         self.last_line = max(1, len(physical))
         self.pos = 0
         self.warnings: list[str] = []
@@ -279,10 +290,13 @@ class _Parser:
         return float(token)
 
     def numbers(self, tokens: list[str], line: int, what: str) -> np.ndarray:
+        out = floats(tokens)
+        if out is not None:
+            return out
         for tok in tokens:
             if not _is_number(tok):
                 raise self.err(line, f"{what}: {tok!r} is not a number")
-        return np.array([float(t) for t in tokens], dtype=float)
+        raise AssertionError("unreachable: every token is a number")  # pragma: no cover
 
     def names_or_count(
         self, tokens: list[str], line: int, what: str, prefix: str
@@ -545,7 +559,8 @@ class _Parser:
     def row(self, entry_no: int, entry: str, n: int, unit: str) -> tuple[int, np.ndarray]:
         no, text = self.data_line(entry_no, entry, f"{n} numbers (one per {unit})")
         tokens = text.split()
-        if ":" in text or not all(_is_number(t) for t in tokens):
+        data = floats(tokens) if ":" not in text else None
+        if data is None:
             raise self.err(
                 no,
                 f"expected {n} numbers (one per {unit}) for {entry!r} "
@@ -557,7 +572,7 @@ class _Parser:
                 f"expected {n} numbers (one per {unit}) for {entry!r} "
                 f"(line {entry_no}), found {len(tokens)}",
             )
-        return no, self.numbers(tokens, no, entry)
+        return no, data
 
     def matrix(
         self,
@@ -591,7 +606,8 @@ class _Parser:
                 )
             no, text = item
             tokens = text.split()
-            if ":" in text or not all(_is_number(t) for t in tokens):
+            data = floats(tokens) if ":" not in text else None
+            if data is None:
                 pre = f"row {r + 1} of {rows} of " if r else ""
                 raise self.err(
                     no, f"expected {pre}{shape} for {entry!r} (line {entry_no}), found {text!r}"
@@ -602,7 +618,7 @@ class _Parser:
                     f"row {r + 1} of the matrix of {entry!r} (line {entry_no}) has "
                     f"{len(tokens)} numbers, expected {cols} (one per {col_unit})",
                 )
-            out[r] = self.numbers(tokens, no, entry)
+            out[r] = data
         return out
 
     # -- entries ------------------------------------------------------------------------
@@ -742,31 +758,61 @@ class _Parser:
         lines[np.ix_(aa, ss)] = line
 
     def _assign_reward(self, idx: list[tuple[int, ...]], value: float | np.ndarray) -> None:
+        """Queue the records of one general ``R`` entry (see :mod:`.dpomdp_bulk`)."""
         S, Z = len(self.states), self.O.shape[2]
-        aa, ss = idx[0], idx[1]
-        if len(idx) == 4 and len(idx[2]) == S and len(idx[3]) == Z:
-            # R(s, a) for every s', z: a plain state-action reward.
-            if len(aa) == 1 and len(ss) == 1:
-                self.R2[ss[0], aa[0]] = value
-            else:
-                self.R2[np.ix_(ss, aa)] = value
-            if self.detail:
-                for s in ss:
-                    for a in aa:
-                        self.detail.pop((s, a), None)
+        aa, ss = np.array(idx[0]), np.array(idx[1])
+        if len(idx) == 4:  # scalar: -1 stands for every s' / every z
+            xx = np.array([-1]) if len(idx[2]) == S else np.array(idx[2])
+            yy = np.array([-1]) if len(idx[3]) == Z else np.array(idx[3])
+            a, s, x, y = np.ix_(aa, ss, xx, yy)
+            self.rewards.add_block(a, s, x, y, np.asarray(value, dtype=float))
             return
-        for s in ss:
-            for a in aa:
-                block = self.detail.get((s, a))
-                if block is None:
-                    block = np.full((S, Z), self.R2[s, a])
-                    self.detail[(s, a)] = block
-                if len(idx) == 4:
-                    block[np.ix_(idx[2], idx[3])] = value
-                elif len(idx) == 3:
-                    block[list(idx[2]), :] = value
-                else:
-                    block[:, :] = value
+        block = np.asarray(value, dtype=float)
+        if len(idx) == 3:  # row over z for the listed s'
+            xx = np.array(idx[2])
+            a, s, x, y = np.ix_(aa, ss, xx, np.arange(Z))
+            self.rewards.add_block(a, s, x, y, block.reshape(1, 1, 1, Z))
+        else:  # matrix s' x z
+            a, s, x, y = np.ix_(aa, ss, np.arange(S), np.arange(Z))
+            self.rewards.add_block(a, s, x, y, block.reshape(1, 1, S, Z))
+
+    # -- fast path for single-line scalar entries ----------------------------------------
+    def _scalar_field(self, kind: str, text: str) -> int:
+        """One field of a scalar entry: k, -1 for every item, GENERAL for a subset or an
+        invalid field (the entry then takes the general path, which reports it)."""
+        try:
+            got = self.field_indices(kind, text, 0, "field")
+        except DPOMDPError:
+            return GENERAL
+        size = len(self.states) if kind == "s" else (
+            self.T.shape[0] if kind == "a" else self.O.shape[2]
+        )
+        return got[0] if len(got) == 1 else (-1 if len(got) == size else GENERAL)
+
+    def flush(self, upto: int) -> None:
+        """Apply the fast entries before body index ``upto`` (file order within T, O, R;
+        the first bad number is reported)."""
+        for key in SCALAR_KINDS:
+            ids, values, where = self.scalars.take(key, upto)
+            if not values:
+                continue
+            v = floats(values)
+            if v is None:
+                for tok, b in zip(values, where.tolist(), strict=True):
+                    if not _is_number(tok):
+                        no, text = self.lines[self.body_start + b]
+                        raise self.err(
+                            no, f"{text!r}: the {self._VALUE[key]}: {tok!r} is not a number"
+                        )
+            assert v is not None
+            if key == "R":
+                self.rewards.add_block(ids[0], ids[1], ids[2], ids[3], v)
+            else:
+                P, lines = (self.T, self.T_lines) if key == "T" else (self.O, self.O_lines)
+                nos = np.array(
+                    [self.lines[self.body_start + b][0] for b in where.tolist()], dtype=np.int64
+                )
+                assign_scalars(P, lines, (ids[0], ids[1], ids[2]), v, nos)
 
     # -- driver -------------------------------------------------------------------------
     def parse(self) -> ParsedDPOMDP:
@@ -807,12 +853,19 @@ class _Parser:
                            f"than this reader accepts ({MAX_TENSOR_ENTRIES})")
         self.T = np.zeros((A, S, S))
         self.O = np.zeros((A, S, Z))
-        self.R2 = np.zeros((S, A))
         self.T_lines = np.zeros((A, S), dtype=np.int64)
         self.O_lines = np.zeros((A, S), dtype=np.int64)
-        self.detail: dict[tuple[int, int], np.ndarray] = {}
+        self.rewards = RewardRecords()
+        self.body_start = self.pos
+        self.scalars = ScalarEntries(self.lines[self.pos :], self._scalar_field)
 
-        while (item := self.next_line()) is not None:
+        while True:
+            b = self.scalars.next_general(self.pos - self.body_start)
+            self.pos = self.body_start + b
+            item = self.next_line()
+            if item is None:
+                break
+            self.flush(b)
             no, text = item
             m = _KEY.match(text)
             if m is None or m.group(2) is not None:
@@ -835,17 +888,19 @@ class _Parser:
                 raise self.err(no, f"unknown keyword {key!r} (expected 'T:', 'O:' or 'R:')")
             self.entry(key, no, text, text[m.end() :])
 
-        R = self.R2
-        outcome: dict[tuple[int, int], np.ndarray] = {}
-        for (s, a), block in sorted(self.detail.items()):
-            if np.all(block == block.flat[0]):
-                R[s, a] = block.flat[0]
-            else:
-                R[s, a] = float(self.T[a, s] @ (self.O[a] * block).sum(axis=1))
-                outcome[(s, a)] = block
+        self.flush(len(self.lines))
+        R, detail = reduce_rewards(self.rewards, self.T, self.O)
+        sign = -1.0 if values == "cost" else 1.0
         if values == "cost":
             R = -R
-            outcome = {k: -v for k, v in outcome.items()}
+        keys = sorted(detail)
+        outcome = OutcomeBlocks(
+            keys,
+            {k: detail[k][0] for k in keys},
+            {k: detail[k][1] for k in keys},  # type: ignore[misc]
+            (S, Z),
+            sign,
+        )
         return ParsedDPOMDP(
             source=self.source,
             agent_names=agent_names,
@@ -917,16 +972,24 @@ def _floats(values: np.ndarray) -> str:
     return " ".join(map(repr, np.asarray(values, dtype=float).tolist()))
 
 
-def dumps_dpomdp(model: RhoDecPOMDP) -> str:
+def dumps_dpomdp(
+    model: RhoDecPOMDP, *, form: str = "matrix", reward_next: np.ndarray | None = None
+) -> str:
     """The model as explicit ``.dpomdp`` text (``values: reward``, floats as ``repr``).
 
-    Writes the model's names, the start vector, one T matrix (rows s, columns s') and one
-    O matrix (rows s', columns joint observation) per joint action, and one
-    ``R: <joint action> : <s> : * : * : <reward>`` line per (joint action, state); joint
-    actions are written by their individual names. ``alpha``, the uncertainty function and
-    the objective are not part of the format. Raises ValueError for names that are not
-    valid ``.dpomdp`` identifiers.
+    Writes the model's names, the start vector, then with ``form="matrix"`` one T matrix
+    (rows s, columns s') and one O matrix (rows s', columns joint observation) per joint
+    action, and one ``R: <joint action> : <s> : * : * : <reward>`` line per (joint action,
+    state); joint actions are written by their individual names. With ``form="sparse"``
+    (the layout of MADP's generated files) one ``T: a : s : s' : p`` / ``O: a : s' : z : p``
+    line per non-zero entry, and, if ``reward_next[a, s, s']`` is given, one
+    ``R: a : s : s' : * : r`` line per (a, s, s') instead of R(s, a) (it must have
+    Σ_{s'} T r = R; the reader reduces it back, equal up to rounding).
+    ``alpha``, the uncertainty function and the objective are not part of the format.
+    Raises ValueError for names that are not valid ``.dpomdp`` identifiers or a bad form.
     """
+    if form not in ("matrix", "sparse"):
+        raise ValueError(f"form must be 'matrix' or 'sparse', got {form!r}")
     state_names = tuple(model.state_names or ())
     action_names = tuple(model.action_names or ())
     obs_names = tuple(model.observation_names or ())
@@ -951,6 +1014,9 @@ def dumps_dpomdp(model: RhoDecPOMDP) -> str:
         *(" ".join(names) for names in obs_names),
     ]
     joint = [" ".join(c) for c in itertools.product(*action_names)]
+    if form == "sparse":
+        _sparse_entries(model, out, joint, state_names, obs_names, reward_next)
+        return "\n".join(out) + "\n"
     for a, ja in enumerate(joint):
         out.append(f"T: {ja} :")
         out.extend(_floats(row) for row in model.T[a])
@@ -964,9 +1030,41 @@ def dumps_dpomdp(model: RhoDecPOMDP) -> str:
     return "\n".join(out) + "\n"
 
 
-def write_dpomdp(model: RhoDecPOMDP, path_or_file: str | Path | IO[str]) -> None:
-    """Write :func:`dumps_dpomdp` ``(model)`` to a path or an open text file."""
-    text = dumps_dpomdp(model)
+def _sparse_entries(
+    model: RhoDecPOMDP,
+    out: list[str],
+    joint: list[str],
+    state_names: tuple[str, ...],
+    obs_names: tuple[tuple[str, ...], ...],
+    reward_next: np.ndarray | None,
+) -> None:
+    jo = [" ".join(c) for c in itertools.product(*obs_names)]
+    for key, P, cols in (("T", model.T, state_names), ("O", model.O, jo)):
+        nz = np.argwhere(P > 0.0)
+        values = P[tuple(nz.T)].tolist()
+        for (a, s, t), v in zip(nz.tolist(), values, strict=True):
+            out.append(f"{key}: {joint[a]} : {state_names[s]} : {cols[t]} : {v!r}")
+    if reward_next is None:
+        R = model.R.tolist()
+        for a, ja in enumerate(joint):
+            for s, sname in enumerate(state_names):
+                out.append(f"R: {ja} : {sname} : * : * : {float(R[s][a])!r}")
+        return
+    r = np.asarray(reward_next, dtype=float).tolist()
+    for a, ja in enumerate(joint):
+        for s, sname in enumerate(state_names):
+            row = r[a][s]
+            out.extend(
+                f"R: {ja} : {sname} : {tname} : * : {row[t]!r}"
+                for t, tname in enumerate(state_names)
+            )
+
+
+def write_dpomdp(
+    model: RhoDecPOMDP, path_or_file: str | Path | IO[str], *, form: str = "matrix"
+) -> None:
+    """Write :func:`dumps_dpomdp` ``(model, form=form)`` to a path or an open text file."""
+    text = dumps_dpomdp(model, form=form)
     if hasattr(path_or_file, "write"):
         path_or_file.write(text)  # type: ignore[union-attr]
         return

@@ -1,0 +1,101 @@
+"""Start-up of ``rhodec-gcs``: whole-process wall time, min of N runs (hyperfine-like).
+
+Rows: ``python -c pass``, ``python -c 'import numpy'``, ``rhodec-gcs --help``,
+``rhodec-gcs solve --help`` and ``rhodec-gcs solve dectiger --horizon 2`` (the whole
+process: start-up, model, search, output), each run as ``python -m rhodec_mav.cli.main``
+with this interpreter: wall time and CPU time (user + system of the child, which load on
+the machine disturbs less), each also above ``import numpy`` (issue #18's target: within
+50 ms for ``solve``). ``--compare PATH`` adds a column for another checkout
+(its ``PATH`` first on ``PYTHONPATH``, e.g. the main branch before the lazy imports).
+Runs alternate between the rows (and the trees), so load changes hit every row alike.
+``PYTHONDONTWRITEBYTECODE`` is removed from the children's environment (an installed package
+has its ``__pycache__``; without it every module is compiled at every start-up); the caches go
+to ``PYTHONPYCACHEPREFIX`` in the temporary directory, written by one warm-up round.
+
+    python benchmarks/startup.py [--runs 15] [--compare /work/main]
+
+For where the time goes: ``python -X importtime -m rhodec_mav.cli.main solve --help``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+#: Bytecode caches of the children (PYTHONPYCACHEPREFIX: nothing is written into the trees).
+CACHE = Path(tempfile.gettempdir()) / "rhodec-startup-pycache"
+
+CLI = ["-m", "rhodec_mav.cli.main"]
+ROWS: list[tuple[str, list[str]]] = [
+    ("python -c pass", ["-c", "pass"]),
+    ("python -c 'import numpy'", ["-c", "import numpy"]),
+    ("rhodec-gcs --help", [*CLI, "--help"]),
+    ("rhodec-gcs solve --help", [*CLI, "solve", "--help"]),
+    ("rhodec-gcs solve dectiger --horizon 2", [*CLI, "solve", "dectiger", "--horizon", "2"]),
+]
+
+
+def run_once(args: list[str], tree: Path) -> tuple[float, float]:
+    """(wall seconds, CPU seconds user + system) of one child process."""
+    env = dict(os.environ, PYTHONPATH=str(tree), PYTHONPYCACHEPREFIX=str(CACHE / tree.name))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: compiled modules are cached
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(  # cwd = the tree: ``-m`` puts the working directory first on sys.path
+        [sys.executable, *args],
+        env=env,
+        cwd=tree,
+        stdout=subprocess.DEVNULL,
+        check=True,
+        timeout=120,
+    )
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, cpu
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=15, help="runs per row (min is reported)")
+    ap.add_argument("--compare", type=Path, help="another checkout to time beside this one")
+    args = ap.parse_args()
+    trees = [REPO] + ([args.compare.resolve()] if args.compare else [])
+    inf = float("inf")
+    wall = {(label, t): inf for label, _ in ROWS for t in range(len(trees))}
+    cpu = dict(wall)
+    for _label, cmd in ROWS:  # warm-up: write the bytecode caches
+        for tree in trees:
+            run_once(cmd, tree)
+    for _ in range(args.runs):
+        for label, cmd in ROWS:
+            for t, tree in enumerate(trees):
+                w, c = run_once(cmd, tree)
+                wall[label, t] = min(wall[label, t], w)
+                cpu[label, t] = min(cpu[label, t], c)
+    numpy_label = "python -c 'import numpy'"
+    head = f"{'command (min of ' + str(args.runs) + ')':40}"
+    for name in ["this tree"] + (["compare"] if args.compare else []):
+        head += f" | {name + ' wall ms':>16} {'- numpy':>8} {'CPU ms':>7} {'- numpy':>8}"
+    print(head)
+    for label, _ in ROWS:
+        line = f"{label:40}"
+        for t in range(len(trees)):
+            w, c = 1000 * wall[label, t], 1000 * cpu[label, t]
+            w0, c0 = 1000 * wall[numpy_label, t], 1000 * cpu[numpy_label, t]
+            line += f" | {w:16.0f} {w - w0:8.0f} {c:7.0f} {c - c0:8.0f}"
+        print(line)
+    if args.compare:
+        print(f"compare = {trees[1]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
