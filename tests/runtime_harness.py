@@ -67,6 +67,11 @@ class Run:
         return self.work / "log.jsonl"
 
     @property
+    def key_path(self) -> Path:
+        """The mission key the ground station writes next to its log (mission_key.py)."""
+        return self.work / "log.jsonl.key"
+
+    @property
     def summary_path(self) -> Path:
         return self.work / "summary.json"
 
@@ -87,7 +92,8 @@ class Run:
         out = open(self.work / f"agent{i}{tag}.out", "w")  # noqa: SIM115
         proc = self.procs.start(f"agent{i}{tag}", agent_cmd(
             self.mission, i, self.ports[i - 1], self.endpoint,
-            self.options + LOOPBACK_AGENT + self.agent_extra + list(extra)), out)
+            self.options + LOOPBACK_AGENT + ["--mission-key", str(self.key_path)]
+            + self.agent_extra + list(extra)), out)
         if len(self.agents) >= i:
             self.agents[i - 1] = proc
         else:

@@ -111,8 +111,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 for i, port in enumerate(ports, 1):
                     fh = open(work / f"agent-{i}.log", "w")  # noqa: SIM115 - closed below
                     agent_logs.append(fh)
-                    procs.start(f"agent {i}", agent_cmd(mission_path, i, port, endpoint, options),
-                                fh)
+                    procs.start(f"agent {i}", agent_cmd(mission_path, i, port, endpoint, [
+                        *options, "--mission-key", str(log) + ".key"]), fh)
                 budget = 60.0 + cfg.steps * (cfg.step_period + 1.0)
                 try:
                     code = gcs.wait(budget)

@@ -45,6 +45,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
                    help="mission log to write (default runs/<mission>-<date-time>.jsonl); "
                         "if it exists and is this mission's, unfinished, the ground station "
                         "resumes from it (restart after a crash)")
+    p.add_argument("--mission-key", metavar="FILE", default=None,
+                   help="the mission key (HMAC-SHA256 of every packet; give the same file to "
+                        "every agent, --mission-key); default LOG.key next to the log, created "
+                        "(mode 0600) at the first start and read again at a restart")
     add_run_options(p)
     p.add_argument("--exact", action="store_true",
                    help="solve exactly even when the step period is > 0 (default: the solve "
@@ -94,12 +98,14 @@ def _zenoh_options(p: argparse.ArgumentParser, listen_default: bool) -> None:
 
 
 def _errors() -> tuple[type[BaseException], ...]:
+    from rhodec_mav.runtime.mission_key import MissionKeyError
     from rhodec_mav.runtime.mission_log import MissionLogError
     from rhodec_mav.runtime.processes import ProcessError
     from rhodec_mav.runtime.replay import LogVerificationError
     from rhodec_mav.runtime.transport import TransportError
 
-    return (RunError, MissionLogError, TransportError, ProcessError, LogVerificationError)
+    return (RunError, MissionLogError, TransportError, ProcessError, LogVerificationError,
+            MissionKeyError)
 
 
 def _wrap(fn: Any) -> Any:  # noqa: ANN401
@@ -145,7 +151,18 @@ def cmd_run(args: argparse.Namespace) -> int:
         timeout = s.startup_timeout + s.steps * (s.step_period + 1.0) + 60.0
     stop = threading.Event()
     records = None
-    if log_path.exists() and log_path.stat().st_size > 0:
+    from rhodec_mav.runtime.mission_key import (
+        PacketAuth,
+        key_path_for_log,
+        load_key,
+        load_or_create_key,
+    )
+
+    key_path = Path(args.mission_key) if args.mission_key else key_path_for_log(log_path)
+    restart = log_path.exists() and log_path.stat().st_size > 0
+    # a restarted ground station proves it is the same one with the key of its first start
+    key = load_key(key_path) if restart else load_or_create_key(key_path)[0]
+    if restart:
         # a restart: rebuild from the log of this mission and carry on writing it
         log, records, problems = MissionLog.resume(log_path, sync="batch")
         for p in problems:
@@ -157,12 +174,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         with log, \
                 ZenohTransport(listen, args.connect, zcfg or None) as zt, \
                 with_faults(zt, s.zenoh_loss, s.zenoh_delay, s.fault_seed, "gcs") as t:
-            gs = GroundStation(s, t, log, view=None if args.quiet else sys.stdout)
+            gs = GroundStation(s, t, log, view=None if args.quiet else sys.stdout,
+                               auth=PacketAuth(key))
             if not args.quiet:
                 how = ("exact" if s.solve_deadline is None
                        else f"deadline {s.solve_deadline:g} s")
                 print(f"ground station of mission {s.name}: listening on "
-                      f"{', '.join(listen) or '(config file)'}; log {log_path}; c = {s.c}, "
+                      f"{', '.join(listen) or '(config file)'}; log {log_path}; mission key "
+                      f"{key_path}; c = {s.c}, "
                       f"{s.steps} steps, step period {s.step_period:g} s, solve "
                       f"{how}",
                       flush=True)

@@ -40,6 +40,7 @@ from typing import Any, TextIO
 
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.links import parse_link
+from rhodec_mav.runtime.mission_key import PacketAuth
 from rhodec_mav.runtime.payload import (
     CommandRejected,
     PayloadController,
@@ -55,6 +56,8 @@ from rhodec_mav.runtime.settings import (
 from rhodec_mav.runtime.transport import Transport, undeclare_all
 
 TEMPORARILY_REJECTED = 1
+#: Inbox key of the ground station's liveliness events (not a zenoh key: no "/" prefix).
+GCS_TOKEN_EVENT = "<gcs-token>"
 #: MAV_COMP_ID_ONBOARD_COMPUTER: the component the agent speaks as by default.
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 
@@ -77,6 +80,7 @@ class Agent:
         stop: threading.Event | None = None,
         clock: Callable[[], float] = time.monotonic,
         query_timeout: float = 0.25,
+        key: bytes | None = None,
     ) -> None:
         n = settings.model.n_agents
         if not 1 <= agent_id <= n:
@@ -108,15 +112,34 @@ class Agent:
         self.steps_done = 0
         self.last_history = -1
         self.log_lines: deque[str] = deque(maxlen=256)  # the last lines logged (bounded)
+        # who may steer (mission_key.py): with the mission key only policies whose MAC
+        # verifies are adopted, of the instance pinned by the first one, from the ground
+        # station's highest incarnation; None: unauthenticated (in-process tests)
+        self.key = key
+        self.instance: str | None = None
+        self.incarnation = time.time_ns() // 1_000_000
+        self.gcs_incarnation = -1
+        self.gcs_lost = False  # the ground station's token vanished (resend when it is back)
 
     # ---- messages ---------------------------------------------------------------------------
     def _next_seq(self) -> int:
         self.seq += 1
         return self.seq - 1
 
+    @property
+    def signer(self) -> PacketAuth | None:
+        """What this agent signs its histories and statuses with (None: unsigned)."""
+        if self.key is None:
+            return None
+        return PacketAuth(self.key, self.instance, self.incarnation)
+
     def _receive(self, key: str, payload: bytes) -> None:
+        if key == GCS_TOKEN_EVENT:
+            self._on_gcs_alive(payload == b"up")
+            return
         try:
-            pkt = msg.decode(payload, self.limits, expect="policy", key=key)
+            auth = None if self.key is None else PacketAuth(self.key, self.instance)
+            pkt = msg.decode(payload, self.limits, expect="policy", key=key, auth=auth)
         except msg.PacketError as err:
             self.rejects.add(err, key)
             self._say(f"rejected packet on {key}: {err.reason}: {err}")
@@ -124,10 +147,41 @@ class Agent:
         assert isinstance(pkt, msg.PolicyPacket)
         if pkt.agent != self.id:
             return
-        if self.policy is not None and pkt.epoch <= self.policy.epoch:
+        if self.key is not None:
+            if pkt.incarnation < self.gcs_incarnation:
+                return  # an earlier incarnation of the ground station (before its restart)
+            if pkt.incarnation > self.gcs_incarnation:
+                # the ground station (re)started: follow it, whatever epoch it is at
+                if self.gcs_incarnation >= 0:
+                    self._say(f"ground station incarnation {pkt.incarnation} (restarted); "
+                              f"re-attached at its epoch {pkt.epoch}")
+                self.gcs_incarnation = pkt.incarnation
+                self.instance = pkt.instance  # pinned by the first authenticated policy
+                self.pending = {e: p for e, p in self.pending.items()
+                                if p.incarnation == pkt.incarnation}
+                self.pending[pkt.epoch] = pkt
+                return
+        if self.policy is not None and pkt.epoch <= self.policy.epoch and \
+                pkt.incarnation <= self.policy.incarnation:
             return
         if pkt.epoch not in self.pending:
             self.pending[pkt.epoch] = pkt
+
+    def _on_gcs_alive(self, alive: bool) -> None:
+        """The ground station's liveliness token appeared or vanished: when it is back after
+        a loss (a restart), send every unacknowledged history again at once."""
+        if not alive:
+            self.gcs_lost = True
+            self._say("ground station DOWN (liveliness)")
+            return
+        if not self.gcs_lost:
+            return
+        self.gcs_lost = False
+        resend = self.resend_periods(self.last_history + 1) if self.last_history >= 0 else []
+        self._say(f"ground station up again (liveliness); re-sending histories of periods "
+                  f"{resend or 'none'}")
+        for p in resend:
+            self.publish_history(p, resend=True)
 
     def _drain(self) -> None:
         for _ in range(1000):
@@ -152,7 +206,7 @@ class Agent:
         ready = [e for e, p in self.pending.items() if p.start_step <= step]
         if not ready:
             return
-        best = max(ready)
+        best = max(ready, key=lambda e: (self.pending[e].incarnation, e))
         self.policy = self.pending[best]
         for e in [e for e in self.pending if e <= best]:
             del self.pending[e]
@@ -290,8 +344,8 @@ class Agent:
         pkt = msg.HistoryPacket(self.settings.name, self.id, self._next_seq(), period, start,
                                 start + c, epoch, entries, time.time(),
                                 reports if any(r is not None for r in reports) else None)
-        self.transport.put(self.keys.history(self.id), msg.encode(pkt))
-        self.last_history = period
+        self.transport.put(self.keys.history(self.id), msg.encode(pkt, self.signer))
+        self.last_history = max(self.last_history, period)
         if resend:
             return
         known = sum(e is not None for e in entries)
@@ -302,7 +356,7 @@ class Agent:
         pkt = msg.StatusPacket(self.settings.name, self.id, self._next_seq(), entry.step,
                                self.policy.epoch if self.policy else -1, entry.action,
                                entry.observation, entry.rule, time.time())
-        self.transport.put(self.keys.status(self.id), msg.encode(pkt))
+        self.transport.put(self.keys.status(self.id), msg.encode(pkt, self.signer))
 
     def _say(self, line: str) -> None:
         text = f"agent {self.id}: {line}"
@@ -317,6 +371,9 @@ class Agent:
             on_link(self._on_link)
         self._handles.append(self.transport.subscribe(
             self.keys.policy(self.id), lambda k, p: self._inbox.put((k, p))))
+        self._handles.append(self.transport.subscribe_liveliness(
+            self.keys.gcs_alive,
+            lambda k, alive: self._inbox.put((GCS_TOKEN_EVENT, b"up" if alive else b""))))
         self._handles.append(self.transport.declare_token(self.keys.alive(self.id)))
 
     def close(self) -> None:
@@ -460,6 +517,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: the mission's runtime.zenoh_config, else peer mode with the "
                         "endpoints given and multicast scouting off")
     add_run_options(p)
+    p.add_argument("--mission-key", metavar="FILE", default=None,
+                   help="the mission key file the ground station wrote (by default next to its "
+                        "log: LOG.key); required — only policies signed with it are adopted, "
+                        "and this agent's packets are signed with it (waits up to "
+                        "--startup-timeout for the file)")
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key file (default: the mission's runtime.signing_key)")
     p.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="SECONDS",
@@ -559,6 +621,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                                baud=args.baud, radar_component=args.radar_component,
                                command_timeout=args.command_timeout,
                                command_retries=args.command_retries)
+        if args.mission_key is None:
+            raise AgentError("no --mission-key FILE: give the mission key the ground station "
+                             "wrote next to its log (LOG.key)")
+        from rhodec_mav.runtime.mission_key import wait_for_key
+
+        mission_key = wait_for_key(args.mission_key, args.startup_timeout, stop.is_set)
         if not args.quiet:
             print(f"agent {args.agent}: MAVLink system {payload.system_id} "
                   f"on {link or args.mavlink} ({backend})", flush=True)
@@ -568,7 +636,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                     with_faults(zt, settings.zenoh_loss, settings.zenoh_delay,
                                 settings.fault_seed, f"agent-{args.agent}") as transport:
                 agent = Agent(settings, args.agent, transport, payload,
-                              out=None if args.quiet else sys.stdout, stop=stop)
+                              out=None if args.quiet else sys.stdout, stop=stop,
+                              key=mission_key)
                 agent.run()
         finally:
             payload.close()

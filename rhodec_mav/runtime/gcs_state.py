@@ -48,3 +48,135 @@ class OpenStep:
 
     statuses: dict[int, tuple[msg.StatusPacket, int]] = field(default_factory=dict)
     first_seen: float | None = None
+
+
+# ---- admission: plausibility and replays (issue #13) -------------------------------------------
+
+
+@dataclass
+class Plausibility:
+    """Which steps, periods and epochs a packet may name at the ground station's clock time.
+
+    With step period Δ > 0 and the mission started (epoch 0 published) at clock time t₀, no
+    agent can be past step ``max_step(now)`` = ⌊1.25 (now − t₀)/Δ⌋ + c + 2 (agents pace their
+    steps at Δ and the world waits for them; the 25 % and c + 2 steps are slack for clock
+    jitter and a period boundary). Before the start only steps < c + 2 are plausible. A packet
+    may not name an epoch the station has not published. Δ = 0 ("as fast as possible") bounds
+    no step.
+
+    Parameters
+    ----------
+    c, step_period : the run's c and Δ
+    started_at : clock time of the mission start (None: not started)
+    """
+
+    c: int
+    step_period: float
+    started_at: float | None = None
+
+    def max_step(self, now: float) -> int | None:
+        """The last plausible step at ``now`` (None: unbounded)."""
+        if self.step_period <= 0:
+            return None
+        if self.started_at is None:
+            return self.c + 1
+        return int(1.25 * max(0.0, now - self.started_at) / self.step_period) + self.c + 2
+
+    def check(self, pkt: msg.HistoryPacket | msg.StatusPacket, now: float, epoch: int) -> None:
+        """Raise :class:`.messages.PacketError` (``implausible_step``) for a packet that names
+        a step beyond :meth:`max_step` or an epoch beyond ``epoch`` (the station's newest)."""
+        last = pkt.step if isinstance(pkt, msg.StatusPacket) else pkt.end_step - 1
+        bound = self.max_step(now)
+        if bound is not None and last > bound:
+            raise msg.PacketError("implausible_step", f"agent {pkt.agent} claims step {last}; "
+                                  f"at most step {bound} can have happened by now")
+        if pkt.epoch > epoch:
+            raise msg.PacketError("implausible_step", f"agent {pkt.agent} claims epoch "
+                                  f"{pkt.epoch}; the newest published is {epoch}")
+
+
+@dataclass
+class ReplayGuard:
+    """Per agent and incarnation the sequence numbers already accepted (the newest ``window``
+    of each): a packet whose (agent, incarnation, seq) was seen is a replay."""
+
+    window: int = 4096
+    seen: dict[tuple[int, int], set[int]] = field(default_factory=dict)
+
+    def fresh(self, agent: int, incarnation: int, seq: int) -> bool:
+        """Record (agent, incarnation, seq); False if it was already seen."""
+        got = self.seen.setdefault((agent, incarnation), set())
+        if seq in got:
+            return False
+        got.add(seq)
+        if len(got) > self.window:
+            for s in sorted(got)[: len(got) - self.window]:
+                got.discard(s)
+        if len(self.seen) > 64:  # restarted agents: keep the newest incarnations only
+            for k in sorted(self.seen, key=lambda k: k[1])[: len(self.seen) - 64]:
+                del self.seen[k]
+        return True
+
+
+# ---- presence: who is there, and the grace after a restart (issue #13) ------------------------
+
+
+@dataclass
+class Presence:
+    """Evidence about the agents for the ground station's deadlines.
+
+    * **Every agent has left** only on evidence: no token is up, the last loss was at least
+      ``linger`` seconds ago, and each agent's token was seen and then lost while this
+      process was up — or the ones never seen have been absent for ``startup_timeout``
+      seconds since this process started (the mission ended, or they never came). The
+      absence of packets during the station's own outage is no evidence.
+    * **Grace after a restart**: a restarted station closes nothing by deadline (no step or
+      period "silent") until every agent's token is back (or ``startup_timeout`` has passed)
+      and then ``grace`` more seconds — the time for the agents' re-sent histories (they
+      re-send on seeing the station's token again, and at their next period boundary).
+
+    Parameters
+    ----------
+    n : agents 1..n
+    since : clock time this process started serving
+    resumed : whether it is a restart
+    startup_timeout, grace, linger : seconds (above)
+    """
+
+    n: int
+    since: float
+    resumed: bool = False
+    startup_timeout: float = 30.0
+    grace: float = 1.0
+    linger: float = 1.0
+    up: dict[int, bool] = field(default_factory=dict)
+    seen: set[int] = field(default_factory=set)
+    lost_at: float | None = None
+    all_up_at: float | None = None
+
+    def on_alive(self, agent: int, alive: bool, now: float) -> None:
+        """Agent ``agent``'s token appeared (``alive``) or vanished at ``now``."""
+        self.up[agent] = alive
+        if alive:
+            self.seen.add(agent)
+            if self.all_up_at is None and len(self.seen) == self.n:
+                self.all_up_at = now
+        else:
+            self.lost_at = now
+
+    def all_left(self, now: float) -> bool:
+        """Every agent has left (class docstring)."""
+        if any(self.up.values()):
+            return False
+        if self.lost_at is not None and now - self.lost_at < self.linger:
+            return False
+        # every agent seen (and lost since), or the unseen ones absent since the start
+        return len(self.seen) == self.n or now - self.since >= self.startup_timeout
+
+    def deadlines_open(self, now: float) -> bool:
+        """Whether steps and periods may close by deadline (not within a restart's grace)."""
+        if not self.resumed:
+            return True
+        back = self.all_up_at if self.all_up_at is not None else (
+            self.since + self.startup_timeout)
+        return now >= min(back, self.since + self.startup_timeout) + self.grace

@@ -52,7 +52,15 @@ from rhodec_mav.model import shannon_entropy
 from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.epoch_planning import PlannedEpoch, policy_packets, solve_epoch
-from rhodec_mav.runtime.gcs_state import AgentView, OpenPeriod, OpenStep
+from rhodec_mav.runtime.gcs_state import (
+    AgentView,
+    OpenPeriod,
+    OpenStep,
+    Plausibility,
+    Presence,
+    ReplayGuard,
+)
+from rhodec_mav.runtime.mission_key import PacketAuth, new_instance
 from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog
 from rhodec_mav.runtime.providers import make_provider
 from rhodec_mav.runtime.settings import RuntimeSettings, camera_actions
@@ -100,6 +108,7 @@ class GroundStation:
         *,
         view: TextIO | None = None,
         clock: Callable[[], float] = time.monotonic,
+        auth: PacketAuth | None = None,
     ) -> None:
         self.settings = settings
         self.model = settings.model
@@ -116,6 +125,7 @@ class GroundStation:
         self.late = 0
         self.duplicates = 0
         self.agents = {i: AgentView() for i in range(1, self.n + 1)}
+        self._deadlines = True  # steps and periods may close by deadline (_timers)
         self._events: queue.SimpleQueue[tuple[str, str, Any, float]] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._policy_packets: dict[int, bytes] = {}
@@ -139,7 +149,18 @@ class GroundStation:
         self._camera = camera_actions(self.model)
         self._handles: list[Any] = []
         self._hist_index: dict[tuple[int, int], tuple[msg.HistoryPacket, int]] = {}
-        self._all_gone_since: float | None = None
+        # who may steer (mission_key.py): the key, this mission's instance id (set by start or
+        # resume) and this process's incarnation; None: no authentication (in-process tests)
+        self.auth = auth
+        self.instance = ""
+        self.incarnation = 1
+        self.conflicts = 0
+        cfg = settings
+        self.plausible = Plausibility(cfg.c, cfg.step_period)
+        self.replays = ReplayGuard()
+        self.presence = Presence(self.n, clock(), startup_timeout=cfg.startup_timeout,
+                                 grace=cfg.history_timeout + cfg.c * cfg.step_period + 1.0,
+                                 linger=max(2 * cfg.history_timeout, 1.0))
         self.resumed: dict[str, Any] | None = None
         # epoch 0, planned at start, published once every agent is up (_timers)
         self._epoch0: PlannedEpoch | None = None
@@ -167,8 +188,24 @@ class GroundStation:
         self.totals.add_step(t, rho, self.model.discount, rules)
         return b, rho
 
+    @property
+    def signer(self) -> PacketAuth | None:
+        """What this process signs its packets with (None: unsigned)."""
+        if self.auth is None:
+            return None
+        return PacketAuth(self.auth.key, self.instance, self.incarnation)
+
+    def _signed(self, packets: dict[int, bytes]) -> dict[int, bytes]:
+        """``packets`` (encoded unsigned) with this process's instance, incarnation and MAC."""
+        if self.auth is None:
+            return packets
+        return {a: msg.encode(msg.decode(p, self.limits), self.signer)
+                for a, p in packets.items()}
+
     def start(self) -> None:
         """Subscribe, declare the queryables and the token, plan epoch 0."""
+        if self.auth is not None:
+            self.instance = self.auth.instance or new_instance()
         self._log_header()
         self._declare()
         self._epoch0 = self._plan(0, self.plan_beliefs[0], reason="start", ready_at=self.clock())
@@ -197,6 +234,13 @@ class GroundStation:
         if any(r["kind"] == "summary" for r in records):
             raise MissionError("the existing mission log is of a finished mission; use a new "
                                "--log path")
+        # the same mission instance, one incarnation more (mission_key.py)
+        self.instance = str(head.get("instance") or (new_instance() if self.auth else ""))
+        self.incarnation = 1 + sum(1 for r in records if r["kind"] == "restart")
+        started = next((r for r in records if r["kind"] == "policy" and r["epoch"] == 0), None)
+        if started is not None:  # the mission's start on this process's clock
+            self.plausible.started_at = self.clock() - max(0.0, time.time() - float(started["t"]))
+        self.presence.resumed = True
         # accepted packets of periods and steps that may still be open, pruned as the log's
         # period and step records close them (the state stays bounded on a long log)
         packets: list[tuple[int, msg.HistoryPacket | msg.StatusPacket]] = []
@@ -211,6 +255,7 @@ class GroundStation:
                         continue
                     if isinstance(pkt, msg.HistoryPacket | msg.StatusPacket):
                         packets.append((int(r["seq"]), pkt))
+                        self.replays.fresh(pkt.agent, pkt.incarnation, pkt.seq)
                     if len(packets) > 2 * kept:
                         packets = [x for x in packets if self._maybe_open(x[1])]
                         kept = max(256, len(packets))
@@ -226,9 +271,9 @@ class GroundStation:
                 self.epoch = max(self.epoch, e)
                 self.totals.solves += 1
                 with self._lock:
-                    self._policy_packets.update(policy_packets(
+                    self._policy_packets.update(self._signed(policy_packets(
                         self.settings, self.provider, e, int(r["start_step"]), pol,
-                        float(r["value"] or 0.0), self._next_seq))
+                        float(r["value"] or 0.0), self._next_seq)))
             elif kind == "period":
                 k = int(r["period"])
                 self.provider.restore(k + 1, r.get("model_state"))
@@ -270,7 +315,9 @@ class GroundStation:
                     v.last_step = max(v.last_step, pkt.step)
                     v.epoch = max(v.epoch, pkt.epoch)
         self.resumed = {"epoch": self.epoch, "next_period": self.next_period,
-                        "next_step": self.next_step, "records": len(records)}
+                        "next_step": self.next_step, "records": len(records),
+                        "incarnation": self.incarnation}
+        self.presence.since = now
         self._prune_planning()
         self._declare()
         self.log.write("restart", **self.resumed)
@@ -327,7 +374,7 @@ class GroundStation:
             agents = {str(i): v.status(now) for i, v in self.agents.items()}
             pkt = msg.GcsStatusPacket(self.settings.name, self._next_seq(), self.epoch,
                                       self.next_step - 1, agents, dict(self.rejects.counts))
-        return msg.encode(pkt)
+        return msg.encode(pkt, self.signer)
 
     def _next_seq(self) -> int:
         self._seq += 1
@@ -372,7 +419,10 @@ class GroundStation:
             self._on_alive(key, bool(payload))
             return
         try:
-            pkt = msg.decode(payload, self.limits, expect=kind, key=key)
+            verify = None if self.auth is None else PacketAuth(self.auth.key, self.instance)
+            pkt = msg.decode(payload, self.limits, expect=kind, key=key, auth=verify)
+            if isinstance(pkt, msg.HistoryPacket | msg.StatusPacket):
+                self._admit(pkt, at)
         except msg.PacketError as err:
             self.rejects.add(err, key)
             self.log.write("packet", key=key, accepted=False, reason=err.reason,
@@ -389,6 +439,15 @@ class GroundStation:
         elif isinstance(pkt, msg.StatusPacket):
             self._on_status(pkt, seq, at)
 
+    def _admit(self, pkt: msg.HistoryPacket | msg.StatusPacket, at: float) -> None:
+        """Plausibility (:class:`.gcs_state.Plausibility`) and, for authenticated packets,
+        replays (:class:`.gcs_state.ReplayGuard`); raises :class:`.messages.PacketError`."""
+        self.plausible.check(pkt, at, self.epoch)
+        if self.auth is not None and not self.replays.fresh(pkt.agent, pkt.incarnation,
+                                                            pkt.seq):
+            raise msg.PacketError("replayed", f"agent {pkt.agent} packet seq {pkt.seq} of "
+                                  f"incarnation {pkt.incarnation} was already received")
+
     def _on_alive(self, key: str, alive: bool) -> None:
         try:
             agent = self.keys.agent_of(key, "alive")
@@ -399,7 +458,12 @@ class GroundStation:
             return
         with self._lock:
             self.agents[agent].alive = alive
+        self.presence.on_alive(agent, alive, self.clock())
         self.log.write("alive", agent=agent, alive=alive)
+        with self._lock:
+            again = self._policy_packets.get(agent) if alive and self._started else None
+        if again is not None:  # re-announce: an agent that (re)appears gets its current policy
+            self.transport.put(self.keys.policy(agent), again)
         if self.view is not None:
             self._say(f"  MAV{agent} {'up' if alive else 'DOWN'} (liveliness)")
 
@@ -411,6 +475,13 @@ class GroundStation:
         if prev is not None and prev[0].entries == pkt.entries:
             self.duplicates += 1  # a copy the agent sent again (it cannot know we have it)
             return
+        if prev is not None and prev[0].complete and pkt.complete:
+            # two authenticated, complete and different histories of one period: counted and
+            # logged; the first stays (what the period may already have been closed with)
+            self.conflicts += 1
+            self.log.write("conflict", agent=pkt.agent, period=pkt.period, kept=prev[1],
+                           packet_seq=seq)
+            return
         if prev is None or (pkt.complete and not prev[0].complete):
             self._hist_index[(pkt.agent, pkt.period)] = (pkt, seq)
         # a history of period k says steps up to its end are over (for the monitor)
@@ -419,7 +490,8 @@ class GroundStation:
             self._late(seq, "history of a closed period")
             return
         per = self.periods.setdefault(pkt.period, OpenPeriod())
-        if pkt.agent in per.histories:
+        if pkt.agent in per.histories and (per.histories[pkt.agent][0].complete
+                                           or not pkt.complete):
             self.duplicates += 1
             return
         per.histories[pkt.agent] = (pkt, seq)
@@ -479,17 +551,13 @@ class GroundStation:
                 assert self._epoch0 is not None, "start() or resume() plans epoch 0"
                 self._publish_epoch(self._epoch0)
                 self._epoch0 = None
-        if self._started and self.next_step < self.settings.steps:
-            with self._lock:
-                anyone = any(v.alive for v in self.agents.values())
-            if anyone:
-                self._all_gone_since = None
-            elif self._all_gone_since is None:
-                self._all_gone_since = now
-            elif now - self._all_gone_since >= max(2 * self.settings.history_timeout, 1.0):
-                # every agent has left (mission over for them, or all crashed): what is
-                # still open closes with the agents counted as silent
-                self._mark_steps_seen(self.settings.steps - 1, now - self.settings.history_timeout)
+        self._deadlines = self.presence.deadlines_open(now)
+        if self._started and self.next_step < self.settings.steps and \
+                self.presence.all_left(now):
+            # every agent has left, on evidence (gcs_state.Presence: mission over for them, or
+            # all crashed): what is still open closes with the agents counted as silent
+            self._deadlines = True
+            self._mark_steps_seen(self.settings.steps - 1, now - self.settings.history_timeout)
         for _ in range(1000):
             if not self._close_period_if_ready(now):
                 break
@@ -507,7 +575,7 @@ class GroundStation:
         complete = [a for a, (p, _) in per.histories.items() if p.complete]
         if len(complete) == self.n:
             reason, ready_at = "all", per.last_arrival or now
-        elif now >= per.first_seen + self.settings.history_timeout:
+        elif self._deadlines and now >= per.first_seen + self.settings.history_timeout:
             reason, ready_at = "deadline", now
         else:
             return False
@@ -561,9 +629,9 @@ class GroundStation:
         self.plan_policies[epoch] = sol.policy
         start = epoch * self.settings.c
         with self._lock:
-            self._policy_packets.update(policy_packets(
+            self._policy_packets.update(self._signed(policy_packets(
                 self.settings, self.provider, epoch, start, sol.policy, sol.value,
-                self._next_seq))
+                self._next_seq)))
         record = {"epoch": epoch, "start_step": start, "value": float(sol.value),
                   "upper_bound": float(sol.upper_bound), "solve_seconds": solve_s,
                   "ready_at": ready_at, "reason": reason, "missing": list(missing),
@@ -578,6 +646,8 @@ class GroundStation:
         with self._lock:
             packets = dict(self._policy_packets)
             self._started = True
+        if self.plausible.started_at is None:
+            self.plausible.started_at = self.clock()
         # The records go to the log (flushed to the OS, survives a kill -9) before the puts, so
         # a restarted ground station never re-plans an epoch the agents already have; the
         # fsync follows off this path (poll → sync).
@@ -620,7 +690,8 @@ class GroundStation:
             return False  # (the monitor waits for the model of the step's epoch)
         known = sum(1 for a in range(1, self.n + 1)
                     if a in st.statuses or self._from_history(a, t) is not None)
-        if known < self.n and now < st.first_seen + self.settings.history_timeout:
+        if known < self.n and (not self._deadlines
+                               or now < st.first_seen + self.settings.history_timeout):
             return False
         step = resolve_step(self.n, self._camera, st.statuses.get,
                             lambda agent: self._from_history(agent, t))
@@ -671,7 +742,8 @@ class GroundStation:
             model=self.model.describe(), b0=self.model.b0, step_period=cfg.step_period,
             policy_timeout=cfg.policy_timeout, history_timeout=cfg.history_timeout,
             solve_deadline=cfg.solve_deadline, planner=m.planner_name,
-            heuristic=m.heuristic, fallback=m.fallback)
+            heuristic=m.heuristic, fallback=m.fallback,
+            **({"instance": self.instance} if self.instance else {}))
 
 
 def _preview(payload: Any) -> str:  # noqa: ANN401

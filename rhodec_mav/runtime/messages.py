@@ -28,6 +28,13 @@ up from 0) and the kind's own fields. :func:`decode` is strict: a wrong type, a 
 unknown field, an out-of-range value, another mission, an agent id outside 1..n or a key that
 does not match the packet's agent raises :class:`PacketError` with a ``reason`` (one of
 :data:`REJECT_REASONS`) that receivers count; it never raises anything else.
+
+Authentication (:mod:`.mission_key`, docs/field.md): a packet of the running system also
+carries ``instance`` (the mission instance id), ``incarnation`` (the sender's) and ``mac``
+(HMAC-SHA256 with the mission key); :func:`decode` with ``auth`` requires and checks them
+(reasons ``unauthenticated``, ``wrong_instance``). The ground station adds its own checks
+after decoding: ``implausible_step`` (a step, period or epoch the station's clock and the step
+period rule out) and ``replayed`` (a sequence number the sender already used).
 """
 
 from __future__ import annotations
@@ -38,6 +45,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from rhodec_mav.runtime.mission_key import PacketAuth
+
 SCHEMA = "rhodec-mav/runtime"
 SCHEMA_VERSION = 1
 #: Largest packet accepted (bytes); larger payloads are rejected before parsing.
@@ -45,7 +54,7 @@ MAX_PACKET_BYTES = 4 * 1024 * 1024
 
 #: Why a packet was rejected (counters use these names).
 REJECT_REASONS = ("malformed", "version", "wrong_mission", "unknown_agent", "key_mismatch",
-                  "stale")
+                  "stale", "wrong_instance", "unauthenticated", "implausible_step", "replayed")
 
 GCS_AGENT_ID = 0
 
@@ -203,6 +212,8 @@ class HistoryPacket:
     entries: tuple[HistoryEntry | None, ...]
     sent_at: float = 0.0
     detections: tuple[SensorReport | None, ...] | None = None
+    instance: str = ""
+    incarnation: int = 0
     kind: str = field(default="history", init=False)
 
     @property
@@ -236,6 +247,8 @@ class StatusPacket:
     observation: int | None
     rule: str
     sent_at: float = 0.0
+    instance: str = ""
+    incarnation: int = 0
     kind: str = field(default="status", init=False)
 
     def to_json(self) -> dict[str, Any]:
@@ -262,6 +275,8 @@ class PolicyPacket:
     value: float = 0.0
     issued_at: float = 0.0
     gimbal_yaw_deg: tuple[float, ...] | None = None
+    instance: str = ""
+    incarnation: int = 0
     kind: str = field(default="policy", init=False)
 
     @property
@@ -293,6 +308,8 @@ class GcsStatusPacket:
     agents: dict[str, dict[str, Any]]
     rejected: dict[str, int]
     agent: int = GCS_AGENT_ID
+    instance: str = ""
+    incarnation: int = 0
     kind: str = field(default="gcs_status", init=False)
 
     def to_json(self) -> dict[str, Any]:
@@ -306,13 +323,22 @@ Packet = HistoryPacket | StatusPacket | PolicyPacket | GcsStatusPacket
 
 
 def _envelope(p: Packet) -> dict[str, Any]:
-    return {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "kind": p.kind,
-            "mission": p.mission, "agent": p.agent, "seq": p.seq}
+    out = {"schema": SCHEMA, "schema_version": SCHEMA_VERSION, "kind": p.kind,
+           "mission": p.mission, "agent": p.agent, "seq": p.seq}
+    if p.instance:  # authenticated packets (mission_key.py); absent in unsigned ones
+        out |= {"instance": p.instance, "incarnation": p.incarnation}
+    return out
 
 
-def encode(packet: Packet) -> bytes:
-    """The wire form of a packet (compact UTF-8 JSON)."""
-    return json.dumps(packet.to_json(), separators=(",", ":"), allow_nan=False).encode()
+def encode(packet: Packet, auth: PacketAuth | None = None) -> bytes:
+    """The wire form of a packet (compact UTF-8 JSON); with ``auth`` it carries the mission
+    instance id, the sender's incarnation and the HMAC (:mod:`.mission_key`)."""
+    d = packet.to_json()
+    if auth is not None:
+        d |= {"instance": auth.instance or "", "incarnation": auth.incarnation}
+        d = json.loads(json.dumps(d, allow_nan=False))  # the values as the receiver parses them
+        d["mac"] = auth.mac(d)
+    return json.dumps(d, separators=(",", ":"), allow_nan=False).encode()
 
 
 # ---- strict decoding -------------------------------------------------------------------------
@@ -375,8 +401,12 @@ _FIELDS = {
                            "issued_at"},
     "gcs_status": _ENVELOPE | {"epoch", "last_step", "agents", "rejected"},
 }
-#: Fields a packet may carry or leave out (module docstring).
-_OPTIONAL = {"history": frozenset({"detections"}), "policy": frozenset({"gimbal"})}
+#: Fields a packet may carry or leave out (module docstring): the authentication fields
+#: (required by a receiver that checks them, :func:`decode` ``auth``) and the sensor fields.
+_AUTH_FIELDS = frozenset({"instance", "incarnation", "mac"})
+_OPTIONAL = {"history": frozenset({"detections"}) | _AUTH_FIELDS,
+             "policy": frozenset({"gimbal"}) | _AUTH_FIELDS,
+             "status": _AUTH_FIELDS, "gcs_status": _AUTH_FIELDS}
 
 #: Bounds that keep a decoded packet usable (steps, epochs, policy sizes).
 MAX_STEP = 10**9
@@ -398,14 +428,18 @@ class Limits:
 
 
 def decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
-           expect: str | None = None, key: str | None = None) -> Packet:
+           expect: str | None = None, key: str | None = None,
+           auth: PacketAuth | None = None) -> Packet:
     """Strictly decode one packet for the mission in ``limits``.
 
     ``expect``: the kind required (None: any); ``key``: the zenoh key it arrived on — its agent
-    id must equal the packet's. Raises :class:`PacketError` and nothing else.
+    id must equal the packet's; ``auth``: check the authentication (:mod:`.mission_key`) — a
+    packet without it is ``unauthenticated``, one of another instance than ``auth.instance``
+    (when set) ``wrong_instance``, one whose MAC does not verify ``unauthenticated``.
+    Raises :class:`PacketError` and nothing else.
     """
     try:
-        return _decode(payload, limits, expect, key)
+        return _decode(payload, limits, expect, key, auth)
     except PacketError:
         raise
     except Exception as exc:  # noqa: BLE001 - a decoder must never crash its process
@@ -413,7 +447,7 @@ def decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
 
 
 def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
-            expect: str | None, key: str | None) -> Packet:
+            expect: str | None, key: str | None, auth: PacketAuth | None) -> Packet:
     raw = payload.encode() if isinstance(payload, str) else bytes(payload)
     if len(raw) > MAX_PACKET_BYTES:
         raise _bad(f"packet of {len(raw)} bytes exceeds {MAX_PACKET_BYTES}")
@@ -436,8 +470,10 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
     if mission != limits.mission:
         raise PacketError("wrong_mission", f"packet for mission {mission!r:.60}, this is "
                           f"{limits.mission!r}")
+    instance, incarnation = _authenticate(d, auth)
     agent = _int(d, "agent")
     seq = _int(d, "seq", 0)
+    tag = {"instance": instance, "incarnation": incarnation}
     if kind == "gcs_status":
         if agent != GCS_AGENT_ID:
             raise PacketError("unknown_agent", f"gcs_status from agent {agent}")
@@ -449,7 +485,7 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
                 isinstance(v, int) and not isinstance(v, bool) for v in rejected.values()):
             raise _bad("field 'rejected' must map reasons to counts")
         return GcsStatusPacket(mission, seq, _int(d, "epoch", -1), _int(d, "last_step", -1),
-                               dict(agents), dict(rejected))
+                               dict(agents), dict(rejected), **tag)
     if not 1 <= agent <= limits.n_agents:
         raise PacketError("unknown_agent", f"agent id {agent} is not one of 1..{limits.n_agents}")
     if key is not None:
@@ -466,7 +502,7 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
         return StatusPacket(
             mission, agent, seq, _int(d, "step", 0, MAX_STEP), _int(d, "epoch", -1, MAX_STEP),
             _int(d, "action", 0, n_act - 1), _opt_int(d, "observation", 0, n_obs - 1),
-            _str(d, "rule", RULES), _float(d, "sent_at"))
+            _str(d, "rule", RULES), _float(d, "sent_at"), **tag)
     if kind == "history":
         start = _int(d, "start_step", 0, MAX_STEP)
         end = _int(d, "end_step", start + 1, MAX_STEP)
@@ -496,7 +532,7 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
         detections = _detections(d["detections"], entries) if "detections" in d else None
         return HistoryPacket(mission, agent, seq, period, start, end,
                              _int(d, "epoch", -1, MAX_STEP), tuple(entries), _float(d, "sent_at"),
-                             detections)
+                             detections, **tag)
     # policy
     n_o = _int(d, "n_observations", 1, n_obs if limits.n_observations else None)
     if limits.n_observations and n_o != n_obs:
@@ -519,7 +555,30 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
     gimbal = _gimbal(d["gimbal"], n_act if limits.n_actions else None) if "gimbal" in d else None
     return PolicyPacket(mission, agent, seq, _int(d, "epoch", 0, MAX_STEP),
                         _int(d, "start_step", 0, MAX_STEP), n_o, tuple(rules),
-                        _float(d, "value"), _float(d, "issued_at"), gimbal)
+                        _float(d, "value"), _float(d, "issued_at"), gimbal, **tag)
+
+
+def _authenticate(d: Mapping[str, Any], auth: PacketAuth | None) -> tuple[str, int]:
+    """(instance, incarnation) of a packet; with ``auth`` they and the MAC are checked."""
+    present = _AUTH_FIELDS & set(d)
+    if auth is None and not present:
+        return "", 0
+    if present != _AUTH_FIELDS:
+        if auth is not None:
+            raise PacketError("unauthenticated", "packet without the mission's authentication")
+        raise _bad(f"authentication fields {', '.join(sorted(_AUTH_FIELDS))} come together")
+    instance = _str(d, "instance")
+    incarnation = _int(d, "incarnation", 0, 1 << 62)
+    if len(instance) > 64 or not isinstance(d["mac"], str) or len(d["mac"]) != 64:
+        raise _bad("malformed authentication fields")
+    if auth is not None:
+        if auth.instance is not None and instance != auth.instance:
+            raise PacketError("wrong_instance", f"packet of mission instance {instance!r:.20}, "
+                              f"this is {auth.instance!r}")
+        if not auth.verifies(d):
+            raise PacketError("unauthenticated", "packet MAC does not verify with the mission "
+                              "key")
+    return instance, incarnation
 
 
 def _versioned(v: object, name: str, fields: set[str]) -> Mapping[str, Any]:

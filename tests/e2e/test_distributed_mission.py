@@ -41,6 +41,7 @@ def launch(procs, tmp_path, c, steps, *, step_timeout=1.0, history_timeout=0.5, 
     gcs = procs.start("gcs", gcs_cmd(MISSION, endpoint, tmp_path / "log.jsonl", options + [
         "--exact", "--summary-json", str(tmp_path / "summary.json"), "--timeout", "60"]),
         gcs_out)
+    options = options + ["--mission-key", str(tmp_path / "log.jsonl.key")]  # agents only
     agents = []
     procs.agent_endpoints = []
     for i, port in enumerate(ports, 1):
