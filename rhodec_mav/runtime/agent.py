@@ -167,6 +167,26 @@ class Agent:
         if pkt.epoch not in self.pending:
             self.pending[pkt.epoch] = pkt
 
+    def _linger_for_gcs(self, timeout: float) -> None:
+        """Mission over while the ground station is down: wait up to ``timeout`` s for its
+        token to come back (:meth:`_on_gcs_alive` then re-sends every unacknowledged history)
+        — what it missed is only on this agent."""
+        if not self.gcs_lost or self.key is None:
+            return
+        self._say(f"mission over with the ground station down; waiting up to {timeout:g} s "
+                  "for it to re-send the histories it missed")
+        end = self.clock() + timeout
+        for _ in range(int(timeout / 0.05) + 1):
+            if not self.gcs_lost or self.stop.is_set() or self.clock() >= end:
+                break
+            try:
+                key, payload = self._inbox.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            self._receive(key, payload)
+        if not self.gcs_lost:
+            self.stop.wait(0.5)  # the re-sent histories on their way before the session closes
+
     def _on_gcs_alive(self, alive: bool) -> None:
         """The ground station's liveliness token appeared or vanished: when it is back after
         a loss (a restart), send every unacknowledged history again at once."""
@@ -464,6 +484,7 @@ class Agent:
                 if (cfg.steps - cfg.steps % cfg.c) // cfg.c - 1 - back >= 0:
                     self.publish_history((cfg.steps - cfg.steps % cfg.c) // cfg.c - 1 - back,
                                          resend=True)
+            self._linger_for_gcs(cfg.startup_timeout)
         self._say(f"mission over after step {k - 1}; rejected packets: "
                   f"{self.rejects.total}")
         return self.steps_done

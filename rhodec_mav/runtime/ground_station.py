@@ -47,7 +47,6 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from rhodec_mav.mission import MissionError
 from rhodec_mav.model import shannon_entropy
 from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
@@ -222,118 +221,9 @@ class GroundStation:
         counters. The agents' histories republished at the next boundaries (and the history
         entries that stand in for statuses lost while this process was down) fill in the rest.
         Raises :class:`MissionError` for a log of another mission or a finished one."""
-        from rhodec_mav.policy import JointPolicy
+        from rhodec_mav.runtime.gcs_resume import resume_station
 
-        head = records[0]
-        mine_by_key = {"mission": self.settings.name, "c": self.settings.c,
-                       "steps": self.settings.steps, "seed": self.settings.seed}
-        for key, mine in mine_by_key.items():
-            if head.get(key) != mine:
-                raise MissionError(f"the existing mission log is for {key} = {head.get(key)!r}, "
-                                   f"this run has {mine!r}; use a new --log path")
-        if any(r["kind"] == "summary" for r in records):
-            raise MissionError("the existing mission log is of a finished mission; use a new "
-                               "--log path")
-        # the same mission instance, one incarnation more (mission_key.py)
-        self.instance = str(head.get("instance") or (new_instance() if self.auth else ""))
-        self.incarnation = 1 + sum(1 for r in records if r["kind"] == "restart")
-        started = next((r for r in records if r["kind"] == "policy" and r["epoch"] == 0), None)
-        if started is not None:  # the mission's start on this process's clock
-            self.plausible.started_at = self.clock() - max(0.0, time.time() - float(started["t"]))
-        self.presence.resumed = True
-        # accepted packets of periods and steps that may still be open, pruned as the log's
-        # period and step records close them (the state stays bounded on a long log)
-        packets: list[tuple[int, msg.HistoryPacket | msg.StatusPacket]] = []
-        kept = 256
-        for r in records:
-            kind = r["kind"]
-            if kind == "packet":
-                if r["accepted"]:
-                    try:
-                        pkt = msg.decode(r["packet"].encode(), self.limits, key=r["key"])
-                    except msg.PacketError:
-                        continue
-                    if isinstance(pkt, msg.HistoryPacket | msg.StatusPacket):
-                        packets.append((int(r["seq"]), pkt))
-                        self.replays.fresh(pkt.agent, pkt.incarnation, pkt.seq)
-                    if len(packets) > 2 * kept:
-                        packets = [x for x in packets if self._maybe_open(x[1])]
-                        kept = max(256, len(packets))
-                else:
-                    self.rejects.counts[r["reason"]] = self.rejects.counts.get(r["reason"], 0) + 1
-            elif kind == "late":
-                self.late += 1
-            elif kind == "policy":
-                e = int(r["epoch"])
-                pol = JointPolicy.from_dict(r["policy"], "mission log policy")
-                if e >= self.next_period:  # older epochs' periods are closed: not needed
-                    self.plan_policies[e] = pol
-                self.epoch = max(self.epoch, e)
-                self.totals.solves += 1
-                with self._lock:
-                    self._policy_packets.update(self._signed(policy_packets(
-                        self.settings, self.provider, e, int(r["start_step"]), pol,
-                        float(r["value"] or 0.0), self._next_seq)))
-            elif kind == "period":
-                k = int(r["period"])
-                self.provider.restore(k + 1, r.get("model_state"))
-                self.plan_beliefs[k + 1] = np.asarray(r.get("plan_belief", r["belief"]),
-                                                      dtype=float)
-                self.next_period = max(self.next_period, k + 1)
-                self._prune_planning()
-                if r["missing"]:
-                    self.totals.marginalised_periods += 1
-            elif kind == "step":
-                t = int(r["step"])
-                if t != self.next_step:
-                    continue
-                acts = [int(a) for a in r["actions"]]
-                obs = [None if z is None else int(z) for z in r["observations"]]
-                self._record_step(t, acts, obs, r["rules"])
-                self.next_step = t + 1
-        now = self.clock()
-        # the packets of what is still open, as if they had just arrived (no new log records)
-        for seq, pkt in packets:
-            if not self._maybe_open(pkt):
-                continue
-            if isinstance(pkt, msg.HistoryPacket):
-                prev = self._hist_index.get((pkt.agent, pkt.period))
-                if prev is None or (pkt.complete and not prev[0].complete):
-                    self._hist_index[(pkt.agent, pkt.period)] = (pkt, seq)
-                if pkt.period >= self.next_period:
-                    per = self.periods.setdefault(pkt.period, OpenPeriod())
-                    if pkt.agent not in per.histories:
-                        per.histories[pkt.agent] = (pkt, seq)
-                        per.first_seen = per.last_arrival = now
-            elif (isinstance(pkt, msg.StatusPacket)
-                  and self.next_step <= pkt.step < self.settings.steps):
-                st = self.steps.setdefault(pkt.step, OpenStep())
-                st.statuses.setdefault(pkt.agent, (pkt, seq))
-                st.first_seen = now
-                with self._lock:
-                    v = self.agents[pkt.agent]
-                    v.last_step = max(v.last_step, pkt.step)
-                    v.epoch = max(v.epoch, pkt.epoch)
-        self.resumed = {"epoch": self.epoch, "next_period": self.next_period,
-                        "next_step": self.next_step, "records": len(records),
-                        "incarnation": self.incarnation}
-        self.presence.since = now
-        self._prune_planning()
-        self._declare()
-        self.log.write("restart", **self.resumed)
-        if self.epoch < 0:  # killed before epoch 0 went out: start as new
-            self._epoch0 = self._plan(0, self.plan_beliefs[0], reason="start", ready_at=now)
-            return
-        with self._lock:
-            self._started = True
-        if self.epoch < self.next_period:
-            # killed between the period record and its policy record: nobody has that epoch
-            k = self.next_period
-            self._publish_epoch(self._plan(k, self.plan_beliefs[k], reason="resume", ready_at=now))
-            return
-        # the current epoch again, for agents that missed it while this process was down
-        for agent, payload in sorted(self._policy_packets.items()):
-            self.transport.put(self.keys.policy(agent), payload)
+        resume_station(self, records)
 
     def _maybe_open(self, pkt: msg.HistoryPacket | msg.StatusPacket) -> bool:
         """Whether a packet read from the log at :meth:`resume` can still matter: a status of
