@@ -46,7 +46,9 @@ def assert_log_intact(run, steps: int, c: int, restarts: int = 0) -> list[dict]:
 
 
 def test_ground_station_kill_and_restart_resumes_from_the_log(procs, tmp_path):
-    steps, c = 45, 3
+    # long enough that the agents still fly when the restarted station is up (its start takes
+    # seconds on a loaded machine): they must re-attach to it, not just finish without it
+    steps, c = 75, 3
     run = launch(procs, tmp_path, c=c, steps=steps, period=0.1, step_timeout=0.5,
                  history_timeout=0.5, policy_timeout=0.3)
     wait_until(lambda: closed_steps(run.log) >= 12, 40, "12 steps closed")
@@ -78,7 +80,7 @@ def test_ground_station_killed_between_period_and_policy_records(procs, tmp_path
     the ground station SIGKILL itself at exactly that point; restarted, it plans epoch k + 1
     from the logged period belief and publishes it, and the log has every step, period and
     epoch exactly once."""
-    steps, c, k = 45, 3, 4
+    steps, c, k = 75, 3, 4  # (long enough to re-attach: see the test above)
     run = launch(procs, tmp_path, c=c, steps=steps, period=0.1, step_timeout=0.5,
                  history_timeout=0.5, policy_timeout=0.3, gcs_env={KILL_AFTER_PERIOD_ENV: str(k)})
     assert run.gcs is not None

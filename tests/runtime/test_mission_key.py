@@ -205,3 +205,23 @@ def test_agent_adopts_only_signed_policies_of_its_instance_and_follows_a_restart
     d = json.loads(got[0])
     assert d["instance"] == "a" * 16 and PacketAuth(KEY).verifies(d)
     agent.close()
+
+
+def test_a_restart_without_its_key_file_and_an_agent_without_a_key_refuse_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    log = tmp_path / "log.jsonl"
+    log.write_text(json.dumps({"seq": 0, "t": 0.0, "kind": "header", "log_version": 1}) + "\n")
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    out = subprocess.run([sys.executable, "-m", "rhodec_mav.cli.main", "run", "--mission",
+                          str(MISSION), "--log", str(log), "--quiet"], capture_output=True,
+                         text=True, timeout=60, cwd=REPO, env=env)
+    err = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(err) == 1 and "log.jsonl.key: no such file" in err[0], \
+        out.stderr
+    out = subprocess.run([sys.executable, "-m", "rhodec_mav.runtime.agent", "--mission",
+                          str(MISSION), "--agent", "1", "--mavlink", "udpout:127.0.0.1:9"],
+                         capture_output=True, text=True, timeout=60, cwd=REPO, env=env)
+    err = out.stderr.strip().splitlines()
+    assert out.returncode == 2 and len(err) == 1 and "no --mission-key" in err[0], out.stderr
