@@ -158,8 +158,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         load_or_create_key,
     )
 
+    if not args.mission_key and log_path.exists() and not log_path.is_file():
+        raise RunError(f"--log {log_path} is not a regular file, so the mission key cannot go "
+                       "next to it: give --mission-key FILE")
     key_path = Path(args.mission_key) if args.mission_key else key_path_for_log(log_path)
-    restart = log_path.exists() and log_path.stat().st_size > 0
+    restart = log_path.is_file() and log_path.stat().st_size > 0
     # a restarted ground station proves it is the same one with the key of its first start
     key = load_key(key_path) if restart else load_or_create_key(key_path)[0]
     if restart:

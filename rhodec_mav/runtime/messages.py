@@ -470,10 +470,8 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
     if mission != limits.mission:
         raise PacketError("wrong_mission", f"packet for mission {mission!r:.60}, this is "
                           f"{limits.mission!r}")
-    instance, incarnation = _authenticate(d, auth)
     agent = _int(d, "agent")
     seq = _int(d, "seq", 0)
-    tag = {"instance": instance, "incarnation": incarnation}
     if kind == "gcs_status":
         if agent != GCS_AGENT_ID:
             raise PacketError("unknown_agent", f"gcs_status from agent {agent}")
@@ -484,8 +482,10 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
         if not isinstance(rejected, dict) or not all(
                 isinstance(v, int) and not isinstance(v, bool) for v in rejected.values()):
             raise _bad("field 'rejected' must map reasons to counts")
+        instance, incarnation = _authenticate(d, auth)
         return GcsStatusPacket(mission, seq, _int(d, "epoch", -1), _int(d, "last_step", -1),
-                               dict(agents), dict(rejected), **tag)
+                               dict(agents), dict(rejected), instance=instance,
+                               incarnation=incarnation)
     if not 1 <= agent <= limits.n_agents:
         raise PacketError("unknown_agent", f"agent id {agent} is not one of 1..{limits.n_agents}")
     if key is not None:
@@ -496,6 +496,9 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
         if key_agent != agent:
             raise PacketError("key_mismatch", f"packet of agent {agent} on the key of agent "
                               f"{key_agent}")
+    # (after the cheap structural checks, so their reasons stay what they were)
+    instance, incarnation = _authenticate(d, auth)
+    tag = {"instance": instance, "incarnation": incarnation}
     n_act = limits.n_actions[agent - 1] if limits.n_actions else 1 << 30
     n_obs = limits.n_observations[agent - 1] if limits.n_observations else 1 << 30
     if kind == "status":
