@@ -113,9 +113,14 @@ def resume_station(gs: Any, records: list[dict[str, Any]]) -> None:  # noqa: ANN
                 v.last_step = max(v.last_step, pkt.step)
                 v.epoch = max(v.epoch, pkt.epoch)
     gs.resumed = {"epoch": gs.epoch, "next_period": gs.next_period,
-                    "next_step": gs.next_step, "records": len(records),
-                    "incarnation": gs.incarnation}
+                  "next_step": gs.next_step, "records": len(records),
+                  "incarnation": gs.incarnation}
     gs.presence.since = now
+    pl = gs.plausible
+    if pl.started_at is not None and pl.step_period > 0:
+        # a wall clock stepped back since the start must not make the steps already logged
+        # implausible: the bound admits at least those
+        pl.started_at = min(pl.started_at, now - gs.next_step * pl.step_period / 1.25)
     gs._prune_planning()
     gs._declare()
     gs.log.write("restart", **gs.resumed)

@@ -50,7 +50,12 @@ import numpy as np
 from rhodec_mav.model import shannon_entropy
 from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
-from rhodec_mav.runtime.epoch_planning import PlannedEpoch, policy_packets, solve_epoch
+from rhodec_mav.runtime.epoch_planning import (
+    PlannedEpoch,
+    fallback_solution,
+    policy_packets,
+    solve_epoch,
+)
 from rhodec_mav.runtime.gcs_state import (
     AgentView,
     OpenPeriod,
@@ -509,7 +514,16 @@ class GroundStation:
         """Solve epoch ``epoch`` from ``belief`` (:func:`.epoch_planning.solve_epoch`) and
         encode its policy packets; :meth:`_publish_epoch` logs and sends it."""
         t0 = self.clock()
-        sol, error = solve_epoch(self.settings, self.provider, epoch, belief)
+        with self._lock:
+            slowest = min(v.last_step for v in self.agents.values())
+        if epoch > 0 and slowest >= epoch * self.settings.c + self.settings.mission.horizon:
+            # catching up (after a restart): every agent is past this epoch's last decision
+            # rule, nobody can fly it — the fallback rule stands in for it, without a solve
+            sol, error = fallback_solution(self.settings, epoch, belief, RuntimeError(
+                f"epoch {epoch} is over (every agent is at step {slowest} or later): not "
+                "solved")), None
+        else:
+            sol, error = solve_epoch(self.settings, self.provider, epoch, belief)
         if error is not None:
             if self.view is not None:
                 self._say(f"  planner failed for epoch {epoch} ({error}); publishing the "
