@@ -41,6 +41,7 @@ from typing import Any, TextIO
 
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.links import parse_link
+from rhodec_mav.runtime.mission_key import PacketAuth
 from rhodec_mav.runtime.payload import (
     CommandRejected,
     PayloadController,
@@ -65,6 +66,8 @@ from rhodec_mav.runtime.world_check import (
 log = logging.getLogger("rhodec_mav.runtime.agent")  # also when run as __main__
 
 TEMPORARILY_REJECTED = 1
+#: Inbox key of the ground station's liveliness events (not a zenoh key: no "/" prefix).
+GCS_TOKEN_EVENT = "<gcs-token>"
 #: MAV_COMP_ID_ONBOARD_COMPUTER: the component the agent speaks as by default.
 MAV_COMP_ID_ONBOARD_COMPUTER = 191
 
@@ -87,6 +90,7 @@ class Agent:
         stop: threading.Event | None = None,
         clock: Callable[[], float] = time.monotonic,
         query_timeout: float = 0.25,
+        key: bytes | None = None,
     ) -> None:
         n = settings.model.n_agents
         if not 1 <= agent_id <= n:
@@ -120,15 +124,34 @@ class Agent:
         self.log_lines: deque[str] = deque(maxlen=256)  # the last lines logged (bounded)
         self.step_lines = True  # log one line per step (rhodec-agent --quiet: False)
         self.world_read_timeout = 0.5  # per attempt, reading the vehicle's world hash
+        # who may steer (mission_key.py): with the mission key only policies whose MAC
+        # verifies are adopted, of the instance pinned by the first one, from the ground
+        # station's highest incarnation; None: unauthenticated (in-process tests)
+        self.key = key
+        self.instance: str | None = None
+        self.incarnation = time.time_ns() // 1_000_000
+        self.gcs_incarnation = -1
+        self.gcs_lost = False  # the ground station's token vanished (resend when it is back)
 
     # ---- messages ---------------------------------------------------------------------------
     def _next_seq(self) -> int:
         self.seq += 1
         return self.seq - 1
 
+    @property
+    def signer(self) -> PacketAuth | None:
+        """What this agent signs its histories and statuses with (None: unsigned)."""
+        if self.key is None:
+            return None
+        return PacketAuth(self.key, self.instance, self.incarnation)
+
     def _receive(self, key: str, payload: bytes) -> None:
+        if key == GCS_TOKEN_EVENT:
+            self._on_gcs_alive(payload == b"up")
+            return
         try:
-            pkt = msg.decode(payload, self.limits, expect="policy", key=key)
+            auth = None if self.key is None else PacketAuth(self.key, self.instance)
+            pkt = msg.decode(payload, self.limits, expect="policy", key=key, auth=auth)
         except msg.PacketError as err:
             self.rejects.add(err, key)
             self._say(f"rejected packet on {key}: {err.reason}: {err}", logging.WARNING)
@@ -136,10 +159,61 @@ class Agent:
         assert isinstance(pkt, msg.PolicyPacket)
         if pkt.agent != self.id:
             return
-        if self.policy is not None and pkt.epoch <= self.policy.epoch:
+        if self.key is not None:
+            if pkt.incarnation < self.gcs_incarnation:
+                return  # an earlier incarnation of the ground station (before its restart)
+            if pkt.incarnation > self.gcs_incarnation:
+                # the ground station (re)started: follow it, whatever epoch it is at
+                if self.gcs_incarnation >= 0:
+                    self._say(f"ground station incarnation {pkt.incarnation} (restarted); "
+                              f"re-attached at its epoch {pkt.epoch}")
+                self.gcs_incarnation = pkt.incarnation
+                self.instance = pkt.instance  # pinned by the first authenticated policy
+                self.pending = {e: p for e, p in self.pending.items()
+                                if p.incarnation == pkt.incarnation}
+                self.pending[pkt.epoch] = pkt
+                return
+        if self.policy is not None and pkt.epoch <= self.policy.epoch and \
+                pkt.incarnation <= self.policy.incarnation:
             return
         if pkt.epoch not in self.pending:
             self.pending[pkt.epoch] = pkt
+
+    def _linger_for_gcs(self, timeout: float) -> None:
+        """Mission over while the ground station is down: wait up to ``timeout`` s for its
+        token to come back (:meth:`_on_gcs_alive` then re-sends every unacknowledged history)
+        — what it missed is only on this agent."""
+        if not self.gcs_lost or self.key is None:
+            return
+        self._say(f"mission over with the ground station down; waiting up to {timeout:g} s "
+                  "for it to re-send the histories it missed")
+        end = self.clock() + timeout
+        for _ in range(int(timeout / 0.05) + 1):
+            if not self.gcs_lost or self.stop.is_set() or self.clock() >= end:
+                break
+            try:
+                key, payload = self._inbox.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            self._receive(key, payload)
+        if not self.gcs_lost:
+            self.stop.wait(0.5)  # the re-sent histories on their way before the session closes
+
+    def _on_gcs_alive(self, alive: bool) -> None:
+        """The ground station's liveliness token appeared or vanished: when it is back after
+        a loss (a restart), send every unacknowledged history again at once."""
+        if not alive:
+            self.gcs_lost = True
+            self._say("ground station DOWN (liveliness)")
+            return
+        if not self.gcs_lost:
+            return
+        self.gcs_lost = False
+        resend = self.resend_periods(self.last_history + 1) if self.last_history >= 0 else []
+        self._say(f"ground station up again (liveliness); re-sending histories of periods "
+                  f"{resend or 'none'}")
+        for p in resend:
+            self.publish_history(p, resend=True)
 
     def _drain(self) -> None:
         for _ in range(1000):
@@ -164,7 +238,7 @@ class Agent:
         ready = [e for e, p in self.pending.items() if p.start_step <= step]
         if not ready:
             return
-        best = max(ready)
+        best = max(ready, key=lambda e: (self.pending[e].incarnation, e))
         self.policy = self.pending[best]
         for e in [e for e in self.pending if e <= best]:
             del self.pending[e]
@@ -304,8 +378,8 @@ class Agent:
         pkt = msg.HistoryPacket(self.settings.name, self.id, self._next_seq(), period, start,
                                 start + c, epoch, entries, time.time(),
                                 reports if any(r is not None for r in reports) else None)
-        self.transport.put(self.keys.history(self.id), msg.encode(pkt))
-        self.last_history = period
+        self.transport.put(self.keys.history(self.id), msg.encode(pkt, self.signer))
+        self.last_history = max(self.last_history, period)
         if resend:
             return
         known = sum(e is not None for e in entries)
@@ -316,7 +390,7 @@ class Agent:
         pkt = msg.StatusPacket(self.settings.name, self.id, self._next_seq(), entry.step,
                                self.policy.epoch if self.policy else -1, entry.action,
                                entry.observation, entry.rule, time.time())
-        self.transport.put(self.keys.status(self.id), msg.encode(pkt))
+        self.transport.put(self.keys.status(self.id), msg.encode(pkt, self.signer))
 
     def _say(self, line: str, level: int = logging.INFO, **fields: Any) -> None:  # noqa: ANN401
         """Log ``line`` (logger ``rhodec_mav.runtime.agent``, with ``agent`` and ``fields`` as
@@ -362,6 +436,9 @@ class Agent:
         if theirs is not None:
             self._say(f"the vehicle simulates this mission's world model {theirs}",
                       logging.DEBUG)
+        self._handles.append(self.transport.subscribe_liveliness(
+            self.keys.gcs_alive,
+            lambda k, alive: self._inbox.put((GCS_TOKEN_EVENT, b"up" if alive else b""))))
         self._handles.append(self.transport.declare_token(self.keys.alive(self.id)))
 
     def close(self) -> None:
@@ -454,6 +531,7 @@ class Agent:
                 if (cfg.steps - cfg.steps % cfg.c) // cfg.c - 1 - back >= 0:
                     self.publish_history((cfg.steps - cfg.steps % cfg.c) // cfg.c - 1 - back,
                                          resend=True)
+            self._linger_for_gcs(cfg.startup_timeout)
         self._say(f"mission over after step {k - 1}; rejected packets: "
                   f"{self.rejects.total}")
         return self.steps_done
@@ -507,6 +585,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: the mission's runtime.zenoh_config, else peer mode with the "
                         "endpoints given and multicast scouting off")
     add_run_options(p)
+    p.add_argument("--mission-key", metavar="FILE", default=None,
+                   help="the mission key file the ground station wrote (by default next to its "
+                        "log: LOG.key); required — only policies signed with it are adopted, "
+                        "and this agent's packets are signed with it (waits up to "
+                        "--startup-timeout for the file)")
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key file (default: the mission's runtime.signing_key)")
     p.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="SECONDS",
@@ -617,6 +700,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                                baud=args.baud, radar_component=args.radar_component,
                                command_timeout=args.command_timeout,
                                command_retries=args.command_retries)
+        if args.mission_key is None:
+            raise AgentError("no --mission-key FILE: give the mission key the ground station "
+                             "wrote next to its log (LOG.key)")
+        from rhodec_mav.runtime.mission_key import wait_for_key
+
+        mission_key = wait_for_key(args.mission_key, args.startup_timeout, stop.is_set)
         log.info("agent %d: MAVLink system %d on %s (%s)", args.agent, payload.system_id,
                  link or args.mavlink, backend, extra={"agent": args.agent})
         try:
@@ -624,7 +713,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             with ZenohTransport(args.listen, args.connect, zcfg or None) as zt, \
                     with_faults(zt, settings.zenoh_loss, settings.zenoh_delay,
                                 settings.fault_seed, f"agent-{args.agent}") as transport:
-                agent = Agent(settings, args.agent, transport, payload, out=None, stop=stop)
+                agent = Agent(settings, args.agent, transport, payload, out=None, stop=stop,
+                              key=mission_key)
                 agent.step_lines = not args.quiet
                 agent.run()
         finally:
