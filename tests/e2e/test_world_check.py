@@ -24,6 +24,10 @@ OPTIONS = ["--steps", "6", "--step-period", "0", "--seed", "0", "--startup-timeo
            "--policy-timeout", "5"]
 
 
+def KEY(tmp_path):  # noqa: N802 - the agents' --mission-key option (LOG.key of log.jsonl)
+    return ["--mission-key", str(tmp_path / "log.jsonl.key")]
+
+
 def edited(tmp_path, old="p_stay = [0.85, 0.6]", new="p_stay = [0.8, 0.6]"):
     text = MISSION.read_text()
     assert old in text
@@ -43,7 +47,8 @@ def test_gcs_refuses_an_edited_mission_against_a_default_sitl(procs, tmp_path, a
     gcs = procs.start("gcs", gcs_cmd(str(mine), endpoint, tmp_path / "log.jsonl", OPTIONS),
                       subprocess.PIPE, subprocess.PIPE)
     agent_file = MISSION if agents_mission == "default" else mine
-    agents = [procs.start(f"agent {i}", agent_cmd(str(agent_file), i, port, endpoint, OPTIONS),
+    agents = [procs.start(f"agent {i}",
+                          agent_cmd(str(agent_file), i, port, endpoint, OPTIONS + KEY(tmp_path)),
                           subprocess.PIPE, subprocess.PIPE) for i, port in enumerate(ports, 1)]
     out, err = gcs.communicate(timeout=60)
     elapsed = time.monotonic() - t0
@@ -74,7 +79,8 @@ def test_a_vehicle_without_a_hash_still_flies_with_a_warning(procs, tmp_path):
                                          OPTIONS + ["--exact"]), subprocess.PIPE, subprocess.PIPE)
         logs = tmp_path / "logs"
         agents = [procs.start(f"agent {i}", agent_cmd(str(MISSION), i, port, endpoint,
-                                                      OPTIONS + ["--log-dir", str(logs)]),
+                                                      [*OPTIONS, "--log-dir", str(logs),
+                                                       *KEY(tmp_path)]),
                               subprocess.DEVNULL, subprocess.DEVNULL)
                   for i, (_h, port) in enumerate(sitl.addresses, 1)]
         out, err = gcs.communicate(timeout=90)
