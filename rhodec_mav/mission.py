@@ -118,9 +118,46 @@ DOMAIN_BUILDERS["sector_tracking"] = lambda p, b, w: __import__(  # issue #7: Se
 ).build_from_mission(p, b, w)
 
 
+#: Largest mission file read (bytes).
+MAX_MISSION_BYTES = 1024 * 1024
+#: Longest mission name: it is part of every zenoh key expression and of log names.
+MAX_NAME_LENGTH = 64
+_NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-.")
+
+
+def check_mission_name(name: str, where: str = "mission.name") -> str:
+    """A mission name usable in zenoh key expressions and file names: 1..MAX_NAME_LENGTH
+    characters of ``[A-Za-z0-9_.-]``, not starting with '.' or '-'. Raises MissionError."""
+    if not name:
+        raise MissionError(f"{where}: must not be empty")
+    if len(name) > MAX_NAME_LENGTH:
+        raise MissionError(f"{where}: {len(name)} characters, at most {MAX_NAME_LENGTH}")
+    bad = sorted(set(name) - _NAME_CHARS)
+    if bad or name[0] in ".-":
+        shown = "".join(bad)[:10] or name[0]
+        raise MissionError(f"{where}: {name[:40]!r} may hold only letters, digits, '_', '-' "
+                           f"and '.' (not first), found {shown!r}")
+    return name
+
+
+def _non_finite(value: object, where: str = "") -> str | None:
+    """The dotted key of the first NaN or ±inf in parsed TOML, or None (bounded depth: the
+    TOML parser already refused anything deeper than the interpreter's recursion limit)."""
+    stack: list[tuple[object, str]] = [(value, where)]
+    while stack:
+        v, w = stack.pop()
+        if isinstance(v, float) and not math.isfinite(v):
+            return w or "value"
+        if isinstance(v, dict):
+            stack.extend((x, f"{w}.{k}" if w else str(k)) for k, x in v.items())
+        elif isinstance(v, list):
+            stack.extend((x, f"{w}[{i}]") for i, x in enumerate(v))
+    return None
+
+
 def _number(value: object, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise MissionError(f"{where}: expected a number, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise MissionError(f"{where}: expected a finite number, got {value!r}")
     return float(value)
 
 
@@ -209,17 +246,24 @@ def load_mission(path: str | Path) -> Mission:
 
     ``path`` may also name a packaged mission (:func:`resolve_mission`).
     """
+    from rhodec_mav.errors import InputTooLarge, read_bounded
     from rhodec_mav.missions import mission_names
 
     path = resolve_mission(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        data = read_bounded(path, "mission file", MAX_MISSION_BYTES)
     except FileNotFoundError:
         raise MissionError(
             f"{path}: no such mission file (packaged missions: {', '.join(mission_names())})"
         ) from None
     except OSError as exc:
         raise MissionError(f"{path}: cannot read ({exc.strerror})") from None
+    except InputTooLarge as exc:
+        raise MissionError(str(exc)) from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise MissionError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     return parse_mission(text, source=str(path), base=path.parent)
 
 
@@ -229,6 +273,11 @@ def parse_mission(text: str, source: str = "<mission>", base: Path | None = None
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(f"{source}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise MissionError(f"{source}: invalid TOML: nested too deeply") from None
+    bad = _non_finite(data)
+    if bad is not None:
+        raise MissionError(f"{source}: {bad}: NaN and infinity are not accepted")
     try:
         return _from_data(data, source, base)
     except MissionError as exc:
@@ -280,7 +329,8 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
         )
     params = {k: v for k, v in domain.items() if k != "kind"}
 
-    name = mission.get("name", Path(source).stem)
+    name = check_mission_name(str(mission.get(
+        "name", Path(source).stem if source != "<mission>" else "mission")))
     horizon = int(mission.get("horizon", 3))  # type: ignore[arg-type]
     c = int(mission.get("communication_period", horizon))  # type: ignore[arg-type]
     if horizon < 1:

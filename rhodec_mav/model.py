@@ -254,8 +254,8 @@ class RhoDecPOMDP:
         check_distribution(b0, "b0", ())
         if not (0.0 < float(self.discount) <= 1.0):
             raise ModelError(f"discount must be in (0, 1], got {self.discount}")
-        if float(self.alpha) < 0.0:
-            raise ModelError(f"alpha must be ≥ 0, got {self.alpha}")
+        if not (math.isfinite(float(self.alpha)) and float(self.alpha) >= 0.0):
+            raise ModelError(f"alpha must be a finite number ≥ 0, got {self.alpha}")
         if not isinstance(self.uncertainty, Uncertainty):
             set_(self, "uncertainty", custom_uncertainty(self.uncertainty))  # type: ignore[arg-type]
         for arr in (T, O, R, b0):
@@ -456,5 +456,7 @@ def belief_from(
     b = np.array(values, dtype=float).reshape(-1)
     if b.shape != (n_states,):
         raise ModelError(f"{what} has {b.size} entries, expected {n_states} (one per state)")
+    if not np.all(np.isfinite(b)):
+        raise ModelError(f"{what}: NaN and infinity are not probabilities")
     check_distribution(b, what, ())
     return b

@@ -19,8 +19,10 @@ planner uses.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -209,13 +211,7 @@ class JointPolicy:
 
     @classmethod
     def from_json(cls, text: str, source: str = "policy") -> JointPolicy:
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise PolicyError(
-                f"{source}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
-            ) from None
-        return cls.from_dict(data, source)
+        return cls.from_dict(_load_json(text, source), source)
 
     # ---- text --------------------------------------------------------------------------
     def render(self, model: RhoDecPOMDP | None = None, max_lines: int = 200) -> str:
@@ -269,6 +265,49 @@ def planning_record(model: RhoDecPOMDP, horizon: int, b0: np.ndarray | None = No
     }
 
 
+#: Largest policy file read (bytes), checked before reading.
+MAX_POLICY_BYTES = 256 * 1024 * 1024
+
+
+def _reject_constant(name: str) -> None:
+    raise ValueError(f"non-finite number {name}")
+
+
+def _load_json(text: str, source: str) -> object:
+    """Strict JSON: NaN / Infinity and nesting deeper than the interpreter allows refused."""
+    try:
+        return json.loads(text, parse_constant=_reject_constant)
+    except json.JSONDecodeError as exc:
+        raise PolicyError(
+            f"{source}: not JSON ({exc.msg} at line {exc.lineno} column {exc.colno})"
+        ) from None
+    except ValueError as exc:
+        raise PolicyError(f"{source}: not JSON ({exc})") from None
+    except RecursionError:
+        raise PolicyError(f"{source}: not JSON (nested too deeply)") from None
+
+
+def read_policy_file(path: str | Path) -> tuple[JointPolicy, dict]:
+    """(policy, the decoded JSON object) of a policy file written by ``solve --policy-out``.
+
+    The size is bounded (:data:`MAX_POLICY_BYTES`) before reading; non-UTF-8 text, NaN or
+    ±inf, too deep nesting and every malformed field raise :class:`PolicyError`; a missing
+    file raises FileNotFoundError."""
+    p = Path(path)
+    with open(p, "rb") as fh:
+        raw = fh.read(MAX_POLICY_BYTES + 1)
+    if len(raw) > MAX_POLICY_BYTES:
+        raise PolicyError(f"{p}: larger than {MAX_POLICY_BYTES >> 20} MiB; not a policy file")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise PolicyError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+    data = _load_json(text, str(p))
+    policy = JointPolicy.from_dict(data, str(p))
+    assert isinstance(data, dict)
+    return policy, data
+
+
 def read_planning_record(data: object, source: str = "policy") -> dict | None:
     """The ``planned_for`` record of a decoded policy file, validated; None when absent
     (files written before the record existed). Raises PolicyError naming a bad field."""
@@ -283,6 +322,9 @@ def read_planning_record(data: object, source: str = "policy") -> dict | None:
             raise PolicyError(f"{source}: field 'planned_for.{key}' is missing or malformed")
     if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in rec["b0"]):
         raise PolicyError(f"{source}: field 'planned_for.b0' must be a list of numbers")
+    if not all(math.isfinite(x) for x in [*rec["b0"], *(
+            rec[k] for k in ("alpha", "discount") if isinstance(rec.get(k), int | float))]):
+        raise PolicyError(f"{source}: field 'planned_for': NaN and infinity are not accepted")
     return rec
 
 

@@ -23,10 +23,15 @@ from collections.abc import Sequence
 from typing import Any
 
 from rhodec_mav.domains.mav_tracking import mav_tracking_model
+from rhodec_mav.errors import bounded_int, finite_float, one_line_error
 from rhodec_mav.mission import Mission, MissionError, load_mission
+from rhodec_mav.model import ModelError
 from rhodec_mav.runtime.signing import SigningKeyError, load_key
 from sitl_mock.faults import LinkFaults, MavFaults, PayloadFault, parse_mav_list
 from sitl_mock.mission import SitlMission
+
+#: Most MAVs one mock simulates (MAVLink system ids are 1..255).
+MAX_MAVS = 255
 
 EPILOG = """\
 examples:
@@ -53,20 +58,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mission", default=None, metavar="FILE",
                    help="simulate this mission's world and team (module docstring); the seed "
                         "and steps default to the mission's")
-    p.add_argument("--mavs", type=int, default=None,
+    p.add_argument("--mavs", type=bounded_int(1, MAX_MAVS), default=None,
                    help="number of MAVs (default 2, the paper's; not with --mission)")
-    p.add_argument("--seed", type=int, default=None,
+    p.add_argument("--seed", type=bounded_int(0, 2**63 - 1), default=None,
                    help="world seed (default: the mission's, else 0)")
-    p.add_argument("--steps", type=int, default=None,
+    p.add_argument("--steps", type=bounded_int(1, 10**9), default=None,
                    help="mission length (default: the mission's; without --mission unbounded)")
-    p.add_argument("--step-timeout", type=float, default=2.0,
+    p.add_argument("--step-timeout", type=finite_float(0.0, 3600.0), default=2.0,
                    help="seconds after the first action of a step at which it resolves without "
                    "the missing MAVs (default 2; 0 = immediately)")
     p.add_argument("--topology", choices=("ring", "line"), default=None,
                    help="target motion of the MAV tracking domain (default ring; not with "
                         "--mission)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
-    p.add_argument("--base-port", type=int, default=14560,
+    p.add_argument("--base-port", type=bounded_int(0, 65535), default=14560,
                    help="MAV i listens on base-port + i (default 14560); 0 = ephemeral ports")
     p.add_argument("--peer", action="append", default=[], metavar="SYS=HOST:PORT",
                    help="also send MAV SYS's traffic to HOST:PORT (for udpin clients); repeatable")
@@ -74,26 +79,33 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the ground truth (JSON Lines: header, one line per step)")
     p.add_argument("--signing-key", default=None, metavar="FILE",
                    help="MAVLink 2 signing key file (32 raw bytes, 64 hex chars or a passphrase)")
-    p.add_argument("--heartbeat", type=float, default=1.0, help="HEARTBEAT interval s (1)")
-    p.add_argument("--fault-seed", type=int, default=None, help="seed of link faults (= --seed)")
-    p.add_argument("--loss", type=float, default=0.0, help="datagram loss probability, all MAVs")
-    p.add_argument("--delay", type=float, default=0.0, help="outgoing delay s, all MAVs")
-    p.add_argument("--jitter", type=float, default=0.0, help="extra uniform delay s, all MAVs")
-    p.add_argument("--duplicate", type=float, default=0.0, help="duplication probability")
+    p.add_argument("--heartbeat", type=finite_float(0.0, 3600.0, lo_open=True), default=1.0,
+                   help="HEARTBEAT interval s (1)")
+    p.add_argument("--fault-seed", type=bounded_int(0, 2**63 - 1), default=None,
+                   help="seed of link faults (= --seed)")
+    p.add_argument("--loss", type=finite_float(0.0, 1.0), default=0.0,
+                   help="datagram loss probability, all MAVs")
+    p.add_argument("--delay", type=finite_float(0.0, 60.0), default=0.0,
+                   help="outgoing delay s, all MAVs")
+    p.add_argument("--jitter", type=finite_float(0.0, 60.0), default=0.0,
+                   help="extra uniform delay s, all MAVs")
+    p.add_argument("--duplicate", type=finite_float(0.0, 1.0), default=0.0,
+                   help="duplication probability")
     p.add_argument("--silent-at", default="", metavar="SYS:STEP[,...]",
                    help="MAV SYS goes silent when the world reaches STEP")
     p.add_argument("--camera-fault", default="", metavar="SYS:KIND[,...]",
                    help="camera of SYS answers deny / silent / in_progress")
     p.add_argument("--radar-fault", default="", metavar="SYS:KIND[,...]",
                    help="radar (relay + measurement) of SYS answers deny / silent / in_progress")
-    p.add_argument("--duration", type=float, default=None,
+    p.add_argument("--duration", type=finite_float(0.0, 10**7, lo_open=True), default=None,
                    help="stop after this many seconds (default: at the end of --steps or Ctrl-C)")
-    p.add_argument("--linger", type=float, default=None, metavar="SECONDS",
+    p.add_argument("--linger", type=finite_float(0.0, 3600.0), default=None, metavar="SECONDS",
                    help="keep answering this long after the last step (default 3 with "
                         "--mission, else 0)")
-    p.add_argument("--toggle-mav", type=int, default=1, metavar="SYS",
+    p.add_argument("--toggle-mav", type=bounded_int(1, 255), default=1, metavar="SYS",
                    help="SIGUSR1 takes this MAV down (it goes silent, as if killed), SIGUSR2 "
                         "brings it back (default 1)")
+    one_line_error(p)
     return p
 
 
@@ -173,12 +185,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             from rhodec_mav.domains.mav_tracking import spread_positions
 
             positions = spread_positions(n_mavs)
-        model = mav_tracking_model(topology=args.topology or "ring", mav_positions=positions)
+        try:
+            model = mav_tracking_model(topology=args.topology or "ring", mav_positions=positions)
+        except ModelError as exc:
+            print(f"rhodec-sitl: error: --mavs {n_mavs}: {exc}", file=sys.stderr)
+            return 2
+    if args.base_port and args.base_port + n_mavs > 65535:
+        print(f"rhodec-sitl: error: --base-port {args.base_port}: MAV {n_mavs} would listen on "
+              f"port {args.base_port + n_mavs} > 65535", file=sys.stderr)
+        return 2
     try:
         faults = _faults(args, n_mavs)
         peers = _peers(args.peer)
         key = load_key(args.signing_key) if args.signing_key else None
-    except (ValueError, SigningKeyError) as exc:
+    except (ValueError, SigningKeyError, OSError) as exc:
         parser.error(str(exc))
     ports = [0 if args.base_port == 0 else args.base_port + i for i in range(1, n_mavs + 1)]
     stop = threading.Event()

@@ -11,7 +11,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from rhodec_mav.errors import user_errors
+from rhodec_mav.errors import one_line_error, user_errors
 
 #: Modules that add subcommands, in --help order.
 COMMAND_MODULES = (
@@ -45,6 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
                 continue  # a command module not present in this build
             raise
         module.register(sub)
+    one_line_error(parser)  # a bad argument: one line, exit 2 (no usage block)
     return parser
 
 

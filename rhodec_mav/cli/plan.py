@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rhodec_mav.errors import bounded_int, finite_float
 from rhodec_mav.mission import MissionError, load_mission
 from rhodec_mav.model import RhoDecPOMDP, belief_from, model_hash
 from rhodec_mav.planners.base import PlannerError, Solution, solve
@@ -69,7 +70,7 @@ def add_target_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--discount",
-        type=float,
+        type=finite_float(),
         metavar="D",
         help="override the discount factor (default: the file's own)",
     )
@@ -80,7 +81,7 @@ def add_target_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--alpha",
-        type=float,
+        type=finite_float(),
         metavar="A",
         help="weight of the uncertainty term g (default: the model's; 0 for .dpomdp)",
     )
@@ -95,12 +96,9 @@ def add_target_options(p: argparse.ArgumentParser) -> None:
 def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
     """Read a .dpomdp file; with ``lenient`` out-of-range entries are skipped, one warning
     per skipped line on stderr."""
-    from rhodec_mav.domains.dpomdp import DPOMDPError, _OutOfRange, parse_dpomdp
+    from rhodec_mav.domains.dpomdp import DPOMDPError, _OutOfRange, parse_dpomdp, read_dpomdp_text
 
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise DPOMDPError(path.name, 1, f"not UTF-8 text ({exc.reason})") from None
+    text = read_dpomdp_text(path)
     try:
         parsed = parse_dpomdp(text, source=path.name, strict=not lenient)
     except _OutOfRange as exc:
@@ -150,6 +148,7 @@ def load_problem(args: argparse.Namespace) -> tuple[Problem, np.ndarray]:
     if args.horizon is not None:
         prob.horizon = args.horizon
     b0 = parse_belief(args.belief, prob.model)
+    _check_finite(np.asarray(b0, dtype=float), prob.model)
     return prob, b0
 
 
@@ -217,14 +216,14 @@ def cmd_solve(args: argparse.Namespace) -> int:
     if args.policy_out:
         record = planning_record(prob.model, prob.horizon, b0)
         text = sol.policy.to_json(prob.model, planned_for=record)
-        Path(args.policy_out).write_text(text + "\n", encoding="utf-8")
+        _write_policy(Path(args.policy_out), text + "\n")
     if args.json:
         out = sol.to_dict(prob.model)
         out["problem"] = prob.source
         out["model"] = prob.model.describe()
         out["state_names"] = list(prob.model.state_names or ())
         out["model_hash"] = model_hash(prob.model)
-        json.dump(out, sys.stdout, default=float)
+        json.dump(_json_safe(out), sys.stdout, default=float, allow_nan=False)
         sys.stdout.write("\n")
         return 0
     print(prob.model.describe())
@@ -240,14 +239,35 @@ def cmd_solve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _write_policy(path: Path, text: str) -> None:
+    """Write the policy file; an unwritable path is the user's mistake (one line, exit 2)."""
+    from rhodec_mav.policy import PolicyError
+
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise PolicyError(f"--policy-out {path}: cannot write ({exc.strerror or exc})") from None
+
+
+def _check_finite(b0: np.ndarray, model: RhoDecPOMDP) -> None:
+    """NaN or ±inf in the belief or the model's α, discount: refused (one line)."""
+    if not np.all(np.isfinite(b0)):
+        raise PlannerError("--belief: NaN and infinity are not probabilities")
+    for name in ("alpha", "discount"):
+        v = float(getattr(model, name))
+        if not np.isfinite(v):
+            raise PlannerError(f"{name} = {v}: NaN and infinity are not accepted")
+
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from rhodec_mav.policy import JointPolicy, evaluate_batch, simulate
+    from rhodec_mav.policy import evaluate_batch, simulate
 
     prob, b0 = load_problem(args)
+    from rhodec_mav.policy import read_policy_file
+
     path = Path(args.policy)
-    text = path.read_text(encoding="utf-8")
-    policy = JointPolicy.from_json(text, source=str(path))
-    record = read_planning_record(json.loads(text), str(path))
+    policy, data = read_policy_file(path)
+    record = read_planning_record(data, str(path))
     if record is None:
         print(
             f"rhodec-gcs: note: {path} records no planning settings (an older file): "
@@ -265,12 +285,14 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         "objective": ev.objective.value,
         "horizon": policy.horizon,
     }
+    if args.episodes == 1:
+        raise PlannerError("--episodes: 0 or at least 2 (the standard error needs two)")
     if args.episodes:
         returns = simulate(prob.model, policy, args.episodes, seed=args.seed, b0=b0)
         out["monte_carlo_mean"] = float(returns.mean())
         out["monte_carlo_stderr"] = float(returns.std(ddof=1) / np.sqrt(len(returns)))
     if args.json:
-        print(json.dumps(out))
+        print(json.dumps(_json_safe(out), allow_nan=False))
         return 0
     print(
         f"value       {ev.value:.9f}  (reward {ev.reward:.6f}, uncertainty {ev.uncertainty:.6f}, "
@@ -329,6 +351,17 @@ def _uncertainty_named(name: str, source: str) -> object:
         ) from None
 
 
+def _json_safe(value: object) -> object:
+    """``value`` with every NaN / ±inf float replaced by None (JSON has no NaN)."""
+    if isinstance(value, float | np.floating):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
 def _fmt(v: object) -> str:
     return f"{v:.4g}" if isinstance(v, float) else str(v)
 
@@ -354,7 +387,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--deadline",
-        type=float,
+        type=finite_float(0.0, lo_open=True),
         metavar="SECONDS",
         help="answer within SECONDS with the best policy found and an upper bound "
         "(default: solve to optimality)",
@@ -367,7 +400,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--policy-out", metavar="FILE", help="also write the policy as JSON to FILE")
     p.add_argument(
         "--max-lines",
-        type=int,
+        type=bounded_int(0),
         default=60,
         metavar="N",
         help="lines of policy text to print (default: 60)",
@@ -384,7 +417,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_target_options(e)
     e.add_argument("policy", metavar="POLICY.json", help="the policy file")
     e.add_argument(
-        "--episodes", type=int, default=0, metavar="N", help="also simulate N episodes (default: 0)"
+        "--episodes", type=bounded_int(0, 10**8), default=0, metavar="N",
+            help="also simulate N episodes (default: 0)"
     )
     e.add_argument("--seed", type=int, default=0, help="Monte-Carlo seed (default: 0)")
     e.add_argument("--json", action="store_true", help="print one JSON object")

@@ -881,6 +881,23 @@ def parse_dpomdp(text: str, source: str = "<string>", *, strict: bool = True) ->
     return _Parser(text, source, strict).parse()
 
 
+#: Largest .dpomdp file read (bytes), checked before reading (``/dev/zero`` is refused).
+MAX_DPOMDP_BYTES = 64 * 1024 * 1024
+
+
+def read_dpomdp_text(path: Path) -> str:
+    """The UTF-8 text of a .dpomdp file of at most :data:`MAX_DPOMDP_BYTES` (DPOMDPError
+    otherwise); a missing or unreadable file raises the OSError."""
+    with open(path, "rb") as fh:
+        data = fh.read(MAX_DPOMDP_BYTES + 1)
+    if len(data) > MAX_DPOMDP_BYTES:
+        raise DPOMDPError(path.name, 1, f"larger than {MAX_DPOMDP_BYTES >> 20} MiB; refused")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DPOMDPError(path.name, 1, f"not UTF-8 text ({exc.reason})") from None
+
+
 def read_dpomdp(path: str | Path, *, strict: bool = True, **to_model_kwargs: Any) -> RhoDecPOMDP:
     """Read and validate a ``.dpomdp`` file; the model is named after the file stem.
 
@@ -888,10 +905,7 @@ def read_dpomdp(path: str | Path, *, strict: bool = True, **to_model_kwargs: Any
     ``discount``, ``uncertainty``, ``objective``). Raises :class:`DPOMDPError`.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except UnicodeDecodeError as exc:
-        raise DPOMDPError(path.name, 1, f"not UTF-8 text ({exc.reason})") from None
+    text = read_dpomdp_text(path)
     parsed = parse_dpomdp(text, source=path.name, strict=strict)
     to_model_kwargs.setdefault("name", path.stem)
     return parsed.to_model(**to_model_kwargs)

@@ -65,6 +65,21 @@ class MAVTrackingParams:
     p_neutral: float = 0.5
     discount: float = 1.0
 
+    def __post_init__(self) -> None:
+        """NaN or ±inf in any parameter (a sensor row included) is a ModelError."""
+        for name in ("p_stay", "mav_positions", "sensor", "radar_cost", "hostile_penalty",
+                     "alpha", "entropy_base", "p_neutral", "discount"):
+            stack = [getattr(self, name)]
+            while stack:
+                v = stack.pop()
+                if isinstance(v, int | float) and not isinstance(v, bool) \
+                        and not math.isfinite(v):
+                    raise ModelError(f"{name}: {v} is not a finite number")
+                if isinstance(v, Mapping):
+                    stack.extend(v.values())
+                elif isinstance(v, list | tuple):
+                    stack.extend(v)
+
     def positions(self) -> tuple[float, ...]:
         if self.mav_positions is None:
             return (0.0, float(self.n_locations - 1))
@@ -87,8 +102,8 @@ class MAVTrackingParams:
 
 def _coerce(key: str, value: object, where: str) -> object:
     def num(x: object) -> float:
-        if isinstance(x, bool) or not isinstance(x, int | float):
-            raise ModelError(f"{where}.{key}: expected a number, got {x!r}")
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            raise ModelError(f"{where}.{key}: expected a finite number, got {x!r}")
         return float(x)
 
     if key in ("n_locations",):

@@ -119,6 +119,7 @@ class SectorTrackingParams:
     horizon: int = 3
 
     def __post_init__(self) -> None:
+        _check_finite_fields(self)
         if len(self.observers) != 2 or len(self.ranges) != 2:
             raise ModelError("sector tracking needs exactly two observers and two ranges")
         if not 0.0 < self.sector_width_deg < 180.0:
@@ -174,10 +175,27 @@ _INT_KEYS = ("n_sectors", "grid_side", "steps", "horizon")
 _STR_KEYS = ("grid_covariance", "transition_covariance", "fan_anchor", "uncertainty", "objective")
 
 
+def _check_finite_fields(params: object) -> None:
+    """ModelError naming the first field of a parameter dataclass holding NaN or ±inf
+    (numbers nested in tuples, lists and dicts included)."""
+    import dataclasses
+
+    for f in dataclasses.fields(params):  # type: ignore[arg-type]
+        stack = [getattr(params, f.name)]
+        while stack:
+            v = stack.pop()
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ModelError(f"{f.name}: {v} is not a finite number")
+            if isinstance(v, dict):
+                stack.extend(v.values())
+            elif isinstance(v, list | tuple):
+                stack.extend(v)
+
+
 def _coerce(key: str, value: object, where: str) -> object:
     def num(x: object) -> float:
-        if isinstance(x, bool) or not isinstance(x, int | float):
-            raise ModelError(f"{where}.{key}: expected a number, got {x!r}")
+        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+            raise ModelError(f"{where}.{key}: expected a finite number, got {x!r}")
         return float(x)
 
     if key in _INT_KEYS:

@@ -416,6 +416,8 @@ class Agent:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from rhodec_mav.errors import bounded_int, finite_float
+
     p = argparse.ArgumentParser(
         prog="rhodec-agent",
         description=(
@@ -442,10 +444,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--radar-component", type=int, default=1, metavar="ID",
                    help="component that switches the radar relay and measures (default 1, "
                         "the autopilot; e.g. a companion radar process on PX4)")
-    p.add_argument("--command-timeout", type=float, default=None, metavar="SECONDS",
+    p.add_argument("--command-timeout", type=finite_float(0.0, 3600.0, lo_open=True), default=None, metavar="SECONDS",
                    help="wait for one COMMAND_ACK before retransmitting (default: the "
                         "mission's runtime.command_timeout)")
-    p.add_argument("--command-retries", type=int, default=None, metavar="N",
+    p.add_argument("--command-retries", type=bounded_int(0, 1000), default=None, metavar="N",
                    help="retransmissions of a command after the first (default: the mission's "
                         "runtime.command_retries)")
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default=None,
@@ -462,10 +464,14 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_options(p)
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key file (default: the mission's runtime.signing_key)")
-    p.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="SECONDS",
+    p.add_argument("--heartbeat-timeout", type=finite_float(0.0, 3600.0, lo_open=True),
+                   default=3.0, metavar="SECONDS",
                    help="report the vehicle's link LOST after this long without its "
                         "HEARTBEAT (default 3)")
     p.add_argument("--quiet", action="store_true", help="do not log one line per step")
+    from rhodec_mav.errors import one_line_error
+
+    one_line_error(p)  # a bad argument: one line, exit 2 (no usage block)
     return p
 
 

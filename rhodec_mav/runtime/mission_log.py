@@ -45,9 +45,10 @@ import math
 import os
 import threading
 import time
-from collections.abc import Iterable, Iterator
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 LOG_VERSION = 1
 
@@ -72,11 +73,43 @@ def _clean(value: Any) -> Any:  # noqa: ANN401
     return value
 
 
-class MissionLog:
-    """Append-only JSON Lines writer (see module docstring for ``sync``)."""
+#: Seconds between two attempts to write the backlog while the log cannot be written.
+RETRY_INTERVAL = 0.25
+#: Most bytes of records kept in memory while the log cannot be written; beyond it new records
+#: are counted as dropped (the ones already in the file are never touched).
+MAX_BACKLOG_BYTES = 256 * 1024 * 1024
 
-    def __init__(self, path: str | Path, *, sync: str = "always", exist_ok: bool = False
-                 ) -> None:
+
+def _warn(line: str) -> None:
+    import sys
+
+    print(line, file=sys.stderr, flush=True)
+
+
+class MissionLog:
+    """Append-only JSON Lines writer (see module docstring for ``sync``).
+
+    A write the operating system refuses (``ENOSPC``, ``EIO``, ``EDQUOT``, … — any OSError)
+    does not raise: the record stays in an in-memory backlog, in order, with its seq; the log
+    is *degraded* (:attr:`degraded`, :meth:`state`), one line says so on ``report``
+    (default: stderr), and every later :meth:`write` / :meth:`sync` retries the backlog at
+    most every :data:`RETRY_INTERVAL` s, resuming a partly written line where it stopped, so
+    the file gets every record exactly once once the disk takes writes again (one more line
+    says so). What is already in the file is never rewritten. The backlog is bounded by
+    :data:`MAX_BACKLOG_BYTES` (records beyond it are counted in :attr:`dropped`).
+    :func:`iter_records` on a degraded log yields the file's records and then the backlog's,
+    so the ground station keeps planning and summarising from memory.
+
+    Parameters
+    ----------
+    path: the log file (created, with its parent directories).
+    sync: ``always`` | ``batch`` | ``never`` (module docstring).
+    exist_ok: append to a non-empty file (a restart) instead of refusing it.
+    report: where the one-line degraded / recovered notices go (default: stderr).
+    """
+
+    def __init__(self, path: str | Path, *, sync: str = "always", exist_ok: bool = False,
+                 report: Callable[[str], None] | None = None) -> None:
         if sync not in ("always", "batch", "never"):
             raise MissionLogError(f"sync must be always, batch or never, got {sync!r}")
         self.path = Path(path)
@@ -84,13 +117,24 @@ class MissionLog:
             raise MissionLogError(f"mission log {self.path} already exists; choose a new path")
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh: IO[bytes] | None = open(self.path, "ab")  # noqa: SIM115 - closed in close()
+            self._fd: int | None = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT,
+                                           0o644)
         except OSError as exc:
             raise MissionLogError(f"mission log {self.path}: {exc.strerror or exc}") from None
         self._sync = sync
         self._dirty = False
         self._seq = 0
         self._lock = threading.Lock()
+        self._report = report or _warn
+        #: (seq, line) of the records not (completely) in the file yet, oldest first
+        self._backlog: deque[tuple[int, bytes]] = deque()
+        self._backlog_bytes = 0
+        self._written = 0  # bytes of _backlog[0] already in the file
+        self._next_try = 0.0
+        #: the OSError text while the log cannot be written (None: healthy)
+        self.degraded: str | None = None
+        self.failures = 0  # write / fsync calls that failed
+        self.dropped = 0  # records not kept (backlog full)
 
     @classmethod
     def resume(cls, path: str | Path, *, sync: str = "batch"
@@ -112,36 +156,120 @@ class MissionLog:
         log._seq = max(int(r.get("seq", -1)) for r in records) + 1
         return log, records, problems
 
-    def write(self, kind: str, **fields: Any) -> int:  # noqa: ANN401
-        """Append one record; returns its seq (durable once this returns)."""
+    def state(self) -> dict[str, Any]:
+        """``{"degraded": bool, "pending": records not in the file, "dropped": n, "error":
+        the OSError text or None}`` (the ground station's status and policy packets carry
+        ``degraded``)."""
         with self._lock:
-            if self._fh is None:
+            return {"degraded": self.degraded is not None, "pending": len(self._backlog),
+                    "dropped": self.dropped, "error": self.degraded}
+
+    def write(self, kind: str, **fields: Any) -> int:  # noqa: ANN401
+        """Append one record; returns its seq. Durable once this returns unless the log is
+        degraded (then it is in the backlog, written by a later retry)."""
+        with self._lock:
+            if self._fd is None:
                 raise MissionLogError(f"mission log {self.path} is closed")
             seq = self._seq
             self._seq += 1
             rec = {"seq": seq, "t": time.time(), "kind": kind} | _clean(fields)
-            line = json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n"
-            self._fh.write(line.encode())
-            self._fh.flush()
-            if self._sync == "always":
-                os.fsync(self._fh.fileno())
-            else:
-                self._dirty = True
+            line = (json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n").encode()
+            if self._backlog_bytes + len(line) > MAX_BACKLOG_BYTES:
+                self.dropped += 1
+                return seq
+            self._backlog.append((seq, line))
+            self._backlog_bytes += len(line)
+            if self.degraded is None or time.monotonic() >= self._next_try:
+                if self._drain() and self._sync == "always":
+                    self._fsync()
+                elif self._sync != "always":
+                    self._dirty = True
             return seq
 
+    def _drain(self) -> bool:
+        """Write the backlog (lock held); True when it is empty afterwards."""
+        assert self._fd is not None
+        while self._backlog:
+            seq, line = self._backlog[0]
+            try:
+                n = os.write(self._fd, line[self._written:])
+            except OSError as exc:
+                self._failed(exc)
+                return False
+            self._written += n
+            if self._written == len(line):
+                self._backlog.popleft()
+                self._backlog_bytes -= len(line)
+                self._written = 0
+        if self.degraded is not None and not self._failed_fsync:
+            self._recovered()
+        return True
+
+    _failed_fsync = False
+
+    def _fsync(self) -> None:
+        assert self._fd is not None
+        try:
+            os.fsync(self._fd)
+        except OSError as exc:
+            self._failed_fsync = True
+            self._failed(exc)
+            return
+        if self._failed_fsync:
+            self._failed_fsync = False
+            if not self._backlog:
+                self._recovered()
+
+    def _failed(self, exc: OSError) -> None:
+        self.failures += 1
+        self._next_try = time.monotonic() + RETRY_INTERVAL
+        if self.degraded is None:
+            self.degraded = exc.strerror or str(exc)
+            self._report(f"rhodec-gcs: warning: mission log {self.path}: write failed "
+                         f"({self.degraded}); planning continues from memory, retrying every "
+                         f"{RETRY_INTERVAL:g} s ({len(self._backlog)} record(s) pending)")
+
+    def _recovered(self) -> None:
+        self._report(f"rhodec-gcs: mission log {self.path}: writable again after "
+                     f"{self.failures} failed attempt(s); every pending record written"
+                     + (f", {self.dropped} dropped (backlog full)" if self.dropped else ""))
+        self.degraded = None
+
     def sync(self) -> None:
-        """fsync what was written since the last sync (no-op if nothing was)."""
+        """Retry the backlog if due, then fsync what was written since the last sync (no-op
+        if nothing was)."""
         with self._lock:
-            if self._fh is not None and self._dirty and self._sync != "never":
-                os.fsync(self._fh.fileno())
+            if self._fd is None:
+                return
+            if self._backlog and time.monotonic() >= self._next_try:
+                self._dirty |= self._drain()
+            if self._dirty and self._sync != "never" and not self._backlog:
+                self._fsync()
             self._dirty = False
 
-    def close(self) -> None:
-        self.sync()
+    def pending_records(self) -> list[dict[str, Any]]:
+        """The records not (completely) in the file yet, oldest first."""
         with self._lock:
-            fh, self._fh = self._fh, None
-        if fh is not None:
-            fh.close()
+            return [json.loads(line) for _, line in self._backlog]
+
+    def close(self, wait: float = 5.0) -> None:
+        """Write what is pending (retrying up to ``wait`` s while the log is degraded), fsync
+        and close; records still not written are reported in one line."""
+        deadline = time.monotonic() + wait
+        while True:
+            self.sync()
+            with self._lock:
+                left = len(self._backlog)
+            if not left or time.monotonic() >= deadline:
+                break
+            time.sleep(RETRY_INTERVAL)
+        with self._lock:
+            fd, self._fd = self._fd, None
+        if left:
+            self._report(f"rhodec-gcs: error: mission log {self.path}: {left} record(s) could "
+                         f"not be written ({self.degraded}); the log is incomplete")
+        if fd is not None:
+            os.close(fd)
 
     def __enter__(self) -> MissionLog:
         return self
@@ -192,6 +320,15 @@ def iter_records(log: str | Path | MissionLog | MemoryLog, kinds: Iterable[str] 
     path = log.path if isinstance(log, MissionLog) else Path(log)
     if path is None:
         return
+    if isinstance(log, MissionLog) and log.degraded is not None:
+        # the file's records up to the backlog, then the backlog's (the file is append-only)
+        pending = log.pending_records()
+        first = pending[0]["seq"] if pending else None
+        for rec in iter_records(path, kinds):
+            if first is None or rec["seq"] < first:
+                yield rec
+        yield from (r for r in pending if wanted is None or r["kind"] in wanted)
+        return
     # MissionLog writes "seq", "t", "kind" first: a line whose first 120 bytes do not name a
     # wanted kind is skipped without parsing it.
     needles = None if wanted is None else [f'"{k}"'.encode() for k in wanted]
@@ -204,11 +341,72 @@ def iter_records(log: str | Path | MissionLog | MemoryLog, kinds: Iterable[str] 
             if needles is not None and not any(n in raw[:120] for n in needles):
                 continue
             try:
-                rec = json.loads(raw.decode("utf-8"))
-            except (UnicodeDecodeError, ValueError):
+                rec = _parse_line(raw)
+            except (UnicodeDecodeError, ValueError, RecursionError):
                 continue
-            if isinstance(rec, dict) and (wanted is None or rec.get("kind") in wanted):
+            if (wanted is None or rec.get("kind") in wanted) and not check_record(rec):
                 yield rec
+
+
+class _NonFinite(ValueError):
+    pass
+
+
+def _no_constant(name: str) -> float:
+    raise _NonFinite(name)
+
+
+def _finite_float(text: str) -> float:
+    v = float(text)
+    if not math.isfinite(v):
+        raise _NonFinite(text[:20])
+    return v
+
+
+def _parse_line(raw: bytes) -> dict[str, Any]:
+    """One log line: a JSON object with a ``kind``; NaN, Infinity and overflowing numbers
+    (``1e999``) raise :class:`_NonFinite`."""
+    rec = json.loads(raw.decode("utf-8"), parse_constant=_no_constant,
+                     parse_float=_finite_float)
+    if not isinstance(rec, dict) or "kind" not in rec:
+        raise ValueError("not a record")
+    return rec
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_num(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _numbers(v: object) -> bool:
+    return isinstance(v, list) and all(_is_num(x) for x in v)
+
+
+#: Per record kind: field → check, for the fields replay and a restart compute with.
+_RECORD_CHECKS: dict[str, dict[str, Any]] = {
+    "step": {"step": _is_int, "belief": _numbers, "rho": _is_num, "used": dict.__instancecheck__},
+    "period": {"period": _is_int, "belief": _numbers, "used": dict.__instancecheck__},
+    "policy": {"epoch": _is_int, "start_step": _is_int, "belief": _numbers,
+               "policy": dict.__instancecheck__},
+    "packet": {"key": str.__instancecheck__, "accepted": bool.__instancecheck__},
+    "header": {"mission": str.__instancecheck__, "b0": _numbers},
+}
+
+
+def check_record(rec: dict[str, Any]) -> str:
+    """'' when ``rec`` has a valid seq, kind and the fields its kind needs (types checked:
+    a step written as a string, a belief holding null are refused); else what is wrong."""
+    if not _is_int(rec.get("seq")) or not isinstance(rec.get("kind"), str):
+        return "seq must be an integer and kind a string"
+    for key, ok in _RECORD_CHECKS.get(rec["kind"], {}).items():
+        if key in rec and not ok(rec[key]):
+            return f"field {key!r} = {json.dumps(rec[key])[:40]} has the wrong type"
+        if key not in rec and rec["kind"] != "header":
+            return f"field {key!r} is missing"
+    return ""
 
 
 def read_log(path: str | Path) -> tuple[list[dict[str, Any]], list[str]]:
@@ -228,14 +426,18 @@ def read_log(path: str | Path) -> tuple[list[dict[str, Any]], list[str]]:
         if not raw.strip():
             continue
         try:
-            rec = json.loads(raw.decode("utf-8"))
-            if not isinstance(rec, dict) or "kind" not in rec:
-                raise ValueError("not a record")
-        except (UnicodeDecodeError, ValueError):
+            rec = _parse_line(raw)
+        except _NonFinite as exc:
+            raise MissionLogError(f"{p}:{n}: {exc} in a record (a mission log never holds "
+                                  "NaN or infinity)") from None
+        except (UnicodeDecodeError, ValueError, RecursionError):
             torn = n == len(lines) and not data.endswith(b"\n")
             what = "torn last line (killed mid-write)" if torn else "unreadable line"
             problems.append(f"{p}:{n}: {what}")
             continue
+        bad = check_record(rec)
+        if bad:
+            raise MissionLogError(f"{p}:{n}: malformed {rec.get('kind')!r:.20} record: {bad}")
         records.append(rec)
     if not records or records[0].get("kind") != "header":
         raise MissionLogError(f"{p}: not a rhodec-mav mission log (no header record)")

@@ -73,6 +73,22 @@ def _integrity(records: list[dict[str, Any]]) -> tuple[dict[str, Any], dict[str,
 
 def verify_log(log_path: str | Path, mission_path: str | None = None
                ) -> tuple[dict[str, Any], dict[str, Any], list[str]]:
+    """:func:`_verify_log`; a record whose values cannot be computed with (a wrong type, a
+    seq that names no record, an undecodable logged packet) raises LogVerificationError."""
+    from rhodec_mav.errors import user_errors
+    from rhodec_mav.runtime.mission_log import MissionLogError
+
+    try:
+        return _verify_log(log_path, mission_path)
+    except (*user_errors(), MissionLogError, LogVerificationError):
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
+        raise LogVerificationError(f"{log_path}: malformed log ({type(exc).__name__}: "
+                                   f"{str(exc)[:80]})") from None
+
+
+def _verify_log(log_path: str | Path, mission_path: str | None = None
+                ) -> tuple[dict[str, Any], dict[str, Any], list[str]]:
     """Recompute a run from its log and compare (module docstring): (summary, checks, problems).
 
     Parameters
