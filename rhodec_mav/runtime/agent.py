@@ -444,7 +444,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--radar-component", type=int, default=1, metavar="ID",
                    help="component that switches the radar relay and measures (default 1, "
                         "the autopilot; e.g. a companion radar process on PX4)")
-    p.add_argument("--command-timeout", type=finite_float(0.0, 3600.0, lo_open=True), default=None, metavar="SECONDS",
+    p.add_argument("--command-timeout", type=finite_float(0.0, 3600.0, lo_open=True),
+                   default=None, metavar="SECONDS",
                    help="wait for one COMMAND_ACK before retransmitting (default: the "
                         "mission's runtime.command_timeout)")
     p.add_argument("--command-retries", type=bounded_int(0, 1000), default=None, metavar="N",
