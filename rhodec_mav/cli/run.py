@@ -153,6 +153,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         log = MissionLog(log_path, sync="batch")
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    previous_hup = signal.signal(signal.SIGHUP, lambda *_: stop.set())
     try:
         with log, \
                 ZenohTransport(listen, args.connect, zcfg or None) as zt, \
@@ -186,6 +187,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGHUP, previous_hup)
+    lost = log.state()
+    if lost["pending"] or lost["dropped"]:  # the one-line report came from MissionLog.close
+        if summary is not None:
+            print(format_summary(summary), flush=True)
+        return 1
     if summary is None:
         why = "stopped" if stop.is_set() else f"mission not over after {timeout:g} s"
         print(f"rhodec-gcs: {why} at step {gs.next_step} of {s.steps}; log {log_path}",
@@ -193,7 +200,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 1
     print(format_summary(summary), flush=True)
     if args.summary_json:
-        Path(args.summary_json).write_text(json.dumps(summary, indent=1))
+        try:
+            Path(args.summary_json).write_text(json.dumps(summary, indent=1))
+        except OSError as exc:
+            raise RunError(f"--summary-json {args.summary_json}: cannot write "
+                           f"({exc.strerror or exc})") from None
     return 0
 
 

@@ -98,6 +98,8 @@ class Agent:
         self.camera = camera_actions(self.model)[self.i]
         self.policy: msg.PolicyPacket | None = None
         self.pending: dict[int, msg.PolicyPacket] = {}
+        #: the last policy packet said the ground station's mission log is degraded
+        self.gcs_log_degraded = False
         self.entries: dict[int, msg.HistoryEntry | None] = {}
         self.reports: dict[int, msg.SensorReport] = {}  # sensor reports (sector mission)
         self.first_step: int | None = None
@@ -124,6 +126,10 @@ class Agent:
         assert isinstance(pkt, msg.PolicyPacket)
         if pkt.agent != self.id:
             return
+        if pkt.log_degraded != self.gcs_log_degraded:  # issue #13: told by the policy packets
+            self.gcs_log_degraded = pkt.log_degraded
+            self._say("the ground station's mission log cannot be written; it keeps planning"
+                      if pkt.log_degraded else "the ground station's mission log is writable")
         if self.policy is not None and pkt.epoch <= self.policy.epoch:
             return
         if pkt.epoch not in self.pending:

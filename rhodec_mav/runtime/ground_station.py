@@ -319,15 +319,27 @@ class GroundStation:
         with self._lock:
             if not self._started:
                 return None
-            return self._policy_packets.get(agent)
+            return self._flag_log(self._policy_packets.get(agent))
 
     def _answer_status(self, key: str, payload: bytes) -> bytes | None:
         now = self.clock()
         with self._lock:
             agents = {str(i): v.status(now) for i, v in self.agents.items()}
             pkt = msg.GcsStatusPacket(self.settings.name, self._next_seq(), self.epoch,
-                                      self.next_step - 1, agents, dict(self.rejects.counts))
+                                      self.next_step - 1, agents, dict(self.rejects.counts),
+                                      log=self._log_state())
         return msg.encode(pkt)
+
+    def _log_state(self) -> dict[str, Any]:
+        """The mission log's state (issue #13): degraded while writes fail, records pending."""
+        state = getattr(self.log, "state", None)
+        return state() if state is not None else {"degraded": False, "pending": 0}
+
+    def _flag_log(self, payload: bytes | None) -> bytes | None:
+        """A policy packet, flagged ``log.degraded`` while the mission log cannot be written."""
+        if payload is None or getattr(self.log, "degraded", None) is None:
+            return payload
+        return msg.with_log_degraded(payload)
 
     def _next_seq(self) -> int:
         self._seq += 1
@@ -599,7 +611,7 @@ class GroundStation:
                        latency_excl_solve_seconds=record["latency_excl_solve_seconds"],
                        deadline=self.settings.solve_deadline)
         for agent, payload in sorted(packets.items()):
-            self.transport.put(self.keys.policy(agent), payload)
+            self.transport.put(self.keys.policy(agent), self._flag_log(payload))
         if self.view is not None:
             miss = (f", marginalised over MAV{'/MAV'.join(map(str, record['missing']))}"
                     if record["missing"] else "")

@@ -262,6 +262,8 @@ class PolicyPacket:
     value: float = 0.0
     issued_at: float = 0.0
     gimbal_yaw_deg: tuple[float, ...] | None = None
+    #: the ground station's mission log cannot be written (optional field ``log``)
+    log_degraded: bool = False
     kind: str = field(default="policy", init=False)
 
     @property
@@ -277,6 +279,8 @@ class PolicyPacket:
         if self.gimbal_yaw_deg is not None:  # optional (sector mission): yaw of each action
             out["gimbal"] = {"version": SENSOR_FIELD_VERSION,
                              "yaw_deg": list(self.gimbal_yaw_deg)}
+        if self.log_degraded:
+            out["log"] = {"version": LOG_FIELD_VERSION, "degraded": True}
         return out
 
 
@@ -293,13 +297,19 @@ class GcsStatusPacket:
     agents: dict[str, dict[str, Any]]
     rejected: dict[str, int]
     agent: int = GCS_AGENT_ID
+    #: optional ``log`` field: ``{"degraded": bool, "pending": records not yet written}``
+    log: dict[str, Any] | None = None
     kind: str = field(default="gcs_status", init=False)
 
     def to_json(self) -> dict[str, Any]:
-        return _envelope(self) | {
+        out = _envelope(self) | {
             "epoch": self.epoch, "last_step": self.last_step, "agents": self.agents,
             "rejected": self.rejected,
         }
+        if self.log is not None:
+            out["log"] = {"version": LOG_FIELD_VERSION, "degraded": bool(self.log["degraded"]),
+                          "pending": int(self.log["pending"])}
+        return out
 
 
 Packet = HistoryPacket | StatusPacket | PolicyPacket | GcsStatusPacket
@@ -376,7 +386,11 @@ _FIELDS = {
     "gcs_status": _ENVELOPE | {"epoch", "last_step", "agents", "rejected"},
 }
 #: Fields a packet may carry or leave out (module docstring).
-_OPTIONAL = {"history": frozenset({"detections"}), "policy": frozenset({"gimbal"})}
+_OPTIONAL = {"history": frozenset({"detections"}), "policy": frozenset({"gimbal", "log"}),
+             "gcs_status": frozenset({"log"})}
+#: Version of the optional ``log`` field (policy and gcs_status packets, issue #13): the
+#: ground station's mission log state, ``{"version": 1, "degraded": bool[, "pending": n]}``.
+LOG_FIELD_VERSION = 1
 
 #: Bounds that keep a decoded packet usable (steps, epochs, policy sizes).
 MAX_STEP = 10**9
@@ -448,8 +462,9 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
         if not isinstance(rejected, dict) or not all(
                 isinstance(v, int) and not isinstance(v, bool) for v in rejected.values()):
             raise _bad("field 'rejected' must map reasons to counts")
+        log = _log_field(d["log"], {"version", "degraded", "pending"}) if "log" in d else None
         return GcsStatusPacket(mission, seq, _int(d, "epoch", -1), _int(d, "last_step", -1),
-                               dict(agents), dict(rejected))
+                               dict(agents), dict(rejected), log=log)
     if not 1 <= agent <= limits.n_agents:
         raise PacketError("unknown_agent", f"agent id {agent} is not one of 1..{limits.n_agents}")
     if key is not None:
@@ -517,9 +532,35 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
                 raise _bad(f"rules[{t}] holds {a!r:.20}, not an action 0..{n_act - 1}")
         rules.append(tuple(r))
     gimbal = _gimbal(d["gimbal"], n_act if limits.n_actions else None) if "gimbal" in d else None
+    log = _log_field(d["log"], {"version", "degraded"}) if "log" in d else None
     return PolicyPacket(mission, agent, seq, _int(d, "epoch", 0, MAX_STEP),
                         _int(d, "start_step", 0, MAX_STEP), n_o, tuple(rules),
-                        _float(d, "value"), _float(d, "issued_at"), gimbal)
+                        _float(d, "value"), _float(d, "issued_at"), gimbal,
+                        bool(log and log["degraded"]))
+
+
+def _log_field(v: object, fields: set[str]) -> dict[str, Any]:
+    """The optional ``log`` field (LOG_FIELD_VERSION): ``degraded`` a bool, ``pending`` ≥ 0."""
+    if not isinstance(v, dict):
+        raise _bad("field 'log' must be an object")
+    if v.get("version") != LOG_FIELD_VERSION or type(v.get("version")) is not int:
+        raise PacketError("version", f"log.version {v.get('version')!r:.20} is not "
+                          f"{LOG_FIELD_VERSION}")
+    _fields(v, fields)
+    if not isinstance(v["degraded"], bool):
+        raise _bad("field 'log.degraded' must be true or false")
+    out: dict[str, Any] = {"degraded": v["degraded"]}
+    if "pending" in fields:
+        out["pending"] = _int(v, "pending", 0)
+    return out
+
+
+def with_log_degraded(payload: bytes) -> bytes:
+    """An encoded policy packet with the optional ``log`` field saying the ground station's
+    mission log is degraded (the station adds it to what it publishes while writes fail)."""
+    d = json.loads(payload)
+    d["log"] = {"version": LOG_FIELD_VERSION, "degraded": True}
+    return json.dumps(d, separators=(",", ":"), allow_nan=False).encode()
 
 
 def _versioned(v: object, name: str, fields: set[str]) -> Mapping[str, Any]:

@@ -73,6 +73,9 @@ def _clean(value: Any) -> Any:  # noqa: ANN401
     return value
 
 
+#: The system calls the log writes with (tests replace them to inject ENOSPC / EIO).
+_os_write = os.write
+_os_fsync = os.fsync
 #: Seconds between two attempts to write the backlog while the log cannot be written.
 RETRY_INTERVAL = 0.25
 #: Most bytes of records kept in memory while the log cannot be written; beyond it new records
@@ -124,7 +127,7 @@ class MissionLog:
         self._sync = sync
         self._dirty = False
         self._seq = 0
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()
         self._report = report or _warn
         #: (seq, line) of the records not (completely) in the file yet, oldest first
         self._backlog: deque[tuple[int, bytes]] = deque()
@@ -192,7 +195,7 @@ class MissionLog:
         while self._backlog:
             seq, line = self._backlog[0]
             try:
-                n = os.write(self._fd, line[self._written:])
+                n = _os_write(self._fd, line[self._written:])
             except OSError as exc:
                 self._failed(exc)
                 return False
@@ -210,7 +213,7 @@ class MissionLog:
     def _fsync(self) -> None:
         assert self._fd is not None
         try:
-            os.fsync(self._fd)
+            _os_fsync(self._fd)
         except OSError as exc:
             self._failed_fsync = True
             self._failed(exc)
