@@ -5,8 +5,14 @@ station (``rhodec-gcs run``) as separate processes (:mod:`rhodec_mav.runtime.pro
 the mission, relays the ground station's live view and prints the summary beside a heuristic
 policy simulated in-process on the same seed, and the in-process simulator's run of the same
 planner (equal joint actions and total with exact solves). On a sector-tracking mission the
-comparison is the in-process experiment instead (:func:`sector_report`). Stops every process it
-started, also on Ctrl-C.
+comparison is the in-process experiment instead (:func:`sector_report`).
+
+Process faults (issue #13): SIGINT, SIGTERM and SIGHUP to the demo stop every child (SIGTERM to
+each by PID, SIGKILL after 3 s) and the demo exits 128 + the signal; a ``kill -9`` of the demo
+ends its children through ``PR_SET_PDEATHSIG`` (Linux, :mod:`rhodec_mav.runtime.processes`).
+The demo prints its children's PIDs (``demo: processes …``). A child that exits with an error
+while the mission runs (an agent whose signing key is missing, the SITL mock, the ground
+station) ends the demo at once with that child's error line, exit status 2.
 """
 
 from __future__ import annotations
@@ -14,11 +20,13 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import signal
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import replace
 from pathlib import Path
@@ -90,7 +98,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
                "--step-period", repr(cfg.step_period)]
     gcs_options = list(options) + (["--exact"] if args.exact else [])
     step_timeout = max(1.0, 3 * cfg.step_period)
-    with _workdir(args.workdir) as work:
+    with _workdir(args.workdir) as work, _forward_signals():
         endpoint = f"tcp/127.0.0.1:{free_port()}"
         log = work / "mission-log.jsonl"
         summary_path = work / "summary.json"
@@ -104,7 +112,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                           work / "ground-truth.jsonl")
                 gcs = procs.start("gcs", gcs_cmd(mission_path, endpoint, log, gcs_options + [
                     "--summary-json", str(summary_path)]), subprocess.PIPE)
-                relay = threading.Thread(target=_relay, args=(gcs.stdout, sys.stdout),
+                gcs_lines: deque[str] = deque(maxlen=50)
+                relay = threading.Thread(target=_relay, args=(gcs.stdout, sys.stdout, gcs_lines),
                                          daemon=True)
                 relay.start()
                 agent_logs = []
@@ -113,20 +122,21 @@ def cmd_demo(args: argparse.Namespace) -> int:
                     agent_logs.append(fh)
                     procs.start(f"agent {i}", agent_cmd(mission_path, i, port, endpoint, options),
                                 fh)
+                print("demo: processes " + ", ".join(f"{name}={proc.pid}" for name, proc
+                                                      in procs.procs), flush=True)
                 budget = 60.0 + cfg.steps * (cfg.step_period + 1.0)
-                try:
-                    code = gcs.wait(budget)
-                except subprocess.TimeoutExpired:
-                    raise RunError(f"the mission did not finish within {budget:g} s") from None
+                code = _wait_for_gcs(procs, gcs, budget, work, gcs_lines)
                 relay.join(5.0)
                 for name, proc in procs.procs:
                     if name.startswith("agent"):
                         with contextlib.suppress(subprocess.TimeoutExpired):
                             proc.wait(10.0)
-            except KeyboardInterrupt:
-                print("\ndemo: interrupted; stopping every process", file=sys.stderr, flush=True)
+            except (KeyboardInterrupt, _Signalled) as exc:
+                signum = exc.signum if isinstance(exc, _Signalled) else signal.SIGINT
+                print(f"\ndemo: {signal.Signals(signum).name}; stopping every process",
+                      file=sys.stderr, flush=True)
                 procs.stop_all()
-                return 130
+                return 128 + int(signum)
             finally:
                 procs.stop_all()
                 for fh in locals().get("agent_logs", []):
@@ -136,7 +146,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
                     print((work / f"agent-{i}.log").read_text(), end="")
         wall = time.monotonic() - t_start
         if code != 0 or not summary_path.exists():
-            raise RunError(f"the ground station exited with status {code}; see {work}")
+            why = _child_error("gcs", work, gcs_lines)
+            raise RunError(f"the ground station exited with status {code}"
+                           + (f": {why}" if why else f"; see {work}"))
         summary = json.loads(summary_path.read_text())
         if baseline is None:
             print()
@@ -195,10 +207,69 @@ def _workdir(path: str | None) -> Iterator[Path]:
             yield Path(tmp)
 
 
-def _relay(src: IO[str] | None, dst: IO[str]) -> None:
+class _Signalled(BaseException):
+    """SIGTERM or SIGHUP reached the demo (raised in the main thread, like KeyboardInterrupt)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+@contextlib.contextmanager
+def _forward_signals() -> Iterator[None]:
+    """SIGTERM and SIGHUP raise :class:`_Signalled` in the main thread, so the demo stops its
+    children (``finally: stop_all``) and exits 128 + signal; the previous handlers come back
+    afterwards."""
+    def handler(signum: int, frame: object) -> None:
+        raise _Signalled(signum)
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _child_error(name: str, work: Path, gcs_lines: deque[str]) -> str:
+    """The last error line a child wrote (its log file, or the relayed ground-station
+    output), or '' when there is none."""
+    lines: list[str] = list(gcs_lines) if name == "gcs" else []
+    if name.startswith("agent"):
+        path = work / f"agent-{name.split()[-1]}.log"
+        with contextlib.suppress(OSError):
+            with open(path, encoding="utf-8", errors="replace") as fh:
+                lines = list(deque(fh, maxlen=50))
+    errors = [ln.strip() for ln in lines if "error" in ln.lower()]
+    return errors[-1] if errors else (lines[-1].strip() if lines else "")
+
+
+def _wait_for_gcs(procs: Processes, gcs: subprocess.Popen[Any], budget: float, work: Path,
+                  gcs_lines: deque[str]) -> int:
+    """Wait up to ``budget`` s for the ground station; a child that exits with an error first
+    (an agent that cannot start, the SITL mock) is a :class:`RunError` with its error line."""
+    end = time.monotonic() + budget
+    while True:
+        try:
+            return gcs.wait(0.2)
+        except subprocess.TimeoutExpired:
+            pass
+        for name, proc in procs.procs:
+            code = proc.poll()
+            if proc is not gcs and code not in (None, 0):
+                why = _child_error(name, work, gcs_lines) or (
+                    "see its output above" if name == "sitl" else f"see {work}")
+                raise RunError(f"{name} exited with status {code}: {why}")
+        if time.monotonic() >= end:
+            raise RunError(f"the mission did not finish within {budget:g} s")
+
+
+def _relay(src: IO[str] | None, dst: IO[str], keep: deque[str] | None = None) -> None:
     if src is None:
         return
     for line in src:
+        if keep is not None:
+            keep.append(line)
         if line.startswith("distributed run:") or line.startswith("  "):
             if not line.startswith(("  plan", "  MAV", "  KF")):
                 continue  # the summary block: the demo prints it itself

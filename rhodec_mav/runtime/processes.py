@@ -4,7 +4,16 @@ ground station on loopback, each in its own session, and stop each by its PID.
 The demo (``rhodec-gcs demo``), the end-to-end and fault tests and the benchmarks start their
 processes with this toolkit. Every child gets ``PYTHONUNBUFFERED=1`` and this checkout on its
 ``PYTHONPATH``; :meth:`Processes.stop_all` sends SIGTERM, then SIGKILL after a grace period, to
-each child it started (never to a process group or by name).
+each child it started (never to a process group or by name), all at once so that stopping a
+whole run takes one grace period, not one per child.
+
+No orphans (issue #13): on Linux every child started from the main thread asks the kernel to
+send it SIGTERM when its parent dies (``prctl(PR_SET_PDEATHSIG, SIGTERM)`` through ctypes, set
+between fork and exec; a child whose parent is already gone at that point terminates itself),
+so even a ``kill -9`` of the demo or of a test ends its children, which handle SIGTERM by
+stopping cleanly. The signal follows the *thread* that started the child, so children started
+from another thread do not get it (they are stopped by :meth:`Processes.stop_all`). On other
+systems there is no such guard: stop the run with SIGTERM/SIGINT, which the demo forwards.
 """
 
 from __future__ import annotations
@@ -39,6 +48,33 @@ def python_cmd(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", module, *args]
 
 
+#: ``prctl`` option: the signal a process receives when its parent dies (linux/prctl.h).
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent() -> Any:  # noqa: ANN401
+    """A ``preexec_fn`` that makes the child receive SIGTERM when this process dies (Linux,
+    main thread only; module docstring), or None where that is not available."""
+    if not sys.platform.startswith("linux") or \
+            threading.current_thread() is not threading.main_thread():
+        return None
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)  # loaded before the fork
+        prctl = libc.prctl
+    except (OSError, AttributeError):
+        return None
+    parent = os.getpid()
+
+    def preexec() -> None:
+        prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        if os.getppid() != parent:  # the parent died before prctl took effect
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return preexec
+
+
 def stop_process(proc: subprocess.Popen[Any], grace: float = 3.0) -> None:
     """Stop one child by its PID: SIGTERM, then SIGKILL after ``grace`` seconds."""
     if proc.poll() is not None:
@@ -69,13 +105,29 @@ class Processes:
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH")
                                     else "")
         proc = subprocess.Popen(cmd, stdout=stdout, stderr=stderr, env=env,
-                                start_new_session=True, text=True)
+                                start_new_session=True, text=True,
+                                preexec_fn=_die_with_parent())  # noqa: PLW1509
         self.procs.append((name, proc))
         return proc
 
-    def stop_all(self) -> None:
-        for _, proc in reversed(self.procs):
-            stop_process(proc)
+    def stop_all(self, grace: float = 3.0) -> None:
+        """SIGTERM to every child still running (by PID), then SIGKILL to those still running
+        ``grace`` seconds later; returns once every child has been reaped."""
+        import time
+
+        running = [p for _, p in reversed(self.procs) if p.poll() is None]
+        for proc in running:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(proc.pid, signal.SIGTERM)
+        end = time.monotonic() + grace
+        for proc in running:
+            try:
+                proc.wait(max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(proc.pid, signal.SIGKILL)
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    proc.wait(grace)
 
     def __enter__(self) -> Processes:
         return self
