@@ -270,6 +270,10 @@ def cmd_status(args: argparse.Namespace) -> int:
     print(f"  rejected packets {sum(status.rejected.values())} "
           f"({', '.join(f'{k} {v}' for k, v in status.rejected.items() if v) or 'none'}); "
           f"tokens seen from here: {', '.join(k.rsplit('/', 1)[1] for k in alive) or 'none'}")
+    if status.log is not None:
+        print("  mission log: " + (f"DEGRADED (writes fail; {status.log['pending']} record(s) "
+                                   "kept in memory, retried)" if status.log["degraded"]
+                                   else "ok"))
     print(f"  {'agent':>5} {'alive':>5} {'epoch':>5} {'step':>5} {'history':>7} {'rule':>8} "
           f"{'packets':>7} {'age s':>6}")
     for aid, v in sorted(status.agents.items(), key=lambda kv: int(kv[0])):
