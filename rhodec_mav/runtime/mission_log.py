@@ -400,16 +400,15 @@ _RECORD_CHECKS: dict[str, dict[str, Any]] = {
 
 
 def check_record(rec: dict[str, Any]) -> str:
-    """'' when ``rec`` has a valid seq, kind and the fields its kind needs (types checked:
-    a step written as a string, a belief holding null are refused); else what is wrong."""
+    """'' when ``rec`` has a valid seq and kind and the fields of its kind that it has are of
+    the right type (a step written as a string, a belief holding null are refused); else
+    what is wrong."""
     if not _is_int(rec.get("seq")) or not isinstance(rec.get("kind"), str):
         return "seq must be an integer and kind a string"
     for key, ok in _RECORD_CHECKS.get(rec["kind"], {}).items():
         if key in rec and not ok(rec[key]):
             return f"field {key!r} = {json.dumps(rec[key])[:40]} has the wrong type"
-        if key not in rec and rec["kind"] != "header":
-            return f"field {key!r} is missing"
-    return ""
+    return ""  # (a missing field is for the reader to report: replay names it)
 
 
 def read_log(path: str | Path) -> tuple[list[dict[str, Any]], list[str]]:
