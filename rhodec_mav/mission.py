@@ -246,20 +246,21 @@ def load_mission(path: str | Path) -> Mission:
 
     ``path`` may also name a packaged mission (:func:`resolve_mission`).
     """
-    from rhodec_mav.errors import InputTooLarge, read_bounded
     from rhodec_mav.missions import mission_names
 
     path = resolve_mission(path)
     try:
-        data = read_bounded(path, "mission file", MAX_MISSION_BYTES)
+        with open(path, "rb") as fh:  # bounded before reading: /dev/zero is refused
+            data = fh.read(MAX_MISSION_BYTES + 1)
     except FileNotFoundError:
         raise MissionError(
             f"{path}: no such mission file (packaged missions: {', '.join(mission_names())})"
         ) from None
     except OSError as exc:
         raise MissionError(f"{path}: cannot read ({exc.strerror})") from None
-    except InputTooLarge as exc:
-        raise MissionError(str(exc)) from None
+    if len(data) > MAX_MISSION_BYTES:
+        raise MissionError(f"{path}: mission file larger than {MAX_MISSION_BYTES >> 20} MiB; "
+                           "refused")
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:

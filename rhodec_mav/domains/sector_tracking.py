@@ -194,7 +194,9 @@ def _check_finite_fields(params: object) -> None:
 
 def _coerce(key: str, value: object, where: str) -> object:
     def num(x: object) -> float:
-        if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+        if isinstance(x, bool) or not isinstance(x, int | float):
+            raise ModelError(f"{where}.{key}: expected a number, got {x!r}")
+        if not math.isfinite(x):
             raise ModelError(f"{where}.{key}: expected a finite number, got {x!r}")
         return float(x)
 
