@@ -11,7 +11,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from rhodec_mav.errors import user_errors
+from rhodec_mav.errors import one_line_error, user_errors
 
 #: Modules that add subcommands, in --help order.
 COMMAND_MODULES = (
@@ -109,6 +109,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         for name in COMMAND_MODULES:
             _register(sub, name)
         _add_log_options(sub)
+        one_line_error(parser)
         return parser
     chosen = _chosen_command(argv)
     registered: set[str] = set()
@@ -122,6 +123,7 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         sub.add_parser(command, help=help_line)
         registered.add(command)
     _add_log_options(sub)
+    one_line_error(parser)  # a bad argument: one line, exit 2 (no usage block)
     return parser
 
 

@@ -185,6 +185,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     else:
         log = MissionLog(log_path, sync="batch")
     previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    previous_hup = signal.signal(signal.SIGHUP, lambda *_: stop.set())
     try:
         with log, \
                 ZenohTransport(listen, args.connect, zcfg or None) as zt, \
@@ -220,6 +221,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 130
     finally:
         signal.signal(signal.SIGTERM, previous)
+        signal.signal(signal.SIGHUP, previous_hup)
+    lost = log.state()
+    if lost["pending"] or lost["dropped"]:  # the one-line report came from MissionLog.close
+        if summary is not None:
+            print(format_summary(summary), flush=True)
+        return 1
     if summary is None:
         why = "stopped" if stop.is_set() else f"mission not over after {timeout:g} s"
         log.error("%s at step %d of %d; log %s", why, gs.next_step, s.steps, log_path,
@@ -227,7 +234,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         return 1
     print(format_summary(summary), flush=True)
     if args.summary_json:
-        Path(args.summary_json).write_text(json.dumps(summary, indent=1))
+        try:
+            Path(args.summary_json).write_text(json.dumps(summary, indent=1))
+        except OSError as exc:
+            raise RunError(f"--summary-json {args.summary_json}: cannot write "
+                           f"({exc.strerror or exc})") from None
     return 0
 
 
@@ -293,6 +304,10 @@ def cmd_status(args: argparse.Namespace) -> int:
     print(f"  rejected packets {sum(status.rejected.values())} "
           f"({', '.join(f'{k} {v}' for k, v in status.rejected.items() if v) or 'none'}); "
           f"tokens seen from here: {', '.join(k.rsplit('/', 1)[1] for k in alive) or 'none'}")
+    if status.log is not None:
+        print("  mission log: " + (f"DEGRADED (writes fail; {status.log['pending']} record(s) "
+                                   "kept in memory, retried)" if status.log["degraded"]
+                                   else "ok"))
     print(f"  {'agent':>5} {'alive':>5} {'epoch':>5} {'step':>5} {'history':>7} {'rule':>8} "
           f"{'packets':>7} {'age s':>6}")
     for aid, v in sorted(status.agents.items(), key=lambda kv: int(kv[0])):

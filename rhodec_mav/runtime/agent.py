@@ -112,6 +112,8 @@ class Agent:
         self.camera = camera_actions(self.model)[self.i]
         self.policy: msg.PolicyPacket | None = None
         self.pending: dict[int, msg.PolicyPacket] = {}
+        #: the last policy packet said the ground station's mission log is degraded
+        self.gcs_log_degraded = False
         self.entries: dict[int, msg.HistoryEntry | None] = {}
         self.reports: dict[int, msg.SensorReport] = {}  # sensor reports (sector mission)
         self.first_step: int | None = None
@@ -159,6 +161,10 @@ class Agent:
         assert isinstance(pkt, msg.PolicyPacket)
         if pkt.agent != self.id:
             return
+        if pkt.log_degraded != self.gcs_log_degraded:  # issue #13: told by the policy packets
+            self.gcs_log_degraded = pkt.log_degraded
+            self._say("the ground station's mission log cannot be written; it keeps planning"
+                      if pkt.log_degraded else "the ground station's mission log is writable")
         if self.key is not None:
             if pkt.incarnation < self.gcs_incarnation:
                 return  # an earlier incarnation of the ground station (before its restart)
@@ -541,6 +547,8 @@ class Agent:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from rhodec_mav.errors import bounded_int, finite_float
+
     p = argparse.ArgumentParser(
         prog="rhodec-agent",
         description=(
@@ -567,10 +575,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--radar-component", type=int, default=1, metavar="ID",
                    help="component that switches the radar relay and measures (default 1, "
                         "the autopilot; e.g. a companion radar process on PX4)")
-    p.add_argument("--command-timeout", type=float, default=None, metavar="SECONDS",
+    p.add_argument("--command-timeout", type=finite_float(0.0, 3600.0, lo_open=True),
+                   default=None, metavar="SECONDS",
                    help="wait for one COMMAND_ACK before retransmitting (default: the "
                         "mission's runtime.command_timeout)")
-    p.add_argument("--command-retries", type=int, default=None, metavar="N",
+    p.add_argument("--command-retries", type=bounded_int(0, 1000), default=None, metavar="N",
                    help="retransmissions of a command after the first (default: the mission's "
                         "runtime.command_retries)")
     p.add_argument("--backend", choices=("pymavlink", "mavsdk"), default=None,
@@ -592,7 +601,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "--startup-timeout for the file)")
     p.add_argument("--signing-key", metavar="FILE", default=None,
                    help="MAVLink 2 signing key file (default: the mission's runtime.signing_key)")
-    p.add_argument("--heartbeat-timeout", type=float, default=3.0, metavar="SECONDS",
+    p.add_argument("--heartbeat-timeout", type=finite_float(0.0, 3600.0, lo_open=True),
+                   default=3.0, metavar="SECONDS",
                    help="report the vehicle's link LOST after this long without its "
                         "HEARTBEAT (default 3)")
     p.add_argument("--quiet", action="store_true", help="do not log one line per step")
@@ -602,6 +612,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", metavar="DIR", default=None,
                    help="also log to DIR/agent-<N>.log (e.g. the mission log's directory; "
                         "--log-file names the file instead)")
+    from rhodec_mav.errors import one_line_error
+
+    one_line_error(p)  # a bad argument: one line, exit 2 (no usage block)
     return p
 
 

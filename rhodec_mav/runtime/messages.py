@@ -277,6 +277,8 @@ class PolicyPacket:
     gimbal_yaw_deg: tuple[float, ...] | None = None
     instance: str = ""
     incarnation: int = 0
+    #: the ground station's mission log cannot be written (optional field ``log``)
+    log_degraded: bool = False
     kind: str = field(default="policy", init=False)
 
     @property
@@ -292,6 +294,8 @@ class PolicyPacket:
         if self.gimbal_yaw_deg is not None:  # optional (sector mission): yaw of each action
             out["gimbal"] = {"version": SENSOR_FIELD_VERSION,
                              "yaw_deg": list(self.gimbal_yaw_deg)}
+        if self.log_degraded:
+            out["log"] = {"version": LOG_FIELD_VERSION, "degraded": True}
         return out
 
 
@@ -310,13 +314,19 @@ class GcsStatusPacket:
     agent: int = GCS_AGENT_ID
     instance: str = ""
     incarnation: int = 0
+    #: optional ``log`` field: ``{"degraded": bool, "pending": records not yet written}``
+    log: dict[str, Any] | None = None
     kind: str = field(default="gcs_status", init=False)
 
     def to_json(self) -> dict[str, Any]:
-        return _envelope(self) | {
+        out = _envelope(self) | {
             "epoch": self.epoch, "last_step": self.last_step, "agents": self.agents,
             "rejected": self.rejected,
         }
+        if self.log is not None:
+            out["log"] = {"version": LOG_FIELD_VERSION, "degraded": bool(self.log["degraded"]),
+                          "pending": int(self.log["pending"])}
+        return out
 
 
 Packet = HistoryPacket | StatusPacket | PolicyPacket | GcsStatusPacket
@@ -405,8 +415,11 @@ _FIELDS = {
 #: (required by a receiver that checks them, :func:`decode` ``auth``) and the sensor fields.
 _AUTH_FIELDS = frozenset({"instance", "incarnation", "mac"})
 _OPTIONAL = {"history": frozenset({"detections"}) | _AUTH_FIELDS,
-             "policy": frozenset({"gimbal"}) | _AUTH_FIELDS,
-             "status": _AUTH_FIELDS, "gcs_status": _AUTH_FIELDS}
+             "policy": frozenset({"gimbal", "log"}) | _AUTH_FIELDS,
+             "status": _AUTH_FIELDS, "gcs_status": frozenset({"log"}) | _AUTH_FIELDS}
+#: Version of the optional ``log`` field (policy and gcs_status packets, issue #13): the
+#: ground station's mission log state, ``{"version": 1, "degraded": bool[, "pending": n]}``.
+LOG_FIELD_VERSION = 1
 
 #: Bounds that keep a decoded packet usable (steps, epochs, policy sizes).
 MAX_STEP = 10**9
@@ -483,9 +496,10 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
                 isinstance(v, int) and not isinstance(v, bool) for v in rejected.values()):
             raise _bad("field 'rejected' must map reasons to counts")
         instance, incarnation = _authenticate(d, auth)
+        log = _log_field(d["log"], {"version", "degraded", "pending"}) if "log" in d else None
         return GcsStatusPacket(mission, seq, _int(d, "epoch", -1), _int(d, "last_step", -1),
                                dict(agents), dict(rejected), instance=instance,
-                               incarnation=incarnation)
+                               incarnation=incarnation, log=log)
     if not 1 <= agent <= limits.n_agents:
         raise PacketError("unknown_agent", f"agent id {agent} is not one of 1..{limits.n_agents}")
     if key is not None:
@@ -556,9 +570,11 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
                 raise _bad(f"rules[{t}] holds {a!r:.20}, not an action 0..{n_act - 1}")
         rules.append(tuple(r))
     gimbal = _gimbal(d["gimbal"], n_act if limits.n_actions else None) if "gimbal" in d else None
+    log = _log_field(d["log"], {"version", "degraded"}) if "log" in d else None
     return PolicyPacket(mission, agent, seq, _int(d, "epoch", 0, MAX_STEP),
                         _int(d, "start_step", 0, MAX_STEP), n_o, tuple(rules),
-                        _float(d, "value"), _float(d, "issued_at"), gimbal, **tag)
+                        _float(d, "value"), _float(d, "issued_at"), gimbal,
+                        bool(log and log["degraded"]), **tag)
 
 
 def _authenticate(d: Mapping[str, Any], auth: PacketAuth | None) -> tuple[str, int]:
@@ -582,6 +598,22 @@ def _authenticate(d: Mapping[str, Any], auth: PacketAuth | None) -> tuple[str, i
             raise PacketError("unauthenticated", "packet MAC does not verify with the mission "
                               "key")
     return instance, incarnation
+
+
+def _log_field(v: object, fields: set[str]) -> dict[str, Any]:
+    """The optional ``log`` field (LOG_FIELD_VERSION): ``degraded`` a bool, ``pending`` ≥ 0."""
+    if not isinstance(v, dict):
+        raise _bad("field 'log' must be an object")
+    if v.get("version") != LOG_FIELD_VERSION or type(v.get("version")) is not int:
+        raise PacketError("version", f"log.version {v.get('version')!r:.20} is not "
+                          f"{LOG_FIELD_VERSION}")
+    _fields(v, fields)
+    if not isinstance(v["degraded"], bool):
+        raise _bad("field 'log.degraded' must be true or false")
+    out: dict[str, Any] = {"degraded": v["degraded"]}
+    if "pending" in fields:
+        out["pending"] = _int(v, "pending", 0)
+    return out
 
 
 def _versioned(v: object, name: str, fields: set[str]) -> Mapping[str, Any]:
