@@ -574,7 +574,7 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
     return PolicyPacket(mission, agent, seq, _int(d, "epoch", 0, MAX_STEP),
                         _int(d, "start_step", 0, MAX_STEP), n_o, tuple(rules),
                         _float(d, "value"), _float(d, "issued_at"), gimbal,
-                        bool(log and log["degraded"]), **tag)
+                        log_degraded=bool(log and log["degraded"]), **tag)
 
 
 def _authenticate(d: Mapping[str, Any], auth: PacketAuth | None) -> tuple[str, int]:
