@@ -12,7 +12,7 @@
     seed = 0
 
     [planner]
-    name = "maa_star"             # maa_star | brute_force
+    name = "maa_star"             # maa_star | brute_force | auto | jesp
     heuristic = "auto"            # auto | mpomdp | qbg | hybrid | grid | mdp
 
     [domain]
@@ -50,7 +50,7 @@ FALLBACKS = (
     "turn_taking_rc",
     "first_action",
 )
-PLANNERS = ("maa_star", "brute_force")
+PLANNERS = ("maa_star", "brute_force", "auto", "jesp")
 
 _MISSION_KEYS: dict[str, type | tuple[type, ...]] = {
     "name": str,
@@ -168,11 +168,16 @@ class Mission:
     extra: dict[str, object] = field(default_factory=dict)
 
     def planner(self) -> object:
-        """A fresh planner as configured (``MAAStar`` or ``BruteForce``)."""
-        from rhodec_mav.planners import BruteForce, MAAStar
+        """A fresh planner as configured (``MAAStar``, ``BruteForce``, ``JESP`` or
+        ``AutoPlanner``: JESP's answer, then MAA* from it within the deadline)."""
+        from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar
 
         if self.planner_name == "brute_force":
             return BruteForce()
+        if self.planner_name == "auto":
+            return AutoPlanner(heuristic=self.heuristic)
+        if self.planner_name == "jesp":
+            return JESP()
         return MAAStar(heuristic=self.heuristic)
 
     def with_objective(self, objective: str | Objective) -> Mission:

@@ -199,9 +199,15 @@ def state_listing(model: RhoDecPOMDP, limit: int = 32) -> str:
 
 
 def make_planner(name: str, heuristic: str) -> object:
-    from rhodec_mav.planners import BruteForce, MAAStar
+    from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar
 
-    return BruteForce() if name == "brute_force" else MAAStar(heuristic=heuristic)
+    if name == "brute_force":
+        return BruteForce()
+    if name == "jesp":
+        return JESP()
+    if name == "auto":
+        return AutoPlanner(heuristic=heuristic)
+    return MAAStar(heuristic=heuristic)
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
@@ -343,8 +349,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_target_options(p)
     p.add_argument(
         "--planner",
-        choices=("maa_star", "brute_force"),
-        help="planner (default: the mission's, else maa_star)",
+        choices=("maa_star", "brute_force", "auto", "jesp"),
+        help="planner (default: the mission's, else maa_star); jesp: approximate, alternating "
+        "best responses with a certified gap; auto: jesp's answer, then maa_star from it",
     )
     p.add_argument(
         "--heuristic",

@@ -79,8 +79,9 @@ MAX_POLICY_ENTRIES = 1 << 20
 MAX_JOINT_HISTORIES = 1 << 24
 
 
-def check_size(model: RhoDecPOMDP, horizon: int) -> None:
-    """Refuse, at once and in one line, a horizon whose policies cannot be represented.
+def check_size(model: RhoDecPOMDP, horizon: int, joint: bool = True) -> None:
+    """Refuse, at once and in one line, a horizon whose policies cannot be represented
+    (and, with ``joint``, whose joint histories exact evaluation cannot enumerate).
 
     Works in logarithms first, so that a horizon of 10⁹ costs no more than one of 10."""
     for i, z in enumerate(model.n_observations):
@@ -98,7 +99,7 @@ def check_size(model: RhoDecPOMDP, horizon: int) -> None:
                 f"would have {entries} decision-rule entries (|Z| = {z}); at most "
                 f"{MAX_POLICY_ENTRIES} are supported")
     log_joint = (horizon - 1) * sum(math.log2(z) for z in model.n_observations)
-    if log_joint > math.log2(MAX_JOINT_HISTORIES) + 1e-9:
+    if joint and log_joint > math.log2(MAX_JOINT_HISTORIES) + 1e-9:
         raise PlannerError(
             f"horizon {horizon} is too large for this model: about 2^{log_joint:.0f} joint "
             f"observation histories at the last stage, at most {MAX_JOINT_HISTORIES} are "
@@ -120,7 +121,9 @@ def solve(
     if deadline is not None and not deadline > 0:
         raise PlannerError(f"deadline must be a positive number of seconds, got {deadline!r}")
     horizon = check_horizon(horizon)
-    check_size(model, horizon)
+    # a planner that never enumerates joint histories (``enumerates_joint_histories =
+    # False``: it values big problems by Monte Carlo) is not held to their limit
+    check_size(model, horizon, getattr(planner, "enumerates_joint_histories", True))
     if b0 is None:
         b = model.b0
     else:

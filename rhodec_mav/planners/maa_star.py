@@ -206,8 +206,12 @@ class MAAStar:
 
     # ---------------------------------------------------------------------------------
     def solve(
-        self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
+        self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None,
+        incumbent: tuple[JointPolicy, float] | None = None,
     ) -> Solution:
+        """``incumbent``: a complete joint policy and its exact value (e.g. an approximate
+        planner's answer) that the search starts from as its best so far: it prunes with
+        it and returns it when it finds nothing better (``stats["incumbent"]``)."""
         start = time.perf_counter()
         stop_at = None if deadline is None else start + float(deadline)
         n, h, gamma = model.n_agents, horizon, model.discount
@@ -229,7 +233,7 @@ class MAAStar:
             tuple(() for _ in range(n)),
             tuple(() for _ in range(n)),
         )
-        best_value = -math.inf
+        best_value = -math.inf if incumbent is None else float(incumbent[1])
         best: SearchNode | None = None
         best_rules: tuple[tuple[np.ndarray, ...], ...] | None = None
         heap: list[tuple[float, int, int, SearchNode]] = []
@@ -242,9 +246,9 @@ class MAAStar:
             if self._completes(model, root, h):
                 res = self._complete(model, bound, root, h, gamma, best_value, bg_stats)
                 stats["bg_solves"] = 1
-                assert res is not None
-                best_value, best_rules = res
-                best = root
+                if res is not None:
+                    best_value, best_rules = res
+                    best = root
                 root_bound = best_value
             else:
                 if self.heuristic == "auto":
@@ -290,7 +294,7 @@ class MAAStar:
                     continue
                 if best_rules is None and child.stage == h - 2:
                     first = self._first_incumbent(model, bound, child, gamma)
-                    if first is not None:
+                    if first is not None and first[0] > best_value:
                         best_value, best_rules = first
                         best = child
                         stats["first_incumbent"] = best_value
@@ -317,7 +321,10 @@ class MAAStar:
                 upper = min(upper, self._cheap_root_bound(model, h, b0))
         else:
             upper = best_value
-        if best_rules is None or best is None:
+        if (best_rules is None or best is None) and incumbent is not None:
+            policy, value = incumbent[0], best_value
+            stats["incumbent"] = "kept"
+        elif best_rules is None or best is None:
             policy, value = self._fallback(model, h, b0, stats)
             stats["fallback"] = "constant joint action"
         else:

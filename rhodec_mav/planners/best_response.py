@@ -1,0 +1,168 @@
+"""Exact best response of one agent to the others' fixed policy trees (belief-dependent reward).
+
+Fix the local policies π^{−i} of every agent but i. Agent i's problem is a POMDP over the
+extended state (θ^{−i}, s) — the others' observation histories (their policy nodes) and the
+world state — whose reward depends on the joint belief. Its sufficient statistic at its own
+action-observation history ψ^i_t = (a^i_0, z^i_1, …, a^i_{t−1}, z^i_t) is the joint mass
+
+    M_ψ[θ^{−i}, s] = P(ψ^i, θ^{−i}_t, s_t | π^{−i}, b0),
+
+exactly the rows P(θ, ·) of the joint histories θ = (θ^i, θ^{−i}) that pass through ψ. Its
+stage reward with action a^i is (γ^t omitted)
+
+    r(M_ψ, a^i) = Σ_{θ^{−i}} Σ_s M_ψ[θ^{−i}, s] R(s, (a^i, π^{−i}(θ^{−i})))
+                  − α·[per-step] Σ_{θ^{−i}} G(M_ψ[θ^{−i}, ·]),     G(m) = |m|·g(m/|m|),
+
+so the expected belief-dependent reward is exact (ρ enters through the joint beliefs b_θ, not
+through agent i's own belief). The best response is the tree dynamic programme over ψ
+
+    V_h(ψ)  = −α·[terminal] Σ_{θ^{−i}} G(M_ψ[θ^{−i}, ·]),
+    V_t(ψ)  = max_{a^i} [ r(M_ψ, a^i) + γ Σ_{z^i} V_{t+1}(ψ a^i z^i) ],
+
+and V_0(ψ_0) is the value of the best joint policy (δ^i, π^{−i}) over every local policy δ^i
+of agent i. The node count at stage t is (|A_i|·|Z_i|)^t, each with Π_{j≠i} |Z_j|^t rows of
+|S| masses: :func:`best_response_floats` gives the size, and :func:`best_response` refuses
+(returns None) past ``max_floats``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.planners.errors import DeadlineReached
+from rhodec_mav.policy import JointPolicy, LocalPolicy
+
+#: Default most floats held by one best response (masses of one stage and its children).
+BR_MAX_FLOATS = 1 << 24
+
+
+def best_response_floats(model: RhoDecPOMDP, agent: int, horizon: int) -> int:
+    """Floats of the largest stage of agent ``agent``'s best response: the children of stage
+    h − 2 (stage h − 1's masses), (|A_i|·|Z|)^(h−1)·|S| with |Z| the joint observations —
+    one stage further when a terminal term is charged (computed in chunks, so counted once)."""
+    per_stage = model.n_actions[agent] * model.n_joint_observations
+    return per_stage ** max(0, horizon - 1) * model.n_states
+
+
+def _others_actions(model: RhoDecPOMDP, policy: JointPolicy, agent: int, t: int) -> np.ndarray:
+    """Σ_{j≠i} a^j(θ^j)·stride_j over the others' joint history rows (others in agent order,
+    last fastest): the joint action index less agent i's part."""
+    strides = [math.prod(model.n_actions[j + 1 :]) for j in range(model.n_agents)]
+    base = np.zeros(1, dtype=np.int64)
+    for j in range(model.n_agents):
+        if j == agent:
+            continue
+        rule = policy.local[j].rules[t] * strides[j]
+        base = (base[:, None] + rule[None, :]).reshape(-1)
+    return base
+
+
+def _children(model: RhoDecPOMDP, M: np.ndarray, joint: np.ndarray, agent: int,
+              t: int) -> np.ndarray:
+    """Successor masses of nodes ``M[N, R, S]`` under joint actions ``joint[R]`` (one a^i):
+    returns ``[N, Z_i, R', S]`` with R' the others' histories at t + 1 (h·|Z_j| + z_j)."""
+    n = model.n_agents
+    N, R, S = M.shape
+    Z = model.n_joint_observations
+    out = np.empty((N, R, Z * S))
+    kernel = model.TO.reshape(model.n_joint_actions, S, Z * S)
+    for a in np.unique(joint):
+        rows = np.flatnonzero(joint == a)
+        out[:, rows] = M[:, rows] @ kernel[a]
+    others = [j for j in range(n) if j != agent]
+    hist = [model.n_observations[j] ** t for j in others]
+    out = out.reshape(N, *hist, *model.n_observations, S)
+    # axes: 0 node, 1..k others' histories, k+1..k+n joint observation parts, last state
+    k = len(others)
+    order = [0, 1 + k + agent]
+    for pos, j in enumerate(others):
+        order += [1 + pos, 1 + k + j]
+    order.append(1 + k + n)
+    out = out.transpose(order)
+    r_next = math.prod(h * model.n_observations[j] for h, j in zip(hist, others, strict=True))
+    return out.reshape(N, model.n_observations[agent], r_next, S)
+
+
+def best_response(
+    model: RhoDecPOMDP,
+    policy: JointPolicy,
+    agent: int,
+    b0: np.ndarray,
+    *,
+    max_floats: int = BR_MAX_FLOATS,
+    stop_at: float | None = None,
+) -> tuple[LocalPolicy, float] | None:
+    """Agent ``agent``'s best local policy against ``policy``'s others, and the joint value.
+
+    Parameters
+    ----------
+    model, policy, b0 : the problem, the joint policy whose other agents are kept, b0
+    agent : i (0-based)
+    max_floats : refuse (return None) when :func:`best_response_floats` exceeds it
+    stop_at : ``time.perf_counter()`` after which :class:`DeadlineReached` is raised
+
+    Returns ``(δ^i, V(δ^i, π^{−i}))`` (module docstring) or None when too large. Among equal
+    values the lower action index is kept, so the answer is deterministic.
+    """
+    h = policy.horizon
+    if best_response_floats(model, agent, h) > max_floats:
+        return None
+    gamma, alpha = model.discount, model.alpha
+    per_step = bool(alpha) and model.objective.per_step
+    terminal = bool(alpha) and model.objective.terminal
+    Ai, Zi = model.n_actions[agent], model.n_observations[agent]
+    stride_i = math.prod(model.n_actions[agent + 1 :])
+    M = np.asarray(b0, dtype=float).reshape(1, 1, -1)
+    lins: list[np.ndarray] = []  # [N_t, A_i]: linear reward of each action
+    costs: list[np.ndarray] = []  # [N_t]: α Σ G at the node (per-step objective)
+    term = None  # [N_{h−1}, A_i]: Σ_{z^i} terminal costs of the children
+    for t in range(h):
+        if stop_at is not None and time.perf_counter() > stop_at:
+            raise DeadlineReached
+        base = _others_actions(model, policy, agent, t)
+        N, R, S = M.shape
+        MR = M.reshape(N * R, S) @ model.R  # [N·R, A]
+        lin = np.empty((N, Ai))
+        for ai in range(Ai):
+            joint = base + ai * stride_i
+            lin[:, ai] = MR.reshape(N, R, -1)[:, np.arange(R), joint].sum(axis=1)
+        lins.append(lin)
+        costs.append(model.belief_cost(M).sum(axis=1) if per_step else np.zeros(N))
+        if t + 1 < h:
+            kids = [_children(model, M, base + ai * stride_i, agent, t) for ai in range(Ai)]
+            M = np.stack(kids, axis=1)  # [N, A_i, Z_i, R', S]
+            M = M.reshape(N * Ai * Zi, M.shape[3], S)
+        elif terminal:
+            term = np.zeros((N, Ai))
+            step = max(1, max_floats // max(1, 2 * R * model.n_joint_observations * S))
+            for c in range(0, N, step):
+                if stop_at is not None and time.perf_counter() > stop_at:
+                    raise DeadlineReached
+                for ai in range(Ai):
+                    kid = _children(model, M[c : c + step], base + ai * stride_i, agent, t)
+                    term[c : c + step, ai] = model.belief_cost(kid).sum(axis=(1, 2))
+    # backward pass: V_t[node]; best[t][node] = argmax action
+    V = np.zeros(lins[-1].shape[0])
+    best: list[np.ndarray] = [np.empty(0, dtype=np.int64)] * h
+    for t in range(h - 1, -1, -1):
+        q = lins[t].copy()
+        if t == h - 1:
+            if term is not None:
+                q -= gamma * term
+        else:
+            q += gamma * V.reshape(-1, Ai, Zi).sum(axis=2)
+        best[t] = np.argmax(q, axis=1)
+        V = q[np.arange(q.shape[0]), best[t]] - costs[t]
+    value = float(V[0])
+    # forward pass: the rule at each own observation history follows the chosen actions
+    rules = []
+    node = np.zeros(1, dtype=np.int64)
+    for t in range(h):
+        act = best[t][node]
+        rules.append(act.copy())
+        node = ((node * Ai + act)[:, None] * Zi + np.arange(Zi)[None, :]).reshape(-1)
+    return LocalPolicy(tuple(rules), Zi), value

@@ -1,0 +1,304 @@
+"""JESP: an anytime approximate planner by alternating exact best responses, with a certified gap.
+
+Joint Equilibrium-based Search for Policies (Nair et al., IJCAI 2003), for belief-dependent
+rewards: from a start joint policy π, agent i's local policy is replaced by its exact best
+response to the others' fixed trees (:func:`~rhodec_mav.planners.best_response.best_response`,
+which charges −α g(b_θ) at the joint beliefs exactly), agent after agent, until a full round
+improves no agent by more than ``tol``; V never decreases, so this ends at a Nash
+equilibrium of the team (a local optimum). Starts, in order: the paper's heuristic
+policies (:mod:`~rhodec_mav.planners.baselines`, when the agents have ``camera`` and
+``radar`` actions), a greedy one (every agent keeps the joint action that is best by the MDP
+Q-value at b0) and seeded random joint policies; with a deadline more random restarts run
+until it, without one ``restarts`` of them. The best policy over all starts is kept.
+
+Its answer is a :class:`~rhodec_mav.planners.base.Solution` whose
+
+* ``value`` is the exact V(π) (:func:`~rhodec_mav.policy.evaluate_batch`) when the joint
+  histories of the evaluation are at most ``EXACT_EVAL_HISTORIES``, else the mean of
+  ``episodes`` seeded Monte-Carlo returns (:func:`~rhodec_mav.policy.simulate`, exact joint
+  beliefs for ρ), ``stats["value_method"]`` and ``stats["value_ci95"]`` say which;
+* ``upper_bound`` is an admissible bound at b0 (:func:`certified_bound`): the exact MPOMDP
+  bound of :mod:`~rhodec_mav.planners.bounds` when its belief tree is small enough
+  (:func:`~rhodec_mav.planners.bounds.count_backups`), else exact backups near the root and
+  the hybrid bound at the leaves (:func:`tree_bound`); ``stats["bound"]`` names it. ``gap`` = bound − value.
+
+Where a best response is too large (:func:`best_response_floats` above ``max_floats``) the
+agent keeps its start policy: the answer is then the best start.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.planners.base import PlannerError, Solution
+from rhodec_mav.planners.best_response import BR_MAX_FLOATS, best_response, best_response_floats
+from rhodec_mav.planners.errors import DeadlineReached
+from rhodec_mav.policy import (
+    JointPolicy,
+    LocalPolicy,
+    constant_policy,
+    evaluate_batch,
+    simulate,
+)
+
+#: Exact evaluation up to this many joint histories at the deepest stage it reaches.
+EXACT_EVAL_HISTORIES = 1 << 18
+#: Monte-Carlo episodes when the value cannot be computed exactly.
+MC_EPISODES = 2000
+#: Floats the upper bound's belief backups may touch (sets the exact part's size).
+BOUND_FLOATS = 1 << 24
+#: Rounds of best responses per start at most (each round: one best response per agent).
+MAX_ROUNDS = 50
+
+
+def _eval_depth(model: RhoDecPOMDP, horizon: int) -> int:
+    return horizon if model.alpha and model.objective.terminal else horizon - 1
+
+
+def exact_evaluation_fits(model: RhoDecPOMDP, horizon: int) -> bool:
+    """Whether :func:`~rhodec_mav.policy.evaluate_batch` enumerates at most
+    ``EXACT_EVAL_HISTORIES`` joint histories for this horizon."""
+    log = _eval_depth(model, horizon) * math.log2(model.n_joint_observations)
+    return log <= math.log2(EXACT_EVAL_HISTORIES) + 1e-9
+
+
+def value_of(
+    model: RhoDecPOMDP, policy: JointPolicy, b0: np.ndarray, episodes: int = MC_EPISODES,
+    seed: int = 0,
+) -> tuple[float, dict[str, float | int | str]]:
+    """V(π) exactly where it fits, else a seeded Monte-Carlo mean with a 95 % interval."""
+    if exact_evaluation_fits(model, policy.horizon):
+        return evaluate_batch(model, [policy], b0)[0].value, {"value_method": "exact"}
+    returns = simulate(model, policy, episodes, seed=seed, b0=b0)
+    half = 1.96 * float(returns.std(ddof=1)) / math.sqrt(len(returns)) if len(returns) > 1 else 0
+    return float(returns.mean()), {
+        "value_method": f"monte-carlo ({episodes} episodes, seed {seed})",
+        "value_ci95": half,
+    }
+
+
+def certified_bound(
+    model: RhoDecPOMDP, horizon: int, b0: np.ndarray, stop_at: float | None = None,
+    max_floats: int = BOUND_FLOATS,
+) -> tuple[float, str]:
+    """An admissible upper bound on the optimal value at b0 and its name.
+
+    The exact centralized (MPOMDP) bound of :mod:`~rhodec_mav.planners.bounds` when its
+    belief tree needs at most ``max_floats`` / (|A|·|Z|·|S|) backups
+    (:func:`~rhodec_mav.planners.bounds.count_backups`) and finishes before ``stop_at``;
+    otherwise :func:`tree_bound`: the exact backups for the first D levels of the belief tree
+    and the hybrid bound of depth K (exact for the last K steps from point beliefs, MDP
+    backups before) at its leaves, D and K the largest that fit ``max_floats``.
+    """
+    from rhodec_mav.planners.bounds import count_backups, make_bound
+
+    b = np.asarray(b0, dtype=float)[None]
+    per_backup = model.n_joint_actions * model.n_joint_observations * model.n_states
+    max_backups = max(1, max_floats // per_backup)
+    try:
+        if count_backups(model, b0, horizon, max_backups, stop_at) <= max_backups:
+            bound = make_bound("mpomdp", model)
+            bound.stop_at = stop_at
+            return float(bound.value(b, horizon)[0]), "mpomdp"
+    except DeadlineReached:
+        pass
+    branching = model.n_joint_actions * model.n_joint_observations
+    depth, leaf_depth = 0, 1
+    while (depth + 1 + leaf_depth < horizon
+           and branching ** depth * per_backup <= max_floats):
+        depth += 1
+    while (depth + leaf_depth + 1 < horizon
+           and model.n_states * branching ** leaf_depth * per_backup <= max_floats):
+        leaf_depth += 1
+    try:
+        return tree_bound(model, b0, horizon, depth, leaf_depth, stop_at), (
+            f"tree(depth={depth}) + hybrid(depth={leaf_depth})")
+    except DeadlineReached:
+        from rhodec_mav.planners.bounds import HybridBound
+
+        return float(HybridBound(model, depth=1).value(b, horizon)[0]), "hybrid(depth=1)"
+
+
+def tree_bound(
+    model: RhoDecPOMDP, b0: np.ndarray, horizon: int, depth: int, leaf_depth: int,
+    stop_at: float | None = None,
+) -> float:
+    """V̂ at b0: exact centralized backups for ``depth`` levels,
+
+        V̂_k(b, d) = max_a [ ρ(b, a) + γ Σ_z η(z|b,a) V̂_{k−1}(τ(b,a,z), d − 1) ],
+
+    and the hybrid bound of depth ``leaf_depth`` at d = 0 (needs k > leaf_depth there). It is
+    admissible because every leaf value bounds the centralized value V_k ≥ the decentralized
+    one, and the exact backup of upper bounds is an upper bound. Equal beliefs of a level are
+    backed up once."""
+    from rhodec_mav.belief import predict_all
+    from rhodec_mav.planners.bounds import HybridBound
+
+    leaf = HybridBound(model, depth=leaf_depth)
+    per_step = bool(model.alpha) and model.objective.per_step
+    terminal = bool(model.alpha) and model.objective.terminal
+
+    def V(B: np.ndarray, k: int, d: int) -> np.ndarray:  # noqa: N802
+        if stop_at is not None and time.perf_counter() > stop_at:
+            raise DeadlineReached
+        if k == 0:
+            return -model.belief_cost(B, normalised=True) if terminal else np.zeros(len(B))
+        if d == 0:
+            return leaf.value(B, k)
+        keys, first, inverse = np.unique(np.round(B, 12), axis=0, return_index=True,
+                                         return_inverse=True)
+        U = B[first]
+        q = model.stage_reward(U, belief_term=per_step, normalised=True)
+        if k > 1 or terminal:
+            J = predict_all(model, U)  # [N, A, Z, S]
+            eta = J.sum(axis=-1)
+            ok = eta > 1e-300
+            vals = np.zeros_like(eta)
+            vals[ok] = eta[ok] * V(J[ok] / eta[ok][:, None], k - 1, d - 1)
+            q = q + model.discount * vals.sum(axis=-1)
+        return q.max(axis=1)[inverse.reshape(-1)]
+
+    return float(V(np.asarray(b0, dtype=float)[None], horizon, depth)[0])
+
+
+def greedy_policy(model: RhoDecPOMDP, horizon: int, b0: np.ndarray) -> JointPolicy:
+    """Every agent keeps the joint action that maximises b0·(R + γ T U_{h−1}) (MDP Q)."""
+    from rhodec_mav.planners.bounds import MDPBound
+
+    U = MDPBound(model).U(horizon - 1)
+    q = np.asarray(b0) @ (model.R + model.discount * np.einsum("ast,t->sa", model.T, U))
+    return constant_policy(model, horizon, model.individual_actions(int(np.argmax(q))))
+
+
+def random_joint_policy(model: RhoDecPOMDP, horizon: int, rng: np.random.Generator) -> JointPolicy:
+    """Uniformly random decision rules for every agent."""
+    return JointPolicy(tuple(
+        LocalPolicy(tuple(rng.integers(0, na, no**t) for t in range(horizon)), no)
+        for na, no in zip(model.n_actions, model.n_observations, strict=True)
+    ))
+
+
+def start_policies(model: RhoDecPOMDP, horizon: int, b0: np.ndarray) -> list[tuple[str, JointPolicy]]:
+    """The deterministic starts: the heuristic policies (when defined) and the greedy one."""
+    from rhodec_mav.planners.baselines import HEURISTIC_POLICIES, heuristic_policy
+
+    out: list[tuple[str, JointPolicy]] = []
+    names = model.action_names or ()
+    if all("camera" in a and "radar" in a for a in names):
+        out += [(name, heuristic_policy(model, name, horizon)) for name in HEURISTIC_POLICIES]
+    out.append(("greedy", greedy_policy(model, horizon, b0)))
+    return out
+
+
+class JESP:
+    """Alternating exact best responses from several starts (module docstring).
+
+    Parameters
+    ----------
+    restarts : random starts after the deterministic ones when there is no deadline
+        (with a deadline: as many as fit, at most ``max_starts`` in all)
+    seed : seed of the random starts and of the Monte-Carlo evaluation
+    max_floats : largest best response computed (floats; see :func:`best_response_floats`)
+    tol : a best response must gain more than ``tol``·max(1, |V|) to count as improving
+    episodes : Monte-Carlo episodes when exact evaluation does not fit
+    bound_share : fraction of the deadline the upper bound may use
+    max_starts : starts at most with a deadline
+    """
+
+    name = "jesp"
+    #: values big problems by Monte Carlo: :func:`~rhodec_mav.planners.base.solve` does not
+    #: hold it to the exact evaluation's joint-history limit
+    enumerates_joint_histories = False
+
+    def __init__(
+        self, *, restarts: int = 4, seed: int = 0, max_floats: int = BR_MAX_FLOATS,
+        tol: float = 1e-9, episodes: int = MC_EPISODES, bound_share: float = 0.25,
+        max_starts: int = 200,
+    ) -> None:
+        if restarts < 0 or max_starts < 1 or episodes < 2 or not 0 < bound_share < 1:
+            raise PlannerError("jesp: restarts ≥ 0, max_starts ≥ 1, episodes ≥ 2, "
+                               "0 < bound_share < 1")
+        self.restarts, self.seed, self.max_floats, self.tol = restarts, seed, max_floats, tol
+        self.episodes, self.bound_share, self.max_starts = episodes, bound_share, max_starts
+
+    def improve(
+        self, model: RhoDecPOMDP, policy: JointPolicy, b0: np.ndarray, stop_at: float | None,
+        stats: dict[str, float | int | str],
+    ) -> tuple[JointPolicy, float | None, bool]:
+        """Best responses agent after agent until n in a row gain nothing; returns the policy,
+        its exact value (None when no best response fitted) and whether the deadline cut
+        it short (the policy is then the last improvement, still a valid answer)."""
+        n = model.n_agents
+        value: float | None = None
+        since = 0  # agents in a row at their best response
+        agent = 0
+        for _ in range(MAX_ROUNDS * n):
+            try:
+                res = best_response(model, policy, agent, b0, max_floats=self.max_floats,
+                                    stop_at=stop_at)
+            except DeadlineReached:
+                return policy, value, True
+            stats["best_responses"] = int(stats.get("best_responses", 0)) + 1
+            if res is not None and (
+                value is None or res[1] > value + self.tol * max(1.0, abs(value))
+            ):
+                loc = list(policy.local)
+                loc[agent] = res[0]
+                policy, value, since = JointPolicy(tuple(loc)), res[1], 1
+            else:
+                since += 1
+            if since >= n:
+                break
+            agent = (agent + 1) % n
+        return policy, value, False
+
+    def solve(
+        self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
+    ) -> Solution:
+        start = time.perf_counter()
+        stop_at = None if deadline is None else start + float(deadline)
+        stats: dict[str, float | int | str] = {"starts": 0, "best_responses": 0}
+        bound_stop = None if deadline is None else start + self.bound_share * float(deadline)
+        upper, bound_name = certified_bound(model, horizon, b0, bound_stop)
+        stats["bound"] = bound_name
+        fits = [best_response_floats(model, i, horizon) <= self.max_floats
+                for i in range(model.n_agents)]
+        stats["best_response_agents"] = sum(fits)
+        starts = start_policies(model, horizon, b0)
+        rng = np.random.default_rng(self.seed)
+        best_pi: JointPolicy | None = None
+        best_v = -math.inf
+        best_from = ""
+        k = 0
+        stopped = ""
+        limit = self.max_starts if deadline is not None else len(starts) + self.restarts
+        if not any(fits):  # no improvement possible: the starts are the candidates
+            limit = len(starts)
+        while k < limit:
+            if stop_at is not None and time.perf_counter() > stop_at and best_pi is not None:
+                stopped = "deadline"
+                break
+            label, pi = starts[k] if k < len(starts) else (
+                f"random{k - len(starts)}", random_joint_policy(model, horizon, rng))
+            k += 1
+            stats["starts"] = k
+            pi, v, cut = self.improve(model, pi, b0, stop_at, stats)
+            if v is None:
+                v = value_of(model, pi, b0, self.episodes, self.seed)[0]
+            if v > best_v:
+                best_v, best_pi, best_from = v, pi, label
+            if cut:
+                stopped = "deadline"
+                break
+        assert best_pi is not None
+        value, how = value_of(model, best_pi, b0, self.episodes, self.seed)
+        stats.update(how)
+        stats.update(best_start=best_from, stopped=stopped or "converged",
+                     seconds=time.perf_counter() - start)
+        if how["value_method"] == "exact":
+            upper = max(upper, value)  # rounding: the bound is never below an exact value
+        return Solution(best_pi, value, upper, stats, model.objective.value, self.name, horizon)
