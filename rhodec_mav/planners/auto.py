@@ -47,7 +47,8 @@ class AutoPlanner:
                  seed: int = 0) -> None:
         if not approx_seconds > 0 or not 0 < approx_share < 1:
             raise PlannerError("auto: approx_seconds > 0 and 0 < approx_share < 1")
-        self.heuristic, self.approx_seconds, self.approx_share = heuristic, approx_seconds, approx_share
+        self.heuristic = heuristic
+        self.approx_seconds, self.approx_share = approx_seconds, approx_share
         self.memory_mb, self.seed = memory_mb, seed
 
     def solve(

@@ -133,9 +133,15 @@ def best_response(
         lins.append(lin)
         costs.append(model.belief_cost(M).sum(axis=1) if per_step else np.zeros(N))
         if t + 1 < h:
-            kids = [_children(model, M, base + ai * stride_i, agent, t) for ai in range(Ai)]
-            M = np.stack(kids, axis=1)  # [N, A_i, Z_i, R', S]
-            M = M.reshape(N * Ai * Zi, M.shape[3], S)
+            nxt = None
+            for ai in range(Ai):
+                kid = _children(model, M, base + ai * stride_i, agent, t)  # [N, Z_i, R', S]
+                if nxt is None:
+                    nxt = np.empty((N, Ai, *kid.shape[1:]))
+                nxt[:, ai] = kid
+                del kid
+            assert nxt is not None
+            M = nxt.reshape(N * Ai * Zi, nxt.shape[3], S)
         elif terminal:
             term = np.zeros((N, Ai))
             step = max(1, max_floats // max(1, 2 * R * model.n_joint_observations * S))

@@ -20,7 +20,8 @@ Its answer is a :class:`~rhodec_mav.planners.base.Solution` whose
 * ``upper_bound`` is an admissible bound at b0 (:func:`certified_bound`): the exact MPOMDP
   bound of :mod:`~rhodec_mav.planners.bounds` when its belief tree is small enough
   (:func:`~rhodec_mav.planners.bounds.count_backups`), else exact backups near the root and
-  the hybrid bound at the leaves (:func:`tree_bound`); ``stats["bound"]`` names it. ``gap`` = bound − value.
+  the hybrid bound at the leaves (:func:`tree_bound`); ``stats["bound"]`` names it.
+  ``gap`` = bound − value.
 
 Where a best response is too large (:func:`best_response_floats` above ``max_floats``) the
 agent keeps its start policy: the answer is then the best start.
@@ -118,9 +119,9 @@ def certified_bound(
         return tree_bound(model, b0, horizon, depth, leaf_depth, stop_at), (
             f"tree(depth={depth}) + hybrid(depth={leaf_depth})")
     except DeadlineReached:
-        from rhodec_mav.planners.bounds import HybridBound
+        from rhodec_mav.planners.bounds import MDPBound
 
-        return float(HybridBound(model, depth=1).value(b, horizon)[0]), "hybrid(depth=1)"
+        return float(MDPBound(model).value(b, horizon)[0]), "mdp"
 
 
 def tree_bound(
@@ -182,7 +183,9 @@ def random_joint_policy(model: RhoDecPOMDP, horizon: int, rng: np.random.Generat
     ))
 
 
-def start_policies(model: RhoDecPOMDP, horizon: int, b0: np.ndarray) -> list[tuple[str, JointPolicy]]:
+def start_policies(
+    model: RhoDecPOMDP, horizon: int, b0: np.ndarray
+) -> list[tuple[str, JointPolicy]]:
     """The deterministic starts: the heuristic policies (when defined) and the greedy one."""
     from rhodec_mav.planners.baselines import HEURISTIC_POLICIES, heuristic_policy
 
@@ -205,7 +208,7 @@ class JESP:
     max_floats : largest best response computed (floats; see :func:`best_response_floats`)
     tol : a best response must gain more than ``tol``·max(1, |V|) to count as improving
     episodes : Monte-Carlo episodes when exact evaluation does not fit
-    bound_share : fraction of the deadline the upper bound may use
+    bound_share : fraction of the deadline kept for the upper bound (computed last)
     max_starts : starts at most with a deadline
     """
 
@@ -262,9 +265,9 @@ class JESP:
         start = time.perf_counter()
         stop_at = None if deadline is None else start + float(deadline)
         stats: dict[str, float | int | str] = {"starts": 0, "best_responses": 0}
-        bound_stop = None if deadline is None else start + self.bound_share * float(deadline)
-        upper, bound_name = certified_bound(model, horizon, b0, bound_stop)
-        stats["bound"] = bound_name
+        # the policy search first, the bound in the deadline's last ``bound_share``
+        search_stop = None if deadline is None else (
+            start + (1.0 - self.bound_share) * float(deadline))
         fits = [best_response_floats(model, i, horizon) <= self.max_floats
                 for i in range(model.n_agents)]
         stats["best_response_agents"] = sum(fits)
@@ -279,14 +282,15 @@ class JESP:
         if not any(fits):  # no improvement possible: the starts are the candidates
             limit = len(starts)
         while k < limit:
-            if stop_at is not None and time.perf_counter() > stop_at and best_pi is not None:
+            late = search_stop is not None and time.perf_counter() > search_stop
+            if late and best_pi is not None:
                 stopped = "deadline"
                 break
             label, pi = starts[k] if k < len(starts) else (
                 f"random{k - len(starts)}", random_joint_policy(model, horizon, rng))
             k += 1
             stats["starts"] = k
-            pi, v, cut = self.improve(model, pi, b0, stop_at, stats)
+            pi, v, cut = self.improve(model, pi, b0, search_stop, stats)
             if v is None:
                 v = value_of(model, pi, b0, self.episodes, self.seed)[0]
             if v > best_v:
@@ -297,6 +301,8 @@ class JESP:
         assert best_pi is not None
         value, how = value_of(model, best_pi, b0, self.episodes, self.seed)
         stats.update(how)
+        upper, bound_name = certified_bound(model, horizon, b0, stop_at)
+        stats["bound"] = bound_name
         stats.update(best_start=best_from, stopped=stopped or "converged",
                      seconds=time.perf_counter() - start)
         if how["value_method"] == "exact":

@@ -1,0 +1,134 @@
+"""JESP, its exact best response, the auto planner and MAA*'s incumbent, on random models."""
+
+import numpy as np
+import pytest
+
+from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar, solve
+from rhodec_mav.planners import jesp as jesp_module
+from rhodec_mav.planners.best_response import best_response
+from rhodec_mav.planners.brute_force import local_policies
+from rhodec_mav.planners.jesp import certified_bound, random_joint_policy
+from rhodec_mav.policy import JointPolicy, evaluate
+from tests.conftest import random_model
+
+CASES = [
+    # seed, agents, states, horizon, alpha, objective, discount, uncertainty, sparse
+    (0, 2, 2, 3, 1.0, "paper", 1.0, "entropy", False),
+    (1, 2, 3, 3, 2.0, "final", 0.9, "entropy", True),
+    (2, 2, 3, 2, 0.5, "each_step_and_final", 1.0, "1-max", False),
+    (3, 3, 2, 2, 1.0, "paper", 1.0, "1-sum-squares", True),
+    (4, 2, 2, 3, 0.0, "paper", 0.9, "entropy", False),
+    (5, 3, 3, 2, 1.0, "final", 1.0, "entropy-e", False),
+    (6, 2, 4, 3, 1.0, "paper", 1.0, "entropy", True),
+    (7, 2, 2, 3, 2.0, "each_step_and_final", 0.9, "entropy", False),
+]
+
+
+def make(case):
+    seed, n, S, h, alpha, obj, disc, g, sparse = case
+    m = random_model(np.random.default_rng(seed), n_agents=n, n_states=S, alpha=alpha,
+                     objective=obj, discount=disc, uncertainty=g, sparse=sparse)
+    return m, h
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_best_response_is_the_best_local_policy(case):
+    m, h = make(case)
+    pol = random_joint_policy(m, h, np.random.default_rng(case[0] + 100))
+    for i in range(m.n_agents):
+        local, v = best_response(m, pol, i, m.b0)
+        loc = list(pol.local)
+        candidates = []
+        for q in local_policies(m.n_actions[i], m.n_observations[i], h):
+            loc[i] = q
+            candidates.append(evaluate(m, JointPolicy(tuple(loc))))
+        loc[i] = local
+        assert v == pytest.approx(evaluate(m, JointPolicy(tuple(loc))), abs=1e-9)
+        assert v == pytest.approx(max(candidates), abs=1e-9)
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_approximate_value_below_optimum_below_bound(case):
+    m, h = make(case)
+    sol = solve(JESP(restarts=2), m, h)
+    opt = solve(BruteForce(), m, h).value
+    assert sol.stats["value_method"] == "exact"
+    assert sol.value == pytest.approx(evaluate(m, sol.policy), abs=1e-12)
+    assert sol.value <= opt + 1e-9
+    assert opt <= sol.upper_bound + 1e-9
+    assert sol.gap >= 0.0
+
+
+@pytest.mark.parametrize("case", CASES[:4])
+def test_tree_bound_is_admissible_at_every_depth(case):
+    m, h = make(case)
+    opt = solve(BruteForce(), m, h).value
+    for floats in (1, 1 << 8, 1 << 12, 1 << 20):
+        upper, name = certified_bound(m, h, m.b0, max_floats=floats)
+        assert opt <= upper + 1e-9, name
+
+
+@pytest.mark.parametrize("case", CASES[:5])
+def test_auto_is_exact_and_its_value_is_evaluate(case):
+    m, h = make(case)
+    sol = solve(AutoPlanner(), m, h)
+    opt = solve(MAAStar(), m, h).value
+    assert sol.value == pytest.approx(opt, abs=1e-9)
+    assert sol.value == pytest.approx(evaluate(m, sol.policy), abs=1e-9)
+    assert sol.optimal and sol.stats["auto"] == "exact"
+
+
+def test_maa_star_keeps_an_optimal_incumbent():
+    m, h = make(CASES[0])
+    best = solve(BruteForce(), m, h)
+    sol = MAAStar().solve(m, h, m.b0, incumbent=(best.policy, best.value))
+    assert sol.value == pytest.approx(best.value, abs=1e-12)
+    assert sol.upper_bound == pytest.approx(best.value, abs=1e-9)
+    assert sol.value == pytest.approx(evaluate(m, sol.policy), abs=1e-9)
+
+
+def test_maa_star_improves_a_poor_incumbent():
+    m, h = make(CASES[1])
+    poor = random_joint_policy(m, h, np.random.default_rng(0))
+    opt = solve(BruteForce(), m, h).value
+    sol = MAAStar().solve(m, h, m.b0, incumbent=(poor, evaluate(m, poor)))
+    assert sol.value == pytest.approx(opt, abs=1e-9)
+    assert sol.value == pytest.approx(evaluate(m, sol.policy), abs=1e-9)
+
+
+def test_monte_carlo_value_past_the_exact_limit(monkeypatch):
+    m, h = make(CASES[0])
+    monkeypatch.setattr(jesp_module, "EXACT_EVAL_HISTORIES", 1)
+    sol = solve(JESP(restarts=0, episodes=4000), m, h)
+    assert sol.stats["value_method"].startswith("monte-carlo")
+    half = float(sol.stats["value_ci95"])
+    assert half > 0
+    assert abs(sol.value - evaluate(m, sol.policy)) <= 2.5 * half
+
+
+def test_jesp_on_the_mav_domain_starts_from_the_heuristics():
+    from rhodec_mav.domains.mav_tracking import mav_tracking_model
+    from rhodec_mav.planners.baselines import HEURISTIC_POLICIES, heuristic_policy
+
+    m = mav_tracking_model()
+    sol = solve(JESP(restarts=0), m, 2)
+    assert sol.value == pytest.approx(evaluate(m, sol.policy), abs=1e-12)
+    for name in HEURISTIC_POLICIES:
+        assert sol.value >= evaluate(m, heuristic_policy(m, name, 2)) - 1e-12
+    assert sol.value >= solve(MAAStar(), m, 2).value - 1e-9  # optimal at h = 2 here
+
+
+@pytest.mark.parametrize("name, cls", [("auto", AutoPlanner), ("jesp", JESP)])
+def test_mission_planner_auto_and_jesp(name, cls):
+    from rhodec_mav.mission import parse_mission
+
+    text = (
+        '[mission]\nname = "t"\nhorizon = 2\ncommunication_period = 2\n'
+        f'[planner]\nname = "{name}"\n[domain]\nkind = "mav_tracking"\n'
+    )
+    mission = parse_mission(text)
+    planner = mission.planner()
+    assert isinstance(planner, cls)
+    sol = solve(planner, mission.model, mission.horizon)
+    assert sol.value == pytest.approx(evaluate(mission.model, sol.policy), abs=1e-12)
+    assert sol.value <= sol.upper_bound + 1e-12
