@@ -49,7 +49,9 @@ from rhodec_mav.policy import (
 #: Exact evaluation up to this many joint histories at the deepest stage it reaches.
 EXACT_EVAL_HISTORIES = 1 << 18
 #: Monte-Carlo episodes when the value cannot be computed exactly.
-MC_EPISODES = 2000
+MC_EPISODES = 500
+#: Monte-Carlo episodes when starts are compared (the answer gets ``episodes``).
+SELECT_EPISODES = 100
 #: Floats the upper bound's belief backups may touch (sets the exact part's size).
 BOUND_FLOATS = 1 << 24
 #: Rounds of best responses per start at most (each round: one best response per agent).
@@ -93,20 +95,25 @@ def certified_bound(
     (:func:`~rhodec_mav.planners.bounds.count_backups`) and finishes before ``stop_at``;
     otherwise :func:`tree_bound`: the exact backups for the first D levels of the belief tree
     and the hybrid bound of depth K (exact for the last K steps from point beliefs, MDP
-    backups before) at its leaves, D and K the largest that fit ``max_floats``.
+    backups before) at its leaves, D and K the largest that fit ``max_floats``. The cheapest
+    of these (one exact backup at b0, MDP values at its leaves) is always computed first, and
+    the smallest bound that finished is returned.
     """
     from rhodec_mav.planners.bounds import count_backups, make_bound
 
     b = np.asarray(b0, dtype=float)[None]
     per_backup = model.n_joint_actions * model.n_joint_observations * model.n_states
+    # always: one exact backup at b0 over MDP leaves (|A|·|Z|·|S| floats), then tighter ones
+    # while time is left; every one is admissible, so the smallest is kept
+    best, name = tree_bound(model, b0, horizon, 1 if horizon > 1 else 0, 0), "tree(depth=1) + mdp"
     max_backups = max(1, max_floats // per_backup)
     try:
         if count_backups(model, b0, horizon, max_backups, stop_at) <= max_backups:
             bound = make_bound("mpomdp", model)
             bound.stop_at = stop_at
-            return float(bound.value(b, horizon)[0]), "mpomdp"
+            return min(best, float(bound.value(b, horizon)[0])), "mpomdp"
     except DeadlineReached:
-        pass
+        return best, name
     branching = model.n_joint_actions * model.n_joint_observations
     depth, leaf_depth = 0, 1
     while (depth + 1 + leaf_depth < horizon
@@ -116,12 +123,12 @@ def certified_bound(
            and model.n_states * branching ** leaf_depth * per_backup <= max_floats):
         leaf_depth += 1
     try:
-        return tree_bound(model, b0, horizon, depth, leaf_depth, stop_at), (
-            f"tree(depth={depth}) + hybrid(depth={leaf_depth})")
+        value = tree_bound(model, b0, horizon, depth, leaf_depth, stop_at)
     except DeadlineReached:
-        from rhodec_mav.planners.bounds import MDPBound
-
-        return float(MDPBound(model).value(b, horizon)[0]), "mdp"
+        return best, name
+    if value < best:
+        best, name = value, f"tree(depth={depth}) + hybrid(depth={leaf_depth})"
+    return best, name
 
 
 def tree_bound(
@@ -137,9 +144,9 @@ def tree_bound(
     one, and the exact backup of upper bounds is an upper bound. Equal beliefs of a level are
     backed up once."""
     from rhodec_mav.belief import predict_all
-    from rhodec_mav.planners.bounds import HybridBound
+    from rhodec_mav.planners.bounds import HybridBound, MDPBound
 
-    leaf = HybridBound(model, depth=leaf_depth)
+    leaf = HybridBound(model, depth=leaf_depth) if leaf_depth else MDPBound(model)
     per_step = bool(model.alpha) and model.objective.per_step
     terminal = bool(model.alpha) and model.objective.terminal
 
@@ -210,6 +217,8 @@ class JESP:
     episodes : Monte-Carlo episodes when exact evaluation does not fit
     bound_share : fraction of the deadline kept for the upper bound (computed last)
     max_starts : starts at most with a deadline
+    patience : with a deadline, random restarts end after this many in a row that did not
+        improve the best (the rest of the time goes to the bound)
     """
 
     name = "jesp"
@@ -220,13 +229,14 @@ class JESP:
     def __init__(
         self, *, restarts: int = 4, seed: int = 0, max_floats: int = BR_MAX_FLOATS,
         tol: float = 1e-9, episodes: int = MC_EPISODES, bound_share: float = 0.25,
-        max_starts: int = 200,
+        max_starts: int = 200, patience: int = 6,
     ) -> None:
         if restarts < 0 or max_starts < 1 or episodes < 2 or not 0 < bound_share < 1:
             raise PlannerError("jesp: restarts ≥ 0, max_starts ≥ 1, episodes ≥ 2, "
                                "0 < bound_share < 1")
         self.restarts, self.seed, self.max_floats, self.tol = restarts, seed, max_floats, tol
         self.episodes, self.bound_share, self.max_starts = episodes, bound_share, max_starts
+        self.patience = patience
 
     def improve(
         self, model: RhoDecPOMDP, policy: JointPolicy, b0: np.ndarray, stop_at: float | None,
@@ -276,7 +286,7 @@ class JESP:
         best_pi: JointPolicy | None = None
         best_v = -math.inf
         best_from = ""
-        k = 0
+        k, idle = 0, 0
         stopped = ""
         limit = self.max_starts if deadline is not None else len(starts) + self.restarts
         if not any(fits):  # no improvement possible: the starts are the candidates
@@ -292,9 +302,13 @@ class JESP:
             stats["starts"] = k
             pi, v, cut = self.improve(model, pi, b0, search_stop, stats)
             if v is None:
-                v = value_of(model, pi, b0, self.episodes, self.seed)[0]
-            if v > best_v:
-                best_v, best_pi, best_from = v, pi, label
+                v = value_of(model, pi, b0, min(self.episodes, SELECT_EPISODES), self.seed)[0]
+            if v > best_v + self.tol * max(1.0, abs(best_v) if math.isfinite(best_v) else 1):
+                best_v, best_pi, best_from, idle = v, pi, label, 0
+            else:
+                idle += 1
+                if k > len(starts) and idle >= self.patience:
+                    break
             if cut:
                 stopped = "deadline"
                 break

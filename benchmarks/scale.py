@@ -1,0 +1,161 @@
+"""Scale benchmark: team sizes, locations and horizons beyond the exact search (issue #18).
+
+Table 1, the MAV domain for n MAVs (``spread_positions``) on L locations, every horizon h
+and both objectives (paper / final): the exact optimum by MAA* when it finishes within
+``--exact-seconds`` (default 60; a series (n, L, objective) whose exact search did not finish
+skips it at longer horizons), the approximate planner's (:class:`~rhodec_mav.planners.JESP`)
+value, certified upper bound and gap after 1 s and 10 s (``--budgets``), how its value was
+obtained (exact, or Monte Carlo with its 95 % half-width), and the best and worst of the
+paper's five heuristic policies. A point whose joint model does not fit in memory today
+(|A|·|S|·(|S| + |Z|) > 2^25 entries) is listed as "model too large (needs the factored
+model)".
+
+Table 2, the generated Dec-POMDP benchmarks with a published optimum
+(:func:`~rhodec_mav.domains.benchmarks.benchmark_values`): JESP's value after the first
+budget, its relative error to the optimum and its bound.
+
+    nice -n 10 python benchmarks/scale.py            # the full table (CPU heavy)
+    python benchmarks/scale.py --quick               # n ≤ 3, L = 4, h ≤ 4, 10 s exact budget
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from rhodec_mav.domains.benchmarks import benchmark_model, benchmark_values  # noqa: E402
+from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions  # noqa: E402
+from rhodec_mav.model import ModelError  # noqa: E402
+from rhodec_mav.planners import JESP, MAAStar, PlannerError, solve  # noqa: E402
+from rhodec_mav.planners.baselines import HEURISTIC_POLICIES, heuristic_policy  # noqa: E402
+from rhodec_mav.planners.jesp import value_of  # noqa: E402
+
+
+def fmt(x: float | None, nd: int = 4) -> str:
+    if x is None or not math.isfinite(x):
+        return "—"
+    return f"{x:.{nd}f}"
+
+
+def exact(model, h: int, seconds: float) -> tuple[float | None, str]:
+    """MAA*'s optimum within ``seconds`` (None and why when it does not finish)."""
+    try:
+        t = time.perf_counter()
+        sol = solve(MAAStar(memory_mb=1500.0), model, h, deadline=seconds)
+        el = time.perf_counter() - t
+    except (PlannerError, MemoryError) as exc:
+        return None, f"refused: {str(exc)[:40]}"
+    if sol.optimal:
+        return sol.value, f"{el:.1f}s"
+    return None, f"not in {seconds:g}s ({sol.stats.get('stopped')})"
+
+
+def mav_table(args: argparse.Namespace) -> None:
+    budgets = [float(b) for b in args.budgets.split(",")]
+    head = ["n", "L", "h", "obj", "exact", "exact time"]
+    for b in budgets:
+        head += [f"value {b:g}s", f"bound {b:g}s", f"gap {b:g}s", f"s {b:g}s"]
+    head += ["value by", "within 1%", "best heuristic", "worst heuristic"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    skip: set[tuple[int, int, str]] = set()
+    for n in args.n:
+        for L in args.L:
+            for obj in ("paper", "final"):
+                for h in args.h:
+                    try:
+                        m = mav_tracking_model(mav_positions=spread_positions(n, L),
+                                               n_locations=L, objective=obj)
+                    except ModelError:
+                        print(f"| {n} | {L} | {h} | {obj} | model too large (needs the "
+                              f"factored model) |" + " |" * (len(head) - 5))
+                        continue
+                    key = (n, L, obj)
+                    if key in skip:
+                        opt, why = None, "skipped (shorter h timed out)"
+                    else:
+                        opt, why = exact(m, h, args.exact_seconds)
+                        if opt is None:
+                            skip.add(key)
+                    row = [str(n), str(L), str(h), obj, fmt(opt), why]
+                    first = None
+                    how = ""
+                    for b in budgets:
+                        t = time.perf_counter()
+                        try:
+                            sol = solve(JESP(), m, h, deadline=b)
+                        except PlannerError as exc:
+                            row += ["refused", str(exc)[:30], "", ""]
+                            continue
+                        el = time.perf_counter() - t
+                        first = sol if first is None else first
+                        ci = sol.stats.get("value_ci95")
+                        how = "exact" if ci is None else f"MC ±{float(ci):.3f}"
+                        row += [fmt(sol.value), fmt(sol.upper_bound), fmt(sol.gap, 3),
+                                f"{el:.1f}"]
+                    within = "—"
+                    if opt is not None and first is not None:
+                        err = (opt - first.value) / max(1e-12, abs(opt))
+                        within = f"{'yes' if err <= 0.01 else 'NO'} ({100 * err:.2f}%)"
+                    heur = [value_of(m, heuristic_policy(m, name, h), m.b0, 500)[0]
+                            for name in HEURISTIC_POLICIES]
+                    row += [how, within, fmt(max(heur)), fmt(min(heur))]
+                    print("| " + " | ".join(row) + " |", flush=True)
+
+
+def benchmark_table(args: argparse.Namespace) -> None:
+    b = float(args.budgets.split(",")[0])
+    print()
+    print(f"| problem | discount | h | optimum | JESP {b:g}s | error | bound | s |")
+    print("|---|---|---|---|---|---|---|---|")
+    for row in benchmark_values():
+        if row.horizon > args.max_benchmark_h:
+            continue
+        m = benchmark_model(row.problem, discount=row.discount)
+        t = time.perf_counter()
+        try:
+            sol = solve(JESP(), m, row.horizon, deadline=b)
+        except PlannerError as exc:
+            print(f"| {row.problem} | {row.discount:g} | {row.horizon} | {row.value:.4f} | "
+                  f"refused: {str(exc)[:40]} | | | |")
+            continue
+        el = time.perf_counter() - t
+        err = (row.value - sol.value) / max(1e-12, abs(row.value))
+        print(f"| {row.problem} | {row.discount:g} | {row.horizon} | {row.value:.4f} | "
+              f"{sol.value:.4f} | {100 * err:.2f}% | {sol.upper_bound:.4f} | {el:.1f} |",
+              flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true",
+                    help="n ≤ 3, L = 4, h ≤ 4, exact budget 10 s, budgets 1 s")
+    ap.add_argument("--exact-seconds", type=float, default=60.0)
+    ap.add_argument("--budgets", default="1,10", help="JESP deadlines (seconds, comma list)")
+    ap.add_argument("--n", type=int, nargs="+", default=[2, 3, 4, 6, 8])
+    ap.add_argument("--L", type=int, nargs="+", default=[4, 8])
+    ap.add_argument("--h", type=int, nargs="+", default=[3, 4, 5, 6])
+    ap.add_argument("--max-benchmark-h", type=int, default=6)
+    ap.add_argument("--no-benchmarks", action="store_true")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.n, args.L, args.h = [2, 3], [4], [3, 4]
+        args.exact_seconds, args.budgets, args.max_benchmark_h = 10.0, "1", 4
+    if args.exact_seconds <= 0 or any(float(b) <= 0 for b in args.budgets.split(",")):
+        print("scale.py: budgets must be positive", file=sys.stderr)
+        return 2
+    mav_table(args)
+    if not args.no_benchmarks:
+        benchmark_table(args)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
