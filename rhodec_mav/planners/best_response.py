@@ -62,7 +62,7 @@ def _others_actions(model: RhoDecPOMDP, policy: JointPolicy, agent: int, t: int)
 
 
 def _children(model: RhoDecPOMDP, M: np.ndarray, joint: np.ndarray, agent: int,
-              t: int) -> np.ndarray:
+              t: int, stop_at: float | None = None) -> np.ndarray:
     """Successor masses of nodes ``M[N, R, S]`` under joint actions ``joint[R]`` (one a^i):
     returns ``[N, Z_i, R', S]`` with R' the others' histories at t + 1 (h·|Z_j| + z_j)."""
     n = model.n_agents
@@ -71,6 +71,8 @@ def _children(model: RhoDecPOMDP, M: np.ndarray, joint: np.ndarray, agent: int,
     out = np.empty((N, R, Z * S))
     kernel = model.TO.reshape(model.n_joint_actions, S, Z * S)
     for a in np.unique(joint):
+        if stop_at is not None and time.perf_counter() > stop_at:
+            raise DeadlineReached
         rows = np.flatnonzero(joint == a)
         out[:, rows] = M[:, rows] @ kernel[a]
     others = [j for j in range(n) if j != agent]
@@ -135,7 +137,8 @@ def best_response(
         if t + 1 < h:
             nxt = None
             for ai in range(Ai):
-                kid = _children(model, M, base + ai * stride_i, agent, t)  # [N, Z_i, R', S]
+                # [N, Z_i, R', S]
+                kid = _children(model, M, base + ai * stride_i, agent, t, stop_at)
                 if nxt is None:
                     nxt = np.empty((N, Ai, *kid.shape[1:]))
                 nxt[:, ai] = kid
@@ -149,7 +152,8 @@ def best_response(
                 if stop_at is not None and time.perf_counter() > stop_at:
                     raise DeadlineReached
                 for ai in range(Ai):
-                    kid = _children(model, M[c : c + step], base + ai * stride_i, agent, t)
+                    kid = _children(model, M[c : c + step], base + ai * stride_i, agent, t,
+                                    stop_at)
                     term[c : c + step, ai] = model.belief_cost(kid).sum(axis=(1, 2))
     # backward pass: V_t[node]; best[t][node] = argmax action
     V = np.zeros(lins[-1].shape[0])

@@ -281,11 +281,16 @@ class JESP:
         fits = [best_response_floats(model, i, horizon) <= self.max_floats
                 for i in range(model.n_agents)]
         stats["best_response_agents"] = sum(fits)
-        starts = start_policies(model, horizon, b0)
         rng = np.random.default_rng(self.seed)
         best_pi: JointPolicy | None = None
         best_v = -math.inf
         best_from = ""
+        starts = start_policies(model, horizon, b0)
+        if exact_evaluation_fits(model, horizon):  # cheap: best start first, cut or not
+            vals = [v.value for v in evaluate_batch(model, [p for _, p in starts], b0)]
+            order = sorted(range(len(starts)), key=lambda j: -vals[j])
+            starts = [starts[j] for j in order]
+            best_v, best_pi, best_from = vals[order[0]], starts[0][1], starts[0][0]
         k, idle = 0, 0
         stopped = ""
         limit = self.max_starts if deadline is not None else len(starts) + self.restarts
