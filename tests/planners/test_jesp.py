@@ -132,3 +132,19 @@ def test_mission_planner_auto_and_jesp(name, cls):
     sol = solve(planner, mission.model, mission.horizon)
     assert sol.value == pytest.approx(evaluate(mission.model, sol.policy), abs=1e-12)
     assert sol.value <= sol.upper_bound + 1e-12
+
+
+@pytest.mark.parametrize("name", ["jesp", "auto"])
+def test_cli_solve_planner_choice(name, capsys):
+    import json
+
+    from rhodec_mav.cli.main import main
+    from tests.conftest import REPO
+
+    mission = str(REPO / "missions" / "two_mav_tracking.toml")
+    rc = main(["solve", mission, "--planner", name, "--horizon", "2", "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["planner"].startswith(name if name == "jesp" else "auto")
+    assert out["value"] <= out["upper_bound"] + 1e-12
+    assert out["value"] == pytest.approx(-5.267424, abs=1e-6)  # the h = 2 optimum
