@@ -148,3 +148,15 @@ def test_cli_solve_planner_choice(name, capsys):
     assert out["planner"].startswith(name if name == "jesp" else "auto")
     assert out["value"] <= out["upper_bound"] + 1e-12
     assert out["value"] == pytest.approx(-5.267424, abs=1e-6)  # the h = 2 optimum
+
+
+def test_auto_answers_alone_past_the_exact_search(monkeypatch):
+    from rhodec_mav.planners import base
+
+    m, h = make(CASES[0])
+    opt = solve(BruteForce(), m, h).value
+    monkeypatch.setattr(base, "MAX_JOINT_HISTORIES", 2)  # MAA* cannot represent h = 3 now
+    sol = solve(AutoPlanner(), m, h, deadline=30.0)
+    assert sol.stats["auto"] == "approximate" and sol.planner == "auto(jesp)"
+    assert sol.value == pytest.approx(evaluate(m, sol.policy), abs=1e-12)
+    assert sol.value <= opt + 1e-9 <= sol.upper_bound + 2e-9
