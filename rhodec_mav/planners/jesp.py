@@ -286,16 +286,21 @@ class JESP:
         best_v = -math.inf
         best_from = ""
         starts = start_policies(model, horizon, b0)
-        if exact_evaluation_fits(model, horizon):  # cheap: best start first, cut or not
+        # the deterministic starts are all valued first (cut or not, the answer is at least
+        # the best of them) and searched best-first; by Monte Carlo with common seeds
+        if exact_evaluation_fits(model, horizon):
             vals = [v.value for v in evaluate_batch(model, [p for _, p in starts], b0)]
-            order = sorted(range(len(starts)), key=lambda j: -vals[j])
-            starts = [starts[j] for j in order]
-            best_v, best_pi, best_from = vals[order[0]], starts[0][1], starts[0][0]
+        else:
+            n_ep = min(self.episodes, SELECT_EPISODES)
+            vals = [value_of(model, p, b0, n_ep, self.seed)[0] for _, p in starts]
+        order = sorted(range(len(starts)), key=lambda j: -vals[j])
+        starts = [starts[j] for j in order]
+        best_v, best_pi, best_from = vals[order[0]], starts[0][1], starts[0][0]
         k, idle = 0, 0
         stopped = ""
         limit = self.max_starts if deadline is not None else len(starts) + self.restarts
-        if not any(fits):  # no improvement possible: the starts are the candidates
-            limit = len(starts)
+        if not any(fits):  # no improvement possible: the starts, valued above, are the answer
+            limit = 0
         while k < limit:
             late = search_stop is not None and time.perf_counter() > search_stop
             if late and best_pi is not None:
