@@ -15,9 +15,14 @@ _EXPORTS = {
     "solve": "rhodec_mav.planners.base",
     "BruteForce": "rhodec_mav.planners.brute_force",
     "MAAStar": "rhodec_mav.planners.maa_star",
+    "JESP": "rhodec_mav.planners.jesp",
+    "AutoPlanner": "rhodec_mav.planners.auto",
 }
 
-__all__ = ["BruteForce", "MAAStar", "Planner", "PlannerError", "Solution", "solve"]
+__all__ = [
+    "JESP", "AutoPlanner", "BruteForce", "MAAStar", "Planner", "PlannerError", "Solution",
+    "solve",
+]
 
 
 def __getattr__(name: str) -> Any:
@@ -34,6 +39,8 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:
+    from rhodec_mav.planners.auto import AutoPlanner
     from rhodec_mav.planners.base import Planner, PlannerError, Solution, solve
     from rhodec_mav.planners.brute_force import BruteForce
+    from rhodec_mav.planners.jesp import JESP
     from rhodec_mav.planners.maa_star import MAAStar
