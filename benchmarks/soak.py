@@ -68,7 +68,23 @@ def pct(values: list[float], q: float) -> float:
 # ---- loss table -------------------------------------------------------------------------------
 
 
-def loss_run(work: Path, loss: float, steps: int, period: float, seed: int) -> dict[str, Any]:
+#: The loss table's variants: name → the [runtime] lines added to the mission file.
+#: ``continue``: the defaults (policies with continuation stages, H = 2c; an agent whose next
+#: policy is late keeps applying the one it has). ``no-continue``: the behaviour before issue
+#: #13 point 6 (H = h = c; a late policy is adopted mid-period; otherwise fallback).
+VARIANTS = {"continue": "", "no-continue": "continue_policy = false\n"}
+
+
+def variant_mission(work: Path, variant: str) -> str:
+    """The paper's mission file with the variant's [runtime] lines (the table is last)."""
+    text = Path(MISSION).read_text()
+    path = work / f"mission-{variant}.toml"
+    path.write_text(text.rstrip("\n") + "\n" + VARIANTS[variant])
+    return str(path)
+
+
+def loss_run(work: Path, loss: float, steps: int, period: float, seed: int,
+             variant: str = "continue") -> dict[str, Any]:
     delay = 2 * period if loss > 0 else 0.0
     z = ["--zenoh-loss", str(loss), "--zenoh-delay", str(delay), "--fault-seed", str(seed)]
     sitl = ["--loss", str(loss), "--delay", str(delay / 2), "--jitter", str(delay / 2),
@@ -76,6 +92,7 @@ def loss_run(work: Path, loss: float, steps: int, period: float, seed: int) -> d
     t0 = time.monotonic()
     with Processes() as procs:
         run = launch(procs, work, c=3, steps=steps, period=period, seed=0, sitl_extra=sitl,
+                     mission=variant_mission(work, variant),
                      agent_extra=z, gcs_extra=z, step_timeout=0.5, history_timeout=0.3,
                      policy_timeout=0.2, timeout=600)
         assert run.gcs is not None
@@ -83,7 +100,8 @@ def loss_run(work: Path, loss: float, steps: int, period: float, seed: int) -> d
         for a in run.agents:
             a.wait(60)
     wall = time.monotonic() - t0
-    out: dict[str, Any] = {"loss": loss, "delay_s": delay, "gcs_exit": code, "wall_s": wall}
+    out: dict[str, Any] = {"variant": variant, "loss": loss, "delay_s": delay, "gcs_exit": code,
+                           "wall_s": wall}
     if code != 0:
         return out
     summary = run.summary()
@@ -101,28 +119,33 @@ def loss_run(work: Path, loss: float, steps: int, period: float, seed: int) -> d
 def loss_table(args: argparse.Namespace) -> list[dict[str, Any]]:
     rows = []
     base = tempfile.mkdtemp(prefix="rhodec-soak-loss-")
-    for loss in args.losses:
-        work = Path(base) / f"loss{int(loss * 100)}"
-        work.mkdir()
-        r = loss_run(work, loss, args.steps, args.period, args.seed)
-        rows.append(r)
-        print(json.dumps(r), flush=True)
-    ref = next((r["true_reward"] for r in rows if r["loss"] == 0 and "true_reward" in r), None)
+    for variant in args.variants:
+        for loss in args.losses:
+            work = Path(base) / f"{variant}-loss{int(loss * 100)}"
+            work.mkdir()
+            r = loss_run(work, loss, args.steps, args.period, args.seed, variant)
+            rows.append(r)
+            print(json.dumps(r), flush=True)
+    refs = {r["variant"]: r["true_reward"] for r in rows if r["loss"] == 0 and "true_reward" in r}
     print()
-    print(f"51-step mission (c = 3, h = 3), step period {args.period:g} s, zenoh + MAVLink loss, "
-          f"delays up to 2 periods, fault seed {args.seed}")
-    print("| loss | steps | on policy | on fallback | world missed | marginalised | "
-          "true reward | vs loss-free | replay | wall s |")
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|:---:|---:|")
+    print(f"{args.steps}-step mission (c = 3, h = 3), step period {args.period:g} s, zenoh + "
+          f"MAVLink loss, delays up to 2 periods, fault seed {args.seed}; 'continue': policies "
+          f"of H = 2c stages, a late policy continued (the default), 'no-continue': H = h, "
+          f"fallback (continue_policy = false, the old behaviour)")
+    print("| variant | loss | steps | on policy | on fallback | world missed | marginalised | "
+          "true reward | vs loss-free | lost | replay | wall s |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|---:|")
     for r in rows:
         if "true_reward" not in r:
-            print(f"| {r['loss']:.0%} | FAILED (gcs exit {r['gcs_exit']}) |")
+            print(f"| {r['variant']} | {r['loss']:.0%} | FAILED (gcs exit {r['gcs_exit']}) |")
             continue
+        ref = refs.get(r["variant"])
         diff = "" if ref is None else f"{r['true_reward'] - ref:+.3f}"
-        print(f"| {r['loss']:.0%} | {r['steps']} | {r['policy_steps']} | {r['fallback_steps']} | "
-              f"{r['world_missed_steps']} | {r['marginalised_periods']} | "
-              f"{r['true_reward']:.3f} | {diff} | {'ok' if r['replay_ok'] else 'MISMATCH'} | "
-              f"{r['wall_s']:.1f} |")
+        lost = "" if ref is None else f"{100 * (ref - r['true_reward']) / abs(ref):.1f} %"
+        print(f"| {r['variant']} | {r['loss']:.0%} | {r['steps']} | {r['policy_steps']} | "
+              f"{r['fallback_steps']} | {r['world_missed_steps']} | "
+              f"{r['marginalised_periods']} | {r['true_reward']:.3f} | {diff} | {lost} | "
+              f"{'ok' if r['replay_ok'] else 'MISMATCH'} | {r['wall_s']:.1f} |")
     return rows
 
 
@@ -230,6 +253,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--loss-table", action="store_true", help="the loss/delay table")
     p.add_argument("--losses", type=float, nargs="+", default=[0.0, 0.1, 0.3, 0.5])
     p.add_argument("--steps", type=int, default=51, help="steps per loss run (51)")
+    p.add_argument("--variants", nargs="+", choices=tuple(VARIANTS),
+                   default=["no-continue", "continue"],
+                   help="loss-table rows: 'continue' (the default runtime) and 'no-continue' "
+                        "(runtime.continue_policy = false, the behaviour before issue #13)")
     p.add_argument("--load", action="store_true", help="the fleet load run")
     p.add_argument("--mavs", type=int, default=8)
     p.add_argument("--locations", type=int, default=2)

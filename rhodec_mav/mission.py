@@ -22,6 +22,8 @@
     [runtime]                     # the running system (agents, ground station)
     step_period = 1.0             # seconds per step; 0 = as fast as possible
     policy_timeout = 0.5          # seconds an agent waits for a new policy at a period boundary
+    continue_policy = true        # a late policy: keep acting on the one in hand (plan_horizon)
+    plan_horizon = 0              # stages planned per epoch H ≥ h; 0 = max(h, 2c)
 
 Every key is checked: an unknown key, a wrong type or c > h is a :class:`MissionError` that
 names the file and the key.
@@ -63,7 +65,12 @@ _MISSION_KEYS: dict[str, type | tuple[type, ...]] = {
     "description": str,
 }
 _PLANNER_KEYS: dict[str, type | tuple[type, ...]] = {"name": str, "heuristic": str}
-#: runtime key → (type, default)
+#: Largest ``runtime.plan_horizon`` accepted (the policy's size is bounded again at planning).
+MAX_PLAN_HORIZON = 64
+#: runtime key → (type, default). ``continue_policy`` / ``plan_horizon``: the ground station
+#: plans H = ``plan_horizon`` stages (0: max(h, 2c)) and an agent whose next policy is late
+#: keeps applying the stages of the one it has; false = the old behaviour, H = h
+#: (docs/runtime.md, "Late policy").
 RUNTIME_DEFAULTS: dict[str, tuple[type | tuple[type, ...], object]] = {
     "step_period": ((int, float), 1.0),
     "policy_timeout": ((int, float), 0.5),
@@ -76,6 +83,8 @@ RUNTIME_DEFAULTS: dict[str, tuple[type | tuple[type, ...], object]] = {
     "signing_key": (str, ""),
     "zenoh_loss": ((int, float), 0.0),
     "zenoh_delay": ((int, float), 0.0),
+    "continue_policy": (bool, True),
+    "plan_horizon": (int, 0),
 }
 
 DomainBuilder = Callable[[Mapping[str, object], Path, str], RhoDecPOMDP]
@@ -269,6 +278,10 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
         runtime[key] = v
     if runtime["mavlink_backend"] not in ("pymavlink", "mavsdk"):
         raise MissionError("runtime.mavlink_backend: expected 'pymavlink' or 'mavsdk'")
+    plan_h = runtime["plan_horizon"]
+    if not isinstance(plan_h, int) or not 0 <= plan_h <= MAX_PLAN_HORIZON:
+        raise MissionError(f"runtime.plan_horizon: expected 0 (auto) or an integer "
+                           f"≤ {MAX_PLAN_HORIZON}, got {plan_h!r}")
 
     domain = data["domain"]
     if not isinstance(domain, dict):
@@ -289,6 +302,9 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
         raise MissionError(
             f"mission.communication_period: c = {c} must satisfy 1 ≤ c ≤ horizon = {horizon}"
         )
+    if 0 < int(runtime["plan_horizon"]) < horizon:  # type: ignore[call-overload]
+        raise MissionError(f"runtime.plan_horizon: {runtime['plan_horizon']} is shorter than "
+                           f"mission.horizon = {horizon}")
     steps = int(mission.get("steps", 51))  # type: ignore[arg-type]
     if steps < 1:
         raise MissionError(f"mission.steps: expected an integer ≥ 1, got {steps}")

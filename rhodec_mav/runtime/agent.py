@@ -5,9 +5,10 @@ Each step k the agent
 1. at a period boundary (k ≡ 0 mod c, k > 0) publishes its history of the period that just
    ended, then waits up to ``policy_timeout`` for the policy of epoch k/c;
 2. picks its action: the current policy's decision rule δ_j (j = k − the policy's start step)
-   applied to its own observations since that start step — or, when the policy has run out,
-   when an own observation of the policy's period is missing, or when it has no policy, the
-   mission's ``fallback`` rule;
+   applied to its own observations since that start step — also past its period when the next
+   policy is late (the policy has H ≥ h stages; a late policy is switched to at the next
+   period boundary) — or, when the policy has run out, when an own observation the rule depends
+   on is missing, or when it has no policy, the mission's ``fallback`` rule;
 3. waits for the step period, triggers the payload (``PayloadController.trigger``: radar relay,
    measurement command, detection) and records the observation — a step the world resolved
    without it is recorded as camera without an observation;
@@ -98,6 +99,7 @@ class Agent:
         self.camera = camera_actions(self.model)[self.i]
         self.policy: msg.PolicyPacket | None = None
         self.pending: dict[int, msg.PolicyPacket] = {}
+        self._memo: dict[tuple[int, int], int] = {}  # (epoch, stage) → observations used
         self.entries: dict[int, msg.HistoryEntry | None] = {}
         self.reports: dict[int, msg.SensorReport] = {}  # sensor reports (sector mission)
         self.first_step: int | None = None
@@ -148,7 +150,20 @@ class Agent:
             self._receive(key, payload)
 
     def _adopt(self, step: int) -> None:
-        """Switch to the newest received policy whose start step has come."""
+        """Switch to the newest received policy whose start step has come.
+
+        With ``runtime.continue_policy`` (default) a policy is switched to only at a period
+        boundary (step ≡ 0 mod c) or when the agent has none: one that arrives after its start
+        step waits for the next boundary, and until then the agent keeps applying the stages
+        of the policy it has (:meth:`decide`). So within a period an agent follows one policy,
+        and the epoch in its status and history packets says which. It is then adopted at stage
+        j = step − its start step (its rules are functions of the agent's own observations
+        since that start, which it has). Without it (the old behaviour) a late policy is
+        adopted at once, mid-period.
+        """
+        if (self.policy is not None and step % self.settings.c != 0
+                and self.settings.mission.runtime.get("continue_policy", True)):
+            return
         ready = [e for e, p in self.pending.items() if p.start_step <= step]
         if not ready:
             return
@@ -185,12 +200,19 @@ class Agent:
 
     # ---- deciding ---------------------------------------------------------------------------
     def decide(self, step: int) -> tuple[int, str]:
-        """(action, rule) at ``step`` (module docstring)."""
+        """(action, rule) at ``step`` (module docstring).
+
+        Rule ``policy``: stage j = step − s of the policy in force (start step s, H stages) if
+        j < H and every own observation the rule depends on is known (:meth:`_memory`; all
+        since s in general) — also past the period the policy was planned for, when the next
+        one is late (its continuation stages, :mod:`.epoch_planning`); rule ``fallback``: the
+        mission's fallback rule otherwise."""
         p = self.policy
         if p is not None:
             j = step - p.start_step
             if 0 <= j < p.horizon:
-                own = [self.entries.get(t) for t in range(p.start_step, step)]
+                m = self._memory(p, j)
+                own = [self.entries.get(t) for t in range(step - m, step)]
                 if all(e is not None and e.observation is not None for e in own):
                     h = 0
                     for e in own:
@@ -198,6 +220,28 @@ class Agent:
                         h = h * p.n_observations + e.observation
                     return int(p.rules[j][h]), "policy"
         return self.fallback_action(step), "fallback"
+
+    def _memory(self, p: msg.PolicyPacket, j: int) -> int:
+        """The fewest last observations m that δ_j of ``p`` depends on: the smallest m with
+        δ_j(z_1..z_j) = δ_j(z_{j−m+1}..z_j) for every history, i.e. rules[j][h] =
+        rules[j][h mod |Z|^m] (the history index has the oldest observation most significant).
+        A missing own observation older than that does not keep the agent off the policy:
+        the rule is the same whatever it was (the continuation stages of
+        :mod:`.epoch_planning` depend only on the observations since their block started;
+        a rule that ignores the history has m = 0)."""
+        key = (p.epoch, j)
+        got = self._memo.get(key)
+        if got is not None:
+            return got
+        rule = p.rules[j]
+        z = p.n_observations
+        m = 0
+        while m < j and any(rule[h] != rule[h % z**m] for h in range(len(rule))):
+            m += 1
+        if len(self._memo) > 4096:
+            self._memo.clear()
+        self._memo[key] = m
+        return m
 
     def fallback_action(self, step: int) -> int:
         name = self.settings.mission.fallback

@@ -1,0 +1,187 @@
+"""Policy continuation (issue #13 point 6): policies carry H = 2c stages (the first h exactly
+the periodic re-plan, the rest planned from the predicted belief); an agent whose next policy
+never arrives keeps applying its current policy's remaining stages, then the fallback rule;
+a late policy is switched to only at a period boundary. In-process: ground station + agents
+on the in-memory transport, the SITL world driven directly."""
+
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import pytest
+
+from rhodec_mav.mission import MissionError, load_mission
+from rhodec_mav.planners import solve
+from rhodec_mav.policy import JointPolicy, LocalPolicy
+from rhodec_mav.runtime import messages as msg
+from rhodec_mav.runtime.agent import Agent
+from rhodec_mav.runtime.epoch_planning import (
+    continue_policy,
+    planned_horizon,
+    predicted_belief,
+)
+from rhodec_mav.runtime.ground_station import GroundStation
+from rhodec_mav.runtime.joint_belief import period_belief
+from rhodec_mav.runtime.mission_log import MissionLog, read_log
+from rhodec_mav.runtime.replay import verify_log
+from rhodec_mav.runtime.settings import runtime_settings
+from rhodec_mav.runtime.transport import MemoryBus
+from sitl_mock.world import World
+from tests.runtime.test_ground_station import MISSION, WorldPayload
+
+
+def test_predicted_belief_is_the_period_belief_with_every_history_missing():
+    model = load_mission(MISSION).model
+    rng = np.random.default_rng(3)
+    for L in (1, 2, 3):
+        pol = JointPolicy(tuple(LocalPolicy(tuple(rng.integers(0, 2, 4**j) for j in range(L)),
+                                            4) for _ in range(2)))
+        b = rng.dirichlet(np.ones(model.n_states))
+        want = period_belief(model, b, list(pol.local), [None, None], L).belief
+        np.testing.assert_allclose(predicted_belief(model, b, pol), want, atol=1e-14)
+
+
+def test_continuation_keeps_the_solve_and_appends_a_block_from_the_predicted_belief():
+    mission = load_mission(MISSION)
+    model = mission.model
+    b0 = np.asarray(model.b0, dtype=float)
+    first = solve(mission.planner(), model, 3, b0).policy
+    pol = continue_policy(model, first, b0, 6,
+                          lambda b, k: solve(mission.planner(), model, k, b).policy)
+    assert pol.horizon == 6
+    second = solve(mission.planner(), model, 3, predicted_belief(model, b0, first)).policy
+    for lp, f, s2 in zip(pol.local, first.local, second.local, strict=True):
+        for j in range(3):
+            np.testing.assert_array_equal(lp.rules[j], f.rules[j])
+        # stage 3 + j: the second block's rule on the last j observations
+        for j in range(3):
+            for hist in range(4**(3 + j)):
+                assert lp.rules[3 + j][hist] == s2.rules[j][hist % 4**j]
+
+    def no_time(b, k):
+        raise TimeoutError
+
+    assert continue_policy(model, first, b0, 6, no_time).horizon == 3
+
+
+def test_planned_horizon_and_the_mission_keys(tmp_path):
+    mission = load_mission(MISSION)
+    assert planned_horizon(runtime_settings(mission)) == 6  # max(h, 2c), c = h = 3
+    assert planned_horizon(runtime_settings(mission, c=1)) == 3  # h already covers 2c
+    text = open(MISSION).read()
+    for extra, want in (("continue_policy = false\n", 3), ("plan_horizon = 4\n", 4)):
+        path = tmp_path / "m.toml"
+        path.write_text(text + extra)
+        assert planned_horizon(runtime_settings(load_mission(path))) == want
+    for bad in ("plan_horizon = 2\n", "plan_horizon = -1\n", "plan_horizon = 1000\n",
+                "plan_horizon = 4.5\n", "continue_policy = 1\n"):
+        path = tmp_path / "bad.toml"
+        path.write_text(text + bad)
+        with pytest.raises(MissionError, match="runtime"):
+            load_mission(path)
+
+
+def _run(tmp_path, drop, steps=12, c=3, silence_queries=(2,), box=None):
+    mission = load_mission(MISSION)
+    s = runtime_settings(mission, c=c, steps=steps, seed=0, step_period=0.0,
+                         policy_timeout=0.2, history_timeout=0.3, exact=True)
+    world = World(s.model, seed=s.seed, step_timeout=2.0, n_steps=s.steps)
+    bus = MemoryBus()
+    bus.dropped = drop
+    statuses: list[msg.StatusPacket] = []
+    spy = bus.transport()
+    spy.subscribe(s.keys.all_statuses,
+                  lambda k, p: statuses.append(msg.decode(p, s.limits, "status", k)))
+    log = MissionLog(tmp_path / "log.jsonl")
+    gs = GroundStation(s, bus.transport(), log)
+    gs.start()
+    agents = [Agent(s, i + 1, bus.transport(), WorldPayload(world, i), out=None)
+              for i in range(2)]
+    if box is not None:
+        box["agent"] = agents[1]
+    for a in agents:
+        if a.id in silence_queries:  # no answer to its queries: it has only what is put
+            a._query_policy = lambda: None  # type: ignore[method-assign]
+    threads = [threading.Thread(target=a.run, daemon=True) for a in agents]
+    for t in threads:
+        t.start()
+    summary = gs.run(timeout=60)
+    for t in threads:
+        t.join(10)
+    log.close()
+    return s, world, summary, statuses
+
+
+def test_an_agent_whose_next_policy_never_arrives_continues_then_falls_back(tmp_path):
+    def drop(key, payload):  # every policy for agent 2 after epoch 0
+        return key.endswith("agent/2/policy") and json.loads(payload)["epoch"] >= 1
+
+    s, world, summary, statuses = _run(tmp_path, drop)
+    assert summary is not None and summary["steps"] == 12
+    records, problems = read_log(tmp_path / "log.jsonl")
+    assert not problems
+    epoch0 = next(r for r in records if r["kind"] == "policy" and r["epoch"] == 0)
+    pol = JointPolicy.from_dict(epoch0["policy"]).local[1]
+    assert pol.horizon == 6
+    mine = sorted((p for p in statuses if p.agent == 2), key=lambda p: p.step)
+    assert [p.step for p in mine] == list(range(12))
+    # steps 0..5: epoch 0's stages 0..5 on agent 2's own observations (3..5: continued)
+    obs: list[int] = []
+    for p in mine[:6]:
+        assert (p.epoch, p.rule) == (0, "policy")
+        assert p.action == pol.action(obs)
+        assert p.observation is not None
+        obs.append(p.observation)
+    # then the policy has run out: the mission's fallback (cameras only)
+    for p in mine[6:]:
+        assert (p.epoch, p.rule, p.action) == (0, "fallback", 0)
+    # agent 1 got every policy: on policy throughout, epoch t // c
+    for p in statuses:
+        if p.agent == 1:
+            assert (p.epoch, p.rule) == (p.step // 3, "policy")
+    # the station recorded what the world counted, and the replay agrees
+    steps = [r for r in records if r["kind"] == "step"]
+    truth = {rec.step: list(rec.actions) for rec in world.records}
+    assert [r["actions"] for r in steps] == [truth[t] for t in range(12)]
+    assert [r["rules"][1] for r in steps] == ["policy"] * 6 + ["fallback"] * 6
+    assert summary["policy_steps"] == 6
+    _, checks, _ = verify_log(tmp_path / "log.jsonl")
+    assert checks["matches"] and checks["summary_matches"]
+
+
+def test_a_late_policy_is_adopted_at_the_next_boundary_not_mid_period(tmp_path):
+    """Epochs 1 and 2 are lost for agent 2 (its queries silenced); epoch 1's packet is then
+    delivered late, right after agent 2's step 3: the agent stays on epoch 0's continuation
+    stages for steps 3..5, switches to epoch 1 at the boundary 6 (its stages 3..5, on the
+    agent's observations since step 3), and to epoch 3 at step 9."""
+    held: dict[str, bytes] = {}
+    box: dict[str, Agent] = {}
+
+    def drop(key, payload):
+        if key.endswith("agent/2/policy") and json.loads(payload)["epoch"] in (1, 2):
+            held.setdefault(str(json.loads(payload)["epoch"]), bytes(payload))
+            return True
+        if key.endswith("agent/2/status") and json.loads(payload)["step"] == 3 and "1" in held:
+            box["agent"]._inbox.put((key.replace("status", "policy"), held.pop("1")))
+        return False
+
+    s, world, summary, statuses = _run(tmp_path, drop, box=box)
+    assert summary is not None
+    records = read_log(tmp_path / "log.jsonl")[0]
+    epoch1 = next(r for r in records if r["kind"] == "policy" and r["epoch"] == 1)
+    pol1 = JointPolicy.from_dict(epoch1["policy"]).local[1]
+    mine = sorted((p for p in statuses if p.agent == 2), key=lambda p: p.step)
+    assert [(p.epoch, p.rule) for p in mine[3:6]] == [(0, "policy")] * 3
+    assert [(p.epoch, p.rule) for p in mine[6:9]] == [(1, "policy")] * 3
+    obs = [p.observation for p in mine[3:6]]
+    assert [p.action for p in mine[6:9]] == [pol1.action(obs[:3 + j] + [
+        q.observation for q in mine[6:6 + j]][:3 + j]) for j in range(3)]
+    assert all((p.epoch, p.rule) == (3, "policy") for p in mine[9:])
+    assert summary["policy_steps"] == 12
+    truth = {rec.step: list(rec.actions) for rec in world.records}
+    assert [r["actions"] for r in records if r["kind"] == "step"] == [truth[t]
+                                                                       for t in range(12)]
+    _, checks, _ = verify_log(tmp_path / "log.jsonl")
+    assert checks["matches"] and checks["summary_matches"]
