@@ -53,6 +53,7 @@ from rhodec_mav.runtime.settings import (
     camera_actions,
     settings_from_args,
 )
+from rhodec_mav.runtime.step_resolution import rule_memory
 from rhodec_mav.runtime.transport import Transport, undeclare_all
 
 TEMPORARILY_REJECTED = 1
@@ -228,16 +229,14 @@ class Agent:
         A missing own observation older than that does not keep the agent off the policy:
         the rule is the same whatever it was (the continuation stages of
         :mod:`.epoch_planning` depend only on the observations since their block started;
-        a rule that ignores the history has m = 0)."""
+        a rule that ignores the history has m = 0). Without ``runtime.continue_policy``
+        (the old behaviour) m = j: every observation since the policy's start is needed."""
         key = (p.epoch, j)
         got = self._memo.get(key)
         if got is not None:
             return got
-        rule = p.rules[j]
-        z = p.n_observations
-        m = 0
-        while m < j and any(rule[h] != rule[h % z**m] for h in range(len(rule))):
-            m += 1
+        m = (rule_memory(p.rules[j], p.n_observations, j)
+             if self.settings.mission.runtime.get("continue_policy", True) else j)
         if len(self._memo) > 4096:
             self._memo.clear()
         self._memo[key] = m

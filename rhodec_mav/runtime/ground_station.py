@@ -57,6 +57,7 @@ from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog
 from rhodec_mav.runtime.providers import make_provider
 from rhodec_mav.runtime.settings import RuntimeSettings, camera_actions
 from rhodec_mav.runtime.step_resolution import (
+    ContinuationMemory,
     StepTotals,
     advance_monitor,
     close_period_belief,
@@ -139,6 +140,8 @@ class GroundStation:
         self._camera = camera_actions(self.model)
         self._handles: list[Any] = []
         self._hist_index: dict[tuple[int, int], tuple[msg.HistoryPacket, int]] = {}
+        # which rules an agent flew a period on when its next policy was late (bounded)
+        self.continuation = ContinuationMemory(settings)
         self._all_gone_since: float | None = None
         self.resumed: dict[str, Any] | None = None
         # epoch 0, planned at start, published once every agent is up (_timers)
@@ -223,6 +226,7 @@ class GroundStation:
                 pol = JointPolicy.from_dict(r["policy"], "mission log policy")
                 if e >= self.next_period:  # older epochs' periods are closed: not needed
                     self.plan_policies[e] = pol
+                self.continuation.policies[e] = pol
                 self.epoch = max(self.epoch, e)
                 self.totals.solves += 1
                 with self._lock:
@@ -443,6 +447,7 @@ class GroundStation:
             per = self.periods.setdefault(k, OpenPeriod())
             if per.first_seen is None:
                 per.first_seen = at
+        self.continuation.status(pkt)
         if pkt.step < self.next_step or pkt.step >= self.settings.steps:
             self._late(seq, "status of a closed step")
             return
@@ -525,6 +530,8 @@ class GroundStation:
             histories.append(known_history(None if got is None else got[0]))
             used[str(a)] = None if histories[-1] is None or got is None else got[1]
         pols: list[LocalPolicy | None] = list(joint.local)
+        assumed = self.continuation.assume(self.provider.model(k) or self.model, k,
+                                           per.histories, histories, pols)
         res, note = close_period_belief(self.provider.model(k), prior, pols, histories, c)
         missing = tuple(m + 1 for m in res.missing)
         if missing:
@@ -543,7 +550,8 @@ class GroundStation:
         self._publish_epoch(planned, period_record={
             "period": k, "start_step": k * c, "reason": reason, "used": used,
             "missing": list(missing), "prior": prior, "belief": post,
-            "probability": res.probability, "note": note, **({} if state is None else {
+            "probability": res.probability, "note": note,
+            **({"assumed": assumed} if assumed else {}), **({} if state is None else {
                 "model_state": state, "plan_belief": plan_b})})
 
     def _plan(self, epoch: int, belief: np.ndarray, *, reason: str, ready_at: float,
@@ -558,7 +566,7 @@ class GroundStation:
                           "fallback")
             self.log.write("solve_error", epoch=epoch, error=f"{type(error).__name__}: {error}")
         solve_s = self.clock() - t0
-        self.plan_policies[epoch] = sol.policy
+        self.plan_policies[epoch] = self.continuation.policies[epoch] = sol.policy
         start = epoch * self.settings.c
         with self._lock:
             self._policy_packets.update(policy_packets(

@@ -23,13 +23,14 @@ from typing import Any
 
 import numpy as np
 
-from rhodec_mav.policy import JointPolicy
+from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.mission_log import read_log
 from rhodec_mav.runtime.providers import make_provider
 from rhodec_mav.runtime.settings import camera_actions, runtime_settings
 from rhodec_mav.runtime.step_resolution import (
     advance_monitor,
+    assumed_local,
     close_period_belief,
     known_history,
     resolve_step,
@@ -147,8 +148,13 @@ def verify_log(log_path: str | Path, mission_path: str | None = None
         elif kind == "period":
             k = r["period"]
             hist = [known_history(packet(r["used"][str(a)], "history")) for a in range(1, n + 1)]
-            res, _ = close_period_belief(provider.model(k), beliefs[k], list(policies[k].local),
-                                         hist, c)
+            pols: list[LocalPolicy | None] = list(policies[k].local)
+            for a, spec in (r.get("assumed") or {}).items():  # continued older epochs' rules
+                e = int(spec["epoch"])
+                pols[int(a) - 1] = assumed_local(
+                    provider.model(k) or model, settings.mission.fallback,
+                    policies[e].local[int(a) - 1], int(a) - 1, e, k, c, spec["prefix"])
+            res, _ = close_period_belief(provider.model(k), beliefs[k], pols, hist, c)
             beliefs[k + 1] = res.belief
             max_db = max(max_db, float(np.abs(res.belief - np.asarray(r["belief"])).max()))
             state = r.get("model_state")

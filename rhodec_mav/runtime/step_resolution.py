@@ -13,9 +13,12 @@ received (undelivered ones summed out); observations impossible under the model 
 (:func:`advance_monitor`).
 
 **A period k** closes with b_{(k+1)c} = :func:`.joint_belief.period_belief` of the known
-histories, marginalising the missing ones with the epoch's policies; when the known
-observations are impossible under those policies (an agent that did not follow them), only the
-actions are kept (:func:`drop_observations`, :func:`close_period_belief`).
+histories, marginalising the missing ones with the rules those agents applied: epoch k's
+policies — or, for an agent whose packets say it flew period k on an older epoch e (its
+policy for k was late; ``runtime.continue_policy``), epoch e's stages (k − e)c … on its
+observations since ec (:func:`assumed_local`); when the known observations are impossible
+under those rules (an agent that did not follow them), only the actions are kept
+(:func:`drop_observations`, :func:`close_period_belief`).
 
 **Counts**: a step is *on the policy* when every agent applied it (:func:`on_policy`), *off* it
 when some agent used the fallback rule, missed the step or was silent (:func:`off_policy`);
@@ -27,18 +30,19 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from rhodec_mav.belief import ZeroProbabilityHistory
 from rhodec_mav.model import RhoDecPOMDP
-from rhodec_mav.policy import LocalPolicy
+from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.joint_belief import PeriodBelief, period_belief, step_belief
 
 if TYPE_CHECKING:
     from rhodec_mav.runtime.model_provider import ModelProvider
+    from rhodec_mav.runtime.settings import RuntimeSettings
 
 #: The rule of an agent the ground station heard nothing from for a step.
 SILENT = "silent"
@@ -141,6 +145,138 @@ def close_period_belief(model: RhoDecPOMDP, prior: np.ndarray,
     except ZeroProbabilityHistory:
         blind = drop_observations(histories)
         return period_belief(model, prior, list(policies), blind, c), DROPPED_NOTE
+
+
+def rule_memory(rule: Sequence[int], n_observations: int, stage: int) -> int:
+    """The fewest last observations m that the decision rule δ_j (``rule``, j = ``stage``)
+    depends on: the smallest m ≤ j with rule[h] = rule[h mod |Z|^m] for every history index
+    h (the oldest observation is the most significant digit). A rule that ignores the
+    history has m = 0; a continuation stage of :mod:`.epoch_planning` depends only on the
+    observations since its block started. The agent needs only these observations to stay
+    on the policy, and the ground station only these to know what it did."""
+    m = 0
+    while m < stage and any(rule[h] != rule[h % n_observations**m] for h in range(len(rule))):
+        m += 1
+    return m
+
+
+def continued_local(local: LocalPolicy, offset: int, prefix: Sequence[int | None], c: int,
+                    fallback: Sequence[int]) -> LocalPolicy | None:
+    """The c-stage rules an agent applied in a period it flew on an *older* policy (one that
+    started ``offset`` steps before the period; issue #13, ``runtime.continue_policy``), as a
+    function of its observations of the period only — what :func:`.joint_belief.period_belief`
+    needs for an agent whose history of the period is missing.
+
+    Stage j of the period is stage g = offset + j of ``local``: rule[θ_{1:j}] =
+    local.rules[g][idx(prefix)·|Z|^j + idx(θ)] with ``prefix`` the agent's own observations
+    of the ``offset`` steps before the period; a stage g ≥ H (the policy has run out) is the
+    fallback action ``fallback[j]`` of that step. ``None`` in ``prefix`` (an observation the
+    ground station does not know) is allowed only where no stage of the period depends on it
+    (:func:`rule_memory`); otherwise the result is None (the rules are not known).
+    """
+    z = local.n_observations
+    if len(prefix) != offset:
+        raise ValueError(f"prefix of {len(prefix)} observations for an offset of {offset}")
+    need_from = offset
+    for j in range(c):
+        g = offset + j
+        if g < local.horizon:
+            need_from = min(need_from, g - rule_memory(local.rules[g], z, g))
+    if any(x is None for x in prefix[max(0, need_from):]):
+        return None
+    p_idx = 0
+    for x in prefix:
+        p_idx = p_idx * z + (0 if x is None else int(x))
+    rules = []
+    for j in range(c):
+        g = offset + j
+        if g < local.horizon:
+            rules.append(np.asarray(local.rules[g][p_idx * z**j:(p_idx + 1) * z**j]))
+        else:
+            rules.append(np.full(z**j, int(fallback[j]), dtype=np.int64))
+    return LocalPolicy(tuple(rules), z)
+
+
+def assumed_local(model: RhoDecPOMDP, fallback: str, local: LocalPolicy, agent: int,
+                  epoch: int, period: int, c: int, prefix: Sequence[int | None]
+                  ) -> LocalPolicy | None:
+    """Agent ``agent``'s (0-based) rules in ``period`` when it flew it on epoch ``epoch`` <
+    ``period``'s policy ``local`` (its next policy was late; ``runtime.continue_policy``):
+    :func:`continued_local` with offset (period − epoch)·c, ``prefix`` its observations of
+    steps epoch·c … period·c − 1, and the mission's ``fallback`` rule where the policy has run
+    out (``first_action``: the policy's first action; else the named heuristic at each step).
+    The ground station uses it for an agent whose history of the period is missing and whose
+    packets say it was on that epoch; ``rhodec-gcs replay`` rebuilds the same rules from the
+    ``assumed`` field of the ``period`` record."""
+    from rhodec_mav.planners.baselines import heuristic_actions
+
+    start = period * c
+    if fallback == "first_action":
+        fb = [int(local.rules[0][0])] * c
+    else:
+        fb = [int(heuristic_actions(model, fallback, start + j)[agent]) for j in range(c)]
+    return continued_local(local, (period - epoch) * c, prefix, c, fb)
+
+
+class ContinuationMemory:
+    """What the ground station remembers to know the rules of an agent that flew a period on
+    an older epoch (its next policy was late; ``runtime.continue_policy``), bounded to the
+    last :attr:`RECENT_PERIODS` periods: the epochs' joint policies, the epoch each agent's
+    status packets name per period (an agent switches policy only at period boundaries, so
+    one status says it for the whole period) and its observations of each closed period."""
+
+    #: Periods back that are remembered.
+    RECENT_PERIODS = 8
+
+    def __init__(self, settings: RuntimeSettings) -> None:
+        self.c = settings.c
+        self.fallback = settings.mission.fallback
+        self.enabled = bool(settings.mission.runtime.get("continue_policy", True))
+        self.policies: dict[int, JointPolicy] = {}
+        self.status_epoch: dict[tuple[int, int], int] = {}
+        self.period_obs: dict[tuple[int, int], tuple[int | None, ...]] = {}
+
+    def status(self, pkt: msg.StatusPacket) -> None:
+        """Note the policy epoch a status packet says was in force at its step."""
+        if pkt.epoch >= 0:
+            self.status_epoch.setdefault((pkt.agent, pkt.step // self.c), pkt.epoch)
+
+    def assume(self, model: RhoDecPOMDP, k: int,
+               packets: dict[int, tuple[msg.HistoryPacket, int]],
+               histories: Sequence[History], pols: list[LocalPolicy | None]
+               ) -> dict[str, Any]:
+        """Closing period k: for each agent with no complete history (``histories[i]`` None)
+        whose packets — its incomplete history's ``epoch``, else a status of the period —
+        name an epoch e < k, put epoch e's continued rules (:func:`assumed_local`) into
+        ``pols`` (in place). Returns {agent id: {"epoch": e, "prefix": [...]}} (the
+        ``assumed`` field of the ``period`` record). Records the period's observations from
+        ``packets`` (agent id → (history packet, seq)) and forgets what is too old."""
+        c = self.c
+        for a, (pkt, _) in packets.items():
+            self.period_obs[(a, k)] = tuple(None if e is None else e.observation
+                                            for e in pkt.entries)
+        out: dict[str, Any] = {}
+        for i in range(len(histories) if self.enabled else 0):
+            a = i + 1
+            if histories[i] is not None:
+                continue
+            got = packets.get(a)
+            e = got[0].epoch if got is not None else self.status_epoch.get((a, k))
+            if e is None or not 0 <= e < k or e not in self.policies:
+                continue
+            prefix = [z for p in range(e, k) for z in self.period_obs.get((a, p), (None,) * c)]
+            lp = assumed_local(model, self.fallback, self.policies[e].local[i], i, e, k, c,
+                               prefix)
+            if lp is not None:
+                pols[i] = lp
+                out[str(a)] = {"epoch": e, "prefix": prefix}
+        keep = k - self.RECENT_PERIODS
+        for d in (self.status_epoch, self.period_obs):
+            for key in [key for key in d if key[1] < keep]:
+                del d[key]
+        for e in [e for e in self.policies if e < keep]:
+            del self.policies[e]
+        return out
 
 
 def on_policy(rules: Sequence[str]) -> bool:

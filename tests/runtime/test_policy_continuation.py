@@ -185,3 +185,47 @@ def test_a_late_policy_is_adopted_at_the_next_boundary_not_mid_period(tmp_path):
                                                                        for t in range(12)]
     _, checks, _ = verify_log(tmp_path / "log.jsonl")
     assert checks["matches"] and checks["summary_matches"]
+
+
+def test_a_missing_history_of_a_continued_period_is_marginalised_with_the_rules_flown(tmp_path):
+    """Agent 2 never gets epoch 1 (it flies period 1 on epoch 0's stages 3..5) and its history
+    of period 1 is lost (every copy); its statuses say epoch 0. The ground station marginalises
+    period 1 with exactly those rules — checked against a brute-force sum over agent 2's
+    observations with its real policy — and the replay rebuilds the same."""
+    from rhodec_mav.belief import update
+
+    def drop(key, payload):
+        d = json.loads(payload)
+        return ((key.endswith("agent/2/policy") and d["epoch"] == 1)
+                or (key.endswith("agent/2/history") and d["period"] == 1))
+
+    s, world, summary, statuses = _run(tmp_path, drop)
+    assert summary is not None
+    records = read_log(tmp_path / "log.jsonl")[0]
+    period1 = next(r for r in records if r["kind"] == "period" and r["period"] == 1)
+    assert period1["missing"] == [2] and period1["assumed"]["2"]["epoch"] == 0
+    mine = sorted((p for p in statuses if p.agent == 2), key=lambda p: p.step)
+    assert [(p.epoch, p.rule) for p in mine[:6]] == [(0, "policy")] * 6
+    prefix = [p.observation for p in mine[:3]]
+    assert period1["assumed"]["2"]["prefix"] == prefix
+    pols = {r["epoch"]: JointPolicy.from_dict(r["policy"]) for r in records
+            if r["kind"] == "policy"}
+    flown = pols[0].local[1]  # agent 2's real rules: epoch 0 on its whole history since 0
+    mine1 = sorted((p for p in statuses if p.agent == 1), key=lambda p: p.step)[3:6]
+    model = s.model
+    total, post = 0.0, np.zeros(model.n_states)
+    for theta in np.ndindex(4, 4, 4):
+        b, mass = np.asarray(period1["prior"], dtype=float), 1.0
+        for j in range(3):
+            a2 = flown.action(prefix + list(theta[:j]))
+            b, eta = update(model, b, model.joint_action([mine1[j].action, a2]),
+                            model.joint_observation([mine1[j].observation, theta[j]]))
+            mass *= float(eta)
+            if mass == 0.0:
+                break
+        if mass > 0.0:
+            total += mass
+            post += mass * b
+    np.testing.assert_allclose(period1["belief"], post / total, atol=1e-12)
+    _, checks, _ = verify_log(tmp_path / "log.jsonl")
+    assert checks["matches"] and checks["summary_matches"]
