@@ -6,11 +6,15 @@ per MAV), every process stopped by its PID at the end:
 ``--loss-table``
     The paper's 51-step mission (c = 3, h = 3) at 0 %, 10 %, 30 % and 50 % zenoh *and*
     MAVLink packet loss, with delays up to 2 step periods (zenoh: U[0, 2T] per put; MAVLink:
-    T + U[0, T) per datagram from the mock), step period T = 0.02 s. Per loss rate: steps on
-    the planned policy and on fallback (from the agents' own logs), steps the world resolved
-    without a MAV, periods the ground station marginalised, the team's true total reward (from
-    the SITL ground truth: beliefs filtered with what the world delivered) against the
-    loss-free run, wall time, and whether the replay of the log matches.
+    T + U[0, T) per datagram from the mock), step period T = 0.02 s, in two variants with the
+    same seeds (``--variants``): ``continue`` (the default runtime: policies with H = 2c
+    stages, an agent whose next policy is late keeps acting on the one it has) and
+    ``no-continue`` (``runtime.continue_policy = false``: the behaviour before issue #13
+    point 6). Per run: steps on the planned policy and on fallback (from the agents' own
+    logs), steps the world resolved without a MAV, periods the ground station marginalised,
+    the team's true total reward (from the SITL ground truth: beliefs filtered with what the
+    world delivered) against the variant's loss-free run and the share of it lost, wall time,
+    and whether the replay of the log matches; with ``--seeds N`` also the mean per row.
 
 ``--load``
     N MAVs (default 8; the domain with 2 locations so that the joint model stays small),
@@ -20,7 +24,7 @@ per MAV), every process stopped by its PID at the end:
     latency percentiles — history-in → policy-out at the ground station, the payload step
     (MAVLink command round trips) at the agents, and the interval between closed steps::
 
-        .venv/bin/python benchmarks/soak.py --loss-table
+        .venv/bin/python benchmarks/soak.py --loss-table [--seeds 3]
         .venv/bin/python benchmarks/soak.py --load --mavs 8 --minutes 3
 """
 
@@ -117,35 +121,60 @@ def loss_run(work: Path, loss: float, steps: int, period: float, seed: int,
 
 
 def loss_table(args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Every variant at every loss rate and fault seed (variants interleaved, so both see the
+    same machine load); the loss-free run once per variant (no fault is drawn)."""
     rows = []
     base = tempfile.mkdtemp(prefix="rhodec-soak-loss-")
-    for variant in args.variants:
-        for loss in args.losses:
-            work = Path(base) / f"{variant}-loss{int(loss * 100)}"
-            work.mkdir()
-            r = loss_run(work, loss, args.steps, args.period, args.seed, variant)
-            rows.append(r)
-            print(json.dumps(r), flush=True)
+    seeds = list(range(args.seed, args.seed + args.seeds))
+    for loss in args.losses:
+        for seed in seeds if loss > 0 else seeds[:1]:
+            for variant in args.variants:
+                work = Path(base) / f"{variant}-loss{int(loss * 100)}-seed{seed}"
+                work.mkdir()
+                r = loss_run(work, loss, args.steps, args.period, seed, variant)
+                r["fault_seed"] = seed
+                rows.append(r)
+                print(json.dumps(r), flush=True)
     refs = {r["variant"]: r["true_reward"] for r in rows if r["loss"] == 0 and "true_reward" in r}
     print()
     print(f"{args.steps}-step mission (c = 3, h = 3), step period {args.period:g} s, zenoh + "
-          f"MAVLink loss, delays up to 2 periods, fault seed {args.seed}; 'continue': policies "
-          f"of H = 2c stages, a late policy continued (the default), 'no-continue': H = h, "
-          f"fallback (continue_policy = false, the old behaviour)")
-    print("| variant | loss | steps | on policy | on fallback | world missed | marginalised | "
-          "true reward | vs loss-free | lost | replay | wall s |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|---:|")
+          f"MAVLink loss, delays up to 2 periods, fault seeds {', '.join(map(str, seeds))}; "
+          f"'continue': policies of H = 2c stages, a late policy continued (the default), "
+          f"'no-continue': H = h, fallback (runtime.continue_policy = false, the old "
+          f"behaviour). 'lost': share of the loss-free reward lost.")
+    print("| variant | loss | seed | steps | on policy | on fallback | world missed | "
+          "marginalised | true reward | vs loss-free | lost | replay | wall s |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|---:|")
     for r in rows:
         if "true_reward" not in r:
-            print(f"| {r['variant']} | {r['loss']:.0%} | FAILED (gcs exit {r['gcs_exit']}) |")
+            print(f"| {r['variant']} | {r['loss']:.0%} | {r['fault_seed']} | FAILED (gcs exit "
+                  f"{r['gcs_exit']}) |")
             continue
         ref = refs.get(r["variant"])
         diff = "" if ref is None else f"{r['true_reward'] - ref:+.3f}"
         lost = "" if ref is None else f"{100 * (ref - r['true_reward']) / abs(ref):.1f} %"
-        print(f"| {r['variant']} | {r['loss']:.0%} | {r['steps']} | {r['policy_steps']} | "
-              f"{r['fallback_steps']} | {r['world_missed_steps']} | "
+        print(f"| {r['variant']} | {r['loss']:.0%} | {r['fault_seed']} | {r['steps']} | "
+              f"{r['policy_steps']} | {r['fallback_steps']} | {r['world_missed_steps']} | "
               f"{r['marginalised_periods']} | {r['true_reward']:.3f} | {diff} | {lost} | "
               f"{'ok' if r['replay_ok'] else 'MISMATCH'} | {r['wall_s']:.1f} |")
+    if len(seeds) > 1:
+        print()
+        print(f"Mean over fault seeds {', '.join(map(str, seeds))}:")
+        print("| variant | loss | runs | on policy | world missed | true reward | lost |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
+        for loss in args.losses:
+            for variant in args.variants:
+                got = [r for r in rows if r["variant"] == variant and r["loss"] == loss
+                       and "true_reward" in r]
+                if not got:
+                    continue
+                mean = float(np.mean([r["true_reward"] for r in got]))
+                ref = refs.get(variant)
+                lost = "" if ref is None else f"{100 * (ref - mean) / abs(ref):.1f} %"
+                print(f"| {variant} | {loss:.0%} | {len(got)} | "
+                      f"{np.mean([r['policy_steps'] for r in got]):.1f} | "
+                      f"{np.mean([r['world_missed_steps'] for r in got]):.1f} | {mean:.3f} | "
+                      f"{lost} |")
     return rows
 
 
@@ -264,7 +293,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--minutes", type=float, default=10.0)
     p.add_argument("--period", type=float, default=None,
                    help="step period (default 0.02 s for the loss table, 0.2 s for the load)")
-    p.add_argument("--seed", type=int, default=5)
+    p.add_argument("--seed", type=int, default=5, help="first fault seed (5)")
+    p.add_argument("--seeds", type=int, default=1,
+                   help="fault seeds per lossy loss-table row: --seed … --seed + N − 1 (1)")
     p.add_argument("--json", metavar="PATH", default=None)
     args = p.parse_args(argv)
     if not (args.loss_table or args.load):

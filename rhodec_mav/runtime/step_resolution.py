@@ -246,7 +246,7 @@ class ContinuationMemory:
                histories: Sequence[History], pols: list[LocalPolicy | None]
                ) -> dict[str, Any]:
         """Closing period k: for each agent with no complete history (``histories[i]`` None)
-        whose packets — its incomplete history's ``epoch``, else a status of the period —
+        whose packets — a status of the period, else its incomplete history's ``epoch`` —
         name an epoch e < k, put epoch e's continued rules (:func:`assumed_local`) into
         ``pols`` (in place). Returns {agent id: {"epoch": e, "prefix": [...]}} (the
         ``assumed`` field of the ``period`` record). Records the period's observations from
@@ -260,8 +260,8 @@ class ContinuationMemory:
             a = i + 1
             if histories[i] is not None:
                 continue
-            got = packets.get(a)
-            e = got[0].epoch if got is not None else self.status_epoch.get((a, k))
+            got = packets.get(a)  # (a resent history names the epoch at its resending)
+            e = self.status_epoch.get((a, k), got[0].epoch if got is not None else None)
             if e is None or not 0 <= e < k or e not in self.policies:
                 continue
             prefix = [z for p in range(e, k) for z in self.period_obs.get((a, p), (None,) * c)]
