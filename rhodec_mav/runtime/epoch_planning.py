@@ -11,17 +11,25 @@ camera; else the named heuristic from step e·c), valued exactly from b_{e·c}.
 policy"). The policy is published with H = :func:`planned_horizon` ≥ h stages so that an agent
 whose next policy is late keeps acting on this one. Stages 0..h−1 are the solve above
 (unchanged: with no packet lost only stages 0..c−1 are ever used, so the run equals the
-in-process simulator). Stages h..H−1 are planned in blocks of at most h stages: block m+1
-is the mission's planner, horizon min(h, H − h_m), solved from the *predicted* belief
+in-process simulator). Stages h..H−1 (the *tail*) are planned in blocks of at most h stages:
+each block is the mission's planner, horizon min(h, stages left), solved from the *predicted*
+belief
 
     b̄_{m+1}(s) = Σ_{θ} p(θ, s)       (every history of block m summed out,
                                       :func:`.joint_belief.period_belief` with all missing)
 
-and its rule at stage j maps the last j observations (those since the block started):
-δ_{h_m + j}(z_{1:h_m+j}) = δ'_j(z_{h_m+1:h_m+j}). That is the policy the ground station
-would send for that step if it heard nothing in between — what the agent may assume when it
-hears nothing. A block is planned only while the solve deadline leaves time; otherwise the
-policy keeps the stages it has (≥ h).
+of the stages before it (the first block: after the solved stages), and its rule at stage j
+maps the last j observations (those since the block started): δ_{h_m + j}(z_{1:h_m+j}) =
+δ'_j(z_{h_m+1:h_m+j}). That is the policy the ground station would send for those steps if it
+heard nothing in between — what the agent may assume when it hears nothing. So that the tail
+costs nothing on the history-in → policy-out path, epoch e+1's tail is planned right after
+epoch e is published (:func:`next_tail`), from the belief predicted at step (e+1)c + h with
+epoch e's policy from b_{e·c} (one period more in the dark than the ideal b_{(e+1)c}, which is
+not known yet), within half the time to the next boundary (c/2 step periods) — when that is
+not enough (a loaded machine, or step period 0) epoch e+1 reuses epoch e's tail
+(:func:`tail_of`). Epoch 0, and an epoch with neither (a restart), plan the tail from their own
+solve. A block is planned only while the solve deadline leaves time; otherwise the policy
+keeps the stages it has (≥ h).
 """
 
 from __future__ import annotations
@@ -81,40 +89,120 @@ def planned_horizon(settings: RuntimeSettings) -> int:
     return H
 
 
+def plan_tail(model: RhoDecPOMDP, belief: np.ndarray, length: int, h: int,
+              block: Callable[[np.ndarray, int], JointPolicy]) -> JointPolicy | None:
+    """``length`` continuation stages from ``belief``, in blocks of at most h (module
+    docstring), as one joint policy whose rules are indexed by the observations since the tail
+    began; None if not even one block could be planned. ``block(b, k)`` plans k stages from
+    b; it may raise :class:`TimeoutError` (no time left), and the tail keeps the blocks it has.
+    """
+    out: JointPolicy | None = None
+    b = np.asarray(belief, dtype=float)
+    last: JointPolicy | None = None
+    while (out.horizon if out is not None else 0) < length:
+        done = out.horizon if out is not None else 0
+        try:
+            if last is not None:
+                L = last.horizon
+                if np.prod([float(z)**L for z in model.n_observations]) > \
+                        MAX_PREDICTION_HISTORIES:
+                    break
+                b = predicted_belief(model, b, last)
+            nxt = block(b, min(h, length - done))
+        except TimeoutError:
+            break
+        out = nxt if out is None else append_tail(out, nxt)
+        last = nxt
+    return out
+
+
+def append_tail(first: JointPolicy, tail: JointPolicy) -> JointPolicy:
+    """``first`` followed by ``tail``: stage first.horizon + j is tail's rule j on the last j
+    observations, rules[H₀ + j][h] = tail.rules[j][h mod |Z|^j] = tile(tail.rules[j],
+    |Z|^{H₀})."""
+    H0 = first.horizon
+    return JointPolicy(tuple(
+        LocalPolicy((*f.rules, *(np.tile(r, f.n_observations**H0) for r in t.rules)),
+                    f.n_observations)
+        for f, t in zip(first.local, tail.local, strict=True)))
+
+
 def continue_policy(model: RhoDecPOMDP, first: JointPolicy, belief: np.ndarray,
                     horizon: int, block: Callable[[np.ndarray, int], JointPolicy]
                     ) -> JointPolicy:
-    """``first`` (solved from ``belief``) extended to ``horizon`` stages with continuation
-    blocks (module docstring). ``block(b, k)`` plans k stages from b; it may raise
-    :class:`TimeoutError` (no time left), and then the policy keeps the stages it has.
+    """``first`` (solved from ``belief``) extended to ``horizon`` stages: the tail
+    (:func:`plan_tail`, blocks of ``first.horizon``) planned from the predicted belief after
+    ``first`` (module docstring); ``first`` itself when no block could be planned."""
+    if first.horizon >= horizon:
+        return first
+    b = predicted_belief(model, belief, first)
+    tail = plan_tail(model, b, horizon - first.horizon, first.horizon, block)
+    return first if tail is None else append_tail(first, tail)
 
-    Parameters
-    ----------
-    model : the epoch's model
-    first : stages 0..h_0−1
-    belief : the belief ``first`` is planned from
-    horizon : H ≥ first.horizon
-    block : the planner of one block
-    """
-    rules = [list(lp.rules) for lp in first.local]
-    last, b = first, np.asarray(belief, dtype=float)
-    done = first.horizon
-    while done < horizon:
-        L = last.horizon
-        if int(np.prod([float(z)**L for z in model.n_observations])) > MAX_PREDICTION_HISTORIES:
-            break
-        try:
-            b = predicted_belief(model, b, last)
-            nxt = block(b, min(first.horizon, horizon - done))
-        except TimeoutError:
-            break
-        for i, lp in enumerate(nxt.local):
-            z = model.n_observations[i]
-            rules[i] += [np.tile(r, z**done) for r in lp.rules]
-        done += nxt.horizon
-        last = nxt
-    return JointPolicy(tuple(LocalPolicy(tuple(r), model.n_observations[i])
-                             for i, r in enumerate(rules)))
+
+def tail_of(policy: JointPolicy, h: int) -> JointPolicy | None:
+    """The tail (stages h..H−1, rules on the observations since stage h) of a policy built by
+    :func:`append_tail`; None if it has no stage past h."""
+    if policy.horizon <= h:
+        return None
+    return JointPolicy(tuple(
+        LocalPolicy(tuple(np.asarray(lp.rules[h + j])[:lp.n_observations**j]
+                          for j in range(policy.horizon - h)), lp.n_observations)
+        for lp in policy.local))
+
+
+def next_tail(settings: RuntimeSettings, model: RhoDecPOMDP, policy: JointPolicy,
+              belief: np.ndarray, budget: float | None = None) -> JointPolicy | None:
+    """Epoch e+1's continuation stages, planned right after epoch e is published (off the
+    history-in → policy-out path; module docstring): the tail of H − h stages from the
+    predicted belief at step (e+1)c + h — epoch e's ``policy`` from ``belief`` = b_{e·c},
+    c + h stages, every history summed out (block by block: each block's rules depend only on
+    its own observations, so the prediction of one block starts from the last one's). None
+    when H = h, when epoch e's policy is shorter than c + h, when the planner fails or when
+    ``budget`` (seconds, besides the solve deadline) is not enough for every block."""
+    h, c = settings.mission.horizon, settings.c
+    H = planned_horizon(settings)
+    if H <= h or policy.horizon < c + h:
+        return None
+    deadline = settings.solve_deadline
+    if budget is not None:
+        if not budget > 0:
+            return None
+        deadline = budget if deadline is None else min(deadline, budget)
+    t0 = time.monotonic()
+
+    def block(b: np.ndarray, k: int) -> JointPolicy:
+        return _block(settings, model, b, k, deadline, t0)
+
+    try:
+        b = np.asarray(belief, dtype=float)
+        for start in range(0, c + h, h):  # the blocks of epoch e's policy, each on its own
+            n = min(h, c + h - start)     # observations (the tail's are tiled)
+            seg = JointPolicy(tuple(
+                LocalPolicy(tuple(np.asarray(lp.rules[start + j])[:lp.n_observations**j]
+                                  for j in range(n)), lp.n_observations)
+                for lp in policy.local))
+            if np.prod([float(z)**n for z in model.n_observations]) > MAX_PREDICTION_HISTORIES:
+                return None
+            b = predicted_belief(model, b, seg)
+        return plan_tail(model, b, H - h, h, block)
+    except Exception:  # noqa: BLE001 - a continuation is optional
+        return None
+
+
+def _block(settings: RuntimeSettings, model: RhoDecPOMDP, b: np.ndarray, k: int,
+           deadline: float | None, t0: float) -> JointPolicy:
+    """One continuation block of k stages from b, within what is left of ``deadline`` since
+    ``t0`` (TimeoutError when too little is left or the solve was cut)."""
+    from rhodec_mav.planners import solve
+
+    left = None if deadline is None else deadline - (time.monotonic() - t0)
+    if left is not None and deadline is not None and left <= 0.1 * deadline:
+        raise TimeoutError
+    part = solve(settings.mission.planner(), model, k, b, deadline=left)
+    if left is not None and not part.optimal:
+        raise TimeoutError  # cut by the deadline: keep the stages we have
+    return part.policy
 
 
 def predicted_belief(model: RhoDecPOMDP, belief: np.ndarray, policy: JointPolicy) -> np.ndarray:
@@ -148,10 +236,13 @@ def predicted_belief(model: RhoDecPOMDP, belief: np.ndarray, policy: JointPolicy
 
 
 def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
-                belief: np.ndarray) -> tuple[Solution, Exception | None]:
+                belief: np.ndarray, tail: JointPolicy | None = None
+                ) -> tuple[Solution, Exception | None]:
     """(solution, None), or (the fallback solution, the planner's exception) if it failed.
     The solution's policy has :func:`planned_horizon` stages when the deadline allows (module
-    docstring); its value and bound are those of the first h stages.
+    docstring): the first h solved here, then ``tail`` (planned ahead by :func:`next_tail`)
+    or, without one, a tail planned now from the predicted belief. Its value and bound are
+    those of the first h stages.
 
     Parameters
     ----------
@@ -159,6 +250,7 @@ def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
     provider : gives M_epoch
     epoch : e
     belief : b_{e·c} over M_e's states
+    tail : epoch e's continuation stages planned ahead, or None
     """
     from rhodec_mav.planners import solve
 
@@ -173,22 +265,18 @@ def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
     H = planned_horizon(settings)
     if H <= sol.policy.horizon or not sol.optimal and deadline is not None:
         return sol, None
-
-    def block(b: np.ndarray, k: int) -> JointPolicy:
-        left = None if deadline is None else deadline - (time.monotonic() - t0)
-        if left is not None and left <= 0.1 * deadline:
-            raise TimeoutError
-        part = solve(settings.mission.planner(), model, k, b, deadline=left)
-        if left is not None and not part.optimal:
-            raise TimeoutError  # cut by the deadline: keep the stages we have
-        return part.policy
-
     try:
-        pol = continue_policy(model, sol.policy, belief, H, block)
+        if tail is not None and tail.horizon == H - sol.policy.horizon:
+            pol = append_tail(sol.policy, tail)
+        else:
+            pol = continue_policy(model, sol.policy, belief, H,
+                                  lambda b, k: _block(settings, model, b, k, deadline, t0))
     except Exception:  # noqa: BLE001 - a continuation is optional: keep the solved stages
         return sol, None
-    return dataclasses.replace(sol, policy=pol, stats={**sol.stats, "continuation_stages":
-                                                       pol.horizon - sol.policy.horizon}), None
+    return dataclasses.replace(sol, policy=pol, stats={
+        **sol.stats, "continuation_stages": pol.horizon - sol.policy.horizon,
+        "continuation": "planned ahead" if tail is not None and pol.horizon == H
+        else "planned now"}), None
 
 
 def fallback_solution(settings: RuntimeSettings, epoch: int, belief: np.ndarray,

@@ -51,7 +51,13 @@ from rhodec_mav.mission import MissionError
 from rhodec_mav.model import shannon_entropy
 from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
-from rhodec_mav.runtime.epoch_planning import PlannedEpoch, policy_packets, solve_epoch
+from rhodec_mav.runtime.epoch_planning import (
+    PlannedEpoch,
+    next_tail,
+    policy_packets,
+    solve_epoch,
+    tail_of,
+)
 from rhodec_mav.runtime.gcs_state import AgentView, OpenPeriod, OpenStep
 from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog
 from rhodec_mav.runtime.providers import make_provider
@@ -142,6 +148,7 @@ class GroundStation:
         self._hist_index: dict[tuple[int, int], tuple[msg.HistoryPacket, int]] = {}
         # which rules an agent flew a period on when its next policy was late (bounded)
         self.continuation = ContinuationMemory(settings)
+        self._tail: tuple[int, JointPolicy] | None = None  # next epoch's, planned ahead
         self._all_gone_since: float | None = None
         self.resumed: dict[str, Any] | None = None
         # epoch 0, planned at start, published once every agent is up (_timers)
@@ -559,7 +566,8 @@ class GroundStation:
         """Solve epoch ``epoch`` from ``belief`` (:func:`.epoch_planning.solve_epoch`) and
         encode its policy packets; :meth:`_publish_epoch` logs and sends it."""
         t0 = self.clock()
-        sol, error = solve_epoch(self.settings, self.provider, epoch, belief)
+        tail = self._tail[1] if self._tail is not None and self._tail[0] == epoch else None
+        sol, error = solve_epoch(self.settings, self.provider, epoch, belief, tail)
         if error is not None:
             if self.view is not None:
                 self._say(f"  planner failed for epoch {epoch} ({error}); publishing the "
@@ -618,6 +626,15 @@ class GroundStation:
             extra = self.provider.view(e)
             if extra:
                 self._say(extra)
+        # epoch e+1's continuation stages, planned now (off the history-in → policy-out path,
+        # within half the time to the next boundary), else epoch e's (epoch_planning.py)
+        self._tail = None
+        cfg = self.settings
+        if (e + 1) * cfg.c < cfg.steps and sol.policy.horizon > cfg.mission.horizon:
+            tail = next_tail(cfg, self.provider.model(e) or self.model, sol.policy, belief,
+                             budget=0.5 * cfg.c * cfg.step_period)
+            tail = tail or tail_of(sol.policy, cfg.mission.horizon)
+            self._tail = None if tail is None else (e + 1, tail)
 
     def _close_step_if_ready(self, now: float) -> bool:
         t = self.next_step

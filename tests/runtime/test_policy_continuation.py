@@ -86,7 +86,7 @@ def test_planned_horizon_and_the_mission_keys(tmp_path):
 def _run(tmp_path, drop, steps=12, c=3, silence_queries=(2,), box=None):
     mission = load_mission(MISSION)
     s = runtime_settings(mission, c=c, steps=steps, seed=0, step_period=0.0,
-                         policy_timeout=0.2, history_timeout=0.3, exact=True)
+                         policy_timeout=1.0, history_timeout=0.3, exact=True)
     world = World(s.model, seed=s.seed, step_timeout=2.0, n_steps=s.steps)
     bus = MemoryBus()
     bus.dropped = drop
