@@ -25,8 +25,9 @@ heard nothing in between — what the agent may assume when it hears nothing. So
 costs nothing on the history-in → policy-out path, epoch e+1's tail is planned right after
 epoch e is published (:func:`next_tail`), from the belief predicted at step (e+1)c + h with
 epoch e's policy from b_{e·c} (one period more in the dark than the ideal b_{(e+1)c}, which is
-not known yet), within half the time to the next boundary (c/2 step periods) — when that is
-not enough (a loaded machine, or step period 0) epoch e+1 reuses epoch e's tail
+not known yet), within half the time to the next epoch (c/2 step periods, or half the time
+between the last two epochs if that was longer) — when that is not enough (a loaded machine,
+or step period 0) epoch e+1 reuses epoch e's tail
 (:func:`tail_of`). Epoch 0, and an epoch with neither (a restart), plan the tail from their own
 solve. A block is planned only while the solve deadline leaves time; otherwise the policy
 keeps the stages it has (≥ h).

@@ -149,6 +149,7 @@ class GroundStation:
         # which rules an agent flew a period on when its next policy was late (bounded)
         self.continuation = ContinuationMemory(settings)
         self._tail: tuple[int, JointPolicy] | None = None  # next epoch's, planned ahead
+        self._last_publish: float | None = None
         self._all_gone_since: float | None = None
         self.resumed: dict[str, Any] | None = None
         # epoch 0, planned at start, published once every agent is up (_timers)
@@ -627,12 +628,14 @@ class GroundStation:
             if extra:
                 self._say(extra)
         # epoch e+1's continuation stages, planned now (off the history-in → policy-out path,
-        # within half the time to the next boundary), else epoch e's (epoch_planning.py)
+        # within half the time to the next epoch: c step periods, or the last epoch's interval
+        # if that was longer), else epoch e's (epoch_planning.py)
         self._tail = None
         cfg = self.settings
+        interval, self._last_publish = out - (self._last_publish or out), out
         if (e + 1) * cfg.c < cfg.steps and sol.policy.horizon > cfg.mission.horizon:
             tail = next_tail(cfg, self.provider.model(e) or self.model, sol.policy, belief,
-                             budget=0.5 * cfg.c * cfg.step_period)
+                             budget=0.5 * max(cfg.c * cfg.step_period, interval))
             tail = tail or tail_of(sol.policy, cfg.mission.horizon)
             self._tail = None if tail is None else (e + 1, tail)
 
