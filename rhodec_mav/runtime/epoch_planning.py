@@ -4,12 +4,38 @@ fallback policy when the planner fails, and the policy packets that carry it (de
 Epoch e is the joint policy that starts at step e·c. It is solved with the mission's planner
 and horizon h on the provider's model M_e from the planning belief b_{e·c}, under the solve
 deadline (none for epoch 0, which is planned before any agent waits for it). If the planner
-raises, the epoch's policy is the mission's ``fallback`` rule over h steps (``first_action``:
-every agent's camera; else the named heuristic from step e·c), valued exactly from b_{e·c}.
+raises, the epoch's policy is the mission's ``fallback`` rule (``first_action``: every agent's
+camera; else the named heuristic from step e·c), valued exactly from b_{e·c}.
+
+**Continuation stages** (``runtime.continue_policy``, default on; docs/runtime.md "Late
+policy"). The policy is published with H = :func:`planned_horizon` ≥ h stages so that an agent
+whose next policy is late keeps acting on this one. Stages 0..h−1 are the solve above
+(unchanged: with no packet lost only stages 0..c−1 are ever used, so the run equals the
+in-process simulator). Stages h..H−1 (the *tail*) are planned in blocks of at most h stages:
+each block is the mission's planner, horizon min(h, stages left), solved from the *predicted*
+belief
+
+    b̄_{m+1}(s) = Σ_{θ} p(θ, s)       (every history of block m summed out,
+                                      :func:`.joint_belief.period_belief` with all missing)
+
+of the stages before it (the first block: after the solved stages), and its rule at stage j
+maps the last j observations (those since the block started): δ_{h_m + j}(z_{1:h_m+j}) =
+δ'_j(z_{h_m+1:h_m+j}). That is the policy the ground station would send for those steps if it
+heard nothing in between — what the agent may assume when it hears nothing. So that the tail
+costs nothing on the history-in → policy-out path, epoch e+1's tail is planned right after
+epoch e is published (:func:`next_tail`), from the belief predicted at step (e+1)c + h with
+epoch e's policy from b_{e·c} (one period more in the dark than the ideal b_{(e+1)c}, which is
+not known yet), within half the time to the next epoch (c/2 step periods, or half the time
+between the last two epochs if that was longer) — when that is not enough (a loaded machine,
+or step period 0) epoch e+1 reuses epoch e's tail
+(:func:`tail_of`). Epoch 0, and an epoch with neither (a restart), plan the tail from their own
+solve. A block is planned only while the solve deadline leaves time; otherwise the policy
+keeps the stages it has (≥ h).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -17,8 +43,9 @@ from typing import Any
 
 import numpy as np
 
+from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.base import Solution
-from rhodec_mav.policy import JointPolicy
+from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.model_provider import ModelProvider
 from rhodec_mav.runtime.settings import RuntimeSettings, camera_actions
@@ -36,9 +63,187 @@ class PlannedEpoch:
     record: dict[str, Any]
 
 
+#: Largest decision-rule table per agent (Σ_j |Z_i|^j) of a policy with continuation stages;
+#: :func:`planned_horizon` shortens H until it fits.
+MAX_CONTINUATION_ENTRIES = 1 << 14
+#: Largest number of joint observation histories summed over for a predicted belief.
+MAX_PREDICTION_HISTORIES = 1 << 16
+
+
+def planned_horizon(settings: RuntimeSettings) -> int:
+    """H, the stages of every published policy (module docstring).
+
+    ``runtime.continue_policy`` false: H = h (each policy covers exactly its horizon).
+    Else ``runtime.plan_horizon`` if > 0, otherwise max(h, 2c) — one lost update covered —
+    shortened (not below h) until every agent's rules have at most
+    :data:`MAX_CONTINUATION_ENTRIES` entries.
+    """
+    h, c = settings.mission.horizon, settings.c
+    rt = settings.mission.runtime
+    if not rt.get("continue_policy", True):
+        return h
+    want = int(rt.get("plan_horizon", 0)) or max(h, 2 * c)  # type: ignore[call-overload]
+    n_obs = max(settings.model.n_observations)
+    H = max(h, want)
+    while H > h and sum(n_obs**j for j in range(H)) > MAX_CONTINUATION_ENTRIES:
+        H -= 1
+    return H
+
+
+def plan_tail(model: RhoDecPOMDP, belief: np.ndarray, length: int, h: int,
+              block: Callable[[np.ndarray, int], JointPolicy]) -> JointPolicy | None:
+    """``length`` continuation stages from ``belief``, in blocks of at most h (module
+    docstring), as one joint policy whose rules are indexed by the observations since the tail
+    began; None if not even one block could be planned. ``block(b, k)`` plans k stages from
+    b; it may raise :class:`TimeoutError` (no time left), and the tail keeps the blocks it has.
+    """
+    out: JointPolicy | None = None
+    b = np.asarray(belief, dtype=float)
+    last: JointPolicy | None = None
+    while (out.horizon if out is not None else 0) < length:
+        done = out.horizon if out is not None else 0
+        try:
+            if last is not None:
+                L = last.horizon
+                if np.prod([float(z)**L for z in model.n_observations]) > \
+                        MAX_PREDICTION_HISTORIES:
+                    break
+                b = predicted_belief(model, b, last)
+            nxt = block(b, min(h, length - done))
+        except TimeoutError:
+            break
+        out = nxt if out is None else append_tail(out, nxt)
+        last = nxt
+    return out
+
+
+def append_tail(first: JointPolicy, tail: JointPolicy) -> JointPolicy:
+    """``first`` followed by ``tail``: stage first.horizon + j is tail's rule j on the last j
+    observations, rules[H₀ + j][h] = tail.rules[j][h mod |Z|^j] = tile(tail.rules[j],
+    |Z|^{H₀})."""
+    H0 = first.horizon
+    return JointPolicy(tuple(
+        LocalPolicy((*f.rules, *(np.tile(r, f.n_observations**H0) for r in t.rules)),
+                    f.n_observations)
+        for f, t in zip(first.local, tail.local, strict=True)))
+
+
+def continue_policy(model: RhoDecPOMDP, first: JointPolicy, belief: np.ndarray,
+                    horizon: int, block: Callable[[np.ndarray, int], JointPolicy]
+                    ) -> JointPolicy:
+    """``first`` (solved from ``belief``) extended to ``horizon`` stages: the tail
+    (:func:`plan_tail`, blocks of ``first.horizon``) planned from the predicted belief after
+    ``first`` (module docstring); ``first`` itself when no block could be planned."""
+    if first.horizon >= horizon:
+        return first
+    b = predicted_belief(model, belief, first)
+    tail = plan_tail(model, b, horizon - first.horizon, first.horizon, block)
+    return first if tail is None else append_tail(first, tail)
+
+
+def tail_of(policy: JointPolicy, h: int) -> JointPolicy | None:
+    """The tail (stages h..H−1, rules on the observations since stage h) of a policy built by
+    :func:`append_tail`; None if it has no stage past h."""
+    if policy.horizon <= h:
+        return None
+    return JointPolicy(tuple(
+        LocalPolicy(tuple(np.asarray(lp.rules[h + j])[:lp.n_observations**j]
+                          for j in range(policy.horizon - h)), lp.n_observations)
+        for lp in policy.local))
+
+
+def next_tail(settings: RuntimeSettings, model: RhoDecPOMDP, policy: JointPolicy,
+              belief: np.ndarray, budget: float | None = None) -> JointPolicy | None:
+    """Epoch e+1's continuation stages, planned right after epoch e is published (off the
+    history-in → policy-out path; module docstring): the tail of H − h stages from the
+    predicted belief at step (e+1)c + h — epoch e's ``policy`` from ``belief`` = b_{e·c},
+    c + h stages, every history summed out (block by block: each block's rules depend only on
+    its own observations, so the prediction of one block starts from the last one's). None
+    when H = h, when epoch e's policy is shorter than c + h, when the planner fails or when
+    ``budget`` (seconds, besides the solve deadline) is not enough for every block."""
+    h, c = settings.mission.horizon, settings.c
+    H = planned_horizon(settings)
+    if H <= h or policy.horizon < c + h:
+        return None
+    deadline = settings.solve_deadline
+    if budget is not None:
+        if not budget > 0:
+            return None
+        deadline = budget if deadline is None else min(deadline, budget)
+    t0 = time.monotonic()
+
+    def block(b: np.ndarray, k: int) -> JointPolicy:
+        return _block(settings, model, b, k, deadline, t0)
+
+    try:
+        b = np.asarray(belief, dtype=float)
+        for start in range(0, c + h, h):  # the blocks of epoch e's policy, each on its own
+            n = min(h, c + h - start)     # observations (the tail's are tiled)
+            seg = JointPolicy(tuple(
+                LocalPolicy(tuple(np.asarray(lp.rules[start + j])[:lp.n_observations**j]
+                                  for j in range(n)), lp.n_observations)
+                for lp in policy.local))
+            if np.prod([float(z)**n for z in model.n_observations]) > MAX_PREDICTION_HISTORIES:
+                return None
+            b = predicted_belief(model, b, seg)
+        return plan_tail(model, b, H - h, h, block)
+    except Exception:  # noqa: BLE001 - a continuation is optional
+        return None
+
+
+def _block(settings: RuntimeSettings, model: RhoDecPOMDP, b: np.ndarray, k: int,
+           deadline: float | None, t0: float) -> JointPolicy:
+    """One continuation block of k stages from b, within what is left of ``deadline`` since
+    ``t0`` (TimeoutError when too little is left or the solve was cut)."""
+    from rhodec_mav.planners import solve
+
+    left = None if deadline is None else deadline - (time.monotonic() - t0)
+    if left is not None and deadline is not None and left <= 0.1 * deadline:
+        raise TimeoutError
+    part = solve(settings.mission.planner(), model, k, b, deadline=left)
+    if left is not None and not part.optimal:
+        raise TimeoutError  # cut by the deadline: keep the stages we have
+    return part.policy
+
+
+def predicted_belief(model: RhoDecPOMDP, belief: np.ndarray, policy: JointPolicy) -> np.ndarray:
+    """b̄_L(s) = Σ_θ p(θ, s): the state distribution after the L = ``policy.horizon`` stages of
+    ``policy`` from ``belief``, every joint observation history summed out (the
+    :func:`.joint_belief.period_belief` of a period with every history missing, vectorised
+    over the histories).
+
+    p_0[s] = b(s); p_{j+1}[θ, z, s'] = Σ_s p_j[θ, s] TO[a_j(θ), s, z, s'] with a_j(θ) the joint
+    action of the rules at stage j; the history axes of stage L − 1 are summed at the end.
+    """
+    n, S = model.n_agents, model.n_states
+    Zs = tuple(model.n_observations)
+    kernel = model.TO.reshape(model.n_joint_actions, S, *Zs, S)
+    p = np.asarray(belief, dtype=float).reshape((1,) * n + (S,))
+    for j in range(policy.horizon):
+        acts = [lp.rules[j].reshape([-1 if k == i else 1 for k in range(n)])
+                for i, lp in enumerate(policy.local)]
+        joint = np.zeros(p.shape[:n], dtype=np.int64)
+        for i, a in enumerate(acts):  # the model's joint-action index: agent 0 most significant
+            joint = joint * model.n_actions[i] + a
+        # q[θ, z_1..z_n, s'] = Σ_s p[θ, s] K[a(θ), s, z, s']
+        zs = "abcdefghijklmnopqr"[:n]
+        q = np.einsum(f"...s,...s{zs}t->...{zs}t", p, kernel[joint])
+        if j == policy.horizon - 1:
+            return q.reshape(-1, S).sum(axis=0) / q.sum()
+        # interleave (θ_1, z_1, …, θ_n, z_n, s') and merge each pair into θ_i·|Z_i| + z_i
+        order = [ax for i in range(n) for ax in (i, n + i)] + [2 * n]
+        p = q.transpose(order).reshape(*(p.shape[i] * Zs[i] for i in range(n)), S)
+    return np.asarray(belief, dtype=float)
+
+
 def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
-                belief: np.ndarray) -> tuple[Solution, Exception | None]:
+                belief: np.ndarray, tail: JointPolicy | None = None
+                ) -> tuple[Solution, Exception | None]:
     """(solution, None), or (the fallback solution, the planner's exception) if it failed.
+    The solution's policy has :func:`planned_horizon` stages when the deadline allows (module
+    docstring): the first h solved here, then ``tail`` (planned ahead by :func:`next_tail`)
+    or, without one, a tail planned now from the predicted belief. Its value and bound are
+    those of the first h stages.
 
     Parameters
     ----------
@@ -46,25 +251,44 @@ def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
     provider : gives M_epoch
     epoch : e
     belief : b_{e·c} over M_e's states
+    tail : epoch e's continuation stages planned ahead, or None
     """
     from rhodec_mav.planners import solve
 
     deadline = None if epoch == 0 else settings.solve_deadline
+    model = provider.model(epoch)
+    t0 = time.monotonic()
     try:
-        return solve(settings.mission.planner(), provider.model(epoch), settings.mission.horizon,
-                     belief, deadline=deadline), None
+        sol = solve(settings.mission.planner(), model, settings.mission.horizon, belief,
+                    deadline=deadline)
     except Exception as exc:  # noqa: BLE001 - the service must go on: plan the fallback
         return fallback_solution(settings, epoch, belief, exc), exc
+    H = planned_horizon(settings)
+    if H <= sol.policy.horizon or not sol.optimal and deadline is not None:
+        return sol, None
+    try:
+        if tail is not None and tail.horizon == H - sol.policy.horizon:
+            pol = append_tail(sol.policy, tail)
+        else:
+            pol = continue_policy(model, sol.policy, belief, H,
+                                  lambda b, k: _block(settings, model, b, k, deadline, t0))
+    except Exception:  # noqa: BLE001 - a continuation is optional: keep the solved stages
+        return sol, None
+    return dataclasses.replace(sol, policy=pol, stats={
+        **sol.stats, "continuation_stages": pol.horizon - sol.policy.horizon,
+        "continuation": "planned ahead" if tail is not None and pol.horizon == H
+        else "planned now"}), None
 
 
 def fallback_solution(settings: RuntimeSettings, epoch: int, belief: np.ndarray,
                       exc: Exception) -> Solution:
-    """The mission's fallback rule as epoch ``epoch``'s policy (module docstring)."""
+    """The mission's fallback rule as epoch ``epoch``'s policy over H stages (module
+    docstring), valued over them."""
     from rhodec_mav.planners.baselines import heuristic_policy
     from rhodec_mav.policy import constant_policy, evaluate
 
     model = settings.model
-    h = settings.mission.horizon
+    h = planned_horizon(settings)
     name = settings.mission.fallback
     if name == "first_action":
         pol = constant_policy(model, h, camera_actions(model))

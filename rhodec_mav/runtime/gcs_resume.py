@@ -66,6 +66,7 @@ def resume_station(gs: Any, records: list[dict[str, Any]]) -> None:  # noqa: ANN
             pol = JointPolicy.from_dict(r["policy"], "mission log policy")
             if e >= gs.next_period:  # older epochs' periods are closed: not needed
                 gs.plan_policies[e] = pol
+            gs.continuation.policies[e] = pol
             gs.epoch = max(gs.epoch, e)
             gs.totals.solves += 1
             with gs._lock:

@@ -54,8 +54,10 @@ from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.epoch_planning import (
     PlannedEpoch,
     fallback_solution,
+    next_tail,
     policy_packets,
     solve_epoch,
+    tail_of,
 )
 from rhodec_mav.runtime.gcs_state import (
     AgentView,
@@ -70,6 +72,7 @@ from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog
 from rhodec_mav.runtime.providers import make_provider
 from rhodec_mav.runtime.settings import RuntimeSettings, camera_actions
 from rhodec_mav.runtime.step_resolution import (
+    ContinuationMemory,
     StepTotals,
     advance_monitor,
     close_period_belief,
@@ -169,6 +172,10 @@ class GroundStation:
         self.presence = Presence(self.n, clock(), startup_timeout=cfg.startup_timeout,
                                  grace=cfg.history_timeout + cfg.c * cfg.step_period + 1.0,
                                  linger=max(2 * cfg.history_timeout, 1.0))
+        # which rules an agent flew a period on when its next policy was late (bounded)
+        self.continuation = ContinuationMemory(settings)
+        self._tail: tuple[int, JointPolicy] | None = None  # next epoch's, planned ahead
+        self._last_publish: float | None = None
         self.resumed: dict[str, Any] | None = None
         # epoch 0, planned at start, published once every agent is up (_timers)
         self._epoch0: PlannedEpoch | None = None
@@ -432,6 +439,7 @@ class GroundStation:
             per = self.periods.setdefault(k, OpenPeriod())
             if per.first_seen is None:
                 per.first_seen = at
+        self.continuation.status(pkt)
         if pkt.step < self.next_step or pkt.step >= self.settings.steps:
             self._late(seq, "status of a closed step")
             return
@@ -512,6 +520,8 @@ class GroundStation:
             histories.append(known_history(None if got is None else got[0]))
             used[str(a)] = None if histories[-1] is None or got is None else got[1]
         pols: list[LocalPolicy | None] = list(joint.local)
+        assumed = self.continuation.assume(self.provider.model(k) or self.model, k,
+                                           per.histories, histories, pols)
         res, note = close_period_belief(self.provider.model(k), prior, pols, histories, c)
         missing = tuple(m + 1 for m in res.missing)
         if missing:
@@ -530,7 +540,8 @@ class GroundStation:
         self._publish_epoch(planned, period_record={
             "period": k, "start_step": k * c, "reason": reason, "used": used,
             "missing": list(missing), "prior": prior, "belief": post,
-            "probability": res.probability, "note": note, **({} if state is None else {
+            "probability": res.probability, "note": note,
+            **({"assumed": assumed} if assumed else {}), **({} if state is None else {
                 "model_state": state, "plan_belief": plan_b})})
 
     def _plan(self, epoch: int, belief: np.ndarray, *, reason: str, ready_at: float,
@@ -547,7 +558,8 @@ class GroundStation:
                 f"epoch {epoch} is over (every agent is at step {slowest} or later): not "
                 "solved")), None
         else:
-            sol, error = solve_epoch(self.settings, self.provider, epoch, belief)
+            tail = self._tail[1] if self._tail is not None and self._tail[0] == epoch else None
+            sol, error = solve_epoch(self.settings, self.provider, epoch, belief, tail)
         if error is not None:
             log.warning("planner failed for epoch %d (%s); publishing the fallback", epoch, error,
                         extra={"epoch": epoch})
@@ -556,7 +568,7 @@ class GroundStation:
                           "fallback")
             self.log.write("solve_error", epoch=epoch, error=f"{type(error).__name__}: {error}")
         solve_s = self.clock() - t0
-        self.plan_policies[epoch] = sol.policy
+        self.plan_policies[epoch] = self.continuation.policies[epoch] = sol.policy
         start = epoch * self.settings.c
         with self._lock:
             self._policy_packets.update(self._signed(policy_packets(
@@ -610,6 +622,17 @@ class GroundStation:
             extra = self.provider.view(e)
             if extra:
                 self._say(extra)
+        # epoch e+1's continuation stages, planned now (off the history-in → policy-out path,
+        # within half the time to the next epoch: c step periods, or the last epoch's interval
+        # if that was longer), else epoch e's (epoch_planning.py)
+        self._tail = None
+        cfg = self.settings
+        interval, self._last_publish = out - (self._last_publish or out), out
+        if (e + 1) * cfg.c < cfg.steps and sol.policy.horizon > cfg.mission.horizon:
+            tail = next_tail(cfg, self.provider.model(e) or self.model, sol.policy, belief,
+                             budget=0.5 * max(cfg.c * cfg.step_period, interval))
+            tail = tail or tail_of(sol.policy, cfg.mission.horizon)
+            self._tail = None if tail is None else (e + 1, tail)
 
     def _close_step_if_ready(self, now: float) -> bool:
         t = self.next_step
