@@ -15,8 +15,10 @@ One episode (seed σ) of ``steps`` 1-second steps t = 0..steps−1:
    x_{t+1} + N(0, σ_fix² I), else a false positive with p_fp at a point uniform in the sector.
    Marginally P(detected) = 1 − p_fn,k(a) or p_fp,k(a) of the planning model, exactly.
 4. The KF (filterpy ``KalmanFilter``, constant velocity, Δt = 1 s, white acceleration σ_a) is
-   predicted and updated with each detection whose point lies inside the chosen sector (no
-   gating; corrupted and false detections are fed as they come). z^k = 1 iff one was fed.
+   predicted and updated with each detection whose point lies inside the chosen sector and
+   passes the χ² gate (corrupted and false detections are fed as they come). The observation
+   is z^k = 1 iff observer k detected a point inside its chosen sector, *before* the gate: the
+   planning model's "detected" and what a running agent (which has no KF) can observe.
    The all-data KF is updated with both observers' true fixes x_{t+1} + N(0, σ_fix² I) (the
    same noise draws) every step, regardless of sectors, misses and interference.
 
@@ -270,10 +272,12 @@ def run_episode(params: SectorTrackingParams, world: SectorTrajectory,
             frac = min(1.0, inter / sectors[k].area)
             rep = sense(params, sectors[k], x, frac, world.draws[t + 1, k])
             interference[t] |= rep.corrupted
+            # z^k: detected inside the chosen sector, before the KF's gate (the observation
+            # the planning model, and the running agents, have; docs/sector_tracking.md)
+            z[k] = int(rep.fed)
             if rep.fed and gated(kf, rep.point, params.gate):
                 assert rep.point is not None
                 kf.update(rep.point.reshape(2, 1))
-                z[k] = 1
                 fed[t, k] = True
         if params.project_to_box:
             project_to_box(kf, params.box)

@@ -1,0 +1,78 @@
+"""Issue #14, item 1: the running sector mission (SITL mock + two agents + ground station, real
+processes on loopback, step period 0) and the in-process experiment (experiments/sectors.py)
+are the same run for the same seed — every joint action, every detection fed to the KF and the
+KF mean after every step (to 1e-9) — now that both observe "detected inside the chosen sector"
+(before the KF's gate; docs/sector_tracking.md, "One observation semantics").
+
+A detection travels to the ground station as a MAVLink float (float32), so the in-process run
+here rounds each sensor point to float32 the same way; nothing else is adapted. The mission is
+the packaged one with h = c = 2 so that 100 steps on 3 seeds fit the test budget on two shared
+cores (the semantics do not depend on h; the h = 3 mission is the demo's)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rhodec_mav.experiments.sectors as sectors
+from rhodec_mav.domains.sector_simulation import Report
+from rhodec_mav.mission import load_mission
+from rhodec_mav.runtime.sector_payload import as_float32
+from rhodec_mav.runtime.sector_planning import mission_params
+from tests.conftest import REPO
+from tests.runtime_harness import launch
+
+STEPS, H = 100, 2
+SEEDS = (0, 1, 2)
+
+
+def _mission_copy(tmp: Path) -> str:
+    text = (REPO / "missions" / "sector_tracking.toml").read_text()
+    text = text.replace("horizon = 3                  #", f"horizon = {H}                  #")
+    text = text.replace("communication_period = 3", f"communication_period = {H}")
+    text = text.replace("\nhorizon = 3\n", f"\nhorizon = {H}\n")
+    path = tmp / "sector_h2.toml"
+    path.write_text(text)
+    assert load_mission(path).horizon == H
+    return str(path)
+
+
+def _float32_sense(orig):
+    def sense(*args, **kwargs) -> Report:
+        rep = orig(*args, **kwargs)
+        if rep.point is None:
+            return rep
+        pt = np.array([as_float32(v) for v in rep.point])
+        return Report(rep.corrupted, rep.detected, pt, rep.fed)
+    return sense
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", SEEDS)
+def test_distributed_run_equals_the_in_process_experiment(procs, tmp_path, monkeypatch, seed):
+    mission = _mission_copy(tmp_path)
+    run = launch(procs, tmp_path, c=H, steps=STEPS, period=0.0, seed=seed, mission=mission,
+                 policy_timeout=60.0, history_timeout=30.0, step_timeout=30.0, timeout=300)
+    assert run.gcs is not None
+    assert run.gcs.wait(300) == 0, run.gcs_out()
+    for a in run.agents:
+        assert a.wait(30) == 0
+    summary = run.summary()
+    assert summary["policy_steps"] == STEPS  # every step on its epoch's planned policy
+    periods = {r["period"]: r for r in run.records() if r["kind"] == "period"}
+    fed = [f for k in sorted(periods) for f in periods[k]["model_state"]["fed"]]
+    means = np.array([m for k in sorted(periods) for m in periods[k]["model_state"]["step_means"]])
+    n = len(fed)
+    assert n >= STEPS - H  # every closed period (the last one's histories close the mission)
+
+    monkeypatch.setattr(sectors, "sense", _float32_sense(sectors.sense))
+    params = replace(mission_params(load_mission(mission)), steps=STEPS)
+    ep = sectors.run_seed(params, seed, ("rho",), STEPS)["rho"]
+    assert summary["actions"] == ep.actions.tolist()
+    assert [sorted(f) for f in fed] == [[i + 1 for i in (0, 1) if ep.fed[t, i]]
+                                        for t in range(n)]
+    assert sum(len(f) for f in fed) > 0
+    np.testing.assert_allclose(means, ep.means[1:n + 1], rtol=0, atol=1e-9)
