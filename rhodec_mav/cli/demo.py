@@ -215,11 +215,12 @@ def sector_report(settings: RuntimeSettings, summary: dict[str, Any], log_path: 
     Over the steps t = 1..K the ground station's KF covers (K = (number of closed periods)·c):
     mean differential entropy of the KF position estimate (nats), steps with interference
     (some observer's data corrupted, from the mock's ground truth) and with overlapping
-    sectors, Σ_t ‖μ_t − x_t‖² against the true position (m²), detections fed to the KF. The
-    in-process ρDec-POMDP observes "fed to the KF" (in sector *and* gated), the running
-    agents observe "detected in the sector" (they have no KF), so the two runs part at the
-    first detection the gate rejects; and it solves exactly, the running ground station under
-    its deadline when the step period is > 0."""
+    sectors, Σ_t ‖μ_t − x_t‖² against the true position (m²), detections fed to the KF. Both
+    the in-process ρDec-POMDP and the running agents observe "detected inside the chosen
+    sector" (before the KF's gate; docs/sector_tracking.md), so with exact solves and every
+    step on its policy the first two rows agree up to the float32 detection points; the
+    in-process run solves exactly, the running ground station under its deadline when the
+    step period is > 0."""
     from rhodec_mav.experiments.sectors import POLICY_LABELS, run_seed
     from rhodec_mav.runtime.mission_log import read_log
     from rhodec_mav.runtime.sector_planning import mission_params
@@ -271,7 +272,6 @@ def sector_report(settings: RuntimeSettings, summary: dict[str, Any], log_path: 
         f"ms, max {summary['solve_ms_max']:.0f} ms; model build median "
         f"{summary.get('model', {}).get('build_ms_median', float('nan')):.0f} ms; step period "
         f"{settings.step_period:g} s")
-    lines.append("(the in-process ρDec-POMDP observes 'fed to the KF' — in sector and gated — the "
-                 "agents 'detected in the sector': the runs part at the first gated-out "
-                 "detection)")
+    lines.append("(every row observes 'detected inside the chosen sector', before the KF's "
+                 "gate; the rows agree when every step is on an exact policy)")
     return "\n".join(lines)

@@ -63,7 +63,7 @@ from rhodec_mav.runtime.step_resolution import (
     known_history,
     resolve_step,
 )
-from rhodec_mav.runtime.summary import format_step, history_from_log, summarise
+from rhodec_mav.runtime.summary import count_resends, format_step, history_from_log, summarise
 from rhodec_mav.runtime.transport import Transport, undeclare_all
 
 _BITS = shannon_entropy(2.0)
@@ -653,7 +653,7 @@ class GroundStation:
         self.summary = summarise(
             self.model, self.settings, [*h.beliefs, self.monitor_belief], h.actions,
             h.observations, h.plans, h.marginalised, dict(self.rejects.counts), self.late,
-            h.rules)
+            h.rules, resends=count_resends(self.log))
         if extra := self.provider.summary():
             self.summary["model"] = extra
         self.log.write("summary", summary=self.summary)

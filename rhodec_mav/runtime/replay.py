@@ -34,7 +34,7 @@ from rhodec_mav.runtime.step_resolution import (
     known_history,
     resolve_step,
 )
-from rhodec_mav.runtime.summary import summarise
+from rhodec_mav.runtime.summary import count_resends, summarise
 
 #: Largest difference between a recomputed and a logged value that still matches.
 MATCH_TOLERANCE = 1e-12
@@ -190,7 +190,8 @@ def verify_log(log_path: str | Path, mission_path: str | None = None
     if not actions:
         raise LogVerificationError(f"{log_path}: no step was recorded")
     summary = summarise(model, settings, [*step_beliefs, monitor], actions, observations, plans,
-                        marginalised, rejected, late, rules)
+                        marginalised, rejected, late, rules,
+                        resends=count_resends(log_path))
     if extra := provider.summary():
         summary["model"] = extra
     duplicates, missing = _integrity(records)

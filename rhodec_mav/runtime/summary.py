@@ -15,6 +15,7 @@ with the beliefs it recomputes from the packets.
 
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -112,11 +113,45 @@ def history_from_log(log: str | Path | MissionLog | MemoryLog) -> LoggedHistory:
     return h
 
 
+def count_resends(log: str | Path | MissionLog | MemoryLog) -> int:
+    """How many of the log's ``late`` packets are an agent's deliberate re-send: a history
+    packet of (agent, period) with the same entries as one accepted before it (an agent
+    re-sends its last histories while it waits for a policy; it cannot know they arrived).
+    Streams the log's ``packet`` and ``late`` records; remembers at most ``RESEND_WINDOW``
+    packets."""
+    seen: set[tuple[int, int, str]] = set()
+    repeat: dict[int, bool] = {}  # log seq of an accepted history packet -> a repeat?
+    resends = 0
+    for r in iter_records(log, ("packet", "late")):
+        if r["kind"] == "late":
+            resends += repeat.get(int(r.get("packet_seq", -1)), False)
+            continue
+        if not (r.get("accepted") and str(r.get("key", "")).endswith("/history")):
+            continue
+        try:
+            d = json.loads(r["packet"]) if isinstance(r["packet"], str) else r["packet"]
+            sig = (int(d["agent"]), int(d["period"]), json.dumps(d.get("entries")))
+        except (KeyError, TypeError, ValueError):
+            continue
+        repeat[int(r["seq"])] = sig in seen
+        seen.add(sig)
+        if len(repeat) > RESEND_WINDOW:  # bounded memory on a long mission
+            del repeat[next(iter(repeat))]
+    return resends
+
+
+#: Accepted history packets :func:`count_resends` remembers by log seq.
+RESEND_WINDOW = 1 << 16
+
+
 def summarise(model: RhoDecPOMDP, settings: RuntimeSettings, beliefs: list[np.ndarray],
               actions: list[tuple[int, ...]], observations: list[tuple[int | None, ...]],
               plans: list[dict[str, Any]], marginalised: list[tuple[int, tuple[int, ...]]],
-              rejected: dict[str, int], late: int, rules: list[tuple[str, ...]]
-              ) -> dict[str, Any]:
+              rejected: dict[str, int], late: int, rules: list[tuple[str, ...]],
+              resends: int = 0) -> dict[str, Any]:
+    """The run's summary (module docstring). ``late``: packets the ground station logged as
+    late; ``resends``: how many of them were deliberate re-sends (:func:`count_resends`),
+    reported apart (``resent_packets``) and not counted in ``late_packets``."""
     B = np.asarray(beliefs)
     joint = np.array([model.joint_action(a) for a in actions], dtype=int)
     total, expected, _ = episode_total(model, B, joint, model.objective)
@@ -149,12 +184,34 @@ def summarise(model: RhoDecPOMDP, settings: RuntimeSettings, beliefs: list[np.nd
         "latency_excl_solve_ms_p95": 1000 * percentile(lat_ex, 95),
         "marginalised_periods": [[k, list(m)] for k, m in marginalised],
         "rejected": {k: v for k, v in rejected.items() if v},
-        "late_packets": late,
+        "late_packets": late - resends,
+        "resent_packets": resends,
     }
 
 
 def format_summary(summary: dict[str, Any], title: str = "distributed run") -> str:
+    """The summary's lines. A sector-tracking mission (``summary["model"]["kind"] ==
+    "sector_tracking"``) has no radars: its KF figures (the provider's lines: mean position
+    entropy, detections and those fed, overlap steps) replace the belief-entropy and radar
+    lines (the grid of the belief moves with the KF every period, so its entropy does not
+    compare across periods)."""
     s = summary
+    sector = s.get("model", {}).get("kind") == "sector_tracking"
+    packets = (f"  rejected packets: {s['rejected'] or 'none'}; late packets: "
+               f"{s['late_packets']}; re-sent histories (deliberate, not late): "
+               f"{s.get('resent_packets', 0)}")
+    if sector:
+        return "\n".join([
+            f"{title}: mission {s['mission']}, {s['steps']} steps, c = {s['c']}, seed "
+            f"{s['seed']}",
+            *s["model"].get("lines", []),
+            f"  steps on policy: {s['policy_steps']}, with fallback/missed/silent: "
+            f"{s['fallback_steps']}",
+            f"  solves: {s['solves']} (median {s['solve_ms_median']:.2f} ms, p95 "
+            f"{s.get('solve_ms_p95', float('nan')):.2f} ms, max {s['solve_ms_max']:.2f} ms)",
+            f"  history-in -> policy-out: median {s['latency_ms_median']:.2f} ms, p95 "
+            f"{s['latency_ms_p95']:.2f} ms",
+            packets])
     lines = [
         f"{title}: mission {s['mission']}, {s['steps']} steps, c = {s['c']}, seed {s['seed']}",
         f"  total reward ({s['objective']}): {s['total_reward']:.6f}",
@@ -171,7 +228,7 @@ def format_summary(summary: dict[str, Any], title: str = "distributed run") -> s
         f"{s['latency_excl_solve_ms_median']:.2f} ms, p95 {s['latency_excl_solve_ms_p95']:.2f} ms)",
         f"  periods marginalised over a missing history: "
         f"{', '.join(_marg(k, m) for k, m in s['marginalised_periods']) or 'none'}",
-        f"  rejected packets: {s['rejected'] or 'none'}; late packets: {s['late_packets']}",
+        packets,
         *s.get("model", {}).get("lines", []),
     ]
     return "\n".join(lines)
