@@ -74,9 +74,10 @@ def test_sector_mission_points_gimbals_remaps_the_model_resumes_and_replays(proc
     centres = [tuple(np.round(a, 9)) for a in anchors.values()]
     assert len(set(centres)) == len(centres)  # the grid moved with the KF every time
 
-    # -- the same run as the in-process experiment (same target, draws, KF and planner) up to
-    # the first detection the KF's gate rejects: the agents observe "detected in my sector",
-    # the experiment's controller "fed to the KF", so from there on the runs may part
+    # -- the same run as the in-process experiment (same target, draws, KF and planner); both
+    # observe "detected in the sector" before the gate (issue #14; the whole-run equality to
+    # 1e-9 is tests/e2e/test_sector_equivalence.py) — here at least up to the first gated-out
+    # detection, across the restart
     fed = [f for k in sorted(periods) for f in periods[k]["model_state"]["fed"]]
     means = [m for k in sorted(periods) for m in periods[k]["model_state"]["step_means"]]
     gated_out = [t for t, f in enumerate(fed)
