@@ -4,8 +4,9 @@ are the same run for the same seed — every joint action, every detection fed t
 KF mean after every step (to 1e-9) — now that both observe "detected inside the chosen sector"
 (before the KF's gate; docs/sector_tracking.md, "One observation semantics").
 
-A detection travels to the ground station as a MAVLink float (float32), so the in-process run
-here rounds each sensor point to float32 the same way; nothing else is adapted. The mission is
+A detection and the gimbal yaw travel as MAVLink floats (float32), so the in-process run here
+senses with the sector of the float32 yaw and rounds each point to float32, as the mock does;
+nothing else is adapted. The mission is
 the packaged one with h = c = 2 so that 100 steps on 3 seeds fit the test budget on two shared
 cores (the semantics do not depend on h; the h = 3 mission is the demo's)."""
 
@@ -21,7 +22,7 @@ import rhodec_mav.experiments.sectors as sectors
 from rhodec_mav.domains.sector_simulation import Report
 from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime.sector_payload import as_float32
-from rhodec_mav.runtime.sector_planning import mission_params
+from rhodec_mav.runtime.sector_planning import mission_params, sector_for_yaw, yaw_from_direction
 from tests.conftest import REPO
 from tests.runtime_harness import launch
 
@@ -41,8 +42,13 @@ def _mission_copy(tmp: Path) -> str:
 
 
 def _float32_sense(orig):
-    def sense(*args, **kwargs) -> Report:
-        rep = orig(*args, **kwargs)
+    """``sense`` as the mock runs it: with the sector of the float32 gimbal yaw the vehicle
+    reports (a uniform point of the sector depends on its direction) and the point rounded to
+    the float32 of its MAVLink field."""
+    def sense(params, sector, target, fraction, draws) -> Report:
+        k = [tuple(map(float, o)) for o in params.observers].index(tuple(sector.origin))
+        yaw = as_float32(yaw_from_direction(sector.direction))
+        rep = orig(params, sector_for_yaw(params, k, yaw), target, fraction, draws)
         if rep.point is None:
             return rep
         pt = np.array([as_float32(v) for v in rep.point])
