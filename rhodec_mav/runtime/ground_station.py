@@ -628,7 +628,12 @@ class GroundStation:
         self._tail = None
         cfg = self.settings
         interval, self._last_publish = out - (self._last_publish or out), out
-        if (e + 1) * cfg.c < cfg.steps and sol.policy.horizon > cfg.mission.horizon:
+        with self._lock:
+            slowest = min(v.last_step for v in self.agents.values())
+        # catching up (after a restart, the agents already past epoch e+1's start): no tail —
+        # its budget follows the interval between epochs, which grows while catching up
+        behind = slowest >= (e + 1) * cfg.c
+        if not behind and (e + 1) * cfg.c < cfg.steps and sol.policy.horizon > cfg.mission.horizon:
             tail = next_tail(cfg, self.provider.model(e) or self.model, sol.policy, belief,
                              budget=0.5 * max(cfg.c * cfg.step_period, interval))
             tail = tail or tail_of(sol.policy, cfg.mission.horizon)

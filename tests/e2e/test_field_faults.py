@@ -203,6 +203,6 @@ def test_endpoint_taken_over_while_the_station_is_down(procs, tmp_path):
     for i in (1, 2):
         text = lines(tmp_path / f"agent{i}.out")
         epochs = {int(m.group(1)) for x in text
-                  if (m := re.match(r"agent \d+: step \d+ epoch (\d+)", x))}
+                  if (m := re.search(r"agent \d+: step \d+ epoch (\d+)", x))}
         assert max(epochs) <= (steps - 1) // c, epochs  # never 912
         assert any("unauthenticated" in x for x in text), f"agent {i} saw no forged policy"

@@ -66,7 +66,7 @@ def test_agent_without_the_key_cannot_fly_a_signed_mav(procs, tmp_path):
     out = subprocess.run(
         python_cmd("rhodec_mav.runtime.agent", "--mission", MISSION, "--agent", "1",
                    "--mavlink", f"udpout:127.0.0.1:{run.ports[0]}", "--connect", run.endpoint,
-                   *run.options, "--startup-timeout", "1.5"),
+                   *run.options, "--mission-key", str(run.key_path), "--startup-timeout", "1.5"),
         capture_output=True, text=True, timeout=60, cwd=REPO,
         env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert out.returncode == 2
