@@ -45,107 +45,22 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from rhodec_mav.runtime.keys import Keys  # noqa: F401  (re-exported: msg.Keys)
 from rhodec_mav.runtime.mission_key import PacketAuth
+from rhodec_mav.runtime.rejects import (  # noqa: F401  (re-exported: msg.PacketError, …)
+    REJECT_REASONS,
+    PacketError,
+    RejectCounter,
+)
 
 SCHEMA = "rhodec-mav/runtime"
 SCHEMA_VERSION = 1
 #: Largest packet accepted (bytes); larger payloads are rejected before parsing.
 MAX_PACKET_BYTES = 4 * 1024 * 1024
 
-#: Why a packet was rejected (counters use these names).
-REJECT_REASONS = ("malformed", "version", "wrong_mission", "unknown_agent", "key_mismatch",
-                  "stale", "wrong_instance", "unauthenticated", "implausible_step", "replayed")
-
 GCS_AGENT_ID = 0
 
 KINDS = ("history", "status", "policy", "gcs_status")
-
-
-class PacketError(ValueError):
-    """A packet that must be rejected; ``reason`` is one of :data:`REJECT_REASONS`."""
-
-    def __init__(self, reason: str, message: str) -> None:
-        assert reason in REJECT_REASONS, reason
-        self.reason = reason
-        super().__init__(message)
-
-
-# ---- key expressions ----------------------------------------------------------------------
-
-
-def _check_mission_name(mission: str) -> str:
-    if not mission or any(ch in mission for ch in "/*$?#") or mission != mission.strip():
-        raise ValueError(
-            f"mission name {mission!r} cannot be used in a zenoh key (no '/', '*', '$', '?', '#')"
-        )
-    return mission
-
-
-@dataclass(frozen=True)
-class Keys:
-    """The key expressions of one mission."""
-
-    mission: str
-
-    def __post_init__(self) -> None:
-        _check_mission_name(self.mission)
-
-    @property
-    def root(self) -> str:
-        return f"rhodec/{self.mission}"
-
-    def history(self, agent: int | str) -> str:
-        return f"{self.root}/agent/{agent}/history"
-
-    def status(self, agent: int | str) -> str:
-        return f"{self.root}/agent/{agent}/status"
-
-    def policy(self, agent: int | str) -> str:
-        return f"{self.root}/agent/{agent}/policy"
-
-    def alive(self, agent: int | str) -> str:
-        return f"{self.root}/alive/{agent}"
-
-    @property
-    def all_histories(self) -> str:
-        return self.history("*")
-
-    @property
-    def all_statuses(self) -> str:
-        return self.status("*")
-
-    @property
-    def all_policies(self) -> str:
-        return self.policy("*")
-
-    @property
-    def all_alive(self) -> str:
-        return self.alive("*")
-
-    @property
-    def gcs_status(self) -> str:
-        return f"{self.root}/gcs/status"
-
-    @property
-    def gcs_alive(self) -> str:
-        return self.alive("gcs")
-
-    def agent_of(self, key: str, kind: str) -> int:
-        """The agent id in ``rhodec/<m>/agent/<i>/<kind>`` or ``rhodec/<m>/alive/<i>``.
-
-        Raises :class:`PacketError` (``key_mismatch``) for any other key."""
-        parts = str(key).split("/")
-        if kind == "alive":
-            ok = len(parts) == 4 and parts[:3] == ["rhodec", self.mission, "alive"]
-            idx = 3
-        else:
-            ok = (len(parts) == 5 and parts[:3] == ["rhodec", self.mission, "agent"]
-                  and parts[4] == kind)
-            idx = 3
-        if not ok or not parts[idx].isdigit():
-            raise PacketError("key_mismatch", f"key {key!r} is not a {kind} key of mission "
-                              f"{self.mission!r}")
-        return int(parts[idx])
 
 
 # ---- packets ---------------------------------------------------------------------------------
@@ -685,20 +600,3 @@ def _gimbal(v: object, n_actions: int | None) -> tuple[float, ...]:
 
 def _reject_constant(name: str) -> None:
     raise _bad(f"non-finite number {name}")
-
-
-@dataclass
-class RejectCounter:
-    """Counts rejected packets by reason (and remembers the last few messages)."""
-
-    counts: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_REASONS, 0))
-    last: list[str] = field(default_factory=list)
-
-    def add(self, err: PacketError, key: str = "") -> None:
-        self.counts[err.reason] = self.counts.get(err.reason, 0) + 1
-        self.last.append(f"{key}: {err}" if key else str(err))
-        del self.last[:-10]
-
-    @property
-    def total(self) -> int:
-        return sum(self.counts.values())
