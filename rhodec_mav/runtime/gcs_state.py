@@ -1,12 +1,15 @@
 """What the ground station keeps about each agent and about the periods and steps still open
-(:mod:`.ground_station`); closed ones are in the mission log."""
+(:mod:`.ground_station`); closed ones are in the mission log. Also the mission log's state as
+the ground station reports it (:func:`log_state`, :func:`flag_log`)."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
 from rhodec_mav.runtime import messages as msg
+from rhodec_mav.runtime.mission_key import PacketAuth
 
 
 @dataclass
@@ -180,3 +183,21 @@ class Presence:
         back = self.all_up_at if self.all_up_at is not None else (
             self.since + self.startup_timeout)
         return now >= min(back, self.since + self.startup_timeout) + self.grace
+
+
+# ---- the mission log's state (issue #13) -------------------------------------------------------
+
+
+def log_state(log: object) -> dict[str, Any]:
+    """The mission log's state (issue #13): degraded while writes fail, records pending."""
+    state = getattr(log, "state", None)
+    return state() if state is not None else {"degraded": False, "pending": 0}
+
+
+def flag_log(payload: bytes | None, log: object, limits: msg.Limits,
+             signer: PacketAuth | None) -> bytes | None:
+    """A policy packet, flagged ``log.degraded`` while the mission log cannot be written."""
+    if payload is None or getattr(log, "degraded", None) is None:
+        return payload
+    pkt = msg.decode(payload, limits)  # re-signed: the flag is covered by the MAC
+    return msg.encode(dataclasses.replace(pkt, log_degraded=True), signer)

@@ -36,7 +36,6 @@ and logged; nothing a peer sends can stop the service.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import os
 import queue
@@ -66,6 +65,8 @@ from rhodec_mav.runtime.gcs_state import (
     Plausibility,
     Presence,
     ReplayGuard,
+    flag_log,
+    log_state,
 )
 from rhodec_mav.runtime.mission_key import PacketAuth, new_instance
 from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog
@@ -275,7 +276,8 @@ class GroundStation:
         with self._lock:
             if not self._started:
                 return None
-            return self._flag_log(self._policy_packets.get(agent))
+            return flag_log(self._policy_packets.get(agent), self.log, self.limits,
+                            self.signer)
 
     def _answer_status(self, key: str, payload: bytes) -> bytes | None:
         now = self.clock()
@@ -283,20 +285,8 @@ class GroundStation:
             agents = {str(i): v.status(now) for i, v in self.agents.items()}
             pkt = msg.GcsStatusPacket(self.settings.name, self._next_seq(), self.epoch,
                                       self.next_step - 1, agents, dict(self.rejects.counts),
-                                      log=self._log_state())
+                                      log=log_state(self.log))
         return msg.encode(pkt, self.signer)
-
-    def _log_state(self) -> dict[str, Any]:
-        """The mission log's state (issue #13): degraded while writes fail, records pending."""
-        state = getattr(self.log, "state", None)
-        return state() if state is not None else {"degraded": False, "pending": 0}
-
-    def _flag_log(self, payload: bytes | None) -> bytes | None:
-        """A policy packet, flagged ``log.degraded`` while the mission log cannot be written."""
-        if payload is None or getattr(self.log, "degraded", None) is None:
-            return payload
-        pkt = msg.decode(payload, self.limits)  # re-signed: the flag is covered by the MAC
-        return msg.encode(dataclasses.replace(pkt, log_degraded=True), self.signer)
 
     def _next_seq(self) -> int:
         self._seq += 1
@@ -611,7 +601,8 @@ class GroundStation:
                        latency_excl_solve_seconds=record["latency_excl_solve_seconds"],
                        deadline=self.settings.solve_deadline)
         for agent, payload in sorted(packets.items()):
-            self.transport.put(self.keys.policy(agent), self._flag_log(payload))
+            self.transport.put(self.keys.policy(agent), flag_log(payload, self.log, self.limits,
+                                                                   self.signer))
         if self.view is not None:
             miss = (f", marginalised over MAV{'/MAV'.join(map(str, record['missing']))}"
                     if record["missing"] else "")
