@@ -96,7 +96,7 @@ def test_require_extra_names_the_extra():
 
 def test_base_commands_run_without_the_extras():
     out = python(
-        "from rhodec_mav.runtime.agent import main\n"
+        "from rhodec_mav.runtime.agent_cli import main\n"
         "try:\n    main(['--help'])\nexcept SystemExit as e:\n    assert e.code == 0\n"
         "from rhodec_mav.cli.main import main as gcs\n"
         "assert gcs(['solve', 'dectiger', '--horizon', '2']) == 0\n"

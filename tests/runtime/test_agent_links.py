@@ -16,7 +16,7 @@ import time
 import pytest
 
 from rhodec_mav.domains.mav_tracking import mav_tracking_model
-from rhodec_mav.runtime.agent import make_payload
+from rhodec_mav.runtime.agent_cli import make_payload
 from rhodec_mav.runtime.links import LinkError, parse_link
 from rhodec_mav.runtime.mavlink_backend import MavlinkPayload
 from rhodec_mav.runtime.payload import CommandTimeout
