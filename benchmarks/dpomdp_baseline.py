@@ -1,6 +1,7 @@
 """The ``.dpomdp`` parser as it was before issue #18 (frozen baseline for benchmarks only).
 
-A verbatim copy of ``_Parser`` from ``rhodec_mav/domains/dpomdp.py`` at commit 9f85d94 (one
+A verbatim copy of ``_Parser`` (now in ``rhodec_mav/domains/dpomdp_parser.py``) from
+``rhodec_mav/domains/dpomdp.py`` at commit 9f85d94 (one
 ``np.ix_`` index per reward entry, one regex per number), kept so that
 ``benchmarks/dpomdp_read.py`` measures the old and the new reader in one run. Not part of
 the package; not maintained.
@@ -15,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from rhodec_mav.domains.dpomdp import (
+from rhodec_mav.domains.dpomdp_format import (
     _HEADER_ORDER,
     _IDENT,
     _INDEX,

@@ -99,7 +99,8 @@ def add_target_options(p: argparse.ArgumentParser) -> None:
 def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
     """Read a .dpomdp file; with ``lenient`` out-of-range entries are skipped, one warning
     per skipped line on stderr."""
-    from rhodec_mav.domains.dpomdp import DPOMDPError, _OutOfRange, parse_dpomdp, read_dpomdp_text
+    from rhodec_mav.domains.dpomdp import DPOMDPError, parse_dpomdp, read_dpomdp_text
+    from rhodec_mav.domains.dpomdp_format import _OutOfRange
 
     text = read_dpomdp_text(path)
     try:

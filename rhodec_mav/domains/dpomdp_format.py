@@ -1,0 +1,176 @@
+"""The ``.dpomdp`` format's vocabulary (the grammar is in :mod:`.dpomdp`): header keys,
+token patterns, size limits, :class:`DPOMDPError` and the parse result :class:`ParsedDPOMDP`
+(with its validation into a model, :meth:`ParsedDPOMDP.to_model`). Re-exported by
+:mod:`.dpomdp`."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rhodec_mav.model import PROBABILITY_TOLERANCE, ModelError, RhoDecPOMDP, check_distribution
+
+HEADER_KEYS = ("agents", "discount", "values", "states", "start", "actions", "observations")
+_HEADER_ORDER = ", ".join(HEADER_KEYS)
+_NUMBER = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?\Z")
+_INDEX = re.compile(r"\d+\Z")
+_IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_-]*\Z")
+_KEY = re.compile(r"([A-Za-z]+)(?:[ \t]+([A-Za-z]+))?[ \t]*:")
+_MAX_LISTED_NAMES = 12
+
+
+#: Largest number of agents, states, actions or observations a file may declare.
+MAX_COUNT = 100_000
+#: Largest number of entries of T and O together (8 bytes each): bounds memory and parse time.
+MAX_TENSOR_ENTRIES = 1 << 25
+
+
+class DPOMDPError(ValueError):
+    """A malformed ``.dpomdp`` file: the message is ``"{source}:{line}: {what}"``.
+
+    ``line`` is the 1-based physical line, or None for whole-model problems (then the
+    message is ``"{source}: {what}"``).
+    """
+
+    def __init__(self, source: str, line: int | None, what: str) -> None:
+        self.source = source
+        self.line = line
+        self.what = what
+        super().__init__(f"{source}:{line}: {what}" if line is not None else f"{source}: {what}")
+
+
+class _OutOfRange(DPOMDPError):
+    """A numeric index beyond its range (skipped with a warning when ``strict=False``)."""
+
+
+def _is_number(token: str) -> bool:
+    return _NUMBER.match(token) is not None
+
+
+def _listing(names: Sequence[str]) -> str:
+    if len(names) <= _MAX_LISTED_NAMES:
+        return ", ".join(names)
+    return ", ".join(names[:_MAX_LISTED_NAMES]) + f", ... ({len(names)} names)"
+
+
+@dataclass(eq=False)
+class ParsedDPOMDP:
+    """The content of a ``.dpomdp`` file, before probability validation.
+
+    Tensors (float64, joint indices last agent fastest):
+        ``T[a, s, s']``, ``O[a, s', z]``, ``R[s, a]`` (the reward: already negated for
+        ``values: cost`` and already reduced by expectation over s', z), ``b0[s]``.
+    ``reward_outcome[(s, a)][s', z]`` keeps the file's R(s, a, s', z) (reward sign) for the
+    pairs whose reward depended on the end-state or the joint observation.
+    """
+
+    source: str
+    agent_names: tuple[str, ...]
+    discount: float
+    values: str
+    state_names: tuple[str, ...]
+    action_names: tuple[tuple[str, ...], ...]
+    observation_names: tuple[tuple[str, ...], ...]
+    n_actions: tuple[int, ...]
+    n_observations: tuple[int, ...]
+    T: np.ndarray
+    O: np.ndarray  # noqa: E741 - the paper's name
+    R: np.ndarray
+    b0: np.ndarray
+    reward_outcome: Mapping[tuple[int, int], np.ndarray] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+    # Where things were last set, for located validation errors (0 = never set).
+    T_lines: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), int), repr=False)
+    O_lines: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), int), repr=False)
+    start_line: int = field(default=0, repr=False)
+    discount_line: int = field(default=0, repr=False)
+    last_line: int = field(default=0, repr=False)
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.n_actions)
+
+    @property
+    def n_states(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def default_name(self) -> str:
+        """The file stem of ``source`` (``"dpomdp"`` for ``"<string>"``-like sources)."""
+        if self.source.startswith("<"):
+            return "dpomdp"
+        return Path(self.source).stem
+
+    def joint_action_label(self, a: int) -> str:
+        idx = np.unravel_index(int(a), self.n_actions)
+        return " ".join(self.action_names[i][int(k)] for i, k in enumerate(idx))
+
+    def _check_rows(self, P: np.ndarray, what: str, lines: np.ndarray, inner: str) -> None:
+        try:
+            check_distribution(P, what, ("a", inner))
+        except ModelError as exc:
+            bad = (P < 0.0).any(axis=-1) | (np.abs(P.sum(axis=-1) - 1.0) > PROBABILITY_TOLERANCE)
+            a, s = (int(k) for k in np.argwhere(bad)[0])
+            where = (
+                f"(joint action {a} = '{self.joint_action_label(a)}', "
+                f"{inner} = {s} = '{self.state_names[s]}')"
+            )
+            line = int(lines[a, s])
+            if line == 0:
+                raise DPOMDPError(
+                    self.source,
+                    self.last_line,
+                    f"{exc} {where}: no entry of the file sets this row",
+                ) from None
+            raise DPOMDPError(self.source, line, f"{exc} {where}; this line set it last") from None
+
+    def to_model(
+        self,
+        *,
+        name: str | None = None,
+        alpha: float = 0.0,
+        discount: float | None = None,
+        **kwargs: Any,
+    ) -> RhoDecPOMDP:
+        """Validate and build the :class:`RhoDecPOMDP` (``discount`` overrides the file's).
+
+        ``kwargs`` go to :class:`RhoDecPOMDP` (``uncertainty``, ``objective``). Raises
+        :class:`DPOMDPError` located at the line that last set an invalid row.
+        """
+        if discount is None:
+            discount = self.discount
+            if not 0.0 < discount <= 1.0:
+                raise DPOMDPError(
+                    self.source, self.discount_line, f"discount must be in (0, 1], got {discount:g}"
+                )
+        if self.T_lines.shape == self.T.shape[:2]:
+            self._check_rows(self.T, "T", self.T_lines, "s")
+        if self.O_lines.shape == self.O.shape[:2]:
+            self._check_rows(self.O, "O", self.O_lines, "s'")
+        try:
+            check_distribution(self.b0, "b0 (start)", ())
+        except ModelError as exc:
+            raise DPOMDPError(self.source, self.start_line or None, str(exc)) from None
+        try:
+            return RhoDecPOMDP(
+                T=self.T,
+                O=self.O,
+                R=self.R,
+                b0=self.b0,
+                n_actions=self.n_actions,
+                n_observations=self.n_observations,
+                discount=discount,
+                alpha=alpha,
+                name=self.default_name if name is None else name,
+                state_names=self.state_names,
+                action_names=self.action_names,
+                observation_names=self.observation_names,
+                **kwargs,
+            )
+        except ModelError as exc:
+            raise DPOMDPError(self.source, None, str(exc)) from exc
