@@ -89,6 +89,27 @@ class RewardRecords:
             np.asarray(r, dtype=float).ravel().copy(),
         ))
 
+    def add_entry(self, idx: list[tuple[int, ...]], value: float | np.ndarray, S: int, Z: int
+                  ) -> None:
+        """Queue the records of one general ``R`` entry: ``idx`` the index lists of a, s and
+        (scalar form) s', z or (row form) s' — -1 stands for every s' / every z; S = |S|,
+        Z = |Z| (joint)."""
+        aa, ss = np.array(idx[0]), np.array(idx[1])
+        if len(idx) == 4:  # scalar: -1 stands for every s' / every z
+            xx = np.array([-1]) if len(idx[2]) == S else np.array(idx[2])
+            yy = np.array([-1]) if len(idx[3]) == Z else np.array(idx[3])
+            a, s, x, y = np.ix_(aa, ss, xx, yy)
+            self.add_block(a, s, x, y, np.asarray(value, dtype=float))
+            return
+        block = np.asarray(value, dtype=float)
+        if len(idx) == 3:  # row over z for the listed s'
+            xx = np.array(idx[2])
+            a, s, x, y = np.ix_(aa, ss, xx, np.arange(Z))
+            self.add_block(a, s, x, y, block.reshape(1, 1, 1, Z))
+        else:  # matrix s' x z
+            a, s, x, y = np.ix_(aa, ss, np.arange(S), np.arange(Z))
+            self.add_block(a, s, x, y, block.reshape(1, 1, S, Z))
+
     def _flush_lists(self) -> None:
         if self.a:
             self._chunks.append(

@@ -515,7 +515,7 @@ class _Parser:
         elif key == "O":
             self._assign3(self.O, self.O_lines, idx, value, line)
         else:
-            self._assign_reward(idx, value)
+            self.rewards.add_entry(idx, value, len(self.states), self.O.shape[2])
 
     @staticmethod
     def _assign3(
@@ -540,25 +540,6 @@ class _Parser:
         else:  # row form
             P[np.ix_(aa, ss)] = value
         lines[np.ix_(aa, ss)] = line
-
-    def _assign_reward(self, idx: list[tuple[int, ...]], value: float | np.ndarray) -> None:
-        """Queue the records of one general ``R`` entry (see :mod:`.dpomdp_bulk`)."""
-        S, Z = len(self.states), self.O.shape[2]
-        aa, ss = np.array(idx[0]), np.array(idx[1])
-        if len(idx) == 4:  # scalar: -1 stands for every s' / every z
-            xx = np.array([-1]) if len(idx[2]) == S else np.array(idx[2])
-            yy = np.array([-1]) if len(idx[3]) == Z else np.array(idx[3])
-            a, s, x, y = np.ix_(aa, ss, xx, yy)
-            self.rewards.add_block(a, s, x, y, np.asarray(value, dtype=float))
-            return
-        block = np.asarray(value, dtype=float)
-        if len(idx) == 3:  # row over z for the listed s'
-            xx = np.array(idx[2])
-            a, s, x, y = np.ix_(aa, ss, xx, np.arange(Z))
-            self.rewards.add_block(a, s, x, y, block.reshape(1, 1, 1, Z))
-        else:  # matrix s' x z
-            a, s, x, y = np.ix_(aa, ss, np.arange(S), np.arange(Z))
-            self.rewards.add_block(a, s, x, y, block.reshape(1, 1, S, Z))
 
     # -- fast path for single-line scalar entries ----------------------------------------
     def _scalar_field(self, kind: str, text: str) -> int:

@@ -554,8 +554,7 @@ class GroundStation:
             log.warning("planner failed for epoch %d (%s); publishing the fallback", epoch, error,
                         extra={"epoch": epoch})
             if self.view is not None:
-                self._say(f"  planner failed for epoch {epoch} ({error}); publishing the "
-                          "fallback")
+                self._say(f"  planner failed for epoch {epoch} ({error}); publishing the fallback")
             self.log.write("solve_error", epoch=epoch, error=f"{type(error).__name__}: {error}")
         solve_s = self.clock() - t0
         self.plan_policies[epoch] = self.continuation.policies[epoch] = sol.policy
@@ -615,15 +614,12 @@ class GroundStation:
                 self._say(extra)
         # epoch e+1's continuation stages, planned now (off the history-in → policy-out path,
         # within half the time to the next epoch: c step periods, or the last epoch's interval
-        # if that was longer), else epoch e's (epoch_planning.py)
-        self._tail = None
-        cfg = self.settings
+        # if longer), else epoch e's (epoch_planning.py); none while catching up after a restart
+        # (every agent past epoch e+1's start): the interval then grows with each epoch
+        self._tail, cfg = None, self.settings
         interval, self._last_publish = out - (self._last_publish or out), out
         with self._lock:
-            slowest = min(v.last_step for v in self.agents.values())
-        # catching up (after a restart, the agents already past epoch e+1's start): no tail —
-        # its budget follows the interval between epochs, which grows while catching up
-        behind = slowest >= (e + 1) * cfg.c
+            behind = min(v.last_step for v in self.agents.values()) >= (e + 1) * cfg.c
         if not behind and (e + 1) * cfg.c < cfg.steps and sol.policy.horizon > cfg.mission.horizon:
             tail = next_tail(cfg, self.provider.model(e) or self.model, sol.policy, belief,
                              budget=0.5 * max(cfg.c * cfg.step_period, interval))
