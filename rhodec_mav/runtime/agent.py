@@ -183,6 +183,10 @@ class Agent:
         if pkt.epoch not in self.pending:
             self.pending[pkt.epoch] = pkt
 
+    #: Longest wait (s) at the end of the mission for a ground station whose token vanished:
+    #: a station that finished the mission leaves too, and the agent cannot tell the two apart.
+    LINGER_FOR_GCS = 10.0
+
     def _linger_for_gcs(self, timeout: float) -> None:
         """Mission over while the ground station is down: wait up to ``timeout`` s for its
         token to come back (:meth:`_on_gcs_alive` then re-sends every unacknowledged history)
@@ -575,7 +579,7 @@ class Agent:
                 if (cfg.steps - cfg.steps % cfg.c) // cfg.c - 1 - back >= 0:
                     self.publish_history((cfg.steps - cfg.steps % cfg.c) // cfg.c - 1 - back,
                                          resend=True)
-            self._linger_for_gcs(cfg.startup_timeout)
+            self._linger_for_gcs(min(cfg.startup_timeout, self.LINGER_FOR_GCS))
         self._say(f"mission over after step {k - 1}; rejected packets: "
                   f"{self.rejects.total}")
         return self.steps_done

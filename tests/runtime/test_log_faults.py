@@ -130,7 +130,10 @@ def test_ground_station_plans_on_through_enospc_and_agents_are_told(tmp_path, mo
     status = seen["status"]
     assert isinstance(status, msg.GcsStatusPacket) and status.log["degraded"]
     assert any("mission log cannot be written" in line for a in agents for line in a.log_lines)
-    err = [ln for ln in capfd.readouterr().err.splitlines() if "mission log" in ln]
+    # the log's own one-line notices (other lines may come from a logging handler an earlier
+    # in-process test installed: the agents' own notices also name the mission log)
+    err = [ln for ln in capfd.readouterr().err.splitlines()
+           if ln.startswith("rhodec-gcs:") and "mission log" in ln]
     assert len(err) == 2 and "No space left on device" in err[0] and "writable again" in err[1]
     records, problems = read_log(tmp_path / "log.jsonl")
     assert not problems and [r["seq"] for r in records] == list(range(len(records)))
