@@ -283,7 +283,9 @@ def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
 def fallback_solution(settings: RuntimeSettings, epoch: int, belief: np.ndarray,
                       exc: Exception) -> Solution:
     """The mission's fallback rule as epoch ``epoch``'s policy over H stages (module
-    docstring), valued over them."""
+    docstring), valued over its first h stages from ``belief`` — the horizon a solved epoch's
+    value covers (valuing all H stages exactly costs seconds for H = 2c, on the path of a late
+    epoch, and for every epoch a restarted ground station passes while it catches up)."""
     from rhodec_mav.planners.baselines import heuristic_policy
     from rhodec_mav.policy import constant_policy, evaluate
 
@@ -294,7 +296,9 @@ def fallback_solution(settings: RuntimeSettings, epoch: int, belief: np.ndarray,
         pol = constant_policy(model, h, camera_actions(model))
     else:
         pol = heuristic_policy(model, name, h, epoch * settings.c)
-    value = float(evaluate(model, pol, belief))
+    h_mission = min(h, settings.mission.horizon)
+    valued = JointPolicy(tuple(lp.truncated(h_mission) for lp in pol.local))
+    value = float(evaluate(model, valued, belief))
     return Solution(pol, value, float("inf"), {"error": str(exc), "fallback": name},
                     model.objective.value, "fallback", h)
 
