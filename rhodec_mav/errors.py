@@ -27,6 +27,7 @@ def user_errors() -> tuple[type[BaseException], ...]:
         PermissionError,
         InputTooLarge,
         NotADirectoryError,
+        ExecutorUnavailable,
     ]
     try:
         from rhodec_mav.domains.dpomdp import DPOMDPError
@@ -121,3 +122,8 @@ def read_bounded(path: object, what: str = "file", limit: int = MAX_INPUT_BYTES)
 
 class InputTooLarge(ValueError):
     """An input file exceeds :data:`MAX_INPUT_BYTES`."""
+
+
+class ExecutorUnavailable(RuntimeError):
+    """The sweep's executor cannot run: no Dask scheduler answers at the given address, or
+    the local cluster did not start in time (``rhodec-gcs experiment … --executor dask``)."""

@@ -7,6 +7,7 @@ eclipse-zenoh). The rest are extras::
     [gcs]          filterpy      the ground station's Kalman filter (sector-tracking missions)
     [experiments]  matplotlib, scipy   the paper's figures and tables (rhodec-gcs experiment)
     [secure]       cryptography  the zenoh TLS demo configuration (rhodec_mav.runtime.secure)
+    [dask]         dask, distributed   experiment sweeps on a Dask cluster (--executor dask)
     [all]          all of the above
 
 Modules that a base command imports load these packages lazily through
@@ -27,6 +28,7 @@ EXTRAS: dict[str, tuple[str, ...]] = {
     "gcs": ("filterpy",),
     "experiments": ("matplotlib", "scipy"),
     "secure": ("cryptography",),
+    "dask": ("dask", "distributed"),
 }
 
 

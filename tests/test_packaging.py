@@ -85,7 +85,7 @@ def test_extras_match_pyproject():
     assert {"numpy", "pymavlink", "pyserial", "eclipse-zenoh"} == {
         d.split(">")[0].split("<")[0].split("=")[0] for d in PYPROJECT["project"]["dependencies"]
     }
-    assert extras["all"] == ["rhodec-mav[mavsdk,gcs,experiments,secure]"]
+    assert extras["all"] == ["rhodec-mav[mavsdk,gcs,experiments,secure,dask]"]
 
 
 def test_require_extra_names_the_extra():

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from rhodec_mav.cli.executor_options import add_executor_options, executor_from_args
 from rhodec_mav.model import Objective
 
 _OBJECTIVES = [o.value for o in Objective]
@@ -46,7 +47,9 @@ def _common(p: argparse.ArgumentParser, out_default: str) -> None:
     p.add_argument("--horizon", type=_positive_int, default=None,
                    help="planning horizon h (default: the mission's, 3 for the paper)")
     p.add_argument("--workers", type=_positive_int, default=None,
-                   help="worker processes (default: all cores); results do not depend on it")
+                   help="worker processes (default: all cores; with --executor dask, the "
+                        "local cluster's, default 2); results do not depend on it")
+    add_executor_options(p)
     p.add_argument("--out", default=out_default, metavar="DIR",
                    help=f"directory for the CSV/JSON/PNG outputs (default: {out_default})")
     p.add_argument("--quiet", action="store_true",
@@ -129,6 +132,7 @@ def run_fig2_command(args: argparse.Namespace) -> int:
 
     require_extra("experiments", "matplotlib", "experiment fig2")
 
+    executor = executor_from_args(args)
     source = _source(args)
     mission, _ = source.load()
     horizon = args.horizon if args.horizon is not None else int(mission.horizon)
@@ -137,7 +141,7 @@ def run_fig2_command(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise SystemExit(f"error: {exc}") from None
     result = run_fig2(source, horizon=horizon, p_values=ps, workers=args.workers,
-                      progress=not args.quiet)
+                      progress=not args.quiet, executor=executor)
     paths = write_fig2_outputs(result, Path(args.out))
     if not args.quiet:
         print(format_fig2(result))
@@ -150,6 +154,7 @@ def table2_from_args(args: argparse.Namespace) -> Any:
     :class:`~rhodec_mav.experiments.table2.Table2Result`; nothing written or printed)."""
     from rhodec_mav.experiments.table2 import run_table2
 
+    executor = executor_from_args(args)
     source = _source(args)
     mission, _ = source.load()
     horizon = args.horizon if args.horizon is not None else int(mission.horizon)
@@ -165,7 +170,7 @@ def table2_from_args(args: argparse.Namespace) -> Any:
                       score=args.score)
     return run_table2(source, horizon=horizon, periods=args.periods, episodes=args.episodes,
                       steps=steps, seed=seed, workers=args.workers, progress=not args.quiet,
-                      reading=reading)
+                      reading=reading, executor=executor)
 
 
 def run_table2_command(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from rhodec_mav.cli.executor_options import add_executor_options, executor_from_args
 from rhodec_mav.model import Objective
 
 
@@ -47,8 +48,10 @@ def register_sectors(experiment_subparsers: Any) -> None:
     p.add_argument("--deadline", type=float, default=None,
                    help="anytime deadline per solve in seconds (default: none, exact)")
     p.add_argument("--workers", type=_positive_int, default=None,
-                   help="worker processes, one seed per task (default: all cores); results "
-                        "do not depend on it")
+                   help="worker processes, one seed per task (default: all cores; with "
+                        "--executor dask, the local cluster's, default 2); results do not "
+                        "depend on it")
+    add_executor_options(p)
     p.add_argument("--out", default="results/sectors", metavar="DIR",
                    help="directory for the CSV/JSON/PNG outputs (default: results/sectors)")
     p.add_argument("--quiet", action="store_true", help="no progress and no table")
@@ -70,6 +73,7 @@ def run_sectors_command(args: argparse.Namespace) -> int:
     require_extra("gcs", "filterpy", "experiment sectors")
     require_extra("experiments", "matplotlib", "experiment sectors")
 
+    executor = executor_from_args(args)
     params = params_from_mission(args.mission)
     if args.objective is not None:
         params = replace(params, objective=args.objective)
@@ -80,7 +84,7 @@ def run_sectors_command(args: argparse.Namespace) -> int:
 
     result = run_sectors(params, seeds=range(args.seed, args.seed + args.seeds),
                          policies=policies, steps=args.steps, deadline=args.deadline,
-                         progress=not args.quiet, workers=args.workers)
+                         progress=not args.quiet, workers=args.workers, executor=executor)
     paths = write_sectors_outputs(result, Path(args.out))
     if not args.quiet:
         print(format_sectors(result))

@@ -21,7 +21,7 @@ import numpy as np
 
 from rhodec_mav.domains.mav_tracking import uniform_location_belief
 from rhodec_mav.experiments.common import ExperimentSource
-from rhodec_mav.experiments.parallel import Progress, parallel_map
+from rhodec_mav.experiments.parallel import Executor, Progress, parallel_map
 from rhodec_mav.model import Objective, RhoDecPOMDP
 
 FIG2_POLICIES = (
@@ -114,8 +114,11 @@ def run_fig2(
     p_values: Sequence[float] | None = None,
     workers: int | None = None,
     progress: bool = False,
+    executor: Executor | None = None,
 ) -> Fig2Result:
-    """The Fig. 2 sweep: one exact solve and six exact evaluations per p."""
+    """The Fig. 2 sweep: one exact solve and six exact evaluations per p, one task per p on
+    ``workers`` processes or the Dask workers of ``executor`` (the values do not depend on
+    either)."""
     mission, model = source.load()
     ps = default_p_values() if p_values is None else np.asarray(p_values, dtype=float)
     bar = Progress("fig2", len(ps), enabled=progress)
@@ -126,6 +129,7 @@ def run_fig2(
         initializer=_init_worker,
         initargs=(source,),
         progress=bar,
+        executor=executor,
     )
     bar.close()
     keys = [*FIG2_POLICIES, "optimal_upper_bound"]

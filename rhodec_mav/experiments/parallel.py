@@ -2,7 +2,9 @@
 
 Every task is a pure function of its arguments (the model is rebuilt in each worker from the
 same settings; every random draw is keyed by (seed, step, agent)), and results are returned in
-task order, so the output does not depend on the number of workers or on completion order.
+task order, so the output does not depend on the number of workers, on completion order or on
+the executor: a local process pool (``Executor("local")``, the default) or a Dask cluster
+(``Executor("dask", address)``, :mod:`rhodec_mav.experiments.dask_executor`).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
 from typing import Any, TextIO, TypeVar
 
 T = TypeVar("T")
@@ -24,6 +27,32 @@ def default_workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
+
+
+EXECUTORS = ("local", "dask")
+
+
+@dataclass(frozen=True)
+class Executor:
+    """Where :func:`parallel_map` runs its tasks.
+
+    Parameters
+    ----------
+    kind:
+        ``"local"``: a process pool on this machine; ``"dask"``: Dask distributed workers.
+    address:
+        With ``"dask"``: the scheduler's ``tcp://HOST:PORT``, or ``None`` for a local cluster
+        on 127.0.0.1 started and closed by each map (``workers`` processes, default 2).
+    """
+
+    kind: str = "local"
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in EXECUTORS:
+            raise ValueError(f"executor must be one of {', '.join(EXECUTORS)}, got {self.kind!r}")
+        if self.address is not None and self.kind != "dask":
+            raise ValueError("a scheduler address needs the dask executor")
 
 
 class Progress:
@@ -96,14 +125,29 @@ def parallel_map(
     initargs: tuple[Any, ...] = (),
     progress: Progress | None = None,
     weights: Sequence[float] | None = None,
+    executor: Executor | None = None,
+    stats: dict[str, Any] | None = None,
 ) -> list[R]:
     """``[fn(t) for t in tasks]``, on ``workers`` processes (default all cores).
 
     ``initializer(*initargs)`` runs once per worker (and once in-process when workers = 1,
     which runs everything in this process without a pool). Tasks are submitted in the given
     order (put the expensive ones first for load balance); results come back in task order.
+
+    ``executor`` (default local) picks the process pool or Dask; with a local Dask cluster
+    ``workers`` is its number of worker processes (default 2), with a scheduler address it
+    is not used (that cluster has its own workers). ``stats``, if given, receives
+    ``stats["workers"]``: the number of workers the tasks ran on.
     """
+    if executor is not None and executor.kind == "dask":
+        from rhodec_mav.experiments.dask_executor import dask_map
+
+        return dask_map(fn, tasks, address=executor.address, n_workers=workers,
+                        initializer=initializer, initargs=initargs, progress=progress,
+                        weights=weights, stats=stats)
     workers = default_workers() if workers is None else int(workers)
+    if stats is not None:
+        stats["workers"] = workers
     if workers < 1:
         raise ValueError(f"workers must be ≥ 1, got {workers}")
     weights = [1.0] * len(tasks) if weights is None else list(weights)

@@ -59,6 +59,7 @@ from rhodec_mav.domains.sector_tracking import (
     sector_fan,
     sector_tracking_model,
 )
+from rhodec_mav.experiments.parallel import Executor
 from rhodec_mav.experiments.stats import Summary, summarize
 from rhodec_mav.sampling import action_stream
 
@@ -384,11 +385,14 @@ def _run_seed_task(task: tuple[SectorTrackingParams, int, tuple[str, ...], float
 def run_sectors(params: SectorTrackingParams | None = None, seeds: Sequence[int] = range(10),
                 policies: Sequence[str] = POLICIES, steps: int | None = None,
                 deadline: float | None = None,
-                progress: bool = False, workers: int | None = 1) -> SectorsResult:
+                progress: bool = False, workers: int | None = 1,
+                executor: Executor | None = None) -> SectorsResult:
     """Every policy on every seed (each seed's world is shared by all policies). ``progress``:
     the bar with ETA of ``parallel.Progress`` on stderr; ``workers``: processes, one seed per
     task (None: all cores). Draws are keyed by (seed, step, purpose) and results come back in
-    seed order, so they do not depend on ``workers`` (the anytime ``deadline`` aside)."""
+    seed order, so they do not depend on ``workers`` or on ``executor`` (the process pool
+    or Dask, see :func:`~rhodec_mav.experiments.parallel.parallel_map`; the anytime
+    ``deadline`` aside)."""
     from rhodec_mav.experiments.parallel import Progress, parallel_map
 
     params = params or SectorTrackingParams()
@@ -400,7 +404,7 @@ def run_sectors(params: SectorTrackingParams | None = None, seeds: Sequence[int]
     bar = Progress("sectors", len(seeds), enabled=bool(progress))
     results = parallel_map(_run_seed_task,
                            [(params, seed, tuple(policies), deadline) for seed in seeds],
-                           workers=workers, progress=bar)
+                           workers=workers, progress=bar, executor=executor)
     bar.close()
     for res in results:
         for name, ep in res.items():

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from rhodec_mav.experiments.common import ExperimentSource
-from rhodec_mav.experiments.parallel import Progress, parallel_map
+from rhodec_mav.experiments.parallel import Executor, Progress, parallel_map
 from rhodec_mav.experiments.readings import (
     Reading,
     ReadingPlanner,
@@ -286,17 +286,18 @@ def run_table2(
     workers: int | None = None,
     progress: bool = False,
     reading: Reading | None = None,
+    executor: Executor | None = None,
 ) -> Table2Result:
     """Simulate every row of Table II for ``episodes`` episodes of ``steps`` decisions.
 
     Episode e of every row uses world seed ``episode_seed(seed, e)``. Tasks are (row,
-    episode) pairs, run on ``workers`` processes; the result does not depend on ``workers``.
+    episode) pairs, run on ``workers`` processes (or on the Dask workers of ``executor``,
+    see :func:`~rhodec_mav.experiments.parallel.parallel_map`); the result does not depend
+    on ``workers`` or on the executor (only ``workers`` and the timings record them).
     ``reading`` (default ``Reading()``, the documented protocol) sets the world's
     target status, what the optimal rows plan from and with, and the score's reward term.
     """
     reading = reading or Reading()
-    from rhodec_mav.experiments.parallel import default_workers
-
     periods = tuple(int(c) for c in periods)
     for c in periods:
         if not 1 <= c <= horizon:
@@ -317,18 +318,21 @@ def run_table2(
         for e in range(episodes):
             tasks.append((row, e, episode_seed(seed, e), steps, reading))
             weights.append(float(w))
-    n_workers = default_workers() if workers is None else int(workers)
     bar = Progress("table2", sum(weights), enabled=progress)
     t0 = time.perf_counter()
+    stats: dict[str, Any] = {}
     results = parallel_map(
         run_one,
         tasks,
-        workers=n_workers,
+        workers=workers,
         initializer=_init_worker,
         initargs=(source, horizon),
         progress=bar,
         weights=weights,
+        executor=executor,
+        stats=stats,
     )
+    n_workers = int(stats["workers"])
     wall = time.perf_counter() - t0
     bar.close()
     by_row: dict[str, list[EpisodeResult]] = {row: [] for row in rows}
