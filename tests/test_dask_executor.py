@@ -15,6 +15,7 @@ import json
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -206,3 +207,18 @@ def test_missing_dask_extra_is_one_line_naming_it():
     assert out.stderr.count("\n") == 1 and "Traceback" not in out.stderr
     assert "--executor dask needs the 'dask' extra" in out.stderr
     assert "pip install 'rhodec-mav[dask]'" in out.stderr
+
+
+def test_a_packaged_mission_is_found_in_a_worker_installed_elsewhere(tmp_path):
+    from rhodec_mav.missions import DEFAULT_MISSION
+
+    other = "/opt/other-venv/lib/python3.11/site-packages/rhodec_mav/missions/"
+    src = ExperimentSource(other + "two_mav_tracking.toml")
+    assert src.mission_file() == DEFAULT_MISSION
+    assert src.load()[1].n_states == SOURCE.load()[1].n_states
+    mine = tmp_path / "rhodec_mav" / "missions" / "two_mav_tracking.toml"  # a file that exists
+    mine.parent.mkdir(parents=True)
+    mine.write_text(DEFAULT_MISSION.read_text())
+    assert ExperimentSource(str(mine)).mission_file() == mine
+    assert ExperimentSource(other + "no_such.toml").mission_file() == Path(other + "no_such.toml")
+    assert ExperimentSource("/elsewhere/m.toml").mission_file() == Path("/elsewhere/m.toml")

@@ -34,13 +34,30 @@ class ExperimentSource:
     transform: Callable[[RhoDecPOMDP], RhoDecPOMDP] | None = None
 
     def load(self) -> tuple[Any, RhoDecPOMDP]:
-        """(mission, model): the mission's model, transformed, with ``objective`` if given."""
+        """(mission, model): the mission's model, transformed, with ``objective`` if given.
+
+        A packaged mission is found in this process's installation even when the path was
+        resolved in another one (a Dask worker on another machine, where the package lives
+        elsewhere): :meth:`mission_file`."""
         from rhodec_mav.mission import load_mission
 
-        mission = load_mission(self.mission_path)
+        mission = load_mission(self.mission_file())
         model: RhoDecPOMDP = mission.model
         if self.transform is not None:
             model = self.transform(model)
         if self.objective is not None:
             model = model.replace(objective=Objective.parse(self.objective))
         return mission, model
+
+    def mission_file(self) -> Path:
+        """``mission_path``; if that file does not exist here but is a packaged mission of
+        another installation (``…/rhodec_mav/missions/NAME.toml``), this installation's
+        packaged mission of that name."""
+        from rhodec_mav.missions import packaged_mission
+
+        p = Path(self.mission_path)
+        if not p.exists() and p.parent.name == "missions" and p.parent.parent.name == "rhodec_mav":
+            found = packaged_mission(p.name)
+            if found is not None:
+                return found
+        return p
