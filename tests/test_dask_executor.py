@@ -222,3 +222,13 @@ def test_a_packaged_mission_is_found_in_a_worker_installed_elsewhere(tmp_path):
     assert ExperimentSource(str(mine)).mission_file() == mine
     assert ExperimentSource(other + "no_such.toml").mission_file() == Path(other + "no_such.toml")
     assert ExperimentSource("/elsewhere/m.toml").mission_file() == Path("/elsewhere/m.toml")
+
+
+def test_a_scheduler_without_workers_is_a_user_error(monkeypatch):
+    from rhodec_mav.experiments import dask_executor
+
+    monkeypatch.setattr(dask_executor, "CONNECT_TIMEOUT_S", 1.0)
+    with distributed.LocalCluster(n_workers=0, host="127.0.0.1", dashboard_address=None,
+                                  scheduler_kwargs={"dashboard_address": "127.0.0.1:0"}) as c:
+        with pytest.raises(ExecutorUnavailable, match="has no worker after 1 s"):
+            parallel_map(_fail_on_three, [1, 2], executor=Executor("dask", c.scheduler_address))
