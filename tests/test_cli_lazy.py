@@ -12,7 +12,7 @@ import pytest
 
 from rhodec_mav.cli.main import COMMAND_MODULES, COMMANDS
 
-HEAVY = ("zenoh", "pymavlink", "scipy", "matplotlib", "filterpy", "mavsdk")
+HEAVY = ("zenoh", "pymavlink", "scipy", "matplotlib", "filterpy", "mavsdk", "dask", "distributed")
 
 
 def test_help_lines_equal_the_modules_own() -> None:

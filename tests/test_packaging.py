@@ -18,7 +18,7 @@ PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
 #: with only the base install.
 BLOCKER = """
 import sys
-BLOCKED = {"matplotlib", "filterpy", "mavsdk", "scipy", "cryptography"}
+BLOCKED = {"matplotlib", "filterpy", "mavsdk", "scipy", "cryptography", "dask", "distributed"}
 class Blocker:
     def find_spec(self, name, path=None, target=None):
         if name.split(".")[0] in BLOCKED:
