@@ -30,8 +30,8 @@ __all__ = ["CONNECT_TIMEOUT_S", "DEFAULT_LOCAL_WORKERS", "dask_map"]
 
 #: Worker processes of the local cluster started when no scheduler address is given.
 DEFAULT_LOCAL_WORKERS = 2
-#: Seconds to reach the scheduler (and, on a given address, for a first worker to be there);
-#: the local cluster's start is bounded by it too.
+#: Seconds to reach the scheduler and for a first worker to be there; the local cluster's
+#: workers also end themselves this long after their scheduler is gone (the command killed).
 CONNECT_TIMEOUT_S = 30.0
 
 # ---- worker side ----------------------------------------------------------------------------
@@ -119,8 +119,7 @@ def dask_map(
     weights = [1.0] * len(tasks) if weights is None else list(weights)
     results: list[Any] = [None] * len(tasks)
     timeout = f"{CONNECT_TIMEOUT_S:g}s"
-    with dask.config.set({"distributed.comm.timeouts.connect": timeout,
-                          "distributed.deploy.lost-worker-timeout": timeout}), _quiet_logs():
+    with dask.config.set({"distributed.comm.timeouts.connect": timeout}), _quiet_logs():
         cluster = None
         try:
             if address is None:
@@ -129,12 +128,13 @@ def dask_map(
                     raise ValueError(f"n_workers must be ≥ 1, got {n}")
                 # Every socket on the loopback interface: scheduler, nannies, workers and
                 # their HTTP endpoints (no dashboard; the scheduler's health/metrics
-                # server on a free port, not 8787).
+                # server on a free port, not 8787). A worker whose scheduler is gone
+                # (this process killed) ends itself after death_timeout.
                 cluster = distributed.LocalCluster(
                     n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                     dashboard_address=None, silence_logs=logging.WARNING,
                     scheduler_kwargs={"dashboard_address": "127.0.0.1:0"},
-                    timeout=CONNECT_TIMEOUT_S,
+                    death_timeout=CONNECT_TIMEOUT_S,
                 )
                 client = distributed.Client(cluster, timeout=timeout)
             else:
