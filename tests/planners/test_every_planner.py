@@ -50,10 +50,10 @@ BOUNDED = {
 RANDOM_CASES = [
     # seed, agents, states, observations, horizon, alpha, objective, discount, g, sparse
     (10, 2, 2, 2, 3, 1.0, "paper", 1.0, "entropy", False),
-    (11, 2, 3, 2, 3, 2.0, "final", 0.9, "entropy", True),
+    (11, 2, 3, 3, 3, 2.0, "final", 0.9, "entropy", True),
     (12, 2, 3, 3, 2, 0.5, "each_step_and_final", 1.0, "1-max", False),
     (13, 3, 2, 2, 2, 1.0, "paper", 1.0, "1-sum-squares", True),
-    (14, 2, 2, 2, 3, 0.0, "paper", 0.9, "entropy", False),
+    (14, 2, 2, 3, 3, 0.0, "paper", 0.9, "entropy", False),
     (15, 3, 3, 2, 2, 1.0, "final", 1.0, "entropy-e", False),
     (16, 2, 3, 3, 3, 1.0, "each_step_and_final", 1.0, "entropy", False),
 ]
