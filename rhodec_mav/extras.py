@@ -24,7 +24,7 @@ __all__ = ["EXTRAS", "MissingExtra", "require_extra"]
 #: extra → the top-level modules it provides.
 EXTRAS: dict[str, tuple[str, ...]] = {
     "mavsdk": ("mavsdk",),
-    "gcs": ("filterpy",),
+    "gcs": ("filterpy", "threadpoolctl"),
     "experiments": ("matplotlib", "scipy"),
     "secure": ("cryptography",),
 }

@@ -80,6 +80,9 @@ class Uncertainty:
     fn: Callable[[np.ndarray], np.ndarray] = field(compare=False)
     #: Optional fast G(J) = η·g(J/η) of unnormalised mass J (η = Σ_s J); see :meth:`mass_weighted`.
     mass_fn: Callable[[np.ndarray], np.ndarray] | None = field(default=None, compare=False)
+    #: The log base when g is the Shannon entropy −Σ_s b(s) log_base b(s) (planners use its
+    #: decomposition over state classes, :mod:`rhodec_mav.planners.structured`); else None.
+    entropy_base: float | None = field(default=None, compare=False)
 
     def __call__(self, beliefs: np.ndarray) -> np.ndarray:
         return np.asarray(self.fn(np.asarray(beliefs, dtype=float)), dtype=float)
@@ -120,7 +123,7 @@ def shannon_entropy(base: float = 2.0) -> Uncertainty:
         return (xlogx(mass.sum(axis=-1)) - xlogx(mass).sum(axis=-1)) / log_base
 
     name = "entropy" if base == 2.0 else f"entropy(base={base:g})"
-    return Uncertainty(name, entropy, mass_entropy)
+    return Uncertainty(name, entropy, mass_entropy, entropy_base=float(base))
 
 
 def one_minus_max() -> Uncertainty:

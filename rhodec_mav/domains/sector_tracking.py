@@ -544,7 +544,7 @@ def fast_entropy(base: float = 2.0) -> Uncertainty:
         np.log(beliefs, out=L, where=beliefs > 0.0)
         return -np.einsum("...s,...s->...", beliefs, L) * inv_log
 
-    return Uncertainty(ref.name, entropy)
+    return Uncertainty(ref.name, entropy, entropy_base=float(base))
 
 
 def _uncertainty(name: str, base: float) -> Uncertainty:

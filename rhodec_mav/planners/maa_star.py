@@ -79,6 +79,7 @@ from rhodec_mav.planners.search_nodes import (
     rules_key,
     search_margin,
 )
+from rhodec_mav.planners.threads import blas_threads as limit_blas
 from rhodec_mav.planners.two_stage import (
     TWO_STAGE_ROWS_FLOATS,
     TwoStageRows,
@@ -147,7 +148,11 @@ class MAAStar:
     ``DELAYED_LIMIT`` inner-game entries) — ``lagrangian`` (default on): three stages
     before the end, tightened further by Lagrange multipliers towards the incumbent
     (:func:`lagrangian_delayed_payoff`). Nodes that are left quickly never pay for it.
-    ``memory_mb``: stop (anytime answer) above it.
+    ``memory_mb``: stop (anytime answer) above it. ``structured`` (default on): the exact
+    bounds' terminal level from the predictions, without forming the successors
+    (:mod:`~rhodec_mav.planners.structured`; same values, used when g is the Shannon
+    entropy); off: the generic computation. ``blas_threads``: the BLAS pool during the solve
+    (default 1, :mod:`~rhodec_mav.planners.threads`; None leaves it as it is).
     """
 
     def __init__(
@@ -161,6 +166,8 @@ class MAAStar:
         lagrangian: bool = True,
         memory_mb: float = DEFAULT_MEMORY_MB,
         max_children: int = 1 << 22,
+        structured: bool = True,
+        blas_threads: int | None = 1,
     ) -> None:
         self.heuristic = heuristic
         self.clustering = clustering
@@ -170,6 +177,8 @@ class MAAStar:
         self.lagrangian = lagrangian
         self.memory_mb = memory_mb
         self.max_children = max_children
+        self.structured = structured
+        self.blas_threads = blas_threads
         flags = (
             [heuristic]
             + (["no-cluster"] if not clustering else [])
@@ -177,6 +186,7 @@ class MAAStar:
             + (["one-stage"] if not two_stage else [])
             + (["no-delay"] if not delayed else [])
             + (["no-lagrange"] if delayed and not lagrangian else [])
+            + (["no-struct"] if not structured else [])
         )
         self.name = f"maa*({','.join(flags)})"
         self._bounds: dict[tuple[int, str], tuple[RhoDecPOMDP, Bound]] = {}
@@ -200,9 +210,21 @@ class MAAStar:
         if entry is None or entry[0] is not model:
             if len(self._bounds) > 8:
                 self._bounds.clear()
-            entry = (model, make_bound(name, model))
+            entry = (model, self._make_bound(name, model))
             self._bounds[key] = entry
         return entry[1]
+
+    def _make_bound(self, name: str, model: RhoDecPOMDP) -> Bound:
+        """The bound ``name``; with ``structured``, its exact class shortcut
+        (:mod:`~rhodec_mav.planners.structured`) when the model has the structure."""
+        if self.structured:
+            from rhodec_mav.planners.structured import STRUCTURED_BOUNDS, SuccessorEntropy
+
+            if name in STRUCTURED_BOUNDS:
+                shortcut = SuccessorEntropy.of(model)
+                if shortcut is not None:
+                    return STRUCTURED_BOUNDS[name](model, shortcut)
+        return make_bound(name, model)
 
     # ---------------------------------------------------------------------------------
     def solve(
@@ -212,7 +234,7 @@ class MAAStar:
         """``incumbent``: a complete joint policy and its exact value (e.g. an approximate
         planner's answer) that the search starts from as its best so far: it prunes with
         it and returns it when it finds nothing better (``stats["incumbent"]``)."""
-        with memory_budget(self.memory_mb):
+        with memory_budget(self.memory_mb), limit_blas(self.blas_threads):
             return self._solve(model, horizon, b0, deadline, incumbent)
 
     def _solve(

@@ -1,0 +1,136 @@
+"""An exact shortcut for the entropy of every successor of a belief (the bounds' terminal
+level), without forming the successors.
+
+With g the Shannon entropy (``Uncertainty.entropy_base`` set), π_a = b·T[a] the prediction
+(π_a[s'] = Σ_s b(s) T[a, s, s']) and J_{a,z}[s'] = π_a[s'] O[a, s', z] the unnormalised
+successor of b under joint action a and joint observation z:
+
+    η(z|b,a)          = Σ_{s'} π_a[s'] O[a,s',z],
+    Σ_{s'} J ln J      = Σ_{s'} (π_a ln π_a)[s'] O[a,s',z] + Σ_{s'} π_a[s'] (O ln O)[a,s',z],
+    G(J_{a,z}) = η g(J/η) = (η ln η − Σ_{s'} J ln J) / ln base,
+
+an identity (0 ln 0 = 0; ln(π O) = ln π + ln O wherever π O > 0), so the values are the
+same as the generic computation's up to rounding. When T[a] is the same for every a (the
+sector-tracking model: the target's motion does not depend on where the sensors look), π is
+one product b·T and everything is two matrix products per batch of beliefs,
+
+    η = π · O_f,      Σ J ln J = [π ln π, π] · [O_f; (O ln O)_f],      O_f[s', a·|Z| + z],
+
+|S| logarithms per belief instead of |A|·|Z|·|S| (2 500 for the sector model's 25 states,
+25 joint actions and 4 joint observations). Otherwise π_a is one product per action.
+
+Used by the MAA* option ``structured`` (default on) for the exact terminal term of the MPOMDP
+and Q_BG bounds (:class:`StructuredMPOMDPBound`, :class:`StructuredQBGBound`),
+
+    W_0(b)[a] = −α Σ_z G(J_{a,z}),
+
+the ~10⁴ beliefs × 100 successors level of an h = 3 search under ``final`` or
+``each_step_and_final``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.planners.bounds import MPOMDPBound, QBGBound
+
+
+#: Smallest positive normal float: x ln x is evaluated as x·ln(max(x, TINY)), 0 at x = 0 (off
+#: by < 10⁻³⁰⁵ for subnormal x; one pass, no mask).
+TINY = float(np.finfo(float).tiny)
+
+
+def _xlogx(x: np.ndarray) -> np.ndarray:
+    """x ln x elementwise for x ≥ 0 (0 at x = 0)."""
+    out = np.maximum(x, TINY)
+    np.log(out, out=out)
+    out *= x
+    return out
+
+
+class SuccessorEntropy:
+    """α·G(J_{a,z}) of every successor of a batch of beliefs (module docstring).
+
+    Parameters
+    ----------
+    model
+        The model; its uncertainty must be the Shannon entropy (``entropy_base`` set). Its
+        tensors are read once, at construction.
+    """
+
+    def __init__(self, model: RhoDecPOMDP) -> None:
+        base = model.uncertainty.entropy_base
+        if base is None:
+            raise ValueError("the successor-entropy shortcut needs g = Shannon entropy")
+        self.scale = float(model.alpha) / math.log(base)
+        T, O = model.T, model.O  # [A, S, S'], [A, S', Z]
+        A, S, Z = O.shape
+        self.shape = (A, Z)
+        self.shared_T = T[0] if bool(np.all(T == T[0:1])) else None
+        olo = _xlogx(O)
+        if self.shared_T is not None:
+            # O_zf[s', z·|A| + a] (z-major: the z-sum is one product with ``sum_z``)
+            self.O_zf = O.transpose(1, 2, 0).reshape(S, Z * A)
+            self.sum_z = np.kron(np.ones((Z, 1)), np.eye(A))  # [Z·A, A]
+            self.o_sum = O.sum(axis=2).T.copy()  # Σ_z O[a, s', z] (= 1), [S', A]
+            self.olo_sum = olo.sum(axis=2).T.copy()  # Σ_z (O ln O)[a, s', z], [S', A]
+        self.T, self.O, self.OlogO = T, O, olo
+
+    @classmethod
+    def of(cls, model: RhoDecPOMDP) -> SuccessorEntropy | None:
+        """The shortcut for ``model``, or None when g is not the Shannon entropy."""
+        return None if model.uncertainty.entropy_base is None else cls(model)
+
+    def successor_costs(self, beliefs: np.ndarray) -> np.ndarray:
+        """α·G(J_{a,z}) = α η(z|b,a) g(τ(b,a,z)) for ``beliefs[N, S]`` → ``[N, A, Z]``."""
+        pi = np.einsum("ns,ast->ant", beliefs, self.T)  # [A, N, S']
+        eta = np.matmul(pi, self.O)  # [A, N, Z]
+        jlogj = np.matmul(_xlogx(pi), self.O) + np.matmul(pi, self.OlogO)
+        return (self.scale * (_xlogx(eta) - jlogj)).transpose(1, 0, 2)
+
+    def terminal_future(self, beliefs: np.ndarray) -> np.ndarray:
+        """W_0(b)[a] = −α Σ_z η(z|b,a) g(τ(b,a,z)) for ``beliefs[N, S]`` → ``[N, A]``.
+
+        With a shared T: Σ_z Σ_{s'} J ln J = (π ln π)·Σ_z O + π·Σ_z O ln O, so the z-sum of the
+        linear part is taken in the matrices; only η needs all (a, z)."""
+        if self.shared_T is None:
+            return -self.successor_costs(beliefs).sum(axis=-1)
+        pi = beliefs @ self.shared_T  # [N, S']
+        eta_log = _xlogx(pi @ self.O_zf) @ self.sum_z  # Σ_z η ln η, [N, A]
+        jlogj = _xlogx(pi) @ self.o_sum + pi @ self.olo_sum
+        return -self.scale * (eta_log - jlogj)
+
+
+class _StructuredTerminal(MPOMDPBound):
+    """The exact terminal level W_0 by :class:`SuccessorEntropy` (same values)."""
+
+    def __init__(self, model: RhoDecPOMDP, shortcut: SuccessorEntropy | None = None) -> None:
+        super().__init__(model)
+        self.shortcut = shortcut if shortcut is not None else SuccessorEntropy.of(model)
+
+    def _future_direct(self, beliefs: np.ndarray, k: int) -> np.ndarray:
+        if k == 0 and self.terminal and self.shortcut is not None:
+            return self.shortcut.terminal_future(beliefs)
+        return super()._future_direct(beliefs, k)
+
+
+class StructuredMPOMDPBound(_StructuredTerminal):
+    """:class:`~rhodec_mav.planners.bounds.MPOMDPBound` with the successor-entropy shortcut."""
+
+    name = "mpomdp"
+
+
+class StructuredQBGBound(_StructuredTerminal, QBGBound):
+    """:class:`~rhodec_mav.planners.bounds.QBGBound` with the successor-entropy shortcut."""
+
+    name = "qbg"
+
+
+#: The structured version of each bound that has one, by name.
+STRUCTURED_BOUNDS: dict[str, type[_StructuredTerminal]] = {
+    "mpomdp": StructuredMPOMDPBound,
+    "qbg": StructuredQBGBound,
+}
