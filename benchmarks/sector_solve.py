@@ -1,10 +1,24 @@
 """Solve time per planning step of the sector-tracking ρDec-POMDP (25 states, 5×5 actions,
-2×2 observations, h = 3) on the KF estimates a real episode produces.
+2×2 observations, h = 3) on the KF estimates a real episode produces: the planner before and
+after issue #14's fast path, in one run on the same models.
 
 Runs the ρDec-POMDP policy for ``--seeds`` episodes of ``--steps`` steps (re-planning every
-c = 3 steps) and reports, per objective, the model-build and MAA* solve times per planning
-step: median, p95, max, against the 1 s step period. The machine's load average is printed
-because the timings scale with it.
+c = 3 steps). Every planning step's model is solved by each planner variant in turn (a fresh
+planner per solve, the order rotated from step to step), the episode following the first
+variant's policy:
+
+* ``fast``: ``MAAStar()`` as it is now — the exact successor-entropy shortcut for the bound's
+  last two levels (``structured=True``, :mod:`rhodec_mav.planners.structured`) and the BLAS
+  pool limited to one thread during the solve (``blas_threads=1``);
+* ``old``: ``MAAStar(structured=False, blas_threads=None)`` — the generic bound and the BLAS
+  pool as it is, i.e. the planner before the change;
+* ``old, 1 BLAS thread``: ``MAAStar(structured=False)`` — separates the two effects.
+
+Reports per objective and variant the wall-clock solve time (median, p95, max) and CPU time
+(``time.process_time``; with a multi-threaded BLAS it counts every thread), the model-build
+time, and the largest difference between the variants' optimal values (0 up to rounding:
+every variant is exact). The machine's load average is printed because the timings scale
+with it.
 
     .venv/bin/python benchmarks/sector_solve.py [--seeds 3] [--steps 60]
 """
@@ -14,7 +28,9 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import time
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -26,6 +42,39 @@ from rhodec_mav.experiments.sectors import (
     run_episode,
     timing_summary,
 )
+from rhodec_mav.planners import MAAStar, solve
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "fast": {},
+    "old": {"structured": False, "blas_threads": None},
+    "old, 1 BLAS thread": {"structured": False},
+}
+
+
+class Compare:
+    """A planner that solves each model with every variant (rotating the order) and returns
+    the first variant's solution; records wall / CPU seconds and values per variant."""
+
+    name = "compare"
+
+    def __init__(self, log: dict[str, dict[str, list[float]]], turn: list[int]) -> None:
+        self.log, self.turn = log, turn
+
+    def solve(self, model: Any, horizon: int, b0: np.ndarray, deadline: float | None = None
+              ) -> Any:
+        names = list(VARIANTS)
+        k = self.turn[0] % len(names)
+        self.turn[0] += 1
+        sols = {}
+        for name in names[k:] + names[:k]:
+            w0, c0 = time.perf_counter(), time.process_time()
+            sols[name] = solve(MAAStar(**VARIANTS[name]), model, horizon, b0)
+            rec = self.log.setdefault(name, {"wall": [], "cpu": [], "value": [], "gap": []})
+            rec["wall"].append(time.perf_counter() - w0)
+            rec["cpu"].append(time.process_time() - c0)
+            rec["value"].append(sols[name].value)
+            rec["gap"].append(sols[name].gap)
+        return sols[names[0]]
 
 
 def main() -> None:
@@ -38,22 +87,35 @@ def main() -> None:
     print(f"python {platform.python_version()}, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.2f} at start")
     for obj in args.objectives.split(","):
-        solve, build, gaps = [], [], []
+        log: dict[str, dict[str, list[float]]] = {}
+        turn = [0]
+        build: list[float] = []
         for seed in range(args.seeds):
             world = make_world(params, seed, args.steps)
             ref = run_all_data(params, world, seed)
-            ctrl = RhoController(replace(params, objective=obj), obj, "rho")
+            planner = Compare(log, turn)
+            ctrl = RhoController(replace(params, objective=obj), obj, "rho",
+                                 planner_factory=lambda p=planner: p)
             run_episode(params, world, ctrl, seed, ref)
-            solve += ctrl.solve_seconds
             build += ctrl.build_seconds
-            gaps += ctrl.gaps
-        s, b = timing_summary(np.array(solve)), timing_summary(np.array(build))
-        total = timing_summary(np.array(solve) + np.array(build))
-        print(f"objective {obj}: {s['n']} planning steps, h = {params.horizon}")
-        for name, t in (("solve", s), ("build", b), ("build+solve", total)):
-            print(f"  {name:<12} median {t['median'] * 1e3:7.1f} ms   p95 {t['p95'] * 1e3:7.1f} ms"
-                  f"   max {t['max'] * 1e3:7.1f} ms   (step period {params.dt:g} s)")
-        print(f"  max optimality gap {max(gaps):.3g} (0 = every solve optimal)")
+        n = len(build)
+        print(f"objective {obj}: {n} planning steps (same models for every variant), "
+              f"h = {params.horizon}, step period {params.dt:g} s")
+        print(f"  {'planner':<20} {'solve wall: median':>18} {'p95':>9} {'max':>9}"
+              f"   {'CPU: median':>11} {'p95':>9} {'max':>9}   max gap")
+        for name, rec in log.items():
+            w, c = timing_summary(np.array(rec["wall"])), timing_summary(np.array(rec["cpu"]))
+            print(f"  {name:<20} {w['median'] * 1e3:15.1f} ms {w['p95'] * 1e3:6.1f} ms "
+                  f"{w['max'] * 1e3:6.1f} ms   {c['median'] * 1e3:8.1f} ms "
+                  f"{c['p95'] * 1e3:6.1f} ms {c['max'] * 1e3:6.1f} ms   {max(rec['gap']):.3g}")
+        b = timing_summary(np.array(build))
+        print(f"  model build: median {b['median'] * 1e3:.1f} ms, p95 {b['p95'] * 1e3:.1f} ms, "
+              f"max {b['max'] * 1e3:.1f} ms")
+        values = np.array([rec["value"] for rec in log.values()])
+        diff = float(np.max(np.abs(values - values[0])))
+        ref_fast, ref_old = np.median(log["fast"]["wall"]), np.median(log["old"]["wall"])
+        print(f"  max |optimal value difference| between the variants {diff:.2g}; "
+              f"median speed-up old → fast {ref_old / ref_fast:.1f}×")
     print(f"load average {os.getloadavg()[0]:.2f} at end")
 
 

@@ -12,31 +12,37 @@ successor of b under joint action a and joint observation z:
 an identity (0 ln 0 = 0; ln(π O) = ln π + ln O wherever π O > 0), so the values are the
 same as the generic computation's up to rounding. When T[a] is the same for every a (the
 sector-tracking model: the target's motion does not depend on where the sensors look), π is
-one product b·T and everything is two matrix products per batch of beliefs,
+one product b·T, and the z-sum of the linear part goes into the matrices
+(Σ_z Σ_{s'} J ln J = (π ln π)·Σ_z O[a] + π·Σ_z (O ln O)[a]):
 
-    η = π · O_f,      Σ J ln J = [π ln π, π] · [O_f; (O ln O)_f],      O_f[s', a·|Z| + z],
+    W_0(b)[a] = −(α / ln base) [ Σ_z η ln η − (π ln π)·Σ_z O[a] − π·Σ_z (O ln O)[a] ],
 
-|S| logarithms per belief instead of |A|·|Z|·|S| (2 500 for the sector model's 25 states,
-25 joint actions and 4 joint observations). Otherwise π_a is one product per action.
+|S| + |A|·|Z| logarithms per belief instead of |A|·|Z|·|S| (125 against 2 500 for the sector
+model's 25 states, 25 joint actions and 4 joint observations). Otherwise π_a is one product
+per action.
 
-Used by the MAA* option ``structured`` (default on) for the exact terminal term of the MPOMDP
-and Q_BG bounds (:class:`StructuredMPOMDPBound`, :class:`StructuredQBGBound`),
+Used by the MAA* option ``structured`` (default on) in the exact bounds
+(:class:`StructuredMPOMDPBound`, :class:`StructuredQBGBound`) whenever the objective has a
+terminal term (``final``, ``each_step_and_final``):
 
-    W_0(b)[a] = −α Σ_z G(J_{a,z}),
-
-the ~10⁴ beliefs × 100 successors level of an h = 3 search under ``final`` or
-``each_step_and_final``.
+* level 0, W_0(b)[a] = −α Σ_z G(J_{a,z}), as above;
+* level 1 (MPOMDP only), W_1(b)[a] = Σ_z η V_1(τ(b,a,z)) straight from the unnormalised
+  successors J (every term of V_1 is 1-homogeneous), without normalising or memoising the
+  |A|·|Z| successors of each belief — for an h = 3 root the 10⁴ beliefs × 100 successors
+  that were ~all of the solve (issue #14's profile).
 """
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
+from rhodec_mav.belief import predict_all
 from rhodec_mav.model import RhoDecPOMDP
-from rhodec_mav.planners.bounds import MPOMDPBound, QBGBound
-
+from rhodec_mav.planners.bounds import CHUNK_FLOATS, MPOMDPBound, QBGBound
+from rhodec_mav.planners.errors import DeadlineReached
 
 #: Smallest positive normal float: x ln x is evaluated as x·ln(max(x, TINY)), 0 at x = 0 (off
 #: by < 10⁻³⁰⁵ for subnormal x; one pass, no mask).
@@ -112,9 +118,35 @@ class _StructuredTerminal(MPOMDPBound):
         self.shortcut = shortcut if shortcut is not None else SuccessorEntropy.of(model)
 
     def _future_direct(self, beliefs: np.ndarray, k: int) -> np.ndarray:
-        if k == 0 and self.terminal and self.shortcut is not None:
-            return self.shortcut.terminal_future(beliefs)
+        if self.terminal and self.shortcut is not None:
+            if k == 0:
+                return self.shortcut.terminal_future(beliefs)
+            if k == 1 and type(self)._level_one is not None:
+                return self._level_one(beliefs)
         return super()._future_direct(beliefs, k)
+
+    def _level_one(self, beliefs: np.ndarray) -> np.ndarray:
+        """W_1(b)[a] = Σ_z η V_1(τ(b,a,z)) for ``beliefs[N, S]`` → ``[N, A]``, from the
+        unnormalised successors J = J_{a,z} without normalising or memoising them: every term
+        of V_1 is 1-homogeneous, so
+
+            η V_1(J/η) = max_a' [ J·R[:, a'] − α[per-step] G(J) + γ W_0(J)[a'] ],
+
+        G(J) by :meth:`SuccessorEntropy.successor_costs` of b and W_0(J) by
+        :meth:`SuccessorEntropy.terminal_future` of J (rows of mass 0 give 0)."""
+        m, sc = self.model, self.shortcut
+        assert sc is not None
+        N, S, A, Z = beliefs.shape[0], m.n_states, m.n_joint_actions, m.n_joint_observations
+        J = predict_all(m, beliefs).reshape(N * A * Z, S)
+        q = J @ m.R  # [N·A·Z, A']
+        if self.per_step:
+            q -= sc.successor_costs(beliefs).reshape(-1, 1)
+        step = max(1, CHUNK_FLOATS // (4 * A * Z))
+        for c in range(0, J.shape[0], step):
+            if self.stop_at is not None and time.perf_counter() > self.stop_at:
+                raise DeadlineReached
+            q[c : c + step] += m.discount * sc.terminal_future(J[c : c + step])
+        return q.max(axis=1).reshape(N, A, Z).sum(axis=2)
 
 
 class StructuredMPOMDPBound(_StructuredTerminal):
@@ -124,9 +156,11 @@ class StructuredMPOMDPBound(_StructuredTerminal):
 
 
 class StructuredQBGBound(_StructuredTerminal, QBGBound):
-    """:class:`~rhodec_mav.planners.bounds.QBGBound` with the successor-entropy shortcut."""
+    """:class:`~rhodec_mav.planners.bounds.QBGBound` with the successor-entropy shortcut
+    (its level one is a Bayesian game, not a max: the generic level-one code is kept)."""
 
     name = "qbg"
+    _level_one = None  # type: ignore[assignment]
 
 
 #: The structured version of each bound that has one, by name.
