@@ -237,13 +237,16 @@ def predicted_belief(model: RhoDecPOMDP, belief: np.ndarray, policy: JointPolicy
 
 
 def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
-                belief: np.ndarray, tail: JointPolicy | None = None
-                ) -> tuple[Solution, Exception | None]:
+                belief: np.ndarray, tail: JointPolicy | None = None,
+                previous: JointPolicy | None = None) -> tuple[Solution, Exception | None]:
     """(solution, None), or (the fallback solution, the planner's exception) if it failed.
     The solution's policy has :func:`planned_horizon` stages when the deadline allows (module
     docstring): the first h solved here, then ``tail`` (planned ahead by :func:`next_tail`)
     or, without one, a tail planned now from the predicted belief. Its value and bound are
-    those of the first h stages.
+    those of the first h stages. A solve cut by the deadline keeps the search's best policy so
+    far with its bound — or ``previous`` (the last epoch's first h stages, valued exactly on
+    M_e from b_{e·c}) when that is better (:func:`best_so_far`): a search stopped before
+    any complete policy otherwise answers a constant joint action.
 
     Parameters
     ----------
@@ -252,6 +255,7 @@ def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
     epoch : e
     belief : b_{e·c} over M_e's states
     tail : epoch e's continuation stages planned ahead, or None
+    previous : epoch e − 1's policy, or None
     """
     from rhodec_mav.planners import solve
 
@@ -264,7 +268,9 @@ def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
     except Exception as exc:  # noqa: BLE001 - the service must go on: plan the fallback
         return fallback_solution(settings, epoch, belief, exc), exc
     H = planned_horizon(settings)
-    if H <= sol.policy.horizon or not sol.optimal and deadline is not None:
+    if not sol.optimal and deadline is not None:
+        return best_so_far(model, sol, previous, belief), None
+    if H <= sol.policy.horizon:
         return sol, None
     try:
         if tail is not None and tail.horizon == H - sol.policy.horizon:
@@ -278,6 +284,33 @@ def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
         **sol.stats, "continuation_stages": pol.horizon - sol.policy.horizon,
         "continuation": "planned ahead" if tail is not None and pol.horizon == H
         else "planned now"}), None
+
+
+def best_so_far(model: RhoDecPOMDP, sol: Solution, previous: JointPolicy | None,
+                belief: np.ndarray) -> Solution:
+    """``sol`` (a solve stopped by the deadline), or — when its exact value is higher — the
+    first ``sol.horizon`` stages of ``previous`` valued exactly on ``model`` from ``belief``,
+    with ``sol``'s upper bound (a bound on the optimum, whatever the policy). Consecutive
+    epochs' models differ little, so the last epoch's policy is a better answer than the
+    constant joint action of a search that had no complete policy yet; a policy that does
+    not fit the model keeps ``sol``."""
+    from rhodec_mav.policy import evaluate
+
+    h = sol.horizon or sol.policy.horizon
+    if previous is None or previous.horizon < h:
+        return sol
+    try:
+        head = JointPolicy(tuple(LocalPolicy(tuple(lp.rules[:h]), lp.n_observations)
+                                 for lp in previous.local))
+        value = float(evaluate(model, head, belief))
+    except Exception:  # noqa: BLE001 - a policy of another shape: keep the search's answer
+        return sol
+    if not value > sol.value:
+        return sol
+    return dataclasses.replace(sol, policy=head, value=value,
+                               upper_bound=max(sol.upper_bound, value), stats={
+                                   **sol.stats, "anytime": "previous epoch's policy",
+                                   "search_value": sol.value})
 
 
 def fallback_solution(settings: RuntimeSettings, epoch: int, belief: np.ndarray,

@@ -134,8 +134,7 @@ class GroundStation:
         self.limits = settings.limits
         self.n = self.model.n_agents
         self.rejects = msg.RejectCounter()
-        self.late = 0
-        self.duplicates = 0
+        self.late = self.duplicates = 0
         self.agents = {i: AgentView() for i in range(1, self.n + 1)}
         self._deadlines = True  # steps and periods may close by deadline (_timers)
         self._events: queue.SimpleQueue[tuple[str, str, Any, float]] = queue.SimpleQueue()
@@ -549,7 +548,8 @@ class GroundStation:
                 "solved")), None
         else:
             tail = self._tail[1] if self._tail is not None and self._tail[0] == epoch else None
-            sol, error = solve_epoch(self.settings, self.provider, epoch, belief, tail)
+            sol, error = solve_epoch(self.settings, self.provider, epoch, belief, tail,
+                                     previous=self.plan_policies.get(epoch - 1))
         if error is not None:
             log.warning("planner failed for epoch %d (%s); publishing the fallback", epoch, error,
                         extra={"epoch": epoch})
