@@ -6,14 +6,13 @@ KF mean after every step (to 1e-9) — now that both observe "detected inside th
 
 A detection and the gimbal yaw travel as MAVLink floats (float32), so the in-process run here
 senses with the sector of the float32 yaw and rounds each point to float32, as the mock does;
-nothing else is adapted. The mission is
-the packaged one with h = c = 2 so that 100 steps on 3 seeds fit the test budget on two shared
-cores (the semantics do not depend on h; the h = 3 mission is the demo's)."""
+nothing else is adapted. The mission is the packaged one (h = c = 3, objective
+each_step_and_final): with the fast exact planner (planners/structured.py) 100 steps on 3 seeds
+fit the test budget on two shared cores."""
 
 from __future__ import annotations
 
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -26,19 +25,9 @@ from rhodec_mav.runtime.sector_planning import mission_params, sector_for_yaw, y
 from tests.conftest import REPO
 from tests.runtime_harness import launch
 
-STEPS, H = 100, 2
+STEPS = 100
 SEEDS = (0, 1, 2)
-
-
-def _mission_copy(tmp: Path) -> str:
-    text = (REPO / "missions" / "sector_tracking.toml").read_text()
-    text = text.replace("horizon = 3                  #", f"horizon = {H}                  #")
-    text = text.replace("communication_period = 3", f"communication_period = {H}")
-    text = text.replace("\nhorizon = 3\n", f"\nhorizon = {H}\n")
-    path = tmp / "sector_h2.toml"
-    path.write_text(text)
-    assert load_mission(path).horizon == H
-    return str(path)
+MISSION = str(REPO / "missions" / "sector_tracking.toml")
 
 
 def _float32_sense(orig):
@@ -59,7 +48,9 @@ def _float32_sense(orig):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS)
 def test_distributed_run_equals_the_in_process_experiment(procs, tmp_path, monkeypatch, seed):
-    mission = _mission_copy(tmp_path)
+    mission = MISSION
+    H = load_mission(mission).horizon
+    assert H == 3 and load_mission(mission).communication_period == H
     run = launch(procs, tmp_path, c=H, steps=STEPS, period=0.0, seed=seed, mission=mission,
                  policy_timeout=60.0, history_timeout=30.0, step_timeout=30.0, timeout=300)
     assert run.gcs is not None
