@@ -3,9 +3,8 @@
 after issue #14's fast path, in one run on the same models.
 
 Runs the ρDec-POMDP policy for ``--seeds`` episodes of ``--steps`` steps (re-planning every
-c = 3 steps). Every planning step's model is solved by each planner variant in turn (a fresh
-planner per solve, the order rotated from step to step), the episode following the first
-variant's policy:
+c = 3 steps) with the fast planner and keeps every planning step's model; then each planner
+variant solves all of them (a fresh planner per solve), one variant after the other:
 
 * ``fast``: ``MAAStar()`` as it is now — the exact successor-entropy shortcut for the bound's
   last two levels (``structured=True``, :mod:`rhodec_mav.planners.structured`) and the BLAS
@@ -46,35 +45,38 @@ from rhodec_mav.planners import MAAStar, solve
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "fast": {},
-    "old": {"structured": False, "blas_threads": None},
     "old, 1 BLAS thread": {"structured": False},
+    "old": {"structured": False, "blas_threads": None},
 }
 
 
-class Compare:
-    """A planner that solves each model with every variant (rotating the order) and returns
-    the first variant's solution; records wall / CPU seconds and values per variant."""
+class Recorder:
+    """A planner that solves with ``MAAStar()`` and keeps every (model, b0) it was given."""
 
-    name = "compare"
+    name = "record"
 
-    def __init__(self, log: dict[str, dict[str, list[float]]], turn: list[int]) -> None:
-        self.log, self.turn = log, turn
+    def __init__(self, models: list[tuple[Any, int, np.ndarray]]) -> None:
+        self.models = models
 
     def solve(self, model: Any, horizon: int, b0: np.ndarray, deadline: float | None = None
               ) -> Any:
-        names = list(VARIANTS)
-        k = self.turn[0] % len(names)
-        self.turn[0] += 1
-        sols = {}
-        for name in names[k:] + names[:k]:
-            w0, c0 = time.perf_counter(), time.process_time()
-            sols[name] = solve(MAAStar(**VARIANTS[name]), model, horizon, b0)
-            rec = self.log.setdefault(name, {"wall": [], "cpu": [], "value": [], "gap": []})
-            rec["wall"].append(time.perf_counter() - w0)
-            rec["cpu"].append(time.process_time() - c0)
-            rec["value"].append(sols[name].value)
-            rec["gap"].append(sols[name].gap)
-        return sols[names[0]]
+        self.models.append((model, horizon, b0))
+        return solve(MAAStar(), model, horizon, b0)
+
+
+def time_variant(kwargs: dict[str, Any], models: list[tuple[Any, int, np.ndarray]]
+                 ) -> dict[str, list[float]]:
+    """Wall / CPU seconds, values and gaps of a fresh ``MAAStar(**kwargs)`` per model."""
+    rec: dict[str, list[float]] = {"wall": [], "cpu": [], "value": [], "gap": []}
+    solve(MAAStar(**kwargs), *models[0])  # warm-up (lazy imports), not timed
+    for model, horizon, b0 in models:
+        w0, c0 = time.perf_counter(), time.process_time()
+        sol = solve(MAAStar(**kwargs), model, horizon, b0)
+        rec["wall"].append(time.perf_counter() - w0)
+        rec["cpu"].append(time.process_time() - c0)
+        rec["value"].append(sol.value)
+        rec["gap"].append(sol.gap)
+    return rec
 
 
 def main() -> None:
@@ -87,17 +89,19 @@ def main() -> None:
     print(f"python {platform.python_version()}, {os.cpu_count()} cores, "
           f"load average {os.getloadavg()[0]:.2f} at start")
     for obj in args.objectives.split(","):
-        log: dict[str, dict[str, list[float]]] = {}
-        turn = [0]
+        models: list[tuple[Any, int, np.ndarray]] = []
         build: list[float] = []
         for seed in range(args.seeds):
             world = make_world(params, seed, args.steps)
             ref = run_all_data(params, world, seed)
-            planner = Compare(log, turn)
+            planner = Recorder(models)
             ctrl = RhoController(replace(params, objective=obj), obj, "rho",
                                  planner_factory=lambda p=planner: p)
             run_episode(params, world, ctrl, seed, ref)
             build += ctrl.build_seconds
+        # every variant over all the models in turn (the default BLAS pool's threads may spin
+        # on after a solve: the variant that keeps it runs last)
+        log = {name: time_variant(kw, models) for name, kw in VARIANTS.items()}
         n = len(build)
         print(f"objective {obj}: {n} planning steps (same models for every variant), "
               f"h = {params.horizon}, step period {params.dt:g} s")

@@ -41,8 +41,13 @@ import numpy as np
 
 from rhodec_mav.belief import predict_all
 from rhodec_mav.model import RhoDecPOMDP
-from rhodec_mav.planners.bounds import CHUNK_FLOATS, MPOMDPBound, QBGBound
+from rhodec_mav.planners.bounds import MPOMDPBound, QBGBound
 from rhodec_mav.planners.errors import DeadlineReached
+
+#: Successor masses η (rows × |A|·|Z|) per chunk of the level-one shortcut: small enough for
+#: the chunk's temporaries to stay in cache (measured fastest around 10⁴ floats), and the
+#: deadline is checked between chunks.
+LEVEL_CHUNK_FLOATS = 1 << 14
 
 #: Smallest positive normal float: x ln x is evaluated as x·ln(max(x, TINY)), 0 at x = 0 (off
 #: by < 10⁻³⁰⁵ for subnormal x; one pass, no mask).
@@ -125,6 +130,27 @@ class _StructuredTerminal(MPOMDPBound):
                 return self._level_one(beliefs)
         return super()._future_direct(beliefs, k)
 
+    def stage_payoff(self, p: np.ndarray, k: int) -> np.ndarray:
+        """With one step to go and a terminal term, u[θ, a] = Σ_s p R − α[per-step] G(p) +
+        γ W_0(p)[a] straight from the masses ``p[N, s]`` (W_0 is 1-homogeneous), without
+        normalising or memoising them; otherwise the bound's own."""
+        if k == 1 and self.terminal and self.shortcut is not None:
+            m = self.model
+            return m.stage_reward(p, belief_term=self.per_step) + m.discount * self._w0(p)
+        return super().stage_payoff(p, k)
+
+    def _w0(self, p: np.ndarray) -> np.ndarray:
+        """W_0 of the rows of ``p[N, s]`` (any masses), in chunks, checking the deadline."""
+        sc = self.shortcut
+        assert sc is not None
+        out = np.empty((p.shape[0], self.model.n_joint_actions))
+        step = max(1, LEVEL_CHUNK_FLOATS // (sc.shape[0] * sc.shape[1]))
+        for c in range(0, p.shape[0], step):
+            if self.stop_at is not None and time.perf_counter() > self.stop_at:
+                raise DeadlineReached
+            out[c : c + step] = sc.terminal_future(p[c : c + step])
+        return out
+
     def _level_one(self, beliefs: np.ndarray) -> np.ndarray:
         """W_1(b)[a] = Σ_z η V_1(τ(b,a,z)) for ``beliefs[N, S]`` → ``[N, A]``, from the
         unnormalised successors J = J_{a,z} without normalising or memoising them: every term
@@ -138,14 +164,9 @@ class _StructuredTerminal(MPOMDPBound):
         assert sc is not None
         N, S, A, Z = beliefs.shape[0], m.n_states, m.n_joint_actions, m.n_joint_observations
         J = predict_all(m, beliefs).reshape(N * A * Z, S)
-        q = J @ m.R  # [N·A·Z, A']
+        q = J @ m.R + m.discount * self._w0(J)  # [N·A·Z, A']
         if self.per_step:
             q -= sc.successor_costs(beliefs).reshape(-1, 1)
-        step = max(1, CHUNK_FLOATS // (4 * A * Z))
-        for c in range(0, J.shape[0], step):
-            if self.stop_at is not None and time.perf_counter() > self.stop_at:
-                raise DeadlineReached
-            q[c : c + step] += m.discount * sc.terminal_future(J[c : c + step])
         return q.max(axis=1).reshape(N, A, Z).sum(axis=2)
 
 
