@@ -24,6 +24,7 @@
     policy_timeout = 0.5          # seconds an agent waits for a new policy at a period boundary
     continue_policy = true        # a late policy: keep acting on the one in hand (plan_horizon)
     plan_horizon = 0              # stages planned per epoch H ≥ h; 0 = max(h, 2c)
+    retry_to_deadline = true      # MAVLink commands retransmitted until the step's deadline
 
 Every key is checked: an unknown key, a wrong type or c > h is a :class:`MissionError` that
 names the file and the key.
@@ -70,7 +71,11 @@ MAX_PLAN_HORIZON = 64
 #: runtime key → (type, default). ``continue_policy`` / ``plan_horizon``: the ground station
 #: plans H = ``plan_horizon`` stages (0: max(h, 2c)) and an agent whose next policy is late
 #: keeps applying the stages of the one it has; false = the old behaviour, H = h
-#: (docs/runtime.md, "Late policy").
+#: (docs/runtime.md, "Late policy"). ``retry_to_deadline``: an agent retransmits each payload
+#: command every ``command_timeout`` until the step's deadline (``command_retries`` bounds it
+#: only while the vehicle's link is lost) and a measurement until its detection arrives;
+#: false = the behaviour before (``command_retries`` + 1 transmissions, detections re-requested
+#: with REQUEST_MESSAGE) (docs/mavlink.md, "Command protocol").
 RUNTIME_DEFAULTS: dict[str, tuple[type | tuple[type, ...], object]] = {
     "step_period": ((int, float), 1.0),
     "policy_timeout": ((int, float), 0.5),
@@ -85,6 +90,7 @@ RUNTIME_DEFAULTS: dict[str, tuple[type | tuple[type, ...], object]] = {
     "zenoh_delay": ((int, float), 0.0),
     "continue_policy": (bool, True),
     "plan_horizon": (int, 0),
+    "retry_to_deadline": (bool, True),
 }
 
 DomainBuilder = Callable[[Mapping[str, object], Path, str], RhoDecPOMDP]

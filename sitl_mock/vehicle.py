@@ -73,6 +73,7 @@ DENIED = mavlink.MAV_RESULT_DENIED
 UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 FAILED = mavlink.MAV_RESULT_FAILED
 IN_PROGRESS = mavlink.MAV_RESULT_IN_PROGRESS
+CAPTURE = mavlink.MAV_CMD_IMAGE_START_CAPTURE
 
 
 @dataclass
@@ -495,12 +496,19 @@ class MockVehicle(CameraMixin, ParamProtocolMixin, telemetry.StreamsMixin):
                        f"{command} denied", key=name)
             return
         # A retransmission (confirmation > 0) of the command just executed is answered with
-        # the same result and not executed again (MAVLink command protocol).
+        # the same result and not executed again (MAVLink command protocol); of a capture,
+        # with its detection too (the agent retransmits until the detection arrives).
         key = (src[0], src[1], command)
         last = self._last_cmd.get(key)
         if confirmation > 0 and last is not None and last[0] == params:
             result = last[1]
             self._ack(comp, command, result, src)
+            if result == ACCEPTED and command in (MAV_CMD_RADAR_MEASURE, CAPTURE):
+                # a capture's result is its detection: send it again once the step resolved
+                seq = params[3] if command == CAPTURE else params[0]
+                step = None if math.isnan(seq) else self._booked.get((*src, command, int(seq)))
+                if step is not None and step in self._captures:
+                    self._send_detection(step)
             return
         if comp == CAMERA_COMPONENT:
             result = self._camera_command(command, params, src)

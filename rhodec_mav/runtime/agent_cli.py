@@ -110,7 +110,9 @@ def make_payload(backend: str, connection: str, agent: int, mission_runtime: dic
     radar_component: the component that switches relay 0 and measures (default 1, autopilot).
     command_timeout, command_retries: per-attempt ACK wait (s) and retransmissions; default the
         mission's ``runtime.command_timeout`` / ``command_retries``, used as given (attempts =
-        retries + 1).
+        retries + 1); with the mission's ``runtime.retry_to_deadline`` (default true) a step's
+        commands are retransmitted until the step's deadline while the link is up, the
+        retries bounding them only while it is lost.
     """
     timeout = float(mission_runtime["command_timeout"] if command_timeout is None
                     else command_timeout)
@@ -124,7 +126,9 @@ def make_payload(backend: str, connection: str, agent: int, mission_runtime: dic
     kw: dict[str, Any] = dict(command_timeout=timeout, command_attempts=retries + 1,
                               signing_key_file=signing_key or None,
                               heartbeat_timeout=heartbeat_timeout, source_component=component_id,
-                              baud=baud, radar_component=radar_component)
+                              baud=baud, radar_component=radar_component,
+                              retry_to_deadline=bool(mission_runtime.get("retry_to_deadline",
+                                                                         True)))
     if domain_kind == "sector_tracking":  # a gimbal-pointed detector (docs/mavlink.md)
         if backend != "pymavlink":
             raise AgentError("the sector-tracking mission needs --backend pymavlink")

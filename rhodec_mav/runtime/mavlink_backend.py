@@ -31,6 +31,7 @@ from rhodec_mav.runtime.payload import (  # noqa: E402
     CommandTimeout,
     ConnectionTimeout,
     Detection,
+    DetectionTimeout,
     PayloadController,
     PayloadError,
 )
@@ -65,10 +66,17 @@ class MavlinkPayload(PayloadController):
     system id / 191 onboard computer); ``radar_component``: the component that switches the
     radar relay and measures (default 1, the autopilot's relay 0; another id when a companion
     process serves the radar, e.g. on PX4, which has no DO_SET_RELAY); ``signing_key`` (bytes) or
-    ``signing_key_file``; ``detection_retry``: seconds to wait for a detection before the
-    measurement command is sent again; ``in_progress_timeout``: how long an IN_PROGRESS
-    command may take to send its final ACK. Remaining keywords: see
-    :class:`PayloadController`.
+    ``signing_key_file``; ``detection_retry``: seconds to wait for a detection before it is
+    requested again (``retry_to_deadline`` false); ``in_progress_timeout``: how long an
+    IN_PROGRESS command may take to send its final ACK; ``retry_to_deadline`` (default True,
+    the mission's ``runtime.retry_to_deadline``): a command given a deadline — every command of
+    a step — is retransmitted every ``command_timeout`` until that deadline while the link is
+    up (``command_attempts`` bounds it only while the link is lost, and for commands without a
+    deadline), and the measurement command is retransmitted until its detection arrives (the
+    vehicle answers a retransmission with the same ACK and, once the step has resolved, the
+    detection again); False: the behaviour before, ``command_attempts`` transmissions and the
+    detection re-requested with REQUEST_MESSAGE every ``detection_retry``. Remaining keywords:
+    see :class:`PayloadController`.
     """
 
     def __init__(
@@ -90,6 +98,7 @@ class MavlinkPayload(PayloadController):
         command_attempts: int = 20,
         trigger_timeout: float = 5.0,
         heartbeat_timeout: float = 3.0,
+        retry_to_deadline: bool = True,
     ) -> None:
         super().__init__(
             system_id, start_step=start_step, command_timeout=command_timeout,
@@ -109,6 +118,7 @@ class MavlinkPayload(PayloadController):
         self.radar_component = int(radar_component)
         self.connection_string = connection
         self.detection_retry = detection_retry
+        self.retry_to_deadline = bool(retry_to_deadline)
         self.in_progress_timeout = in_progress_timeout
         self.gcs_heartbeat_interval = gcs_heartbeat_interval
         self.source = (self.system_id if source_system is None else int(source_system),
@@ -179,7 +189,8 @@ class MavlinkPayload(PayloadController):
         """Send COMMAND_LONG with retries until a final ACK; returns the number of attempts.
 
         Retransmits every ``command_timeout`` s with ``confirmation`` = 0, 1, 2, …, up to
-        ``command_attempts`` transmissions (or ``deadline``). IN_PROGRESS stops the
+        ``command_attempts`` transmissions (or ``deadline``); with ``retry_to_deadline`` and a
+        ``deadline``, until the deadline while the vehicle's link is up. IN_PROGRESS stops the
         retransmission and waits up to ``in_progress_timeout`` for the final ACK.
         """
         start = time.monotonic()
@@ -188,7 +199,7 @@ class MavlinkPayload(PayloadController):
         attempts = 0
         with self._cond:
             self._acks[key] = []
-        while attempts < self.command_attempts:
+        while attempts < self.command_attempts or self._may_retry(deadline):
             if deadline is not None and time.monotonic() >= deadline and attempts > 0:
                 break
             self.send_command_long(component, command, params, attempts)
@@ -221,10 +232,69 @@ class MavlinkPayload(PayloadController):
         raise CommandTimeout(command, self.system_id, component, attempts,
                              time.monotonic() - start)
 
+    def _may_retry(self, deadline: float | None) -> bool:
+        """Retransmit past ``command_attempts``: only to a deadline, with the link up."""
+        return (self.retry_to_deadline and deadline is not None and self.link_up
+                and time.monotonic() < deadline)
+
+    def measure_until(self, component: int, command: int, params: Sequence[float], step: int,
+                      action: int, deadline: float) -> Detection:
+        """The measurement command of ``step``, retransmitted (``confirmation`` 0, 1, 2, …) every
+        ``command_timeout`` s until its detection — of ``step``, or of the later step the
+        vehicle booked it for — arrives; the detection is the command's result, so a lost ACK
+        or a lost detection costs one more transmission, not a separate request. A final ACK
+        other than ACCEPTED raises :class:`CommandRejected`; IN_PROGRESS waits up to
+        ``in_progress_timeout`` before the next transmission. Without a detection by
+        ``deadline`` (or after ``command_attempts`` transmissions while the link is lost):
+        :class:`DetectionTimeout` if the command was ACKed, else :class:`CommandTimeout`."""
+        start = time.monotonic()
+        key = (component, command)
+        self.stats.commands += 1
+        self.stats.detection_requests += 1
+        attempts, acked = 0, False
+        with self._cond:
+            self._acks[key] = []
+        try:
+            while attempts == 0 or (time.monotonic() < deadline and (
+                    attempts < self.command_attempts or self._may_retry(deadline))):
+                self.send_command_long(component, command, params, attempts)
+                attempts += 1
+                self.stats.attempts += 1
+                self.stats.retries += attempts > 1
+                wait_end = min(time.monotonic() + self.command_timeout, deadline)
+                with self._cond:
+                    while True:
+                        det = self._take_detection(step)
+                        if det is not None:
+                            return det
+                        for result, _progress, _t in self._acks.get(key, []):
+                            if result == MAV_RESULT_IN_PROGRESS:
+                                wait_end = max(wait_end, min(
+                                    deadline, time.monotonic() + self.in_progress_timeout))
+                            elif result != MAV_RESULT_ACCEPTED:
+                                raise CommandRejected(command, self.system_id, component,
+                                                      result, attempts)
+                            elif not acked:
+                                acked = True
+                                self.stats.round_trips.append(time.monotonic() - start)
+                        self._acks[key] = []
+                        left = wait_end - time.monotonic()
+                        if left <= 0:
+                            break
+                        self._cond.wait(left)
+        finally:
+            with self._cond:
+                self._acks.pop(key, None)
+        if acked:
+            raise DetectionTimeout(self.system_id, step, action, attempts,
+                                   time.monotonic() - start)
+        raise CommandTimeout(command, self.system_id, component, attempts,
+                             time.monotonic() - start)
+
     # ---- the payload operations -------------------------------------------------------------
-    def set_radar(self, on: bool) -> None:
+    def set_radar(self, on: bool, deadline: float | None = None) -> None:
         self.command(self.radar_component, MAV_CMD_DO_SET_RELAY,
-                     (RADAR_RELAY, 1.0 if on else 0.0))
+                     (RADAR_RELAY, 1.0 if on else 0.0), deadline)
 
     def measure(self, action: int, step: int, deadline: float) -> Detection:
         if action == CAMERA:
@@ -233,6 +303,8 @@ class MavlinkPayload(PayloadController):
         else:
             comp, cmd = self.radar_component, MAV_CMD_RADAR_MEASURE
             params = (float(step + 1),)
+        if self.retry_to_deadline:
+            return self.measure_until(comp, cmd, params, step, action, deadline)
         return self._detect(
             step, action, deadline,
             send=lambda: self.command(comp, cmd, params, deadline),

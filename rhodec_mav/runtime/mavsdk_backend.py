@@ -225,7 +225,7 @@ class MavsdkPayload(PayloadController):
                 break
         return out
 
-    def set_radar(self, on: bool) -> None:
+    def set_radar(self, on: bool, deadline: float | None = None) -> None:
         self.command(self.radar_component, MAV_CMD_DO_SET_RELAY,
                      (RADAR_RELAY, 1.0 if on else 0.0))
 

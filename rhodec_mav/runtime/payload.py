@@ -200,15 +200,21 @@ class PayloadController(abc.ABC):
         self._cond = threading.Condition()
         self._detections: dict[int, Detection] = {}
 
+    def _take_detection(self, step: int) -> Detection | None:
+        """The detection of ``step`` — or of the earliest later step (this MAV was late) — if it
+        has arrived (caller holds ``_cond``)."""
+        if step in self._detections:
+            return self._detections.pop(step)
+        later = [k for k in self._detections if k > step]
+        return self._detections.pop(min(later)) if later else None
+
     def _wait_detection(self, step: int, until: float) -> Detection | None:
         """The detection of ``step`` — or of a later step (this MAV was late) — by ``until``."""
         with self._cond:
             while True:
-                if step in self._detections:
-                    return self._detections.pop(step)
-                later = [k for k in self._detections if k > step]
-                if later:
-                    return self._detections.pop(min(later))
+                det = self._take_detection(step)
+                if det is not None:
+                    return det
                 left = until - time.monotonic()
                 if left <= 0:
                     return None
@@ -244,8 +250,9 @@ class PayloadController(abc.ABC):
         """Stop threads and close sockets (idempotent)."""
 
     @abc.abstractmethod
-    def set_radar(self, on: bool) -> None:
-        """Switch the radar relay; returns once the vehicle has ACKed it."""
+    def set_radar(self, on: bool, deadline: float | None = None) -> None:
+        """Switch the radar relay; returns once the vehicle has ACKed it (retransmitting up to
+        ``deadline``, time.monotonic seconds, when the backend retries to a deadline)."""
 
     @abc.abstractmethod
     def measure(self, action: int, step: int, deadline: float) -> Detection:
@@ -266,7 +273,7 @@ class PayloadController(abc.ABC):
         deadline = time.monotonic() + (self.trigger_timeout if timeout is None else timeout)
         want = action == RADAR
         if self._radar_on is not want:
-            self.set_radar(want)
+            self.set_radar(want, deadline)
             self._radar_on = want
         det = self.measure(action, k, deadline)
         if det.step != k:

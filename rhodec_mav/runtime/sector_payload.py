@@ -89,7 +89,7 @@ class SectorPayload(MavlinkPayload):
         self.pointed = yaw
         return yaw
 
-    def set_radar(self, on: bool) -> None:
+    def set_radar(self, on: bool, deadline: float | None = None) -> None:
         raise PayloadError("the sector-tracking sensor has no radar")
 
     def trigger(self, action: int, *, step: int | None = None, timeout: float | None = None
@@ -123,6 +123,9 @@ class SectorPayload(MavlinkPayload):
 
     def measure(self, action: int, step: int, deadline: float) -> Detection:
         """Capture with the gimbal camera and wait for the ``RDEC_SEC`` detection."""
+        if self.retry_to_deadline:
+            return self.measure_until(CAMERA_COMPONENT, MAV_CMD_IMAGE_START_CAPTURE,
+                                      (0.0, 0.0, 1.0, float(step + 1)), step, action, deadline)
         return self._detect(
             step, action, deadline,
             send=lambda: self.command(CAMERA_COMPONENT, MAV_CMD_IMAGE_START_CAPTURE,

@@ -41,7 +41,7 @@ class WorldPayload(PayloadController):
     def close(self) -> None:
         pass
 
-    def set_radar(self, on: bool) -> None:
+    def set_radar(self, on: bool, deadline: float | None = None) -> None:
         pass
 
     def measure(self, action: int, step: int, deadline: float) -> Detection:

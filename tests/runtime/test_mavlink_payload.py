@@ -100,17 +100,24 @@ def test_twenty_percent_loss_survived_by_retries(make):
     assert all(v._shaper.dropped_rx + v._shaper.dropped_tx > 10 for v in mission.vehicles)
 
 
-def test_silent_payload_times_out_with_a_clear_error(make):
+@pytest.mark.parametrize("to_deadline", [False, True])
+def test_silent_payload_times_out_with_a_clear_error(make, to_deadline):
+    """Without retry_to_deadline (the behaviour before) a command is sent command_attempts
+    times; with it (the default) it is retransmitted every command_timeout until the step's
+    deadline while the vehicle's link (its autopilot heartbeat) is up — here the camera alone
+    is silent, so far more than 5 transmissions."""
     mission, (c,) = make(faults={1: MavFaults(camera=PayloadFault.SILENT)}, n=1,
-                         command_timeout=0.02, command_attempts=5)
+                         command_timeout=0.02, command_attempts=5,
+                         retry_to_deadline=to_deadline)
     c.connect(3)
-    t = time.monotonic()
     with pytest.raises(CommandTimeout) as err:
-        c.trigger(0, timeout=2.0)
-    assert time.monotonic() - t < 1.0
+        c.trigger(0, timeout=0.6)
     msg = str(err.value)
     assert "MAV_CMD_IMAGE_START_CAPTURE" in msg and "system 1 component 100" in msg
-    assert "5 attempt(s)" in msg and err.value.attempts == 5
+    if to_deadline:
+        assert err.value.attempts > 10, msg
+    else:
+        assert "5 attempt(s)" in msg and err.value.attempts == 5
 
 
 def test_denied_payload_and_in_progress(make):
