@@ -156,8 +156,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         f"{s.name}-{time.strftime('%Y%m%d-%H%M%S')}.jsonl")
     from rhodec_mav.logs import setup_from_args
 
-    # the ground station's own log, next to the mission log: <log-stem>.gcs.log
-    setup_from_args(args, default_file=gcs_log_path(log_path))
+    # the ground station's own log, next to the mission log: <log-stem>.gcs.log (none beside
+    # a mission log that is not a regular file, e.g. /dev/full: --log-file names one)
+    special = log_path.exists() and not log_path.is_file()
+    setup_from_args(args, default_file=None if special else gcs_log_path(log_path))
     timeout = args.timeout
     if timeout is None:
         timeout = s.startup_timeout + s.steps * (s.step_period + 1.0) + 60.0
@@ -170,7 +172,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         load_or_create_key,
     )
 
-    if not args.mission_key and log_path.exists() and not log_path.is_file():
+    if not args.mission_key and special:
         raise RunError(f"--log {log_path} is not a regular file, so the mission key cannot go "
                        "next to it: give --mission-key FILE")
     key_path = Path(args.mission_key) if args.mission_key else key_path_for_log(log_path)
@@ -223,23 +225,23 @@ def cmd_run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
         signal.signal(signal.SIGHUP, previous_hup)
     lost = log.state()
-    if lost["pending"] or lost["dropped"]:  # the one-line report came from MissionLog.close
-        if summary is not None:
-            print(format_summary(summary), flush=True)
-        return 1
+    incomplete = bool(lost["pending"] or lost["dropped"])  # reported by MissionLog.close
     if summary is None:
-        why = "stopped" if stop.is_set() else f"mission not over after {timeout:g} s"
-        log.error("%s at step %d of %d; log %s", why, gs.next_step, s.steps, log_path,
-                  extra={"step": gs.next_step})
+        if not incomplete:
+            why = "stopped" if stop.is_set() else f"mission not over after {timeout:g} s"
+            log.error("%s at step %d of %d; log %s", why, gs.next_step, s.steps, log_path,
+                      extra={"step": gs.next_step})
         return 1
     print(format_summary(summary), flush=True)
+    if incomplete and not args.summary_json:
+        return 1
     if args.summary_json:
         try:
             Path(args.summary_json).write_text(json.dumps(summary, indent=1))
         except OSError as exc:
             raise RunError(f"--summary-json {args.summary_json}: cannot write "
                            f"({exc.strerror or exc})") from None
-    return 0
+    return 1 if incomplete else 0  # the summary is written (from memory) even so
 
 
 # ---- replay -----------------------------------------------------------------------------------

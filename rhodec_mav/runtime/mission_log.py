@@ -335,6 +335,8 @@ def iter_records(log: str | Path | MissionLog | MemoryLog, kinds: Iterable[str] 
     # MissionLog writes "seq", "t", "kind" first: a line whose first 120 bytes do not name a
     # wanted kind is skipped without parsing it.
     needles = None if wanted is None else [f'"{k}"'.encode() for k in wanted]
+    if path.exists() and not path.is_file():
+        return  # a device (--log /dev/full, /dev/null) or FIFO holds no records to read back
     try:
         fh = open(path, "rb")  # noqa: SIM115 - closed below (generator)
     except OSError as exc:
