@@ -241,34 +241,47 @@ class World:
             raise WorldError(f"MAV index {mav} out of range 0..{self.n_mavs - 1}")
         if not 0 <= action < self.model.n_actions[mav]:
             raise WorldError(f"action {action} out of range for MAV {mav}")
+        # a step whose deadline has passed resolves first — and its listeners are told (the
+        # other vehicles send their detections of it) whatever this call returns or raises
         resolved: StepRecord | None = None
-        with self._cond:
-            self._tick_locked()
-            if step < self._step:
-                rec = self._record_locked(step)
-                assert rec is not None
-                return ActResult(step, rec, rec.delivered[mav], repeated=True)
-            if self.n_steps is not None and self._step >= self.n_steps:
-                raise WorldError(f"the mission is over after {self.n_steps} steps (step {step})")
-            if step > self._step:
+        late: StepRecord | None = None
+        try:
+            with self._cond:
+                late = self._tick_locked()
+                out = self._act_locked(mav, action, step)
+                resolved = out.record if not out.repeated else None
+            return out
+        finally:
+            for rec in (late, resolved):
+                if rec is not None:
+                    self._notify(rec)
+
+    def _act_locked(self, mav: int, action: int, step: int) -> ActResult:
+        """:meth:`act` once a step past its deadline has resolved (caller holds ``_cond``;
+        a step it resolves is in the result's ``record``, not repeated)."""
+        if step < self._step:
+            rec = self._record_locked(step)
+            assert rec is not None
+            return ActResult(step, rec, rec.delivered[mav], repeated=True)
+        if self.n_steps is not None and self._step >= self.n_steps:
+            raise WorldError(f"the mission is over after {self.n_steps} steps (step {step})")
+        if step > self._step:
+            raise WorldError(
+                f"MAV {mav} acted for step {step} but the world is at step {self._step}"
+            )
+        if mav in self._pending:
+            if self._pending[mav] != action:
                 raise WorldError(
-                    f"MAV {mav} acted for step {step} but the world is at step {self._step}"
+                    f"MAV {mav} already took action {self._pending[mav]} at step {step}, "
+                    f"now {action}"
                 )
-            if mav in self._pending:
-                if self._pending[mav] != action:
-                    raise WorldError(
-                        f"MAV {mav} already took action {self._pending[mav]} at step {step}, "
-                        f"now {action}"
-                    )
-                return ActResult(step, None, None, repeated=True)
-            self._pending[mav] = int(action)
-            if self._first_act is None:
-                self._first_act = self._clock()
-            if len(self._pending) == self.n_mavs:
-                resolved = self._resolve_locked("all")
-        if resolved is not None:
-            self._notify(resolved)
-            return ActResult(step, resolved, resolved.delivered[mav], repeated=False)
+            return ActResult(step, None, None, repeated=True)
+        self._pending[mav] = int(action)
+        if self._first_act is None:
+            self._first_act = self._clock()
+        if len(self._pending) == self.n_mavs:
+            rec = self._resolve_locked("all")
+            return ActResult(step, rec, rec.delivered[mav], repeated=False)
         return ActResult(step, None, None, repeated=False)
 
     def tick(self) -> StepRecord | None:

@@ -70,9 +70,9 @@ class MavlinkPayload(PayloadController):
     requested again (``retry_to_deadline`` false); ``in_progress_timeout``: how long an
     IN_PROGRESS command may take to send its final ACK; ``retry_to_deadline`` (default True,
     the mission's ``runtime.retry_to_deadline``): a command given a deadline — every command of
-    a step — is retransmitted every ``command_timeout`` until that deadline while the link is
-    up (``command_attempts`` bounds it only while the link is lost, and for commands without a
-    deadline), and the measurement command is retransmitted until its detection arrives (the
+    a step — is retransmitted every ``command_timeout`` until that deadline while the vehicle
+    is heard from (any of its messages within ``heartbeat_timeout``; ``command_attempts``
+    bounds it otherwise, and for commands without a deadline), and the measurement command is retransmitted until its detection arrives (the
     vehicle answers a retransmission with the same ACK and, once the step has resolved, the
     detection again); False: the behaviour before, ``command_attempts`` transmissions and the
     detection re-requested with REQUEST_MESSAGE every ``detection_retry``. Remaining keywords:
@@ -137,6 +137,7 @@ class MavlinkPayload(PayloadController):
         self._send_lock = threading.Lock()
         self._acks: dict[tuple[int, int], list[tuple[int, int, float]]] = {}
         self._last_heartbeat: float | None = None
+        self._last_heard: float | None = None  # any message of the vehicle's system
         self.relay_status: tuple[int, int] | None = None
         self._params: dict[str, float] = {}  # PARAM_VALUEs of the autopilot (read_params)
         self._rejected = 0
@@ -190,7 +191,7 @@ class MavlinkPayload(PayloadController):
 
         Retransmits every ``command_timeout`` s with ``confirmation`` = 0, 1, 2, …, up to
         ``command_attempts`` transmissions (or ``deadline``); with ``retry_to_deadline`` and a
-        ``deadline``, until the deadline while the vehicle's link is up. IN_PROGRESS stops the
+        ``deadline``, until the deadline while the vehicle is heard from (:meth:`_may_retry`). IN_PROGRESS stops the
         retransmission and waits up to ``in_progress_timeout`` for the final ACK.
         """
         start = time.monotonic()
@@ -233,9 +234,13 @@ class MavlinkPayload(PayloadController):
                              time.monotonic() - start)
 
     def _may_retry(self, deadline: float | None) -> bool:
-        """Retransmit past ``command_attempts``: only to a deadline, with the link up."""
-        return (self.retry_to_deadline and deadline is not None and self.link_up
-                and time.monotonic() < deadline)
+        """Retransmit past ``command_attempts``: only to a deadline, and only while the vehicle
+        is heard from — any message of its system within ``heartbeat_timeout`` (under heavy
+        loss its telemetry still comes when a few HEARTBEATs in a row are lost)."""
+        now = time.monotonic()
+        return (self.retry_to_deadline and deadline is not None and now < deadline
+                and self._last_heard is not None
+                and now - self._last_heard < self.heartbeat_timeout)
 
     def measure_until(self, component: int, command: int, params: Sequence[float], step: int,
                       action: int, deadline: float) -> Detection:
@@ -245,7 +250,8 @@ class MavlinkPayload(PayloadController):
         or a lost detection costs one more transmission, not a separate request. A final ACK
         other than ACCEPTED raises :class:`CommandRejected`; IN_PROGRESS waits up to
         ``in_progress_timeout`` before the next transmission. Without a detection by
-        ``deadline`` (or after ``command_attempts`` transmissions while the link is lost):
+        ``deadline`` (or after ``command_attempts`` transmissions when the vehicle is not heard
+        from):
         :class:`DetectionTimeout` if the command was ACKed, else :class:`CommandTimeout`."""
         start = time.monotonic()
         key = (component, command)
@@ -400,6 +406,7 @@ class MavlinkPayload(PayloadController):
             return
         if msg.get_srcSystem() != self.system_id:  # type: ignore[attr-defined]
             return
+        self._last_heard = time.monotonic()
         comp = msg.get_srcComponent()  # type: ignore[attr-defined]
         if mtype == "HEARTBEAT":
             if comp == AUTOPILOT_COMPONENT:

@@ -100,6 +100,29 @@ def test_twenty_percent_loss_survived_by_retries(make):
     assert all(v._shaper.dropped_rx + v._shaper.dropped_tx > 10 for v in mission.vehicles)
 
 
+def test_half_the_datagrams_lost_every_step_still_gets_its_observation(make):
+    """50 % seeded loss each way and only 3 transmissions allowed per command: retransmitting
+    each command until the step's deadline (the default) — the measurement until its
+    detection arrives — gets every step's observation through, and each equals the world's;
+    lost detections came again as answers to retransmitted captures (the vehicle sent more
+    detections than there were measurements). With 3 transmissions a round trip alone would
+    fail w.p. 0.75³ = 0.42 per command."""
+    lossy = MavFaults(link=LinkFaults(loss=0.5))
+    mission, ctrls = make(faults={1: lossy, 2: lossy}, command_timeout=0.03,
+                          command_attempts=3)
+    for c in ctrls:
+        c.connect(5)
+    steps = 20
+    out = run_mission(ctrls, PLAN, steps)
+    recs = mission.world.records
+    assert len(recs) == steps and all(r.reason == "all" for r in recs)
+    for i in range(2):
+        assert out[i] == [r.delivered[i] for r in recs]
+        assert [r.actions[i] for r in recs] == PLAN[i][:steps]
+    assert sum(c.stats.attempts - c.stats.commands for c in ctrls) > steps  # retransmitted
+    assert sum(v.stats.detections_sent for v in mission.vehicles) > 2 * steps
+
+
 @pytest.mark.parametrize("to_deadline", [False, True])
 def test_silent_payload_times_out_with_a_clear_error(make, to_deadline):
     """Without retry_to_deadline (the behaviour before) a command is sent command_attempts

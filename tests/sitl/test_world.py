@@ -98,6 +98,22 @@ def test_deadline_counts_missing_mav_as_camera_without_observation():
     assert late.repeated and late.observation is None and world.step == 1
 
 
+def test_a_step_resolved_by_the_deadline_inside_a_late_act_is_notified():
+    """MAV 1 acts after step 0's deadline: the act resolves the step (MAV 1 absent) and the
+    listeners hear of it — MAV 0's vehicle sends its detection from that notice (before the
+    fix only a tick told them, so a vehicle whose MAV acted in time never sent it)."""
+    now = [0.0]
+    world = World(MODEL, 2, 3, step_timeout=1.0, clock=lambda: now[0])
+    heard = []
+    world.add_listener(heard.append)
+    world.act(0, 1, 0)
+    now[0] = 1.5
+    late = world.act(1, 0, 0)
+    assert late.repeated and late.observation is None and late.record is not None
+    assert [r.step for r in heard] == [0] and heard[0].acted == (True, False)
+    assert heard[0].delivered[0] is not None
+
+
 def test_act_is_idempotent_and_checked():
     world = World(MODEL, 2, 0, step_timeout=None, n_steps=1)
     assert not world.act(0, 1, 0).repeated
