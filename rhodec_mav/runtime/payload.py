@@ -202,7 +202,10 @@ class PayloadController(abc.ABC):
 
     def _take_detection(self, step: int) -> Detection | None:
         """The detection of ``step`` — or of the earliest later step (this MAV was late) — if it
-        has arrived (caller holds ``_cond``)."""
+        has arrived (caller holds ``_cond``). Copies of earlier steps' detections (answers to
+        retransmissions that came after the first) are dropped: memory stays bounded."""
+        for old in [k for k in self._detections if k < step]:
+            del self._detections[old]
         if step in self._detections:
             return self._detections.pop(step)
         later = [k for k in self._detections if k > step]
