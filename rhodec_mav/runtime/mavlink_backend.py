@@ -68,15 +68,15 @@ class MavlinkPayload(PayloadController):
     process serves the radar, e.g. on PX4, which has no DO_SET_RELAY); ``signing_key`` (bytes) or
     ``signing_key_file``; ``detection_retry``: seconds to wait for a detection before it is
     requested again (``retry_to_deadline`` false); ``in_progress_timeout``: how long an
-    IN_PROGRESS command may take to send its final ACK; ``retry_to_deadline`` (default True,
-    the mission's ``runtime.retry_to_deadline``): a command given a deadline — every command of
-    a step — is retransmitted every ``command_timeout`` until that deadline while the vehicle
-    is heard from (any of its messages within ``heartbeat_timeout``; ``command_attempts``
-    bounds it otherwise, and for commands without a deadline), and the measurement command is retransmitted until its detection arrives (the
-    vehicle answers a retransmission with the same ACK and, once the step has resolved, the
-    detection again); False: the behaviour before, ``command_attempts`` transmissions and the
-    detection re-requested with REQUEST_MESSAGE every ``detection_retry``. Remaining keywords:
-    see :class:`PayloadController`.
+    IN_PROGRESS command may take to send its final ACK; ``retry_to_deadline`` (default True, the
+    mission's ``runtime.retry_to_deadline``): a command given a deadline — every command of a
+    step — is retransmitted every ``command_timeout`` until that deadline while the vehicle is
+    heard from (any of its messages within ``heartbeat_timeout``; ``command_attempts`` bounds it
+    otherwise, and for commands without a deadline), and the measurement command is
+    retransmitted until its detection arrives (the vehicle answers a retransmission with the
+    same ACK and, once the step has resolved, the detection again); False: the behaviour before,
+    ``command_attempts`` transmissions and the detection re-requested with REQUEST_MESSAGE every
+    ``detection_retry``. Remaining keywords: see :class:`PayloadController`.
     """
 
     def __init__(
@@ -191,8 +191,9 @@ class MavlinkPayload(PayloadController):
 
         Retransmits every ``command_timeout`` s with ``confirmation`` = 0, 1, 2, …, up to
         ``command_attempts`` transmissions (or ``deadline``); with ``retry_to_deadline`` and a
-        ``deadline``, until the deadline while the vehicle is heard from (:meth:`_may_retry`). IN_PROGRESS stops the
-        retransmission and waits up to ``in_progress_timeout`` for the final ACK.
+        ``deadline``, until the deadline while the vehicle is heard from (:meth:`_may_retry`).
+        IN_PROGRESS stops the retransmission and waits up to ``in_progress_timeout`` for the
+        final ACK.
         """
         start = time.monotonic()
         key = (component, command)
