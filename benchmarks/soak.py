@@ -286,6 +286,32 @@ def load(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+def pool(paths: list[str], reference: float | None) -> None:
+    """Mean, sample sd and standard error per (variant, loss) over the loss-table rows of
+    several ``--json`` outputs (runs of the same code and settings with other seeds);
+    ``reference``: the loss-free reward to measure "lost" against (default: the loss-free rows
+    found)."""
+    rows = [r for p in paths for r in json.loads(Path(p).read_text())["loss_table"]
+            if "true_reward" in r]
+    refs = [r["true_reward"] for r in rows if r["loss"] == 0]
+    ref = reference if reference is not None else (float(np.mean(refs)) if refs else None)
+    print(f"Pooled over {', '.join(paths)} (loss-free reference {ref}):")
+    print("| variant | loss | runs | seeds | on policy | world missed | true reward | sd | "
+          "s.e. | lost |")
+    print("|---|---:|---:|---|---:|---:|---:|---:|---:|---:|")
+    keys = sorted({(r["loss"], r["variant"]) for r in rows})
+    for loss, variant in keys:
+        got = [r for r in rows if r["variant"] == variant and r["loss"] == loss]
+        tr = np.array([r["true_reward"] for r in got])
+        sd = float(tr.std(ddof=1)) if len(tr) > 1 else 0.0
+        lost = "" if ref is None else f"{100 * (ref - tr.mean()) / abs(ref):.1f} %"
+        seeds = ",".join(str(r["fault_seed"]) for r in got)
+        print(f"| {variant} | {loss:.0%} | {len(got)} | {seeds} | "
+              f"{np.mean([r['policy_steps'] for r in got]):.1f} | "
+              f"{np.mean([r['world_missed_steps'] for r in got]):.1f} | {tr.mean():.3f} | "
+              f"{sd:.3f} | {sd / np.sqrt(len(tr)):.3f} | {lost} |")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--loss-table", action="store_true", help="the loss/delay table")
@@ -307,7 +333,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, default=1,
                    help="fault seeds per lossy loss-table row: --seed … --seed + N − 1 (1)")
     p.add_argument("--json", metavar="PATH", default=None)
+    p.add_argument("--pool", nargs="+", metavar="JSON", default=None,
+                   help="print the loss table's means over several --json outputs and stop")
+    p.add_argument("--reference", type=float, default=None,
+                   help="with --pool: the loss-free reward (default: the loss-free rows')")
     args = p.parse_args(argv)
+    if args.pool:
+        pool(args.pool, args.reference)
+        return 0
     if not (args.loss_table or args.load):
         p.error("choose --loss-table and/or --load")
     result: dict[str, Any] = {}
