@@ -141,12 +141,16 @@ def test_every_planner_class_is_listed():
     assert {BruteForce, MAAStar, JESP, AutoPlanner} <= classes
 
 
-@pytest.mark.parametrize("k", range(len(RANDOM_CASES)))
-@pytest.mark.parametrize("name", list(EXACT))
+def fitting_pairs(names: list[str], n_cases: int, case) -> list[tuple[str, int]]:
+    """(planner, case) pairs, brute force only where it enumerates every joint policy (the
+    optimum of the others comes from MAA* run to the end there)."""
+    return [(name, k) for name in names for k in range(n_cases)
+            if name != "brute_force" or brute_force_fits(*case(k))]
+
+
+@pytest.mark.parametrize(("name", "k"), fitting_pairs(list(EXACT), len(RANDOM_CASES), random_case))
 def test_exact_planners_on_random_models(name, k):
     m, h = random_case(k)
-    if name == "brute_force" and not brute_force_fits(m, h):
-        pytest.skip("more joint policies than brute force enumerates")
     sol = reference("random", k) if name == "brute_force" else solve(EXACT[name](), m, h)
     check(m, h, sol, optimum("random", k), exact=True)
 
@@ -182,12 +186,10 @@ def test_auto_past_the_exact_search_on_random_models(monkeypatch):
         check(m, h, sol, opt, exact=False)
 
 
-@pytest.mark.parametrize("k", range(len(MAV_CASES)))
-@pytest.mark.parametrize("name", ["brute_force", "maa_star", "maa_star_qbg", "auto"])
+@pytest.mark.parametrize(("name", "k"), fitting_pairs(
+    ["brute_force", "maa_star", "maa_star_qbg", "auto"], len(MAV_CASES), mav_case))
 def test_exact_planners_on_the_mav_domain(name, k):
     m, h = mav_case(k)
-    if name == "brute_force" and not brute_force_fits(m, h):
-        pytest.skip("more joint policies than brute force enumerates")
     sol = reference("mav", k) if name == "brute_force" else solve(EXACT[name](), m, h)
     check(m, h, sol, optimum("mav", k), exact=True)
 
