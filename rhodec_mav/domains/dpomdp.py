@@ -73,6 +73,7 @@ from rhodec_mav.domains.dpomdp_format import (  # noqa: F401  (the constants re-
     ParsedDPOMDP,
 )
 from rhodec_mav.domains.dpomdp_parser import _Parser
+from rhodec_mav.domains.dpomdp_scan import BulkFallback
 from rhodec_mav.model import RhoDecPOMDP
 
 __all__ = [
@@ -93,7 +94,14 @@ def parse_dpomdp(text: str, source: str = "<string>", *, strict: bool = True) ->
     whose numeric index is out of range are skipped and listed in ``warnings``.
     Raises :class:`DPOMDPError`.
     """
-    return _Parser(text, source, strict).parse()
+    parser = _Parser(text, source, strict)
+    if not parser.bulk:
+        return parser.parse()
+    try:
+        return parser.parse()
+    except (DPOMDPError, BulkFallback):
+        # the line-by-line reading is the reference: its result, or its error
+        return _Parser(text, source, strict, bulk=False).parse()
 
 
 #: Largest .dpomdp file read (bytes), checked before reading (``/dev/zero`` is refused).

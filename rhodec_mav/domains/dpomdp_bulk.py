@@ -25,6 +25,8 @@ from collections.abc import Iterator, Mapping
 
 import numpy as np
 
+from rhodec_mav.domains.dpomdp_format import DPOMDPError, _is_number
+
 #: A character that cannot occur in a number of the format.
 _NOT_NUMERIC = re.compile(r"[^0-9eE+\-.\s]")
 
@@ -287,7 +289,10 @@ class ScalarEntries:
     the general entries (:meth:`take`).
     """
 
-    def __init__(self, body: list[tuple[int, str]], resolve) -> None:  # noqa: ANN001
+    def __init__(
+        self, body: list[tuple[int, str]], resolve, source: str, value_names: Mapping[str, str]  # noqa: ANN001
+    ) -> None:
+        self.body, self.source, self.value_names = body, source, value_names
         parts = [text.split(":") for _, text in body]
         n = len(parts)
         self.fast = np.zeros(n, dtype=bool)
@@ -332,10 +337,23 @@ class ScalarEntries:
         k = int(np.searchsorted(self._general, i))
         return int(self._general[k]) if k < len(self._general) else len(self.fast)
 
-    def take(self, key: str, upto: int) -> tuple[np.ndarray, list[str], np.ndarray]:
+    def take(self, key: str, upto: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The not yet applied fast ``key`` entries before body index ``upto``:
-        (ids (k, n), value strings, body indices)."""
+        (ids (k, n), values, line numbers); a value that is not a number raises
+        :class:`DPOMDPError` at the first such entry."""
         lo = self.done[key]
         hi = int(np.searchsorted(self.index[key], upto))
         self.done[key] = max(lo, hi)
-        return self.ids[key][:, lo:hi], self.values[key][lo:hi], self.index[key][lo:hi]
+        values, where = self.values[key][lo:hi], self.index[key][lo:hi]
+        v = floats(values) if values else np.zeros(0)
+        if v is None:
+            for tok, b in zip(values, where.tolist(), strict=True):
+                if not _is_number(tok):
+                    no, text = self.body[b]
+                    raise DPOMDPError(
+                        self.source, no,
+                        f"{text!r}: the {self.value_names[key]}: {tok!r} is not a number",
+                    )
+        assert v is not None
+        nos = np.array([self.body[b][0] for b in where.tolist()], dtype=np.int64)
+        return self.ids[key][:, lo:hi], v, nos

@@ -34,22 +34,24 @@ from rhodec_mav.domains.dpomdp_format import (
     _listing,
     _OutOfRange,
 )
+from rhodec_mav.domains.dpomdp_scan import BulkEntries, TextScan, significant_lines
 
 
 class _Parser:
     """One pass over the significant lines; builds a :class:`ParsedDPOMDP`."""
 
-    def __init__(self, text: str, source: str, strict: bool) -> None:
+    def __init__(self, text: str, source: str, strict: bool, bulk: bool = True) -> None:
         self.source = source
         self.strict = strict
-        self.lines: list[tuple[int, str]] = []
-        physical = text.splitlines()
-        if "#" in text:
-            physical_content = (raw.partition("#")[0].strip() for raw in physical)
+        self.scan = TextScan(text) if bulk else None
+        if self.scan is not None and not self.scan.ok:
+            self.scan = None
+        self.bulk = self.scan is not None
+        if self.scan is not None:
+            self.lines, self.last_line = self.scan.lines, self.scan.last_line
         else:
-            physical_content = (raw.strip() for raw in physical)
-        self.lines = [(no, c) for no, c in enumerate(physical_content, 1) if c]
-        self.last_line = max(1, len(physical))
+            self.lines = significant_lines(text)
+            self.last_line = max(1, len(text.splitlines()))
         self.pos = 0
         self.warnings: list[str] = []
         self._cache: dict[tuple[str, str], tuple[int, ...]] = {}
@@ -340,21 +342,25 @@ class _Parser:
             )
         return item
 
+    def line_numbers(self, no: int, text: str) -> np.ndarray | None:
+        """The numbers of a data line (None if it is not one), from the bulk scan if there."""
+        got = self.scan.numbers(no) if self.scan is not None else None
+        return got if got is not None else (floats(text.split()) if ":" not in text else None)
+
     def row(self, entry_no: int, entry: str, n: int, unit: str) -> tuple[int, np.ndarray]:
         no, text = self.data_line(entry_no, entry, f"{n} numbers (one per {unit})")
-        tokens = text.split()
-        data = floats(tokens) if ":" not in text else None
+        data = self.line_numbers(no, text)
         if data is None:
             raise self.err(
                 no,
                 f"expected {n} numbers (one per {unit}) for {entry!r} "
                 f"(line {entry_no}), found {text!r}",
             )
-        if len(tokens) != n:
+        if len(data) != n:
             raise self.err(
                 no,
                 f"expected {n} numbers (one per {unit}) for {entry!r} "
-                f"(line {entry_no}), found {len(tokens)}",
+                f"(line {entry_no}), found {len(data)}",
             )
         return no, data
 
@@ -389,18 +395,17 @@ class _Parser:
                     f"truncated after {r} of {rows} rows (expected {shape})",
                 )
             no, text = item
-            tokens = text.split()
-            data = floats(tokens) if ":" not in text else None
+            data = self.line_numbers(no, text)
             if data is None:
                 pre = f"row {r + 1} of {rows} of " if r else ""
                 raise self.err(
                     no, f"expected {pre}{shape} for {entry!r} (line {entry_no}), found {text!r}"
                 )
-            if len(tokens) != cols:
+            if len(data) != cols:
                 raise self.err(
                     no,
                     f"row {r + 1} of the matrix of {entry!r} (line {entry_no}) has "
-                    f"{len(tokens)} numbers, expected {cols} (one per {col_unit})",
+                    f"{len(data)} numbers, expected {cols} (one per {col_unit})",
                 )
             out[r] = data
         return out
@@ -555,28 +560,15 @@ class _Parser:
         return got[0] if len(got) == 1 else (-1 if len(got) == size else GENERAL)
 
     def flush(self, upto: int) -> None:
-        """Apply the fast entries before body index ``upto`` (file order within T, O, R;
-        the first bad number is reported)."""
+        """Apply the fast entries before body index ``upto`` (file order within T, O, R)."""
         for key in SCALAR_KINDS:
-            ids, values, where = self.scalars.take(key, upto)
-            if not values:
+            ids, v, nos = self.scalars.take(key, upto)
+            if not len(v):
                 continue
-            v = floats(values)
-            if v is None:
-                for tok, b in zip(values, where.tolist(), strict=True):
-                    if not _is_number(tok):
-                        no, text = self.lines[self.body_start + b]
-                        raise self.err(
-                            no, f"{text!r}: the {self._VALUE[key]}: {tok!r} is not a number"
-                        )
-            assert v is not None
             if key == "R":
                 self.rewards.add_block(ids[0], ids[1], ids[2], ids[3], v)
             else:
                 P, lines = (self.T, self.T_lines) if key == "T" else (self.O, self.O_lines)
-                nos = np.array(
-                    [self.lines[self.body_start + b][0] for b in where.tolist()], dtype=np.int64
-                )
                 assign_scalars(P, lines, (ids[0], ids[1], ids[2]), v, nos)
 
     # -- driver -------------------------------------------------------------------------
@@ -622,7 +614,15 @@ class _Parser:
         self.O_lines = np.zeros((A, S), dtype=np.int64)
         self.rewards = RewardRecords()
         self.body_start = self.pos
-        self.scalars = ScalarEntries(self.lines[self.pos :], self._scalar_field)
+        self.scalars: ScalarEntries | BulkEntries
+        if self.scan is not None:
+            self.lines, self.scalars = self.scan.entries(
+                self.lines, self.pos, self._scalar_field
+            )
+        else:
+            self.scalars = ScalarEntries(
+                self.lines[self.pos :], self._scalar_field, self.source, self._VALUE
+            )
 
         while True:
             b = self.scalars.next_general(self.pos - self.body_start)
@@ -652,6 +652,8 @@ class _Parser:
             if key not in self._FIELDS:
                 raise self.err(no, f"unknown keyword {key!r} (expected 'T:', 'O:' or 'R:')")
             self.entry(key, no, text, text[m.end() :])
+            if self.scan is not None:
+                self.scalars.check_block(b, self.pos - self.body_start)
 
         self.flush(len(self.lines))
         R, detail = reduce_rewards(self.rewards, self.T, self.O)

@@ -1,0 +1,214 @@
+"""The bulk ``.dpomdp`` reader equals the pre-#18 one (benchmarks/dpomdp_baseline.py) on
+random files: same tensors, lines, warnings and outcome blocks, or the same error message.
+
+The generator mixes every entry form (single-line scalars with names, indices and ``*``,
+rows, matrices, ``uniform`` / ``identity``), formatting variants (blanks, tabs, comments,
+blank lines, CRLF) and corruptions (bad numbers, out-of-range indices, missing values,
+a scalar entry inside a matrix or before the header ends, truncated data).
+"""
+
+from __future__ import annotations
+
+import random
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+from dpomdp_baseline import parse_dpomdp_baseline  # noqa: E402
+
+from rhodec_mav.domains import dpomdp_scan  # noqa: E402
+from rhodec_mav.domains.dpomdp import DPOMDPError, dumps_dpomdp, parse_dpomdp  # noqa: E402
+from rhodec_mav.domains.dpomdp_scan import TextScan, factorize  # noqa: E402
+from rhodec_mav.domains.fire_fighting import fire_fighting, reward_by_next_state  # noqa: E402
+
+NUMBERS = ["0", "1", "0.5", "5.", ".25", "1e-1", "+0.3", "-2", "0.125", "3E0", "1.5e+1"]
+BAD_NUMBERS = ["x", "1.2.3", "e5", "1e", "--1", "nan", "1_0", "0x1"]
+
+
+def _pick(rng: random.Random, names: list[str], star: bool = True) -> str:
+    r = rng.random()
+    if star and r < 0.15:
+        return "*"
+    k = rng.randrange(len(names))
+    return str(k) if r < 0.45 else names[k]
+
+
+def _joint(rng: random.Random, per_agent: list[list[str]]) -> str:
+    r = rng.random()
+    if r < 0.1:
+        return "*"
+    if r < 0.25:
+        return str(rng.randrange(int(np.prod([len(x) for x in per_agent]))))
+    return " ".join(_pick(rng, names) for names in per_agent)
+
+
+def _vector(rng: random.Random, n: int) -> str:
+    return " ".join(rng.choice(NUMBERS) for _ in range(n))
+
+
+def random_text(seed: int) -> str:
+    """A random ``.dpomdp`` text (valid or slightly corrupted)."""
+    rng = random.Random(seed)
+    n_agents = rng.randint(1, 3)
+    S = rng.randint(1, 5)
+    states = [f"s{k}x" for k in range(S)]
+    acts = [[f"a{i}{k}" for k in range(rng.randint(1, 3))] for i in range(n_agents)]
+    obs = [[f"o{i}{k}" for k in range(rng.randint(1, 3))] for i in range(n_agents)]
+    Z = int(np.prod([len(o) for o in obs]))
+    use_counts = rng.random() < 0.3
+    lines = [
+        "# random file",
+        f"agents: {n_agents}",
+        f"discount: {rng.choice(['1', '0.9', '1.0'])}",
+        f"values: {rng.choice(['reward', 'cost'])}",
+        f"states: {S if use_counts else ' '.join(states)}",
+    ]
+    if use_counts:
+        states = [f"s{k}" for k in range(S)]
+        acts = [[f"a{k}" for k in range(len(a))] for a in acts]
+        obs = [[f"z{k}" for k in range(len(o))] for o in obs]
+    lines += ["start:", rng.choice(["uniform", _vector(rng, S)])]
+    lines += ["actions:"] + [str(len(a)) if use_counts else " ".join(a) for a in acts]
+    lines += ["observations:"] + [str(len(o)) if use_counts else " ".join(o) for o in obs]
+    for _ in range(rng.randint(0, 40)):
+        key = rng.choice("TTOORRR")
+        a = _joint(rng, acts)
+        form = rng.random()
+        if key == "T":
+            if form < 0.6:
+                lines.append(f"T: {a} : {_pick(rng, states)} : {_pick(rng, states)} : "
+                             f"{rng.choice(NUMBERS)}")
+            elif form < 0.8:
+                lines += [f"T: {a} : {_pick(rng, states)} :", _vector(rng, S)]
+            else:
+                lines += [f"T: {a} :"] + (
+                    [rng.choice(["uniform", "identity"])] if rng.random() < 0.4
+                    else [_vector(rng, S) for _ in range(S)])
+        elif key == "O":
+            z = _joint(rng, obs)
+            if form < 0.6:
+                lines.append(f"O: {a} : {_pick(rng, states)} : {z} : {rng.choice(NUMBERS)}")
+            elif form < 0.8:
+                lines += [f"O: {a} : {_pick(rng, states)} :", _vector(rng, Z)]
+            else:
+                lines += [f"O: {a} :"] + (["uniform"] if rng.random() < 0.4
+                                          else [_vector(rng, Z) for _ in range(S)])
+        else:
+            s = _pick(rng, states)
+            if form < 0.7:
+                lines.append(f"R: {a} : {s} : {_pick(rng, states)} : {_joint(rng, obs)} : "
+                             f"{rng.choice(NUMBERS)}")
+            elif form < 0.85:
+                lines += [f"R: {a} : {s} : {_pick(rng, states)} :", _vector(rng, Z)]
+            else:
+                lines += [f"R: {a} : {s} :"] + [_vector(rng, Z) for _ in range(S)]
+    body = len(lines) - rng.randint(0, 3)
+    for _ in range(rng.randint(0, 4)):  # formatting variants
+        k = rng.randrange(len(lines))
+        variant = rng.random()
+        if variant < 0.25:
+            lines[k] = "  " + lines[k]
+        elif variant < 0.5:
+            lines[k] = lines[k] + "   # note"
+        elif variant < 0.65:
+            lines[k] = lines[k].replace(" : ", "\t:\t", 1)
+        elif variant < 0.8:
+            lines.insert(k, "")
+        else:
+            lines[k] = lines[k].replace("R:", "R :").replace("T:", "T :")
+    if rng.random() < 0.35:  # a corruption
+        k = rng.randrange(len(lines))
+        c = rng.random()
+        scalar = f"T: * : {states[0]} : {states[-1]} : 0.5"
+        if c < 0.2 and lines[k].split(":")[-1].strip():
+            head = lines[k].rsplit(":", 1)[0]
+            lines[k] = f"{head}: {rng.choice(BAD_NUMBERS)}"
+        elif c < 0.35:
+            lines[k] = lines[k].replace(" 0 ", " 7 ").replace(": 1 :", ": 9 :")
+        elif c < 0.5:
+            lines.insert(min(k, body), scalar)  # possibly inside a data block or the header
+        elif c < 0.6:
+            lines.insert(rng.randint(1, 12), scalar)
+        elif c < 0.75:
+            lines[k] = lines[k].rsplit(":", 1)[0] + ":" if ":" in lines[k] else lines[k]
+        elif c < 0.85:
+            del lines[k]
+        else:
+            lines[k] = lines[k] + " 0.5"
+    newline = "\r\n" if rng.random() < 0.1 else "\n"
+    return newline.join(lines) + (newline if rng.random() < 0.8 else "")
+
+
+def outcome(fn, text: str, strict: bool):  # noqa: ANN001, ANN201
+    try:
+        return fn(text, strict=strict)
+    except DPOMDPError as exc:
+        return str(exc)
+
+
+def assert_same(new, old) -> None:  # noqa: ANN001
+    assert type(new) is type(old), (new, old)
+    if isinstance(new, str):
+        assert new == old
+        return
+    for name in ("T", "O", "b0", "T_lines", "O_lines"):
+        assert getattr(new, name).tobytes() == getattr(old, name).tobytes(), name
+    np.testing.assert_allclose(new.R, old.R, rtol=1e-12, atol=1e-12)
+    assert new.warnings == old.warnings
+    assert (new.discount, new.values, new.state_names, new.action_names,
+            new.observation_names, new.last_line, new.start_line) == (
+        old.discount, old.values, old.state_names, old.action_names,
+        old.observation_names, old.last_line, old.start_line)
+    assert sorted(new.reward_outcome) == sorted(old.reward_outcome)
+    for key in new.reward_outcome:
+        np.testing.assert_allclose(new.reward_outcome[key], old.reward_outcome[key], atol=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(240))
+def test_random_files_read_like_the_old_reader(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    text = random_text(seed)
+    strict = seed % 3 != 0
+    if seed % 2:  # lines of numbers converted in bulk however few they are
+        monkeypatch.setattr(dpomdp_scan, "_NUMERIC_BYTES", 0)
+    assert_same(outcome(parse_dpomdp, text, strict), outcome(parse_dpomdp_baseline, text, strict))
+
+
+def test_the_generator_reaches_both_paths() -> None:
+    kinds = {type(outcome(parse_dpomdp, random_text(s), True)).__name__ for s in range(60)}
+    assert kinds == {"str", "ParsedDPOMDP"}
+    scans = [TextScan(random_text(s)) for s in range(60)]
+    assert sum(len(sc.cand) for sc in scans if sc.ok) > 100  # most scalars go in bulk
+
+
+@pytest.mark.parametrize("form", ["matrix", "sparse"])
+def test_fire_fighting_files_read_like_the_old_reader(form: str) -> None:
+    model = fire_fighting(2, 3, 3) if form == "sparse" else fire_fighting(2, 4, 3)
+    text = dumps_dpomdp(model, form=form, reward_next=reward_by_next_state(model))
+    assert_same(parse_dpomdp(text), parse_dpomdp_baseline(text))
+    scan = TextScan(text)
+    assert scan.ok and (len(scan.cand) > 8000 if form == "sparse" else scan._num_off is not None)
+
+
+def test_factorize_is_exact() -> None:
+    rng = np.random.default_rng(3)
+    for n_distinct in (1, 5, 300, 70_000):
+        u = rng.integers(0, 2**63, n_distinct, dtype=np.int64).astype(np.uint64)
+        key = u[rng.integers(0, n_distinct, 100_000)]
+        codes, rep = factorize(key)
+        assert np.array_equal(key[rep][codes], key)
+        assert len(rep) == len(np.unique(key))
+
+
+def test_long_fields_and_values_stay_exact() -> None:
+    names = " ".join(f"state_with_a_rather_long_name_{k}" for k in range(3))
+    text = (f"agents: 1\ndiscount: 1\nvalues: reward\nstates: {names}\nstart: uniform\n"
+            "actions:\n2\nobservations:\n1\n")
+    text += "".join(
+        f"T: {a} : state_with_a_rather_long_name_{s} : state_with_a_rather_long_name_{t} : "
+        f"0.{s}{t}{a}0000000000000000000000000000001\n"
+        for a in range(2) for s in range(3) for t in range(3))
+    assert_same(parse_dpomdp(text), parse_dpomdp_baseline(text))
