@@ -54,6 +54,29 @@ FIRE_FIGHTING = [
 QUICK = [(2, 3, 3, False, "matrix"), (2, 3, 3, False, "sparse"), (2, 4, 3, False, "sparse")]
 
 
+def mars_sized(seed: int = 0):  # noqa: ANN201
+    """A stand-in of the size of MADP's 256-state, 36-joint-action problem (Mars: 2 agents,
+    6 actions and 8 observations each; not in shared/): 4 successors per (a, s), 16
+    observations per (a, s'), probabilities with 3 decimals, R(s, a) with 2."""
+    from rhodec_mav.model import RhoDecPOMDP
+
+    rng = np.random.default_rng(seed)
+    A, S, Z = 36, 256, 64
+
+    def sparse_dist(shape: tuple[int, int, int], k: int) -> np.ndarray:
+        P = np.zeros(shape)
+        cols = np.argsort(rng.random(shape), axis=-1)[..., :k]
+        w = rng.integers(1, 10, shape[:-1] + (k,)).astype(float)
+        np.put_along_axis(P, cols, w / w.sum(axis=-1, keepdims=True), axis=-1)
+        return P
+
+    return RhoDecPOMDP(
+        T=sparse_dist((A, S, S), 4), O=sparse_dist((A, S, Z), 16),
+        R=rng.normal(size=(S, A)).round(2), b0=np.full(S, 1.0 / S),
+        n_actions=(6, 6), n_observations=(8, 8), name="mars_sized",
+    )
+
+
 def sources(quick: bool) -> list[tuple[str, str]]:
     """(label, text) of every file of the benchmark."""
     out: list[tuple[str, str]] = []
@@ -63,6 +86,8 @@ def sources(quick: bool) -> list[tuple[str, str]]:
         from rhodec_mav.domains.benchmarks import benchmark_model, benchmark_names
 
         out += [(f"{n} (written)", dumps_dpomdp(benchmark_model(n))) for n in benchmark_names()]
+    if not quick:
+        out.append(("256-state stand-in [sparse]", dumps_dpomdp(mars_sized(), form="sparse")))
     for n, h, f, pos, layout in QUICK if quick else FIRE_FIGHTING:
         model = fire_fighting(n, h, f, positions=pos)
         if layout == "sparse":
@@ -91,6 +116,8 @@ def same(a, b) -> bool:  # noqa: ANN001
         and a.O.tobytes() == b.O.tobytes()
         and a.b0.tobytes() == b.b0.tobytes()
         and np.allclose(a.R, b.R, rtol=1e-12, atol=1e-12)
+        and a.T_lines.tobytes() == b.T_lines.tobytes()
+        and a.O_lines.tobytes() == b.O_lines.tobytes()
     )
 
 
@@ -100,8 +127,8 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="shared problems + 3 small files")
     ap.add_argument("--baseline-limit", type=float, default=120.0)
     args = ap.parse_args()
-    print(f"{'file':34} {'|S|':>5} {'|A|':>4} {'lines':>9} {'MB':>6} "
-          f"{'before s':>10} {'after s':>9} {'speed-up':>9}  same")
+    print("| file | |S| | |A| | lines | MB | before s | after s | speed-up | same |")
+    print("|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory():
         for label, text in sources(args.quick):
             new_t, _, new = cpu_time(
@@ -113,9 +140,9 @@ def main() -> int:
             )
             mark = "" if runs == args.repeat else f" ({runs}×)"
             print(
-                f"{label:34} {new.n_states:5d} {new.T.shape[0]:4d} {text.count(chr(10)):9d} "
-                f"{len(text) / 1e6:6.1f} {old_t:10.3f} {new_t:9.3f} {old_t / new_t:8.1f}×  "
-                f"{'yes' if same(old, new) else 'NO'}{mark}",
+                f"| {label} | {new.n_states} | {new.T.shape[0]} | {text.count(chr(10)):,} | "
+                f"{len(text) / 1e6:.1f} | {old_t:.3f} | {new_t:.3f} | {old_t / new_t:.1f}× | "
+                f"{'yes' if same(old, new) else 'NO'}{mark} |".replace(",", " "),
                 flush=True,
             )
     return 0

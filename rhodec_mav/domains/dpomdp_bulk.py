@@ -238,8 +238,7 @@ def reduce_rewards(
         w[c] = np.einsum("ij,ij->i", T[a[c], s[c], :], O[a[c], :, y[c]])
     mass = np.einsum("ast,at->as", T, osum)  # (A, S)
     touched = np.unique(pair)
-    total = np.zeros(S * A)
-    np.add.at(total, pair, (r - b) * w)
+    total = np.bincount(pair, weights=(r - b) * w, minlength=S * A)
     ta, ts = touched % A, touched // A
     value = base[touched] * mass[ta, ts] + total[touched]
     # constant blocks: every record equal to the base, or one value covering every cell
@@ -247,8 +246,7 @@ def reduce_rewards(
     rmax = np.full(S * A, -np.inf)
     np.minimum.at(rmin, pair, r)
     np.maximum.at(rmax, pair, r)
-    count = np.zeros(S * A, dtype=np.int64)
-    np.add.at(count, pair, 1)
+    count = np.bincount(pair, minlength=S * A)
     cells = np.array([S * Z, S, Z])
     pair_kind = np.zeros(S * A, dtype=np.int64)
     pair_kind[pair] = kind

@@ -34,7 +34,12 @@ from rhodec_mav.domains.dpomdp_format import (
     _listing,
     _OutOfRange,
 )
-from rhodec_mav.domains.dpomdp_scan import BulkEntries, TextScan, significant_lines
+from rhodec_mav.domains.dpomdp_scan import (
+    BULK_MIN_CHARS,
+    BulkEntries,
+    TextScan,
+    significant_lines,
+)
 
 
 class _Parser:
@@ -43,7 +48,7 @@ class _Parser:
     def __init__(self, text: str, source: str, strict: bool, bulk: bool = True) -> None:
         self.source = source
         self.strict = strict
-        self.scan = TextScan(text) if bulk else None
+        self.scan = TextScan(text) if bulk and len(text) >= BULK_MIN_CHARS else None
         if self.scan is not None and not self.scan.ok:
             self.scan = None
         self.bulk = self.scan is not None

@@ -67,6 +67,22 @@ def significant_lines(text: str) -> list[tuple[int, str]]:
     return [(no, c) for no, c in enumerate(content, 1) if c]
 
 
+#: Odd multipliers tried for the perfect hash (splitmix64 / golden-ratio constants).
+_MULTIPLIERS = [np.uint64(m) for m in (
+    0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB, 0xD6E8FEB86659FD93,
+    0xA0761D6478BD642F, 0xE7037ED1A0B428DB, 0x8EBC6AF09C88C6E3, 0x589965CC75374CC3)]
+#: Texts shorter than this are read line by line (the scan's fixed cost is not worth it).
+BULK_MIN_CHARS = 1 << 15
+
+
+def _distinct(x: np.ndarray) -> np.ndarray:
+    """The distinct values of x, sorted (a sort and a comparison)."""
+    x = np.sort(x)
+    if len(x) > 1:
+        x = x[np.concatenate(([True], x[1:] != x[:-1]))]
+    return x
+
+
 def factorize(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(codes, rep)``: codes[i] = the rank of key[i] (uint64) among the distinct keys,
     rep[c] = a position holding the c-th distinct key. Exact; a multiplicative perfect hash
@@ -75,18 +91,16 @@ def factorize(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         runs = np.empty(len(key), dtype=bool)  # every distinct key starts a run
         runs[0] = True
         np.not_equal(key[1:], key[:-1], out=runs[1:])
-        u = np.unique(key[runs])
+        u = _distinct(key[runs])
     else:
-        u = np.unique(key)
+        u = key.copy()
     codes: np.ndarray | None = None
     if 0 < len(u) <= 1 << 16:
         bits = max(4, int(len(u) * 4).bit_length())
         shift = np.uint64(64 - bits)
-        rng = np.random.default_rng(len(u))
-        for _ in range(8):
-            m = np.uint64(int(rng.integers(1, 1 << 62)) * 2 + 1)
+        for m in _MULTIPLIERS:
             slot = (u * m) >> shift
-            if len(np.unique(slot)) == len(u):
+            if len(_distinct(slot)) == len(u):
                 table = np.zeros(1 << bits, dtype=np.int64)
                 table[slot] = np.arange(len(u))
                 codes = table[(key * m) >> shift]
