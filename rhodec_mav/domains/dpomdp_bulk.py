@@ -47,6 +47,8 @@ def floats(tokens: list[str]) -> np.ndarray | None:
 
 def last_wins(keys: np.ndarray) -> np.ndarray:
     """Positions of the last occurrence of each distinct key, in increasing order."""
+    if len(keys) < 2 or bool((keys[1:] > keys[:-1]).all()):
+        return np.arange(len(keys))  # increasing: every key occurs once (files in order)
     rev = keys[::-1]
     _, first = np.unique(rev, return_index=True)
     return np.sort(len(keys) - 1 - first)

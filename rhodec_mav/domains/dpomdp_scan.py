@@ -85,31 +85,45 @@ def _distinct(x: np.ndarray) -> np.ndarray:
 
 def factorize(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(codes, rep)``: codes[i] = the rank of key[i] (uint64) among the distinct keys,
-    rep[c] = a position holding the c-th distinct key. Exact; a multiplicative perfect hash
-    of the distinct keys replaces the binary search when they are few."""
-    if len(key) > 1:
-        runs = np.empty(len(key), dtype=bool)  # every distinct key starts a run
-        runs[0] = True
-        np.not_equal(key[1:], key[:-1], out=runs[1:])
-        u = _distinct(key[runs])
-    else:
-        u = key.copy()
+    rep[c] = a position holding the c-th distinct key. Exact: keys below 2^22 are addressed
+    directly; else the distinct keys (few, usually) get a collision-free multiplicative hash
+    into a table of about 2·k² slots, or a binary search when there are many."""
+    n = len(key)
     codes: np.ndarray | None = None
-    if 0 < len(u) <= 1 << 16:
-        bits = max(4, int(len(u) * 4).bit_length())
-        shift = np.uint64(64 - bits)
-        for m in _MULTIPLIERS:
-            slot = (u * m) >> shift
-            if len(_distinct(slot)) == len(u):
-                table = np.zeros(1 << bits, dtype=np.int64)
-                table[slot] = np.arange(len(u))
-                codes = table[(key * m) >> shift]
-                break
-    if codes is None:
-        codes = np.searchsorted(u, key)
+    if n and int(key.max()) < _DIRECT:
+        present = np.zeros(int(key.max()) + 1, dtype=bool)
+        present[key] = True
+        u = np.flatnonzero(present)
+        table = np.zeros(len(present), dtype=np.int64)
+        table[u] = np.arange(len(u))
+        codes = table[key]
+    else:
+        if n > 1:
+            runs = np.empty(n, dtype=bool)  # every distinct key starts a run
+            runs[0] = True
+            np.not_equal(key[1:], key[:-1], out=runs[1:])
+            u = _distinct(key[runs])
+        else:
+            u = key.copy()
+        if 0 < len(u) <= _HASHED:
+            bits = max(4, (2 * len(u) * len(u)).bit_length())
+            shift = np.uint64(64 - bits)
+            for m in _MULTIPLIERS:
+                slot = (u * m) >> shift
+                if len(_distinct(slot)) == len(u):
+                    table = np.zeros(1 << bits, dtype=np.int64)
+                    table[slot] = np.arange(len(u))
+                    codes = table[(key * m) >> shift]
+                    break
+        if codes is None:
+            codes = np.searchsorted(u, key)
     rep = np.empty(len(u), dtype=np.int64)
-    rep[codes] = np.arange(len(key))
+    rep[codes] = np.arange(n)
     return codes, rep
+
+
+#: Keys below this are their own table index; at most this many distinct keys are hashed.
+_DIRECT, _HASHED = 1 << 22, 1 << 10
 
 
 #: ``_LOW[k]``: the low k bytes of a uint64 word.
