@@ -54,10 +54,11 @@ FIRE_FIGHTING = [
 QUICK = [(2, 3, 3, False, "matrix"), (2, 3, 3, False, "sparse"), (2, 4, 3, False, "sparse")]
 
 
-def mars_sized(seed: int = 0):  # noqa: ANN201
+def mars_sized(seed: int = 0, successors: int = 3, observations: int = 2):  # noqa: ANN201
     """A stand-in of the size of MADP's 256-state, 36-joint-action problem (Mars: 2 agents,
-    6 actions and 8 observations each; not in shared/): 4 successors per (a, s), 16
-    observations per (a, s'), probabilities with 3 decimals, R(s, a) with 2."""
+    6 actions and 8 observations each; not in shared/): ``successors`` next states per
+    (a, s), ``observations`` joint observations per (a, s') (Mars' are nearly
+    deterministic), probabilities w / Σw with integer weights w, R(s, a) with 2 decimals."""
     from rhodec_mav.model import RhoDecPOMDP
 
     rng = np.random.default_rng(seed)
@@ -71,7 +72,7 @@ def mars_sized(seed: int = 0):  # noqa: ANN201
         return P
 
     return RhoDecPOMDP(
-        T=sparse_dist((A, S, S), 4), O=sparse_dist((A, S, Z), 16),
+        T=sparse_dist((A, S, S), successors), O=sparse_dist((A, S, Z), observations),
         R=rng.normal(size=(S, A)).round(2), b0=np.full(S, 1.0 / S),
         n_actions=(6, 6), n_observations=(8, 8), name="mars_sized",
     )

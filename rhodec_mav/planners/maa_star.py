@@ -66,6 +66,7 @@ from rhodec_mav.planners.bayesian_game import (
     alternating_maximisation,
     solve_bayesian_game,
 )
+from rhodec_mav.planners.bound_choice import solve_auto
 from rhodec_mav.planners.bounds import Bound, count_backups, make_bound
 from rhodec_mav.planners.clustering import cluster_histories
 from rhodec_mav.planners.delayed_payoff import delayed_payoff, lagrangian_delayed_payoff
@@ -183,6 +184,7 @@ class MAAStar:
         self._rows: TwoStageRows | None = None
         #: Multipliers of the last tightened game per shape (warm starts, per solve).
         self._duals: dict[tuple[int, ...], np.ndarray] = {}
+        self.backups_hint: tuple[int, int, int] | None = None
 
     def heuristic_for(self, horizon: int, n_agents: int = 2) -> str:
         """The bound used: ``auto`` picks qbg for two agents beyond horizon 3 (its backups
@@ -213,6 +215,10 @@ class MAAStar:
         planner's answer) that the search starts from as its best so far: it prunes with
         it and returns it when it finds nothing better (``stats["incumbent"]``)."""
         with memory_budget(self.memory_mb):
+            if self.heuristic == "auto":  # the bound by predicted cost (bound_choice.py)
+                limit = AUTO_EXACT_BACKUPS_UNTIMED if deadline is None and model.n_agents == 2 \
+                    else AUTO_EXACT_BACKUPS
+                return solve_auto(self, model, horizon, b0, deadline, incumbent, limit)
             return self._solve(model, horizon, b0, deadline, incumbent)
 
     def _solve(
@@ -262,7 +268,9 @@ class MAAStar:
                     limit = AUTO_EXACT_BACKUPS
                     if deadline is None and n == 2:
                         limit = AUTO_EXACT_BACKUPS_UNTIMED
-                    n_backups = count_backups(model, b0, h, limit, stop_at)
+                    hint = self.backups_hint  # counted by solve_auto for this solve
+                    n_backups = (hint[2] if hint is not None and hint[:2] == (id(model), h)
+                                 else count_backups(model, b0, h, limit, stop_at))
                     if n_backups > limit:
                         bound.stop_at, bound_name = None, "grid"
                         bound = self.bound_for(model, h, bound_name)

@@ -1,0 +1,116 @@
+"""``heuristic="auto"`` by predicted cost as well as tightness: cheap bound first, the exact
+one only where the search stalls (issue #18).
+
+MAA*'s tight bounds (:class:`~rhodec_mav.planners.bounds.MPOMDPBound`, Q_BG) back up every
+distinct joint belief of the root's belief tree: ``n`` backups
+(:func:`~rhodec_mav.planners.bounds.count_backups`) of |A|·|Z| belief updates of |S| floats
+each, so their cost is predicted before the search as
+
+    floats = n · |A| · |Z| · |S|,   seconds ≈ floats · SECONDS_PER_FLOAT
+
+(measured: MADP's 256-state, 36-joint-action, 64-joint-observation problem at h = 3 backs
+up 2 305 beliefs, 1.4·10⁹ floats, ≈ 14 s). Where that is more than ``CHEAP_FIRST_FLOATS``
+and the reward does not depend on the belief (α = 0: the MDP bound is then QMDP's, the
+bound MADP's GMAA*-ICE runs with), the search first runs with the MDP bound — no backups —
+for at most ``CHEAP_SHARE`` of the predicted exact-bound time. If it proves optimality, that
+is the answer (an admissible bound: still optimal). If it stalls, the exact-bound search runs
+from its best policy as the first incumbent, so the cheap attempt costs at most that share
+on top of what the exact bound alone would have cost. With α > 0 the MDP bound ignores the
+uncertainty term (g at point beliefs) and is too loose to pay off: the choice is as before.
+
+Both searches are exact, so values stay optimal; ``stats["bound_choice"]`` says what ran
+(``exact`` = the previous choice directly, ``cheap`` = the MDP bound finished,
+``cheap, then exact`` = escalated) and ``stats["predicted_bound_floats"]`` the prediction.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.planners.base import Solution
+from rhodec_mav.planners.bounds import count_backups
+from rhodec_mav.planners.errors import DeadlineReached
+
+#: Predicted exact-bound cost (floats of belief updates) above which the MDP bound goes first.
+CHEAP_FIRST_FLOATS = 1 << 27
+#: Seconds per float of belief update (calibrated on the 256-state problem, see above).
+SECONDS_PER_FLOAT = 1e-8
+#: The cheap search's budget: this share of the predicted exact-bound seconds.
+CHEAP_SHARE = 0.5
+#: ... and at least this many seconds.
+CHEAP_MIN_SECONDS = 0.05
+
+
+def predicted_bound_floats(
+    model: RhoDecPOMDP, b0: np.ndarray, horizon: int, limit: int, stop_at: float | None = None
+) -> tuple[int, float]:
+    """``(n, floats)``: the exact bound's backups at the root (counted up to ``limit``) and
+    their predicted cost n·|A|·|Z|·|S| (module docstring)."""
+    n = count_backups(model, b0, horizon, limit, stop_at)
+    per = model.n_joint_actions * model.n_joint_observations * model.n_states
+    return n, float(n) * per
+
+
+def solve_auto(
+    planner: Any,
+    model: RhoDecPOMDP,
+    horizon: int,
+    b0: np.ndarray,
+    deadline: float | None,
+    incumbent: tuple | None,
+    limit: int,
+) -> Solution:
+    """MAA* with ``heuristic="auto"``: the MDP bound first where the exact one is predicted
+    costly, then (if that search stalls) the previous choice from its best policy.
+
+    Parameters
+    ----------
+    planner : the :class:`~rhodec_mav.planners.maa_star.MAAStar` (its ``_solve`` runs the
+        search; the cheap one is ``type(planner)("mdp", …)`` with the same options)
+    model, horizon, b0, deadline, incumbent : as :meth:`MAAStar.solve`
+    limit : the backups counted at most (the planner's own ``auto`` limit)
+    """
+    start = time.perf_counter()
+    planner.backups_hint = None
+    choice = "exact"
+    try:
+        n, floats = predicted_bound_floats(
+            model, b0, horizon, limit, None if deadline is None else start + float(deadline)
+        )
+    except DeadlineReached:
+        n, floats = -1, 0.0
+    if n >= 0:
+        planner.backups_hint = (id(model), horizon, n)
+    if n >= 0 and not model.alpha and floats > CHEAP_FIRST_FLOATS and horizon >= 3:
+        budget = max(CHEAP_MIN_SECONDS, CHEAP_SHARE * floats * SECONDS_PER_FLOAT)
+        if deadline is not None:
+            budget = min(budget, CHEAP_SHARE * float(deadline))
+        cheap = type(planner)(
+            "mdp", clustering=planner.clustering, incremental=planner.incremental,
+            two_stage=planner.two_stage, delayed=planner.delayed,
+            lagrangian=planner.lagrangian, memory_mb=planner.memory_mb,
+            max_children=planner.max_children,
+        )
+        sol = cheap._solve(model, horizon, b0, budget, incumbent)
+        if sol.stats.get("stopped") == "optimal":
+            sol.stats.update(bound_choice="cheap", predicted_bound_floats=floats,
+                             seconds=time.perf_counter() - start)
+            planner.backups_hint = None
+            return sol
+        choice = "cheap, then exact"
+        exact_value = "fallback" not in sol.stats and "incumbent" not in sol.stats
+        if exact_value and (incumbent is None or sol.value > float(incumbent[1])):
+            incumbent = (sol.policy, sol.value)  # the stalled search's best, valued exactly
+        if deadline is not None:
+            deadline = max(0.0, float(deadline) - (time.perf_counter() - start))
+    try:
+        sol = planner._solve(model, horizon, b0, deadline, incumbent)
+    finally:
+        planner.backups_hint = None
+    sol.stats.update(bound_choice=choice, predicted_bound_floats=floats,
+                     seconds=time.perf_counter() - start)
+    return sol
