@@ -1,22 +1,26 @@
 """``heuristic="auto"`` by predicted cost as well as tightness: cheap bound first, the exact
 one only where the search stalls (issue #18).
 
-MAA*'s tight bounds (:class:`~rhodec_mav.planners.bounds.MPOMDPBound`, Q_BG) back up every
-distinct joint belief of the root's belief tree: ``n`` backups
-(:func:`~rhodec_mav.planners.bounds.count_backups`) of |A|·|Z| belief updates of |S| floats
-each, so their cost is predicted before the search as
+Where ``auto`` takes the MPOMDP bound (h ≤ 3 for two agents, every h for more), the bound
+backs up every distinct joint belief of the root's belief tree but the last level: ``n``
+beliefs (:func:`~rhodec_mav.planners.bounds.count_backups`, made to count distinct beliefs
+rather than the nominal tree), each by |A|·|Z| belief updates of |S| floats and the stage
+rewards of the |A|·|Z| posteriors under every joint action, so the cost is predicted before
+the search as
 
-    floats = n · |A| · |Z| · |S|,   seconds ≈ floats · SECONDS_PER_FLOAT
+    floats = n · |A| · |Z| · |S| · (|A| + 1),   seconds ≈ floats · SECONDS_PER_FLOAT
 
-(measured: MADP's 256-state, 36-joint-action, 64-joint-observation problem at h = 3 backs
-up 2 305 beliefs, 1.4·10⁹ floats, ≈ 14 s). Where that is more than ``CHEAP_FIRST_FLOATS``
-and the reward does not depend on the belief (α = 0: the MDP bound is then QMDP's, the
-bound MADP's GMAA*-ICE runs with), the search first runs with the MDP bound — no backups —
-for at most ``CHEAP_SHARE`` of the predicted exact-bound time. If it proves optimality, that
-is the answer (an admissible bound: still optimal). If it stalls, the exact-bound search runs
-from its best policy as the first incumbent, so the cheap attempt costs at most that share
-on top of what the exact bound alone would have cost. With α > 0 the MDP bound ignores the
-uncertainty term (g at point beliefs) and is too loose to pay off: the choice is as before.
+(measured 2·10⁻⁹ … 2.5·10⁻⁸ s per float here on fire-fighting and GridSmall; MADP's
+256-state, 36-joint-action, 64-joint-observation problem at h = 3 took 14.3 s with it).
+Where that is more than ``CHEAP_FIRST_FLOATS`` (≈ 1 s), h ≥ 3, and the reward does not
+depend on the belief (α = 0: the MDP bound is then QMDP, the bound MADP's GMAA*-ICE runs
+with), the search first runs with the MDP bound — no backups — for at most ``CHEAP_SHARE``
+of the predicted exact-bound time. If it proves optimality, that is the answer (the MDP bound
+is admissible: still optimal). If it stalls, the MPOMDP-bound search runs from its best
+policy as the first incumbent, so the attempt costs at most that share on top of the exact
+bound's own cost. With α > 0 the MDP bound ignores the uncertainty term (g at point
+beliefs), too loose to pay off: the choice is as before. Q_BG (h ≥ 4, two agents) is left
+as it was: there the search, not the bound, dominates on every problem measured.
 
 Both searches are exact, so values stay optimal; ``stats["bound_choice"]`` says what ran
 (``exact`` = the previous choice directly, ``cheap`` = the MDP bound finished,
@@ -48,11 +52,15 @@ CHEAP_MIN_SECONDS = 0.05
 def predicted_bound_floats(
     model: RhoDecPOMDP, b0: np.ndarray, horizon: int, limit: int, stop_at: float | None = None
 ) -> tuple[int, float]:
-    """``(n, floats)``: the exact bound's backups at the root (counted up to ``limit``) and
-    their predicted cost n·|A|·|Z|·|S| (module docstring)."""
-    n = count_backups(model, b0, horizon, limit, stop_at)
-    per = model.n_joint_actions * model.n_joint_observations * model.n_states
-    return n, float(n) * per
+    """``(n, floats)``: the distinct beliefs the MPOMDP bound backs up at the root (counted up
+    to ``limit``; the nominal tree's size only where it stays under ``limit`` anyway) and
+    their predicted cost n·|A|·|Z|·|S|·(|A| + 1) (module docstring)."""
+    A, Z = model.n_joint_actions, model.n_joint_observations
+    terminal = bool(model.alpha) and model.objective.terminal
+    depth = max(0, horizon - 1 if terminal else horizon - 2)
+    nominal = sum((A * Z) ** d for d in range(depth + 1))
+    n = count_backups(model, b0, horizon, max(1, min(limit, nominal - 1)), stop_at)
+    return n, float(n) * A * Z * model.n_states * (A + 1)
 
 
 def solve_auto(
@@ -76,16 +84,19 @@ def solve_auto(
     """
     start = time.perf_counter()
     planner.backups_hint = None
-    choice = "exact"
-    try:
-        n, floats = predicted_bound_floats(
-            model, b0, horizon, limit, None if deadline is None else start + float(deadline)
-        )
-    except DeadlineReached:
-        n, floats = -1, 0.0
-    if n >= 0:
-        planner.backups_hint = (id(model), horizon, n)
-    if n >= 0 and not model.alpha and floats > CHEAP_FIRST_FLOATS and horizon >= 3:
+    choice, floats = "exact", 0.0
+    A, Z, S = model.n_joint_actions, model.n_joint_observations, model.n_states
+    nominal = 1 + A * Z  # the root and its children: the tree's smallest part that counts
+    if (horizon >= 3 and not model.alpha and nominal * A * Z * S * (A + 1) > CHEAP_FIRST_FLOATS
+            and planner.heuristic_for(horizon, model.n_agents) == "mpomdp"):
+        try:
+            n, floats = predicted_bound_floats(
+                model, b0, horizon, limit, None if deadline is None else start + float(deadline)
+            )
+            planner.backups_hint = (id(model), horizon, n)
+        except DeadlineReached:
+            floats = 0.0
+    if floats > CHEAP_FIRST_FLOATS:
         budget = max(CHEAP_MIN_SECONDS, CHEAP_SHARE * floats * SECONDS_PER_FLOAT)
         if deadline is not None:
             budget = min(budget, CHEAP_SHARE * float(deadline))

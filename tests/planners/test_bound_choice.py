@@ -12,14 +12,20 @@ from rhodec_mav.planners import MAAStar, bound_choice, solve
 from rhodec_mav.planners.bound_choice import predicted_bound_floats
 from rhodec_mav.planners.bounds import count_backups
 
+
+def _mpomdp_when_auto(self: MAAStar, horizon: int, n_agents: int) -> str:
+    return "mpomdp" if self.heuristic == "auto" else self.heuristic
+
+
 PUBLISHED = {(r.problem, r.horizon): r.value for r in benchmark_values() if r.discount == 1}
 
 
 def test_prediction_is_backups_times_update_size() -> None:
     m = benchmark_model("dectiger")
     n, floats = predicted_bound_floats(m, m.b0, 4, 1 << 20)
-    assert n == count_backups(m, m.b0, 4, 1 << 20)
-    assert floats == n * m.n_joint_actions * m.n_joint_observations * m.n_states
+    A, Z = m.n_joint_actions, m.n_joint_observations
+    assert n <= count_backups(m, m.b0, 4, 1 << 20) == 1 + A * Z + (A * Z) ** 2  # nominal
+    assert 1 <= n and floats == n * A * Z * m.n_states * (A + 1)
 
 
 def test_cheap_bound_is_not_used_where_the_exact_one_is_cheap() -> None:
@@ -36,6 +42,7 @@ def test_cheap_bound_is_not_used_where_the_exact_one_is_cheap() -> None:
 def test_cheap_first_finishes_optimal(problem: str, horizon: int,
                                       monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(bound_choice, "CHEAP_FIRST_FLOATS", 0)  # every bound "costly"
+    monkeypatch.setattr(MAAStar, "heuristic_for", _mpomdp_when_auto)
     monkeypatch.setattr(bound_choice, "CHEAP_MIN_SECONDS", 60.0)
     sol = solve(MAAStar(), benchmark_model(problem, discount=1.0), horizon)
     assert sol.stats["bound_choice"] == "cheap" and sol.stats["heuristic"] == "mdp"
@@ -48,6 +55,7 @@ def test_a_stalled_cheap_search_escalates_and_stays_optimal(
     problem: str, horizon: int, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.setattr(bound_choice, "CHEAP_FIRST_FLOATS", 0)
+    monkeypatch.setattr(MAAStar, "heuristic_for", _mpomdp_when_auto)
     monkeypatch.setattr(bound_choice, "CHEAP_MIN_SECONDS", 1e-4)
     monkeypatch.setattr(bound_choice, "SECONDS_PER_FLOAT", 1e-15)  # no time for the cheap one
     sol = solve(MAAStar(), benchmark_model(problem, discount=1.0), horizon)
