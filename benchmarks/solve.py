@@ -66,6 +66,11 @@ def load(problem: str, discount: float):  # noqa: ANN201
         return mav_tracking_model(
             topology=parts[1], objective=objective, mav_positions=spread_positions(n_mavs)
         )
+    if problem.startswith("fireFighting"):
+        from rhodec_mav.domains.fire_fighting import fire_fighting
+
+        n, h, f = (int(x) for x in problem.split("_")[1:4])
+        return fire_fighting(n, h, f, positions=problem.endswith("_pos"))
     from rhodec_mav.domains.benchmarks import benchmark_model
 
     return benchmark_model(problem, discount=discount)
@@ -83,6 +88,24 @@ VARIANTS = {
     "one-stage": dict(heuristic="qbg", two_stage=False),
     "no-delay": dict(heuristic="qbg", delayed=False),
 }
+#: Issue #18's side-by-side run (min of 3, same machine): MADP's GMAA*-ICE ``Overall`` s in its
+#: fastest configuration per point, and rhodec's whole-process and solve seconds then.
+MADP_ISSUE18 = {
+    ("dectiger", 4): ("0.06", "0.21", "0.018"),
+    ("dectiger", 5): ("0.20", "0.20", "0.018"),
+    ("dectiger", 6): ("12.8", "0.23", "0.037"),
+    ("broadcastChannel", 6): ("0.04", "0.24", "0.019"),
+    ("broadcastChannel", 7): ("0.04", "0.22", "0.021"),
+    ("recycling", 5): ("0.05", "0.20", "0.024"),
+    ("recycling", 6): ("0.04", "0.23", "0.027"),
+    ("GridSmall", 4): ("3.15", "0.30", "0.096"),
+    ("GridSmall", 5): ("out of memory", "0.54", "0.305"),
+    ("fireFighting_2_3_3_pos", 2): ("0.79", "8.14", "0.036"),
+    ("fireFighting_2_3_3_pos", 3): ("1.48", "7.65", "0.216"),
+    ("fireFighting_2_3_3_pos", 4): ("26.5", "8.36", "1.19"),
+}
+#: The 432-state fire-fighting file (MADP's size and layout), built and written once.
+FIRE_POINTS = [("fireFighting_2_3_3_pos", 1.0, h, None) for h in (2, 3, 4)]
 #: The C++ MADP toolbox's GMAA*-ICE on this machine type (Q computation plus planning, best
 #: heuristic), as given in issue #3 — context only, not measured in this run.
 MADP_REFERENCE = {
@@ -177,8 +200,29 @@ def cli_target(problem: str) -> str | None:
     the MAV points (a mission, not a file of the suite)."""
     if problem.startswith("mav_"):
         return None
+    if problem.startswith("fireFighting"):
+        return fire_file(problem)
     path = SHARED / f"{problem}.dpomdp"
     return str(path) if path.is_file() else problem
+
+
+_FIRE_FILES: dict[str, str] = {}
+
+
+def fire_file(problem: str) -> str:
+    """A fire-fighting model written in MADP's sparse layout to a temporary file."""
+    if problem not in _FIRE_FILES:
+        import tempfile
+
+        from rhodec_mav.domains.dpomdp import dumps_dpomdp
+        from rhodec_mav.domains.fire_fighting import reward_by_next_state
+
+        model = load(problem, 1.0)
+        text = dumps_dpomdp(model, form="sparse", reward_next=reward_by_next_state(model))
+        path = Path(tempfile.mkdtemp(prefix="rhodec-solve-")) / f"{problem}.dpomdp"
+        path.write_text(text)
+        _FIRE_FILES[problem] = str(path)
+    return _FIRE_FILES[problem]
 
 
 def whole_process(
@@ -224,11 +268,11 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="only points with horizon <= 4")
     ap.add_argument(
         "--suite",
-        choices=("published", "mav"),
+        choices=("published", "mav", "madp"),
         default="published",
         help="published: benchmark_values.tsv + the paper's MAV values (default); "
         "mav: the MAV domain with 2, 3, 4 MAVs, objectives paper and final, "
-        "h = 2..6 until a horizon does not finish",
+        "h = 2..6 until a horizon does not finish; madp: the points of issue #18's MADP table",
     )
     ap.add_argument(
         "--brute-force-limit",
@@ -245,7 +289,9 @@ def main() -> int:
     from rhodec_mav.domains.benchmarks import benchmark_values
 
     points = [(r.problem, r.discount, r.horizon, r.value) for r in benchmark_values()]
-    points += MAV_POINTS
+    points += FIRE_POINTS + MAV_POINTS
+    if args.suite == "madp":
+        points = [p for p in points if (p[0], p[2]) in MADP_ISSUE18 and p[1] == 1]
     if args.suite == "mav":
         points = [
             (
@@ -272,6 +318,7 @@ def main() -> int:
     print(header)
     print("-" * len(header))
     dead: set[tuple[str, float, str]] = set()
+    summary: list[str] = []
     for problem, disc, h, published in points:
         values = []
         for variant in variants:
@@ -320,8 +367,19 @@ def main() -> int:
                 f"{ratio:>15} {ref:>7}",
                 flush=True,
             )
+            madp = MADP_ISSUE18.get((problem, h)) if disc == 1 else None
+            if madp is not None and variant == variants[0]:
+                summary.append(f"| {problem} h{h} | {madp[0]} | {whole} | {med:.3f} | "
+                               f"{madp[1]} | {madp[2]} | {ok} |")
         if values and max(values) - min(values) > 1e-6:
             print(f"{'':17} VARIANTS DISAGREE: {values}")
+    if summary:
+        print(f"\nIssue #18's MADP column beside this run ({variants[0]}; process = whole "
+              "`rhodec-gcs solve FILE --horizon H`, min of the runs; solve = median):\n")
+        print("| point | MADP Overall s (issue) | process s | solve s | issue: process s | "
+              "issue: solve s | optimal |")
+        print("|---|---|---|---|---|---|---|")
+        print("\n".join(summary))
     return 0
 
 

@@ -105,7 +105,7 @@ def parse_dpomdp(text: str, source: str = "<string>", *, strict: bool = True) ->
 
 
 #: Largest .dpomdp file read (bytes), checked before reading (``/dev/zero`` is refused).
-MAX_DPOMDP_BYTES = 64 * 1024 * 1024
+MAX_DPOMDP_BYTES = 256 * 1024 * 1024
 
 
 def read_dpomdp_text(path: Path) -> str:

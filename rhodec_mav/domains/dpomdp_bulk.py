@@ -49,6 +49,9 @@ def last_wins(keys: np.ndarray) -> np.ndarray:
     """Positions of the last occurrence of each distinct key, in increasing order."""
     if len(keys) < 2 or bool((keys[1:] > keys[:-1]).all()):
         return np.arange(len(keys))  # increasing: every key occurs once (files in order)
+    ordered = np.sort(keys)
+    if bool((ordered[1:] != ordered[:-1]).all()):
+        return np.arange(len(keys))  # distinct
     rev = keys[::-1]
     _, first = np.unique(rev, return_index=True)
     return np.sort(len(keys) - 1 - first)
@@ -239,23 +242,22 @@ def reduce_rewards(
     if c.any():
         w[c] = np.einsum("ij,ij->i", T[a[c], s[c], :], O[a[c], :, y[c]])
     mass = np.einsum("ast,at->as", T, osum)  # (A, S)
-    touched = np.unique(pair)
+    count = np.bincount(pair, minlength=S * A)
+    touched = np.flatnonzero(count)
     total = np.bincount(pair, weights=(r - b) * w, minlength=S * A)
     ta, ts = touched % A, touched // A
     value = base[touched] * mass[ta, ts] + total[touched]
     # constant blocks: every record equal to the base, or one value covering every cell
-    rmin = np.full(S * A, np.inf)
-    rmax = np.full(S * A, -np.inf)
-    np.minimum.at(rmin, pair, r)
-    np.maximum.at(rmax, pair, r)
-    count = np.bincount(pair, minlength=S * A)
+    r0 = np.zeros(S * A)
+    r0[pair] = r  # one record's value per pair
+    differs = np.bincount(pair, weights=(r != r0[pair]), minlength=S * A)
     cells = np.array([S * Z, S, Z])
     pair_kind = np.zeros(S * A, dtype=np.int64)
     pair_kind[pair] = kind
-    same = rmin[touched] == rmax[touched]
+    same = differs[touched] == 0
     covers = count[touched] == cells[pair_kind[touched]]
-    const_value = np.where(rmin[touched] == base[touched], base[touched], rmin[touched])
-    constant = same & ((rmin[touched] == base[touched]) | covers)
+    const_value = np.where(r0[touched] == base[touched], base[touched], r0[touched])
+    constant = same & ((r0[touched] == base[touched]) | covers)
     R[ts, ta] = np.where(constant, const_value, value)
     detail: dict[tuple[int, int], tuple[float, tuple[np.ndarray, ...]]] = {}
     varying = touched[~constant]

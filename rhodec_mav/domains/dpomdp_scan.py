@@ -90,6 +90,7 @@ def factorize(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     into a table of about 2·k² slots, or a binary search when there are many."""
     n = len(key)
     codes: np.ndarray | None = None
+    heads = None  # positions that start a run of equal keys (each distinct key has one)
     if n and int(key.max()) < _DIRECT:
         present = np.zeros(int(key.max()) + 1, dtype=bool)
         present[key] = True
@@ -102,7 +103,8 @@ def factorize(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             runs = np.empty(n, dtype=bool)  # every distinct key starts a run
             runs[0] = True
             np.not_equal(key[1:], key[:-1], out=runs[1:])
-            u = _distinct(key[runs])
+            heads = np.flatnonzero(runs)
+            u = _distinct(key[heads])
         else:
             u = key.copy()
         if 0 < len(u) <= _HASHED:
@@ -118,7 +120,10 @@ def factorize(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if codes is None:
             codes = np.searchsorted(u, key)
     rep = np.empty(len(u), dtype=np.int64)
-    rep[codes] = np.arange(n)
+    if heads is None:
+        rep[codes] = np.arange(n)
+    else:
+        rep[codes[heads]] = heads
     return codes, rep
 
 
