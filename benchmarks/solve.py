@@ -266,6 +266,7 @@ def main() -> int:
         help="comma-separated planner variants (default: all but mdp)",
     )
     ap.add_argument("--quick", action="store_true", help="only points with horizon <= 4")
+    ap.add_argument("--no-mav", action="store_true", help="leave out the MAV domain's points")
     ap.add_argument(
         "--suite",
         choices=("published", "mav", "madp"),
@@ -306,6 +307,8 @@ def main() -> int:
         ]
     if args.quick:
         points = [p for p in points if p[2] <= 4]
+    if args.no_mav:
+        points = [p for p in points if not p[0].startswith("mav_")]
     header = (
         f"{'problem':17} {'disc':>4} {'h':>2} {'variant':>10} {'value':>13} {'ok':>3} "
         f"{'nodes':>7} {'median s':>9} {'process s':>9} {'runs':>4} {'vs brute force':>15} "
