@@ -29,9 +29,11 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -206,14 +208,17 @@ def cli_target(problem: str) -> str | None:
     return str(path) if path.is_file() else problem
 
 
+#: The children's environment: bytecode cached (an installed package has its __pycache__;
+#: with PYTHONDONTWRITEBYTECODE every module would be compiled at every start-up), in
+#: PYTHONPYCACHEPREFIX so that nothing is written into the tree (as benchmarks/startup.py).
+ENV = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+ENV["PYTHONPYCACHEPREFIX"] = str(Path(tempfile.gettempdir()) / "rhodec-startup-pycache")
 _FIRE_FILES: dict[str, str] = {}
 
 
 def fire_file(problem: str) -> str:
     """A fire-fighting model written in MADP's sparse layout to a temporary file."""
     if problem not in _FIRE_FILES:
-        import tempfile
-
         from rhodec_mav.domains.dpomdp import dumps_dpomdp
         from rhodec_mav.domains.fire_fighting import reward_by_next_state
 
@@ -239,10 +244,11 @@ def whole_process(
         "--json", "--discount", repr(float(discount)), "--heuristic", str(options["heuristic"]),
     ]
     best, value = float("inf"), float("nan")
+    subprocess.run(cmd, capture_output=True, timeout=limit, env=ENV)  # warm-up: the caches
     for _ in range(repeat):
         t0 = time.perf_counter()
         try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=limit)
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=limit, env=ENV)
         except subprocess.TimeoutExpired:
             return "timeout"
         took = time.perf_counter() - t0
