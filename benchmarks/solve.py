@@ -244,7 +244,10 @@ def whole_process(
         "--json", "--discount", repr(float(discount)), "--heuristic", str(options["heuristic"]),
     ]
     best, value = float("inf"), float("nan")
-    subprocess.run(cmd, capture_output=True, timeout=limit, env=ENV)  # warm-up: the caches
+    try:
+        subprocess.run(cmd, capture_output=True, timeout=limit, env=ENV)  # warm-up: the caches
+    except subprocess.TimeoutExpired:
+        return "timeout"
     for _ in range(repeat):
         t0 = time.perf_counter()
         try:
