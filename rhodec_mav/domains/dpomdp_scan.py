@@ -11,8 +11,10 @@ what made reading slow, so :class:`TextScan` does it over the whole text with Nu
   key — its bytes packed 8 to a ``uint64`` word, words combined by factorising — so the
   distinct field texts (hundreds) are resolved by the parser once each and every entry gets
   its index by one fancy-index lookup per field;
-* the values of all candidates are converted by Python's ``float`` in one ``map`` over the
-  value fields (exactly what the line-by-line reader does per entry);
+* the value fields get exact keys the same way and each distinct value text is converted
+  by Python's ``float`` once (exactly what the line-by-line reader does per entry);
+* lines of numbers (vector and matrix rows) are split into tokens and converted in bulk the
+  same way (:meth:`TextScan.numbers`);
 * every other line is kept as a text line ``(line number, content)`` for the parser's
   general path, exactly as the line-by-line reader would see it (comment cut, stripped,
   blank lines dropped).
@@ -21,7 +23,7 @@ A candidate whose fields do not resolve to single items (or ``*`` where the read
 path allows it: s' and z of ``R``), or whose value is not a number, goes back to the text
 lines. The parser applies the scalar entries in file order between its general entries
 (:class:`BulkEntries`). Whenever the shortcut could change the outcome — a text the byte
-scan does not cover (line separators other than ``\\n`` / ``\\r\\n``), a scalar entry
+scan does not cover (line separators other than ``\\n`` / ``\\r\\n``, a NUL), a scalar entry
 inside the header or inside the data lines of a general entry, or any error — the parser
 reads the text again line by line (:class:`BulkFallback`), so results and error messages
 are the line-by-line reader's.
