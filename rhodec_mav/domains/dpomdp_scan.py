@@ -380,12 +380,13 @@ class TextScan:
             lo = self._lo[ci[sel]]
             for f, kind in enumerate(kinds):
                 st, en = marks[lo + f] + 1, marks[lo + f + 1]
-                st = st + ((pad[st] == 32) & (st < en))
-                en = en - ((pad[en - 1] == 32) & (en > st))
-                fits = en - st <= _MAX_FIELD
-                if not fits.all():
+                st += pad[st] == 32  # one outer blank trimmed on each side ...
+                en -= pad[en - 1] == 32
+                np.maximum(en, st, out=en)  # ... of a field that is not all blank
+                if int((en - st).max(initial=0)) > _MAX_FIELD:
+                    fits = en - st <= _MAX_FIELD
                     ok &= fits
-                    st, en = np.where(fits, st, en), en
+                    st = np.where(fits, st, en)
                 codes, rep = self.bytes.keys(st, en)
                 table = np.array(
                     [resolve(kind, self.data[st[r] : en[r]].decode("utf-8")) for r in rep.tolist()],
