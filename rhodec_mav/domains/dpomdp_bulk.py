@@ -199,10 +199,11 @@ def reduce_rewards(
         base[pair[keep]] = r[keep]
         full_seq[pair[keep]] = seq[keep]
     R.reshape(-1)[:] = base
-    live = ~full & (seq > full_seq[pair])
-    if not live.any():
-        return R, {}
-    a, s, x, y, r, pair = (v[live] for v in (a, s, x, y, r, pair))
+    if full_seq.max() >= 0:  # records before a pair's last plain entry are void
+        live = ~full & (seq > full_seq[pair])
+        if not live.any():
+            return R, {}
+        a, s, x, y, r, pair = (v[live] for v in (a, s, x, y, r, pair))
     kind = np.where(x < 0, 2, np.where(y < 0, 1, 0))  # 0 cell, 1 row (all z), 2 column
     # pairs with several kinds: expand their rows and columns into cells
     kinds_of_pair = np.zeros((S * A, 3), dtype=bool)
@@ -230,7 +231,8 @@ def reduce_rewards(
         pair = s * A + a
     key = (pair * 3 + kind) * ((S + 1) * (Z + 1)) + (x + 1) * (Z + 1) + (y + 1)
     keep = last_wins(key)
-    a, s, x, y, r, kind, pair = (v[keep] for v in (a, s, x, y, r, kind, pair))
+    if len(keep) < len(key):  # drop the overwritten records
+        a, s, x, y, r, kind, pair = (v[keep] for v in (a, s, x, y, r, kind, pair))
     b = base[pair]
     osum = O.sum(axis=2)  # (A, S')
     w = np.empty(len(a))

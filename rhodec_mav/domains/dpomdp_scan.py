@@ -91,6 +91,8 @@ def factorize(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     directly; else the distinct keys (few, usually) get a collision-free multiplicative hash
     into a table of about 2·k² slots, or a binary search when there are many."""
     n = len(key)
+    if n and key[0] == key[-1] and bool((key == key[0]).all()):  # one key (a "*" column)
+        return np.zeros(n, dtype=np.int64), np.zeros(1, dtype=np.int64)
     codes: np.ndarray | None = None
     heads = None  # positions that start a run of equal keys (each distinct key has one)
     if n and int(key.max()) < _DIRECT:
