@@ -7,6 +7,7 @@ eclipse-zenoh). The rest are extras::
     [gcs]          filterpy      the ground station's Kalman filter (sector-tracking missions)
     [experiments]  matplotlib, scipy   the paper's figures and tables (rhodec-gcs experiment)
     [secure]       cryptography  the zenoh TLS demo configuration (rhodec_mav.runtime.secure)
+    [dask]         dask, distributed   experiment sweeps on a Dask cluster (--executor dask)
     [all]          all of the above
 
 Modules that a base command imports load these packages lazily through
@@ -24,9 +25,10 @@ __all__ = ["EXTRAS", "MissingExtra", "require_extra"]
 #: extra → the top-level modules it provides.
 EXTRAS: dict[str, tuple[str, ...]] = {
     "mavsdk": ("mavsdk",),
-    "gcs": ("filterpy",),
+    "gcs": ("filterpy", "threadpoolctl"),
     "experiments": ("matplotlib", "scipy"),
     "secure": ("cryptography",),
+    "dask": ("dask", "distributed"),
 }
 
 

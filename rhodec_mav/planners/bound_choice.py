@@ -104,7 +104,8 @@ def solve_auto(
             "mdp", clustering=planner.clustering, incremental=planner.incremental,
             two_stage=planner.two_stage, delayed=planner.delayed,
             lagrangian=planner.lagrangian, memory_mb=planner.memory_mb,
-            max_children=planner.max_children,
+            max_children=planner.max_children, structured=planner.structured,
+            blas_threads=None,  # the planner's own solve has set the BLAS pool
         )
         sol = cheap._solve(model, horizon, b0, budget, incumbent)
         if sol.stats.get("stopped") == "optimal":
