@@ -27,9 +27,11 @@ for variants without a command-line flag; ``DIFFERS`` if its value is not the so
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import multiprocessing as mp
 import os
+import shutil
 import statistics
 import subprocess
 import sys
@@ -224,7 +226,9 @@ def fire_file(problem: str) -> str:
 
         model = load(problem, 1.0)
         text = dumps_dpomdp(model, form="sparse", reward_next=reward_by_next_state(model))
-        path = Path(tempfile.mkdtemp(prefix="rhodec-solve-")) / f"{problem}.dpomdp"
+        tmp = tempfile.mkdtemp(prefix="rhodec-solve-")
+        atexit.register(shutil.rmtree, tmp, True)
+        path = Path(tmp) / f"{problem}.dpomdp"
         path.write_text(text)
         _FIRE_FILES[problem] = str(path)
     return _FIRE_FILES[problem]
