@@ -25,6 +25,8 @@ from collections.abc import Iterator, Mapping
 
 import numpy as np
 
+from rhodec_mav.domains.dpomdp_format import DPOMDPError, _is_number
+
 #: A character that cannot occur in a number of the format.
 _NOT_NUMERIC = re.compile(r"[^0-9eE+\-.\s]")
 
@@ -45,6 +47,11 @@ def floats(tokens: list[str]) -> np.ndarray | None:
 
 def last_wins(keys: np.ndarray) -> np.ndarray:
     """Positions of the last occurrence of each distinct key, in increasing order."""
+    if len(keys) < 2 or bool((keys[1:] > keys[:-1]).all()):
+        return np.arange(len(keys))  # increasing: every key occurs once (files in order)
+    ordered = np.sort(keys)
+    if bool((ordered[1:] != ordered[:-1]).all()):
+        return np.arange(len(keys))  # distinct
     rev = keys[::-1]
     _, first = np.unique(rev, return_index=True)
     return np.sort(len(keys) - 1 - first)
@@ -192,10 +199,11 @@ def reduce_rewards(
         base[pair[keep]] = r[keep]
         full_seq[pair[keep]] = seq[keep]
     R.reshape(-1)[:] = base
-    live = ~full & (seq > full_seq[pair])
-    if not live.any():
-        return R, {}
-    a, s, x, y, r, pair = (v[live] for v in (a, s, x, y, r, pair))
+    if full_seq.max() >= 0:  # records before a pair's last plain entry are void
+        live = ~full & (seq > full_seq[pair])
+        if not live.any():
+            return R, {}
+        a, s, x, y, r, pair = (v[live] for v in (a, s, x, y, r, pair))
     kind = np.where(x < 0, 2, np.where(y < 0, 1, 0))  # 0 cell, 1 row (all z), 2 column
     # pairs with several kinds: expand their rows and columns into cells
     kinds_of_pair = np.zeros((S * A, 3), dtype=bool)
@@ -223,7 +231,8 @@ def reduce_rewards(
         pair = s * A + a
     key = (pair * 3 + kind) * ((S + 1) * (Z + 1)) + (x + 1) * (Z + 1) + (y + 1)
     keep = last_wins(key)
-    a, s, x, y, r, kind, pair = (v[keep] for v in (a, s, x, y, r, kind, pair))
+    if len(keep) < len(key):  # drop the overwritten records
+        a, s, x, y, r, kind, pair = (v[keep] for v in (a, s, x, y, r, kind, pair))
     b = base[pair]
     osum = O.sum(axis=2)  # (A, S')
     w = np.empty(len(a))
@@ -235,25 +244,22 @@ def reduce_rewards(
     if c.any():
         w[c] = np.einsum("ij,ij->i", T[a[c], s[c], :], O[a[c], :, y[c]])
     mass = np.einsum("ast,at->as", T, osum)  # (A, S)
-    touched = np.unique(pair)
-    total = np.zeros(S * A)
-    np.add.at(total, pair, (r - b) * w)
+    count = np.bincount(pair, minlength=S * A)
+    touched = np.flatnonzero(count)
+    total = np.bincount(pair, weights=(r - b) * w, minlength=S * A)
     ta, ts = touched % A, touched // A
     value = base[touched] * mass[ta, ts] + total[touched]
     # constant blocks: every record equal to the base, or one value covering every cell
-    rmin = np.full(S * A, np.inf)
-    rmax = np.full(S * A, -np.inf)
-    np.minimum.at(rmin, pair, r)
-    np.maximum.at(rmax, pair, r)
-    count = np.zeros(S * A, dtype=np.int64)
-    np.add.at(count, pair, 1)
+    r0 = np.zeros(S * A)
+    r0[pair] = r  # one record's value per pair
+    differs = np.bincount(pair, weights=(r != r0[pair]), minlength=S * A)
     cells = np.array([S * Z, S, Z])
     pair_kind = np.zeros(S * A, dtype=np.int64)
     pair_kind[pair] = kind
-    same = rmin[touched] == rmax[touched]
+    same = differs[touched] == 0
     covers = count[touched] == cells[pair_kind[touched]]
-    const_value = np.where(rmin[touched] == base[touched], base[touched], rmin[touched])
-    constant = same & ((rmin[touched] == base[touched]) | covers)
+    const_value = np.where(r0[touched] == base[touched], base[touched], r0[touched])
+    constant = same & ((r0[touched] == base[touched]) | covers)
     R[ts, ta] = np.where(constant, const_value, value)
     detail: dict[tuple[int, int], tuple[float, tuple[np.ndarray, ...]]] = {}
     varying = touched[~constant]
@@ -287,7 +293,10 @@ class ScalarEntries:
     the general entries (:meth:`take`).
     """
 
-    def __init__(self, body: list[tuple[int, str]], resolve) -> None:  # noqa: ANN001
+    def __init__(
+        self, body: list[tuple[int, str]], resolve, source: str, value_names: Mapping[str, str]  # noqa: ANN001
+    ) -> None:
+        self.body, self.source, self.value_names = body, source, value_names
         parts = [text.split(":") for _, text in body]
         n = len(parts)
         self.fast = np.zeros(n, dtype=bool)
@@ -332,10 +341,23 @@ class ScalarEntries:
         k = int(np.searchsorted(self._general, i))
         return int(self._general[k]) if k < len(self._general) else len(self.fast)
 
-    def take(self, key: str, upto: int) -> tuple[np.ndarray, list[str], np.ndarray]:
+    def take(self, key: str, upto: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The not yet applied fast ``key`` entries before body index ``upto``:
-        (ids (k, n), value strings, body indices)."""
+        (ids (k, n), values, line numbers); a value that is not a number raises
+        :class:`DPOMDPError` at the first such entry."""
         lo = self.done[key]
         hi = int(np.searchsorted(self.index[key], upto))
         self.done[key] = max(lo, hi)
-        return self.ids[key][:, lo:hi], self.values[key][lo:hi], self.index[key][lo:hi]
+        values, where = self.values[key][lo:hi], self.index[key][lo:hi]
+        v = floats(values) if values else np.zeros(0)
+        if v is None:
+            for tok, b in zip(values, where.tolist(), strict=True):
+                if not _is_number(tok):
+                    no, text = self.body[b]
+                    raise DPOMDPError(
+                        self.source, no,
+                        f"{text!r}: the {self.value_names[key]}: {tok!r} is not a number",
+                    )
+        assert v is not None
+        nos = np.array([self.body[b][0] for b in where.tolist()], dtype=np.int64)
+        return self.ids[key][:, lo:hi], v, nos
