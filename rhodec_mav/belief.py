@@ -5,6 +5,12 @@
 
 A history of probability zero (η = 0) has no posterior: :func:`update` reports it instead of
 dividing by zero.
+
+A factored model (``model.factored``: O[a, s', z] = Π_i O_i[a, s', z_i]) is filtered from
+its factors: P(s' | b, a) = Σ_s b(s) T[a, s, s'] first, then J[z, s'] = P(s') Π_i O_i[a, s', z_i]
+(:func:`rhodec_mav.factored.expand_observations`) — neither the joint O nor the kernel
+TO[a, s, z, s'] is built, and the |S|-fold contraction runs over |S'| columns, not |Z|·|S'|.
+A joint model is filtered with the kernel TO exactly as before.
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from rhodec_mav.factored import expand_observations
 from rhodec_mav.model import RhoDecPOMDP
 
 
@@ -30,6 +37,14 @@ def predict_joint(
     Returns ``J[..., z, s']``; ``J.sum(-1)`` is η(z | b, a) and ``J / η`` is τ(b, a, z).
     """
     beliefs = np.asarray(beliefs, dtype=float)
+    if model.factored:
+        if np.ndim(joint_action) == 0:
+            a = int(joint_action)
+            P = beliefs @ model.T[a]  # [..., s']
+            return expand_observations(P, [F[a] for F in model.factors_zt])
+        acts = np.asarray(joint_action)
+        P = np.einsum("...s,...st->...t", beliefs, model.T[acts])
+        return expand_observations(P, [F[acts] for F in model.factors_zt])
     TO = model.TO  # [a, s, z, s']
     if np.ndim(joint_action) == 0:
         return np.einsum("...s,szt->...zt", beliefs, TO[int(joint_action)])
@@ -40,8 +55,37 @@ def predict_all(model: RhoDecPOMDP, beliefs: np.ndarray) -> np.ndarray:
     """P(z, s' | b, a) for every joint action: ``beliefs[n, s]`` → ``J[n, a, z, s']``."""
     beliefs = np.atleast_2d(np.asarray(beliefs, dtype=float))
     A, S, Z = model.n_joint_actions, model.n_states, model.n_joint_observations
+    if model.factored:
+        P = (beliefs @ _flat_T(model)).reshape(beliefs.shape[0], A, S)  # [n, a, s']
+        return expand_observations(P, model.factors_zt)
     flat = model.TO.transpose(1, 0, 2, 3).reshape(S, A * Z * S)
     return (beliefs @ flat).reshape(beliefs.shape[0], A, Z, S)
+
+
+def _flat_T(model: RhoDecPOMDP) -> np.ndarray:  # noqa: N802 - tensor name
+    """T as ``[s, (a, s')]`` for one matmul over every joint action (cached on the model)."""
+    flat = model.__dict__.get("_flat_T")
+    if flat is None:
+        S = model.n_states
+        flat = np.ascontiguousarray(model.T.transpose(1, 0, 2).reshape(S, -1))
+        flat.setflags(write=False)
+        object.__setattr__(model, "_flat_T", flat)
+    return flat  # type: ignore[no-any-return]
+
+
+def successor_mass(model: RhoDecPOMDP, masses: np.ndarray, joint_action: int) -> np.ndarray:
+    """P(θz, s') rows for masses ``M[..., s]`` under one joint action: ``[..., Z·S']``.
+
+    Row-wise J[z, s'] = Σ_s M[s] T[a, s, s'] O[a, s', z], flattened (z major, s' minor),
+    the layout of ``M @ TO[a].reshape(S, Z·S)`` (which a joint model still uses).
+    """
+    a = int(joint_action)
+    if model.factored:
+        P = masses @ model.T[a]
+        J = expand_observations(P, [F[a] for F in model.factors_zt])
+        return J.reshape(*J.shape[:-2], -1)
+    S, Z = model.n_states, model.n_joint_observations
+    return masses @ model.TO[a].reshape(S, Z * S)
 
 
 def observation_probability(
@@ -76,8 +120,17 @@ def update(
     With ``strict`` (default) an observation of probability zero raises
     :class:`ZeroProbabilityHistory`; otherwise its posterior row is all zeros and ``eta`` is 0.
     """
-    J = predict_joint(model, beliefs, joint_action)  # [..., z, s']
     z = np.asarray(joint_observation)
+    if model.factored:
+        Jz = _observed_mass(model, np.asarray(beliefs, dtype=float), joint_action, z)
+        post, eta = normalise(Jz)
+        if strict and np.any(eta <= 0.0):
+            raise ZeroProbabilityHistory(
+                "observation has probability zero under the belief and action given; "
+                "the history is impossible under the model"
+            )
+        return post, eta
+    J = predict_joint(model, beliefs, joint_action)  # [..., z, s']
     if z.ndim == 0:
         Jz = J[..., int(z), :]
     else:
@@ -89,6 +142,21 @@ def update(
             "the history is impossible under the model"
         )
     return post, eta
+
+
+def _observed_mass(
+    model: RhoDecPOMDP, beliefs: np.ndarray, joint_action: int | np.ndarray, z: np.ndarray
+) -> np.ndarray:
+    """P(z, s' | b, a) for the observed joint z only (factored model): [..., s']."""
+    acts = np.asarray(joint_action)
+    if acts.ndim == 0:
+        P = beliefs @ model.T[int(acts)]
+    else:
+        P = np.einsum("...s,...st->...t", beliefs, model.T[acts])
+    parts = np.unravel_index(z, model.n_observations)
+    for F, zi in zip(model.O_factors or (), parts, strict=True):
+        P = P * F[acts, :, zi]  # advanced indices first: [..., s']
+    return P
 
 
 def filter_history(

@@ -11,6 +11,9 @@ Index conventions (every tensor, everywhere in the package):
   files load unchanged.
 * ``T[a, s, s']  = P(s' | s, a)``            shape (|A|, |S|, |S|)
 * ``O[a, s', z]  = P(z | s', a)``            shape (|A|, |S|, |Z|)
+* ``O_factors[i][a, s', z_i]`` = P(z_i | s', a) when the agents' observations are
+  independent given (s', a): O = Π_i O_i (:mod:`rhodec_mav.factored`); the joint O is then
+  not stored (``model.O`` materialises it on demand, within ``MAX_JOINT_ENTRIES``)
 * ``R[s, a]``     state-action reward        shape (|S|, |A|)
 * ``b0[s]``       initial joint belief       shape (|S|,)
 
@@ -33,8 +36,13 @@ from enum import StrEnum
 
 import numpy as np
 
+from rhodec_mav.factored import factor_joint, factors_t, joint_from_factors
+
 #: Tolerance on probability rows: |Σ − 1| above it is an error; below it the row is kept.
 PROBABILITY_TOLERANCE = 1e-5
+#: Most entries a lazily materialised joint tensor (O of a factored model, and the kernel
+#: TO) may have; asking for a bigger one is a ModelError naming the size.
+MAX_JOINT_ENTRIES = 1 << 25
 
 
 class ModelError(ValueError):
@@ -191,13 +199,17 @@ class RhoDecPOMDP:
 
     Tensors (validated and stored read-only as float64):
         T[a, s, s'] = P(s' | s, a); O[a, s', z] = P(z | s', a); R[s, a]; b0[s].
+    A factored model is given ``O=None`` and ``O_factors[i][a, s', z_i]`` = P(z_i | s', a)
+    (O = Π_i O_i): it stores only the factors; ``model.O`` and ``model.TO`` are then built
+    on first use (ModelError past ``MAX_JOINT_ENTRIES``), and the package's hot paths never
+    ask for them (:attr:`factored`, :mod:`rhodec_mav.belief`).
     ``n_actions[i]`` = |A_i|, ``n_observations[i]`` = |Z_i|; joint indices last agent fastest.
     ``alpha`` and ``uncertainty`` define ρ(b, a) = Σ_s R(s,a) b(s) − α g(b);
     ``objective`` which g terms enter the value (module docstring).
     """
 
     T: np.ndarray
-    O: np.ndarray  # noqa: E741 - the paper's name
+    O: np.ndarray | None = field(repr=False)  # noqa: E741 - the paper's name
     R: np.ndarray
     b0: np.ndarray
     n_actions: tuple[int, ...]
@@ -210,6 +222,7 @@ class RhoDecPOMDP:
     state_names: tuple[str, ...] | None = None
     action_names: tuple[tuple[str, ...], ...] | None = None
     observation_names: tuple[tuple[str, ...], ...] | None = None
+    O_factors: tuple[np.ndarray, ...] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -235,13 +248,30 @@ class RhoDecPOMDP:
             return arr
 
         T = as_array(self.T, "T")
-        O = as_array(self.O, "O")  # noqa: E741
+        factors = None
+        if self.O_factors is not None:
+            factors = tuple(as_array(f, f"O_factors[{i}]") for i, f in enumerate(self.O_factors))
+            O = None  # noqa: E741 - the factors are the model; a joint O given is ignored
+        elif self.O is None:
+            raise ModelError("give the observation model: O[a, s', z] or O_factors")
+        else:
+            O = as_array(self.O, "O")  # noqa: E741
         R = as_array(self.R, "R")
         b0 = as_array(self.b0, "b0")
         if T.ndim != 3 or T.shape[0] != A or T.shape[1] != T.shape[2]:
             raise ModelError(f"T has shape {T.shape}, expected (|A|={A}, |S|, |S|) as T[a, s, s']")
         S = T.shape[1]
-        if O.shape != (A, S, Z):
+        if factors is not None:
+            if len(factors) != len(n_obs):
+                raise ModelError(f"O_factors has {len(factors)} factors for {len(n_obs)} agents")
+            for i, f in enumerate(factors):
+                if f.shape != (A, S, n_obs[i]):
+                    raise ModelError(
+                        f"O_factors[{i}] has shape {f.shape}, expected (|A|={A}, |S|={S}, "
+                        f"|Z_{i}|={n_obs[i]}) as O_i[a, s', z_i]"
+                    )
+                check_distribution(f, f"O_factors[{i}]", ("a", "s'"))
+        elif O.shape != (A, S, Z):
             raise ModelError(
                 f"O has shape {O.shape}, expected (|A|={A}, |S|={S}, |Z|={Z}) as O[a, s', z]"
             )
@@ -250,7 +280,8 @@ class RhoDecPOMDP:
         if b0.shape != (S,):
             raise ModelError(f"b0 has shape {b0.shape}, expected (|S|={S},)")
         check_distribution(T, "T", ("a", "s"))
-        check_distribution(O, "O", ("a", "s'"))
+        if O is not None:
+            check_distribution(O, "O", ("a", "s'"))
         check_distribution(b0, "b0", ())
         if not (0.0 < float(self.discount) <= 1.0):
             raise ModelError(f"discount must be in (0, 1], got {self.discount}")
@@ -258,10 +289,19 @@ class RhoDecPOMDP:
             raise ModelError(f"alpha must be a finite number ≥ 0, got {self.alpha}")
         if not isinstance(self.uncertainty, Uncertainty):
             set_(self, "uncertainty", custom_uncertainty(self.uncertainty))  # type: ignore[arg-type]
-        for arr in (T, O, R, b0):
+        for arr in (T, R, b0, *(factors or (O,))):
             arr.setflags(write=False)
         set_(self, "T", T)
-        set_(self, "O", O)
+        if factors is None:
+            set_(self, "O", O)
+        else:
+            # not stored: __getattr__ materialises O on first use (the hot paths never do)
+            object.__delattr__(self, "O")
+            set_(self, "O_factors", factors)
+            zt = factors_t(factors)
+            for f in zt:
+                f.setflags(write=False)
+            set_(self, "_factors_zt", zt)
         set_(self, "R", R)
         set_(self, "b0", b0)
         set_(self, "discount", float(self.discount))
@@ -289,10 +329,35 @@ class RhoDecPOMDP:
                     for i, (names, k) in enumerate(zip(self.observation_names, n_obs, strict=True))
                 ),
             )
-        # T[a, s, s'] O[a, s', z] -> TO[a, s, z, s'] = P(s', z | s, a), the filter's kernel.
-        TO = np.einsum("ast,atz->aszt", T, O)
-        TO.setflags(write=False)
-        set_(self, "_TO", TO)
+        # TO[a, s, z, s'], the joint filter's kernel, is built on first use (__getattr__)
+
+    def __getattr__(self, name: str) -> object:
+        """Lazily materialised joint tensors: ``O`` of a factored model, and ``_TO``."""
+        d = self.__dict__
+        if name == "O" and d.get("O_factors") is not None:
+            fs = d["O_factors"]
+            self._joint_size_check(
+                "O[a, s', z]", fs[0].shape[0] * fs[0].shape[1] * math.prod(f.shape[2] for f in fs)
+            )
+            O = joint_from_factors(fs)  # noqa: E741
+            O.setflags(write=False)
+            object.__setattr__(self, "O", O)
+            return O
+        if name == "_TO" and "T" in d:
+            T, O = d["T"], self.O  # noqa: E741
+            # T[a, s, s'] O[a, s', z] -> TO[a, s, z, s'] = P(s', z | s, a)
+            TO = np.einsum("ast,atz->aszt", T, O)
+            TO.setflags(write=False)
+            object.__setattr__(self, "_TO", TO)
+            return TO
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def _joint_size_check(self, what: str, entries: int) -> None:
+        if entries > MAX_JOINT_ENTRIES:
+            raise ModelError(
+                f"{self.name}: the joint {what} would have {entries:.4g} entries, more than "
+                f"{MAX_JOINT_ENTRIES}; this model is factored (O_factors) — use the factors"
+            )
 
     # ---- sizes -------------------------------------------------------------------------
     @property
@@ -309,12 +374,48 @@ class RhoDecPOMDP:
 
     @property
     def n_joint_observations(self) -> int:
-        return self.O.shape[2]
+        return math.prod(self.n_observations)
+
+    @property
+    def factored(self) -> bool:
+        """True if the observation model is stored per agent (``O_factors``)."""
+        return self.O_factors is not None
+
+    @property
+    def factors_zt(self) -> tuple[np.ndarray, ...]:
+        """The factors as ``F_i[a, z_i, s']`` (contiguous; factored models only)."""
+        return self._factors_zt  # type: ignore[attr-defined,no-any-return]
 
     @property
     def TO(self) -> np.ndarray:  # noqa: N802 - tensor name
-        """TO[a, s, z, s'] = T[a, s, s'] · O[a, s', z] = P(s', z | s, a)."""
-        return self._TO  # type: ignore[attr-defined]
+        """TO[a, s, z, s'] = T[a, s, s'] · O[a, s', z] = P(s', z | s, a), built on first use."""
+        if "_TO" not in self.__dict__:
+            S = self.n_states
+            self._joint_size_check("kernel TO[a, s, z, s']",
+                                   self.n_joint_actions * S * self.n_joint_observations * S)
+        return self._TO  # type: ignore[attr-defined,no-any-return]
+
+    def observation_likelihood(self, joint_action: int, observations: Sequence[int]) -> np.ndarray:
+        """O[a, :, z] over s' for joint action ``a`` and individual observations z_1..z_n."""
+        a = int(joint_action)
+        if not self.factored:
+            return self.O[a, :, self.joint_observation(observations)]  # type: ignore[index]
+        fs = self.O_factors
+        assert fs is not None
+        out = np.array(fs[0][a, :, int(observations[0])], dtype=float)
+        for f, z in zip(fs[1:], observations[1:], strict=True):
+            out = out * f[a, :, int(z)]
+        return out
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the arrays the model holds now (T, O or its factors, R, b0, and the
+        joint kernel TO / joint O if they have been materialised)."""
+        d = self.__dict__
+        arrays = [self.T, self.R, self.b0, *(self.O_factors or ())]
+        arrays += [d[k] for k in ("O", "_TO") if k in d]
+        arrays += list(d.get("_factors_zt", ()))
+        return int(sum(a.nbytes for a in arrays))
 
     # ---- joint index helpers -----------------------------------------------------------
     def joint_action(self, actions: Sequence[int]) -> int:
@@ -400,8 +501,23 @@ class RhoDecPOMDP:
 
     # ---- variants ----------------------------------------------------------------------
     def replace(self, **changes: object) -> RhoDecPOMDP:
-        """A copy with some fields changed (re-validated), e.g. ``model.replace(b0=b)``."""
-        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
+        """A copy with some fields changed (re-validated), e.g. ``model.replace(b0=b)``.
+
+        A factored model stays factored (its joint O is not built) unless ``O`` is given; an
+        ``O`` given drops the factors (and ``O_factors`` given drops the joint O)."""
+        kept = {"T", "O", "O_factors", "R", "n_actions", "n_observations"}.isdisjoint(changes)
+        if "O" in changes and "O_factors" not in changes:
+            changes["O_factors"] = None
+        elif self.factored and "O" not in changes:
+            changes["O"] = None
+        elif "O_factors" in changes and "O" not in changes:
+            changes["O"] = None
+        init = {f.name: self.__dict__.get(f.name) for f in dataclasses.fields(self) if f.init}
+        init.update(changes)
+        out = RhoDecPOMDP(**init)  # type: ignore[arg-type]
+        if kept and "_hash" in self.__dict__:
+            object.__setattr__(out, "_hash", self.__dict__["_hash"])
+        return out
 
     def describe(self) -> str:
         return (
@@ -420,13 +536,57 @@ def model_hash(model: RhoDecPOMDP) -> str:
     machine hash alike. The settings a command can override (``b0``, ``discount``, ``alpha``,
     ``uncertainty``, ``objective``) and the names are not part of it: a policy file records
     them beside the hash.
+
+    A factored model hashes the bytes of the joint O it stands for (built one joint action
+    at a time, never whole), so its hash is the joint model's; past ``MAX_JOINT_ENTRIES``
+    joint entries it hashes its factors instead (a different, equally stable, fingerprint).
+    A model made from a joint one by :func:`factor_observations` keeps the joint one's hash.
     """
+    cached = model.__dict__.get("_hash")
+    if cached is not None:
+        return str(cached)
     h = hashlib.sha256()
     h.update(json.dumps([list(model.n_actions), list(model.n_observations)]).encode())
-    for arr in (model.T, model.O, model.R):
+    A, S, Z = model.n_joint_actions, model.n_states, model.n_joint_observations
+    for key in ("T", "O", "R"):
+        if key == "O" and model.factored and "O" not in model.__dict__:
+            fs = model.O_factors
+            assert fs is not None
+            if A * S * Z <= MAX_JOINT_ENTRIES:
+                h.update(json.dumps([A, S, Z]).encode())
+                for a in range(A):
+                    part = joint_from_factors([f[a] for f in fs])
+                    h.update(np.ascontiguousarray(part, dtype="<f8").tobytes())
+            else:
+                h.update(b"factored")
+                for f in fs:
+                    h.update(json.dumps(list(f.shape)).encode())
+                    h.update(np.ascontiguousarray(f, dtype="<f8").tobytes())
+            continue
+        arr = model.O if key == "O" else getattr(model, key)
         h.update(json.dumps(list(arr.shape)).encode())
         h.update(np.ascontiguousarray(arr, dtype="<f8").tobytes())
-    return h.hexdigest()
+    digest = h.hexdigest()
+    object.__setattr__(model, "_hash", digest)
+    return digest
+
+
+def factor_observations(model: RhoDecPOMDP, tol: float = 1e-12) -> RhoDecPOMDP:
+    """The model with its observations stored per agent if its joint O factors (to ``tol``
+    in every entry, :func:`~rhodec_mav.factored.factor_joint`), else the model itself.
+
+    The factored model keeps the joint model's :func:`model_hash`. One agent, or a model
+    already factored, is returned unchanged.
+    """
+    if model.factored or model.n_agents < 2:
+        return model
+    factors = factor_joint(model.O, model.n_observations, tol)  # type: ignore[arg-type]
+    if factors is None:
+        return model
+    digest = model_hash(model)
+    out = model.replace(O_factors=factors)
+    object.__setattr__(out, "_hash", digest)
+    return out
 
 
 def check_distribution(P: np.ndarray, what: str, axes: tuple[str, ...]) -> None:

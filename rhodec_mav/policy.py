@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rhodec_mav.belief import successor_mass
 from rhodec_mav.model import Objective, RhoDecPOMDP, model_hash
 
 POLICY_SCHEMA_VERSION = 1
@@ -406,10 +407,9 @@ def propagate(model: RhoDecPOMDP, p: np.ndarray, actions: np.ndarray) -> np.ndar
     flat_p = p.reshape(-1, S)
     flat_a = actions.reshape(-1)
     out = np.empty((flat_p.shape[0], Z * S))
-    kernel = model.TO.reshape(model.n_joint_actions, S, Z * S)
     for a in np.unique(flat_a):
         rows = flat_a == a
-        out[rows] = flat_p[rows] @ kernel[a]
+        out[rows] = successor_mass(model, flat_p[rows], int(a))
     out = out.reshape(*lead, *model.n_observations, S)
     # [P, H1..Hn, Z1..Zn, S] -> [P, H1, Z1, ..., Hn, Zn, S]
     order = [0]
@@ -521,8 +521,10 @@ def simulate_episodes(
                 total -= gamma**t * float(model.belief_cost(b, normalised=True))
             s = sampling.next_state(model, s, a, ep_seed, t + 1)
             z_ind = sampling.observations(model, s, a, ep_seed, t + 1)
-            joint = model.TO[a, :, model.joint_observation(z_ind), :]
-            nb = b @ joint
+            if model.factored:
+                nb = (b @ model.T[a]) * model.observation_likelihood(a, z_ind)
+            else:
+                nb = b @ model.TO[a, :, model.joint_observation(z_ind), :]
             b = nb / nb.sum()
             for i, z in enumerate(z_ind):
                 hist[i].append(z)

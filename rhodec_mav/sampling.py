@@ -68,6 +68,9 @@ def observations(
     model: RhoDecPOMDP, next_state_: int, joint_action: int, seed: int, step: int
 ) -> tuple[int, ...]:
     """(z^1, …, z^n) at step ``step`` given s_step and a_{step−1}, one stream per agent."""
+    if model.factored:  # independent given (s', a): each agent from its own factor
+        return tuple(draw(F[joint_action, next_state_], stream(seed, step, i))
+                     for i, F in enumerate(model.O_factors or ()))
     dist = model.O[joint_action, next_state_].reshape(model.n_observations)  # [z1, ..., zn]
     chosen: list[int] = []
     for i in range(model.n_agents):

@@ -10,7 +10,8 @@ and observes a perceived location z_i ∈ {0..L−1}.
   σ_j(d) = σ_{j,0}·2^(d/d_{j,0}), (d_{j,0}, σ_{j,0}) from Table I per status; when two or
   more MAVs use radar, every radar uses the interference row. The density is evaluated at
   the L integer positions and normalised; the MAVs' observations are independent given s'
-  and the joint action.
+  and the joint action, so the model stores them per MAV, O_i[a, s', z_i] (``O_factors``;
+  the joint O = Π_i O_i is never built unless asked for).
 * R(s, a) = Σ_i [a_i = radar]·(−radar_cost − [hostile]·penalty(d_i)), penalty(0) = 1,
   penalty(1) = 0.1, else 0. ρ = R·b − α g(b), α = 1, g = entropy (bits).
 """
@@ -210,9 +211,12 @@ def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: obj
     n_actions = (2,) * n
     n_obs = (L,) * n
     A, Z = 2**n, L**n
-    if A * S * (S + Z) > MAX_TENSOR_ENTRIES:
-        raise ModelError(f"{n} MAVs and {L} locations need |A|·|S|·(|S| + |Z|) = "
-                         f"{A * S * (S + Z):.3g} probabilities, more than {MAX_TENSOR_ENTRIES}")
+    # the observations are stored per MAV (O_i[a, s', z_i]), the joint O never: T plus the
+    # factors are what the limit bounds (the joint model needed A·S·(S + Z))
+    if A * S * (S + n * L) > MAX_TENSOR_ENTRIES:
+        raise ModelError(f"{n} MAVs and {L} locations need |A|·|S|·(|S| + Σ_i |Z_i|) = "
+                         f"{A * S * (S + n * L):.3g} probabilities, more than "
+                         f"{MAX_TENSOR_ENTRIES}")
 
     T1 = np.zeros((S, S))
     for status in (0, 1):
@@ -220,38 +224,38 @@ def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: obj
         T1[blk, blk] = transition_matrix(L, params.p_stay[status], params.topology)
     T = np.broadcast_to(T1, (A, S, S)).copy()
 
-    O = np.zeros((A, S, Z))  # noqa: E741
+    factors = [np.zeros((A, S, L)) for _ in range(n)]
     R = np.zeros((S, A))
+    cache: dict[tuple[str, int, int, int], np.ndarray] = {}
     for a in range(A):
         acts = np.unravel_index(a, n_actions)
         n_radar = int(sum(1 for x in acts if x == RADAR))
         for s in range(S):
             status, loc = divmod(s, L)
-            per_mav = []
             for i, act in enumerate(acts):
                 mode = (
                     "camera"
                     if act == CAMERA
                     else ("radar_interference" if n_radar >= 2 else "radar")
                 )
-                d0, s0 = params.sensor[mode][status]
+                key = (mode, status, loc, i)
                 d = abs(loc - positions[i])
-                per_mav.append(sensor_distribution(L, loc, sensor_sigma(s0, d, d0)))
+                if key not in cache:
+                    d0, s0 = params.sensor[mode][status]
+                    cache[key] = sensor_distribution(L, loc, sensor_sigma(s0, d, d0))
+                factors[i][a, s] = cache[key]
                 if act == RADAR:
                     R[s, a] -= params.radar_cost
                     if status == 1:
                         di = int(round(d))
                         if abs(d - di) < 1e-9 and di < len(params.hostile_penalty):
                             R[s, a] -= params.hostile_penalty[di]
-            joint = per_mav[0]
-            for p in per_mav[1:]:
-                joint = np.multiply.outer(joint, p)
-            O[a, s] = joint.reshape(-1)
     b0 = uniform_location_belief(L, params.p_neutral)
     locs = [f"l{k + 1}" for k in range(L)]
     return RhoDecPOMDP(
         T=T,
-        O=O,
+        O=None,
+        O_factors=tuple(factors),
         R=R,
         b0=b0,
         n_actions=n_actions,

@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from rhodec_mav.belief import successor_mass
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.errors import DeadlineReached
 from rhodec_mav.policy import JointPolicy, LocalPolicy
@@ -69,12 +70,11 @@ def _children(model: RhoDecPOMDP, M: np.ndarray, joint: np.ndarray, agent: int,
     N, R, S = M.shape
     Z = model.n_joint_observations
     out = np.empty((N, R, Z * S))
-    kernel = model.TO.reshape(model.n_joint_actions, S, Z * S)
     for a in np.unique(joint):
         if stop_at is not None and time.perf_counter() > stop_at:
             raise DeadlineReached
         rows = np.flatnonzero(joint == a)
-        out[:, rows] = M[:, rows] @ kernel[a]
+        out[:, rows] = successor_mass(model, M[:, rows], int(a))
     others = [j for j in range(n) if j != agent]
     hist = [model.n_observations[j] ** t for j in others]
     out = out.reshape(N, *hist, *model.n_observations, S)
