@@ -289,19 +289,21 @@ class RhoDecPOMDP:
             raise ModelError(f"alpha must be a finite number ≥ 0, got {self.alpha}")
         if not isinstance(self.uncertainty, Uncertainty):
             set_(self, "uncertainty", custom_uncertainty(self.uncertainty))  # type: ignore[arg-type]
-        for arr in (T, R, b0, *(factors or (O,))):
+        for arr in (T, R, b0, *((O,) if factors is None else ())):
             arr.setflags(write=False)
         set_(self, "T", T)
         if factors is None:
             set_(self, "O", O)
         else:
-            # not stored: __getattr__ materialises O on first use (the hot paths never do)
+            # not stored: __getattr__ materialises O on first use (the hot paths never do).
+            # The factors are held once, as F_i[a, z_i, s'] (contiguous, the layout the
+            # filter multiplies with); O_factors[i][a, s', z_i] are views of them.
             object.__delattr__(self, "O")
-            set_(self, "O_factors", factors)
             zt = factors_t(factors)
             for f in zt:
                 f.setflags(write=False)
             set_(self, "_factors_zt", zt)
+            set_(self, "O_factors", tuple(np.swapaxes(f, -1, -2) for f in zt))
         set_(self, "R", R)
         set_(self, "b0", b0)
         set_(self, "discount", float(self.discount))
@@ -412,9 +414,8 @@ class RhoDecPOMDP:
         """Bytes of the arrays the model holds now (T, O or its factors, R, b0, and the
         joint kernel TO / joint O if they have been materialised)."""
         d = self.__dict__
-        arrays = [self.T, self.R, self.b0, *(self.O_factors or ())]
-        arrays += [d[k] for k in ("O", "_TO") if k in d]
-        arrays += list(d.get("_factors_zt", ()))
+        arrays = [self.T, self.R, self.b0, *d.get("_factors_zt", ())]
+        arrays += [d[k] for k in ("O", "_TO", "_flat_T") if k in d]
         return int(sum(a.nbytes for a in arrays))
 
     # ---- joint index helpers -----------------------------------------------------------

@@ -13,7 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from rhodec_mav.model import PROBABILITY_TOLERANCE, ModelError, RhoDecPOMDP, check_distribution
+from rhodec_mav.model import (
+    PROBABILITY_TOLERANCE,
+    ModelError,
+    RhoDecPOMDP,
+    check_distribution,
+    factor_observations,
+)
 
 HEADER_KEYS = ("agents", "discount", "values", "states", "start", "actions", "observations")
 _HEADER_ORDER = ", ".join(HEADER_KEYS)
@@ -135,9 +141,14 @@ class ParsedDPOMDP:
         name: str | None = None,
         alpha: float = 0.0,
         discount: float | None = None,
+        factor: bool = True,
         **kwargs: Any,
     ) -> RhoDecPOMDP:
         """Validate and build the :class:`RhoDecPOMDP` (``discount`` overrides the file's).
+
+        With ``factor`` (default) a joint O that factors over the agents to 1e-12 in every
+        entry is stored per agent (:func:`~rhodec_mav.model.factor_observations`; the model
+        keeps the joint model's hash); otherwise, or if it does not factor, it stays joint.
 
         ``kwargs`` go to :class:`RhoDecPOMDP` (``uncertainty``, ``objective``). Raises
         :class:`DPOMDPError` located at the line that last set an invalid row.
@@ -157,7 +168,7 @@ class ParsedDPOMDP:
         except ModelError as exc:
             raise DPOMDPError(self.source, self.start_line or None, str(exc)) from None
         try:
-            return RhoDecPOMDP(
+            model = RhoDecPOMDP(
                 T=self.T,
                 O=self.O,
                 R=self.R,
@@ -174,3 +185,5 @@ class ParsedDPOMDP:
             )
         except ModelError as exc:
             raise DPOMDPError(self.source, None, str(exc)) from exc
+        # observations independent given (s', a), exactly to 1e-12: stored per agent
+        return factor_observations(model) if factor else model

@@ -605,16 +605,16 @@ def sector_tracking_model(
     D = detection_probabilities(params, inside, F)  # [k, a1, a2, s]
     n, S = params.n_sectors, grid.n**2
     A = n * n
-    # O[a, s', z] with a = a1·n + a2, z = z1·2 + z2.
+    # O[a, s', z] = O1[a, s', z1]·O2[a, s', z2] with a = a1·n + a2, z = z1·2 + z2: stored
+    # as the two factors (the observers detect independently given s' and a)
     p1 = D[0].reshape(A, S)
     p2 = D[1].reshape(A, S)
     O1 = np.stack([1.0 - p1, p1], axis=-1)  # [a, s', z1]
     O2 = np.stack([1.0 - p2, p2], axis=-1)
-    O = (O1[..., :, None] * O2[..., None, :]).reshape(A, S, 4)  # noqa: E741 - the paper's name
     T = np.broadcast_to(M, (A, S, S))
     names = tuple(f"x{ix}y{iy}" for ix in range(grid.n) for iy in range(grid.n))
     model = RhoDecPOMDP(
-        T=T, O=O, R=np.zeros((S, A)), b0=b0, n_actions=(n, n), n_observations=(2, 2),
+        T=T, O=None, O_factors=(O1, O2), R=np.zeros((S, A)), b0=b0, n_actions=(n, n), n_observations=(2, 2),
         alpha=params.alpha,
         uncertainty=_uncertainty(params.uncertainty, params.entropy_base),
         objective=Objective.parse(params.objective), name="sector_tracking",

@@ -103,6 +103,10 @@ def certified_bound(
 
     b = np.asarray(b0, dtype=float)[None]
     per_backup = model.n_joint_actions * model.n_joint_observations * model.n_states
+    if per_backup > max_floats:  # not even one backup at b0 fits: its closed form (MDP leaves)
+        from rhodec_mav.planners.closed_bounds import root_backup_bound
+
+        return root_backup_bound(model, b0, horizon), "tree(depth=1) + mdp, closed form"
     # always: one exact backup at b0 over MDP leaves (|A|·|Z|·|S| floats), then tighter ones
     # while time is left; every one is admissible, so the smallest is kept
     best, name = tree_bound(model, b0, horizon, 1 if horizon > 1 else 0, 0), "tree(depth=1) + mdp"
