@@ -210,7 +210,7 @@ def mav_tracking_model(params: MAVTrackingParams | None = None, **overrides: obj
     S = 2 * L
     n_actions = (2,) * n
     n_obs = (L,) * n
-    A, Z = 2**n, L**n
+    A = 2**n
     # the observations are stored per MAV (O_i[a, s', z_i]), the joint O never: T plus the
     # factors are what the limit bounds (the joint model needed A·S·(S + Z))
     if A * S * (S + n * L) > MAX_TENSOR_ENTRIES:

@@ -614,7 +614,8 @@ def sector_tracking_model(
     T = np.broadcast_to(M, (A, S, S))
     names = tuple(f"x{ix}y{iy}" for ix in range(grid.n) for iy in range(grid.n))
     model = RhoDecPOMDP(
-        T=T, O=None, O_factors=(O1, O2), R=np.zeros((S, A)), b0=b0, n_actions=(n, n), n_observations=(2, 2),
+        T=T, O=None, O_factors=(O1, O2), R=np.zeros((S, A)), b0=b0, n_actions=(n, n),
+        n_observations=(2, 2),
         alpha=params.alpha,
         uncertainty=_uncertainty(params.uncertainty, params.entropy_base),
         objective=Objective.parse(params.objective), name="sector_tracking",

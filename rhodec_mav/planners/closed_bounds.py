@@ -10,7 +10,8 @@ leaves that are *linear* in the belief — the MDP bound V̂_k(b) = Σ_s b(s) U_
 
 so the bound "one exact backup at b0 over MDP leaves" is
 
-    V̂_h(b0) = max_a [ Σ_s R(s,a) b0(s) − α·[per-step]·g(b0) + γ Σ_s b0(s) Σ_{s'} T[a,s,s'] U_{h−1}(s') ]
+    V̂_h(b0) = max_a [ Σ_s R(s,a) b0(s) − α·[per-step]·g(b0)
+                       + γ Σ_s b0(s) Σ_{s'} T[a,s,s'] U_{h−1}(s') ]
 
 at the cost of the MDP bound. It is admissible (an exact backup of an upper bound) and never
 above the plain MDP bound at b0 (g(b0) ≥ Σ_s b0(s) g(e_s), and the max over a is taken after
