@@ -516,8 +516,10 @@ class RhoDecPOMDP:
         init = {f.name: self.__dict__.get(f.name) for f in dataclasses.fields(self) if f.init}
         init.update(changes)
         out = RhoDecPOMDP(**init)  # type: ignore[arg-type]
-        if kept and "_hash" in self.__dict__:
-            object.__setattr__(out, "_hash", self.__dict__["_hash"])
+        if kept:  # same T, O, R: the hash and the joint tensors already built carry over
+            for key in ("_hash", "O", "_TO", "_flat_T"):
+                if key in self.__dict__ and key not in out.__dict__:
+                    object.__setattr__(out, key, self.__dict__[key])
         return out
 
     def describe(self) -> str:
@@ -572,12 +574,18 @@ def model_hash(model: RhoDecPOMDP) -> str:
     return digest
 
 
-def factor_observations(model: RhoDecPOMDP, tol: float = 1e-12) -> RhoDecPOMDP:
+def factor_observations(
+    model: RhoDecPOMDP, tol: float = 1e-12, *, keep_joint: bool = True
+) -> RhoDecPOMDP:
     """The model with its observations stored per agent if its joint O factors (to ``tol``
     in every entry, :func:`~rhodec_mav.factored.factor_joint`), else the model itself.
 
-    The factored model keeps the joint model's :func:`model_hash`. One agent, or a model
-    already factored, is returned unchanged.
+    The factored model keeps the joint model's :func:`model_hash`. With ``keep_joint``
+    (default) it also keeps the joint O it was given as its ``model.O`` (so whatever reads
+    ``O`` sees the very same numbers, bit for bit — the product of the factors may differ
+    from them in the last bits); the hot paths use the factors either way, and the kernel
+    TO is not built. ``keep_joint=False`` drops it (``model.O`` is then the product). One
+    agent, or a model already factored, is returned unchanged.
     """
     if model.factored or model.n_agents < 2:
         return model
@@ -587,6 +595,8 @@ def factor_observations(model: RhoDecPOMDP, tol: float = 1e-12) -> RhoDecPOMDP:
     digest = model_hash(model)
     out = model.replace(O_factors=factors)
     object.__setattr__(out, "_hash", digest)
+    if keep_joint:
+        object.__setattr__(out, "O", model.O)
     return out
 
 
