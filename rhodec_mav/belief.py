@@ -40,10 +40,10 @@ def predict_joint(
     if model.factored:
         if np.ndim(joint_action) == 0:
             a = int(joint_action)
-            P = beliefs @ model.T[a]  # [..., s']
+            P = model.transition_left(beliefs, a)  # [..., s']
             return expand_observations(P, [F[a] for F in model.factors_zt])
         acts = np.asarray(joint_action)
-        P = np.einsum("...s,...st->...t", beliefs, model.T[acts])
+        P = model.transition_left(beliefs, acts)
         return expand_observations(P, [F[acts] for F in model.factors_zt])
     TO = model.TO  # [a, s, z, s']
     if np.ndim(joint_action) == 0:
@@ -56,21 +56,10 @@ def predict_all(model: RhoDecPOMDP, beliefs: np.ndarray) -> np.ndarray:
     beliefs = np.atleast_2d(np.asarray(beliefs, dtype=float))
     A, S, Z = model.n_joint_actions, model.n_states, model.n_joint_observations
     if model.factored:
-        P = (beliefs @ _flat_T(model)).reshape(beliefs.shape[0], A, S)  # [n, a, s']
+        P = model.transition_left(beliefs)  # [n, a, s']
         return expand_observations(P, model.factors_zt)
     flat = model.TO.transpose(1, 0, 2, 3).reshape(S, A * Z * S)
     return (beliefs @ flat).reshape(beliefs.shape[0], A, Z, S)
-
-
-def _flat_T(model: RhoDecPOMDP) -> np.ndarray:  # noqa: N802 - tensor name
-    """T as ``[s, (a, s')]`` for one matmul over every joint action (cached on the model)."""
-    flat = model.__dict__.get("_flat_T")
-    if flat is None:
-        S = model.n_states
-        flat = np.ascontiguousarray(model.T.transpose(1, 0, 2).reshape(S, -1))
-        flat.setflags(write=False)
-        object.__setattr__(model, "_flat_T", flat)
-    return flat  # type: ignore[no-any-return]
 
 
 def successor_mass(model: RhoDecPOMDP, masses: np.ndarray, joint_action: int) -> np.ndarray:
@@ -81,7 +70,7 @@ def successor_mass(model: RhoDecPOMDP, masses: np.ndarray, joint_action: int) ->
     """
     a = int(joint_action)
     if model.factored:
-        P = masses @ model.T[a]
+        P = model.transition_left(masses, a)
         J = expand_observations(P, [F[a] for F in model.factors_zt])
         return J.reshape(*J.shape[:-2], -1)
     S, Z = model.n_states, model.n_joint_observations
@@ -149,10 +138,7 @@ def _observed_mass(
 ) -> np.ndarray:
     """P(z, s' | b, a) for the observed joint z only (factored model): [..., s']."""
     acts = np.asarray(joint_action)
-    if acts.ndim == 0:
-        P = beliefs @ model.T[int(acts)]
-    else:
-        P = np.einsum("...s,...st->...t", beliefs, model.T[acts])
+    P = model.transition_left(beliefs, int(acts) if acts.ndim == 0 else acts)
     parts = np.unravel_index(z, model.n_observations)
     for F, zi in zip(model.O_factors or (), parts, strict=True):
         P = P * F[acts, :, zi]  # advanced indices first: [..., s']

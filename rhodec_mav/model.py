@@ -37,9 +37,13 @@ from enum import StrEnum
 import numpy as np
 
 from rhodec_mav.factored import factor_joint, factors_t, joint_from_factors
+from rhodec_mav.sparse import SparseTransitions
 
 #: Tolerance on probability rows: |Σ − 1| above it is an error; below it the row is kept.
 PROBABILITY_TOLERANCE = 1e-5
+#: A dense T[a, s, s'] of at least this many entries is stored sparse (``T_sparse``, CSR in
+#: numpy) when that takes fewer bytes; smaller models keep the dense T.
+SPARSE_T_MIN_ENTRIES = 1 << 15
 #: Most entries a lazily materialised joint tensor (O of a factored model, and the kernel
 #: TO) may have; asking for a bigger one is a ModelError naming the size.
 MAX_JOINT_ENTRIES = 1 << 25
@@ -203,12 +207,16 @@ class RhoDecPOMDP:
     (O = Π_i O_i): it stores only the factors; ``model.O`` and ``model.TO`` are then built
     on first use (ModelError past ``MAX_JOINT_ENTRIES``), and the package's hot paths never
     ask for them (:attr:`factored`, :mod:`rhodec_mav.belief`).
+    Transitions may be given, or are stored when that is smaller (``SPARSE_T_MIN_ENTRIES``),
+    as ``T_sparse`` (:class:`~rhodec_mav.sparse.SparseTransitions`, ``T=None``); ``model.T``
+    is then built on first use, and the hot paths use :meth:`transition_left`,
+    :meth:`expected_next` and :meth:`transition_row` instead.
     ``n_actions[i]`` = |A_i|, ``n_observations[i]`` = |Z_i|; joint indices last agent fastest.
     ``alpha`` and ``uncertainty`` define ρ(b, a) = Σ_s R(s,a) b(s) − α g(b);
     ``objective`` which g terms enter the value (module docstring).
     """
 
-    T: np.ndarray
+    T: np.ndarray | None = field(repr=False)
     O: np.ndarray | None = field(repr=False)  # noqa: E741 - the paper's name
     R: np.ndarray
     b0: np.ndarray
@@ -223,6 +231,7 @@ class RhoDecPOMDP:
     action_names: tuple[tuple[str, ...], ...] | None = None
     observation_names: tuple[tuple[str, ...], ...] | None = None
     O_factors: tuple[np.ndarray, ...] | None = field(default=None, repr=False)
+    T_sparse: SparseTransitions | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -247,7 +256,17 @@ class RhoDecPOMDP:
                 raise ModelError(f"{what}{list(bad)} is {arr[bad]}, expected a finite number")
             return arr
 
-        T = as_array(self.T, "T")
+        sparse_T = self.T_sparse
+        if sparse_T is not None:
+            if not isinstance(sparse_T, SparseTransitions):
+                raise ModelError("T_sparse must be a rhodec_mav.sparse.SparseTransitions")
+            T = None
+            Sshape = sparse_T.shape
+        elif self.T is None:
+            raise ModelError("give the transitions: T[a, s, s'] or T_sparse")
+        else:
+            T = as_array(self.T, "T")
+            Sshape = T.shape
         factors = None
         if self.O_factors is not None:
             factors = tuple(as_array(f, f"O_factors[{i}]") for i, f in enumerate(self.O_factors))
@@ -258,9 +277,9 @@ class RhoDecPOMDP:
             O = as_array(self.O, "O")  # noqa: E741
         R = as_array(self.R, "R")
         b0 = as_array(self.b0, "b0")
-        if T.ndim != 3 or T.shape[0] != A or T.shape[1] != T.shape[2]:
-            raise ModelError(f"T has shape {T.shape}, expected (|A|={A}, |S|, |S|) as T[a, s, s']")
-        S = T.shape[1]
+        if len(Sshape) != 3 or Sshape[0] != A or Sshape[1] != Sshape[2]:
+            raise ModelError(f"T has shape {Sshape}, expected (|A|={A}, |S|, |S|) as T[a, s, s']")
+        S = Sshape[1]
         if factors is not None:
             if len(factors) != len(n_obs):
                 raise ModelError(f"O_factors has {len(factors)} factors for {len(n_obs)} agents")
@@ -279,7 +298,11 @@ class RhoDecPOMDP:
             raise ModelError(f"R has shape {R.shape}, expected (|S|={S}, |A|={A}) as R[s, a]")
         if b0.shape != (S,):
             raise ModelError(f"b0 has shape {b0.shape}, expected (|S|={S},)")
-        check_distribution(T, "T", ("a", "s"))
+        if T is not None:
+            check_distribution(T, "T", ("a", "s"))
+        else:
+            assert sparse_T is not None
+            _check_sparse(sparse_T)
         if O is not None:
             check_distribution(O, "O", ("a", "s'"))
         check_distribution(b0, "b0", ())
@@ -289,9 +312,17 @@ class RhoDecPOMDP:
             raise ModelError(f"alpha must be a finite number ≥ 0, got {self.alpha}")
         if not isinstance(self.uncertainty, Uncertainty):
             set_(self, "uncertainty", custom_uncertainty(self.uncertainty))  # type: ignore[arg-type]
-        for arr in (T, R, b0, *((O,) if factors is None else ())):
+        if T is not None and A * S * S >= SPARSE_T_MIN_ENTRIES:
+            candidate = SparseTransitions.from_dense(T)
+            if candidate.nbytes < T.nbytes:
+                sparse_T, T = candidate, None
+        for arr in (R, b0, *((O,) if factors is None else ()), *(() if T is None else (T,))):
             arr.setflags(write=False)
-        set_(self, "T", T)
+        if T is None:
+            object.__delattr__(self, "T")  # built on first use (__getattr__)
+            set_(self, "T_sparse", sparse_T)
+        else:
+            set_(self, "T", T)
         if factors is None:
             set_(self, "O", O)
         else:
@@ -345,8 +376,15 @@ class RhoDecPOMDP:
             O.setflags(write=False)
             object.__setattr__(self, "O", O)
             return O
-        if name == "_TO" and "T" in d:
-            T, O = d["T"], self.O  # noqa: E741
+        if name == "T" and d.get("T_sparse") is not None:
+            sp = d["T_sparse"]
+            self._joint_size_check("dense T[a, s, s']", math.prod(sp.shape))
+            T = sp.dense()
+            T.setflags(write=False)
+            object.__setattr__(self, "T", T)
+            return T
+        if name == "_TO" and "R" in d:
+            T, O = self.T, self.O  # noqa: E741
             # T[a, s, s'] O[a, s', z] -> TO[a, s, z, s'] = P(s', z | s, a)
             TO = np.einsum("ast,atz->aszt", T, O)
             TO.setflags(write=False)
@@ -368,11 +406,52 @@ class RhoDecPOMDP:
 
     @property
     def n_states(self) -> int:
-        return self.T.shape[1]
+        return int(self.R.shape[0])
 
     @property
     def n_joint_actions(self) -> int:
-        return self.T.shape[0]
+        return int(self.R.shape[1])
+
+    # ---- transitions (dense or sparse) -------------------------------------------------
+    def transition_left(self, beliefs: np.ndarray, joint_action: int | np.ndarray | None = None
+                        ) -> np.ndarray:
+        """P(s' | b, a) = Σ_s b(s) T[a, s, s'] for (unnormalised) beliefs ``B[..., s]``.
+
+        ``joint_action`` None: every joint action, ``P[..., a, s']``; an int: ``P[..., s']``;
+        an int array broadcastable to ``B.shape[:-1]``: one action per row, ``P[..., s']``.
+        Sparse T (``T_sparse``) is used as such, the dense T never built.
+        """
+        B = np.asarray(beliefs, dtype=float)
+        sp = self.T_sparse
+        if joint_action is None:
+            if sp is not None:
+                return sp.left_all(B)
+            flat = self.__dict__.get("_flat_T")
+            if flat is None:
+                S = self.n_states
+                flat = np.ascontiguousarray(self.T.transpose(1, 0, 2).reshape(S, -1))
+                flat.setflags(write=False)
+                object.__setattr__(self, "_flat_T", flat)
+            return (B @ flat).reshape(*B.shape[:-1], self.n_joint_actions, self.n_states)
+        if np.ndim(joint_action) == 0:
+            a = int(joint_action)  # type: ignore[arg-type]
+            return sp.left(B, a) if sp is not None else B @ self.T[a]
+        acts = np.asarray(joint_action)
+        if sp is not None:
+            return sp.left_each(B, acts)
+        return np.einsum("...s,...st->...t", B, self.T[acts])
+
+    def expected_next(self, values: np.ndarray) -> np.ndarray:
+        """Q[s, a] = Σ_{s'} T[a, s, s'] U[s'] for state values ``U[s']``."""
+        if self.T_sparse is not None:
+            return self.T_sparse.expect(values)
+        return np.einsum("ast,t->sa", self.T, values)
+
+    def transition_row(self, joint_action: int, state: int) -> np.ndarray:
+        """T[a, s, :] (dense vector over s')."""
+        if self.T_sparse is not None:
+            return self.T_sparse.row(joint_action, state)
+        return self.T[int(joint_action), int(state)]  # type: ignore[index,no-any-return]
 
     @property
     def n_joint_observations(self) -> int:
@@ -414,9 +493,10 @@ class RhoDecPOMDP:
         """Bytes of the arrays the model holds now (T, O or its factors, R, b0, and the
         joint kernel TO / joint O if they have been materialised)."""
         d = self.__dict__
-        arrays = [self.T, self.R, self.b0, *d.get("_factors_zt", ())]
-        arrays += [d[k] for k in ("O", "_TO", "_flat_T") if k in d]
-        return int(sum(a.nbytes for a in arrays))
+        arrays = [self.R, self.b0, *d.get("_factors_zt", ())]
+        arrays += [d[k] for k in ("T", "O", "_TO", "_flat_T") if k in d]
+        sp = self.T_sparse
+        return int(sum(a.nbytes for a in arrays)) + (0 if sp is None else sp.nbytes)
 
     # ---- joint index helpers -----------------------------------------------------------
     def joint_action(self, actions: Sequence[int]) -> int:
@@ -506,7 +586,14 @@ class RhoDecPOMDP:
 
         A factored model stays factored (its joint O is not built) unless ``O`` is given; an
         ``O`` given drops the factors (and ``O_factors`` given drops the joint O)."""
-        kept = {"T", "O", "O_factors", "R", "n_actions", "n_observations"}.isdisjoint(changes)
+        kept = {"T", "T_sparse", "O", "O_factors", "R", "n_actions",
+                "n_observations"}.isdisjoint(changes)
+        if "T" in changes and "T_sparse" not in changes:
+            changes["T_sparse"] = None
+        elif "T_sparse" in changes and "T" not in changes:
+            changes["T"] = None
+        elif self.T_sparse is not None and "T" not in changes:
+            changes["T"] = None
         if "O" in changes and "O_factors" not in changes:
             changes["O_factors"] = None
         elif self.factored and "O" not in changes:
@@ -517,7 +604,7 @@ class RhoDecPOMDP:
         init.update(changes)
         out = RhoDecPOMDP(**init)  # type: ignore[arg-type]
         if kept:  # same T, O, R: the hash and the joint tensors already built carry over
-            for key in ("_hash", "O", "_TO", "_flat_T"):
+            for key in ("_hash", "T", "O", "_TO", "_flat_T"):
                 if key in self.__dict__ and key not in out.__dict__:
                     object.__setattr__(out, key, self.__dict__[key])
         return out
@@ -552,6 +639,16 @@ def model_hash(model: RhoDecPOMDP) -> str:
     h.update(json.dumps([list(model.n_actions), list(model.n_observations)]).encode())
     A, S, Z = model.n_joint_actions, model.n_states, model.n_joint_observations
     for key in ("T", "O", "R"):
+        if key == "T" and model.T_sparse is not None and "T" not in model.__dict__:
+            h.update(json.dumps([A, S, S]).encode())
+            for a in range(A):  # the dense bytes, one joint action at a time
+                part = np.zeros((S, S))
+                sp = model.T_sparse
+                lo, hi = int(sp.indptr[a * S]), int(sp.indptr[(a + 1) * S])
+                rows = np.repeat(np.arange(S), np.diff(sp.indptr[a * S:(a + 1) * S + 1]))
+                part[rows, sp.indices[lo:hi]] = sp.data[lo:hi]
+                h.update(np.ascontiguousarray(part, dtype="<f8").tobytes())
+            continue
         if key == "O" and model.factored and "O" not in model.__dict__:
             fs = model.O_factors
             assert fs is not None
@@ -598,6 +695,18 @@ def factor_observations(
     if keep_joint:
         object.__setattr__(out, "O", model.O)
     return out
+
+
+def _check_sparse(sp: SparseTransitions) -> None:
+    """Raise ModelError unless every row of a sparse T is a distribution."""
+    if not np.all(np.isfinite(sp.data)):
+        raise ModelError("T_sparse has an entry that is not a finite number")
+    if np.any(sp.data < 0.0):
+        raise ModelError(f"T_sparse has a negative entry ({float(sp.data.min()):g})")
+    if np.any(np.diff(sp.indptr) == 0):
+        r = int(np.flatnonzero(np.diff(sp.indptr) == 0)[0])
+        raise ModelError(f"T[a={r // sp.shape[1]}, s={r % sp.shape[1]}, :] has no entries")
+    check_distribution(sp.row_sums()[..., None] * np.array([1.0]), "T", ("a", "s"))
 
 
 def check_distribution(P: np.ndarray, what: str, axes: tuple[str, ...]) -> None:

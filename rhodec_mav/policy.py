@@ -522,7 +522,7 @@ def simulate_episodes(
             s = sampling.next_state(model, s, a, ep_seed, t + 1)
             z_ind = sampling.observations(model, s, a, ep_seed, t + 1)
             if model.factored:
-                nb = (b @ model.T[a]) * model.observation_likelihood(a, z_ind)
+                nb = model.transition_left(b, a) * model.observation_likelihood(a, z_ind)
             else:
                 nb = b @ model.TO[a, :, model.joint_observation(z_ind), :]
             b = nb / nb.sum()

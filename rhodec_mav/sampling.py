@@ -61,7 +61,7 @@ def initial_state(model: RhoDecPOMDP, seed: int, b0: np.ndarray | None = None) -
 
 def next_state(model: RhoDecPOMDP, state: int, joint_action: int, seed: int, step: int) -> int:
     """s_step ~ T[a, s, ·] for the transition into step ``step`` (≥ 1)."""
-    return draw(model.T[joint_action, state], stream(seed, step, WORLD))
+    return draw(model.transition_row(joint_action, state), stream(seed, step, WORLD))
 
 
 def observations(

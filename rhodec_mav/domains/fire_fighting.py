@@ -191,7 +191,7 @@ def reward_by_next_state(model: RhoDecPOMDP) -> np.ndarray:
     """R(s, a, s') = −Σ_h f_h(s') as an (|A|, |S|, |S|) array, read from the state names."""
     levels = [sum(int(c) for c in name.split("_")[1]) for name in model.state_names or ()]
     r = -np.array(levels, dtype=float)
-    return np.broadcast_to(r, model.T.shape)
+    return np.broadcast_to(r, (model.n_joint_actions, model.n_states, model.n_states))
 
 
 def write_fire_fighting(

@@ -129,7 +129,7 @@ class MDPBound(Bound):
         m = self.model
         while len(self._U) <= k:
             prev = self._U[-1]
-            q = self._point_reward + m.discount * np.einsum("ast,t->as", m.T, prev)  # [A, S]
+            q = self._point_reward + m.discount * m.expected_next(prev).T  # [A, S]
             self._U.append(q.max(axis=0))
         return self._U[k]
 
@@ -140,7 +140,7 @@ class MDPBound(Bound):
                 return np.zeros((p.shape[0], self.model.n_joint_actions))
             # exact terminal term: needs the posterior beliefs
             return _exact_terminal_future(self, p)
-        return p @ np.einsum("ast,t->sa", self.model.T, self.U(k))
+        return p @ self.model.expected_next(self.U(k))
 
     def value(self, beliefs: np.ndarray, k: int) -> np.ndarray:
         return beliefs @ self.U(k)
@@ -482,7 +482,7 @@ class HybridBound(_WithExactPart):
     def future_mass(self, p: np.ndarray, k: int) -> np.ndarray:
         if k <= self.depth:
             return self.exact.future_mass(p, k)
-        return p @ np.einsum("ast,t->sa", self.model.T, self._far_bound().U(k - self.depth))
+        return p @ self.model.expected_next(self._far_bound().U(k - self.depth))
 
 
 #: Interpolations at most per backed-up level of :class:`GridBound` (M·|A|·|Z| for M

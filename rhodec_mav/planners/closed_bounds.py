@@ -45,5 +45,5 @@ def root_backup_bound(model: RhoDecPOMDP, b0: np.ndarray, horizon: int) -> float
     per_step = bool(model.alpha) and model.objective.per_step
     q = model.stage_reward(b[None], belief_term=per_step, normalised=True)[0]  # [A]
     U = MDPBound(model).U(horizon - 1)  # [S]
-    q = q + model.discount * (b @ np.einsum("ast,t->sa", model.T, U))
+    q = q + model.discount * (b @ model.expected_next(U))
     return float(q.max())

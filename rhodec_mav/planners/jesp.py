@@ -182,7 +182,7 @@ def greedy_policy(model: RhoDecPOMDP, horizon: int, b0: np.ndarray) -> JointPoli
     from rhodec_mav.planners.bounds import MDPBound
 
     U = MDPBound(model).U(horizon - 1)
-    q = np.asarray(b0) @ (model.R + model.discount * np.einsum("ast,t->sa", model.T, U))
+    q = np.asarray(b0) @ (model.R + model.discount * model.expected_next(U))
     return constant_policy(model, horizon, model.individual_actions(int(np.argmax(q))))
 
 

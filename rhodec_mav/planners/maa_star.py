@@ -640,7 +640,7 @@ class MAAStar:
         from rhodec_mav.policy import constant_policy, simulate
 
         U = MDPBound(model).U(h - 1)
-        q = np.asarray(b0) @ (model.R + model.discount * np.einsum("ast,t->sa", model.T, U))
+        q = np.asarray(b0) @ (model.R + model.discount * model.expected_next(U))
         a = int(np.argmax(q))
         policy = constant_policy(model, h, model.individual_actions(a))
         # evaluation propagates to the last stage, or one further for a terminal term
