@@ -35,6 +35,7 @@ from rhodec_mav.model import (
 from rhodec_mav.planners import JESP, BruteForce, MAAStar, solve
 from rhodec_mav.planners.bounds import BOUNDS, make_bound
 from rhodec_mav.policy import evaluate_batch, simulate
+from rhodec_mav.sparse import SparseTransitions
 from tests.conftest import random_model
 
 TOL = 1e-12
@@ -239,3 +240,62 @@ def test_eight_mavs_solve_at_horizon_three() -> None:
     sol = solve(JESP(episodes=40), m, 3, deadline=1.0)
     assert sol.stats["value_method"].startswith("monte-carlo")
     assert math.isfinite(sol.value) and sol.value <= sol.upper_bound
+
+
+# ---- sparse transitions -------------------------------------------------------------------
+
+
+def sparse_twin(model: RhoDecPOMDP) -> RhoDecPOMDP:
+    """The same model with T stored sparse (CSR)."""
+    twin = model.replace(T_sparse=SparseTransitions.from_dense(np.array(model.T)))
+    assert twin.T_sparse is not None and "T" not in twin.__dict__
+    return twin
+
+
+def test_sparse_transitions_equal_dense() -> None:
+    rng = np.random.default_rng(11)
+    m = random_model(rng, n_states=5, sparse=True)
+    sp = SparseTransitions.from_dense(np.array(m.T))
+    assert np.array_equal(sp.dense(), m.T)
+    B = rng.dirichlet(np.ones(5), size=(3, 4))
+    U = rng.normal(size=5)
+    assert np.max(np.abs(sp.left_all(B) - np.einsum("...s,ast->...at", B, m.T))) <= TOL
+    acts = rng.integers(0, m.n_joint_actions, (3, 4))
+    assert np.max(np.abs(sp.left_each(B, acts) - np.einsum("...s,...st->...t", B, m.T[acts]))
+                  ) <= TOL
+    for a in range(m.n_joint_actions):
+        assert np.max(np.abs(sp.left(B, a) - B @ m.T[a])) <= TOL
+        for s in range(5):
+            assert np.array_equal(sp.row(a, s), m.T[a, s])
+    assert np.max(np.abs(sp.expect(U) - np.einsum("ast,t->sa", m.T, U))) <= TOL
+    bad = np.array(m.T)
+    bad[0, 0] *= 0.5
+    with pytest.raises(ModelError, match="sums to"):
+        m.replace(T_sparse=SparseTransitions.from_dense(bad))
+
+
+@pytest.mark.parametrize("factored", [False, True])
+def test_sparse_model_values_identical(factored: bool) -> None:
+    rng = np.random.default_rng(12)
+    m = random_factored(rng, n_obs=(2, 2)) if factored else random_model(
+        rng, n_states=4, alpha=1.0, sparse=True)
+    s = sparse_twin(m)
+    assert model_hash(s) == model_hash(m) and s.factored == factored
+    B = rng.dirichlet(np.ones(m.n_states), size=6)
+    assert np.max(np.abs(belief.predict_all(s, B) - belief.predict_all(m, B))) <= TOL
+    for name in ("mpomdp", "mdp", "hybrid"):
+        assert np.max(np.abs(make_bound(name, s).value(B, 3) - make_bound(name, m).value(B, 3))
+                      ) <= TOL
+    for h in (2, 3):
+        assert abs(solve(MAAStar(), s, h).value - solve(MAAStar(), m, h).value) <= TOL
+        assert abs(solve(JESP(), s, h).value - solve(JESP(), m, h).value) <= TOL
+    pol = solve(MAAStar(), m, 3).policy
+    assert np.max(np.abs(simulate(s, pol, 30, seed=2) - simulate(m, pol, 30, seed=2))) <= 1e-9
+
+
+def test_big_teams_store_sparse_transitions() -> None:
+    m = mav_tracking_model(n_locations=8, mav_positions=spread_positions(8, 8))
+    assert m.T_sparse is not None and "T" not in m.__dict__
+    assert m.T_sparse.nnz == 256 * 16 * 3  # stay or move to either ring neighbour
+    small = mav_tracking_model()
+    assert small.T_sparse is None  # below SPARSE_T_MIN_ENTRIES: dense, as before
