@@ -299,3 +299,34 @@ def test_big_teams_store_sparse_transitions() -> None:
     assert m.T_sparse.nnz == 256 * 16 * 3  # stay or move to either ring neighbour
     small = mav_tracking_model()
     assert small.T_sparse is None  # below SPARSE_T_MIN_ENTRIES: dense, as before
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_ground_station_period_belief_identical(seed: int) -> None:
+    """The ground station's belief with missing agents and undelivered observations."""
+    from rhodec_mav.policy import LocalPolicy
+    from rhodec_mav.runtime.joint_belief import period_belief
+
+    rng = np.random.default_rng(40 + seed)
+    n = 2 + seed % 2
+    m = random_factored(rng, n_agents=n, n_obs=(2, 3, 2))
+    j = joint_twin(m)
+    L = 1 + seed % 3
+    policies, histories = [], []
+    for i in range(n):
+        zi = m.n_observations[i]
+        policies.append(LocalPolicy(tuple(rng.integers(0, 2, size=zi**t) for t in range(3)), zi))
+        kind = ("missing", "partial", "known")[(seed + i) % 3]
+        if kind == "missing":
+            histories.append(None)
+            continue
+        h = [(int(rng.integers(2)), int(rng.integers(zi))) for _ in range(L)]
+        if kind == "partial":
+            k = int(rng.integers(L))
+            h[k] = (h[k][0], None)
+        histories.append(h)
+    got = period_belief(m, m.b0, policies, histories, L)
+    want = period_belief(j, j.b0, policies, histories, L)
+    assert abs(got.probability - want.probability) <= TOL
+    assert np.max(np.abs(got.belief - want.belief)) <= TOL
+    assert "_TO" not in m.__dict__

@@ -132,7 +132,8 @@ def _period_mass(
     h_{j+1} = h_j·|Z_m| + z (policy.py's convention)."""
     n, S = model.n_agents, model.n_states
     Zs = model.n_observations
-    kernel = model.TO.reshape(model.n_joint_actions, S, *Zs, S)  # [a, s, z1..zn, s']
+    # [a, s, z1..zn, s'] of a joint model; a factored one multiplies its factors in per step
+    kernel = None if model.factored else model.TO.reshape(model.n_joint_actions, S, *Zs, S)
     p = b.reshape((1,) * len(missing) + (S,)).copy()
     for j in range(L):
         new_shape = tuple(p.shape[k] * Zs[m] for k, m in enumerate(missing)) + (S,)
@@ -150,6 +151,10 @@ def _period_mass(
                     acts.append(int(pol.rules[j][hs[missing.index(i)]]))
                 else:
                     acts.append(int(h[j][0]))
+            if kernel is None:
+                out[_slots(hs, missing, Zs)] += _factored_step(
+                    model, mass, model.joint_action(acts), histories, j)
+                continue
             q = np.tensordot(mass, kernel[model.joint_action(acts)], axes=(0, 0))  # [z.., s']
             # Select known observations, sum out undelivered ones, keep the missing agents'.
             index: list[int | slice] = []
@@ -175,6 +180,26 @@ def _period_mass(
             out[target] += sel
         p = out
     return p
+
+
+def _slots(hs: tuple[int, ...], missing: tuple[int, ...], Zs: Sequence[int]) -> tuple[slice, ...]:
+    return tuple(slice(hs[k] * Zs[m], (hs[k] + 1) * Zs[m]) for k, m in enumerate(missing))
+
+
+def _factored_step(
+    model: RhoDecPOMDP, mass: np.ndarray, a: int,
+    histories: Sequence[Sequence[KnownStep] | None], j: int,
+) -> np.ndarray:
+    """[Z_m for m missing…, s'] = P(s' | mass, a) · Π_{i known} O_i[a, s', z_i] ⊗_{m missing}
+    O_m[a, s', ·] for a factored model; an undelivered observation's factor sums to 1 and is
+    left out (the joint kernel's sum over that axis)."""
+    sel = model.transition_left(mass, a)  # [s']
+    for i, h in enumerate(histories):
+        if h is None:  # missing agent: its observation becomes a history axis
+            sel = sel[..., None, :] * model.factors_zt[i][a]
+        elif h[j][1] is not None:
+            sel = sel * model.factors_zt[i][a, int(h[j][1])]  # type: ignore[arg-type]
+    return sel
 
 
 def step_belief(
