@@ -6,9 +6,10 @@ and both objectives (paper / final): the exact optimum by MAA* when it finishes 
 skips it at longer horizons), the approximate planner's (:class:`~rhodec_mav.planners.JESP`)
 value, certified upper bound and gap after 1 s and 10 s (``--budgets``), how its value was
 obtained (exact, or Monte Carlo with its 95 % half-width), and the best and worst of the
-paper's five heuristic policies. A point whose joint model does not fit in memory today
-(|A|·|S|·(|S| + |Z|) > 2^25 entries) is listed as "model too large (needs the factored
-model)".
+paper's five heuristic policies. The MAV model is factored (O_i[a, s', z_i], sparse T where
+smaller), so every point up to 8 MAVs on 8 locations builds (|A|·|S|·(|S| + Σ_i |Z_i|) ≤ 2^25
+entries; the joint O of 8 MAVs on 8 locations alone would have 6.9·10^10); a point past even
+that is listed as "model too large".
 
 Table 2, the generated Dec-POMDP benchmarks with a published optimum
 (:func:`~rhodec_mav.domains.benchmarks.benchmark_values`): JESP's value after the first
@@ -73,8 +74,8 @@ def mav_table(args: argparse.Namespace) -> None:
                         m = mav_tracking_model(mav_positions=spread_positions(n, L),
                                                n_locations=L, objective=obj)
                     except ModelError:
-                        print(f"| {n} | {L} | {h} | {obj} | model too large (needs the "
-                              f"factored model) |" + " |" * (len(head) - 5))
+                        print(f"| {n} | {L} | {h} | {obj} | model too large |"
+                              + " |" * (len(head) - 5))
                         continue
                     key = (n, L, obj)
                     if key in skip:

@@ -34,6 +34,7 @@ LAYERS = {
     "rhodec_mav.missions": 0,  # package data (the mission files) and their lookup
     "rhodec_mav.model": 0,
     "rhodec_mav.factored": 0,  # per-agent observation factors (arrays only, below model)
+    "rhodec_mav.sparse": 0,  # numpy CSR transitions (arrays only, below model)
     "rhodec_mav.sampling": 0,
     "rhodec_mav.belief": 1,
     "rhodec_mav.returns": 1,
