@@ -30,7 +30,7 @@ import dataclasses
 import hashlib
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -637,38 +637,51 @@ def model_hash(model: RhoDecPOMDP) -> str:
         return str(cached)
     h = hashlib.sha256()
     h.update(json.dumps([list(model.n_actions), list(model.n_observations)]).encode())
-    A, S, Z = model.n_joint_actions, model.n_states, model.n_joint_observations
     for key in ("T", "O", "R"):
-        if key == "T" and model.T_sparse is not None and "T" not in model.__dict__:
-            h.update(json.dumps([A, S, S]).encode())
-            for a in range(A):  # the dense bytes, one joint action at a time
-                part = np.zeros((S, S))
-                sp = model.T_sparse
-                lo, hi = int(sp.indptr[a * S]), int(sp.indptr[(a + 1) * S])
-                rows = np.repeat(np.arange(S), np.diff(sp.indptr[a * S:(a + 1) * S + 1]))
-                part[rows, sp.indices[lo:hi]] = sp.data[lo:hi]
-                h.update(np.ascontiguousarray(part, dtype="<f8").tobytes())
-            continue
-        if key == "O" and model.factored and "O" not in model.__dict__:
-            fs = model.O_factors
-            assert fs is not None
-            if A * S * Z <= MAX_JOINT_ENTRIES:
-                h.update(json.dumps([A, S, Z]).encode())
-                for a in range(A):
-                    part = joint_from_factors([f[a] for f in fs])
-                    h.update(np.ascontiguousarray(part, dtype="<f8").tobytes())
-            else:
-                h.update(b"factored")
-                for f in fs:
-                    h.update(json.dumps(list(f.shape)).encode())
-                    h.update(np.ascontiguousarray(f, dtype="<f8").tobytes())
-            continue
-        arr = model.O if key == "O" else getattr(model, key)
-        h.update(json.dumps(list(arr.shape)).encode())
-        h.update(np.ascontiguousarray(arr, dtype="<f8").tobytes())
+        for chunk in tensor_bytes(model, key):
+            h.update(chunk)
     digest = h.hexdigest()
     object.__setattr__(model, "_hash", digest)
     return digest
+
+
+def tensor_bytes(model: RhoDecPOMDP, key: str) -> Iterator[bytes]:
+    """The hashing stream of tensor ``key`` (``T``, ``O``, ``R`` or ``b0``): ``json(shape)``
+    then its float64 little-endian C-order bytes, as if the dense tensor were at hand.
+
+    A sparse T or a factored O is streamed one joint action at a time (never built whole),
+    so the stream is the dense tensor's; a factored O past ``MAX_JOINT_ENTRIES`` joint entries
+    streams ``b"factored"`` and its factors instead.
+    """
+    A, S, Z = model.n_joint_actions, model.n_states, model.n_joint_observations
+    d = model.__dict__
+    if key == "T" and model.T_sparse is not None and "T" not in d:
+        sp = model.T_sparse
+        yield json.dumps([A, S, S]).encode()
+        for a in range(A):
+            part = np.zeros((S, S))
+            lo, hi = int(sp.indptr[a * S]), int(sp.indptr[(a + 1) * S])
+            rows = np.repeat(np.arange(S), np.diff(sp.indptr[a * S:(a + 1) * S + 1]))
+            part[rows, sp.indices[lo:hi]] = sp.data[lo:hi]
+            yield np.ascontiguousarray(part, dtype="<f8").tobytes()
+        return
+    if key == "O" and model.factored and "O" not in d:
+        fs = model.O_factors
+        assert fs is not None
+        if A * S * Z <= MAX_JOINT_ENTRIES:
+            yield json.dumps([A, S, Z]).encode()
+            for a in range(A):
+                part = joint_from_factors([f[a] for f in fs])
+                yield np.ascontiguousarray(part, dtype="<f8").tobytes()
+        else:
+            yield b"factored"
+            for f in fs:
+                yield json.dumps(list(f.shape)).encode()
+                yield np.ascontiguousarray(f, dtype="<f8").tobytes()
+        return
+    arr = np.asarray(getattr(model, key), dtype=float)
+    yield json.dumps(list(arr.shape)).encode()
+    yield np.ascontiguousarray(arr, dtype="<f8").tobytes()
 
 
 def factor_observations(

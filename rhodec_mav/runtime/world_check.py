@@ -46,10 +46,8 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from rhodec_mav.mission import Mission, MissionError
-from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.model import RhoDecPOMDP, tensor_bytes
 
 log = logging.getLogger(__name__)
 
@@ -79,9 +77,9 @@ def world_hash(model: RhoDecPOMDP, extra: Mapping[str, Any] | None = None) -> st
     """
     h = hashlib.sha256(b"rhodec-world/1")
     h.update(json.dumps([list(model.n_actions), list(model.n_observations)]).encode())
-    for arr in (model.T, model.O, np.asarray(model.b0, dtype=float)):
-        h.update(json.dumps(list(arr.shape)).encode())
-        h.update(np.ascontiguousarray(arr, dtype="<f8").tobytes())
+    for key in ("T", "O", "b0"):  # a sparse T / factored O streamed per joint action
+        for chunk in tensor_bytes(model, key):
+            h.update(chunk)
     if extra is not None:
         h.update(json.dumps(extra, sort_keys=True, default=str).encode())
     return h.hexdigest()[:HASH_HEX]
