@@ -330,3 +330,15 @@ def test_ground_station_period_belief_identical(seed: int) -> None:
     assert abs(got.probability - want.probability) <= TOL
     assert np.max(np.abs(got.belief - want.belief)) <= TOL
     assert "_TO" not in m.__dict__
+
+
+def test_hashes_stream_the_dense_tensors() -> None:
+    from rhodec_mav.runtime.world_check import world_hash
+
+    rng = np.random.default_rng(21)
+    m = random_factored(rng, n_states=4)
+    dense = joint_twin(m)
+    both = sparse_twin(m)
+    assert model_hash(both) == model_hash(dense)
+    assert world_hash(both) == world_hash(dense) == world_hash(m)
+    assert "O" not in both.__dict__ and "T" not in both.__dict__
