@@ -441,10 +441,14 @@ class RhoDecPOMDP:
             return sp.left_each(B, acts)
         return np.einsum("...s,...st->...t", B, self.T[acts])
 
-    def expected_next(self, values: np.ndarray) -> np.ndarray:
-        """Q[s, a] = Σ_{s'} T[a, s, s'] U[s'] for state values ``U[s']``."""
+    def expected_next(self, values: np.ndarray, *, by_action: bool = False) -> np.ndarray:
+        """Q[s, a] = Σ_{s'} T[a, s, s'] U[s'] for state values ``U[s']`` (``by_action``:
+        as ``Q[a, s]``, summed in the same order as ``einsum("ast,t->as")``)."""
         if self.T_sparse is not None:
-            return self.T_sparse.expect(values)
+            q = self.T_sparse.expect(values)
+            return np.ascontiguousarray(q.T) if by_action else q
+        if by_action:
+            return np.einsum("ast,t->as", self.T, values)
         return np.einsum("ast,t->sa", self.T, values)
 
     def transition_row(self, joint_action: int, state: int) -> np.ndarray:

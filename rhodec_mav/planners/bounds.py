@@ -129,7 +129,7 @@ class MDPBound(Bound):
         m = self.model
         while len(self._U) <= k:
             prev = self._U[-1]
-            q = self._point_reward + m.discount * m.expected_next(prev).T  # [A, S]
+            q = self._point_reward + m.discount * m.expected_next(prev, by_action=True)  # [A, S]
             self._U.append(q.max(axis=0))
         return self._U[k]
 
