@@ -35,6 +35,7 @@ LAYERS = {
     "rhodec_mav.model": 0,
     "rhodec_mav.factored": 0,  # per-agent observation factors (arrays only, below model)
     "rhodec_mav.sparse": 0,  # numpy CSR transitions (arrays only, below model)
+    "rhodec_mav.uncertainty": 0,  # g functions, Objective, ModelError (re-exported by model)
     "rhodec_mav.sampling": 0,
     "rhodec_mav.belief": 1,
     "rhodec_mav.returns": 1,
