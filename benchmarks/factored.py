@@ -15,13 +15,17 @@ kernel TO[a, s, z, s'], the code path every model took before), min of ``--repea
 The ratio is joint / factored (above 1: the factored model is faster). Values are checked
 equal (to 1e-12) while timing.
 
-Table 2 (memory): bytes of the model's arrays, factored (T, R, b0 and the factors:
+Table 2 (sector planner): MAA* with its default options (the structured bound) on the
+sector-tracking model of the packaged mission's defaults, each objective, h = 2 and 3.
+
+Table 3 (memory): bytes of the model's arrays, factored (T, R, b0 and the factors:
 ``model.nbytes``) against the joint model of the same size as the package built it before
 (T, O and the kernel TO = |A|·|S|·|Z|·|S|, 8 bytes each, computed — it does not fit for big
 teams), for the MAV domain with n = 2..8 MAVs on L locations.
 
     python benchmarks/factored.py                 # both tables
     python benchmarks/factored.py --memory-only
+    python benchmarks/factored.py --sector-only
 """
 
 from __future__ import annotations
@@ -106,6 +110,23 @@ def hot_paths(repeat: int) -> None:
                   flush=True)
 
 
+def sector_solves(repeat: int) -> None:
+    """MAA* (default options: the structured bound) on the sector model, factored vs joint."""
+    from rhodec_mav.domains.sector_tracking import SectorTrackingParams
+
+    print()
+    print("| sector model, MAA* | joint s | factored s | joint/factored | |Δ value| |")
+    print("|---|---|---|---|---|")
+    for obj in ("each_step_and_final", "paper", "final"):
+        fac = sector_tracking_model(SectorTrackingParams(objective=obj)).model
+        joint = fac.replace(O=np.array(fac.O))
+        for h in (2, 3):
+            tj, vj = best_of(lambda m=joint, h=h: solve(MAAStar(), m, h).value, repeat)
+            tf, vf = best_of(lambda m=fac, h=h: solve(MAAStar(), m, h).value, repeat)
+            print(f"| {obj} h={h} | {tj:.4f} | {tf:.4f} | {tj / tf:.2f} | "
+                  f"{abs(float(vj) - float(vf)):.1e} |", flush=True)  # type: ignore[arg-type]
+
+
 def memory(locations: list[int]) -> None:
     print()
     print("| n | L | |A| | |S| | |Z| | joint model MB (T + O + TO) | factored MB | ratio |")
@@ -126,9 +147,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--L", type=int, nargs="+", default=[4, 8])
     ap.add_argument("--memory-only", action="store_true")
+    ap.add_argument("--sector-only", action="store_true",
+                    help="only table 2: MAA* on the sector model, factored vs joint")
     args = ap.parse_args(argv)
+    if args.sector_only:
+        sector_solves(args.repeat)
+        return 0
     if not args.memory_only:
         hot_paths(args.repeat)
+        sector_solves(args.repeat)
     memory(args.L)
     return 0
 
