@@ -60,6 +60,19 @@ def best_of(fn: Callable[[], object], repeat: int) -> tuple[float, object]:
     return best, out
 
 
+def pair(f_joint: Callable[[], object], f_fac: Callable[[], object], repeat: int
+         ) -> tuple[float, object, float, object]:
+    """Min-of-``repeat`` times of both, interleaved (joint, factored, joint, …)."""
+    tj = tf = float("inf")
+    vj = vf = None
+    for _ in range(repeat):
+        t, vj = best_of(f_joint, 1)
+        tj = min(tj, t)
+        t, vf = best_of(f_fac, 1)
+        tf = min(tf, t)
+    return tj, vj, tf, vf
+
+
 def close(a: object, b: object) -> bool:
     return bool(np.max(np.abs(np.asarray(a, dtype=float) - np.asarray(b, dtype=float))) <= 1e-12)
 
@@ -103,8 +116,8 @@ def hot_paths(repeat: int) -> None:
             # warm both (lazy kernels, caches) before timing
             fn(joint)
             fn(fac)
-            tj, vj = best_of(lambda fn=fn, m=joint: fn(m), repeat)
-            tf, vf = best_of(lambda fn=fn, m=fac: fn(m), repeat)
+            tj, vj, tf, vf = pair(lambda fn=fn, m=joint: fn(m), lambda fn=fn, m=fac: fn(m),
+                                  repeat)
             eq = "yes" if close(vj, vf) else "NO"
             print(f"| {label} | {name} | {tj:.4f} | {tf:.4f} | {tj / tf:.2f} | {eq} |",
                   flush=True)
@@ -121,8 +134,8 @@ def sector_solves(repeat: int) -> None:
         fac = sector_tracking_model(SectorTrackingParams(objective=obj)).model
         joint = fac.replace(O=np.array(fac.O))
         for h in (2, 3):
-            tj, vj = best_of(lambda m=joint, h=h: solve(MAAStar(), m, h).value, repeat)
-            tf, vf = best_of(lambda m=fac, h=h: solve(MAAStar(), m, h).value, repeat)
+            tj, vj, tf, vf = pair(lambda m=joint, h=h: solve(MAAStar(), m, h).value,
+                                  lambda m=fac, h=h: solve(MAAStar(), m, h).value, repeat)
             print(f"| {obj} h={h} | {tj:.4f} | {tf:.4f} | {tj / tf:.2f} | "
                   f"{abs(float(vj) - float(vf)):.1e} |", flush=True)  # type: ignore[arg-type]
 
