@@ -11,6 +11,9 @@ Index conventions (every tensor, everywhere in the package):
   files load unchanged.
 * ``T[a, s, s']  = P(s' | s, a)``            shape (|A|, |S|, |S|)
 * ``O[a, s', z]  = P(z | s', a)``            shape (|A|, |S|, |Z|)
+* ``O_factors[i][a, s', z_i]`` = P(z_i | s', a) when the agents' observations are
+  independent given (s', a): O = Π_i O_i (:mod:`rhodec_mav.factored`); the joint O is then
+  not stored (``model.O`` materialises it on demand, within ``MAX_JOINT_ENTRIES``)
 * ``R[s, a]``     state-action reward        shape (|S|, |A|)
 * ``b0[s]``       initial joint belief       shape (|S|,)
 
@@ -27,156 +30,33 @@ import dataclasses
 import hashlib
 import json
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from enum import StrEnum
 
 import numpy as np
 
+from rhodec_mav.factored import factor_joint, factors_t, joint_from_factors
+from rhodec_mav.sparse import SparseTransitions
+from rhodec_mav.uncertainty import (  # noqa: F401 - re-exported: the model's public names
+    UNCERTAINTY_FUNCTIONS,
+    ModelError,
+    Objective,
+    Uncertainty,
+    custom_uncertainty,
+    one_minus_max,
+    one_minus_sum_squares,
+    shannon_entropy,
+    uncertainty_by_name,
+)
+
 #: Tolerance on probability rows: |Σ − 1| above it is an error; below it the row is kept.
 PROBABILITY_TOLERANCE = 1e-5
-
-
-class ModelError(ValueError):
-    """A model tensor or parameter is invalid; the message names the tensor and the index."""
-
-
-class Objective(StrEnum):
-    """Which uncertainty terms enter the value (design.md §2)."""
-
-    PAPER = "paper"
-    FINAL = "final"
-    EACH_STEP_AND_FINAL = "each_step_and_final"
-
-    @property
-    def per_step(self) -> bool:
-        """True if −α g(b_t) is charged at every stage t < h."""
-        return self is not Objective.FINAL
-
-    @property
-    def terminal(self) -> bool:
-        """True if −α g(b_h) is charged after the last action."""
-        return self is not Objective.PAPER
-
-    @classmethod
-    def parse(cls, value: str | Objective) -> Objective:
-        if isinstance(value, Objective):
-            return value
-        try:
-            return cls(value)
-        except ValueError:
-            allowed = ", ".join(o.value for o in cls)
-            raise ModelError(f"objective {value!r} is not one of: {allowed}") from None
-
-
-@dataclass(frozen=True)
-class Uncertainty:
-    """An uncertainty function g: Δ(S) → R≥0, concave, evaluated row-wise.
-
-    ``fn(B)`` takes beliefs ``B[..., s]`` (last axis the state) and returns ``g[...]``.
-    """
-
-    name: str
-    fn: Callable[[np.ndarray], np.ndarray] = field(compare=False)
-    #: Optional fast G(J) = η·g(J/η) of unnormalised mass J (η = Σ_s J); see :meth:`mass_weighted`.
-    mass_fn: Callable[[np.ndarray], np.ndarray] | None = field(default=None, compare=False)
-    #: The log base when g is the Shannon entropy −Σ_s b(s) log_base b(s) (planners use its
-    #: decomposition over state classes, :mod:`rhodec_mav.planners.structured`); else None.
-    entropy_base: float | None = field(default=None, compare=False)
-
-    def __call__(self, beliefs: np.ndarray) -> np.ndarray:
-        return np.asarray(self.fn(np.asarray(beliefs, dtype=float)), dtype=float)
-
-    def mass_weighted(self, mass: np.ndarray) -> np.ndarray:
-        """G(J) = η g(J/η) for unnormalised mass ``J[..., s]`` (0 where η = 0).
-
-        This is the expected-uncertainty term P(θ)·g(b_θ) computed without normalising.
-        """
-        mass = np.asarray(mass, dtype=float)
-        if self.mass_fn is not None:
-            return self.mass_fn(mass)
-        eta = mass.sum(axis=-1)
-        ok = eta > 0.0
-        b = mass / np.where(ok, eta, 1.0)[..., None]
-        return np.where(ok, eta * self(b), 0.0)
-
-
-def shannon_entropy(base: float = 2.0) -> Uncertainty:
-    """H(b) = −Σ_s b(s) log_base b(s), with 0 log 0 = 0. Bits by default."""
-    if not base > 1.0:
-        raise ModelError(f"entropy base must be > 1, got {base}")
-    log_base = math.log(base)
-
-    def xlogx(x: np.ndarray) -> np.ndarray:
-        # x ln x with 0 where x ≤ 0; log only where positive (1.6× faster than np.where)
-        x = np.asarray(x, dtype=float)
-        out = np.zeros_like(x)
-        np.log(x, out=out, where=x > 0.0)
-        out *= x
-        return out
-
-    def entropy(beliefs: np.ndarray) -> np.ndarray:
-        return -xlogx(beliefs).sum(axis=-1) / log_base
-
-    def mass_entropy(mass: np.ndarray) -> np.ndarray:
-        # η H(J/η) = −Σ_s J_s ln J_s + η ln η  (in units of log base)
-        return (xlogx(mass.sum(axis=-1)) - xlogx(mass).sum(axis=-1)) / log_base
-
-    name = "entropy" if base == 2.0 else f"entropy(base={base:g})"
-    return Uncertainty(name, entropy, mass_entropy, entropy_base=float(base))
-
-
-def one_minus_max() -> Uncertainty:
-    """g(b) = 1 − max_s b(s)."""
-    return Uncertainty(
-        "1-max",
-        lambda beliefs: 1.0 - beliefs.max(axis=-1),
-        lambda mass: mass.sum(axis=-1) - mass.max(axis=-1),
-    )
-
-
-def one_minus_sum_squares() -> Uncertainty:
-    """g(b) = 1 − Σ_s b(s)² (the Gini impurity)."""
-    return Uncertainty("1-sum-squares", lambda beliefs: 1.0 - (beliefs * beliefs).sum(axis=-1))
-
-
-def custom_uncertainty(fn: Callable[[np.ndarray], np.ndarray], name: str = "custom") -> Uncertainty:
-    """Wrap a user callable ``fn(B[..., s]) -> g[...]`` (must be non-negative and concave).
-
-    A callable that only accepts one belief vector is vectorised with ``np.apply_along_axis``.
-    """
-
-    def batched(beliefs: np.ndarray) -> np.ndarray:
-        try:
-            out = np.asarray(fn(beliefs), dtype=float)
-            if out.shape == beliefs.shape[:-1]:
-                return out
-        except Exception:  # noqa: BLE001 - fall back to per-row evaluation
-            pass
-        if beliefs.ndim == 1:
-            return np.asarray(fn(beliefs), dtype=float)
-        return np.apply_along_axis(lambda row: float(fn(row)), -1, beliefs)
-
-    return Uncertainty(name, batched)
-
-
-UNCERTAINTY_FUNCTIONS: dict[str, Callable[[], Uncertainty]] = {
-    "entropy": shannon_entropy,
-    "1-max": one_minus_max,
-    "1-sum-squares": one_minus_sum_squares,
-}
-
-
-def uncertainty_by_name(name: str, base: float = 2.0) -> Uncertainty:
-    """Look up a built-in uncertainty function: ``entropy`` (with ``base``), ``1-max``,
-    ``1-sum-squares``."""
-    if name == "entropy":
-        return shannon_entropy(base)
-    if name in UNCERTAINTY_FUNCTIONS:
-        return UNCERTAINTY_FUNCTIONS[name]()
-    raise ModelError(
-        f"uncertainty function {name!r} is not one of: {', '.join(UNCERTAINTY_FUNCTIONS)}"
-    )
+#: A dense T[a, s, s'] of at least this many entries is stored sparse (``T_sparse``, CSR in
+#: numpy) when that takes fewer bytes; smaller models keep the dense T.
+SPARSE_T_MIN_ENTRIES = 1 << 15
+#: Most entries a lazily materialised joint tensor (O of a factored model, and the kernel
+#: TO) may have; asking for a bigger one is a ModelError naming the size.
+MAX_JOINT_ENTRIES = 1 << 25
 
 
 def _names(given: Sequence[str] | None, count: int, prefix: str, what: str) -> tuple[str, ...]:
@@ -194,13 +74,21 @@ class RhoDecPOMDP:
 
     Tensors (validated and stored read-only as float64):
         T[a, s, s'] = P(s' | s, a); O[a, s', z] = P(z | s', a); R[s, a]; b0[s].
+    A factored model is given ``O=None`` and ``O_factors[i][a, s', z_i]`` = P(z_i | s', a)
+    (O = Π_i O_i): it stores only the factors; ``model.O`` and ``model.TO`` are then built
+    on first use (ModelError past ``MAX_JOINT_ENTRIES``), and the package's hot paths never
+    ask for them (:attr:`factored`, :mod:`rhodec_mav.belief`).
+    Transitions may be given, or are stored when that is smaller (``SPARSE_T_MIN_ENTRIES``),
+    as ``T_sparse`` (:class:`~rhodec_mav.sparse.SparseTransitions`, ``T=None``); ``model.T``
+    is then built on first use, and the hot paths use :meth:`transition_left`,
+    :meth:`expected_next` and :meth:`transition_row` instead.
     ``n_actions[i]`` = |A_i|, ``n_observations[i]`` = |Z_i|; joint indices last agent fastest.
     ``alpha`` and ``uncertainty`` define ρ(b, a) = Σ_s R(s,a) b(s) − α g(b);
     ``objective`` which g terms enter the value (module docstring).
     """
 
-    T: np.ndarray
-    O: np.ndarray  # noqa: E741 - the paper's name
+    T: np.ndarray | None = field(repr=False)
+    O: np.ndarray | None = field(repr=False)  # noqa: E741 - the paper's name
     R: np.ndarray
     b0: np.ndarray
     n_actions: tuple[int, ...]
@@ -213,6 +101,8 @@ class RhoDecPOMDP:
     state_names: tuple[str, ...] | None = None
     action_names: tuple[tuple[str, ...], ...] | None = None
     observation_names: tuple[tuple[str, ...], ...] | None = None
+    O_factors: tuple[np.ndarray, ...] | None = field(default=None, repr=False)
+    T_sparse: SparseTransitions | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -237,14 +127,41 @@ class RhoDecPOMDP:
                 raise ModelError(f"{what}{list(bad)} is {arr[bad]}, expected a finite number")
             return arr
 
-        T = as_array(self.T, "T")
-        O = as_array(self.O, "O")  # noqa: E741
+        sparse_T = self.T_sparse
+        if sparse_T is not None:
+            if not isinstance(sparse_T, SparseTransitions):
+                raise ModelError("T_sparse must be a rhodec_mav.sparse.SparseTransitions")
+            T = None
+            Sshape = sparse_T.shape
+        elif self.T is None:
+            raise ModelError("give the transitions: T[a, s, s'] or T_sparse")
+        else:
+            T = as_array(self.T, "T")
+            Sshape = T.shape
+        factors = None
+        if self.O_factors is not None:
+            factors = tuple(as_array(f, f"O_factors[{i}]") for i, f in enumerate(self.O_factors))
+            O = None  # noqa: E741 - the factors are the model; a joint O given is ignored
+        elif self.O is None:
+            raise ModelError("give the observation model: O[a, s', z] or O_factors")
+        else:
+            O = as_array(self.O, "O")  # noqa: E741
         R = as_array(self.R, "R")
         b0 = as_array(self.b0, "b0")
-        if T.ndim != 3 or T.shape[0] != A or T.shape[1] != T.shape[2]:
-            raise ModelError(f"T has shape {T.shape}, expected (|A|={A}, |S|, |S|) as T[a, s, s']")
-        S = T.shape[1]
-        if O.shape != (A, S, Z):
+        if len(Sshape) != 3 or Sshape[0] != A or Sshape[1] != Sshape[2]:
+            raise ModelError(f"T has shape {Sshape}, expected (|A|={A}, |S|, |S|) as T[a, s, s']")
+        S = Sshape[1]
+        if factors is not None:
+            if len(factors) != len(n_obs):
+                raise ModelError(f"O_factors has {len(factors)} factors for {len(n_obs)} agents")
+            for i, f in enumerate(factors):
+                if f.shape != (A, S, n_obs[i]):
+                    raise ModelError(
+                        f"O_factors[{i}] has shape {f.shape}, expected (|A|={A}, |S|={S}, "
+                        f"|Z_{i}|={n_obs[i]}) as O_i[a, s', z_i]"
+                    )
+                check_distribution(f, f"O_factors[{i}]", ("a", "s'"))
+        elif O.shape != (A, S, Z):
             raise ModelError(
                 f"O has shape {O.shape}, expected (|A|={A}, |S|={S}, |Z|={Z}) as O[a, s', z]"
             )
@@ -252,8 +169,13 @@ class RhoDecPOMDP:
             raise ModelError(f"R has shape {R.shape}, expected (|S|={S}, |A|={A}) as R[s, a]")
         if b0.shape != (S,):
             raise ModelError(f"b0 has shape {b0.shape}, expected (|S|={S},)")
-        check_distribution(T, "T", ("a", "s"))
-        check_distribution(O, "O", ("a", "s'"))
+        if T is not None:
+            check_distribution(T, "T", ("a", "s"))
+        else:
+            assert sparse_T is not None
+            _check_sparse(sparse_T)
+        if O is not None:
+            check_distribution(O, "O", ("a", "s'"))
         check_distribution(b0, "b0", ())
         if not (0.0 < float(self.discount) <= 1.0):
             raise ModelError(f"discount must be in (0, 1], got {self.discount}")
@@ -261,10 +183,29 @@ class RhoDecPOMDP:
             raise ModelError(f"alpha must be a finite number ≥ 0, got {self.alpha}")
         if not isinstance(self.uncertainty, Uncertainty):
             set_(self, "uncertainty", custom_uncertainty(self.uncertainty))  # type: ignore[arg-type]
-        for arr in (T, O, R, b0):
+        if T is not None and A * S * S >= SPARSE_T_MIN_ENTRIES:
+            candidate = SparseTransitions.from_dense(T)
+            if candidate.nbytes < T.nbytes:
+                sparse_T, T = candidate, None
+        for arr in (R, b0, *((O,) if factors is None else ()), *(() if T is None else (T,))):
             arr.setflags(write=False)
-        set_(self, "T", T)
-        set_(self, "O", O)
+        if T is None:
+            object.__delattr__(self, "T")  # built on first use (__getattr__)
+            set_(self, "T_sparse", sparse_T)
+        else:
+            set_(self, "T", T)
+        if factors is None:
+            set_(self, "O", O)
+        else:
+            # not stored: __getattr__ materialises O on first use (the hot paths never do).
+            # The factors are held once, as F_i[a, z_i, s'] (contiguous, the layout the
+            # filter multiplies with); O_factors[i][a, s', z_i] are views of them.
+            object.__delattr__(self, "O")
+            zt = factors_t(factors)
+            for f in zt:
+                f.setflags(write=False)
+            set_(self, "_factors_zt", zt)
+            set_(self, "O_factors", tuple(np.swapaxes(f, -1, -2) for f in zt))
         set_(self, "R", R)
         set_(self, "b0", b0)
         set_(self, "discount", float(self.discount))
@@ -292,10 +233,42 @@ class RhoDecPOMDP:
                     for i, (names, k) in enumerate(zip(self.observation_names, n_obs, strict=True))
                 ),
             )
-        # T[a, s, s'] O[a, s', z] -> TO[a, s, z, s'] = P(s', z | s, a), the filter's kernel.
-        TO = np.einsum("ast,atz->aszt", T, O)
-        TO.setflags(write=False)
-        set_(self, "_TO", TO)
+        # TO[a, s, z, s'], the joint filter's kernel, is built on first use (__getattr__)
+
+    def __getattr__(self, name: str) -> object:
+        """Lazily materialised joint tensors: ``O`` of a factored model, and ``_TO``."""
+        d = self.__dict__
+        if name == "O" and d.get("O_factors") is not None:
+            fs = d["O_factors"]
+            self._joint_size_check(
+                "O[a, s', z]", fs[0].shape[0] * fs[0].shape[1] * math.prod(f.shape[2] for f in fs)
+            )
+            O = joint_from_factors(fs)  # noqa: E741
+            O.setflags(write=False)
+            object.__setattr__(self, "O", O)
+            return O
+        if name == "T" and d.get("T_sparse") is not None:
+            sp = d["T_sparse"]
+            self._joint_size_check("dense T[a, s, s']", math.prod(sp.shape))
+            T = sp.dense()
+            T.setflags(write=False)
+            object.__setattr__(self, "T", T)
+            return T
+        if name == "_TO" and "R" in d:
+            T, O = self.T, self.O  # noqa: E741
+            # T[a, s, s'] O[a, s', z] -> TO[a, s, z, s'] = P(s', z | s, a)
+            TO = np.einsum("ast,atz->aszt", T, O)
+            TO.setflags(write=False)
+            object.__setattr__(self, "_TO", TO)
+            return TO
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    def _joint_size_check(self, what: str, entries: int) -> None:
+        if entries > MAX_JOINT_ENTRIES:
+            raise ModelError(
+                f"{self.name}: the joint {what} would have {entries:.4g} entries, more than "
+                f"{MAX_JOINT_ENTRIES}; this model is factored (O_factors) — use the factors"
+            )
 
     # ---- sizes -------------------------------------------------------------------------
     @property
@@ -304,20 +277,101 @@ class RhoDecPOMDP:
 
     @property
     def n_states(self) -> int:
-        return self.T.shape[1]
+        return int(self.R.shape[0])
 
     @property
     def n_joint_actions(self) -> int:
-        return self.T.shape[0]
+        return int(self.R.shape[1])
+
+    # ---- transitions (dense or sparse) -------------------------------------------------
+    def transition_left(self, beliefs: np.ndarray, joint_action: int | np.ndarray | None = None
+                        ) -> np.ndarray:
+        """P(s' | b, a) = Σ_s b(s) T[a, s, s'] for (unnormalised) beliefs ``B[..., s]``.
+
+        ``joint_action`` None: every joint action, ``P[..., a, s']``; an int: ``P[..., s']``;
+        an int array broadcastable to ``B.shape[:-1]``: one action per row, ``P[..., s']``.
+        Sparse T (``T_sparse``) is used as such, the dense T never built.
+        """
+        B = np.asarray(beliefs, dtype=float)
+        sp = self.T_sparse
+        if joint_action is None:
+            if sp is not None:
+                return sp.left_all(B)
+            flat = self.__dict__.get("_flat_T")
+            if flat is None:
+                S = self.n_states
+                flat = np.ascontiguousarray(self.T.transpose(1, 0, 2).reshape(S, -1))
+                flat.setflags(write=False)
+                object.__setattr__(self, "_flat_T", flat)
+            return (B @ flat).reshape(*B.shape[:-1], self.n_joint_actions, self.n_states)
+        if np.ndim(joint_action) == 0:
+            a = int(joint_action)  # type: ignore[arg-type]
+            return sp.left(B, a) if sp is not None else B @ self.T[a]
+        acts = np.asarray(joint_action)
+        if sp is not None:
+            return sp.left_each(B, acts)
+        return np.einsum("...s,...st->...t", B, self.T[acts])
+
+    def expected_next(self, values: np.ndarray, *, by_action: bool = False) -> np.ndarray:
+        """Q[s, a] = Σ_{s'} T[a, s, s'] U[s'] for state values ``U[s']`` (``by_action``:
+        as ``Q[a, s]``, summed in the same order as ``einsum("ast,t->as")``)."""
+        if self.T_sparse is not None:
+            q = self.T_sparse.expect(values)
+            return np.ascontiguousarray(q.T) if by_action else q
+        if by_action:
+            return np.einsum("ast,t->as", self.T, values)
+        return np.einsum("ast,t->sa", self.T, values)
+
+    def transition_row(self, joint_action: int, state: int) -> np.ndarray:
+        """T[a, s, :] (dense vector over s')."""
+        if self.T_sparse is not None:
+            return self.T_sparse.row(joint_action, state)
+        return self.T[int(joint_action), int(state)]  # type: ignore[index,no-any-return]
 
     @property
     def n_joint_observations(self) -> int:
-        return self.O.shape[2]
+        return math.prod(self.n_observations)
+
+    @property
+    def factored(self) -> bool:
+        """True if the observation model is stored per agent (``O_factors``)."""
+        return self.O_factors is not None
+
+    @property
+    def factors_zt(self) -> tuple[np.ndarray, ...]:
+        """The factors as ``F_i[a, z_i, s']`` (contiguous; factored models only)."""
+        return self._factors_zt  # type: ignore[attr-defined,no-any-return]
 
     @property
     def TO(self) -> np.ndarray:  # noqa: N802 - tensor name
-        """TO[a, s, z, s'] = T[a, s, s'] · O[a, s', z] = P(s', z | s, a)."""
-        return self._TO  # type: ignore[attr-defined]
+        """TO[a, s, z, s'] = T[a, s, s'] · O[a, s', z] = P(s', z | s, a), built on first use."""
+        if "_TO" not in self.__dict__:
+            S = self.n_states
+            self._joint_size_check("kernel TO[a, s, z, s']",
+                                   self.n_joint_actions * S * self.n_joint_observations * S)
+        return self._TO  # type: ignore[attr-defined,no-any-return]
+
+    def observation_likelihood(self, joint_action: int, observations: Sequence[int]) -> np.ndarray:
+        """O[a, :, z] over s' for joint action ``a`` and individual observations z_1..z_n."""
+        a = int(joint_action)
+        if not self.factored:
+            return self.O[a, :, self.joint_observation(observations)]  # type: ignore[index]
+        fs = self.O_factors
+        assert fs is not None
+        out = np.array(fs[0][a, :, int(observations[0])], dtype=float)
+        for f, z in zip(fs[1:], observations[1:], strict=True):
+            out = out * f[a, :, int(z)]
+        return out
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the arrays the model holds now (T, O or its factors, R, b0, and the
+        joint kernel TO / joint O if they have been materialised)."""
+        d = self.__dict__
+        arrays = [self.R, self.b0, *d.get("_factors_zt", ())]
+        arrays += [d[k] for k in ("T", "O", "_TO", "_flat_T") if k in d]
+        sp = self.T_sparse
+        return int(sum(a.nbytes for a in arrays)) + (0 if sp is None else sp.nbytes)
 
     # ---- joint index helpers -----------------------------------------------------------
     def joint_action(self, actions: Sequence[int]) -> int:
@@ -403,8 +457,32 @@ class RhoDecPOMDP:
 
     # ---- variants ----------------------------------------------------------------------
     def replace(self, **changes: object) -> RhoDecPOMDP:
-        """A copy with some fields changed (re-validated), e.g. ``model.replace(b0=b)``."""
-        return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
+        """A copy with some fields changed (re-validated), e.g. ``model.replace(b0=b)``.
+
+        A factored model stays factored (its joint O is not built) unless ``O`` is given; an
+        ``O`` given drops the factors (and ``O_factors`` given drops the joint O)."""
+        kept = {"T", "T_sparse", "O", "O_factors", "R", "n_actions",
+                "n_observations"}.isdisjoint(changes)
+        if "T" in changes and "T_sparse" not in changes:
+            changes["T_sparse"] = None
+        elif "T_sparse" in changes and "T" not in changes:
+            changes["T"] = None
+        elif self.T_sparse is not None and "T" not in changes:
+            changes["T"] = None
+        if "O" in changes and "O_factors" not in changes:
+            changes["O_factors"] = None
+        elif self.factored and "O" not in changes:
+            changes["O"] = None
+        elif "O_factors" in changes and "O" not in changes:
+            changes["O"] = None
+        init = {f.name: self.__dict__.get(f.name) for f in dataclasses.fields(self) if f.init}
+        init.update(changes)
+        out = RhoDecPOMDP(**init)  # type: ignore[arg-type]
+        if kept:  # same T, O, R: the hash and the joint tensors already built carry over
+            for key in ("_hash", "T", "O", "_TO", "_flat_T"):
+                if key in self.__dict__ and key not in out.__dict__:
+                    object.__setattr__(out, key, self.__dict__[key])
+        return out
 
     def describe(self) -> str:
         return (
@@ -423,13 +501,100 @@ def model_hash(model: RhoDecPOMDP) -> str:
     machine hash alike. The settings a command can override (``b0``, ``discount``, ``alpha``,
     ``uncertainty``, ``objective``) and the names are not part of it: a policy file records
     them beside the hash.
+
+    A factored model hashes the bytes of the joint O it stands for (built one joint action
+    at a time, never whole), so its hash is the joint model's; past ``MAX_JOINT_ENTRIES``
+    joint entries it hashes its factors instead (a different, equally stable, fingerprint).
+    A model made from a joint one by :func:`factor_observations` keeps the joint one's hash.
     """
+    cached = model.__dict__.get("_hash")
+    if cached is not None:
+        return str(cached)
     h = hashlib.sha256()
     h.update(json.dumps([list(model.n_actions), list(model.n_observations)]).encode())
-    for arr in (model.T, model.O, model.R):
-        h.update(json.dumps(list(arr.shape)).encode())
-        h.update(np.ascontiguousarray(arr, dtype="<f8").tobytes())
-    return h.hexdigest()
+    for key in ("T", "O", "R"):
+        for chunk in tensor_bytes(model, key):
+            h.update(chunk)
+    digest = h.hexdigest()
+    object.__setattr__(model, "_hash", digest)
+    return digest
+
+
+def tensor_bytes(model: RhoDecPOMDP, key: str) -> Iterator[bytes]:
+    """The hashing stream of tensor ``key`` (``T``, ``O``, ``R`` or ``b0``): ``json(shape)``
+    then its float64 little-endian C-order bytes, as if the dense tensor were at hand.
+
+    A sparse T or a factored O is streamed one joint action at a time (never built whole),
+    so the stream is the dense tensor's; a factored O past ``MAX_JOINT_ENTRIES`` joint entries
+    streams ``b"factored"`` and its factors instead.
+    """
+    A, S, Z = model.n_joint_actions, model.n_states, model.n_joint_observations
+    d = model.__dict__
+    if key == "T" and model.T_sparse is not None and "T" not in d:
+        sp = model.T_sparse
+        yield json.dumps([A, S, S]).encode()
+        for a in range(A):
+            part = np.zeros((S, S))
+            lo, hi = int(sp.indptr[a * S]), int(sp.indptr[(a + 1) * S])
+            rows = np.repeat(np.arange(S), np.diff(sp.indptr[a * S:(a + 1) * S + 1]))
+            part[rows, sp.indices[lo:hi]] = sp.data[lo:hi]
+            yield np.ascontiguousarray(part, dtype="<f8").tobytes()
+        return
+    if key == "O" and model.factored and "O" not in d:
+        fs = model.O_factors
+        assert fs is not None
+        if A * S * Z <= MAX_JOINT_ENTRIES:
+            yield json.dumps([A, S, Z]).encode()
+            for a in range(A):
+                part = joint_from_factors([f[a] for f in fs])
+                yield np.ascontiguousarray(part, dtype="<f8").tobytes()
+        else:
+            yield b"factored"
+            for f in fs:
+                yield json.dumps(list(f.shape)).encode()
+                yield np.ascontiguousarray(f, dtype="<f8").tobytes()
+        return
+    arr = np.asarray(getattr(model, key), dtype=float)
+    yield json.dumps(list(arr.shape)).encode()
+    yield np.ascontiguousarray(arr, dtype="<f8").tobytes()
+
+
+def factor_observations(
+    model: RhoDecPOMDP, tol: float = 1e-12, *, keep_joint: bool = True
+) -> RhoDecPOMDP:
+    """The model with its observations stored per agent if its joint O factors (to ``tol``
+    in every entry, :func:`~rhodec_mav.factored.factor_joint`), else the model itself.
+
+    The factored model keeps the joint model's :func:`model_hash`. With ``keep_joint``
+    (default) it also keeps the joint O it was given as its ``model.O`` (so whatever reads
+    ``O`` sees the very same numbers, bit for bit — the product of the factors may differ
+    from them in the last bits); the hot paths use the factors either way, and the kernel
+    TO is not built. ``keep_joint=False`` drops it (``model.O`` is then the product). One
+    agent, or a model already factored, is returned unchanged.
+    """
+    if model.factored or model.n_agents < 2:
+        return model
+    factors = factor_joint(model.O, model.n_observations, tol)  # type: ignore[arg-type]
+    if factors is None:
+        return model
+    digest = model_hash(model)
+    out = model.replace(O_factors=factors)
+    object.__setattr__(out, "_hash", digest)
+    if keep_joint:
+        object.__setattr__(out, "O", model.O)
+    return out
+
+
+def _check_sparse(sp: SparseTransitions) -> None:
+    """Raise ModelError unless every row of a sparse T is a distribution."""
+    if not np.all(np.isfinite(sp.data)):
+        raise ModelError("T_sparse has an entry that is not a finite number")
+    if np.any(sp.data < 0.0):
+        raise ModelError(f"T_sparse has a negative entry ({float(sp.data.min()):g})")
+    if np.any(np.diff(sp.indptr) == 0):
+        r = int(np.flatnonzero(np.diff(sp.indptr) == 0)[0])
+        raise ModelError(f"T[a={r // sp.shape[1]}, s={r % sp.shape[1]}, :] has no entries")
+    check_distribution(sp.row_sums()[..., None] * np.array([1.0]), "T", ("a", "s"))
 
 
 def check_distribution(P: np.ndarray, what: str, axes: tuple[str, ...]) -> None:
