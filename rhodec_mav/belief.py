@@ -10,7 +10,10 @@ A factored model (``model.factored``: O[a, s', z] = Π_i O_i[a, s', z_i]) is fil
 its factors: P(s' | b, a) = Σ_s b(s) T[a, s, s'] first, then J[z, s'] = P(s') Π_i O_i[a, s', z_i]
 (:func:`rhodec_mav.factored.expand_observations`) — neither the joint O nor the kernel
 TO[a, s, z, s'] is built, and the |S|-fold contraction runs over |S'| columns, not |Z|·|S'|.
-A joint model is filtered with the kernel TO exactly as before.
+A joint model is filtered with the kernel TO exactly as before. The batched predictions
+(:func:`predict_joint`, :func:`predict_all`, :func:`successor_mass`) of a *small* factored
+model use the kernel too (``model.joint_kernel_pays``: at most 2^20 entries, dense T): one
+matrix product with it is 1.7–3.5× faster there than the factored outer products.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ def predict_joint(
     Returns ``J[..., z, s']``; ``J.sum(-1)`` is η(z | b, a) and ``J / η`` is τ(b, a, z).
     """
     beliefs = np.asarray(beliefs, dtype=float)
-    if model.factored:
+    if not model.joint_kernel_pays:
         if np.ndim(joint_action) == 0:
             a = int(joint_action)
             P = model.transition_left(beliefs, a)  # [..., s']
@@ -55,7 +58,7 @@ def predict_all(model: RhoDecPOMDP, beliefs: np.ndarray) -> np.ndarray:
     """P(z, s' | b, a) for every joint action: ``beliefs[n, s]`` → ``J[n, a, z, s']``."""
     beliefs = np.atleast_2d(np.asarray(beliefs, dtype=float))
     A, S, Z = model.n_joint_actions, model.n_states, model.n_joint_observations
-    if model.factored:
+    if not model.joint_kernel_pays:
         P = model.transition_left(beliefs)  # [n, a, s']
         return expand_observations(P, model.factors_zt)
     flat = model.TO.transpose(1, 0, 2, 3).reshape(S, A * Z * S)
@@ -69,7 +72,7 @@ def successor_mass(model: RhoDecPOMDP, masses: np.ndarray, joint_action: int) ->
     the layout of ``M @ TO[a].reshape(S, Z·S)`` (which a joint model still uses).
     """
     a = int(joint_action)
-    if model.factored:
+    if not model.joint_kernel_pays:
         P = model.transition_left(masses, a)
         J = expand_observations(P, [F[a] for F in model.factors_zt])
         return J.reshape(*J.shape[:-2], -1)

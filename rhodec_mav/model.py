@@ -57,6 +57,9 @@ SPARSE_T_MIN_ENTRIES = 1 << 15
 #: Most entries a lazily materialised joint tensor (O of a factored model, and the kernel
 #: TO) may have; asking for a bigger one is a ModelError naming the size.
 MAX_JOINT_ENTRIES = 1 << 25
+#: A factored model's joint kernel TO of at most this many entries (8 MiB) is built and used
+#: for batched predictions (:attr:`RhoDecPOMDP.joint_kernel_pays`).
+SMALL_KERNEL_ENTRIES = 1 << 20
 
 
 def _names(given: Sequence[str] | None, count: int, prefix: str, what: str) -> tuple[str, ...]:
@@ -336,6 +339,20 @@ class RhoDecPOMDP:
     def factored(self) -> bool:
         """True if the observation model is stored per agent (``O_factors``)."""
         return self.O_factors is not None
+
+    @property
+    def joint_kernel_pays(self) -> bool:
+        """True if the batched predictions (:func:`rhodec_mav.belief.predict_all`,
+        ``predict_joint``, ``successor_mass``) should use the joint kernel TO[a, s, z, s']:
+        always for a joint model; for a factored one with a dense T while the kernel has at
+        most :data:`SMALL_KERNEL_ENTRIES` entries — one BLAS product with it beats the
+        factored outer products on small models (the filter's τ keeps the factors)."""
+        if not self.factored:
+            return True
+        if getattr(self, "T_sparse", None) is not None and "T" not in self.__dict__:
+            return False
+        S = self.n_states
+        return self.n_joint_actions * S * self.n_joint_observations * S <= SMALL_KERNEL_ENTRIES
 
     @property
     def factors_zt(self) -> tuple[np.ndarray, ...]:
