@@ -25,6 +25,9 @@
     continue_policy = true        # a late policy: keep acting on the one in hand (plan_horizon)
     plan_horizon = 0              # stages planned per epoch H ≥ h; 0 = max(h, 2c)
     retry_to_deadline = true      # MAVLink commands retransmitted until the step's deadline
+    history_copies = 3            # each period's history put k times (runtime/redundancy.py)
+    policy_copies = 2             # each policy packet put k times
+    policy_queries = 3            # an agent's policy queries within policy_timeout
 
 Every key is checked: an unknown key, a wrong type or c > h is a :class:`MissionError` that
 names the file and the key.
@@ -75,7 +78,9 @@ MAX_PLAN_HORIZON = 64
 #: command every ``command_timeout`` until the step's deadline (``command_retries`` bounds it
 #: only while the vehicle's link is lost) and a measurement until its detection arrives;
 #: false = the behaviour before (``command_retries`` + 1 transmissions, detections re-requested
-#: with REQUEST_MESSAGE) (docs/mavlink.md, "Command protocol").
+#: with REQUEST_MESSAGE) (docs/mavlink.md, "Command protocol"). ``history_copies`` /
+#: ``policy_copies`` / ``policy_queries``: redundant zenoh puts and queries (1 ≤ k ≤
+#: :data:`MAX_COPIES`; all 1 = the behaviour before) (rhodec_mav/runtime/redundancy.py).
 RUNTIME_DEFAULTS: dict[str, tuple[type | tuple[type, ...], object]] = {
     "step_period": ((int, float), 1.0),
     "policy_timeout": ((int, float), 0.5),
@@ -91,7 +96,12 @@ RUNTIME_DEFAULTS: dict[str, tuple[type | tuple[type, ...], object]] = {
     "continue_policy": (bool, True),
     "plan_horizon": (int, 0),
     "retry_to_deadline": (bool, True),
+    "history_copies": (int, 3),
+    "policy_copies": (int, 2),
+    "policy_queries": (int, 3),
 }
+#: Largest ``runtime.history_copies`` / ``policy_copies`` / ``policy_queries`` accepted.
+MAX_COPIES = 16
 
 DomainBuilder = Callable[[Mapping[str, object], Path, str], RhoDecPOMDP]
 
@@ -343,6 +353,11 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
     if not isinstance(plan_h, int) or not 0 <= plan_h <= MAX_PLAN_HORIZON:
         raise MissionError(f"runtime.plan_horizon: expected 0 (auto) or an integer "
                            f"≤ {MAX_PLAN_HORIZON}, got {plan_h!r}")
+    for key in ("history_copies", "policy_copies", "policy_queries"):
+        v = runtime[key]
+        if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= MAX_COPIES:
+            raise MissionError(f"runtime.{key}: expected an integer from 1 to {MAX_COPIES}, "
+                               f"got {v!r}")
 
     domain = data["domain"]
     if not isinstance(domain, dict):

@@ -29,6 +29,7 @@ up.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import queue
 import sys
@@ -46,6 +47,7 @@ from rhodec_mav.runtime.payload import (
     PayloadError,
     StepMissed,
 )
+from rhodec_mav.runtime.redundancy import Repeater, copy_interval, put_copies, query_times
 from rhodec_mav.runtime.settings import (
     RuntimeSettings,
     camera_actions,
@@ -132,6 +134,11 @@ class Agent:
         self.incarnation = time.time_ns() // 1_000_000
         self.gcs_incarnation = -1
         self.gcs_lost = False  # the ground station's token vanished (resend when it is back)
+        # redundant puts and queries (redundancy.py): k copies of each period's history
+        rt = settings.mission.runtime
+        self.history_copies = int(rt.get("history_copies", 1))  # type: ignore[call-overload]
+        self.policy_queries = int(rt.get("policy_queries", 1))  # type: ignore[call-overload]
+        self.repeater = Repeater(f"agent-{agent_id}-copies", clock)
 
     # ---- messages ---------------------------------------------------------------------------
     def _next_seq(self) -> int:
@@ -267,7 +274,8 @@ class Agent:
     def _wait_policy(self, start_step: int, timeout: float) -> bool:
         """Wait until a policy starting at ``start_step`` (or later epoch) is in hand."""
         end = self.clock() + timeout
-        next_query = self.clock() + min(0.2, timeout / 2)
+        first, every = query_times(timeout, self.policy_queries)
+        next_query = self.clock() + first
         while not self.stop.is_set():
             self._drain()
             if any(p.start_step >= start_step for p in self.pending.values()) or (
@@ -281,7 +289,7 @@ class Agent:
                 if start_step > 0 and start_step % self.settings.c == 0:
                     # the history may have been lost: send it again with the query
                     self.publish_history(start_step // self.settings.c - 1, resend=True)
-                next_query = now + 0.25
+                next_query = now + every
                 continue
             try:
                 key, payload = self._inbox.get(timeout=min(0.02, max(0.0, end - now)))
@@ -412,7 +420,10 @@ class Agent:
                   + (" (no HEARTBEAT)" if str(event) == "lost" else ""),
                   logging.WARNING if str(event) == "lost" else logging.INFO)
 
-    def publish_history(self, period: int, resend: bool = False) -> None:
+    def publish_history(self, period: int, resend: bool = False, copies: int = 1) -> None:
+        """Put the history packet of ``period`` (if any step of it is known); ``copies`` > 1:
+        that many packets (each its own seq, the same entries), ``history_timeout / (2 k)``
+        apart, the later ones from :attr:`repeater`'s thread (redundancy.py)."""
         c = self.settings.c
         start = period * c
         entries = tuple(self.entries.get(t) for t in range(start, start + c))
@@ -426,7 +437,12 @@ class Agent:
         pkt = msg.HistoryPacket(self.settings.name, self.id, self._next_seq(), period, start,
                                 start + c, epoch, entries, time.time(),
                                 reports if any(r is not None for r in reports) else None)
-        self.transport.put(self.keys.history(self.id), msg.encode(pkt, self.signer))
+        payloads = [msg.encode(pkt, self.signer)] + [
+            msg.encode(dataclasses.replace(pkt, seq=self._next_seq()), self.signer)
+            for _ in range(copies - 1)]
+        key = self.keys.history(self.id)
+        put_copies(lambda p: self.transport.put(key, p), payloads,
+                   copy_interval(self.settings.history_timeout, copies), self.repeater)
         self.last_history = max(self.last_history, period)
         if resend:
             return
@@ -490,6 +506,7 @@ class Agent:
         self._handles.append(self.transport.declare_token(self.keys.alive(self.id)))
 
     def close(self) -> None:
+        self.repeater.close()
         undeclare_all(self._handles)
 
     def run(self) -> int:
@@ -523,7 +540,7 @@ class Agent:
             # every period boundary passed since the last step: publish its history
             for b in range(boundary + 1, k + 1):
                 if b % cfg.c == 0:
-                    self.publish_history(b // cfg.c - 1)
+                    self.publish_history(b // cfg.c - 1, copies=self.history_copies)
                     for p in self.resend_periods(b // cfg.c - 1):
                         self.publish_history(p, resend=True)
             boundary = k
@@ -571,7 +588,7 @@ class Agent:
         if k >= cfg.steps and not self.stop.is_set():
             for b in range(boundary + 1, cfg.steps + 1):
                 if b % cfg.c == 0:
-                    self.publish_history(b // cfg.c - 1)
+                    self.publish_history(b // cfg.c - 1, copies=self.history_copies)
             # the last histories once more (nothing acknowledges them: no policy follows)
             for back in range(self.RESEND_PERIODS + 1):
                 if self.stop.wait(0.05):

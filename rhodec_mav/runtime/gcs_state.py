@@ -201,3 +201,9 @@ def flag_log(payload: bytes | None, log: object, limits: msg.Limits,
         return payload
     pkt = msg.decode(payload, limits)  # re-signed: the flag is covered by the MAC
     return msg.encode(dataclasses.replace(pkt, log_degraded=True), signer)
+
+
+def preview(payload: Any) -> str:  # noqa: ANN401
+    """The first 1024 bytes of a rejected packet, as text (for the mission log)."""
+    raw = payload if isinstance(payload, bytes | bytearray) else str(payload).encode()
+    return bytes(raw[:1024]).decode("utf-8", errors="backslashreplace")

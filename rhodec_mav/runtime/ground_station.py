@@ -67,10 +67,12 @@ from rhodec_mav.runtime.gcs_state import (
     ReplayGuard,
     flag_log,
     log_state,
+    preview,
 )
 from rhodec_mav.runtime.mission_key import PacketAuth, new_instance
 from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog
 from rhodec_mav.runtime.providers import make_provider
+from rhodec_mav.runtime.redundancy import PolicyPublisher
 from rhodec_mav.runtime.settings import RuntimeSettings, camera_actions
 from rhodec_mav.runtime.step_resolution import (
     ContinuationMemory,
@@ -140,6 +142,7 @@ class GroundStation:
         self._events: queue.SimpleQueue[tuple[str, str, Any, float]] = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._policy_packets: dict[int, bytes] = {}
+        self.publisher = PolicyPublisher(transport, settings, clock)  # k copies (redundancy.py)
         self._started = False
         self._seq = 0
         self._t0 = clock()
@@ -264,6 +267,7 @@ class GroundStation:
         self._events.put((kind, key, payload, self.clock()))
 
     def close(self) -> None:
+        self.publisher.close()
         undeclare_all(self._handles)
 
     # ---- queryables (transport threads) --------------------------------------------------
@@ -337,7 +341,7 @@ class GroundStation:
         except msg.PacketError as err:
             self.rejects.add(err, key)
             self.log.write("packet", key=key, accepted=False, reason=err.reason,
-                           error=str(err), raw=_preview(payload))
+                           error=str(err), raw=preview(payload))
             log.warning("rejected packet on %s: %s: %s", key, err.reason, err,
                         extra={"reason": err.reason})
             return
@@ -600,8 +604,8 @@ class GroundStation:
                        latency_excl_solve_seconds=record["latency_excl_solve_seconds"],
                        deadline=self.settings.solve_deadline)
         for agent, payload in sorted(packets.items()):
-            self.transport.put(self.keys.policy(agent), flag_log(payload, self.log, self.limits,
-                                                                   self.signer))
+            self.publisher.put(agent, flag_log(payload, self.log, self.limits,  # type: ignore[arg-type]
+                                               self.signer))
         if self.view is not None:
             miss = (f", marginalised over MAV{'/MAV'.join(map(str, record['missing']))}"
                     if record["missing"] else "")
@@ -693,8 +697,3 @@ class GroundStation:
             solve_deadline=cfg.solve_deadline, planner=m.planner_name,
             heuristic=m.heuristic, fallback=m.fallback,
             **({"instance": self.instance} if self.instance else {}))
-
-
-def _preview(payload: Any) -> str:  # noqa: ANN401
-    raw = payload if isinstance(payload, bytes | bytearray) else str(payload).encode()
-    return bytes(raw[:1024]).decode("utf-8", errors="backslashreplace")
