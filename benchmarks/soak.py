@@ -4,21 +4,22 @@ Two reports, each a run of real processes on loopback (SITL mock, ground station
 per MAV), every process stopped by its PID at the end:
 
 ``--loss-table``
-    The paper's 51-step mission (c = 3, h = 3) at 0 %, 10 %, 30 % and 50 % zenoh *and*
-    MAVLink packet loss, with delays up to 2 step periods (zenoh: U[0, 2T] per put; MAVLink:
-    T + U[0, T) per datagram from the mock), step period T = 0.02 s, in three variants with the
-    same seeds (``--variants``): ``continue`` (the default runtime: policies with H = 2c
-    stages, an agent whose next policy is late keeps acting on the one it has; payload
-    commands retransmitted until the step's deadline, a measurement until its detection
-    arrives), ``old-payload`` (``runtime.retry_to_deadline = false``: the payload path before,
-    ``command_retries`` + 1 transmissions per command and detections re-requested with
-    REQUEST_MESSAGE) and ``no-continue`` (that and ``runtime.continue_policy = false``: the
-    behaviour before issue #13 point 6). Per run: steps on the planned policy and on fallback
-    (from the agents' own logs), steps the world resolved without a MAV, periods the ground
-    station marginalised, the team's true total reward (from the SITL ground truth: beliefs
-    filtered with what the world delivered) against the variant's loss-free run and the share of
-    it lost, wall time, and whether the replay of the log matches; with ``--seeds N`` also the
-    mean per row.
+    The paper's 51-step mission (c = 3, h = 3) at 0 %, 10 %, 30 % and 50 % zenoh *and* MAVLink
+    packet loss, with delays up to 2 step periods (zenoh: U[0, 2T] per put; MAVLink: T + U[0, T)
+    per datagram from the mock), step period T = 0.02 s, in four variants with the same seeds
+    (``--variants``): ``continue`` (the default runtime: policies with H = 2c stages, an agent
+    whose next policy is late keeps acting on the one it has; payload commands retransmitted
+    until the step's deadline, a measurement until its detection arrives; histories and policies
+    put several times, runtime/redundancy.py), ``single-put`` (that with every zenoh put once,
+    ``history_copies = policy_copies = policy_queries = 1``), ``old-payload``
+    (``runtime.retry_to_deadline = false``: the payload path before, ``command_retries`` + 1
+    transmissions per command and detections re-requested with REQUEST_MESSAGE; every put once)
+    and ``no-continue`` (that and ``runtime.continue_policy = false``: the behaviour before
+    issue #13 point 6). Per run: steps on the planned policy and on fallback (from the agents'
+    own logs), steps the world resolved without a MAV, periods the ground station marginalised,
+    the team's true total reward (from the SITL ground truth: beliefs filtered with what the
+    world delivered) against the variant's loss-free run and the share of it lost, wall time,
+    and whether the replay of the log matches; with ``--seeds N`` also the mean per row.
 
 ``--load``
     N MAVs (default 8; the domain with 2 locations so that the joint model stays small),
@@ -82,8 +83,14 @@ def pct(values: list[float], q: float) -> float:
 #: step's deadline). ``old-payload``: the payload path before (a fixed number of transmissions,
 #: REQUEST_MESSAGE re-requests). ``no-continue``: the behaviour before issue #13 point 6 (H = h
 #: = c; a late policy is adopted mid-period; otherwise fallback) with the old payload path.
-VARIANTS = {"continue": "", "old-payload": "retry_to_deadline = false\n",
-            "no-continue": "continue_policy = false\nretry_to_deadline = false\n"}
+#: ``single-put``: the defaults but every zenoh put once and the agent's policy query at the
+#: cadence before (``history_copies = policy_copies = policy_queries = 1``,
+#: rhodec_mav/runtime/redundancy.py) — the default runtime before the redundant puts; so are
+#: ``old-payload`` and ``no-continue``.
+SINGLE_PUT = "history_copies = 1\npolicy_copies = 1\npolicy_queries = 1\n"
+VARIANTS = {"continue": "", "single-put": SINGLE_PUT,
+            "old-payload": "retry_to_deadline = false\n" + SINGLE_PUT,
+            "no-continue": "continue_policy = false\nretry_to_deadline = false\n" + SINGLE_PUT}
 
 
 def variant_mission(work: Path, variant: str) -> str:
@@ -147,7 +154,9 @@ def loss_table(args: argparse.Namespace) -> list[dict[str, Any]]:
     print(f"{args.steps}-step mission (c = 3, h = 3), step period {args.period:g} s, zenoh + "
           f"MAVLink loss, delays up to 2 periods, fault seeds {', '.join(map(str, seeds))}; "
           f"'continue': the default (policies of H = 2c stages, a late policy continued; "
-          f"payload commands retransmitted to the step's deadline), 'old-payload': "
+          f"payload commands retransmitted to the step's deadline; redundant zenoh puts), "
+          f"'single-put': that with history_copies = policy_copies = policy_queries = 1 "
+          f"(every put once), 'old-payload': "
           f"runtime.retry_to_deadline = false (the payload path before), 'no-continue': "
           f"that and runtime.continue_policy = false (H = h, fallback). 'lost': share of the "
           f"variant's loss-free reward lost.")
@@ -318,8 +327,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--losses", type=float, nargs="+", default=[0.0, 0.1, 0.3, 0.5])
     p.add_argument("--steps", type=int, default=51, help="steps per loss run (51)")
     p.add_argument("--variants", nargs="+", choices=tuple(VARIANTS),
-                   default=["no-continue", "old-payload", "continue"],
-                   help="loss-table rows: 'continue' (the default runtime), 'old-payload' "
+                   default=["no-continue", "old-payload", "single-put", "continue"],
+                   help="loss-table rows: 'continue' (the default runtime), 'single-put' "
+                        "(every zenoh put once: history_copies = policy_copies = "
+                        "policy_queries = 1), 'old-payload' "
                         "(runtime.retry_to_deadline = false) and 'no-continue' (that and "
                         "runtime.continue_policy = false, the behaviour before issue #13)")
     p.add_argument("--load", action="store_true", help="the fleet load run")
