@@ -55,10 +55,11 @@ def query_times(timeout: float, queries: int) -> tuple[float, float]:
     """(first, interval): when an agent waiting ``timeout`` s for a policy first queries the
     ground station, and how often again.
 
-    With q = ``queries`` the interval is d = min(0.25, timeout / (q + 1)) and the first query
-    at min(0.2, d): q queries at d, 2d, …, qd within a short timeout (< q + 1 · 0.25 s), one
-    every 0.25 s within a long one (the startup wait). q = 1 is the cadence before
-    (first at min(0.2, timeout / 2), then every 0.25 s: with timeout < 0.5 one query).
+    With q = ``queries``: the first query at f = min(0.2, timeout / (q + 1)), then every
+    d = min(0.25, (timeout − f) / q) — q queries at f, f + d, …, timeout − d within a short
+    timeout (≲ 0.25 q s), one every 0.25 s within a long one (the startup wait). q = 1 is the
+    cadence before (first at min(0.2, timeout / 2), then every 0.25 s: with timeout ≤ 0.45 s
+    one query).
 
     Parameters
     ----------
@@ -67,8 +68,9 @@ def query_times(timeout: float, queries: int) -> tuple[float, float]:
     queries : int
         q ≥ 1.
     """
-    d = min(0.25, timeout / (max(1, queries) + 1))
-    return min(0.2, d), d
+    q = max(1, queries)
+    first = min(0.2, timeout / (q + 1))
+    return first, min(0.25, (timeout - first) / q)
 
 
 class Repeater:
