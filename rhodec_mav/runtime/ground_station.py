@@ -399,7 +399,8 @@ class GroundStation:
             self.log.write("conflict", agent=pkt.agent, period=pkt.period, kept=prev[1],
                            packet_seq=seq)
             return
-        if prev is None or (pkt.complete and not prev[0].complete):
+        if (prev is None or (pkt.complete and not prev[0].complete)) and \
+                pkt.period >= self.next_step // self.settings.c - 1:  # older: pruned (_close_step…)
             self._hist_index[(pkt.agent, pkt.period)] = (pkt, seq)
         # a history of period k says steps up to its end are over (for the monitor)
         self._mark_steps_seen(min(pkt.end_step, self.settings.steps) - 1, at)
