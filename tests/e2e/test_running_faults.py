@@ -106,10 +106,12 @@ def test_log_on_dev_full_plans_on_from_memory(procs, tmp_path):
     plans on from memory, its policy packets and status answer say the log is degraded, the
     agents log that they were told; the mission finishes on planned policies, the summary it
     writes equals the SITL ground truth, and it exits 1 (the log is incomplete)."""
-    steps, c = 24, 3
+    # long enough (≈ 5 s) that the status query, a fresh process started at step 3, still
+    # finds the station flying on a loaded machine
+    steps, c = 48, 3
     stray = Path("/dev/full.gcs.log")
     stray_before = stray.exists()
-    run = launch(procs, tmp_path, c=c, steps=steps, period=0.05, step_timeout=0.5,
+    run = launch(procs, tmp_path, c=c, steps=steps, period=0.1, step_timeout=0.5,
                  gcs_extra=["--log", "/dev/full", "--mission-key", str(run_key(tmp_path))])
     assert run.gcs is not None
     wait_until(lambda: any(" step 3 " in x for x in lines(tmp_path / "agent1.out")), 60,
