@@ -47,8 +47,13 @@ def test_gcs_refuses_an_edited_mission_against_a_default_sitl(procs, tmp_path, a
     gcs = procs.start("gcs", gcs_cmd(str(mine), endpoint, tmp_path / "log.jsonl", OPTIONS),
                       subprocess.PIPE, subprocess.PIPE)
     agent_file = MISSION if agents_mission == "default" else mine
+    # an agent that sees the mismatch itself waits until the station asks for its report, at
+    # most its startup timeout: the station refuses on the first report and never asks the
+    # other agent, which then waits all of it (8 s here; the station's stays 20 s)
+    agent_opts = OPTIONS + KEY(tmp_path) + (["--startup-timeout", "8"]
+                                             if agents_mission == "edited" else [])
     agents = [procs.start(f"agent {i}",
-                          agent_cmd(str(agent_file), i, port, endpoint, OPTIONS + KEY(tmp_path)),
+                          agent_cmd(str(agent_file), i, port, endpoint, agent_opts),
                           subprocess.PIPE, subprocess.PIPE) for i, port in enumerate(ports, 1)]
     out, err = gcs.communicate(timeout=60)
     elapsed = time.monotonic() - t0
