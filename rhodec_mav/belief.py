@@ -115,18 +115,12 @@ def update(
     z = np.asarray(joint_observation)
     if model.factored:
         Jz = _observed_mass(model, np.asarray(beliefs, dtype=float), joint_action, z)
-        post, eta = normalise(Jz)
-        if strict and np.any(eta <= 0.0):
-            raise ZeroProbabilityHistory(
-                "observation has probability zero under the belief and action given; "
-                "the history is impossible under the model"
-            )
-        return post, eta
-    J = predict_joint(model, beliefs, joint_action)  # [..., z, s']
-    if z.ndim == 0:
-        Jz = J[..., int(z), :]
     else:
-        Jz = np.take_along_axis(J, z[..., None, None], axis=-2)[..., 0, :]
+        J = predict_joint(model, beliefs, joint_action)  # [..., z, s']
+        if z.ndim == 0:
+            Jz = J[..., int(z), :]
+        else:
+            Jz = np.take_along_axis(J, z[..., None, None], axis=-2)[..., 0, :]
     post, eta = normalise(Jz)
     if strict and np.any(eta <= 0.0):
         raise ZeroProbabilityHistory(

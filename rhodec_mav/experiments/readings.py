@@ -33,7 +33,6 @@ The default reading (every field at its default) is the protocol of docs/reprodu
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -158,23 +157,9 @@ class ReadingPlanner(PeriodicPlanner):
             self._model = model.replace(objective=Objective.parse(self.reading.plan_objective))
 
     def communicate(self, step: int, belief: np.ndarray) -> PlanRecord:
-        from rhodec_mav.planners import solve
-
         assert self._model is not None, "start() first"
         h = self.horizon
         if self.reading.horizon_mode == "shrinking":
             h = max(1, min(h, self.steps - step))
         b = planning_belief(self._model, self.reading.plan_from, belief)
-        t0 = time.perf_counter()
-        solution = solve(self.planner_factory(), self._model, h, b0=b)
-        seconds = time.perf_counter() - t0
-        self._policy = solution.policy
-        self._start_step = step
-        return PlanRecord(
-            epoch=step // self.period,
-            start_step=step,
-            value=float(solution.value),
-            upper_bound=float(solution.upper_bound),
-            solve_seconds=seconds,
-            stats={**dict(solution.stats), "horizon": h},
-        )
+        return self._plan(step, h, b, {"horizon": h})

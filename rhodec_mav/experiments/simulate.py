@@ -151,11 +151,17 @@ class PeriodicPlanner(TeamController):
         self._policy = None
 
     def communicate(self, step: int, belief: np.ndarray) -> PlanRecord:
+        return self._plan(step, self.horizon, belief)
+
+    def _plan(self, step: int, horizon: int, belief: np.ndarray,
+              extra_stats: dict[str, object] | None = None) -> PlanRecord:
+        """Solve the period starting at ``step`` from ``belief`` with ``horizon`` and keep its
+        policy; the record's stats are the planner's plus ``extra_stats``."""
         from rhodec_mav.planners import solve
 
         assert self._model is not None, "start() first"
         t0 = time.perf_counter()
-        solution = solve(self.planner_factory(), self._model, self.horizon, b0=belief)
+        solution = solve(self.planner_factory(), self._model, horizon, b0=belief)
         seconds = time.perf_counter() - t0
         self._policy = solution.policy
         self._start_step = step
@@ -165,7 +171,7 @@ class PeriodicPlanner(TeamController):
             value=float(solution.value),
             upper_bound=float(solution.upper_bound),
             solve_seconds=seconds,
-            stats=dict(solution.stats),
+            stats={**dict(solution.stats), **(extra_stats or {})},
         )
 
     def action(self, agent: int, step: int, own_observations: Sequence[int]) -> int:
