@@ -300,8 +300,7 @@ def best_so_far(model: RhoDecPOMDP, sol: Solution, previous: JointPolicy | None,
     if previous is None or previous.horizon < h:
         return sol
     try:
-        head = JointPolicy(tuple(LocalPolicy(tuple(lp.rules[:h]), lp.n_observations)
-                                 for lp in previous.local))
+        head = JointPolicy(tuple(lp.truncated(h) for lp in previous.local))
         value = float(evaluate(model, head, belief))
     except Exception:  # noqa: BLE001 - a policy of another shape: keep the search's answer
         return sol

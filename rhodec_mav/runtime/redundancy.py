@@ -37,6 +37,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("rhodec_mav.runtime.redundancy")
 
+
 def copy_interval(timeout: float, copies: int) -> float:
     """Seconds between two copies: ``timeout / (2 k)`` for k = ``copies`` (so the k − 1 later
     copies are out by ``timeout · (k − 1) / (2 k)`` < ``timeout / 2``).
