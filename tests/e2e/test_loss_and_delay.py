@@ -14,7 +14,7 @@ import pytest
 from rhodec_mav.mission import MissionError, load_mission
 from rhodec_mav.runtime.settings import runtime_settings
 from rhodec_mav.runtime.transport import FaultyTransport, MemoryBus, TransportError
-from tests.runtime_harness import MISSION, agent_rules, launch, true_outcome
+from tests.runtime_harness import MISSION, agent_rules, launch, lines, true_outcome
 
 PERIOD = 0.02
 
@@ -111,6 +111,9 @@ def test_mission_completes_under_loss_and_delay(procs, tmp_path, loss):
     _, summary, truth, rules = lossy_run(procs, tmp_path, loss, steps)
     assert rules["policy"] + rules["fallback"] == steps
     if loss == 0.5:
-        # at this rate histories and policies are lost: the ground station marginalised, or
-        # the agents fell back (either shows the loss really happened)
-        assert summary["marginalised_periods"] or rules["fallback"] > 0
+        # at this rate histories and policies are lost: the ground station marginalised, the
+        # agents fell back, or an agent continued a policy past a late update (each shows the
+        # loss really happened; with redundant puts and continuation the first two may not)
+        late = any("within" in ln and "continuing" in ln
+                   for f in sorted(tmp_path.glob("agent*.out")) for ln in lines(f))
+        assert summary["marginalised_periods"] or rules["fallback"] > 0 or late
