@@ -5,11 +5,16 @@ rewards: from a start joint policy π, agent i's local policy is replaced by its
 response to the others' fixed trees (:func:`~rhodec_mav.planners.best_response.best_response`,
 which charges −α g(b_θ) at the joint beliefs exactly), agent after agent, until a full round
 improves no agent by more than ``tol``; V never decreases, so this ends at a Nash
-equilibrium of the team (a local optimum). Starts, in order: the paper's heuristic
+equilibrium of the team (a local optimum). Starts, in order: the **horizon ladder**'s
+(:mod:`~rhodec_mav.planners.horizon_ladder`: this search run at horizon h − 1, recursively,
+within ``ladder_share`` of the time, its answer restarted one step later — which equilibrium
+JESP ends in depends on the start, and the shorter horizon's answer is the best predictor
+found), then, by their value, the paper's heuristic
 policies (:mod:`~rhodec_mav.planners.baselines`, when the agents have ``camera`` and
 ``radar`` actions), a greedy one (every agent keeps the joint action that is best by the MDP
 Q-value at b0) and seeded random joint policies; with a deadline more random restarts run
-until it, without one ``restarts`` of them. The best policy over all starts is kept.
+until it, without one ``restarts`` of them (at the top rung only). Equal starts are searched
+once. The best policy over all starts is kept.
 
 Its answer is a :class:`~rhodec_mav.planners.base.Solution` whose
 
@@ -31,6 +36,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,6 +44,7 @@ from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.base import PlannerError, Solution
 from rhodec_mav.planners.best_response import BR_MAX_FLOATS, best_response, best_response_floats
 from rhodec_mav.planners.errors import DeadlineReached
+from rhodec_mav.planners.horizon_ladder import prepend_stage
 from rhodec_mav.policy import (
     JointPolicy,
     LocalPolicy,
@@ -223,6 +230,10 @@ class JESP:
     max_starts : starts at most with a deadline
     patience : with a deadline, random restarts end after this many in a row that did not
         improve the best (the rest of the time goes to the bound)
+    ladder : first solve horizon h − 1 the same way (recursively) and search its answer,
+        restarted one step later (:mod:`~rhodec_mav.planners.horizon_ladder`), before the
+        other starts (default on; used when a best response fits at h − 1)
+    ladder_share : the rung h − 1's share of the search time left at horizon h
     """
 
     name = "jesp"
@@ -233,14 +244,16 @@ class JESP:
     def __init__(
         self, *, restarts: int = 4, seed: int = 0, max_floats: int = BR_MAX_FLOATS,
         tol: float = 1e-9, episodes: int = MC_EPISODES, bound_share: float = 0.25,
-        max_starts: int = 200, patience: int = 6,
+        max_starts: int = 200, patience: int = 6, ladder: bool = True,
+        ladder_share: float = 0.4,
     ) -> None:
-        if restarts < 0 or max_starts < 1 or episodes < 2 or not 0 < bound_share < 1:
+        if (restarts < 0 or max_starts < 1 or episodes < 2 or not 0 < bound_share < 1
+                or not 0 < ladder_share < 1):
             raise PlannerError("jesp: restarts ≥ 0, max_starts ≥ 1, episodes ≥ 2, "
-                               "0 < bound_share < 1")
+                               "0 < bound_share < 1, 0 < ladder_share < 1")
         self.restarts, self.seed, self.max_floats, self.tol = restarts, seed, max_floats, tol
         self.episodes, self.bound_share, self.max_starts = episodes, bound_share, max_starts
-        self.patience = patience
+        self.patience, self.ladder, self.ladder_share = patience, ladder, ladder_share
 
     def improve(
         self, model: RhoDecPOMDP, policy: JointPolicy, b0: np.ndarray, stop_at: float | None,
@@ -282,57 +295,129 @@ class JESP:
         # the policy search first, the bound in the deadline's last ``bound_share``
         search_stop = None if deadline is None else (
             start + (1.0 - self.bound_share) * float(deadline))
-        fits = [best_response_floats(model, i, horizon) <= self.max_floats
-                for i in range(model.n_agents)]
-        stats["best_response_agents"] = sum(fits)
+        stats["best_response_agents"] = sum(self._fits(model, horizon))
         rng = np.random.default_rng(self.seed)
-        best_pi: JointPolicy | None = None
-        best_v = -math.inf
-        best_from = ""
-        starts = start_policies(model, horizon, b0)
-        # the deterministic starts are all valued first (cut or not, the answer is at least
-        # the best of them) and searched best-first; by Monte Carlo with common seeds
-        if exact_evaluation_fits(model, horizon):
-            vals = [v.value for v in evaluate_batch(model, [p for _, p in starts], b0)]
+        found = self._search(model, horizon, b0, search_stop, deadline is not None, stats, rng,
+                             top=True)
+        if found.exact and exact_evaluation_fits(model, horizon):
+            # the best response's tree DP valued the policy exactly (= evaluate_batch)
+            value, how = float(found.value), {"value_method": "exact"}
         else:
-            n_ep = min(self.episodes, SELECT_EPISODES)
-            vals = [value_of(model, p, b0, n_ep, self.seed)[0] for _, p in starts]
-        order = sorted(range(len(starts)), key=lambda j: -vals[j])
-        starts = [starts[j] for j in order]
-        best_v, best_pi, best_from = vals[order[0]], starts[0][1], starts[0][0]
+            value, how = value_of(model, found.policy, b0, self.episodes, self.seed)
+        stats.update(how)
+        upper, bound_name = certified_bound(model, horizon, b0, stop_at)
+        stats["bound"] = bound_name
+        stats.update(best_start=found.label, stopped=found.stopped or "converged",
+                     seconds=time.perf_counter() - start)
+        if how["value_method"] == "exact":
+            upper = max(upper, value)  # rounding: the bound is never below an exact value
+        return Solution(found.policy, value, upper, stats, model.objective.value, self.name,
+                        horizon)
+
+    def _fits(self, model: RhoDecPOMDP, horizon: int) -> list[bool]:
+        return [best_response_floats(model, i, horizon) <= self.max_floats
+                for i in range(model.n_agents)]
+
+    def _search(
+        self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, search_stop: float | None,
+        timed: bool, stats: dict[str, float | int | str], rng: np.random.Generator,
+        top: bool,
+    ) -> _Found:
+        """The best joint policy found at ``horizon`` before ``search_stop``. Below the top
+        level (``top`` False: a rung of the horizon ladder) only the deterministic starts and
+        the ladder's are searched, no random restarts.
+
+        Without a ladder start every start is valued first (cut or not, the answer is at least
+        the best of them) and searched best-first; by Monte Carlo with common seeds where
+        exact evaluation does not fit. With one, the ladder's start is searched first and the
+        others follow in the order of the values they reached on the rung below, each valued
+        only when its search is cut before a best response finished (a best response values
+        the policy it returns exactly) — the valuation of every start at the full horizon
+        cost as much as the search (0.9 s of 1.25 s on 3 MAVs, h = 4)."""
+        fits = self._fits(model, horizon)
+        starts = start_policies(model, horizon, b0)
+        seen: set[JointPolicy] = set()
+        starts = [(lab, p) for lab, p in starts if not (p in seen or seen.add(p))]
+        ladder = (self.ladder and horizon >= 2 and any(fits)
+                  and any(self._fits(model, horizon - 1)))
+        best = _Found(starts[0][1], -math.inf, starts[0][0], "", False)
+        reached: dict[str, float] = {}
+        if ladder:
+            # the rung below gets ``ladder_share`` of the time left
+            now = time.perf_counter()
+            sub_stop = None if search_stop is None else (
+                now + self.ladder_share * max(0.0, search_stop - now))
+            sub = self._search(model, horizon - 1, b0, sub_stop, timed, stats, rng, top=False)
+            stats["ladder_seconds"] = float(stats.get("ladder_seconds", 0.0)) + (
+                time.perf_counter() - now)
+            rank = {lab: j for j, lab in enumerate(sorted(
+                sub.reached, key=lambda lab: -sub.reached[lab]))}
+            starts.sort(key=lambda e: rank.get(e[0], len(rank)))  # stable: ties keep order
+            pi = prepend_stage(sub.policy)
+            if pi not in seen:
+                starts.insert(0, (f"ladder(h={horizon - 1}: {sub.label})", pi))
+            best.policy, best.label = starts[0][1], starts[0][0]
+        else:
+            if exact_evaluation_fits(model, horizon):
+                vals = [v.value for v in evaluate_batch(model, [p for _, p in starts], b0)]
+                exact = True
+            else:
+                n_ep = min(self.episodes, SELECT_EPISODES)
+                vals = [value_of(model, p, b0, n_ep, self.seed)[0] for _, p in starts]
+                exact = False
+            order = sorted(range(len(starts)), key=lambda j: -vals[j])
+            starts = [starts[j] for j in order]
+            vals = [vals[j] for j in order]
+            reached = {lab: v for (lab, _), v in zip(starts, vals, strict=True)}
+            best = _Found(starts[0][1], vals[0], starts[0][0], "", exact)
         k, idle = 0, 0
-        stopped = ""
-        limit = self.max_starts if deadline is not None else len(starts) + self.restarts
+        if not top:
+            limit = len(starts)
+        else:
+            limit = self.max_starts if timed else len(starts) + self.restarts
         if not any(fits):  # no improvement possible: the starts, valued above, are the answer
             limit = 0
         while k < limit:
-            late = search_stop is not None and time.perf_counter() > search_stop
-            if late and best_pi is not None:
-                stopped = "deadline"
+            if search_stop is not None and time.perf_counter() > search_stop and k > 0:
+                best.stopped = "deadline"
                 break
             label, pi = starts[k] if k < len(starts) else (
                 f"random{k - len(starts)}", random_joint_policy(model, horizon, rng))
             k += 1
-            stats["starts"] = k
+            if top:
+                stats["starts"] = k
             pi, v, cut = self.improve(model, pi, b0, search_stop, stats)
-            if v is None:
-                v = value_of(model, pi, b0, min(self.episodes, SELECT_EPISODES), self.seed)[0]
-            if v > best_v + self.tol * max(1.0, abs(best_v) if math.isfinite(best_v) else 1):
-                best_v, best_pi, best_from, idle = v, pi, label, 0
-            else:
-                idle += 1
-                if k > len(starts) and idle >= self.patience:
-                    break
+            exact = v is not None
+            if v is None and (not cut or not math.isfinite(best.value)):
+                # no best response finished: the start itself, valued (it may be the answer)
+                v, how = value_of(model, pi, b0, min(self.episodes, SELECT_EPISODES),
+                                  self.seed)
+                exact = how["value_method"] == "exact"
+            if v is not None:
+                reached[label] = max(v, reached.get(label, -math.inf))
+                if v > best.value + self.tol * max(
+                        1.0, abs(best.value) if math.isfinite(best.value) else 1):
+                    best, idle = _Found(pi, v, label, "", exact), 0
+                else:
+                    idle += 1
+                    if k > len(starts) and idle >= self.patience:
+                        break
             if cut:
-                stopped = "deadline"
+                best.stopped = "deadline"
                 break
-        assert best_pi is not None
-        value, how = value_of(model, best_pi, b0, self.episodes, self.seed)
-        stats.update(how)
-        upper, bound_name = certified_bound(model, horizon, b0, stop_at)
-        stats["bound"] = bound_name
-        stats.update(best_start=best_from, stopped=stopped or "converged",
-                     seconds=time.perf_counter() - start)
-        if how["value_method"] == "exact":
-            upper = max(upper, value)  # rounding: the bound is never below an exact value
-        return Solution(best_pi, value, upper, stats, model.objective.value, self.name, horizon)
+        best.reached = reached
+        return best
+
+
+@dataclass
+class _Found:
+    """The best policy of a search: its value (exact when ``exact``, else a Monte-Carlo
+    estimate used for ranking; −inf when not valued), the start it came from, "deadline" or
+    "", and the best value reached from each start (``reached``, by label)."""
+
+    policy: JointPolicy
+    value: float
+    label: str
+    stopped: str
+    exact: bool
+    reached: dict[str, float] = field(default_factory=dict)
