@@ -15,8 +15,16 @@ Table 2, the generated Dec-POMDP benchmarks with a published optimum
 (:func:`~rhodec_mav.domains.benchmarks.benchmark_values`): JESP's value after the first
 budget, its relative error to the optimum and its bound.
 
+Table 3 (``--known-optima``, instead of Tables 1–2): only the points whose optimum is known
+(:data:`KNOWN_OPTIMA`, MAA* run to the end; README), without re-running the exact search:
+the approximate planner's value, bound, gap and seconds taken per budget, its error to the
+optimum and whether it is within 1 % after the first budget, the start its answer came from,
+and the best heuristic. ``--repeat k`` runs every point k times and reports the worst error
+and the longest time (the 1 s budget is wall clock: say the load average beside it).
+
     nice -n 10 python benchmarks/scale.py            # the full table (CPU heavy)
     python benchmarks/scale.py --quick               # n ≤ 3, L = 4, h ≤ 4, 10 s exact budget
+    python benchmarks/scale.py --known-optima --budgets 1 --repeat 3
 """
 
 from __future__ import annotations
@@ -36,6 +44,23 @@ from rhodec_mav.model import ModelError  # noqa: E402
 from rhodec_mav.planners import JESP, MAAStar, PlannerError, solve  # noqa: E402
 from rhodec_mav.planners.baselines import HEURISTIC_POLICIES, heuristic_policy  # noqa: E402
 from rhodec_mav.planners.jesp import value_of  # noqa: E402
+
+#: (n MAVs, L, objective, h) → optimum, MAA* run to the end (README's tables; the
+#: 4-digit ones from docs/approximate.md's Table 1 run, "exact" column).
+KNOWN_OPTIMA: dict[tuple[int, int, str, int], float] = {
+    (2, 4, "paper", 3): -7.159870519,
+    (2, 4, "paper", 4): -8.922516928,
+    (2, 4, "paper", 5): -10.599652644,
+    (2, 4, "final", 3): -1.957951094,
+    (2, 4, "final", 4): -1.895471892,
+    (2, 4, "final", 5): -1.850311573,
+    (3, 4, "paper", 3): -6.3586,
+    (3, 4, "paper", 4): -7.705035471,
+    (3, 4, "final", 3): -1.509343972,
+    (4, 4, "paper", 3): -5.981658624,
+    (4, 4, "final", 2): -1.408601210,
+    (2, 8, "paper", 3): -10.0041,
+}
 
 
 def fmt(x: float | None, nd: int = 4) -> str:
@@ -110,6 +135,49 @@ def mav_table(args: argparse.Namespace) -> None:
                     print("| " + " | ".join(row) + " |", flush=True)
 
 
+def known_optima_table(args: argparse.Namespace) -> None:
+    """Table 3: the approximate planner against the known optima (module docstring)."""
+    budgets = [float(b) for b in args.budgets.split(",")]
+    head = ["n", "L", "h", "obj", "optimum"]
+    for b in budgets:
+        head += [f"value {b:g}s", f"bound {b:g}s", f"gap {b:g}s", f"s {b:g}s",
+                 f"error {b:g}s"]
+    head += [f"within 1% at {budgets[0]:g}s", "answer from", "best heuristic"]
+    print("| " + " | ".join(head) + " |")
+    print("|" + "---|" * len(head))
+    worst_all = -math.inf
+    for (n, L, obj, h), opt in KNOWN_OPTIMA.items():
+        if n not in args.n or L not in args.L or h not in args.h:
+            continue
+        m = mav_tracking_model(mav_positions=spread_positions(n, L), n_locations=L,
+                               objective=obj)
+        row = [str(n), str(L), str(h), obj, f"{opt:.6f}"]
+        first_err, start = -math.inf, ""
+        for j, b in enumerate(budgets):
+            worst = None
+            longest = 0.0
+            for _ in range(args.repeat):
+                t = time.perf_counter()
+                sol = solve(JESP(), m, h, deadline=b)
+                longest = max(longest, time.perf_counter() - t)
+                if worst is None or sol.value < worst.value:
+                    worst = sol
+            assert worst is not None
+            err = (opt - worst.value) / abs(opt)
+            if j == 0:
+                first_err, start = err, str(worst.stats.get("best_start", ""))
+            row += [fmt(worst.value), fmt(worst.upper_bound), fmt(worst.gap, 3),
+                    f"{longest:.2f}", f"{100 * err:.2f}%"]
+        worst_all = max(worst_all, first_err)
+        heur = max(value_of(m, heuristic_policy(m, name, h), m.b0, 500)[0]
+                   for name in HEURISTIC_POLICIES)
+        row += [f"{'yes' if first_err <= 0.01 else 'NO'}", start.split(":")[0] + (
+            ")" if ":" in start else ""), fmt(heur)]
+        print("| " + " | ".join(row) + " |", flush=True)
+    if math.isfinite(worst_all):
+        print(f"\nworst error after {budgets[0]:g} s: {100 * worst_all:.2f}%")
+
+
 def benchmark_table(args: argparse.Namespace) -> None:
     b = float(args.budgets.split(",")[0])
     print()
@@ -145,6 +213,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--h", type=int, nargs="+", default=[3, 4, 5, 6])
     ap.add_argument("--max-benchmark-h", type=int, default=6)
     ap.add_argument("--no-benchmarks", action="store_true")
+    ap.add_argument("--known-optima", action="store_true",
+                    help="only the points with a known optimum (KNOWN_OPTIMA): Table 3")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="runs per point and budget (--known-optima): worst value reported")
     args = ap.parse_args(argv)
     if args.quick:
         args.n, args.L, args.h = [2, 3], [4], [3, 4]
@@ -152,6 +224,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.exact_seconds <= 0 or any(float(b) <= 0 for b in args.budgets.split(",")):
         print("scale.py: budgets must be positive", file=sys.stderr)
         return 2
+    if args.repeat < 1:
+        print("scale.py: --repeat must be ≥ 1", file=sys.stderr)
+        return 2
+    if args.known_optima:
+        known_optima_table(args)
+        return 0
     mav_table(args)
     if not args.no_benchmarks:
         benchmark_table(args)
