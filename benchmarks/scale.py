@@ -45,8 +45,9 @@ from rhodec_mav.planners import JESP, MAAStar, PlannerError, solve  # noqa: E402
 from rhodec_mav.planners.baselines import HEURISTIC_POLICIES, heuristic_policy  # noqa: E402
 from rhodec_mav.planners.jesp import value_of  # noqa: E402
 
-#: (n MAVs, L, objective, h) → optimum, MAA* run to the end (README's tables; the
-#: 4-digit ones from docs/approximate.md's Table 1 run, "exact" column).
+#: (n MAVs, L, objective, h) → optimum, MAA* run to the end (README's tables; 3 MAVs paper
+#: h3 and 2 MAVs on 8 locations paper h3: ``solve(MAAStar(memory_mb=1500.0), m, 3)``,
+#: optimal in 1.9 s and 2.0 s, docs/approximate.md).
 KNOWN_OPTIMA: dict[tuple[int, int, str, int], float] = {
     (2, 4, "paper", 3): -7.159870519,
     (2, 4, "paper", 4): -8.922516928,
@@ -54,12 +55,12 @@ KNOWN_OPTIMA: dict[tuple[int, int, str, int], float] = {
     (2, 4, "final", 3): -1.957951094,
     (2, 4, "final", 4): -1.895471892,
     (2, 4, "final", 5): -1.850311573,
-    (3, 4, "paper", 3): -6.3586,
+    (3, 4, "paper", 3): -6.358586574,
     (3, 4, "paper", 4): -7.705035471,
     (3, 4, "final", 3): -1.509343972,
     (4, 4, "paper", 3): -5.981658624,
     (4, 4, "final", 2): -1.408601210,
-    (2, 8, "paper", 3): -10.0041,
+    (2, 8, "paper", 3): -10.004127389,
 }
 
 

@@ -35,96 +35,11 @@ import numpy as np
 from rhodec_mav.belief import successor_mass
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.errors import DeadlineReached
+from rhodec_mav.planners.successor_costs import SuccessorCosts
 from rhodec_mav.policy import JointPolicy, LocalPolicy
 
 #: Default most floats held by one best response (masses of one stage and its children).
 BR_MAX_FLOATS = 1 << 24
-#: Rows × |Z| per chunk of :class:`SuccessorCosts` (its temporaries; deadline checks between).
-COST_CHUNK_FLOATS = 1 << 20
-#: x ln x is evaluated as x·ln(max(x, TINY)) (0 at x = 0; one pass, no mask).
-TINY = float(np.finfo(float).tiny)
-
-
-def _xlogx(x: np.ndarray) -> np.ndarray:
-    out = np.maximum(x, TINY)
-    np.log(out, out=out)
-    out *= x
-    return out
-
-
-class SuccessorCosts:
-    """α·Σ G(J_z) of the successors of mass rows, summed as the best response needs
-    (module docstring's identity; g must be the Shannon entropy).
-
-    Parameters
-    ----------
-    model : the problem; :meth:`of` returns None unless ``model.uncertainty.entropy_base``
-        is set
-    """
-
-    def __init__(self, model: RhoDecPOMDP) -> None:
-        base = model.uncertainty.entropy_base
-        if base is None:
-            raise ValueError("SuccessorCosts needs g = Shannon entropy")
-        self.model = model
-        self.scale = float(model.alpha) / math.log(base)
-        self._tables: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-
-    @classmethod
-    def of(cls, model: RhoDecPOMDP) -> SuccessorCosts | None:
-        return None if model.uncertainty.entropy_base is None else cls(model)
-
-    def tables(self, a: int) -> tuple[np.ndarray, np.ndarray]:
-        """(O_a[s', z], (O_a ln O_a)[s', z]) of joint action ``a``, built once."""
-        got = self._tables.get(a)
-        if got is None:
-            m = self.model
-            if m.factored:
-                from rhodec_mav.factored import expand_observations
-
-                O_a = expand_observations(np.ones(m.n_states),  # noqa: N806
-                                          [F[a] for F in m.factors_zt]).T.copy()
-            else:
-                O_a = np.asarray(m.O[a], dtype=float)  # noqa: N806
-            got = (O_a, _xlogx(O_a))
-            self._tables[a] = got
-        return got
-
-    def by_observation(
-        self, M: np.ndarray, joint: np.ndarray, stop_at: float | None = None
-    ) -> np.ndarray:
-        """``M[N, R, S]`` rows under joint actions ``joint[R]`` → ``C[N, Z]``: C[n, z] =
-        Σ_r α·G(J_z) of row (n, r)'s successor for joint observation z."""
-        N, R, S = M.shape
-        Z = self.model.n_joint_observations
-        out = np.zeros((N, Z))
-        for a in np.unique(joint):
-            O_a, olo = self.tables(int(a))  # noqa: N806
-            rows = np.flatnonzero(joint == a)
-            step = max(1, COST_CHUNK_FLOATS // max(1, len(rows) * Z))
-            for c in range(0, N, step):
-                if stop_at is not None and time.perf_counter() > stop_at:
-                    raise DeadlineReached
-                blk = M[c : c + step][:, rows].reshape(-1, S)
-                pi = self.model.transition_left(blk, int(a))
-                eta = pi @ O_a
-                g = _xlogx(eta)
-                g -= _xlogx(pi) @ O_a
-                g -= pi @ olo
-                out[c : c + step] += g.reshape(-1, len(rows), Z).sum(axis=1)
-        return self.scale * out
-
-    def by_own_observation(
-        self, M: np.ndarray, joint: np.ndarray, agent: int, stop_at: float | None = None
-    ) -> np.ndarray:
-        """As :meth:`by_observation`, summed over the other agents' observations:
-        ``[N, Z_i]`` (the children (n, a^i, z^i) of the best response's tree)."""
-        n_obs = self.model.n_observations
-        C = self.by_observation(M, joint, stop_at).reshape(M.shape[0], *n_obs)
-        others = tuple(1 + j for j in range(len(n_obs)) if j != agent)
-        return C.sum(axis=others) if others else C
-
-
 def best_response_floats(model: RhoDecPOMDP, agent: int, horizon: int) -> int:
     """Floats of the largest stage of agent ``agent``'s best response: the children of stage
     h − 2 (stage h − 1's masses), (|A_i|·|Z|)^(h−1)·|S| with |Z| the joint observations —

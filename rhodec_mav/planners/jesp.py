@@ -18,8 +18,10 @@ once. The best policy over all starts is kept.
 
 Its answer is a :class:`~rhodec_mav.planners.base.Solution` whose
 
-* ``value`` is the exact V(π) (:func:`~rhodec_mav.policy.evaluate_batch`) when the joint
-  histories of the evaluation are at most ``EXACT_EVAL_HISTORIES``, else the mean of
+* ``value`` is the exact V(π) — the value of the tree DP of the best response that returned
+  π, or :func:`~rhodec_mav.planners.successor_costs.policy_values` (``evaluate_batch``, a
+  terminal entropy term from stage h − 1's masses) when the joint
+  histories of the evaluation are at most ``EXACT_EVAL_HISTORIES`` — else the mean of
   ``episodes`` seeded Monte-Carlo returns (:func:`~rhodec_mav.policy.simulate`, exact joint
   beliefs for ρ), ``stats["value_method"]`` and ``stats["value_ci95"]`` say which;
 * ``upper_bound`` is an admissible bound at b0 (:func:`certified_bound`): the exact MPOMDP
@@ -45,11 +47,11 @@ from rhodec_mav.planners.base import PlannerError, Solution
 from rhodec_mav.planners.best_response import BR_MAX_FLOATS, best_response, best_response_floats
 from rhodec_mav.planners.errors import DeadlineReached
 from rhodec_mav.planners.horizon_ladder import prepend_stage
+from rhodec_mav.planners.successor_costs import policy_values
 from rhodec_mav.policy import (
     JointPolicy,
     LocalPolicy,
     constant_policy,
-    evaluate_batch,
     simulate,
 )
 
@@ -66,7 +68,9 @@ MAX_ROUNDS = 50
 
 
 def _eval_depth(model: RhoDecPOMDP, horizon: int) -> int:
-    return horizon if model.alpha and model.objective.terminal else horizon - 1
+    # a terminal entropy term is taken from stage h − 1 (successor_costs.policy_values)
+    terminal = bool(model.alpha) and model.objective.terminal
+    return horizon if terminal and model.uncertainty.entropy_base is None else horizon - 1
 
 
 def exact_evaluation_fits(model: RhoDecPOMDP, horizon: int) -> bool:
@@ -82,7 +86,7 @@ def value_of(
 ) -> tuple[float, dict[str, float | int | str]]:
     """V(π) exactly where it fits, else a seeded Monte-Carlo mean with a 95 % interval."""
     if exact_evaluation_fits(model, policy.horizon):
-        return evaluate_batch(model, [policy], b0)[0].value, {"value_method": "exact"}
+        return policy_values(model, [policy], b0)[0], {"value_method": "exact"}
     returns = simulate(model, policy, episodes, seed=seed, b0=b0)
     half = 1.96 * float(returns.std(ddof=1)) / math.sqrt(len(returns)) if len(returns) > 1 else 0
     return float(returns.mean()), {
@@ -299,8 +303,9 @@ class JESP:
         rng = np.random.default_rng(self.seed)
         found = self._search(model, horizon, b0, search_stop, deadline is not None, stats, rng,
                              top=True)
-        if found.exact and exact_evaluation_fits(model, horizon):
-            # the best response's tree DP valued the policy exactly (= evaluate_batch)
+        if found.exact:
+            # the best response's tree DP valued the policy exactly (= evaluate_batch, also
+            # where that does not fit EXACT_EVAL_HISTORIES)
             value, how = float(found.value), {"value_method": "exact"}
         else:
             value, how = value_of(model, found.policy, b0, self.episodes, self.seed)
@@ -359,7 +364,7 @@ class JESP:
             best.policy, best.label = starts[0][1], starts[0][0]
         else:
             if exact_evaluation_fits(model, horizon):
-                vals = [v.value for v in evaluate_batch(model, [p for _, p in starts], b0)]
+                vals = policy_values(model, [p for _, p in starts], b0)
                 exact = True
             else:
                 n_ep = min(self.episodes, SELECT_EPISODES)

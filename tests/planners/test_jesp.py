@@ -99,7 +99,8 @@ def test_maa_star_improves_a_poor_incumbent():
 def test_monte_carlo_value_past_the_exact_limit(monkeypatch):
     m, h = make(CASES[0])
     monkeypatch.setattr(jesp_module, "EXACT_EVAL_HISTORIES", 1)
-    sol = solve(JESP(restarts=0, episodes=4000), m, h)
+    # no best response (its tree DP would value the answer exactly): the starts, by MC
+    sol = solve(JESP(restarts=0, episodes=4000, max_floats=1), m, h)
     assert sol.stats["value_method"].startswith("monte-carlo")
     half = float(sol.stats["value_ci95"])
     assert half > 0
@@ -160,3 +161,33 @@ def test_auto_answers_alone_past_the_exact_search(monkeypatch):
     assert sol.stats["auto"] == "approximate" and sol.planner == "auto(jesp)"
     assert sol.value == pytest.approx(evaluate(m, sol.policy), abs=1e-12)
     assert sol.value <= opt + 1e-9 <= sol.upper_bound + 2e-9
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_policy_values_equal_evaluate(case):
+    """The terminal entropy term from stage h − 1 (successor_costs) = evaluate()."""
+    from rhodec_mav.planners.successor_costs import policy_values
+
+    m, h = make(case)
+    rng = np.random.default_rng(case[0] + 7)
+    pols = [random_joint_policy(m, h, rng) for _ in range(3)]
+    for v, p in zip(policy_values(m, pols, m.b0), pols, strict=True):
+        assert v == pytest.approx(evaluate(m, p), abs=1e-12)
+
+
+def test_ladder_start_is_the_prepended_shorter_answer():
+    """prepend_stage: stage 0 = π'`s, then π' restarted after the first observation."""
+    from rhodec_mav.planners.horizon_ladder import prepend_stage
+
+    m, h = make(CASES[0])
+    short = random_joint_policy(m, h - 1, np.random.default_rng(3))
+    long = prepend_stage(short)
+    assert long.horizon == h
+    for i, lp in enumerate(long.local):
+        no = lp.n_observations
+        assert lp.rules[0][0] == short.local[i].rules[0][0]
+        for t in range(1, h):
+            for hist in range(no**t):
+                assert lp.rules[t][hist] == short.local[i].rules[t - 1][hist % no ** (t - 1)]
+    sol = solve(JESP(restarts=0), m, h)
+    assert sol.stats["best_start"].startswith("ladder") or sol.stats["starts"] >= 1

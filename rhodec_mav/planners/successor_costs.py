@@ -1,0 +1,170 @@
+"""Belief costs of every successor of mass rows without forming the successors, and an exact
+policy value that uses them for the terminal stage (g = Shannon entropy).
+
+With π = m·T[a] the prediction of a mass row m[s] under joint action a and O_a[s', z] the
+joint observation probabilities, the successor for joint observation z is J_z = π ⊙ O_a[:, z]
+and (the identity of :mod:`~rhodec_mav.planners.structured`; 0 ln 0 = 0)
+
+    η_z = π·O_a[:, z],   Σ_{s'} J_z ln J_z = (π ln π)·O_a[:, z] + π·(O_a ln O_a)[:, z],
+    G(J_z) = η_z g(J_z/η_z) = (η_z ln η_z − Σ_{s'} J_z ln J_z) / ln base,
+
+so Σ_z G(J_z) of a row costs two products with [|S|, |Z|] tables, |S| + |Z| logarithms, and
+the linear part can be summed over rows before the products (:class:`SuccessorCosts`).
+
+:func:`policy_values` is :func:`~rhodec_mav.policy.evaluate_batch` (forward enumeration of
+the joint histories) whose terminal term −α γ^h Σ_θ G(P(θ_h, ·)) is taken from stage h − 1's
+masses by this identity: the joint histories of stage h (|Z| times as many) are never formed.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.planners.errors import DeadlineReached
+from rhodec_mav.policy import (
+    JointPolicy,
+    evaluate_batch,
+    joint_action_grid,
+    propagate,
+    uncertainty_mass,
+)
+
+#: Rows × |Z| per chunk of :class:`SuccessorCosts` (its temporaries; deadline checks between).
+COST_CHUNK_FLOATS = 1 << 16
+#: x ln x is evaluated as x·ln(max(x, TINY)) (0 at x = 0; one pass, no mask).
+TINY = float(np.finfo(float).tiny)
+
+
+def _xlogx(x: np.ndarray) -> np.ndarray:
+    out = np.maximum(x, TINY)
+    np.log(out, out=out)
+    out *= x
+    return out
+
+
+class SuccessorCosts:
+    """α·Σ G(J_z) of the successors of mass rows, summed as the best response needs
+    (module docstring's identity; g must be the Shannon entropy).
+
+    Parameters
+    ----------
+    model : the problem; :meth:`of` returns None unless ``model.uncertainty.entropy_base``
+        is set
+    """
+
+    def __init__(self, model: RhoDecPOMDP) -> None:
+        base = model.uncertainty.entropy_base
+        if base is None:
+            raise ValueError("SuccessorCosts needs g = Shannon entropy")
+        self.model = model
+        self.scale = float(model.alpha) / math.log(base)
+        self._tables: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    @classmethod
+    def of(cls, model: RhoDecPOMDP) -> SuccessorCosts | None:
+        return None if model.uncertainty.entropy_base is None else cls(model)
+
+    def tables(self, a: int) -> tuple[np.ndarray, np.ndarray]:
+        """(O_a[s', z], (O_a ln O_a)[s', z]) of joint action ``a``, built once."""
+        got = self._tables.get(a)
+        if got is None:
+            m = self.model
+            if m.factored:
+                from rhodec_mav.factored import expand_observations
+
+                O_a = expand_observations(np.ones(m.n_states),  # noqa: N806
+                                          [F[a] for F in m.factors_zt]).T.copy()
+            else:
+                O_a = np.asarray(m.O[a], dtype=float)  # noqa: N806
+            got = (O_a, _xlogx(O_a))
+            self._tables[a] = got
+        return got
+
+    def by_observation(
+        self, M: np.ndarray, joint: np.ndarray, stop_at: float | None = None
+    ) -> np.ndarray:
+        """``M[N, R, S]`` rows under joint actions ``joint[R]`` → ``C[N, Z]``: C[n, z] =
+        Σ_r α·G(J_z) of row (n, r)'s successor for joint observation z. The linear part
+        (π ln π)·O_a + π·(O_a ln O_a) is summed over r before the products; only η_z ln η_z
+        needs every row (in cache-sized chunks, into reused buffers)."""
+        N, R, S = M.shape
+        Z = self.model.n_joint_observations
+        out = np.zeros((N, Z))
+        for a in np.unique(joint):
+            O_a, olo = self.tables(int(a))  # noqa: N806
+            rows = np.flatnonzero(joint == a)
+            k = len(rows)
+            ones = np.ones(k)
+            step = max(1, COST_CHUNK_FLOATS // max(1, k * max(Z, S)))
+            eta_buf = np.empty((min(step, N) * k, Z))
+            log_buf = np.empty_like(eta_buf)
+            for c in range(0, N, step):
+                if stop_at is not None and time.perf_counter() > stop_at:
+                    raise DeadlineReached
+                blk = M[c : c + step] if k == R else M[c : c + step][:, rows]
+                n = blk.shape[0]
+                pi = self.model.transition_left(blk.reshape(-1, S), int(a))  # [n·k, S']
+                eta, lg = eta_buf[: n * k], log_buf[: n * k]
+                np.matmul(pi, O_a, out=eta)
+                np.maximum(eta, TINY, out=lg)
+                np.log(lg, out=lg)
+                lg *= eta
+                g = np.matmul(ones, lg.reshape(n, k, Z))  # Σ_r η ln η, [n, Z]
+                pi3 = pi.reshape(n, k, S)
+                g -= np.matmul(ones, _xlogx(pi).reshape(n, k, S)) @ O_a
+                g -= np.matmul(ones, pi3) @ olo
+                out[c : c + step] += g
+        return self.scale * out
+
+    def by_own_observation(
+        self, M: np.ndarray, joint: np.ndarray, agent: int, stop_at: float | None = None
+    ) -> np.ndarray:
+        """As :meth:`by_observation`, summed over the other agents' observations:
+        ``[N, Z_i]`` (the children (n, a^i, z^i) of the best response's tree)."""
+        n_obs = self.model.n_observations
+        C = self.by_observation(M, joint, stop_at).reshape(M.shape[0], *n_obs)
+        others = tuple(1 + j for j in range(len(n_obs)) if j != agent)
+        return C.sum(axis=others) if others else C
+
+
+
+
+def policy_values(
+    model: RhoDecPOMDP, policies: Sequence[JointPolicy], b0: np.ndarray
+) -> list[float]:
+    """Exact V(π) of each joint policy (one horizon): :func:`~rhodec_mav.policy.evaluate_batch`
+    with the terminal term from the stage-(h − 1) masses (module docstring) when there is
+    one and g is the Shannon entropy; evaluate_batch itself otherwise.
+
+    Parameters
+    ----------
+    model, policies, b0 : the problem, the joint policies (same horizon h), the initial belief
+    """
+    fast = SuccessorCosts.of(model)
+    if not policies or not (model.alpha and model.objective.terminal) or fast is None:
+        return [e.value for e in evaluate_batch(model, policies, b0)]
+    h = policies[0].horizon
+    n, S, gamma = model.n_agents, model.n_states, model.discount
+    P = len(policies)
+    p = np.broadcast_to(np.asarray(b0, dtype=float), (P,) + (1,) * n + (S,)).copy()
+    reward, unc = np.zeros(P), np.zeros(P)
+    for jp in policies:
+        jp.check_fits(model)
+        if jp.horizon != h:
+            raise ValueError("policy_values needs policies of one horizon")
+    for t in range(h):
+        rules = [np.stack([jp.local[i].rules[t] for jp in policies]) for i in range(n)]
+        acts = joint_action_grid(model, rules)
+        reward += gamma**t * (p * model.R.T[acts]).reshape(P, -1).sum(axis=1)
+        if model.objective.per_step:
+            unc += gamma**t * uncertainty_mass(model, p)
+        if t + 1 < h:
+            p = propagate(model, p, acts)
+    term = np.array([fast.by_observation(p[j].reshape(1, -1, S), acts[j].reshape(-1)).sum()
+                     for j in range(P)])  # α Σ_θ G of stage h, α included
+    return [float(v) for v in reward - model.alpha * unc - gamma**h * term]
