@@ -211,7 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--budgets", default="1,10", help="JESP deadlines (seconds, comma list)")
     ap.add_argument("--n", type=int, nargs="+", default=[2, 3, 4, 6, 8])
     ap.add_argument("--L", type=int, nargs="+", default=[4, 8])
-    ap.add_argument("--h", type=int, nargs="+", default=[3, 4, 5, 6])
+    ap.add_argument("--h", type=int, nargs="+", default=None,
+                    help="horizons (default 3 4 5 6; with --known-optima every known one)")
     ap.add_argument("--max-benchmark-h", type=int, default=6)
     ap.add_argument("--no-benchmarks", action="store_true")
     ap.add_argument("--known-optima", action="store_true",
@@ -219,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=1,
                     help="runs per point and budget (--known-optima): worst value reported")
     args = ap.parse_args(argv)
+    if args.h is None:
+        args.h = sorted({k[3] for k in KNOWN_OPTIMA}) if args.known_optima else [3, 4, 5, 6]
     if args.quick:
         args.n, args.L, args.h = [2, 3], [4], [3, 4]
         args.exact_seconds, args.budgets, args.max_benchmark_h = 10.0, "1", 4

@@ -332,9 +332,10 @@ class JESP:
         level (``top`` False: a rung of the horizon ladder) only the deterministic starts and
         the ladder's are searched, no random restarts.
 
-        Without a ladder start every start is valued first (cut or not, the answer is at least
-        the best of them) and searched best-first; by Monte Carlo with common seeds where
-        exact evaluation does not fit. With one, the ladder's start is searched first and the
+        Without the ladder, or where no best response fits at ``horizon``, every start is
+        valued first (cut or not, the answer is at least the best of them) and searched
+        best-first (the ladder's first); by Monte Carlo with common seeds where exact
+        evaluation does not fit. Otherwise the ladder's start is searched first and the
         others follow in the order of the values they reached on the rung below, each valued
         only when its search is cut before a best response finished (a best response values
         the policy it returns exactly) — the valuation of every start at the full horizon
@@ -343,10 +344,10 @@ class JESP:
         starts = start_policies(model, horizon, b0)
         seen: set[JointPolicy] = set()
         starts = [(lab, p) for lab, p in starts if not (p in seen or seen.add(p))]
-        ladder = (self.ladder and horizon >= 2 and any(fits)
-                  and any(self._fits(model, horizon - 1)))
+        ladder = self.ladder and horizon >= 2 and any(self._fits(model, horizon - 1))
         best = _Found(starts[0][1], -math.inf, starts[0][0], "", False)
         reached: dict[str, float] = {}
+        first = 0  # 1 when the ladder's start is starts[0]
         if ladder:
             # the rung below gets ``ladder_share`` of the time left
             now = time.perf_counter()
@@ -361,8 +362,9 @@ class JESP:
             pi = prepend_stage(sub.policy)
             if pi not in seen:
                 starts.insert(0, (f"ladder(h={horizon - 1}: {sub.label})", pi))
+                first = 1
             best.policy, best.label = starts[0][1], starts[0][0]
-        else:
+        if not (ladder and any(fits)):
             if exact_evaluation_fits(model, horizon):
                 vals = policy_values(model, [p for _, p in starts], b0)
                 exact = True
@@ -370,11 +372,13 @@ class JESP:
                 n_ep = min(self.episodes, SELECT_EPISODES)
                 vals = [value_of(model, p, b0, n_ep, self.seed)[0] for _, p in starts]
                 exact = False
-            order = sorted(range(len(starts)), key=lambda j: -vals[j])
+            order = list(range(first)) + sorted(range(first, len(starts)),
+                                                key=lambda j: -vals[j])
             starts = [starts[j] for j in order]
             vals = [vals[j] for j in order]
             reached = {lab: v for (lab, _), v in zip(starts, vals, strict=True)}
-            best = _Found(starts[0][1], vals[0], starts[0][0], "", exact)
+            j = int(np.argmax(vals))
+            best = _Found(starts[j][1], vals[j], starts[j][0], "", exact)
         k, idle = 0, 0
         if not top:
             limit = len(starts)
