@@ -35,7 +35,7 @@ import numpy as np
 from rhodec_mav.belief import successor_mass
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.errors import DeadlineReached
-from rhodec_mav.planners.successor_costs import SuccessorCosts
+from rhodec_mav.planners.successor_costs import SuccessorCosts, observation_table
 from rhodec_mav.policy import JointPolicy, LocalPolicy
 
 #: Default most floats held by one best response (masses of one stage and its children).
@@ -68,8 +68,14 @@ def _children(model: RhoDecPOMDP, M: np.ndarray, joint: np.ndarray, agent: int,
     n = model.n_agents
     N, R, S = M.shape
     Z = model.n_joint_observations
-    out = np.empty((N, R, Z * S))
-    for a in np.unique(joint):
+    acts = np.unique(joint)
+    if len(acts) == 1:  # one joint action for every row (e.g. open-loop others): no copies
+        if stop_at is not None and time.perf_counter() > stop_at:
+            raise DeadlineReached
+        out = successor_mass(model, M, int(acts[0])).reshape(N, R, Z * S)
+    else:
+        out = np.empty((N, R, Z * S))
+    for a in acts if len(acts) > 1 else ():
         if stop_at is not None and time.perf_counter() > stop_at:
             raise DeadlineReached
         rows = np.flatnonzero(joint == a)
@@ -86,6 +92,43 @@ def _children(model: RhoDecPOMDP, M: np.ndarray, joint: np.ndarray, agent: int,
     out = out.transpose(order)
     r_next = math.prod(h * model.n_observations[j] for h, j in zip(hist, others, strict=True))
     return out.reshape(N, model.n_observations[agent], r_next, S)
+
+
+def _last_stage_linear(model: RhoDecPOMDP, policy: JointPolicy, M: np.ndarray, agent: int,
+                       t: int) -> np.ndarray:
+    """The linear reward at stage t + 1 = h − 1 of the children of nodes ``M[N, R, S]`` of
+    stage t, from M itself (module docstring): ``[N, A_i, Z_i, A_i]`` (node, a^i, z^i, a'^i)."""
+    n = model.n_agents
+    N, R, S = M.shape
+    Ai, Zi = model.n_actions[agent], model.n_observations[agent]
+    stride_i = math.prod(model.n_actions[agent + 1 :])
+    others = [j for j in range(n) if j != agent]
+    z_others = [model.n_observations[j] for j in others]
+    Zo = math.prod(z_others)
+    # the others' actions at t + 1 by (θ^{−i}_t, z^{−i}): their rows are Π_j (h_j·Z_j + z_j)
+    nxt = _others_actions(model, policy, agent, t + 1)
+    hist = [model.n_observations[j] ** t for j in others]
+    inter = [d for pair in zip(hist, z_others, strict=True) for d in pair]
+    k = len(others)
+    nxt = nxt.reshape(inter).transpose([2 * q for q in range(k)] + [2 * q + 1 for q in range(k)])
+    nxt = nxt.reshape(R, Zo)
+    base = _others_actions(model, policy, agent, t)
+    RT = model.R.T  # [A, S]
+    mine = np.arange(Ai) * stride_i
+    flat = M.reshape(N, R * S)
+    out = np.empty((N, Ai, Zi, Ai))
+    for ai in range(Ai):
+        joint = base + ai * stride_i
+        U = np.empty((R, S, Zi, Ai))
+        for a in np.unique(joint):
+            rows = np.flatnonzero(joint == a)
+            O3 = observation_table(model, int(a)).reshape(S, *model.n_observations)  # noqa: N806
+            O3 = np.moveaxis(O3, 1 + agent, 1).reshape(S, Zi, Zo)  # noqa: N806
+            Rg = RT[nxt[rows][:, :, None] + mine[None, None, :]]  # [k, Zo, A_i, S']
+            W = np.einsum("szq,rqks->rszk", O3, Rg)  # [k, S', Z_i, A_i]
+            U[rows] = np.einsum("st,rtzk->rszk", model.T[int(a)], W)
+        out[:, ai] = (flat @ U.reshape(R * S, Zi * Ai)).reshape(N, Zi, Ai)
+    return out
 
 
 def best_response(
@@ -123,9 +166,17 @@ def best_response(
     costs: list[np.ndarray] = []  # [N_t]: α Σ G at the node (per-step objective)
     term = None  # [N_{h−1}, A_i]: Σ_{z^i} terminal costs of the children
     next_costs: np.ndarray | None = None  # stage t's costs, from stage t − 1 (fast path)
+    # the last stage's linear reward from stage h − 2 (its masses never formed)
+    skip_last = (h >= 2 and not terminal and (not per_step or fast is not None)
+                 and model.T_sparse is None)
+    last_lin = np.empty((0, Ai))
     for t in range(h):
         if stop_at is not None and time.perf_counter() > stop_at:
             raise DeadlineReached
+        if skip_last and t == h - 1:
+            lins.append(last_lin)
+            costs.append(next_costs if next_costs is not None else np.zeros(len(last_lin)))
+            break
         base = _others_actions(model, policy, agent, t)
         N, R, S = M.shape
         MR = M.reshape(N * R, S) @ model.R  # [N·R, A]
@@ -140,6 +191,15 @@ def best_response(
             costs.append(next_costs)
         else:
             costs.append(model.belief_cost(M).sum(axis=1))
+        if skip_last and t + 1 == h - 1:
+            last_lin = _last_stage_linear(model, policy, M, agent, t).reshape(-1, Ai)
+            next_costs = None
+            if per_step:
+                assert fast is not None
+                next_costs = np.stack([fast.by_own_observation(M, base + ai * stride_i, agent,
+                                                               stop_at)
+                                       for ai in range(Ai)], axis=1).reshape(-1)
+            continue
         if t + 1 < h:
             nxt = None
             kid_costs = np.empty((N, Ai, Zi)) if fast is not None and per_step else None

@@ -47,6 +47,16 @@ def _xlogx(x: np.ndarray) -> np.ndarray:
     return out
 
 
+def observation_table(model: RhoDecPOMDP, a: int) -> np.ndarray:
+    """O_a[s', z] of joint action ``a`` (from the factors of a factored model; |S|·|Z|)."""
+    if model.factored:
+        from rhodec_mav.factored import expand_observations
+
+        return expand_observations(np.ones(model.n_states),
+                                   [F[a] for F in model.factors_zt]).T.copy()
+    return np.asarray(model.O[a], dtype=float)
+
+
 class SuccessorCosts:
     """α·Σ G(J_z) of the successors of mass rows, summed as the best response needs
     (module docstring's identity; g must be the Shannon entropy).
@@ -73,14 +83,7 @@ class SuccessorCosts:
         """(O_a[s', z], (O_a ln O_a)[s', z]) of joint action ``a``, built once."""
         got = self._tables.get(a)
         if got is None:
-            m = self.model
-            if m.factored:
-                from rhodec_mav.factored import expand_observations
-
-                O_a = expand_observations(np.ones(m.n_states),  # noqa: N806
-                                          [F[a] for F in m.factors_zt]).T.copy()
-            else:
-                O_a = np.asarray(m.O[a], dtype=float)  # noqa: N806
+            O_a = observation_table(self.model, a)  # noqa: N806
             got = (O_a, _xlogx(O_a))
             self._tables[a] = got
         return got

@@ -47,6 +47,20 @@ def test_best_response_is_the_best_local_policy(case):
         assert v == pytest.approx(max(candidates), abs=1e-9)
 
 
+#: Best responses on the fast paths (entropy, dense T): 3 agents per step (the last stage's
+#: masses never formed), 3 agents terminal, 2 agents per step with zero probabilities.
+FAST_CASES = [
+    (20, 3, 3, 3, 1.0, "paper", 1.0, "entropy", False),
+    (21, 3, 2, 3, 1.5, "each_step_and_final", 0.9, "entropy", False),
+    (22, 2, 3, 3, 1.0, "paper", 0.9, "entropy-e", False),
+]
+
+
+@pytest.mark.parametrize("case", FAST_CASES)
+def test_best_response_fast_paths_are_the_best_local_policy(case):
+    test_best_response_is_the_best_local_policy(case)
+
+
 @pytest.mark.parametrize("case", CASES)
 def test_approximate_value_below_optimum_below_bound(case):
     m, h = make(case)
