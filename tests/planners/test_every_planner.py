@@ -41,6 +41,7 @@ EXACT = {
 BOUNDED = {
     "jesp": (lambda: JESP(restarts=2), None),
     "jesp_one_start": (lambda: JESP(restarts=0, max_starts=1), None),
+    "jesp_no_ladder": (lambda: JESP(restarts=1, ladder=False), None),
     "jesp_deadline": (lambda: JESP(seed=3), 0.05),
     "maa_star_deadline": (MAAStar, 0.002),
     "maa_star_memory": (lambda: MAAStar(memory_mb=1e-6), None),  # stops on most cases
