@@ -17,11 +17,12 @@ _EXPORTS = {
     "MAAStar": "rhodec_mav.planners.maa_star",
     "JESP": "rhodec_mav.planners.jesp",
     "AutoPlanner": "rhodec_mav.planners.auto",
+    "PolicyGraphSearch": "rhodec_mav.planners.policy_graph",
 }
 
 __all__ = [
-    "JESP", "AutoPlanner", "BruteForce", "MAAStar", "Planner", "PlannerError", "Solution",
-    "solve",
+    "JESP", "AutoPlanner", "BruteForce", "MAAStar", "Planner", "PlannerError",
+    "PolicyGraphSearch", "Solution", "solve",
 ]
 
 
@@ -44,3 +45,4 @@ if TYPE_CHECKING:
     from rhodec_mav.planners.brute_force import BruteForce
     from rhodec_mav.planners.jesp import JESP
     from rhodec_mav.planners.maa_star import MAAStar
+    from rhodec_mav.planners.policy_graph import PolicyGraphSearch

@@ -1,15 +1,20 @@
 """``planner = "auto"``: the approximate answer first, then the exact search from it.
 
 :class:`AutoPlanner` runs :class:`~rhodec_mav.planners.jesp.JESP` for a short budget — at most
-``approx_seconds``, and at most ``approx_share`` of the deadline — and then, when the exact
+``approx_seconds``, and at most ``approx_share`` of the deadline; where no agent's exact best
+response fits (:func:`~rhodec_mav.planners.best_response.best_response_floats` above
+``BR_MAX_FLOATS``: JESP would return its best start) the policy-graph search
+(:class:`~rhodec_mav.planners.policy_graph.PolicyGraphSearch`) from JESP's starts instead —
+and then, when the exact
 search can represent the problem (:func:`~rhodec_mav.planners.base.check_size`) and time is
 left, :class:`~rhodec_mav.planners.maa_star.MAAStar` with the approximate policy as its first
 incumbent for the rest of the deadline. The answer is MAA*'s (optimal when it finishes; else
 the better of its best and the incumbent), with the upper bound the smaller of the two
 planners' (both admissible); otherwise the approximate answer alone.
 ``stats["auto"]`` says which: ``exact`` (MAA* proved optimality), ``exact-search`` (MAA*
-stopped early), ``approximate`` (JESP only: the problem is past the exact search's limits or
-no time was left).
+stopped early), ``approximate`` (JESP or the policy-graph search only: the problem is past the
+exact search's limits or no time was left); the planner's name says which approximate one
+(``auto(jesp)``, ``auto(policy_graph)``).
 """
 
 from __future__ import annotations
@@ -20,8 +25,10 @@ import numpy as np
 
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.base import PlannerError, Solution, check_size
+from rhodec_mav.planners.best_response import BR_MAX_FLOATS, best_response_floats
 from rhodec_mav.planners.jesp import JESP
 from rhodec_mav.planners.maa_star import DEFAULT_MEMORY_MB, MAAStar
+from rhodec_mav.planners.policy_graph import PolicyGraphSearch
 
 #: The exact search is not started with less than this many seconds left.
 MIN_EXACT_SECONDS = 0.02
@@ -58,7 +65,12 @@ class AutoPlanner:
         budget = self.approx_seconds
         if deadline is not None:
             budget = min(budget, self.approx_share * float(deadline))
-        approx = JESP(seed=self.seed).solve(model, horizon, b0, deadline=budget)
+        if any(best_response_floats(model, i, horizon) <= BR_MAX_FLOATS
+               for i in range(model.n_agents)):
+            approx = JESP(seed=self.seed).solve(model, horizon, b0, deadline=budget)
+        else:  # JESP could not improve on its starts: the policy-graph search from them
+            approx = PolicyGraphSearch(seed=self.seed).solve(model, horizon, b0, deadline=budget)
+        name = f"auto({approx.planner})"
         left = None if deadline is None else float(deadline) - (time.perf_counter() - start)
         stats_a = {f"approx_{k}": v for k, v in approx.stats.items()
                    if k in ("value_method", "bound", "best_start", "seconds")}
@@ -71,7 +83,7 @@ class AutoPlanner:
         if not exact_ok or (left is not None and left < MIN_EXACT_SECONDS):
             stats = dict(approx.stats, auto="approximate", seconds=time.perf_counter() - start)
             return Solution(approx.policy, approx.value, approx.upper_bound, stats,
-                            approx.objective, "auto(jesp)", horizon)
+                            approx.objective, name, horizon)
         exact = MAAStar(heuristic=self.heuristic, memory_mb=self.memory_mb)
         try:
             sol = exact.solve(model, horizon, b0, deadline=left,
@@ -80,10 +92,10 @@ class AutoPlanner:
             stats = dict(approx.stats, auto="approximate", exact_error=str(exc),
                          seconds=time.perf_counter() - start)
             return Solution(approx.policy, approx.value, approx.upper_bound, stats,
-                            approx.objective, "auto(jesp)", horizon)
+                            approx.objective, name, horizon)
         upper = max(sol.value, min(sol.upper_bound, approx.upper_bound))
         stats = dict(sol.stats, **stats_a,
                      auto="exact" if sol.stats.get("stopped") == "optimal" else "exact-search",
                      seconds=time.perf_counter() - start)
         return Solution(sol.policy, sol.value, upper, stats, sol.objective,
-                        f"auto(jesp+{sol.planner})", horizon)
+                        f"auto({approx.planner}+{sol.planner})", horizon)

@@ -87,6 +87,25 @@ def widen(graph: LocalGraph, width: int, n_actions: int) -> LocalGraph:
     return g
 
 
+def deadline_bound(
+    model: RhoDecPOMDP, horizon: int, b0: np.ndarray, stop_at: float | None
+) -> tuple[float, str]:
+    """:func:`~rhodec_mav.planners.jesp.certified_bound` (admissible) within a deadline:
+    without one at its default size; with one first at 2^20 floats of backups, then at 2^22
+    while at least 50 ms are left, the smaller kept (the size-2^24 bound's set-up cannot be
+    interrupted and may take half a second on the MAV models)."""
+    from rhodec_mav.planners.jesp import certified_bound
+
+    if stop_at is None:
+        return certified_bound(model, horizon, b0)
+    best = certified_bound(model, horizon, b0, stop_at, max_floats=1 << 20)
+    if stop_at - time.perf_counter() > 0.05:
+        other = certified_bound(model, horizon, b0, stop_at, max_floats=1 << 22)
+        if other[0] < best[0]:
+            best = other
+    return best
+
+
 class PolicyGraphSearch:
     """Fixed-width policy graphs improved by sampled backups (module docstring).
 
@@ -229,7 +248,7 @@ class PolicyGraphSearch:
     def solve(
         self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
     ) -> Solution:
-        from rhodec_mav.planners.jesp import certified_bound, exact_evaluation_fits, start_policies
+        from rhodec_mav.planners.jesp import exact_evaluation_fits, start_policies
 
         start = time.perf_counter()
         stop_at = None if deadline is None else start + float(deadline)
@@ -269,6 +288,7 @@ class PolicyGraphSearch:
             if cut:
                 stopped = "deadline"
                 break
+        stats["search_seconds"] = time.perf_counter() - start
         pols = [policy_of(g) for _, g in candidates]
         if exact:
             vals = [e.value for e in evaluate_batch(model, pols, b0)]
@@ -296,8 +316,10 @@ class PolicyGraphSearch:
                          value_ci95=half, gain_vs_start=float(d.mean()),
                          gain_ci95=1.96 * float(d.std(ddof=1)) / math.sqrt(len(d)))
         stats["best_start"] = candidates[0][0]
-        upper, bound_name = certified_bound(model, horizon, b0, stop_at)
+        t_bound = time.perf_counter()
+        upper, bound_name = deadline_bound(model, horizon, b0, stop_at)
         if exact:
             upper = max(upper, value)
-        stats.update(bound=bound_name, stopped=stopped, seconds=time.perf_counter() - start)
+        stats.update(bound=bound_name, stopped=stopped, seconds=time.perf_counter() - start,
+                     bound_seconds=time.perf_counter() - t_bound)
         return Solution(policy, value, upper, stats, model.objective.value, self.name, horizon)

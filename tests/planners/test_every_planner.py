@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import rhodec_mav.planners as planners_pkg
-from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar, solve
+from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar, PolicyGraphSearch, solve
 from rhodec_mav.planners.brute_force import MAX_JOINT_POLICIES, count_local_policies
 from rhodec_mav.policy import evaluate
 from tests.conftest import random_model
@@ -45,6 +45,8 @@ BOUNDED = {
     "maa_star_deadline": (MAAStar, 0.002),
     "maa_star_memory": (lambda: MAAStar(memory_mb=1e-6), None),  # stops on most cases
     "auto_deadline": (lambda: AutoPlanner(approx_seconds=0.01), 0.03),
+    "policy_graph": (lambda: PolicyGraphSearch(search_episodes=200, select_episodes=200), None),
+    "policy_graph_deadline": (lambda: PolicyGraphSearch(seed=3), 0.05),
 }
 
 RANDOM_CASES = [
@@ -195,7 +197,7 @@ def test_exact_planners_on_the_mav_domain(name, k):
 
 
 @pytest.mark.parametrize("k", range(len(MAV_CASES)))
-@pytest.mark.parametrize("name", ["jesp", "jesp_deadline", "maa_star_deadline",
+@pytest.mark.parametrize("name", ["jesp", "jesp_deadline", "policy_graph", "maa_star_deadline",
                                   "maa_star_memory"])
 def test_approximate_and_cut_short_answers_on_the_mav_domain(name, k):
     m, h = mav_case(k)
