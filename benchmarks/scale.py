@@ -6,7 +6,14 @@ and both objectives (paper / final): the exact optimum by MAA* when it finishes 
 skips it at longer horizons), the approximate planner's (:class:`~rhodec_mav.planners.JESP`)
 value, certified upper bound and gap after 1 s and 10 s (``--budgets``), how its value was
 obtained (exact, or Monte Carlo with its 95 % half-width), and the best and worst of the
-paper's five heuristic policies. The MAV model is factored (O_i[a, s', z_i], sparse T where
+paper's five heuristic policies. The policy-graph search (``pg``,
+:class:`~rhodec_mav.planners.PolicyGraphSearch`: the approximate planner where no exact best
+response fits) gets the same four columns per budget, and ``pg − best heuristic``: its
+last-budget policy minus the best heuristic, exact where the evaluation fits, else the mean
+paired difference ± 95 % half-width on one common batched Monte-Carlo sample
+(``COMPARE_EPISODES`` episodes, seed ``COMPARE_SEED``, independent of the planners' own
+samples) — the heuristics' columns are valued on that sample too. ``--planners jesp|pg``
+runs one of the two, ``--exact-seconds 0`` skips MAA*. The MAV model is factored (O_i[a, s', z_i], sparse T where
 smaller), so every point up to 8 MAVs on 8 locations builds (|A|·|S|·(|S| + Σ_i |Z_i|) ≤ 2^25
 entries; the joint O of 8 MAVs on 8 locations alone would have 6.9·10^10); a point past even
 that is listed as "model too large".
@@ -32,10 +39,16 @@ sys.path.insert(0, str(REPO))
 
 from rhodec_mav.domains.benchmarks import benchmark_model, benchmark_values  # noqa: E402
 from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions  # noqa: E402
+from rhodec_mav.graph_mc import simulate_batch  # noqa: E402
 from rhodec_mav.model import ModelError  # noqa: E402
-from rhodec_mav.planners import JESP, MAAStar, PlannerError, solve  # noqa: E402
+from rhodec_mav.planners import JESP, MAAStar, PlannerError, PolicyGraphSearch, solve  # noqa: E402
 from rhodec_mav.planners.baselines import HEURISTIC_POLICIES, heuristic_policy  # noqa: E402
-from rhodec_mav.planners.jesp import value_of  # noqa: E402
+from rhodec_mav.planners.jesp import exact_evaluation_fits  # noqa: E402
+from rhodec_mav.policy import evaluate_batch  # noqa: E402
+
+#: Episodes (and seed) of the common sample on which the heuristics and the policy-graph
+#: answer are valued side by side (independent of every sample the planners drew).
+COMPARE_EPISODES, COMPARE_SEED = 4000, 987_654
 
 
 def fmt(x: float | None, nd: int = 4) -> str:
@@ -57,12 +70,37 @@ def exact(model, h: int, seconds: float) -> tuple[float | None, str]:
     return None, f"not in {seconds:g}s ({sol.stats.get('stopped')})"
 
 
+def side_by_side(m, h: int, policies: list) -> tuple[list[float], list, str]:
+    """Values of ``policies`` — exact where the evaluation fits, else the means of one common
+    batched Monte-Carlo sample (``COMPARE_EPISODES``, ``COMPARE_SEED``) — and per policy its
+    returns (None when exact), so that paired differences can be formed."""
+    if exact_evaluation_fits(m, h):
+        return [e.value for e in evaluate_batch(m, policies, m.b0)], [None] * len(policies), \
+            "exact"
+    rets = [simulate_batch(m, p, COMPARE_EPISODES, COMPARE_SEED) for p in policies]
+    return [float(r.mean()) for r in rets], rets, f"MC {COMPARE_EPISODES}"
+
+
+def paired(a, b) -> str:
+    """mean(a − b) ± its 95 % half-width (exact values: the difference alone)."""
+    if isinstance(a, float):
+        return f"{a - b:+.4f}"
+    d = a - b
+    return f"{d.mean():+.4f} ± {1.96 * d.std(ddof=1) / math.sqrt(len(d)):.4f}"
+
+
 def mav_table(args: argparse.Namespace) -> None:
     budgets = [float(b) for b in args.budgets.split(",")]
+    planners = args.planners.split(",")
     head = ["n", "L", "h", "obj", "exact", "exact time"]
     for b in budgets:
-        head += [f"value {b:g}s", f"bound {b:g}s", f"gap {b:g}s", f"s {b:g}s"]
+        if "jesp" in planners:
+            head += [f"value {b:g}s", f"bound {b:g}s", f"gap {b:g}s", f"s {b:g}s"]
+        if "pg" in planners:
+            head += [f"pg value {b:g}s", f"pg bound {b:g}s", f"pg gap {b:g}s", f"pg s {b:g}s"]
     head += ["value by", "within 1%", "best heuristic", "worst heuristic"]
+    if "pg" in planners:
+        head += ["pg − best heuristic", "heuristics valued by"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     skip: set[tuple[int, int, str]] = set()
@@ -78,7 +116,9 @@ def mav_table(args: argparse.Namespace) -> None:
                               + " |" * (len(head) - 5))
                         continue
                     key = (n, L, obj)
-                    if key in skip:
+                    if args.exact_seconds == 0:
+                        opt, why = None, "not run"
+                    elif key in skip:
                         opt, why = None, "skipped (shorter h timed out)"
                     else:
                         opt, why = exact(m, h, args.exact_seconds)
@@ -87,26 +127,41 @@ def mav_table(args: argparse.Namespace) -> None:
                     row = [str(n), str(L), str(h), obj, fmt(opt), why]
                     first = None
                     how = ""
+                    pg_last = None
                     for b in budgets:
-                        t = time.perf_counter()
-                        try:
-                            sol = solve(JESP(), m, h, deadline=b)
-                        except PlannerError as exc:
-                            row += ["refused", str(exc)[:30], "", ""]
-                            continue
-                        el = time.perf_counter() - t
-                        first = sol if first is None else first
-                        ci = sol.stats.get("value_ci95")
-                        how = "exact" if ci is None else f"MC ±{float(ci):.3f}"
-                        row += [fmt(sol.value), fmt(sol.upper_bound), fmt(sol.gap, 3),
-                                f"{el:.1f}"]
+                        for which in ("jesp", "pg"):
+                            if which not in planners:
+                                continue
+                            planner = JESP() if which == "jesp" else PolicyGraphSearch()
+                            t = time.perf_counter()
+                            try:
+                                sol = solve(planner, m, h, deadline=b)
+                            except PlannerError as exc:
+                                row += ["refused", str(exc)[:30], "", ""]
+                                continue
+                            el = time.perf_counter() - t
+                            ci = sol.stats.get("value_ci95")
+                            if which == "jesp" or "jesp" not in planners:
+                                first = sol if first is None else first
+                                how = "exact" if ci is None else f"MC ±{float(ci):.3f}"
+                            if which == "pg":
+                                pg_last = sol
+                            row += [fmt(sol.value), fmt(sol.upper_bound), fmt(sol.gap, 3),
+                                    f"{el:.2f}"]
                     within = "—"
                     if opt is not None and first is not None:
                         err = (opt - first.value) / max(1e-12, abs(opt))
                         within = f"{'yes' if err <= 0.01 else 'NO'} ({100 * err:.2f}%)"
-                    heur = [value_of(m, heuristic_policy(m, name, h), m.b0, 500)[0]
-                            for name in HEURISTIC_POLICIES]
+                    pols = [heuristic_policy(m, name, h) for name in HEURISTIC_POLICIES]
+                    if pg_last is not None:
+                        pols.append(pg_last.policy)
+                    vals, rets, valued = side_by_side(m, h, pols)
+                    heur = vals[:len(HEURISTIC_POLICIES)]
                     row += [how, within, fmt(max(heur)), fmt(min(heur))]
+                    if pg_last is not None:
+                        k = max(range(len(heur)), key=lambda j: heur[j])
+                        a, b0 = (vals[-1], heur[k]) if rets[-1] is None else (rets[-1], rets[k])
+                        row += [paired(a, b0), valued]
                     print("| " + " | ".join(row) + " |", flush=True)
 
 
@@ -138,18 +193,21 @@ def main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true",
                     help="n ≤ 3, L = 4, h ≤ 4, exact budget 10 s, budgets 1 s")
-    ap.add_argument("--exact-seconds", type=float, default=60.0)
+    ap.add_argument("--exact-seconds", type=float, default=60.0,
+                    help="MAA*'s budget per point (0: not run)")
     ap.add_argument("--budgets", default="1,10", help="JESP deadlines (seconds, comma list)")
     ap.add_argument("--n", type=int, nargs="+", default=[2, 3, 4, 6, 8])
     ap.add_argument("--L", type=int, nargs="+", default=[4, 8])
     ap.add_argument("--h", type=int, nargs="+", default=[3, 4, 5, 6])
     ap.add_argument("--max-benchmark-h", type=int, default=6)
     ap.add_argument("--no-benchmarks", action="store_true")
+    ap.add_argument("--planners", default="jesp,pg",
+                    help="approximate planners of table 1: jesp, pg (policy graphs), or both")
     args = ap.parse_args(argv)
     if args.quick:
         args.n, args.L, args.h = [2, 3], [4], [3, 4]
         args.exact_seconds, args.budgets, args.max_benchmark_h = 10.0, "1", 4
-    if args.exact_seconds <= 0 or any(float(b) <= 0 for b in args.budgets.split(",")):
+    if args.exact_seconds < 0 or any(float(b) <= 0 for b in args.budgets.split(",")):
         print("scale.py: budgets must be positive", file=sys.stderr)
         return 2
     mav_table(args)
