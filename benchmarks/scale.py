@@ -13,10 +13,10 @@ last-budget policy minus the best heuristic, exact where the evaluation fits, el
 paired difference ± 95 % half-width on one common batched Monte-Carlo sample
 (``COMPARE_EPISODES`` episodes, seed ``COMPARE_SEED``, independent of the planners' own
 samples) — the heuristics' columns are valued on that sample too. ``--planners jesp|pg``
-runs one of the two, ``--exact-seconds 0`` skips MAA*. The MAV model is factored (O_i[a, s', z_i], sparse T where
-smaller), so every point up to 8 MAVs on 8 locations builds (|A|·|S|·(|S| + Σ_i |Z_i|) ≤ 2^25
-entries; the joint O of 8 MAVs on 8 locations alone would have 6.9·10^10); a point past even
-that is listed as "model too large".
+runs one of the two, ``--exact-seconds 0`` skips MAA*. The MAV model is factored
+(O_i[a, s', z_i], sparse T where smaller), so every point up to 8 MAVs on 8 locations builds
+(|A|·|S|·(|S| + Σ_i |Z_i|) ≤ 2^25 entries; the joint O of 8 MAVs on 8 locations alone would
+have 6.9·10^10); a point past even that is listed as "model too large".
 
 Table 2, the generated Dec-POMDP benchmarks with a published optimum
 (:func:`~rhodec_mav.domains.benchmarks.benchmark_values`): JESP's value after the first

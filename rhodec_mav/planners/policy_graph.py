@@ -34,7 +34,8 @@ the paper's heuristics, greedy), each merged into its graph (an open-loop policy
 per stage) and widened: stage t gets nodes up to W, node k playing action (a_0 + k) mod |A_i|
 with node 0's edges, so one backup can already route an observation to another action. The
 best start (by the search episodes) is improved first; with a deadline the next starts follow
-while time is left.
+while time is left, and then the best result so far is widened by two nodes per stage and
+searched on (fresh episodes), up to ``MAX_WIDTH``.
 
 **Answer.** The best result and the best start are compared exactly
 (:func:`~rhodec_mav.policy.evaluate_batch`) when exact evaluation fits
@@ -44,8 +45,9 @@ Monte-Carlo returns (seeded) with its 95 % half-width (``stats["value_method"]``
 ``stats["value_ci95"]``); ``stats["gain_vs_start"]`` / ``["gain_ci95"]`` is the paired
 difference to the best start on those episodes. The upper bound is JESP's
 :func:`~rhodec_mav.planners.jesp.certified_bound` (admissible), so every answer has a
-certified gap. The policy is a plain :class:`~rhodec_mav.policy.JointPolicy` (the graphs
-unrolled into trees).
+certified gap; under a deadline a cheap one (:func:`deadline_bound`) is computed first and a
+bigger one at the end when time is left. The policy is a plain
+:class:`~rhodec_mav.policy.JointPolicy` (the graphs unrolled into trees).
 """
 
 from __future__ import annotations
@@ -66,6 +68,10 @@ FINAL_EPISODES = 2000
 SEARCH_EPISODES = 1000
 #: Episodes of the validation sample that picks the answer among the candidates.
 SELECT_EPISODES = 1000
+#: Seconds that must be left for the second, bigger bound of :func:`deadline_bound`.
+BOUND_MORE_SECONDS = 0.5
+#: Widest graphs the anytime widening (a deadline with time left) grows to.
+MAX_WIDTH = 15
 #: Sweeps over all nodes per start at most (each sweep: every visited node backed up once).
 MAX_SWEEPS = 30
 
@@ -88,22 +94,21 @@ def widen(graph: LocalGraph, width: int, n_actions: int) -> LocalGraph:
 
 
 def deadline_bound(
-    model: RhoDecPOMDP, horizon: int, b0: np.ndarray, stop_at: float | None
+    model: RhoDecPOMDP, horizon: int, b0: np.ndarray, stop_at: float | None,
+    bigger: bool = True,
 ) -> tuple[float, str]:
     """:func:`~rhodec_mav.planners.jesp.certified_bound` (admissible) within a deadline:
-    without one at its default size; with one first at 2^20 floats of backups, then at 2^22
-    while at least 50 ms are left, the smaller kept (the size-2^24 bound's set-up cannot be
-    interrupted and may take half a second on the MAV models)."""
+    without one at its default size; with one at 2^20 floats of backups (a few ms on the MAV
+    models), or with ``bigger`` at 2^22 (0.2–0.4 s there) — only when at least
+    ``BOUND_MORE_SECONDS`` are left, else the 2^20 one. The size-2^24 bound is not tried
+    under a deadline: parts of it cannot be interrupted and take half a second there."""
     from rhodec_mav.planners.jesp import certified_bound
 
     if stop_at is None:
         return certified_bound(model, horizon, b0)
-    best = certified_bound(model, horizon, b0, stop_at, max_floats=1 << 20)
-    if stop_at - time.perf_counter() > 0.05:
-        other = certified_bound(model, horizon, b0, stop_at, max_floats=1 << 22)
-        if other[0] < best[0]:
-            best = other
-    return best
+    floats = 1 << 22 if bigger and stop_at - time.perf_counter() > BOUND_MORE_SECONDS \
+        else 1 << 20
+    return certified_bound(model, horizon, b0, stop_at, max_floats=floats)
 
 
 class PolicyGraphSearch:
@@ -117,7 +122,8 @@ class PolicyGraphSearch:
     search_episodes : episodes the backups are judged on
     select_episodes : episodes of the validation sample that picks the answer
     kappa : a backup must gain more than ``kappa`` paired standard errors
-    bound_share : fraction of the deadline kept for the upper bound
+    reserve : fraction of the deadline kept back beyond the predicted time of the final
+        valuation (its prediction's error; the bound at 2^20 floats is computed first)
     """
 
     name = "policy_graph"
@@ -127,15 +133,15 @@ class PolicyGraphSearch:
     def __init__(
         self, *, width: int = 3, seed: int = 0, episodes: int = FINAL_EPISODES,
         search_episodes: int = SEARCH_EPISODES, select_episodes: int = SELECT_EPISODES,
-        kappa: float = 1.0, bound_share: float = 0.2,
+        kappa: float = 1.0, reserve: float = 0.1,
     ) -> None:
         if width < 1 or episodes < 2 or search_episodes < 2 or select_episodes < 2 \
-                or kappa < 0 or not 0 < bound_share < 1:
+                or kappa < 0 or not 0 <= reserve < 1:
             raise PlannerError("policy_graph: width ≥ 1, episodes ≥ 2, kappa ≥ 0, "
-                               "0 < bound_share < 1")
+                               "0 ≤ reserve < 1")
         self.width, self.seed, self.episodes = width, seed, episodes
         self.search_episodes, self.select_episodes = search_episodes, select_episodes
-        self.kappa, self.bound_share = kappa, bound_share
+        self.kappa, self.reserve = kappa, reserve
 
     # ---- one backup ---------------------------------------------------------------------
     def backup(
@@ -256,6 +262,11 @@ class PolicyGraphSearch:
         exact = exact_evaluation_fits(model, horizon)
         stats: dict[str, float | int | str] = {"backups": 0, "accepted": 0, "sweeps": 0,
                                                "starts": 0, "width": self.width}
+        quick = None
+        if stop_at is not None:  # a bound first: the answer has one whatever happens later
+            t_bound = time.perf_counter()
+            quick = deadline_bound(model, horizon, b0, stop_at, bigger=False)
+            stats["bound_seconds"] = time.perf_counter() - t_bound
         starts = start_policies(model, horizon, b0)
         graphs0 = [[widen(g, self.width, na) for g, na in zip(graph_of(p), model.n_actions,
                                                                 strict=True)]
@@ -271,7 +282,7 @@ class PolicyGraphSearch:
         finish = 0.0 if exact else 1.5 * per_episode * (
             3 * self.select_episodes + 2 * self.episodes)
         search_stop = None if stop_at is None or deadline is None else (
-            stop_at - self.bound_share * float(deadline) - finish)
+            stop_at - self.reserve * float(deadline) - finish)
         candidates: list[tuple[str, list[LocalGraph]]] = [(starts[order[0]][0],
                                                            graphs0[order[0]])]
         stopped = "converged"
@@ -288,6 +299,22 @@ class PolicyGraphSearch:
             if cut:
                 stopped = "deadline"
                 break
+        # time left after every start: the best result (on the first search sample) widened
+        # by 2 nodes per stage and searched on, while the graphs can grow
+        width, k = self.width, 0
+        while deadline is not None and stopped != "deadline" and width < MAX_WIDTH:
+            label, graphs = max(candidates[1:], key=lambda c: float(np.mean(base.run(c[1]))))
+            width += 2
+            wider = [widen(g, width, na) for g, na in zip(graphs, model.n_actions, strict=True)]
+            if all(w.widths == g.widths for w, g in zip(wider, graphs, strict=True)):
+                break
+            k += 1
+            found, cut = self.improve(model, horizon, b0, wider, self.seed + 31337 * k,
+                                      search_stop, stats)
+            candidates.append((f"{label.split('+')[0]}+graph(width {width})", found))
+            stats["width"] = width
+            if cut:
+                stopped = "deadline"
         stats["search_seconds"] = time.perf_counter() - start
         pols = [policy_of(g) for _, g in candidates]
         if exact:
@@ -317,9 +344,17 @@ class PolicyGraphSearch:
                          gain_ci95=1.96 * float(d.std(ddof=1)) / math.sqrt(len(d)))
         stats["best_start"] = candidates[0][0]
         t_bound = time.perf_counter()
-        upper, bound_name = deadline_bound(model, horizon, b0, stop_at)
+        if quick is None:
+            upper, bound_name = deadline_bound(model, horizon, b0, stop_at)
+        else:
+            upper, bound_name = quick
+            if stop_at is not None and stop_at - t_bound > BOUND_MORE_SECONDS:
+                other = deadline_bound(model, horizon, b0, stop_at)
+                if other[0] < upper:
+                    upper, bound_name = other
         if exact:
             upper = max(upper, value)
         stats.update(bound=bound_name, stopped=stopped, seconds=time.perf_counter() - start,
-                     bound_seconds=time.perf_counter() - t_bound)
+                     bound_seconds=float(stats.get("bound_seconds", 0.0))
+                     + time.perf_counter() - t_bound)
         return Solution(policy, value, upper, stats, model.objective.value, self.name, horizon)
