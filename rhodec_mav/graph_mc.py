@@ -111,7 +111,7 @@ def policy_of(graphs: Sequence[LocalGraph]) -> JointPolicy:
 def _draw(cdf: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Inverse-CDF draws: row k of ``cdf[M, K]`` (cumulative, unnormalised) with u[k] ∈ [0, 1)."""
     x = u * cdf[:, -1]
-    return np.minimum((cdf <= x[:, None]).sum(axis=1), cdf.shape[1] - 1)
+    return np.minimum(np.count_nonzero(cdf <= x[:, None], axis=1), cdf.shape[1] - 1)
 
 
 @dataclass
@@ -152,17 +152,23 @@ class EpisodeSampler:
         obj = model.objective
         self.per_step = bool(model.alpha) and obj.per_step
         self.terminal = bool(model.alpha) and obj.terminal
+        # tables flattened over their first two axes: one integer index per row gathers
+        # faster than two (row a·|S| + s of cumT, a·|S| + s' of cumO, a·|Z_i| + z of lik)
         self.T = self.cumT = None
         if A * S * S <= TABLE_ENTRIES:
             self.T = np.asarray(model.T)  # dense (built from a sparse T if need be)
-            self.cumT = np.cumsum(self.T, axis=2)  # [a, s, s']
+            self.cumT = np.cumsum(self.T, axis=2).reshape(A * S, S)  # [a·S + s, s']
         if model.factored:
-            self.cumO = [np.cumsum(f, axis=2) for f in model.O_factors or ()]  # [a, s', z_i]
-            self.lik = list(model.factors_zt)  # [a, z_i, s']
+            fs = model.O_factors or ()
+            self.cumO = [np.cumsum(f, axis=2).reshape(A * S, -1) for f in fs]  # [a·S + s', z_i]
+            self.lik = [f.reshape(A * f.shape[1], S) for f in model.factors_zt]  # [a·Z_i + z, s']
         else:
             O = model.O  # noqa: E741
-            self.cumO = [np.cumsum(O, axis=2)] if O.size <= TABLE_ENTRIES else None
-            self.lik = [np.ascontiguousarray(np.swapaxes(O, 1, 2))]  # [a, z, s']
+            self.cumO = ([np.cumsum(O, axis=2).reshape(A * S, -1)] if O.size <= TABLE_ENTRIES
+                         else None)
+            Z = O.shape[2]
+            self.lik = [np.ascontiguousarray(np.swapaxes(O, 1, 2)).reshape(A * Z, S)]
+        self.n_z = [int(z) for z in model.n_observations]
 
     # ---- one step -------------------------------------------------------------------------
     def _predict(self, b: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -181,7 +187,7 @@ class EpisodeSampler:
 
     def _next_state(self, s: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
         if self.cumT is not None:
-            return _draw(self.cumT[a, s], u)
+            return _draw(self.cumT[a * self.model.n_states + s], u)
         onehot = np.zeros((len(s), self.model.n_states))
         onehot[np.arange(len(s)), s] = 1.0
         return _draw(np.cumsum(self._predict(onehot, a), axis=1), u)
@@ -189,11 +195,12 @@ class EpisodeSampler:
     def _observe(self, s2: np.ndarray, a: np.ndarray, u: np.ndarray) -> list[np.ndarray]:
         """Each agent's z_{t+1}^i [M] (u[M, n])."""
         m = self.model
+        row = a * m.n_states + s2
         if m.factored:
             assert self.cumO is not None
-            return [_draw(c[a, s2], u[:, i]) for i, c in enumerate(self.cumO)]
+            return [_draw(c[row], u[:, i]) for i, c in enumerate(self.cumO)]
         if self.cumO is not None:
-            cdf = self.cumO[0][a, s2]
+            cdf = self.cumO[0][row]
         else:
             cdf = np.cumsum(m.O[a, s2], axis=1)
         z = _draw(cdf, u[:, 0])
@@ -202,11 +209,12 @@ class EpisodeSampler:
     def _likelihood(self, a: np.ndarray, z: Sequence[np.ndarray]) -> np.ndarray:
         m = self.model
         if m.factored:
-            out = self.lik[0][a, z[0]]
-            for F, zi in zip(self.lik[1:], z[1:], strict=True):
-                out = out * F[a, zi]
+            out = self.lik[0][a * self.n_z[0] + z[0]]
+            for F, nz, zi in zip(self.lik[1:], self.n_z[1:], z[1:], strict=True):
+                out *= F[a * nz + zi]
             return out
-        return self.lik[0][a, np.ravel_multi_index(tuple(z), m.n_observations)]
+        joint = np.ravel_multi_index(tuple(z), m.n_observations)
+        return self.lik[0][a * m.n_joint_observations + joint]
 
     def _cost(self, b: np.ndarray) -> np.ndarray:
         return self.model.belief_cost(b, normalised=True)
