@@ -8,8 +8,8 @@ value, certified upper bound and gap after 1 s and 10 s (``--budgets``), how its
 obtained (exact, or Monte Carlo with its 95 % half-width), and the best and worst of the
 paper's five heuristic policies. The policy-graph search (``pg``,
 :class:`~rhodec_mav.planners.PolicyGraphSearch`: the approximate planner where no exact best
-response fits) gets the same four columns per budget, and ``pg − best heuristic``: its
-last-budget policy minus the best heuristic, exact where the evaluation fits, else the mean
+response fits) gets the same four columns per budget, and ``pg − best heuristic`` per
+budget: its policy minus the best heuristic, exact where the evaluation fits, else the mean
 paired difference ± 95 % half-width on one common batched Monte-Carlo sample
 (``COMPARE_EPISODES`` episodes, seed ``COMPARE_SEED``, independent of the planners' own
 samples) — the heuristics' columns are valued on that sample too. ``--planners jesp|pg``
@@ -100,7 +100,7 @@ def mav_table(args: argparse.Namespace) -> None:
             head += [f"pg value {b:g}s", f"pg bound {b:g}s", f"pg gap {b:g}s", f"pg s {b:g}s"]
     head += ["value by", "within 1%", "best heuristic", "worst heuristic"]
     if "pg" in planners:
-        head += ["pg − best heuristic", "heuristics valued by"]
+        head += [f"pg − best heuristic {b:g}s" for b in budgets] + ["heuristics valued by"]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     skip: set[tuple[int, int, str]] = set()
@@ -127,7 +127,7 @@ def mav_table(args: argparse.Namespace) -> None:
                     row = [str(n), str(L), str(h), obj, fmt(opt), why]
                     first = None
                     how = ""
-                    pg_last = None
+                    pg_sols = []
                     for b in budgets:
                         for which in ("jesp", "pg"):
                             if which not in planners:
@@ -145,7 +145,7 @@ def mav_table(args: argparse.Namespace) -> None:
                                 first = sol if first is None else first
                                 how = "exact" if ci is None else f"MC ±{float(ci):.3f}"
                             if which == "pg":
-                                pg_last = sol
+                                pg_sols.append(sol)
                             row += [fmt(sol.value), fmt(sol.upper_bound), fmt(sol.gap, 3),
                                     f"{el:.2f}"]
                     within = "—"
@@ -153,15 +153,17 @@ def mav_table(args: argparse.Namespace) -> None:
                         err = (opt - first.value) / max(1e-12, abs(opt))
                         within = f"{'yes' if err <= 0.01 else 'NO'} ({100 * err:.2f}%)"
                     pols = [heuristic_policy(m, name, h) for name in HEURISTIC_POLICIES]
-                    if pg_last is not None:
-                        pols.append(pg_last.policy)
+                    pols += [sol.policy for sol in pg_sols]
                     vals, rets, valued = side_by_side(m, h, pols)
-                    heur = vals[:len(HEURISTIC_POLICIES)]
+                    nh = len(HEURISTIC_POLICIES)
+                    heur = vals[:nh]
                     row += [how, within, fmt(max(heur)), fmt(min(heur))]
-                    if pg_last is not None:
-                        k = max(range(len(heur)), key=lambda j: heur[j])
-                        a, b0 = (vals[-1], heur[k]) if rets[-1] is None else (rets[-1], rets[k])
-                        row += [paired(a, b0), valued]
+                    if "pg" in planners:
+                        k = max(range(nh), key=lambda j: heur[j])
+                        for j in range(nh, len(pols)):
+                            a, b0 = (vals[j], heur[k]) if rets[j] is None else (rets[j], rets[k])
+                            row.append(paired(a, b0))
+                        row.append(valued)
                     print("| " + " | ".join(row) + " |", flush=True)
 
 
