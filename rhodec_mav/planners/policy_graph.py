@@ -37,11 +37,13 @@ best start (by the search episodes) is improved first; with a deadline the next 
 while time is left, and then the best result so far is widened by two nodes per stage and
 searched on (fresh episodes), up to ``MAX_WIDTH``.
 
-**Answer.** The best result and the best start are compared exactly
+**Answer.** The results and the best start are compared exactly
 (:func:`~rhodec_mav.policy.evaluate_batch`) when exact evaluation fits
-(:func:`~rhodec_mav.planners.jesp.exact_evaluation_fits`), else on an independent validation
-sample; the winner's ``value`` is then exact, or the mean of ``episodes`` fresh, independent
-Monte-Carlo returns (seeded) with its 95 % half-width (``stats["value_method"]``,
+(:func:`~rhodec_mav.planners.jesp.exact_evaluation_fits`) and there is no deadline, else on an
+independent validation sample (under a deadline the winner is then valued exactly where that
+fits, and the start is kept unless the winner is exactly better); the answer's ``value`` is
+then exact, or the mean of ``episodes`` fresh, independent Monte-Carlo returns (seeded) with
+its 95 % half-width (``stats["value_method"]``,
 ``stats["value_ci95"]``); ``stats["gain_vs_start"]`` / ``["gain_ci95"]`` is the paired
 difference to the best start on those episodes. The upper bound is JESP's
 :func:`~rhodec_mav.planners.jesp.certified_bound` (admissible), so every answer has a
@@ -68,6 +70,8 @@ FINAL_EPISODES = 2000
 SEARCH_EPISODES = 1000
 #: Episodes of the validation sample that picks the answer among the candidates.
 SELECT_EPISODES = 1000
+#: Share of the deadline the first (cheap) bound may take (cut: the cheapest one it has).
+QUICK_BOUND_SHARE = 0.1
 #: Seconds that must be left for the second, bigger bound of :func:`deadline_bound`.
 BOUND_MORE_SECONDS = 0.5
 #: Widest graphs the anytime widening (a deadline with time left) grows to.
@@ -265,7 +269,8 @@ class PolicyGraphSearch:
         quick = None
         if stop_at is not None:  # a bound first: the answer has one whatever happens later
             t_bound = time.perf_counter()
-            quick = deadline_bound(model, horizon, b0, stop_at, bigger=False)
+            quick = deadline_bound(model, horizon, b0, start + QUICK_BOUND_SHARE * float(deadline),
+                                   bigger=False)
             stats["bound_seconds"] = time.perf_counter() - t_bound
         starts = start_policies(model, horizon, b0)
         graphs0 = [[widen(g, self.width, na) for g, na in zip(graph_of(p), model.n_actions,
@@ -279,8 +284,14 @@ class PolicyGraphSearch:
         order = sorted(range(len(starts)), key=lambda j: -vals[j])
         # kept for the end: validation (2 candidates at least) and the final value (2 runs:
         # the answer and the start, paired), each 1.5 times an episode of the starts
-        finish = 0.0 if exact else 1.5 * per_episode * (
-            3 * self.select_episodes + 2 * self.episodes)
+        start_value = None
+        if exact:  # the best start's exact value; the time of one exact evaluation
+            t_ev = time.perf_counter()
+            start_value = evaluate_batch(model, [starts[order[0]][1]], b0)[0].value
+            finish = 1.5 * (time.perf_counter() - t_ev) + 1.5 * per_episode * (
+                3 * self.select_episodes)
+        else:
+            finish = 1.5 * per_episode * (3 * self.select_episodes + 2 * self.episodes)
         search_stop = None if stop_at is None or deadline is None else (
             stop_at - self.reserve * float(deadline) - finish)
         candidates: list[tuple[str, list[LocalGraph]]] = [(starts[order[0]][0],
@@ -317,12 +328,19 @@ class PolicyGraphSearch:
                 stopped = "deadline"
         stats["search_seconds"] = time.perf_counter() - start
         pols = [policy_of(g) for _, g in candidates]
-        if exact:
+        if exact and deadline is None:
             vals = [e.value for e in evaluate_batch(model, pols, b0)]
-        else:
+        else:  # validation sample; exactly valued then (where it fits) only the winner
             sel = EpisodeSampler(model, horizon, self.select_episodes, self.seed + 1_000_003, b0)
             vals = [float(np.mean(sel.run(g))) for _, g in candidates]  # type: ignore[arg-type]
         best = int(np.argmax(vals))
+        if exact and deadline is not None:
+            assert start_value is not None
+            vals = [start_value] * len(candidates)
+            if best:
+                vals[best] = evaluate_batch(model, [pols[best]], b0)[0].value
+                if vals[best] <= start_value:
+                    best = 0
         policy: JointPolicy = pols[best]
         stats["answer_from"] = candidates[best][0]
         if exact:
