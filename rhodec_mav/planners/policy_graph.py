@@ -24,10 +24,12 @@ the same uniforms), the best backup is
 
 exact for the sampled returns (not a heuristic over the episodes). It is accepted when its
 gain Σ_e d_e (d_e = G_e(a*, e*(z_e)) − G_e(current)) exceeds ``kappa``·√|E|·sd(d) (the
-paired standard error, so noise is not chased). Backups sweep the stages from last to first
-(agents and nodes in order); after every accepted backup the base run is re-recorded. When a
-sweep accepts nothing the episodes are redrawn (a fresh seed: a change must pay off on new
-episodes too); two sweeps in a row without an accepted backup end the search from a start.
+paired standard error, so noise is not chased). Backups sweep stage 0 first (the root: it
+changes every episode, and under a tight deadline it is reached at once), then the stages
+from last to second (agents and nodes in order); after every accepted backup the base run
+is re-recorded. When a sweep accepts nothing the episodes are redrawn (a fresh seed: a
+change must pay off on new episodes too); two sweeps in a row without an accepted backup end
+the search from a start.
 
 **Starts.** JESP's deterministic starts (:func:`~rhodec_mav.planners.jesp.start_policies`:
 the paper's heuristics, greedy), each merged into its graph (an open-loop policy is one node
@@ -232,7 +234,7 @@ class PolicyGraphSearch:
         idle = 0
         for sweep in range(MAX_SWEEPS):
             accepted = 0
-            for t in range(horizon - 1, -1, -1):
+            for t in [0, *range(horizon - 1, 0, -1)]:  # the root first, then backwards
                 for i in range(model.n_agents):
                     for q in range(len(graphs[i].actions[t])):
                         if stop_at is not None and time.perf_counter() > stop_at:
