@@ -1,13 +1,14 @@
 """``planner = "auto"``: the approximate answer first, then the exact search from it.
 
-:class:`AutoPlanner` runs :class:`~rhodec_mav.planners.jesp.JESP` for a short budget — at most
-``approx_seconds``, and at most ``approx_share`` of the deadline; where no agent's exact best
-response fits (:func:`~rhodec_mav.planners.best_response.best_response_floats` above
-``BR_MAX_FLOATS``: JESP would return its best start) the policy-graph search
-(:class:`~rhodec_mav.planners.policy_graph.PolicyGraphSearch`) from JESP's starts instead —
-and then, when the exact
-search can represent the problem (:func:`~rhodec_mav.planners.base.check_size`) and time is
-left, :class:`~rhodec_mav.planners.maa_star.MAAStar` with the approximate policy as its first
+:class:`AutoPlanner` runs :class:`~rhodec_mav.planners.jesp.JESP` for a short budget — at
+most ``approx_seconds``, and at most ``approx_share`` of the deadline (all of the deadline
+when the exact search cannot represent the problem,
+:func:`~rhodec_mav.planners.base.check_size`). Where no agent's exact best response fits
+(:func:`~rhodec_mav.planners.best_response.best_response_floats` above ``BR_MAX_FLOATS``:
+JESP would return its best start) the policy-graph search
+(:class:`~rhodec_mav.planners.policy_graph.PolicyGraphSearch`) from JESP's starts runs
+instead. Then, when the exact search can represent the problem and time is left,
+:class:`~rhodec_mav.planners.maa_star.MAAStar` with the approximate policy as its first
 incumbent for the rest of the deadline. The answer is MAA*'s (optimal when it finishes; else
 the better of its best and the incumbent), with the upper bound the smaller of the two
 planners' (both admissible); otherwise the approximate answer alone.
@@ -62,9 +63,16 @@ class AutoPlanner:
         self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
     ) -> Solution:
         start = time.perf_counter()
+        try:
+            check_size(model, horizon)
+            representable = True
+        except PlannerError:
+            representable = False
         budget = self.approx_seconds
         if deadline is not None:
-            budget = min(budget, self.approx_share * float(deadline))
+            # past the exact search's limits the approximate answer is the answer: all of it
+            budget = (min(budget, self.approx_share * float(deadline)) if representable
+                      else float(deadline))
         if any(best_response_floats(model, i, horizon) <= BR_MAX_FLOATS
                for i in range(model.n_agents)):
             approx = JESP(seed=self.seed).solve(model, horizon, b0, deadline=budget)
@@ -75,11 +83,7 @@ class AutoPlanner:
         stats_a = {f"approx_{k}": v for k, v in approx.stats.items()
                    if k in ("value_method", "bound", "best_start", "seconds")}
         stats_a.update(approx_value=approx.value, approx_bound=approx.upper_bound)
-        try:
-            check_size(model, horizon)
-            exact_ok = approx.stats.get("value_method") == "exact"
-        except PlannerError:
-            exact_ok = False
+        exact_ok = representable and approx.stats.get("value_method") == "exact"
         if not exact_ok or (left is not None and left < MIN_EXACT_SECONDS):
             stats = dict(approx.stats, auto="approximate", seconds=time.perf_counter() - start)
             return Solution(approx.policy, approx.value, approx.upper_bound, stats,
