@@ -156,7 +156,10 @@ class EpisodeSampler:
         # faster than two (row a·|S| + s of cumT, a·|S| + s' of cumO, a·|Z_i| + z of lik)
         self.T = self.cumT = None
         if A * S * S <= TABLE_ENTRIES:
-            self.T = np.asarray(model.T)  # dense (built from a sparse T if need be)
+            # dense; from a sparse T without caching it on the model (model.T would, and
+            # that changes which path the model's batched predictions take)
+            sp = model.T_sparse
+            self.T = sp.dense() if sp is not None else np.asarray(model.T)
             self.cumT = np.cumsum(self.T, axis=2).reshape(A * S, S)  # [a·S + s, s']
         if model.factored:
             fs = model.O_factors or ()

@@ -78,6 +78,8 @@ QUICK_BOUND_SHARE = 0.1
 BOUND_MORE_SECONDS = 0.5
 #: Widest graphs the anytime widening (a deadline with time left) grows to.
 MAX_WIDTH = 15
+#: Episodes the starts are ranked on (their order only; the search draws its own).
+RANK_EPISODES = 300
 #: Sweeps over all nodes per start at most (each sweep: every visited node backed up once).
 MAX_SWEEPS = 30
 
@@ -278,22 +280,25 @@ class PolicyGraphSearch:
         graphs0 = [[widen(g, self.width, na) for g, na in zip(graph_of(p), model.n_actions,
                                                                 strict=True)]
                    for _, p in starts]
-        # the starts, valued on the search episodes (the run also times an episode)
-        t_run = time.perf_counter()
-        base = EpisodeSampler(model, horizon, self.search_episodes, self.seed, b0)
-        vals = [float(np.mean(base.run(g))) for g in graphs0]  # type: ignore[arg-type]
-        per_episode = (time.perf_counter() - t_run) / (len(graphs0) * self.search_episodes)
+        # the starts, ranked on a few episodes
+        n_rank = min(self.search_episodes, RANK_EPISODES)
+        rank_sampler = EpisodeSampler(model, horizon, n_rank, self.seed, b0)
+        vals = [float(np.mean(rank_sampler.run(g))) for g in graphs0]  # type: ignore[arg-type]
         order = sorted(range(len(starts)), key=lambda j: -vals[j])
-        # kept for the end: validation (2 candidates at least) and the final value (2 runs:
-        # the answer and the start, paired), each 1.5 times an episode of the starts
+        base = EpisodeSampler(model, horizon, self.search_episodes, self.seed, b0)
+        t_run = time.perf_counter()  # one run of the best start times an episode
+        base.run(graphs0[order[0]])
+        per_episode = (time.perf_counter() - t_run) / self.search_episodes
+        # kept for the end: validation (3 candidates) and the final value (2 runs: the
+        # answer and the start, paired), each 1.2 times an episode of the starts
         start_value = None
         if exact:  # the best start's exact value; the time of one exact evaluation
             t_ev = time.perf_counter()
             start_value = evaluate_batch(model, [starts[order[0]][1]], b0)[0].value
-            finish = 1.5 * (time.perf_counter() - t_ev) + 1.5 * per_episode * (
+            finish = 1.5 * (time.perf_counter() - t_ev) + 1.2 * per_episode * (
                 3 * self.select_episodes)
         else:
-            finish = 1.5 * per_episode * (3 * self.select_episodes + 2 * self.episodes)
+            finish = 1.2 * per_episode * (3 * self.select_episodes + 2 * self.episodes)
         search_stop = None if stop_at is None or deadline is None else (
             stop_at - self.reserve * float(deadline) - finish)
         candidates: list[tuple[str, list[LocalGraph]]] = [(starts[order[0]][0],
