@@ -1,7 +1,8 @@
 """``planner = "auto"``: the approximate answer first, then the exact search from it.
 
 :class:`AutoPlanner` runs :class:`~rhodec_mav.planners.jesp.JESP` for a short budget — at most
-``approx_seconds``, and at most ``approx_share`` of the deadline — and then, when the exact
+``approx_seconds``, and at most ``approx_share`` of the deadline (the whole deadline when the
+problem is past the exact search's limits) — and then, when the exact
 search can represent the problem (:func:`~rhodec_mav.planners.base.check_size`) and time is
 left, :class:`~rhodec_mav.planners.maa_star.MAAStar` with the approximate policy as its first
 incumbent for the rest of the deadline. The answer is MAA*'s (optimal when it finishes; else
@@ -55,19 +56,22 @@ class AutoPlanner:
         self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
     ) -> Solution:
         start = time.perf_counter()
+        try:
+            check_size(model, horizon)
+            representable = True
+        except PlannerError:
+            representable = False
         budget = self.approx_seconds
         if deadline is not None:
-            budget = min(budget, self.approx_share * float(deadline))
+            # past the exact search's limits JESP's answer is the answer: it gets the deadline
+            budget = (min(budget, self.approx_share * float(deadline)) if representable
+                      else float(deadline))
         approx = JESP(seed=self.seed).solve(model, horizon, b0, deadline=budget)
         left = None if deadline is None else float(deadline) - (time.perf_counter() - start)
         stats_a = {f"approx_{k}": v for k, v in approx.stats.items()
                    if k in ("value_method", "bound", "best_start", "seconds")}
         stats_a.update(approx_value=approx.value, approx_bound=approx.upper_bound)
-        try:
-            check_size(model, horizon)
-            exact_ok = approx.stats.get("value_method") == "exact"
-        except PlannerError:
-            exact_ok = False
+        exact_ok = representable and approx.stats.get("value_method") == "exact"
         if not exact_ok or (left is not None and left < MIN_EXACT_SECONDS):
             stats = dict(approx.stats, auto="approximate", seconds=time.perf_counter() - start)
             return Solution(approx.policy, approx.value, approx.upper_bound, stats,

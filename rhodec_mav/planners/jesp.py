@@ -44,6 +44,7 @@ from rhodec_mav.policy import (
     constant_policy,
     evaluate_batch,
     simulate,
+    simulate_episodes,
 )
 
 #: Exact evaluation up to this many joint histories at the deepest stage it reaches.
@@ -71,12 +72,25 @@ def exact_evaluation_fits(model: RhoDecPOMDP, horizon: int) -> bool:
 
 def value_of(
     model: RhoDecPOMDP, policy: JointPolicy, b0: np.ndarray, episodes: int = MC_EPISODES,
-    seed: int = 0,
+    seed: int = 0, stop_at: float | None = None,
 ) -> tuple[float, dict[str, float | int | str]]:
-    """V(π) exactly where it fits, else a seeded Monte-Carlo mean with a 95 % interval."""
+    """V(π) exactly where it fits, else a seeded Monte-Carlo mean with a 95 % interval.
+
+    ``stop_at`` (a ``time.perf_counter()`` instant): the Monte-Carlo mean stops there, after
+    at least 2 episodes — the first k of the ``episodes`` seeded episodes, the same estimator
+    with fewer samples (the reported count and interval say how many)."""
     if exact_evaluation_fits(model, policy.horizon):
         return evaluate_batch(model, [policy], b0)[0].value, {"value_method": "exact"}
-    returns = simulate(model, policy, episodes, seed=seed, b0=b0)
+    if stop_at is None:
+        returns = simulate(model, policy, episodes, seed=seed, b0=b0)
+    else:
+        got: list[float] = []
+        for ep in simulate_episodes(model, policy, episodes, seed, b0):
+            got.append(ep.total)
+            if len(got) >= 2 and time.perf_counter() > stop_at:
+                break
+        returns = np.array(got)
+    episodes = len(returns)
     half = 1.96 * float(returns.std(ddof=1)) / math.sqrt(len(returns)) if len(returns) > 1 else 0
     return float(returns.mean()), {
         "value_method": f"monte-carlo ({episodes} episodes, seed {seed})",
@@ -296,7 +310,12 @@ class JESP:
             vals = [v.value for v in evaluate_batch(model, [p for _, p in starts], b0)]
         else:
             n_ep = min(self.episodes, SELECT_EPISODES)
-            vals = [value_of(model, p, b0, n_ep, self.seed)[0] for _, p in starts]
+            # with a deadline: each start's share of the first half of the search time
+            shares = [None if search_stop is None else
+                      start + (search_stop - start) * (j + 1) / (2 * len(starts))
+                      for j in range(len(starts))]
+            vals = [value_of(model, p, b0, n_ep, self.seed, stop)[0]
+                    for (_, p), stop in zip(starts, shares, strict=True)]
         order = sorted(range(len(starts)), key=lambda j: -vals[j])
         starts = [starts[j] for j in order]
         best_v, best_pi, best_from = vals[order[0]], starts[0][1], starts[0][0]
@@ -316,7 +335,8 @@ class JESP:
             stats["starts"] = k
             pi, v, cut = self.improve(model, pi, b0, search_stop, stats)
             if v is None:
-                v = value_of(model, pi, b0, min(self.episodes, SELECT_EPISODES), self.seed)[0]
+                v = value_of(model, pi, b0, min(self.episodes, SELECT_EPISODES), self.seed,
+                             search_stop)[0]
             if v > best_v + self.tol * max(1.0, abs(best_v) if math.isfinite(best_v) else 1):
                 best_v, best_pi, best_from, idle = v, pi, label, 0
             else:
@@ -327,7 +347,9 @@ class JESP:
                 stopped = "deadline"
                 break
         assert best_pi is not None
-        value, how = value_of(model, best_pi, b0, self.episodes, self.seed)
+        final_stop = None if stop_at is None or search_stop is None else max(
+            search_stop, time.perf_counter() + 0.5 * (stop_at - time.perf_counter()))
+        value, how = value_of(model, best_pi, b0, self.episodes, self.seed, final_stop)
         stats.update(how)
         upper, bound_name = certified_bound(model, horizon, b0, stop_at)
         stats["bound"] = bound_name

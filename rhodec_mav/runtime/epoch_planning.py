@@ -47,6 +47,7 @@ from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.base import Solution
 from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
+from rhodec_mav.runtime.class_belief import PredictionTooLarge, class_mass
 from rhodec_mav.runtime.model_provider import ModelProvider
 from rhodec_mav.runtime.settings import RuntimeSettings, camera_actions
 
@@ -105,12 +106,12 @@ def plan_tail(model: RhoDecPOMDP, belief: np.ndarray, length: int, h: int,
         try:
             if last is not None:
                 L = last.horizon
-                if np.prod([float(z)**L for z in model.n_observations]) > \
-                        MAX_PREDICTION_HISTORIES:
+                if model.joint_kernel_pays and np.prod(
+                        [float(z)**L for z in model.n_observations]) > MAX_PREDICTION_HISTORIES:
                     break
                 b = predicted_belief(model, b, last)
             nxt = block(b, min(h, length - done))
-        except TimeoutError:
+        except (TimeoutError, PredictionTooLarge):
             break
         out = nxt if out is None else append_tail(out, nxt)
         last = nxt
@@ -183,7 +184,8 @@ def next_tail(settings: RuntimeSettings, model: RhoDecPOMDP, policy: JointPolicy
                 LocalPolicy(tuple(np.asarray(lp.rules[start + j])[:lp.n_observations**j]
                                   for j in range(n)), lp.n_observations)
                 for lp in policy.local))
-            if np.prod([float(z)**n for z in model.n_observations]) > MAX_PREDICTION_HISTORIES:
+            if model.joint_kernel_pays and np.prod(
+                    [float(z)**n for z in model.n_observations]) > MAX_PREDICTION_HISTORIES:
                 return None
             b = predicted_belief(model, b, seg)
         return plan_tail(model, b, H - h, h, block)
@@ -214,8 +216,14 @@ def predicted_belief(model: RhoDecPOMDP, belief: np.ndarray, policy: JointPolicy
 
     p_0[s] = b(s); p_{j+1}[θ, z, s'] = Σ_s p_j[θ, s] TO[a_j(θ), s, z, s'] with a_j(θ) the joint
     action of the rules at stage j; the history axes of stage L − 1 are summed at the end.
+    A model without the joint kernel (``not model.joint_kernel_pays``: a big factored one)
+    sums the histories by classes instead (:func:`.class_belief.class_mass`, equal to
+    rounding; :class:`.class_belief.PredictionTooLarge` when they do not collapse).
     """
     n, S = model.n_agents, model.n_states
+    if not model.joint_kernel_pays:  # a big factored model: by history classes, no kernel
+        mass = class_mass(model, belief, policy.local, [None] * n, policy.horizon)
+        return mass / mass.sum()
     Zs = tuple(model.n_observations)
     kernel = model.TO.reshape(model.n_joint_actions, S, *Zs, S)
     p = np.asarray(belief, dtype=float).reshape((1,) * n + (S,))
@@ -246,7 +254,9 @@ def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
     those of the first h stages. A solve cut by the deadline keeps the search's best policy so
     far with its bound — or ``previous`` (the last epoch's first h stages, valued exactly on
     M_e from b_{e·c}) when that is better (:func:`best_so_far`): a search stopped before
-    any complete policy otherwise answers a constant joint action.
+    any complete policy otherwise answers a constant joint action (not tried where exact
+    evaluation does not fit: a big team) — followed by ``tail`` when one was planned ahead
+    (no tail is planned now: the deadline is spent).
 
     Parameters
     ----------
@@ -269,7 +279,13 @@ def solve_epoch(settings: RuntimeSettings, provider: ModelProvider, epoch: int,
         return fallback_solution(settings, epoch, belief, exc), exc
     H = planned_horizon(settings)
     if not sol.optimal and deadline is not None:
-        return best_so_far(model, sol, previous, belief), None
+        sol = best_so_far(model, sol, previous, belief)
+        if tail is None or H <= sol.policy.horizon or tail.horizon != H - sol.policy.horizon:
+            return sol, None
+        # the tail planned ahead costs nothing now: a cut solve keeps its continuation too
+        return dataclasses.replace(sol, policy=append_tail(sol.policy, tail), stats={
+            **sol.stats, "continuation_stages": tail.horizon,
+            "continuation": "planned ahead"}), None
     if H <= sol.policy.horizon:
         return sol, None
     try:
@@ -294,11 +310,12 @@ def best_so_far(model: RhoDecPOMDP, sol: Solution, previous: JointPolicy | None,
     epochs' models differ little, so the last epoch's policy is a better answer than the
     constant joint action of a search that had no complete policy yet; a policy that does
     not fit the model keeps ``sol``."""
+    from rhodec_mav.planners.jesp import exact_evaluation_fits
     from rhodec_mav.policy import evaluate
 
     h = sol.horizon or sol.policy.horizon
-    if previous is None or previous.horizon < h:
-        return sol
+    if previous is None or previous.horizon < h or not exact_evaluation_fits(model, h):
+        return sol  # (a big team: no exact value to compare — it took 11 s at 8 MAVs, L = 8)
     try:
         head = JointPolicy(tuple(lp.truncated(h) for lp in previous.local))
         value = float(evaluate(model, head, belief))

@@ -110,14 +110,20 @@ def period_belief(
             post, eta = update(model, post, model.joint_action(acts), model.joint_observation(obs))
             prob *= float(eta)
         return PeriodBelief(post, prob, (), True)
-    p = _period_mass(model, b, policies, histories, L, missing)
-    flat = p.reshape(-1, model.n_states)
-    total = float(flat.sum())
+    if model.factored and not model.joint_kernel_pays:
+        # a big team: the missing histories summed out by classes (class_belief.py)
+        from rhodec_mav.runtime.class_belief import class_mass
+
+        mass = class_mass(model, b, policies, histories, L)
+    else:
+        mass = _period_mass(model, b, policies, histories, L, missing).reshape(
+            -1, model.n_states).sum(axis=0)
+    total = float(mass.sum())
     if not total > 0.0:
         raise ZeroProbabilityHistory(
             "the known observations of the period have probability zero under the missing "
             "agents' policies")
-    return PeriodBelief(flat.sum(axis=0) / total, total, missing, False)
+    return PeriodBelief(mass / total, total, missing, False)
 
 
 def _period_mass(
