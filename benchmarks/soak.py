@@ -22,8 +22,8 @@ per MAV), every process stopped by its PID at the end:
     and whether the replay of the log matches; with ``--seeds N`` also the mean per row.
 
 ``--load``
-    N MAVs (default 8; the domain with 2 locations so that the joint model stays small),
-    c = 1, h = 1, step period 0.2 s for ``--minutes`` (default 10): resident memory of every
+    N MAVs (default 8; the domain with 2 locations by default), c = 1, h = 1 by default,
+    step period 0.2 s for ``--minutes`` (default 10): resident memory of every
     process sampled every 10 s (growth after a warm-up), steps the world resolved by its
     deadline (a MAV late: a missed period), policies that came too late (agent fallback), and
     latency percentiles — history-in → policy-out at the ground station, the payload step
@@ -31,6 +31,14 @@ per MAV), every process stopped by its PID at the end:
 
         .venv/bin/python benchmarks/soak.py --loss-table [--seeds 3]
         .venv/bin/python benchmarks/soak.py --load --mavs 8 --minutes 3
+
+``--load --locations 8 --horizon 3 --period-steps 3`` (issue #18): 8 MAVs on 8 locations, the
+factored model, ``planner = "auto"`` (JESP's anytime answer: the exact search cannot represent
+8^16 joint histories), c = 3; ``--solve-deadline`` and ``--policy-timeout`` set the solve's
+deadline and the agents' wait (docs/field.md gives the command measured)::
+
+        .venv/bin/python benchmarks/soak.py --load --mavs 8 --locations 8 --horizon 3 \\
+            --period-steps 3 --period 1.0 --solve-deadline 0.5 --policy-timeout 0.9 --minutes 10
 """
 
 from __future__ import annotations
@@ -199,14 +207,21 @@ def loss_table(args: argparse.Namespace) -> list[dict[str, Any]]:
 # ---- load -------------------------------------------------------------------------------------
 
 
-def fleet_mission(work: Path, n: int, locations: int, horizon: int) -> Path:
+def fleet_mission(work: Path, n: int, locations: int, horizon: int, c: int = 1,
+                  planner: str = "maa_star", solve_deadline: float = 0.0) -> Path:
+    """The paper's mission file for n MAVs on ``locations`` locations, horizon h, period c,
+    the named planner and (if > 0) a fixed solve deadline (``runtime.solve_deadline``)."""
     text = Path(MISSION).read_text()
     positions = [0 if i % 2 == 0 else locations - 1 for i in range(n)]
     text = (text.replace("mav_positions = [0, 3]", f"mav_positions = {positions}")
             .replace("n_locations = 4", f"n_locations = {locations}")
             .replace('name = "two_mav_tracking"', f'name = "fleet_{n}"'))
     text = re.sub(r"^horizon = \d+", f"horizon = {horizon}", text, flags=re.M)
-    text = re.sub(r"^communication_period = \d+", "communication_period = 1", text, flags=re.M)
+    text = re.sub(r"^communication_period = \d+", f"communication_period = {c}", text,
+                  flags=re.M)
+    text = re.sub(r'^name = "maa_star"', f'name = "{planner}"', text, flags=re.M)
+    if solve_deadline > 0:  # the [runtime] table is last
+        text = text.rstrip("\n") + f"\nsolve_deadline = {solve_deadline}\n"
     path = work / f"fleet{n}.toml"
     path.write_text(text)
     return path
@@ -214,14 +229,17 @@ def fleet_mission(work: Path, n: int, locations: int, horizon: int) -> Path:
 
 def load(args: argparse.Namespace) -> dict[str, Any]:
     work = Path(tempfile.mkdtemp(prefix="rhodec-soak-load-"))
-    mission = fleet_mission(work, args.mavs, args.locations, args.horizon)
+    c = args.period_steps
+    mission = fleet_mission(work, args.mavs, args.locations, args.horizon, c, args.planner,
+                            args.solve_deadline or 0.0)
     steps = int(args.minutes * 60 / args.period)
     samples: dict[str, list[tuple[float, float]]] = {}
+    policy_timeout = args.policy_timeout or 0.5 * args.period
     t0 = time.monotonic()
     with Processes() as procs:
-        run = launch(procs, work, c=1, steps=steps, period=args.period, seed=args.seed,
+        run = launch(procs, work, c=c, steps=steps, period=args.period, seed=args.seed,
                      mission=str(mission), exact=False, step_timeout=2 * args.period,
-                     history_timeout=0.5 * args.period, policy_timeout=0.5 * args.period,
+                     history_timeout=0.5 * args.period, policy_timeout=policy_timeout,
                      timeout=args.minutes * 60 + 300)
         assert run.gcs is not None
         next_sample = time.monotonic()
@@ -261,8 +279,17 @@ def load(args: argparse.Namespace) -> dict[str, Any]:
             (t_a, a), (t_b, b) = after[0], after[-1]
             per_step = 1024.0 * (b - a) / max(1.0, (t_b - t_a) / args.period)  # KB per step
             growth[name] = (a, b, max(r for _, r in after), per_step, t_a, t_b)
+    stats = [r.get("stats", {}) for r in policies]
+    auto = {k: sum(1 for s in stats if s.get("auto") == k) for k in
+            sorted({str(s.get("auto")) for s in stats if s.get("auto")})}
+    fallback_epochs = sum(1 for r in recs if r["kind"] == "solve_error")
+    deadline = policies[0].get("deadline") if policies else None
     out = {
-        "mavs": args.mavs, "period_s": args.period, "minutes": args.minutes, "steps": steps,
+        "mavs": args.mavs, "locations": args.locations, "horizon": args.horizon, "c": c,
+        "planner": args.planner, "solve_deadline_s": deadline,
+        "policy_timeout_s": policy_timeout, "epochs_by_auto": auto,
+        "epochs_on_fallback": fallback_epochs,
+        "period_s": args.period, "minutes": args.minutes, "steps": steps,
         "gcs_exit": code, "wall_s": wall, "world_steps": len(world),
         "steps_resolved_by_deadline": deadline_steps, "agent_steps_not_on_policy": fallback,
         "policy_latency_ms": {q: pct(lat, q) for q in (50, 95, 99, 100)},
@@ -276,9 +303,12 @@ def load(args: argparse.Namespace) -> dict[str, Any]:
     }
     print(json.dumps(out, indent=1))
     print()
-    print(f"{args.mavs} MAVs, c = 1, h = {args.horizon}, {args.locations} locations, step period "
-          f"{args.period:g} s, {args.minutes:g} min ({steps} steps): ground station exit {code}, "
-          f"wall {wall:.0f} s")
+    print(f"{args.mavs} MAVs, c = {c}, h = {args.horizon}, {args.locations} locations, planner "
+          f"{args.planner}, step period {args.period:g} s, solve deadline {deadline} s, policy "
+          f"timeout {policy_timeout:g} s, {args.minutes:g} min ({steps} steps): ground station "
+          f"exit {code}, wall {wall:.0f} s")
+    print(f"  epochs planned {len(policies) + 1}: after epoch 0 by 'auto' {auto or '-'}, "
+          f"planner failed (fallback published) {fallback_epochs}")
     print(f"  world steps {len(world)}, resolved by the deadline (a MAV late) "
           f"{deadline_steps}; agent steps not on the planned policy {fallback} of "
           f"{len(trig)}")
@@ -337,6 +367,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mavs", type=int, default=8)
     p.add_argument("--locations", type=int, default=2)
     p.add_argument("--horizon", type=int, default=1)
+    p.add_argument("--period-steps", "--c", dest="period_steps", type=int, default=1,
+                   help="--load: communication period c in steps (1)")
+    p.add_argument("--planner", default=None,
+                   choices=("maa_star", "auto", "jesp", "brute_force"),
+                   help="--load: the mission's planner (default maa_star for h = 1, else auto)")
+    p.add_argument("--solve-deadline", type=float, default=None,
+                   help="--load: fixed solve deadline in s (default 0.8 × the step period)")
+    p.add_argument("--policy-timeout", type=float, default=None,
+                   help="--load: seconds an agent waits for a policy (default half the period)")
     p.add_argument("--minutes", type=float, default=10.0)
     p.add_argument("--period", type=float, default=None,
                    help="step period (default 0.02 s for the loss table, 0.2 s for the load)")
@@ -362,6 +401,10 @@ def main(argv: list[str] | None = None) -> int:
         args.period = period
     if args.load:
         args.period = 0.2 if args.period is None else args.period
+        if args.planner is None:
+            args.planner = "maa_star" if args.horizon == 1 else "auto"
+        if args.period_steps > args.horizon:
+            p.error("--period-steps must be at most --horizon (c ≤ h)")
         result["load"] = load(args)
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=1))
