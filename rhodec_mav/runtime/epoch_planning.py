@@ -67,6 +67,8 @@ class PlannedEpoch:
 #: Largest decision-rule table per agent (Σ_j |Z_i|^j) of a policy with continuation stages;
 #: :func:`planned_horizon` shortens H until it fits.
 MAX_CONTINUATION_ENTRIES = 1 << 14
+#: Monte-Carlo episodes of a fallback policy's value where exact valuation does not fit.
+FALLBACK_EPISODES = 64
 #: Largest number of joint observation histories summed over for a predicted belief.
 MAX_PREDICTION_HISTORIES = 1 << 16
 
@@ -334,8 +336,11 @@ def fallback_solution(settings: RuntimeSettings, epoch: int, belief: np.ndarray,
     """The mission's fallback rule as epoch ``epoch``'s policy over H stages (module
     docstring), valued over its first h stages from ``belief`` — the horizon a solved epoch's
     value covers (valuing all H stages exactly costs seconds for H = 2c, on the path of a late
-    epoch, and for every epoch a restarted ground station passes while it catches up)."""
+    epoch, and for every epoch a restarted ground station passes while it catches up); where
+    exact valuation does not fit (a big team), the seeded Monte-Carlo mean of
+    :data:`FALLBACK_EPISODES` episodes."""
     from rhodec_mav.planners.baselines import heuristic_policy
+    from rhodec_mav.planners.jesp import exact_evaluation_fits, value_of
     from rhodec_mav.policy import constant_policy, evaluate
 
     model = settings.model
@@ -347,9 +352,13 @@ def fallback_solution(settings: RuntimeSettings, epoch: int, belief: np.ndarray,
         pol = heuristic_policy(model, name, h, epoch * settings.c)
     h_mission = min(h, settings.mission.horizon)
     valued = JointPolicy(tuple(lp.truncated(h_mission) for lp in pol.local))
-    value = float(evaluate(model, valued, belief))
-    return Solution(pol, value, float("inf"), {"error": str(exc), "fallback": name},
-                    model.objective.value, "fallback", h)
+    stats: dict[str, Any] = {"error": str(exc), "fallback": name}
+    if exact_evaluation_fits(model, h_mission):
+        value = float(evaluate(model, valued, belief))
+    else:  # a big team: exact valuation took 11 s at 8 MAVs, L = 8 (seeded, deterministic)
+        value, how = value_of(model, valued, belief, FALLBACK_EPISODES)
+        stats.update(how)
+    return Solution(pol, value, float("inf"), stats, model.objective.value, "fallback", h)
 
 
 def policy_packets(settings: RuntimeSettings, provider: ModelProvider, epoch: int,

@@ -97,3 +97,20 @@ def test_eight_mavs_on_eight_locations_plan_through_the_ground_station(tmp_path)
     again, checks, _ = verify_log(tmp_path / "log.jsonl")
     assert checks["matches"] and checks["summary_matches"]
     assert again["marginalised_periods"] == [[0, [2]]]
+
+
+def test_eight_mav_fallback_and_anytime_paths_do_not_value_exactly(tmp_path):
+    """The fallback policy (planner failure, a restarted station catching up) and the anytime
+    path's comparison with the previous epoch value a big team by seeded Monte Carlo or not at
+    all: exact valuation enumerates 8^8 joint observations per stage (11 s here)."""
+    from rhodec_mav.planners.base import Solution
+    from rhodec_mav.runtime.epoch_planning import best_so_far, fallback_solution
+
+    s = runtime_settings(fleet(tmp_path / "fleet8.toml"), c=3, steps=6, seed=0,
+                         step_period=1.0, policy_timeout=0.9, history_timeout=0.5, exact=False)
+    sol = fallback_solution(s, 2, s.model.b0, RuntimeError("planner failed"))
+    assert sol.stats["value_method"] == "monte-carlo (64 episodes, seed 0)"
+    again = fallback_solution(s, 2, s.model.b0, RuntimeError("planner failed"))
+    assert again.value == sol.value  # seeded: the replay's value too
+    cut = Solution(sol.policy, sol.value - 1.0, 0.0, {}, "paper", "auto(jesp)", 3)
+    assert best_so_far(s.model, cut, sol.policy, s.model.b0) is cut
