@@ -271,7 +271,7 @@ def load(args: argparse.Namespace) -> dict[str, Any]:
             if m:
                 trig.append(float(m.group(2)))
                 fallback += m.group(1) != "policy"
-    warm = max(30.0, 0.2 * args.minutes * 60)
+    warm = args.warmup if args.warmup is not None else max(30.0, 0.2 * args.minutes * 60)
     growth = {}
     for name, ss in samples.items():
         after = [(t, r) for t, r in ss if t >= warm]
@@ -374,6 +374,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="--load: the mission's planner (default maa_star for h = 1, else auto)")
     p.add_argument("--solve-deadline", type=float, default=None,
                    help="--load: fixed solve deadline in s (default 0.8 × the step period)")
+    p.add_argument("--warmup", type=float, default=None,
+                   help="--load: seconds before memory growth is measured (default 20 %% of "
+                        "the run, at least 30 s; the processes' windows fill in about 320 "
+                        "steps)")
     p.add_argument("--policy-timeout", type=float, default=None,
                    help="--load: seconds an agent waits for a policy (default half the period)")
     p.add_argument("--minutes", type=float, default=10.0)
