@@ -371,7 +371,8 @@ def policy_packets(settings: RuntimeSettings, provider: ModelProvider, epoch: in
     for i, lp in enumerate(policy.local):
         pkt = msg.PolicyPacket(
             settings.name, i + 1, next_seq(), epoch, start_step, lp.n_observations,
-            tuple(tuple(int(x) for x in r) for r in lp.rules), float(value), time.time(),
+            tuple(tuple(np.asarray(r, dtype=np.int64).tolist()) for r in lp.rules), float(value),
+            time.time(),
             **provider.policy_fields(epoch, i + 1))
         out[i + 1] = msg.encode(pkt)
     return out

@@ -67,6 +67,8 @@ def _clean(value: Any) -> Any:  # noqa: ANN401
     if isinstance(value, dict):
         return {str(k): _clean(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
+        if all(type(v) is int for v in value):  # fast path: a decision rule (8 MAVs: 37 k ints)
+            return list(value)
         return [_clean(v) for v in value]
     if isinstance(value, float) and not math.isfinite(value):  # NaN, ±inf: not JSON
         return None
