@@ -41,9 +41,15 @@ def fleet(path, n: int = 8, locations: int = 8, h: int = 3, c: int = 3):  # noqa
     return load_mission(path)
 
 
+@pytest.fixture(scope="module")
+def mission8(tmp_path_factory):  # noqa: ANN001, ANN201
+    """The 8-MAV, 8-location mission, loaded once for the module (the model takes ~0.5 s)."""
+    return fleet(tmp_path_factory.mktemp("fleet") / "fleet8.toml")
+
+
 @pytest.mark.slow
-def test_eight_mavs_on_eight_locations_plan_through_the_ground_station(tmp_path):
-    mission = fleet(tmp_path / "fleet8.toml")
+def test_eight_mavs_on_eight_locations_plan_through_the_ground_station(tmp_path, mission8):
+    mission = mission8
     s = runtime_settings(mission, c=3, steps=6, seed=0, step_period=0.0, policy_timeout=20.0,
                          history_timeout=0.3, exact=True)
     assert s.model.factored and not s.model.joint_kernel_pays
@@ -99,14 +105,14 @@ def test_eight_mavs_on_eight_locations_plan_through_the_ground_station(tmp_path)
     assert again["marginalised_periods"] == [[0, [2]]]
 
 
-def test_eight_mav_fallback_and_anytime_paths_do_not_value_exactly(tmp_path):
+def test_eight_mav_fallback_and_anytime_paths_do_not_value_exactly(mission8):
     """The fallback policy (planner failure, a restarted station catching up) and the anytime
     path's comparison with the previous epoch value a big team by seeded Monte Carlo or not at
     all: exact valuation enumerates 8^8 joint observations per stage (11 s here)."""
     from rhodec_mav.planners.base import Solution
     from rhodec_mav.runtime.epoch_planning import best_so_far, fallback_solution
 
-    s = runtime_settings(fleet(tmp_path / "fleet8.toml"), c=3, steps=6, seed=0,
+    s = runtime_settings(mission8, c=3, steps=6, seed=0,
                          step_period=1.0, policy_timeout=0.9, history_timeout=0.5, exact=False)
     sol = fallback_solution(s, 2, s.model.b0, RuntimeError("planner failed"))
     assert sol.stats["value_method"] == "monte-carlo (64 episodes, seed 0)"
@@ -114,3 +120,16 @@ def test_eight_mav_fallback_and_anytime_paths_do_not_value_exactly(tmp_path):
     assert again.value == sol.value  # seeded: the replay's value too
     cut = Solution(sol.policy, sol.value - 1.0, 0.0, {}, "paper", "auto(jesp)", 3)
     assert best_so_far(s.model, cut, sol.policy, s.model.b0) is cut
+
+
+def test_monte_carlo_value_stopped_at_the_deadline_is_the_seeded_prefix(mission8):
+    """JESP's valuation cut by ``stop_at`` is the mean of the first k seeded episodes (the
+    same estimator with fewer samples; k ≥ 2, reported), so the deadline holds at 8 MAVs."""
+    from rhodec_mav.planners.jesp import value_of
+    from rhodec_mav.policy import constant_policy, simulate
+
+    m = mission8.model
+    pol = constant_policy(m, 3, (0,) * 8)
+    v, how = value_of(m, pol, m.b0, 500, 3, stop_at=0.0)  # long past: the minimum
+    assert how["value_method"] == "monte-carlo (2 episodes, seed 3)"
+    assert v == float(simulate(m, pol, 2, seed=3, b0=m.b0).mean())
