@@ -71,9 +71,19 @@ def class_mass(
     histories: Sequence[Sequence[tuple[int, int | None]] | None], L: int,
 ) -> np.ndarray:
     """Σ_{θ^M} p(θ^M, s) after L steps from ``b`` (unnormalised: its sum is the probability of
-    the known observations; module docstring). ``histories[i]`` None: agent i is missing and
-    follows ``policies[i]`` from stage 0. Raises :class:`PredictionTooLarge` when a step's class
-    tensor would exceed :data:`MAX_CLASS_ENTRIES` floats."""
+    the known observations; module docstring). Raises :class:`PredictionTooLarge` when a
+    step's class tensor would exceed :data:`MAX_CLASS_ENTRIES` floats.
+
+    Parameters
+    ----------
+    model : a factored model (``O_factors``)
+    b : b_{t₀}[s]
+    policies : agent i's local policy from t₀ (read only where its history is missing; at
+        least L stages, stage j mapping the history index of its j observations)
+    histories : agent i's L known steps (action, observation or None = undelivered), or None
+        (missing)
+    L : the steps of the period
+    """
     if not model.factored:
         raise ValueError("class_mass needs a factored model")
     S, n = model.n_states, model.n_agents
