@@ -53,6 +53,7 @@ from rhodec_mav.policy import (
     LocalPolicy,
     constant_policy,
     simulate,
+    simulate_episodes,
 )
 
 #: Exact evaluation up to this many joint histories at the deepest stage it reaches.
@@ -82,12 +83,25 @@ def exact_evaluation_fits(model: RhoDecPOMDP, horizon: int) -> bool:
 
 def value_of(
     model: RhoDecPOMDP, policy: JointPolicy, b0: np.ndarray, episodes: int = MC_EPISODES,
-    seed: int = 0,
+    seed: int = 0, stop_at: float | None = None,
 ) -> tuple[float, dict[str, float | int | str]]:
-    """V(π) exactly where it fits, else a seeded Monte-Carlo mean with a 95 % interval."""
+    """V(π) exactly where it fits, else a seeded Monte-Carlo mean with a 95 % interval.
+
+    ``stop_at`` (a ``time.perf_counter()`` instant): the Monte-Carlo mean stops there, after
+    at least 2 episodes — the first k of the ``episodes`` seeded episodes, the same estimator
+    with fewer samples (the reported count and interval say how many)."""
     if exact_evaluation_fits(model, policy.horizon):
         return policy_values(model, [policy], b0)[0], {"value_method": "exact"}
-    returns = simulate(model, policy, episodes, seed=seed, b0=b0)
+    if stop_at is None:
+        returns = simulate(model, policy, episodes, seed=seed, b0=b0)
+    else:
+        got: list[float] = []
+        for ep in simulate_episodes(model, policy, episodes, seed, b0):
+            got.append(ep.total)
+            if len(got) >= 2 and time.perf_counter() > stop_at:
+                break
+        returns = np.array(got)
+    episodes = len(returns)
     half = 1.96 * float(returns.std(ddof=1)) / math.sqrt(len(returns)) if len(returns) > 1 else 0
     return float(returns.mean()), {
         "value_method": f"monte-carlo ({episodes} episodes, seed {seed})",
@@ -308,7 +322,9 @@ class JESP:
             # where that does not fit EXACT_EVAL_HISTORIES)
             value, how = float(found.value), {"value_method": "exact"}
         else:
-            value, how = value_of(model, found.policy, b0, self.episodes, self.seed)
+            final_stop = None if stop_at is None or search_stop is None else max(
+                search_stop, time.perf_counter() + 0.5 * (stop_at - time.perf_counter()))
+            value, how = value_of(model, found.policy, b0, self.episodes, self.seed, final_stop)
         stats.update(how)
         upper, bound_name = certified_bound(model, horizon, b0, stop_at)
         stats["bound"] = bound_name
@@ -370,7 +386,13 @@ class JESP:
                 exact = True
             else:
                 n_ep = min(self.episodes, SELECT_EPISODES)
-                vals = [value_of(model, p, b0, n_ep, self.seed)[0] for _, p in starts]
+                # with a deadline: each start's share of the first half of the search time
+                now = time.perf_counter()
+                shares = [None if search_stop is None else
+                          now + (search_stop - now) * (j + 1) / (2 * len(starts))
+                          for j in range(len(starts))]
+                vals = [value_of(model, p, b0, n_ep, self.seed, stop)[0]
+                        for (_, p), stop in zip(starts, shares, strict=True)]
                 exact = False
             order = list(range(first)) + sorted(range(first, len(starts)),
                                                 key=lambda j: -vals[j])
@@ -400,7 +422,7 @@ class JESP:
             if v is None and (not cut or not math.isfinite(best.value)):
                 # no best response finished: the start itself, valued (it may be the answer)
                 v, how = value_of(model, pi, b0, min(self.episodes, SELECT_EPISODES),
-                                  self.seed)
+                                  self.seed, search_stop)
                 exact = how["value_method"] == "exact"
             if v is not None:
                 reached[label] = max(v, reached.get(label, -math.inf))
