@@ -22,6 +22,15 @@ bound's own cost. With α > 0 the MDP bound ignores the uncertainty term (g at p
 beliefs), too loose to pay off: the choice is as before. Q_BG (h ≥ 4, two agents) is left
 as it was: there the search, not the bound, dominates on every problem measured.
 
+Q_BG's own cost is predicted too (:func:`qbg_root_floats`): each of its games enumerates
+the rules β_1..β_{n−1} of all but the last agent, Π_{i<n} |A_i|^|Z_i| of them, at
+rules·|Z|·|A| floats a game and |A| games per backed-up belief. Where the root's games alone
+pass ``QBG_MAX_ROOT_FLOATS`` (every shared and published problem and the MAV domain are
+below 10^6; MADP's 81-state Grid3x3corners at h = 4: 5^9 rules, 9.9·10^10 floats at the
+root alone, where the search with QMDP takes 0.12 s), ``auto`` takes the MPOMDP
+bound for this solve (``auto_bound``, ``stats["bound_choice"]`` then says so), and the
+cheap-first rule above applies to it.
+
 Both searches are exact, so values stay optimal; ``stats["bound_choice"]`` says what ran
 (``exact`` = the previous choice directly, ``cheap`` = the MDP bound finished,
 ``cheap, then exact`` = escalated) and ``stats["predicted_bound_floats"]`` the prediction.
@@ -47,6 +56,26 @@ SECONDS_PER_FLOAT = 1e-8
 CHEAP_SHARE = 0.5
 #: ... and at least this many seconds.
 CHEAP_MIN_SECONDS = 0.05
+#: Predicted floats of the root's Q_BG games above which ``auto`` takes mpomdp (≈ 1 s).
+QBG_MAX_ROOT_FLOATS = float(1 << 27)
+
+
+def qbg_root_floats(model: RhoDecPOMDP) -> float:
+    """Predicted floats of the Q_BG bound's Bayesian games at one belief — the root's, the
+    least any search pays: |A| games of R · |Z| · |A| floats each, with R = Π_{i<n}
+    |A_i|^|Z_i| the rules of agents 1..n−1 a game enumerates. Every backed-up belief of the
+    search costs as much again, so where the root alone passes ``QBG_MAX_ROOT_FLOATS`` the
+    bound cannot pay off against a search with the MPOMDP (or MDP) bound.
+
+    Parameters
+    ----------
+    model : the search's model
+    """
+    rules = 1
+    for a, z in zip(model.n_actions[:-1], model.n_observations[:-1], strict=True):
+        rules *= a**z
+    A, Z = model.n_joint_actions, model.n_joint_observations
+    return float(A) * rules * Z * A
 
 
 def predicted_bound_floats(
@@ -84,14 +113,42 @@ def solve_auto(
     """
     start = time.perf_counter()
     planner.backups_hint = None
+    choice = "exact"
+    if (planner.heuristic_for(horizon, model.n_agents) == "qbg"
+            and qbg_root_floats(model) > QBG_MAX_ROOT_FLOATS):
+        planner.auto_bound, choice = "mpomdp", "mpomdp (qbg games too costly)"
+    try:
+        sol = _solve_auto(planner, model, horizon, b0, deadline, incumbent, limit, start)
+    finally:
+        planner.auto_bound = None
+    if choice != "exact":
+        sol.stats["bound_choice"] = f"{choice}, {sol.stats['bound_choice']}"
+    return sol
+
+
+def _solve_auto(
+    planner: Any,
+    model: RhoDecPOMDP,
+    horizon: int,
+    b0: np.ndarray,
+    deadline: float | None,
+    incumbent: tuple | None,
+    limit: int,
+    start: float,
+) -> Solution:
+    """:func:`solve_auto` once the bound's family is chosen: MDP first where the MPOMDP
+    bound is predicted costly, then the choice itself (same parameters, ``start`` its clock)."""
     choice, floats = "exact", 0.0
+    now = time.perf_counter()
+    if deadline is not None:
+        deadline = max(0.0, float(deadline) - (now - start))
     A, Z, S = model.n_joint_actions, model.n_joint_observations, model.n_states
     nominal = 1 + A * Z  # the root and its children: the tree's smallest part that counts
     if (horizon >= 3 and not model.alpha and nominal * A * Z * S * (A + 1) > CHEAP_FIRST_FLOATS
             and planner.heuristic_for(horizon, model.n_agents) == "mpomdp"):
         try:
             n, floats = predicted_bound_floats(
-                model, b0, horizon, limit, None if deadline is None else start + float(deadline)
+                model, b0, horizon, limit, None if deadline is None else now + float(deadline)
             )
             planner.backups_hint = (id(model), horizon, n)
         except DeadlineReached:
@@ -118,7 +175,7 @@ def solve_auto(
         if exact_value and (incumbent is None or sol.value > float(incumbent[1])):
             incumbent = (sol.policy, sol.value)  # the stalled search's best, valued exactly
         if deadline is not None:
-            deadline = max(0.0, float(deadline) - (time.perf_counter() - start))
+            deadline = max(0.0, float(deadline) - (time.perf_counter() - now))
     try:
         sol = planner._solve(model, horizon, b0, deadline, incumbent)
     finally:

@@ -177,8 +177,7 @@ class MAAStar:
         self.delayed = delayed
         self.lagrangian = lagrangian
         self.memory_mb = memory_mb
-        self.max_children = max_children
-        self.structured = structured
+        self.max_children, self.structured = max_children, structured
         self.blas_threads = blas_threads
         flags = (
             [heuristic]
@@ -195,13 +194,16 @@ class MAAStar:
         #: Multipliers of the last tightened game per shape (warm starts, per solve).
         self._duals: dict[tuple[int, ...], np.ndarray] = {}
         self.backups_hint: tuple[int, int, int] | None = None
+        self.auto_bound: str | None = None  # auto's bound for this solve (bound_choice.py)
 
     def heuristic_for(self, horizon: int, n_agents: int = 2) -> str:
         """The bound used: ``auto`` picks qbg for two agents beyond horizon 3 (its backups
-        enumerate the joint rules of n − 1 agents, too costly for more), else mpomdp."""
+        enumerate the joint rules of n − 1 agents, too costly for more), else mpomdp —
+        unless :func:`solve_auto` chose for this solve by predicted cost (``auto_bound``)."""
         if self.heuristic != "auto":
             return self.heuristic
-        return "qbg" if horizon > AUTO_MPOMDP_UP_TO and n_agents == 2 else "mpomdp"
+        qbg = horizon > AUTO_MPOMDP_UP_TO and n_agents == 2
+        return self.auto_bound or ("qbg" if qbg else "mpomdp")
 
     def bound_for(self, model: RhoDecPOMDP, horizon: int = 1, name: str | None = None) -> Bound:
         """The heuristic ``name`` (default: :meth:`heuristic_for`) of ``model``, kept between
@@ -254,12 +256,10 @@ class MAAStar:
         bound = self.bound_for(model, h, bound_name)
         bound.stop_at = stop_at
         bg_stats = BGStats()
-        self._rows = TwoStageRows(model.n_states, TWO_STAGE_ROWS_FLOATS)
-        self._duals = {}
+        self._rows, self._duals = TwoStageRows(model.n_states, TWO_STAGE_ROWS_FLOATS), {}
         counter = itertools.count()
         stats: dict[str, float | int | str] = {"expanded": 0, "generated": 0, "bg_solves": 0}
-        mem_limit = self.memory_mb * 1e6 / 8.0  # floats
-        mem = 0
+        mem_limit, mem = self.memory_mb * 1e6 / 8.0, 0  # floats
 
         root = SearchNode(
             0,

@@ -9,7 +9,11 @@ import pytest
 
 from rhodec_mav.domains.benchmarks import benchmark_model, benchmark_values
 from rhodec_mav.planners import MAAStar, bound_choice, solve
-from rhodec_mav.planners.bound_choice import predicted_bound_floats
+from rhodec_mav.planners.bound_choice import (
+    QBG_MAX_ROOT_FLOATS,
+    predicted_bound_floats,
+    qbg_root_floats,
+)
 from rhodec_mav.planners.bounds import count_backups
 
 
@@ -72,3 +76,14 @@ def test_belief_dependent_rewards_keep_the_exact_bound(monkeypatch: pytest.Monke
     sol = solve(MAAStar(), m, 2)
     assert sol.stats.get("bound_choice", "exact") == "exact"
     assert np.isfinite(sol.value)
+
+
+def test_qbg_root_games_are_cheap_on_every_published_problem() -> None:
+    """The Q_BG switch to mpomdp never fires on the published points (values and bounds
+    there as before); it does on a first agent with 5 actions and 9 observations."""
+    for problem in ("dectiger", "broadcastChannel", "recycling", "GridSmall", "2generals"):
+        assert qbg_root_floats(benchmark_model(problem)) < 1e6 < QBG_MAX_ROOT_FLOATS
+    from tests.conftest import random_model
+
+    wide = random_model(np.random.default_rng(7), n_agents=2, n_states=3, n_actions=5, n_obs=9)
+    assert qbg_root_floats(wide) == 25 * 5**9 * 81 * 25 > QBG_MAX_ROOT_FLOATS

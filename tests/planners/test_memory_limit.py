@@ -24,7 +24,7 @@ def _wide_model():  # noqa: ANN202
     return random_model(np.random.default_rng(7), n_agents=2, n_states=3, n_actions=5, n_obs=9)
 
 
-@pytest.mark.parametrize(("heuristic", "horizon"), [("qbg", 3), ("auto", 4)])
+@pytest.mark.parametrize(("heuristic", "horizon"), [("qbg", 3), ("qbg", 4)])
 def test_too_big_for_memory_mb_stops_with_a_valid_policy_and_bound(
     heuristic: str, horizon: int
 ) -> None:
@@ -62,3 +62,16 @@ def test_qbg_rule_table_is_built_lazily_and_guarded() -> None:
     bound = QBGBound(_wide_model())  # cheap: nothing built yet
     with memory_budget(50.0), pytest.raises(SearchMemoryExceeded, match="rule table"):
         bound.value(np.full((1, 3), 1 / 3), 2)
+
+
+def test_auto_does_not_take_qbg_where_its_games_cannot_pay_off() -> None:
+    """5^9 rules a game: ``auto`` takes the MPOMDP bound at h = 4 (bound_choice.py) and its
+    anytime answer is a valid policy, valued exactly, under an admissible bound."""
+    model = _wide_model()
+    sol = solve(MAAStar(memory_mb=50), model, horizon=4, deadline=1.0)
+    assert sol.stats["bound_choice"].startswith("mpomdp (qbg games too costly)")
+    assert sol.stats["heuristic"] in ("mpomdp", "mdp", "grid")
+    true_value = evaluate(model, sol.policy)
+    if sol.stats.get("fallback_value", "exact") == "exact":
+        assert true_value == pytest.approx(sol.value, abs=1e-9)
+    assert sol.upper_bound >= true_value - 1e-9
