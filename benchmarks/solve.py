@@ -75,6 +75,10 @@ def load(problem: str, discount: float):  # noqa: ANN201
 
         n, h, f = (int(x) for x in problem.split("_")[1:4])
         return fire_fighting(n, h, f, positions=problem.endswith("_pos"))
+    if problem in EXTRA_VALUES:
+        from rhodec_mav.domains.dpomdp import read_dpomdp
+
+        return read_dpomdp(EXTRA / f"{problem}.dpomdp")
     from rhodec_mav.domains.benchmarks import benchmark_model
 
     return benchmark_model(problem, discount=discount)
@@ -108,6 +112,24 @@ MADP_ISSUE18 = {
     ("fireFighting_2_3_3_pos", 3): ("1.48", "7.65", "0.216"),
     ("fireFighting_2_3_3_pos", 4): ("26.5", "8.36", "1.19"),
 }
+#: MADP's files that are not in shared/problems (public data of unknown licence, never in the
+#: repository): read from $RHODEC_EXTRA_PROBLEMS (default ../extra_problems) when present.
+#: Published optima (undiscounted; Oliehoek et al., JAIR 2013, GMAA*-ICE tables), given to
+#: the decimals published: (value, decimals); ``ok`` there means equal to within 10^-decimals.
+EXTRA = Path(os.environ.get("RHODEC_EXTRA_PROBLEMS", str(REPO.parent / "extra_problems")))
+EXTRA_VALUES = {
+    ("Mars", 2): (5.80, 2), ("Mars", 3): (9.38, 2), ("Mars", 4): (10.18, 2),
+    ("Grid3x3corners", 2): (0.0, 3), ("Grid3x3corners", 3): (0.1332, 4),
+    ("Grid3x3corners", 4): (0.433, 3),
+}
+EXTRA_VALUES = {k: v for k, v in EXTRA_VALUES.items() if (EXTRA / f"{k[0]}.dpomdp").is_file()}
+MADP_ISSUE18.update({  # the issue's 256-state and 81-state rows
+    ("Mars", 2): ("0.83", "3.44", "1.16"), ("Mars", 3): ("0.93", "13.6", "14.3"),
+    ("Grid3x3corners", 2): ("0.48", "0.50", "0.091"),
+    ("Grid3x3corners", 3): ("0.52", "0.63", "0.258"),
+    ("Grid3x3corners", 4): ("0.55", "MemoryError", "-"),
+})
+EXTRA_POINTS = [(p, 1.0, h, v[0]) for (p, h), v in EXTRA_VALUES.items()]
 #: The 432-state fire-fighting file (MADP's size and layout), built and written once.
 FIRE_POINTS = [("fireFighting_2_3_3_pos", 1.0, h, None) for h in (2, 3, 4)]
 #: The C++ MADP toolbox's GMAA*-ICE on this machine type (Q computation plus planning, best
@@ -206,6 +228,8 @@ def cli_target(problem: str) -> str | None:
         return None
     if problem.startswith("fireFighting"):
         return fire_file(problem)
+    if problem in {p for p, _ in EXTRA_VALUES}:
+        return str(EXTRA / f"{problem}.dpomdp")
     path = SHARED / f"{problem}.dpomdp"
     return str(path) if path.is_file() else problem
 
@@ -303,7 +327,7 @@ def main() -> int:
     from rhodec_mav.domains.benchmarks import benchmark_values
 
     points = [(r.problem, r.discount, r.horizon, r.value) for r in benchmark_values()]
-    points += FIRE_POINTS + MAV_POINTS
+    points += FIRE_POINTS + EXTRA_POINTS + MAV_POINTS
     if args.suite == "madp":
         points = [p for p in points if (p[0], p[2]) in MADP_ISSUE18 and p[1] == 1]
     if args.suite == "mav":
@@ -360,8 +384,9 @@ def main() -> int:
                 continue
             value, nodes, med, runs = res
             values.append(value)
+            tol = 10.0 ** -EXTRA_VALUES[(problem, h)][1] if (problem, h) in EXTRA_VALUES else 1e-6
             ok = (
-                ("yes" if abs(value - published) <= 1e-6 else "NO")
+                ("yes" if abs(value - published) <= tol else "NO")
                 if published is not None
                 else ("yes" if abs(value - values[0]) <= 1e-6 else "NO")
             )
