@@ -304,6 +304,7 @@ def main() -> int:
     )
     ap.add_argument("--quick", action="store_true", help="only points with horizon <= 4")
     ap.add_argument("--no-mav", action="store_true", help="leave out the MAV domain's points")
+    ap.add_argument("--only", default="", help="comma-separated problems to keep (default: all)")
     ap.add_argument(
         "--suite",
         choices=("published", "mav", "madp"),
@@ -346,6 +347,9 @@ def main() -> int:
         points = [p for p in points if p[2] <= 4]
     if args.no_mav:
         points = [p for p in points if not p[0].startswith("mav_")]
+    if args.only:
+        keep = {s.strip() for s in args.only.split(",")}
+        points = [p for p in points if p[0] in keep]
     header = (
         f"{'problem':17} {'disc':>4} {'h':>2} {'variant':>10} {'value':>13} {'ok':>3} "
         f"{'nodes':>7} {'median s':>9} {'process s':>9} {'runs':>4} {'vs brute force':>15} "
