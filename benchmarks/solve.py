@@ -75,7 +75,7 @@ def load(problem: str, discount: float):  # noqa: ANN201
 
         n, h, f = (int(x) for x in problem.split("_")[1:4])
         return fire_fighting(n, h, f, positions=problem.endswith("_pos"))
-    if problem in EXTRA_VALUES:
+    if problem in {p for p, _ in EXTRA_VALUES}:
         from rhodec_mav.domains.dpomdp import read_dpomdp
 
         return read_dpomdp(EXTRA / f"{problem}.dpomdp")
