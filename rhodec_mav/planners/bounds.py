@@ -42,7 +42,8 @@ import numpy as np
 
 from rhodec_mav.belief import predict_all
 from rhodec_mav.model import RhoDecPOMDP
-from rhodec_mav.planners.errors import DeadlineReached, budget_floats, check_floats
+from rhodec_mav.planners.errors import DeadlineReached, check_floats
+from rhodec_mav.planners.qbg_games import bg_max
 
 #: Memo values (beliefs × joint actions) kept per bound; past it the levels nearest the end
 #: are evicted first (bounds memory in long runs: ≈ 10 bytes per value with the keys).
@@ -365,10 +366,6 @@ def _rule_table(model: RhoDecPOMDP) -> np.ndarray:
     return X
 
 
-#: Floats of the Q_BG [rows, rules, Z_n, A_n] intermediate computed together at most (256 MB).
-BG_CHUNK_FLOATS = 1 << 25
-
-
 class QBGBound(MPOMDPBound):
     """Q_BG: the value under one-step-delayed communication (Oliehoek et al. 2008) with
     belief-dependent rewards. The team knows the joint history up to t − 1 and each agent its
@@ -404,26 +401,13 @@ class QBGBound(MPOMDPBound):
         return self._table
 
     def _bg_max(self, Q: np.ndarray) -> np.ndarray:
-        """``Q[..., z, a']`` (joint z, a') → the decentralised max over β, shape ``[...]``.
-
-        Computed in row chunks so that the [rows, rules, Z_n, A_n] intermediate stays within
-        the memory budget (:func:`~rhodec_mav.planners.errors.check_floats`)."""
-        m = self.model
-        X = self._X
+        """``Q[..., z, a']`` (joint z, a') → the decentralised max over β, shape ``[...]``
+        (:func:`~rhodec_mav.planners.qbg_games.bg_max`: chunked within the memory budget,
+        stopping at the deadline)."""
+        m, X = self.model, self._X
         if X is None:
             return Q.max(axis=-1).sum(axis=-1)
-        lead = Q.shape[:-2]
-        Zn, An = m.n_observations[-1], m.n_actions[-1]
-        R_, Zf, Af = X.shape
-        q = Q.reshape(-1, Zf, Zn, Af, An)
-        per_row = R_ * Zn * An
-        check_floats(float(per_row), "one Q_BG game's payoffs")
-        step = max(1, int(min(budget_floats() / 2, BG_CHUNK_FLOATS) // per_row))
-        out = np.empty(q.shape[0])
-        for c in range(0, q.shape[0], step):
-            t = np.einsum("rza,mzyab->mryb", X, q[c : c + step], optimize=True)
-            out[c : c + step] = t.max(axis=3).sum(axis=2).max(axis=1)
-        return out.reshape(lead)
+        return bg_max(X, Q, m.n_observations[-1], m.n_actions[-1], self.stop_at)
 
     def _future_direct(self, beliefs: np.ndarray, k: int) -> np.ndarray:
         m = self.model

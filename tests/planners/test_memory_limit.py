@@ -75,3 +75,29 @@ def test_auto_does_not_take_qbg_where_its_games_cannot_pay_off() -> None:
     if sol.stats.get("fallback_value", "exact") == "exact":
         assert true_value == pytest.approx(sol.value, abs=1e-9)
     assert sol.upper_bound >= true_value - 1e-9
+
+
+def test_qbg_games_stop_at_the_deadline_and_match_enumeration() -> None:
+    """bg_max (planners/qbg_games.py) checks the deadline between chunks — a Q_BG bound
+    with 5^9 rules a game no longer runs minutes past it — and equals the max over
+    every pair of rules (agent 1's rule × agent 2's best response per observation)."""
+    import itertools
+
+    from rhodec_mav.planners.bounds import _rule_table
+    from rhodec_mav.planners.errors import DeadlineReached
+    from rhodec_mav.planners.qbg_games import bg_max
+
+    model = random_model(np.random.default_rng(3), n_agents=2, n_states=2, n_actions=2, n_obs=2)
+    X = _rule_table(model)
+    Q = np.random.default_rng(4).normal(size=(3, 4, 4))  # 3 games, joint z = 4, joint a = 4
+    with pytest.raises(DeadlineReached):
+        bg_max(X, Q, 2, 2, stop_at=0.0)
+    got = bg_max(X, Q, 2, 2)
+    q = Q.reshape(3, 2, 2, 2, 2)  # [game, z1, z2, a1, a2]
+    for g in range(3):
+        best = max(
+            sum(max(sum(q[g, z1, z2, b1[z1], a2] for z1 in range(2)) for a2 in range(2))
+                for z2 in range(2))
+            for b1 in itertools.product(range(2), repeat=2)
+        )
+        assert got[g] == pytest.approx(best)
