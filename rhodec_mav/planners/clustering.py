@@ -46,9 +46,10 @@ def cluster_histories(p: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
                 c = keys[k] = len(keys)
             cmap[h] = c
         nc = len(keys)
-        if nc < H:
-            merged = np.zeros((nc,) + x.shape[1:])
-            np.add.at(merged, cmap, x)
+        if nc < H:  # sum each cluster's rows in history order (reduceat: np.add.at is slow)
+            order = np.argsort(cmap, kind="stable")
+            starts = np.flatnonzero(np.r_[True, np.diff(cmap[order]) != 0])
+            merged = np.add.reduceat(flat[order], starts, axis=0).reshape((nc,) + x.shape[1:])
             p = np.moveaxis(merged, 0, i)
         maps.append(cmap)
     return p, maps

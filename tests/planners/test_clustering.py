@@ -28,3 +28,19 @@ def test_clustering_shrinks_the_search_of_broadcast_channel():
     assert on.value == pytest.approx(off.value, abs=1e-9) == pytest.approx(4.79)
     assert on.stats["seconds"] < off.stats["seconds"] * 2 + 1  # sanity, not a speed assertion
     assert on.policy.horizon == off.policy.horizon == 5
+
+
+def test_merged_mass_equals_the_sum_of_each_clusters_histories() -> None:
+    """The clustered mass (summed by sort + reduceat) equals np.add.at's sum, exactly."""
+    import numpy as np
+
+    from rhodec_mav.planners.clustering import cluster_histories
+
+    rng = np.random.default_rng(5)
+    base = rng.random((3, 4, 2))  # 3 distinct conditionals of 2 agents' joint mass
+    p = base[[0, 1, 0, 2, 1, 0]] * rng.integers(1, 4, size=(6, 1, 1))  # agent 1: 6 -> 3
+    q, maps = cluster_histories(p)
+    expected = np.zeros((3, 4, 2))
+    np.add.at(expected, maps[0], p)
+    assert maps[0].max() == 2 and q.shape[0] == 3
+    np.testing.assert_array_equal(q.sum(axis=1), expected.sum(axis=1))
