@@ -38,7 +38,9 @@ from rhodec_mav.belief import ZeroProbabilityHistory
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.policy import JointPolicy, LocalPolicy
 from rhodec_mav.runtime import messages as msg
+from rhodec_mav.runtime.class_belief import PredictionTooLarge
 from rhodec_mav.runtime.joint_belief import PeriodBelief, period_belief, step_belief
+from rhodec_mav.runtime.sampled_belief import PARTICLES, sampled_mass
 
 if TYPE_CHECKING:
     from rhodec_mav.runtime.model_provider import ModelProvider
@@ -50,6 +52,10 @@ SILENT = "silent"
 OFF_POLICY_RULES = ("fallback", "missed", SILENT)
 #: Why a period's known observations were dropped (the ``note`` of its ``period`` record).
 DROPPED_NOTE = "observations inconsistent with the missing agents' policies: dropped"
+#: The note of a period whose missing histories were summed out by particles
+#: (:mod:`.sampled_belief`), not exactly.
+SAMPLED_NOTE = (f"missing histories estimated by {PARTICLES} seeded particles (too many "
+                "history classes to sum exactly)")
 
 #: One agent's period history: (action, observation or None) per step; None = missing.
 History = list[tuple[int, int | None]] | None
@@ -139,12 +145,39 @@ def close_period_belief(model: RhoDecPOMDP, prior: np.ndarray,
                         c: int) -> tuple[PeriodBelief, str]:
     """(b after the period, note): :func:`.joint_belief.period_belief` of ``histories`` from
     ``prior``; if the known observations are impossible under ``policies``, the same with the
-    observations dropped and the note :data:`DROPPED_NOTE` (else the note is empty)."""
+    observations dropped and the note :data:`DROPPED_NOTE` (else the note is empty); where
+    the missing histories are too many to sum exactly, a particle estimate and the note
+    :data:`SAMPLED_NOTE`."""
     try:
-        return period_belief(model, prior, list(policies), list(histories), c), ""
+        res, sampled = _period_belief(model, prior, policies, list(histories), c)
+        note = ""
     except ZeroProbabilityHistory:
         blind = drop_observations(histories)
-        return period_belief(model, prior, list(policies), blind, c), DROPPED_NOTE
+        res, sampled = _period_belief(model, prior, policies, blind, c)
+        note = DROPPED_NOTE
+    if sampled:
+        note = f"{note}; {SAMPLED_NOTE}" if note else SAMPLED_NOTE
+    return res, note
+
+
+def _period_belief(model: RhoDecPOMDP, prior: np.ndarray,
+                   policies: Sequence[LocalPolicy | None], histories: Sequence[History],
+                   c: int) -> tuple[PeriodBelief, bool]:
+    """(period belief, sampled): exact (:func:`.joint_belief.period_belief`), or — where the
+    missing histories do not collapse into classes (:class:`.class_belief.PredictionTooLarge`)
+    — the seeded particle estimate of :mod:`.sampled_belief` (deterministic: the replay
+    recomputes it)."""
+    try:
+        return period_belief(model, prior, list(policies), list(histories), c), False
+    except PredictionTooLarge:
+        mass = sampled_mass(model, prior, list(policies), list(histories), c)
+        total = float(mass.sum())
+        if not total > 0.0:
+            raise ZeroProbabilityHistory(
+                "the known observations of the period have probability zero under the "
+                "missing agents' policies (particle estimate)") from None
+        missing = tuple(i for i, h in enumerate(histories) if h is None)
+        return PeriodBelief(mass / total, total, missing, False), True
 
 
 def rule_memory(rule: Sequence[int], n_observations: int, stage: int) -> int:
