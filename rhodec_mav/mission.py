@@ -12,7 +12,7 @@
     seed = 0
 
     [planner]
-    name = "maa_star"             # maa_star | brute_force | auto | jesp
+    name = "maa_star"             # maa_star | brute_force | auto | jesp | policy_graph
     heuristic = "auto"            # auto | mpomdp | qbg | hybrid | grid | mdp
 
     [domain]
@@ -56,7 +56,7 @@ FALLBACKS = (
     "turn_taking_rc",
     "first_action",
 )
-PLANNERS = ("maa_star", "brute_force", "auto", "jesp")
+PLANNERS = ("maa_star", "brute_force", "auto", "jesp", "policy_graph")
 
 _MISSION_KEYS: dict[str, type | tuple[type, ...]] = {
     "name": str,
@@ -230,21 +230,30 @@ class Mission:
     extra: dict[str, object] = field(default_factory=dict)
 
     def planner(self) -> object:
-        """A fresh planner as configured (``MAAStar``, ``BruteForce``, ``JESP`` or
-        ``AutoPlanner``: JESP's answer, then MAA* from it within the deadline)."""
-        from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar
-
-        if self.planner_name == "brute_force":
-            return BruteForce()
-        if self.planner_name == "auto":
-            return AutoPlanner(heuristic=self.heuristic)
-        if self.planner_name == "jesp":
-            return JESP()
-        return MAAStar(heuristic=self.heuristic)
+        """A fresh planner as configured (:func:`make_planner`)."""
+        return make_planner(self.planner_name, self.heuristic)
 
     def with_objective(self, objective: str | Objective) -> Mission:
         obj = Objective.parse(objective)
         return _replace(self, objective=obj, model=self.model.replace(objective=obj))
+
+
+def make_planner(name: str, heuristic: str) -> object:
+    """A fresh planner of one of :data:`PLANNERS`: ``MAAStar`` (with ``heuristic``),
+    ``BruteForce``, ``JESP``, ``PolicyGraphSearch`` (policy graphs improved by sampled
+    backups, for teams past JESP's best responses) or ``AutoPlanner`` (the approximate
+    answer, then MAA* from it within the deadline)."""
+    from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar, PolicyGraphSearch
+
+    if name == "brute_force":
+        return BruteForce()
+    if name == "auto":
+        return AutoPlanner(heuristic=heuristic)
+    if name == "jesp":
+        return JESP()
+    if name == "policy_graph":
+        return PolicyGraphSearch()
+    return MAAStar(heuristic=heuristic)
 
 
 def _replace(m: Mission, **changes: object) -> Mission:

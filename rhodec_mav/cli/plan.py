@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from rhodec_mav.errors import bounded_int, finite_float
-from rhodec_mav.mission import MissionError, load_mission
+from rhodec_mav.mission import PLANNERS, MissionError, load_mission, make_planner
 from rhodec_mav.model import RhoDecPOMDP, belief_from, model_hash
 from rhodec_mav.planners.base import PlannerError, Solution, solve
 from rhodec_mav.planners.bounds import BOUNDS as HEURISTICS
@@ -201,18 +201,6 @@ def state_listing(model: RhoDecPOMDP, limit: int = 32) -> str:
     return shown + (f" … ({len(names)} states)" if len(names) > limit else "")
 
 
-def make_planner(name: str, heuristic: str) -> object:
-    from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar
-
-    if name == "brute_force":
-        return BruteForce()
-    if name == "jesp":
-        return JESP()
-    if name == "auto":
-        return AutoPlanner(heuristic=heuristic)
-    return MAAStar(heuristic=heuristic)
-
-
 def cmd_solve(args: argparse.Namespace) -> int:
     prob, b0 = load_problem(args)
     planner = make_planner(args.planner or prob.planner_name, args.heuristic or prob.heuristic)
@@ -383,9 +371,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_target_options(p)
     p.add_argument(
         "--planner",
-        choices=("maa_star", "brute_force", "auto", "jesp"),
+        choices=PLANNERS,
         help="planner (default: the mission's, else maa_star); jesp: approximate, alternating "
-        "best responses with a certified gap; auto: jesp's answer, then maa_star from it",
+        "best responses with a certified gap; policy_graph: approximate, policy graphs "
+        "improved by sampled backups (big teams), with a certified gap; auto: the "
+        "approximate answer (jesp, or policy_graph where no best response fits), then "
+        "maa_star from it",
     )
     p.add_argument(
         "--heuristic",

@@ -133,10 +133,12 @@ def test_jesp_on_the_mav_domain_starts_from_the_heuristics():
     assert sol.value >= solve(MAAStar(), m, 2).value - 1e-9  # optimal at h = 2 here
 
 
-@pytest.mark.parametrize("name, cls", [("auto", AutoPlanner), ("jesp", JESP)])
-def test_mission_planner_auto_and_jesp(name, cls):
+@pytest.mark.parametrize("name", ["auto", "jesp", "policy_graph"])
+def test_mission_planner_auto_and_jesp(name):
     from rhodec_mav.mission import parse_mission
+    from rhodec_mav.planners import PolicyGraphSearch
 
+    cls = {"auto": AutoPlanner, "jesp": JESP, "policy_graph": PolicyGraphSearch}[name]
     text = (
         '[mission]\nname = "t"\nhorizon = 2\ncommunication_period = 2\n'
         f'[planner]\nname = "{name}"\n[domain]\nkind = "mav_tracking"\n'
@@ -149,7 +151,7 @@ def test_mission_planner_auto_and_jesp(name, cls):
     assert sol.value <= sol.upper_bound + 1e-12
 
 
-@pytest.mark.parametrize("name", ["jesp", "auto"])
+@pytest.mark.parametrize("name", ["jesp", "auto", "policy_graph"])
 def test_cli_solve_planner_choice(name, capsys):
     import json
 
@@ -160,9 +162,12 @@ def test_cli_solve_planner_choice(name, capsys):
     rc = main(["solve", mission, "--planner", name, "--horizon", "2", "--json"])
     assert rc == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["planner"].startswith(name if name == "jesp" else "auto")
+    assert out["planner"].startswith("auto" if name == "auto" else name)
     assert out["value"] <= out["upper_bound"] + 1e-12
-    assert out["value"] == pytest.approx(-5.267424, abs=1e-6)  # the h = 2 optimum
+    if name == "policy_graph":  # approximate: at most the optimum, at least the best start
+        assert -5.267424 - 0.3 <= out["value"] <= -5.267424 + 1e-6
+    else:
+        assert out["value"] == pytest.approx(-5.267424, abs=1e-6)  # the h = 2 optimum
 
 
 def test_auto_answers_alone_past_the_exact_search(monkeypatch):
