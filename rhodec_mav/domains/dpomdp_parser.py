@@ -34,27 +34,22 @@ from rhodec_mav.domains.dpomdp_format import (
     _listing,
     _OutOfRange,
 )
-from rhodec_mav.domains.dpomdp_scan import (
-    BULK_MIN_CHARS,
-    BulkEntries,
-    TextScan,
-    significant_lines,
-)
+from rhodec_mav.domains.dpomdp_fastscan import open_scan
+from rhodec_mav.domains.dpomdp_scan import BulkEntries, significant_lines
 
 
 class _Parser:
     """One pass over the significant lines; builds a :class:`ParsedDPOMDP`."""
 
-    def __init__(self, text: str, source: str, strict: bool, bulk: bool = True) -> None:
+    def __init__(self, text: str | bytes, source: str, strict: bool, bulk: bool = True) -> None:
         self.source = source
         self.strict = strict
-        self.scan = TextScan(text) if bulk and len(text) >= BULK_MIN_CHARS else None
-        if self.scan is not None and not self.scan.ok:
-            self.scan = None
+        self.scan = open_scan(text) if bulk else None
         self.bulk = self.scan is not None
         if self.scan is not None:
             self.lines, self.last_line = self.scan.lines, self.scan.last_line
         else:
+            text = text if isinstance(text, str) else text.decode("utf-8")
             self.lines = significant_lines(text)
             self.last_line = max(1, len(text.splitlines()))
         self.pos = 0
@@ -390,6 +385,10 @@ class _Parser:
         if first[1] in keywords:
             self.pos += 1
             return first[1]
+        if self.scan is not None and (block := self.scan.block(self.lines, self.pos, rows, cols)
+                                      ) is not None:
+            self.pos += rows
+            return block
         out = np.empty((rows, cols))
         for r in range(rows):
             item = self.next_line()

@@ -349,6 +349,9 @@ class TextScan:
             return None
         return self._num_values[self._num_off[no - 1] : self._num_off[no]]
 
+    def block(self, lines: list[tuple[int, str]], pos: int, rows: int, cols: int) -> None:
+        """No matrix in one piece here: the parser reads it row by row."""
+
     def _text_lines(self, rows: np.ndarray) -> list[tuple[int, str]]:
         data, starts, ends = self.data, self._starts, self._ends
         out = []

@@ -1,0 +1,381 @@
+"""Line-template scanning of big ``.dpomdp`` files (a faster :class:`.dpomdp_scan.TextScan`).
+
+MADP's generated files are millions of single-line entries of one *shape*: every ``R`` line
+of the 432-state fire-fighting file is ``R: go0 go1 : s_000_00 : s_010_0S : * : -1.5`` with
+its ``:`` at the same offsets from the line start. :class:`TemplateScan` finds the lines by
+one byte scan for ``\\n`` only (no scan for ``:``, whose 8 M positions cost more than the
+rest), and for each kind ``T`` / ``O`` / ``R`` learns the colon offsets of a few *templates*
+from sample lines; a line whose bytes at a template's offsets are all ``:`` is a candidate
+with fixed-width fields:
+
+* field f is the bytes between its two colons (at most 32); its exact key is the tuple of
+  its 8-byte words, hashed into one ``uint64`` and **verified** word by word against the
+  representative of its hash (a collision abandons the scan), so each distinct field text
+  is resolved by the parser once;
+* the value is the bytes after the last colon (at most 32, to the line end), keyed the same
+  way with its length; each distinct value text is converted by Python's ``float`` once
+  and kept only if it is a NUMBER (as :meth:`.dpomdp_scan.TextScan._values`).
+
+A field with an extra ``:`` or a ``#`` does not resolve and a value with one is not a
+number, so such a line goes back to the text lines, where the parser's general path reads
+it (or reports it) exactly as the line-by-line reader. When the templates leave more than
+:data:`MAX_LEFT` candidate-looking lines unmatched, the scan gives up (``ok`` False) and the
+parser uses :class:`.dpomdp_scan.TextScan`. Lines of numbers are converted in bulk by
+:func:`number_lines`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from rhodec_mav.domains.dpomdp_scan import (
+    _COLONS,
+    _KEYS,
+    _KINDS,
+    _NUMBER_BYTES,
+    BULK_MIN_CHARS,
+    BulkEntries,
+    BulkFallback,
+    TextScan,
+    factorize,
+)
+
+#: Unmatched lines starting with ``T:`` / ``O:`` / ``R:`` beyond this: use the full scan.
+MAX_LEFT = 4096
+#: Templates tried per kind.
+MAX_TEMPLATES = 12
+#: Widest field / value (bytes) read by words.
+_WIDE = 32
+#: ``_LOW[k]``: the low k bytes of a uint64 word.
+_LOW = np.array([(1 << (8 * k)) - 1 for k in range(8)] + [(1 << 64) - 1], dtype=np.uint64)
+#: Odd multipliers combining the words of a text into one hash.
+_MIX = [np.uint64(m) for m in (
+    0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB, 0xD6E8FEB86659FD93,
+    0xA0761D6478BD642F)]
+
+
+def open_scan(text: str | bytes) -> TemplateScan | TextScan | None:
+    """The bulk scan of a text: :class:`TemplateScan` where it applies, else
+    :class:`.dpomdp_scan.TextScan`, None for a short text or one neither covers."""
+    if len(text) < BULK_MIN_CHARS:
+        return None
+    if isinstance(text, bytes) or text.isascii():
+        data = text if isinstance(text, bytes) else text.encode("ascii")
+        fast = TemplateScan(data)
+        if fast.ok:
+            return fast
+    scan = TextScan(text if isinstance(text, str) else text.decode("utf-8"))
+    return scan if scan.ok else None
+
+
+class _Collision(Exception):
+    """Two different texts got one hash (never seen; the scan is then abandoned)."""
+
+
+def text_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """``(codes, rep)`` as :func:`.dpomdp_scan.factorize` of the byte ranges
+    [st, st + length) (length ≤ 32; the text has no NUL byte, so the masked words and the
+    length identify a range's bytes). Raises :class:`_Collision` if the hash is not exact."""
+    fixed = np.isscalar(length) or np.ndim(length) == 0
+    top = int(length) if fixed else int(np.max(length, initial=0))
+    parts = []
+    for k in range(max(1, -(-top // 8))):
+        if fixed:
+            mask = _LOW[min(8, top - 8 * k)]
+        else:
+            mask = _LOW[np.clip(length - 8 * k, 0, 8)]
+        parts.append(words[st + 8 * k] & mask)
+    if not fixed:
+        parts.append(np.asarray(length, dtype=np.uint64))
+    if len(parts) == 1:
+        return factorize(parts[0])
+    h = parts[0] * _MIX[0]
+    for k, p in enumerate(parts[1:], 1):
+        h ^= p * _MIX[k]
+        h = (h << np.uint64(17)) | (h >> np.uint64(47))
+    codes, rep = factorize(h)
+    for p in parts:
+        if not np.array_equal(p[rep][codes], p):
+            raise _Collision
+    return codes, rep
+
+
+def _template(line: bytes, colons: int) -> tuple[int, ...] | None:
+    """The colon offsets of a sample line, None if it has not ``colons`` of them or a field
+    or value too wide to key by words."""
+    offs = [i for i, c in enumerate(line) if c == 58]
+    if len(offs) != colons:
+        return None
+    if any(b - a - 1 > _WIDE for a, b in zip(offs, offs[1:], strict=False)):
+        return None
+    return tuple(offs)
+
+
+class TemplateScan:
+    """The text's lines and its scalar entries by line templates (module docstring); the
+    interface of :class:`.dpomdp_scan.TextScan` (``ok``, ``lines``, ``last_line``,
+    :meth:`numbers`, :meth:`entries`)."""
+
+    def __init__(self, data: bytes) -> None:
+        self.ok = False
+        self.lines: list[tuple[int, str]] = []
+        self.last_line = 1
+        self.data = data
+        self._numbers = None
+        n = len(data)
+        if n < 256 or not data.isascii() or any(c in data for c in (b"\r", b"\v", b"\f",
+                                                                    b"\x1c", b"\x1d", b"\x1e",
+                                                                    b"\x00")):
+            return
+        buf = np.frombuffer(data, dtype=np.uint8)
+        ends = np.flatnonzero(buf == 10)
+        if data[-1] != 10:
+            ends = np.append(ends, n)
+        starts = np.empty_like(ends)
+        starts[0] = 0
+        starts[1:] = ends[:-1] + 1
+        self.last_line = max(1, len(ends))
+        self._starts, self._ends = starts, ends
+        words = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
+        # a candidate: "K:" at the line start, ending early enough for its words to be read
+        room = ends <= n - 2 * _WIDE
+        head = buf[np.minimum(starts, n - 2)]
+        second = buf[np.minimum(starts + 1, n - 1)]
+        looks = room & (second == 58)
+        self.groups: dict[str, list] = {}
+        left: list[np.ndarray] = []
+        try:
+            for byte, key in _KEYS.items():
+                rows = np.flatnonzero(looks & (head == byte))
+                self.groups[key], rest = self._match(rows, _COLONS[byte], buf, words)
+                left.append(rest)
+        except _Collision:
+            return
+        rest = np.concatenate(left)
+        if len(rest) > MAX_LEFT:
+            return
+        self.ok = True
+        self._words = words
+        self._buf = buf
+        text_rows = np.ones(len(ends), dtype=bool)
+        for groups in self.groups.values():
+            for g in groups:
+                text_rows[g[0]] = False
+        other = np.flatnonzero(text_rows)
+        self._numbers = NumberLines(data, buf, starts, ends, other)
+        self.lines = self._text_lines(other)
+
+    def _match(self, rows: np.ndarray, colons: int, buf: np.ndarray, words: np.ndarray
+               ) -> tuple[list, np.ndarray]:
+        """Templates over the lines ``rows``: a list of (rows, field ranges, value range,
+        value codes, value table, good) and the rows no template matched."""
+        out = []
+        data, starts, ends = self.data, self._starts, self._ends
+        skipped: list[np.ndarray] = []
+        tried = 0
+        while len(rows) and tried < MAX_TEMPLATES:
+            tried += 1
+            r = int(rows[0])
+            offs = _template(data[starts[r] : ends[r]], colons)
+            if offs is None:  # not a one-line scalar entry (or too wide): a text line
+                skipped.append(rows[:1])
+                rows = rows[1:]
+                continue
+            st, en = starts[rows], ends[rows]
+            hit = en > st + offs[-1]
+            for o in offs[1:]:
+                hit &= buf[np.minimum(st + o, len(buf) - 1)] == 58
+            vst = st + offs[-1] + 1
+            hit &= en - vst <= _WIDE
+            sel = np.flatnonzero(hit)
+            mine, rows = rows[sel], rows[~hit]
+            st, vst, en = st[sel], vst[sel], en[sel]
+            fields = [(st + a + 1, b - a - 1) for a, b in zip(offs[:-1], offs[1:], strict=True)]
+            vcodes, vrep = text_keys(words, vst, en - vst)
+            out.append((mine, fields, vst, en, vcodes, vrep))
+        return out, np.concatenate(skipped + [rows])
+
+    def _text_lines(self, rows: np.ndarray) -> list[tuple[int, str]]:
+        data, starts, ends = self.data, self._starts, self._ends
+        out = []
+        for r, a, b in zip(rows.tolist(), starts[rows].tolist(), ends[rows].tolist(),
+                           strict=True):
+            c = data[a:b].decode("ascii")
+            if "#" in c:
+                c = c.partition("#")[0]
+            c = c.strip()
+            if c:
+                out.append((r + 1, c))
+        return out
+
+    def numbers(self, no: int) -> np.ndarray | None:
+        """The numbers of physical line ``no`` if it was converted in bulk, else None."""
+        return self._numbers.row(no) if self._numbers.ok else None
+
+    def block(self, lines: list[tuple[int, str]], pos: int, rows: int, cols: int
+              ) -> np.ndarray | None:
+        """The (rows, cols) matrix of the text lines ``lines[pos : pos + rows]`` if each is
+        a converted line of ``cols`` numbers, else None (then read them row by row)."""
+        if not self._numbers.ok or pos + rows > len(lines):
+            return None
+        return self._numbers.block([no for no, _ in lines[pos : pos + rows]], cols)
+
+    def _values(self, vst: np.ndarray, en: np.ndarray, codes: np.ndarray, rep: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """(value of each entry, whether it is a NUMBER) from the distinct value texts."""
+        data = self.data
+        table = np.zeros(len(rep))
+        good = np.ones(len(rep), dtype=bool)
+        for c, (a, b) in enumerate(zip(vst[rep].tolist(), en[rep].tolist(), strict=True)):
+            piece = data[a:b]
+            try:
+                good[c] = not piece.translate(None, _NUMBER_BYTES)
+                table[c] = float(piece)
+            except ValueError:
+                good[c] = False
+        return table[codes], good[codes]
+
+    def entries(
+        self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int]
+    ) -> tuple[list[tuple[int, str]], BulkEntries]:
+        """As :meth:`.dpomdp_scan.TextScan.entries`."""
+        header_end = lines[body_start - 1][0] if body_start else 0
+        out = BulkEntries()
+        back: list[np.ndarray] = []
+        data, words = self.data, self._words
+        for byte, key in _KEYS.items():
+            kinds = _KINDS[byte]
+            every = -1 if key == "R" else 0
+            parts_ids, parts_v, parts_rows = [], [], []
+            for rows, fields, vst, en, vcodes, vrep in self.groups[key]:
+                if len(rows) and int(rows[0]) + 1 <= header_end:
+                    raise BulkFallback  # a scalar entry before the header is complete
+                ids = np.empty((len(kinds), len(rows)), dtype=np.int64)
+                for f, (kind, (fst, width)) in enumerate(zip(kinds, fields, strict=True)):
+                    try:
+                        codes, rep = text_keys(words, fst, width)
+                    except _Collision:
+                        raise BulkFallback from None
+                    table = np.array(
+                        [resolve(kind, data[p : p + width].decode("ascii"))
+                         for p in fst[rep].tolist()],
+                        dtype=np.int64,
+                    )
+                    ids[f] = table[codes]
+                value, good = self._values(vst, en, vcodes, vrep)
+                ok = good & (ids[:2] >= 0).all(axis=0) & (ids[2:] >= every).all(axis=0)
+                if not ok.all():
+                    back.append(rows[~ok])
+                    ids, value, rows = ids[:, ok], value[ok], rows[ok]
+                parts_ids.append(ids)
+                parts_v.append(value)
+                parts_rows.append(rows)
+            if len(parts_rows) == 1:
+                ids, value, rows = parts_ids[0], parts_v[0], parts_rows[0]
+            elif parts_rows:
+                rows = np.concatenate(parts_rows)
+                order = np.argsort(rows, kind="stable")
+                rows = rows[order]
+                ids = np.concatenate(parts_ids, axis=1)[:, order]
+                value = np.concatenate(parts_v)[order]
+            else:
+                ids = np.zeros((len(kinds), 0), dtype=np.int64)
+                value, rows = np.zeros(0), np.zeros(0, dtype=np.int64)
+            out.ids[key], out.values[key], out.line_nos[key] = ids, value, rows + 1
+        if back:
+            more = self._text_lines(np.sort(np.concatenate(back)))
+            lines = lines[:body_start] + sorted(lines[body_start:] + more)
+        body_nos = np.array([no for no, _ in lines[body_start:]], dtype=np.int64)
+        for key in _KEYS.values():
+            out.gpos[key] = np.searchsorted(body_nos, out.line_nos[key])
+        out.all_gpos = np.sort(np.concatenate(list(out.gpos.values())))
+        return lines, out
+
+
+#: ``bytes.translate`` table of :func:`number_lines`: blanks 0, NUMBER characters 1,
+#: ``\n`` 2, anything else 3 (odd: part of a token; the line is not converted).
+_CLASS = bytes(0 if c in b" \t" else 1 if c in _NUMBER_BYTES else 2 if c == 10 else 3
+               for c in range(256))
+
+
+class NumberLines:
+    """Bulk conversion of the lines of numbers among the lines ``rows`` (line r holds the
+    bytes [starts[r], ends[r]), ends[r] its ``\\n``); ``ok`` False when there is too little
+    to convert.
+
+    A line qualifies when its bytes are NUMBER characters and blanks only and each of its
+    blank-separated tokens (``str.split``) is a number by Python's ``float``, as the
+    line-by-line reader's ``floats``; each distinct token text is converted once (tokens of
+    at most 8 bytes keyed by one word, longer ones by :func:`text_keys`)."""
+
+    def __init__(self, data: bytes, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                 rows: np.ndarray) -> None:
+        n = len(buf)
+        rows = rows[(ends[rows] > starts[rows]) & (ends[rows] <= n - 2 * _WIDE)]
+        self.ok = int((ends[rows] - starts[rows]).sum()) >= 1 << 16
+        if not self.ok:
+            return
+        lo, hi = int(starts[rows[0]]), int(ends[rows[-1]]) + 1
+        cls = np.frombuffer(data[lo:hi].translate(_CLASS), dtype=np.uint8)
+        # every line in [lo, hi) outside ``rows`` has a ':' (a scalar entry): class 3
+        valid = np.zeros(len(ends) + 1, dtype=bool)  # by line index
+        valid[rows] = True
+        bad = np.flatnonzero(cls == 3)
+        if len(bad):
+            valid[np.searchsorted(ends, bad + lo)] = False
+        solid = (cls & 1).view(bool)
+        edge = np.empty(len(cls) + 1, dtype=bool)
+        edge[0], edge[-1] = solid[0], solid[-1]
+        np.not_equal(solid[1:], solid[:-1], out=edge[1:-1])
+        bounds = np.flatnonzero(edge) + lo
+        ts, tlen = bounds[0::2], bounds[1::2] - bounds[0::2]
+        words = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
+        key = words[ts] & _LOW[np.minimum(tlen, 8)]
+        long = np.flatnonzero(tlen > 8)
+        if len(long):
+            key[long] = 0  # no token has key 0; the long ones are keyed apart
+        codes, rep = factorize(key)
+        if len(long):
+            wide = long[tlen[long] > _WIDE]
+            if len(wide):
+                valid[np.searchsorted(ends, ts[wide])] = False
+                tlen[wide] = _WIDE
+            try:
+                c2, r2 = text_keys(words, ts[long], tlen[long])
+            except _Collision:
+                self.ok = False
+                return
+            codes[long] = len(rep) + c2
+            rep = np.concatenate((rep, long[r2]))
+        table = np.zeros(len(rep))
+        good = np.ones(len(rep), dtype=bool)
+        for c, (a, k) in enumerate(zip(ts[rep].tolist(), tlen[rep].tolist(), strict=True)):
+            try:
+                table[c] = float(data[a : a + k])
+            except ValueError:
+                good[c] = False
+        if not good.all():
+            valid[np.searchsorted(ends, ts[~good[codes]])] = False
+        self.values = table[codes]
+        self.valid = valid
+        # tokens of line r: values[off[r] : off[r + 1]] (lines outside [lo, hi): none)
+        self.off = np.searchsorted(ts, np.append(starts, n))
+
+    def row(self, no: int) -> np.ndarray | None:
+        """The numbers of physical line ``no`` if it was converted, else None."""
+        if not self.valid[no - 1]:
+            return None
+        return self.values[self.off[no - 1] : self.off[no]]
+
+    def block(self, nos: list[int], cols: int) -> np.ndarray | None:
+        """The (len(nos), cols) matrix of the lines ``nos`` when each was converted and has
+        ``cols`` numbers, else None."""
+        r = np.array(nos, dtype=np.int64) - 1
+        first, last = self.off[r], self.off[r + 1]
+        if not (self.valid[r].all() and ((last - first) == cols).all()
+                and (first[1:] == last[:-1]).all()):
+            return None
+        return self.values[first[0] : last[-1]].reshape(len(nos), cols)
