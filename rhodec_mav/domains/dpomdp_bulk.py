@@ -91,10 +91,11 @@ class RewardRecords:
     ) -> None:
         """Append records given as arrays (broadcast together), after the queued scalars."""
         self._flush_lists()
-        a, s, x, y, r = np.broadcast_arrays(a, s, x, y, r)
-        self._chunks.append(tuple(np.asarray(v).ravel().copy() for v in (a, s, x, y)) + (
-            np.asarray(r, dtype=float).ravel().copy(),
-        ))
+        cols = (a, s, x, y, r)
+        if not all(isinstance(v, np.ndarray) and v.ndim == 1 and len(v) == len(a)
+                   for v in cols):  # (the bulk entries' columns are kept as they are)
+            cols = tuple(np.ravel(v).copy() for v in np.broadcast_arrays(*cols))
+        self._chunks.append(tuple(cols[:4]) + (np.asarray(cols[4], dtype=float),))
 
     def add_entry(self, idx: list[tuple[int, ...]], value: float | np.ndarray, S: int, Z: int
                   ) -> None:
@@ -135,6 +136,8 @@ class RewardRecords:
         if not self._chunks:
             e = np.zeros(0, dtype=np.int64)
             return e, e, e, e, np.zeros(0)
+        if len(self._chunks) == 1:
+            return self._chunks[0]
         return tuple(np.concatenate([c[k] for c in self._chunks]) for k in range(5))
 
 
@@ -187,6 +190,10 @@ def reduce_rewards(
     a, s, x, y, r = records.arrays()
     if len(a) == 0:
         return R, {}
+    if bool((y < 0).all()) and bool((x >= 0).all()):
+        got = _rows_only(a, s, x, r, T, O)
+        if got is not None:
+            return got
     n = len(a)
     seq = np.arange(n)
     pair = s * A + a
@@ -271,6 +278,41 @@ def reduce_rewards(
         for p_, lo, hi in zip(varying.tolist(), starts.tolist(), ends.tolist(), strict=True):
             sel = order[lo:hi]
             detail[(p_ // A, p_ % A)] = (float(base[p_]), (x[sel], y[sel], r[sel]))
+    return R, detail
+
+
+def _rows_only(
+    a: np.ndarray, s: np.ndarray, x: np.ndarray, r: np.ndarray,
+    T: np.ndarray, O: np.ndarray,  # noqa: E741 - the paper's name
+) -> tuple[np.ndarray, dict[tuple[int, int], tuple[float, tuple[np.ndarray, ...]]]] | None:
+    """:func:`reduce_rewards` when every record is a row ``R: a : s : s' : * : r`` (MADP's
+    layout), each (a, s, s') once, sorted by (a, s): the same result in fewer passes (no
+    base, nothing overwritten: R(s, a) = Σ_{s'} T[a, s, s'] (Σ_z O[a, s', z]) r, or r
+    itself when every s' has the same r); None when the records are not so."""
+    A, S, Z = O.shape
+    row = a * S + s  # (a, s) in file order
+    cell = row * S + x
+    if len(cell) > 1 and not bool((cell[1:] > cell[:-1]).all()):
+        return None
+    osum = O.sum(axis=2)  # (A, S')
+    w = T.reshape(-1)[cell] * osum.reshape(-1)[a * S + x]
+    w *= r
+    total = np.bincount(row, weights=w, minlength=A * S)
+    bounds = np.searchsorted(row, np.arange(A * S + 1))
+    count = np.diff(bounds)
+    touched = np.flatnonzero(count)
+    first = r[bounds[touched]]
+    same = np.bincount(row, weights=(r != np.repeat(first, count[touched])),
+                       minlength=A * S)[touched] == 0
+    constant = same & ((first == 0.0) | (count[touched] == S))
+    ta, ts = touched // S, touched % S
+    R = np.zeros((S, A))
+    R[ts, ta] = np.where(constant, first, total[touched])
+    detail: dict[tuple[int, int], tuple[float, tuple[np.ndarray, ...]]] = {}
+    y = np.full(len(x), -1, dtype=x.dtype)
+    for t, lo, hi in zip(touched[~constant].tolist(), bounds[touched[~constant]].tolist(),
+                         bounds[touched[~constant] + 1].tolist(), strict=True):
+        detail[(t % S, t // S)] = (0.0, (x[lo:hi], y[lo:hi], r[lo:hi]))
     return R, detail
 
 

@@ -37,8 +37,10 @@ from rhodec_mav.domains.dpomdp_scan import (
     _NUMBER_BYTES,
     BULK_MIN_CHARS,
     BulkEntries,
+    _MULTIPLIERS,
     BulkFallback,
     TextScan,
+    _distinct,
     factorize,
 )
 
@@ -103,15 +105,98 @@ def text_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int
     return codes, rep
 
 
-def _template(line: bytes, colons: int) -> tuple[int, ...] | None:
-    """The colon offsets of a sample line, None if it has not ``colons`` of them or a field
-    or value too wide to key by words."""
+def _hashed_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(codes, rep)`` of uint64 keys (codes in any order: rep[c] a position of the c-th
+    distinct key): a collision-free multiplicative hash of the distinct keys, found from a
+    sample and extended until every key finds itself in the table (:func:`factorize` past
+    1024 distinct keys)."""
+    n = len(key)
+    u = _distinct(np.append(key[:: max(1, n // 2048)], key[-1]))
+    while len(u) <= 1024:
+        bits = max(4, (2 * len(u) * len(u)).bit_length())
+        shift = np.uint64(64 - bits)
+        for m in _MULTIPLIERS:
+            slot_u = (u * m) >> shift
+            if len(_distinct(slot_u)) == len(u):
+                break
+        else:
+            break
+        tkey = np.full(1 << bits, u[0], dtype=np.uint64)  # an empty slot never matches
+        tidx = np.zeros(1 << bits, dtype=np.int64)
+        tkey[slot_u] = u
+        tidx[slot_u] = np.arange(len(u))
+        slot = (key * m) >> shift
+        found = tkey[slot] == key
+        if found.all():
+            codes = tidx[slot]
+            rep = np.empty(len(u), dtype=np.int64)
+            rep[codes] = np.arange(n)
+            return codes, rep
+        u = _distinct(np.concatenate((u, key[~found])))
+    return factorize(key)
+
+
+def word_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_hashed_codes` of keys that come in runs (a field of sorted entries) over the
+    runs' first keys only, else over all."""
+    n = len(key)
+    if n < 2:
+        return factorize(key)
+    change = key[1:] != key[:-1]
+    runs = int(np.count_nonzero(change)) + 1
+    if runs * 4 > n:
+        return _hashed_codes(key)
+    heads = np.concatenate(([0], np.flatnonzero(change) + 1))
+    c, rep = _hashed_codes(key[heads])
+    return np.repeat(c, np.diff(np.append(heads, n))), heads[rep]
+
+
+def short_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`text_keys` with the ranges of at most 8 bytes keyed by their one word
+    (:func:`word_codes`) and only the longer ones by :func:`text_keys`."""
+    if np.ndim(length) == 0:
+        if int(length) > 8:
+            return text_keys(words, st, length)
+        return word_codes(words[st] & _LOW[int(length)])
+    key = words[st] & _LOW[np.minimum(length, 8)]
+    long = np.flatnonzero(length > 8)
+    if len(long):
+        key[long] = 0  # no text of 1..8 bytes has key 0: the long ones are keyed apart
+    codes, rep = word_codes(key)
+    if len(long):
+        c2, r2 = text_keys(words, st[long], length[long])
+        codes[long] = len(rep) + c2
+        rep = np.concatenate((rep, long[r2]))
+    return codes, rep
+
+
+def _template(line: bytes, colons: int) -> tuple[list, list, int] | None:
+    """The shape of a sample line with ``colons`` colons (None otherwise, or when a field is
+    wider than 32 bytes): ``(checks, fields, value)`` — checks (offset, length, bytes as a
+    word) of each colon with the blanks around it, fields (offset, width) of each field's
+    text between them, the value's offset."""
     offs = [i for i, c in enumerate(line) if c == 58]
-    if len(offs) != colons:
+    if len(offs) != colons or offs[0] != 1:
         return None
-    if any(b - a - 1 > _WIDE for a, b in zip(offs, offs[1:], strict=False)):
-        return None
-    return tuple(offs)
+    lead, trail = [], [0]
+    for a, b in zip(offs, offs[1:] + [len(line)], strict=True):
+        piece = line[a + 1 : b]
+        lead.append(min(4, len(piece) - len(piece.lstrip(b" "))))
+        rest = piece[lead[-1] :]
+        trail.append(min(3, len(rest) - len(rest.rstrip(b" "))))
+    checks = []
+    for k, o in enumerate(offs):
+        st, ln = o - trail[k], trail[k] + 1 + lead[k]
+        checks.append((st, ln, int.from_bytes(line[st : st + ln], "little")))
+    fields = []
+    for k in range(colons - 1):
+        st = offs[k] + 1 + lead[k]
+        width = offs[k + 1] - trail[k + 1] - st
+        if width > _WIDE:
+            return None
+        fields.append((st, width))
+    return checks, fields, offs[-1] + 1 + lead[-1]
 
 
 class TemplateScan:
@@ -126,12 +211,12 @@ class TemplateScan:
         self.data = data
         self._numbers = None
         n = len(data)
-        if n < 256 or not data.isascii() or any(c in data for c in (b"\r", b"\v", b"\f",
-                                                                    b"\x1c", b"\x1d", b"\x1e",
-                                                                    b"\x00")):
+        if n < 1024 or not data.isascii():
             return
         buf = np.frombuffer(data, dtype=np.uint8)
         ends = np.flatnonzero(buf == 10)
+        if int(np.count_nonzero(buf < 32)) != len(ends) + data.count(b"\t"):
+            return  # a control character (a line separator, NUL): the full scan decides
         if data[-1] != 10:
             ends = np.append(ends, n)
         starts = np.empty_like(ends)
@@ -141,7 +226,7 @@ class TemplateScan:
         self._starts, self._ends = starts, ends
         words = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
         # a candidate: "K:" at the line start, ending early enough for its words to be read
-        room = ends <= n - 2 * _WIDE
+        room = ends <= n - 8 * _WIDE
         head = buf[np.minimum(starts, n - 2)]
         second = buf[np.minimum(starts + 1, n - 1)]
         looks = room & (second == 58)
@@ -179,23 +264,26 @@ class TemplateScan:
         while len(rows) and tried < MAX_TEMPLATES:
             tried += 1
             r = int(rows[0])
-            offs = _template(data[starts[r] : ends[r]], colons)
-            if offs is None:  # not a one-line scalar entry (or too wide): a text line
+            shape = _template(data[starts[r] : ends[r]], colons)
+            if shape is None:  # not a one-line scalar entry (or too wide): a text line
                 skipped.append(rows[:1])
                 rows = rows[1:]
                 continue
+            checks, fields, value = shape
             st, en = starts[rows], ends[rows]
-            hit = en > st + offs[-1]
-            for o in offs[1:]:
-                hit &= buf[np.minimum(st + o, len(buf) - 1)] == 58
-            vst = st + offs[-1] + 1
+            hit = en >= st + value
+            for o, ln, pattern in checks:
+                hit &= (words[st + o] & _LOW[ln]) == np.uint64(pattern)
+            vst = st + value
             hit &= en - vst <= _WIDE
             sel = np.flatnonzero(hit)
-            mine, rows = rows[sel], rows[~hit]
-            st, vst, en = st[sel], vst[sel], en[sel]
-            fields = [(st + a + 1, b - a - 1) for a, b in zip(offs[:-1], offs[1:], strict=True)]
-            vcodes, vrep = text_keys(words, vst, en - vst)
-            out.append((mine, fields, vst, en, vcodes, vrep))
+            if len(sel) == len(rows):
+                mine, rows = rows, rows[:0]
+            else:
+                mine, rows = rows[sel], rows[~hit]
+                st, vst, en = st[sel], vst[sel], en[sel]
+            vcodes, vrep = short_keys(words, vst, en - vst)
+            out.append((mine, [(st + o, w) for o, w in fields], vst, en, vcodes, vrep))
         return out, np.concatenate(skipped + [rows])
 
     def _text_lines(self, rows: np.ndarray) -> list[tuple[int, str]]:
@@ -256,7 +344,7 @@ class TemplateScan:
                 ids = np.empty((len(kinds), len(rows)), dtype=np.int64)
                 for f, (kind, (fst, width)) in enumerate(zip(kinds, fields, strict=True)):
                     try:
-                        codes, rep = text_keys(words, fst, width)
+                        codes, rep = short_keys(words, fst, width)
                     except _Collision:
                         raise BulkFallback from None
                     table = np.array(
@@ -333,23 +421,15 @@ class NumberLines:
         bounds = np.flatnonzero(edge) + lo
         ts, tlen = bounds[0::2], bounds[1::2] - bounds[0::2]
         words = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
-        key = words[ts] & _LOW[np.minimum(tlen, 8)]
-        long = np.flatnonzero(tlen > 8)
-        if len(long):
-            key[long] = 0  # no token has key 0; the long ones are keyed apart
-        codes, rep = factorize(key)
-        if len(long):
-            wide = long[tlen[long] > _WIDE]
-            if len(wide):
-                valid[np.searchsorted(ends, ts[wide])] = False
-                tlen[wide] = _WIDE
-            try:
-                c2, r2 = text_keys(words, ts[long], tlen[long])
-            except _Collision:
-                self.ok = False
-                return
-            codes[long] = len(rep) + c2
-            rep = np.concatenate((rep, long[r2]))
+        wide = np.flatnonzero(tlen > _WIDE)
+        if len(wide):
+            valid[np.searchsorted(ends, ts[wide])] = False
+            tlen[wide] = _WIDE
+        try:
+            codes, rep = short_keys(words, ts, tlen)
+        except _Collision:
+            self.ok = False
+            return
         table = np.zeros(len(rep))
         good = np.ones(len(rep), dtype=bool)
         for c, (a, k) in enumerate(zip(ts[rep].tolist(), tlen[rep].tolist(), strict=True)):
