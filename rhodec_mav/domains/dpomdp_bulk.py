@@ -49,6 +49,8 @@ def last_wins(keys: np.ndarray) -> np.ndarray:
     """Positions of the last occurrence of each distinct key, in increasing order."""
     if len(keys) < 2 or bool((keys[1:] > keys[:-1]).all()):
         return np.arange(len(keys))  # increasing: every key occurs once (files in order)
+    if bool((keys[1:] >= keys[:-1]).all()):  # sorted: the last of each run
+        return np.append(np.flatnonzero(keys[1:] != keys[:-1]), len(keys) - 1)
     ordered = np.sort(keys)
     if bool((ordered[1:] != ordered[:-1]).all()):
         return np.arange(len(keys))  # distinct
@@ -290,11 +292,15 @@ def _rows_only(
     base, nothing overwritten: R(s, a) = Σ_{s'} T[a, s, s'] (Σ_z O[a, s', z]) r, or r
     itself when every s' has the same r); None when the records are not so."""
     A, S, Z = O.shape
+    osum = O.sum(axis=2)  # (A, S')
+    if len(a) == A * S * S and a[0] == 0 and a[-1] == A - 1:
+        cell = (a * S + s) * S + x
+        if bool((cell == np.arange(len(cell))).all()):  # every (a, s, s') once, in order
+            return _grid(r.reshape(A, S, S), T, osum)
     row = a * S + s  # (a, s) in file order
     cell = row * S + x
     if len(cell) > 1 and not bool((cell[1:] > cell[:-1]).all()):
         return None
-    osum = O.sum(axis=2)  # (A, S')
     w = T.reshape(-1)[cell] * osum.reshape(-1)[a * S + x]
     w *= r
     total = np.bincount(row, weights=w, minlength=A * S)
@@ -313,6 +319,26 @@ def _rows_only(
     for t, lo, hi in zip(touched[~constant].tolist(), bounds[touched[~constant]].tolist(),
                          bounds[touched[~constant] + 1].tolist(), strict=True):
         detail[(t % S, t // S)] = (0.0, (x[lo:hi], y[lo:hi], r[lo:hi]))
+    return R, detail
+
+
+def _grid(r: np.ndarray, T: np.ndarray, osum: np.ndarray
+          ) -> tuple[np.ndarray, dict[tuple[int, int], tuple[float, tuple[np.ndarray, ...]]]]:
+    """:func:`_rows_only` for records r[a, s, s'] covering every (a, s, s') in order: the
+    same sums (sequential over s', as ``np.bincount``) over the arrays' shapes."""
+    A, S, _ = r.shape
+    w = T * osum[:, None, :]
+    w *= r
+    total = np.cumsum(w, axis=2)[:, :, -1] + 0.0  # (bincount's sums start at +0.0)
+    first = r[:, :, 0]
+    constant = (r == first[:, :, None]).all(axis=2)
+    R = np.where(constant, np.where(first == 0.0, 0.0, first), total).T.copy()
+    x = np.arange(S)
+    y = np.full(S, -1)
+    va, vs = np.nonzero(~constant)
+    detail = {
+        (s_, a_): (0.0, (x, y, r[a_, s_])) for a_, s_ in zip(va.tolist(), vs.tolist(), strict=True)
+    }
     return R, detail
 
 

@@ -72,6 +72,26 @@ def open_scan(text: str | bytes) -> TemplateScan | TextScan | None:
     return scan if scan.ok else None
 
 
+class _Words:
+    """``words[p]``: the 8 bytes of the text from each position p (increasing), as a
+    little-endian uint64; past the text's end the bytes are blanks."""
+
+    def __init__(self, data: bytes) -> None:
+        n = len(data)
+        self.last = n - 8
+        self.view = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
+        self.tail0 = max(0, n - 1024)
+        tail = data[self.tail0 :] + b" " * 1024
+        self.tail = np.ndarray((len(tail) - 7,), dtype="<u8", buffer=tail, strides=(1,))
+
+    def __getitem__(self, p: np.ndarray) -> np.ndarray:
+        if not len(p) or p[-1] <= self.last:
+            return self.view[p]
+        k = len(p) - int(np.searchsorted(p, self.last, side="right"))
+        out = self.view[p[: len(p) - k]] if k < len(p) else np.zeros(0, dtype=np.uint64)
+        return np.concatenate((out, self.tail[p[len(p) - k :] - self.tail0]))
+
+
 class _Collision(Exception):
     """Two different texts got one hash (never seen; the scan is then abandoned)."""
 
@@ -215,7 +235,8 @@ class TemplateScan:
             return
         buf = np.frombuffer(data, dtype=np.uint8)
         ends = np.flatnonzero(buf == 10)
-        if int(np.count_nonzero(buf < 32)) != len(ends) + data.count(b"\t"):
+        low = np.count_nonzero(buf < 32)
+        if low != len(ends) and not np.isin(buf[np.flatnonzero(buf < 32)], (9, 10)).all():
             return  # a control character (a line separator, NUL): the full scan decides
         if data[-1] != 10:
             ends = np.append(ends, n)
@@ -224,12 +245,11 @@ class TemplateScan:
         starts[1:] = ends[:-1] + 1
         self.last_line = max(1, len(ends))
         self._starts, self._ends = starts, ends
-        words = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
-        # a candidate: "K:" at the line start, ending early enough for its words to be read
-        room = ends <= n - 8 * _WIDE
-        head = buf[np.minimum(starts, n - 2)]
-        second = buf[np.minimum(starts + 1, n - 1)]
-        looks = room & (second == 58)
+        words = _Words(data)
+        head = buf[starts[starts < n]]
+        if len(head) < len(starts):
+            head = np.append(head, np.zeros(len(starts) - len(head), dtype=np.uint8))
+        looks = buf[np.minimum(starts + 1, n - 1)] == 58
         self.groups: dict[str, list] = {}
         left: list[np.ndarray] = []
         try:
@@ -271,9 +291,14 @@ class TemplateScan:
                 continue
             checks, fields, value = shape
             st, en = starts[rows], ends[rows]
-            hit = en >= st + value
+            p = st + value
+            hit = en >= p
             for o, ln, pattern in checks:
-                hit &= (words[st + o] & _LOW[ln]) == np.uint64(pattern)
+                np.add(st, o, out=p)
+                w = words[p]
+                np.bitwise_xor(w, np.uint64(pattern), out=w)
+                np.bitwise_and(w, _LOW[ln], out=w)
+                hit &= w == 0
             vst = st + value
             hit &= en - vst <= _WIDE
             sel = np.flatnonzero(hit)
@@ -324,7 +349,7 @@ class TemplateScan:
                 table[c] = float(piece)
             except ValueError:
                 good[c] = False
-        return table[codes], good[codes]
+        return table[codes], (good if good.all() else good[codes])
 
     def entries(
         self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int]
@@ -342,6 +367,7 @@ class TemplateScan:
                 if len(rows) and int(rows[0]) + 1 <= header_end:
                     raise BulkFallback  # a scalar entry before the header is complete
                 ids = np.empty((len(kinds), len(rows)), dtype=np.int64)
+                valid = True
                 for f, (kind, (fst, width)) in enumerate(zip(kinds, fields, strict=True)):
                     try:
                         codes, rep = short_keys(words, fst, width)
@@ -353,8 +379,12 @@ class TemplateScan:
                         dtype=np.int64,
                     )
                     ids[f] = table[codes]
+                    valid &= bool((table >= (0 if f < 2 else every)).all())
                 value, good = self._values(vst, en, vcodes, vrep)
-                ok = good & (ids[:2] >= 0).all(axis=0) & (ids[2:] >= every).all(axis=0)
+                if valid and bool(good.all()):
+                    ok = np.ones(0, dtype=bool)
+                else:
+                    ok = good & (ids[:2] >= 0).all(axis=0) & (ids[2:] >= every).all(axis=0)
                 if not ok.all():
                     back.append(rows[~ok])
                     ids, value, rows = ids[:, ok], value[ok], rows[ok]
@@ -379,7 +409,7 @@ class TemplateScan:
         body_nos = np.array([no for no, _ in lines[body_start:]], dtype=np.int64)
         for key in _KEYS.values():
             out.gpos[key] = np.searchsorted(body_nos, out.line_nos[key])
-        out.all_gpos = np.sort(np.concatenate(list(out.gpos.values())))
+        out.all_gpos = None  # BulkEntries.check_block searches each kind's gpos
         return lines, out
 
 
@@ -402,7 +432,7 @@ class NumberLines:
     def __init__(self, data: bytes, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray,
                  rows: np.ndarray) -> None:
         n = len(buf)
-        rows = rows[(ends[rows] > starts[rows]) & (ends[rows] <= n - 2 * _WIDE)]
+        rows = rows[ends[rows] > starts[rows]]
         self.ok = int((ends[rows] - starts[rows]).sum()) >= 1 << 16
         if not self.ok:
             return
@@ -420,7 +450,7 @@ class NumberLines:
         np.not_equal(solid[1:], solid[:-1], out=edge[1:-1])
         bounds = np.flatnonzero(edge) + lo
         ts, tlen = bounds[0::2], bounds[1::2] - bounds[0::2]
-        words = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
+        words = _Words(data)
         wide = np.flatnonzero(tlen > _WIDE)
         if len(wide):
             valid[np.searchsorted(ends, ts[wide])] = False

@@ -192,7 +192,7 @@ class BulkEntries:
         self.values: dict[str, np.ndarray] = {}
         self.line_nos: dict[str, np.ndarray] = {}
         self.done = {"T": 0, "O": 0, "R": 0}
-        self.all_gpos = np.zeros(0, dtype=np.int64)
+        self.all_gpos: np.ndarray | None = np.zeros(0, dtype=np.int64)
 
     def next_general(self, i: int) -> int:
         """Every text line is a general entry (the scalar ones are not text lines)."""
@@ -209,10 +209,11 @@ class BulkEntries:
     def check_block(self, entry: int, after: int) -> None:
         """Raise :class:`BulkFallback` if a scalar entry lies among the data lines of the
         general entry at body index ``entry`` (which ended before body index ``after``)."""
-        lo = np.searchsorted(self.all_gpos, entry + 1, side="left")
-        hi = np.searchsorted(self.all_gpos, after - 1, side="right")
-        if hi > lo:
-            raise BulkFallback
+        for gpos in [self.all_gpos] if self.all_gpos is not None else self.gpos.values():
+            lo = np.searchsorted(gpos, entry + 1, side="left")
+            hi = np.searchsorted(gpos, after - 1, side="right")
+            if hi > lo:
+                raise BulkFallback
 
 
 #: Longest field (bytes, outer blanks trimmed once) and value of a bulk entry.
