@@ -26,6 +26,7 @@ parser uses :class:`.dpomdp_scan.TextScan`. Lines of numbers are converted in bu
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable
 
 import numpy as np
@@ -271,7 +272,19 @@ class TemplateScan:
                 text_rows[g[0]] = False
         other = np.flatnonzero(text_rows)
         self._numbers = NumberLines(data, buf, starts, ends, other)
-        self.lines = self._text_lines(other)
+        if self._numbers.ok:
+            # a converted line of numbers after the first line that starts like an entry
+            # (so after the header: else the parser reports an error and the line-by-line
+            # reader reads again) is never read as text: "#" (no text line is) stands for it
+            sep = buf[np.minimum(starts + 1, n - 1)]
+            entry = np.isin(head, (84, 79, 82)) & ((sep == 58) | (sep == 32) | (sep == 9))
+            first = int(np.argmax(entry)) if entry.any() else len(ends)
+            later = other[(other > first) & self._numbers.valid[other]]
+            text_rows[later] = False
+            self.lines = _merge(self._text_lines(np.flatnonzero(text_rows)),
+                                [(r, "#") for r in (later + 1).tolist()])
+        else:
+            self.lines = self._text_lines(other)
 
     def _match(self, rows: np.ndarray, colons: int, buf: np.ndarray, words: np.ndarray
                ) -> tuple[list, np.ndarray]:
@@ -314,10 +327,18 @@ class TemplateScan:
     def _text_lines(self, rows: np.ndarray) -> list[tuple[int, str]]:
         data, starts, ends = self.data, self._starts, self._ends
         out = []
-        for r, a, b in zip(rows.tolist(), starts[rows].tolist(), ends[rows].tolist(),
-                           strict=True):
-            c = data[a:b].decode("ascii")
-            if "#" in c:
+        if not len(rows):
+            return out
+        lo, hi = int(starts[rows[0]]), int(ends[rows[-1]])
+        st, en = starts[rows], ends[rows]
+        if 2 * int((en - st).sum()) > hi - lo:  # mostly these lines: decode them at once
+            text, st, en = data[lo:hi].decode("ascii"), st - lo, en - lo
+        else:
+            text = None
+        hashes = b"#" in data
+        for r, a, b in zip(rows.tolist(), st.tolist(), en.tolist(), strict=True):
+            c = text[a:b] if text is not None else data[a:b].decode("ascii")
+            if hashes and "#" in c:
                 c = c.partition("#")[0]
             c = c.strip()
             if c:
@@ -419,6 +440,36 @@ _CLASS = bytes(0 if c in b" \t" else 1 if c in _NUMBER_BYTES else 2 if c == 10 e
                for c in range(256))
 
 
+def _merge(a: list[tuple[int, str]], b: list[tuple[int, str]]) -> list[tuple[int, str]]:
+    """Two lists of (line number, text) sorted by line number, merged."""
+    if not b:
+        return a
+    if not a or a[-1][0] < b[0][0]:
+        return a + b
+    return sorted(a + b)
+
+
+def _common_token(data: bytes, ts: np.ndarray, tlen: np.ndarray) -> str | None:
+    """The token of at most 8 bytes that makes half of 512 tokens spread over the text, if
+    it is a NUMBER (by the translate check and ``float``), else None."""
+    step = max(1, len(ts) // 512)
+    k = len(ts[::step])
+    if not k:
+        return None
+    counts = Counter(data[a : a + b] for a, b in zip(ts[::step].tolist(), tlen[::step].tolist(),
+                                                       strict=True) if b <= 8)
+    if not counts:
+        return None
+    top, count = counts.most_common(1)[0]
+    if 2 * count < k or top.translate(None, _NUMBER_BYTES):
+        return None
+    try:
+        float(top)
+    except ValueError:
+        return None
+    return top.decode("ascii")
+
+
 class NumberLines:
     """Bulk conversion of the lines of numbers among the lines ``rows`` (line r holds the
     bytes [starts[r], ends[r]), ends[r] its ``\\n``); ``ok`` False when there is too little
@@ -455,21 +506,32 @@ class NumberLines:
         if len(wide):
             valid[np.searchsorted(ends, ts[wide])] = False
             tlen[wide] = _WIDE
-        try:
-            codes, rep = short_keys(words, ts, tlen)
-        except _Collision:
-            self.ok = False
-            return
-        table = np.zeros(len(rep))
-        good = np.ones(len(rep), dtype=bool)
-        for c, (a, k) in enumerate(zip(ts[rep].tolist(), tlen[rep].tolist(), strict=True)):
+        common = _common_token(data, ts, tlen)
+        if common is None:
+            values, rest = np.empty(len(ts)), np.arange(len(ts))
+        else:  # the most frequent token ("0.0" of sparse matrices) compared in one pass
+            top = common.encode("ascii")
+            hit = (words[ts] & _LOW[len(top)]) == np.uint64(int.from_bytes(top, "little"))
+            hit &= tlen == len(top)
+            values, rest = np.full(len(ts), float(common)), np.flatnonzero(~hit)
+        if len(rest):
+            rts, rlen = ts[rest], tlen[rest]
             try:
-                table[c] = float(data[a : a + k])
-            except ValueError:
-                good[c] = False
-        if not good.all():
-            valid[np.searchsorted(ends, ts[~good[codes]])] = False
-        self.values = table[codes]
+                codes, rep = short_keys(words, rts, rlen)
+            except _Collision:
+                self.ok = False
+                return
+            table = np.zeros(len(rep))
+            good = np.ones(len(rep), dtype=bool)
+            for c, (a, k) in enumerate(zip(rts[rep].tolist(), rlen[rep].tolist(), strict=True)):
+                try:
+                    table[c] = float(data[a : a + k])
+                except ValueError:
+                    good[c] = False
+            if not good.all():
+                valid[np.searchsorted(ends, rts[~good[codes]])] = False
+            values[rest] = table[codes]
+        self.values = values
         self.valid = valid
         # tokens of line r: values[off[r] : off[r + 1]] (lines outside [lo, hi): none)
         self.off = np.searchsorted(ts, np.append(starts, n))
