@@ -20,8 +20,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from dpomdp_baseline import parse_dpomdp_baseline  # noqa: E402
 
-from rhodec_mav.domains import dpomdp_scan  # noqa: E402
+from rhodec_mav.domains import dpomdp_fastscan, dpomdp_scan  # noqa: E402
 from rhodec_mav.domains.dpomdp import DPOMDPError, dumps_dpomdp, parse_dpomdp  # noqa: E402
+from rhodec_mav.domains.dpomdp_fastscan import TemplateScan, open_scan  # noqa: E402
 from rhodec_mav.domains.dpomdp_scan import TextScan, factorize  # noqa: E402
 from rhodec_mav.domains.fire_fighting import fire_fighting, reward_by_next_state  # noqa: E402
 
@@ -172,9 +173,53 @@ def assert_same(new, old) -> None:  # noqa: ANN001
 def test_random_files_read_like_the_old_reader(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
     text = random_text(seed)
     strict = seed % 3 != 0
+    # every text read in bulk: by line templates (seed % 4 < 2) or by the full scan
+    monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
+    if seed % 4 >= 2:
+        monkeypatch.setattr(dpomdp_fastscan, "MAX_LEFT", -1)
     if seed % 2:  # lines of numbers converted in bulk however few they are
         monkeypatch.setattr(dpomdp_scan, "_NUMERIC_BYTES", 0)
+        monkeypatch.setattr(dpomdp_fastscan, "NUMBER_BYTES", 0)
     assert_same(outcome(parse_dpomdp, text, strict), outcome(parse_dpomdp_baseline, text, strict))
+
+
+def _madp_layout(seed: int, form: str) -> str:
+    """A random model in MADP's layout (``sparse``: one line per entry, rewards per
+    (a, s, s')) or as matrices, with formatting noise: blanks, a comment, a tab."""
+    from rhodec_mav.model import RhoDecPOMDP
+
+    rng = np.random.default_rng(seed)
+    S, n_a, n_z = int(rng.integers(2, 12)), (2, 3), (2, 2)
+    A, Z = 6, 4
+
+    def dist(shape: tuple[int, ...]) -> np.ndarray:
+        P = rng.integers(0, 3, shape).astype(float)
+        P[..., 0] += 1
+        return (P / P.sum(axis=-1, keepdims=True)).round(int(rng.integers(1, 18)))
+
+    T, O = dist((A, S, S)), dist((A, S, Z))
+    T /= T.sum(axis=-1, keepdims=True)
+    O /= O.sum(axis=-1, keepdims=True)
+    model = RhoDecPOMDP(T=T, O=O, R=rng.normal(size=(S, A)).round(3), b0=np.full(S, 1.0 / S),
+                        n_actions=n_a, n_observations=n_z, name="madp")
+    r_next = rng.choice([0.0, -1.0, 2.5, -0.125], (A, S, S)) if rng.random() < 0.7 else None
+    text = dumps_dpomdp(model, form=form, reward_next=r_next if form == "sparse" else None)
+    lines = text.split("\n")
+    for _ in range(int(rng.integers(0, 4))):
+        k = int(rng.integers(14, len(lines) - 1))
+        lines[k] = rng.choice([lines[k] + "  ", lines[k].replace(" : ", "  :  ", 1),
+                               lines[k] + " # c", lines[k].replace(" ", "\t", 1), ""])
+    return "\n".join(lines)
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_madp_layout_files_read_like_the_old_reader(seed: int,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    text = _madp_layout(seed, "sparse" if seed % 2 else "matrix")
+    monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
+    monkeypatch.setattr(dpomdp_fastscan, "NUMBER_BYTES", 0)
+    assert isinstance(open_scan(text), TemplateScan)
+    assert_same(outcome(parse_dpomdp, text, True), outcome(parse_dpomdp_baseline, text, True))
 
 
 def test_the_generator_reaches_both_paths() -> None:
@@ -191,6 +236,10 @@ def test_fire_fighting_files_read_like_the_old_reader(form: str) -> None:
     assert_same(parse_dpomdp(text), parse_dpomdp_baseline(text))
     scan = TextScan(text)
     assert scan.ok and (len(scan.cand) > 8000 if form == "sparse" else scan._num_off is not None)
+    fast = open_scan(text)  # the line templates cover the whole file; rows go in bulk
+    assert isinstance(fast, TemplateScan)
+    assert sum(text != "#" for _, text in fast.lines) < (20 if form == "sparse" else 60)
+    assert form == "sparse" or fast._numbers.ok
 
 
 def test_factorize_is_exact() -> None:

@@ -45,6 +45,9 @@ from rhodec_mav.domains.dpomdp_scan import (
     factorize,
 )
 
+#: Texts shorter than this are read line by line; lines of numbers are converted in bulk
+#: when they hold this many bytes in all (module constants: the tests set them to 0).
+MIN_CHARS, NUMBER_BYTES = BULK_MIN_CHARS, 1 << 16
 #: Unmatched lines starting with ``T:`` / ``O:`` / ``R:`` beyond this: use the full scan.
 MAX_LEFT = 4096
 #: Templates tried per kind.
@@ -62,7 +65,7 @@ _MIX = [np.uint64(m) for m in (
 def open_scan(text: str | bytes) -> TemplateScan | TextScan | None:
     """The bulk scan of a text: :class:`TemplateScan` where it applies, else
     :class:`.dpomdp_scan.TextScan`, None for a short text or one neither covers."""
-    if len(text) < BULK_MIN_CHARS:
+    if len(text) < max(MIN_CHARS, 1):
         return None
     if isinstance(text, bytes) or text.isascii():
         data = text if isinstance(text, bytes) else text.encode("ascii")
@@ -232,7 +235,7 @@ class TemplateScan:
         self.data = data
         self._numbers = None
         n = len(data)
-        if n < 1024 or not data.isascii():
+        if n < 64 or not data.isascii():
             return
         buf = np.frombuffer(data, dtype=np.uint8)
         ends = np.flatnonzero(buf == 10)
@@ -359,7 +362,8 @@ class TemplateScan:
 
     def _values(self, vst: np.ndarray, en: np.ndarray, codes: np.ndarray, rep: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray]:
-        """(value of each entry, whether it is a NUMBER) from the distinct value texts."""
+        """(value of each entry, whether it is a NUMBER — None: all are) from the distinct
+        value texts."""
         data = self.data
         table = np.zeros(len(rep))
         good = np.ones(len(rep), dtype=bool)
@@ -370,7 +374,7 @@ class TemplateScan:
                 table[c] = float(piece)
             except ValueError:
                 good[c] = False
-        return table[codes], (good if good.all() else good[codes])
+        return table[codes], (None if good.all() else good[codes])
 
     def entries(
         self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int]
@@ -402,10 +406,12 @@ class TemplateScan:
                     ids[f] = table[codes]
                     valid &= bool((table >= (0 if f < 2 else every)).all())
                 value, good = self._values(vst, en, vcodes, vrep)
-                if valid and bool(good.all()):
+                if valid and good is None:
                     ok = np.ones(0, dtype=bool)
                 else:
-                    ok = good & (ids[:2] >= 0).all(axis=0) & (ids[2:] >= every).all(axis=0)
+                    ok = (ids[:2] >= 0).all(axis=0) & (ids[2:] >= every).all(axis=0)
+                    if good is not None:
+                        ok &= good
                 if not ok.all():
                     back.append(rows[~ok])
                     ids, value, rows = ids[:, ok], value[ok], rows[ok]
@@ -484,7 +490,7 @@ class NumberLines:
                  rows: np.ndarray) -> None:
         n = len(buf)
         rows = rows[ends[rows] > starts[rows]]
-        self.ok = int((ends[rows] - starts[rows]).sum()) >= 1 << 16
+        self.ok = len(rows) > 0 and int((ends[rows] - starts[rows]).sum()) >= NUMBER_BYTES
         if not self.ok:
             return
         lo, hi = int(starts[rows[0]]), int(ends[rows[-1]]) + 1
