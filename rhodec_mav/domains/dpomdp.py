@@ -86,8 +86,11 @@ __all__ = [
 ]
 
 
-def parse_dpomdp(text: str, source: str = "<string>", *, strict: bool = True) -> ParsedDPOMDP:
-    """Parse ``.dpomdp`` text (no probability validation; see the module docstring).
+def parse_dpomdp(
+    text: str | bytes, source: str = "<string>", *, strict: bool = True
+) -> ParsedDPOMDP:
+    """Parse ``.dpomdp`` text (no probability validation; see the module docstring); bytes
+    are read as UTF-8.
 
     Tensors are ``T[a, s, s']``, ``O[a, s', z]``, ``R[s, a]``, ``b0[s]`` with joint indices
     last agent fastest. ``source`` prefixes error messages. With ``strict=False`` entries
@@ -108,13 +111,17 @@ def parse_dpomdp(text: str, source: str = "<string>", *, strict: bool = True) ->
 MAX_DPOMDP_BYTES = 256 * 1024 * 1024
 
 
-def read_dpomdp_text(path: Path) -> str:
+def read_dpomdp_text(path: Path, *, ascii_bytes: bool = False) -> str | bytes:
     """The UTF-8 text of a .dpomdp file of at most :data:`MAX_DPOMDP_BYTES` (DPOMDPError
-    otherwise); a missing or unreadable file raises the OSError."""
+    otherwise); a missing or unreadable file raises the OSError. With ``ascii_bytes`` an
+    ASCII file is returned as its bytes (which :func:`parse_dpomdp` reads without decoding
+    them)."""
     with open(path, "rb") as fh:
         data = fh.read(MAX_DPOMDP_BYTES + 1)
     if len(data) > MAX_DPOMDP_BYTES:
         raise DPOMDPError(path.name, 1, f"larger than {MAX_DPOMDP_BYTES >> 20} MiB; refused")
+    if ascii_bytes and data.isascii():
+        return data
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -128,7 +135,7 @@ def read_dpomdp(path: str | Path, *, strict: bool = True, **to_model_kwargs: Any
     ``discount``, ``uncertainty``, ``objective``). Raises :class:`DPOMDPError`.
     """
     path = Path(path)
-    text = read_dpomdp_text(path)
+    text = read_dpomdp_text(path, ascii_bytes=True)
     parsed = parse_dpomdp(text, source=path.name, strict=strict)
     to_model_kwargs.setdefault("name", path.stem)
     return parsed.to_model(**to_model_kwargs)

@@ -306,15 +306,22 @@ class TemplateScan:
                 rows = rows[1:]
                 continue
             checks, fields, value = shape
-            st, en = starts[rows], ends[rows]
-            p = st + value
-            hit = en >= p
+            # the line's first K words hold every checked byte: one masked compare a word
+            K = -(-value // 8)
+            masks, pats = [0] * K, [0] * K
             for o, ln, pattern in checks:
-                np.add(st, o, out=p)
-                w = words[p]
-                np.bitwise_xor(w, np.uint64(pattern), out=w)
-                np.bitwise_and(w, _LOW[ln], out=w)
-                hit &= w == 0
+                for b in range(ln):
+                    k, at = divmod(o + b, 8)
+                    masks[k] |= 0xFF << (8 * at)
+                    pats[k] |= ((pattern >> (8 * b)) & 0xFF) << (8 * at)
+            st, en = starts[rows], ends[rows]
+            hit = en >= st + value
+            W, p = [], np.empty_like(st)
+            for k in range(K):
+                np.add(st, 8 * k, out=p)
+                W.append(words[p])
+                if masks[k]:
+                    hit &= (W[k] & np.uint64(masks[k])) == np.uint64(pats[k])
             vst = st + value
             hit &= en - vst <= _WIDE
             sel = np.flatnonzero(hit)
@@ -323,8 +330,23 @@ class TemplateScan:
             else:
                 mine, rows = rows[sel], rows[~hit]
                 st, vst, en = st[sel], vst[sel], en[sel]
+                W = [w[sel] for w in W]
+            keys: list[np.ndarray | None] = []
+            for o, width in fields:
+                i, at = divmod(o, 8)
+                if width > 8:
+                    keys.append(None)  # keyed from the text (text_keys)
+                elif at == 0:
+                    keys.append(W[i] & _LOW[width])
+                elif at + width <= 8:
+                    keys.append((W[i] >> np.uint64(8 * at)) & _LOW[width])
+                else:
+                    key = W[i] >> np.uint64(8 * at)
+                    key |= W[i + 1] << np.uint64(64 - 8 * at)
+                    keys.append(key & _LOW[width])
+            del W
             vcodes, vrep = short_keys(words, vst, en - vst)
-            out.append((mine, [(st + o, w) for o, w in fields], vst, en, vcodes, vrep))
+            out.append((mine, st, fields, keys, vst, en, vcodes, vrep))
         return out, np.concatenate(skipped + [rows])
 
     def _text_lines(self, rows: np.ndarray) -> list[tuple[int, str]]:
@@ -388,19 +410,21 @@ class TemplateScan:
             kinds = _KINDS[byte]
             every = -1 if key == "R" else 0
             parts_ids, parts_v, parts_rows = [], [], []
-            for rows, fields, vst, en, vcodes, vrep in self.groups[key]:
+            for rows, st, fields, keys, vst, en, vcodes, vrep in self.groups[key]:
                 if len(rows) and int(rows[0]) + 1 <= header_end:
                     raise BulkFallback  # a scalar entry before the header is complete
                 ids = np.empty((len(kinds), len(rows)), dtype=np.int64)
                 valid = True
-                for f, (kind, (fst, width)) in enumerate(zip(kinds, fields, strict=True)):
+                for f, (kind, (o, width), key_f) in enumerate(zip(kinds, fields, keys,
+                                                                  strict=True)):
                     try:
-                        codes, rep = short_keys(words, fst, width)
+                        codes, rep = (short_keys(words, st + o, width) if key_f is None
+                                      else word_codes(key_f))
                     except _Collision:
                         raise BulkFallback from None
                     table = np.array(
                         [resolve(kind, data[p : p + width].decode("ascii"))
-                         for p in fst[rep].tolist()],
+                         for p in (st[rep] + o).tolist()],
                         dtype=np.int64,
                     )
                     ids[f] = table[codes]
