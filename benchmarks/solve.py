@@ -22,6 +22,7 @@ and its anytime answer printed: best value found, upper bound, gap.
 for variants without a command-line flag; ``DIFFERS`` if its value is not the solve's).
 
     python benchmarks/solve.py [--limit 60] [--repeat 3] [--quick] [--variants auto,qbg]
+                               [--only fireFighting]
 """
 
 from __future__ import annotations
@@ -280,6 +281,7 @@ def main() -> int:
     )
     ap.add_argument("--quick", action="store_true", help="only points with horizon <= 4")
     ap.add_argument("--no-mav", action="store_true", help="leave out the MAV domain's points")
+    ap.add_argument("--only", help="only the problems whose name contains this text")
     ap.add_argument(
         "--suite",
         choices=("published", "mav", "madp"),
@@ -322,6 +324,8 @@ def main() -> int:
         points = [p for p in points if p[2] <= 4]
     if args.no_mav:
         points = [p for p in points if not p[0].startswith("mav_")]
+    if args.only:
+        points = [p for p in points if args.only in p[0]]
     header = (
         f"{'problem':17} {'disc':>4} {'h':>2} {'variant':>10} {'value':>13} {'ok':>3} "
         f"{'nodes':>7} {'median s':>9} {'process s':>9} {'runs':>4} {'vs brute force':>15} "

@@ -20,6 +20,7 @@ from rhodec_mav.domains.dpomdp_bulk import (
     floats,
     reduce_rewards,
 )
+from rhodec_mav.domains.dpomdp_fastscan import open_scan
 from rhodec_mav.domains.dpomdp_format import (
     _HEADER_ORDER,
     _IDENT,
@@ -34,7 +35,6 @@ from rhodec_mav.domains.dpomdp_format import (
     _listing,
     _OutOfRange,
 )
-from rhodec_mav.domains.dpomdp_fastscan import open_scan
 from rhodec_mav.domains.dpomdp_scan import BulkEntries, significant_lines
 
 
