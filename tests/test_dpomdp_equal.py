@@ -261,3 +261,20 @@ def test_long_fields_and_values_stay_exact() -> None:
         f"0.{s}{t}{a}0000000000000000000000000000001\n"
         for a in range(2) for s in range(3) for t in range(3))
     assert_same(parse_dpomdp(text), parse_dpomdp_baseline(text))
+
+
+def test_word_codes_are_exact() -> None:
+    """The hashed codes of the line templates: exact, however the keys come (runs, a few
+    distinct keys missing from the sample, more than the hash table takes)."""
+    from rhodec_mav.domains.dpomdp_fastscan import word_codes
+
+    rng = np.random.default_rng(5)
+    for n_distinct, runs in ((1, False), (7, True), (300, False), (3000, False), (50, True)):
+        u = rng.integers(1, 2**63, n_distinct, dtype=np.int64).astype(np.uint64)
+        key = u[rng.integers(0, n_distinct, 50_000)]
+        if runs:
+            key = np.sort(key)
+        key[rng.integers(0, len(key), 3)] = np.uint64(12345)  # rare keys the sample misses
+        codes, rep = word_codes(key)
+        assert np.array_equal(key[rep][codes], key)
+        assert len(rep) == len(np.unique(key))

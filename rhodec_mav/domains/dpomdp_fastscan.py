@@ -135,7 +135,9 @@ def _hashed_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     sample and extended until every key finds itself in the table (:func:`factorize` past
     1024 distinct keys)."""
     n = len(key)
-    u = _distinct(np.append(key[:: max(1, n // 2048)], key[-1]))
+    at = np.append(np.arange(0, n, max(1, n // 2048)), n - 1)
+    u, first = np.unique(key[at], return_index=True)
+    rep = at[first]
     while len(u) <= 1024:
         bits = max(4, (2 * len(u) * len(u)).bit_length())
         shift = np.uint64(64 - bits)
@@ -152,11 +154,10 @@ def _hashed_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         slot = (key * m) >> shift
         found = tkey[slot] == key
         if found.all():
-            codes = tidx[slot]
-            rep = np.empty(len(u), dtype=np.int64)
-            rep[codes] = np.arange(n)
-            return codes, rep
-        u = _distinct(np.concatenate((u, key[~found])))
+            return tidx[slot], rep
+        miss = np.flatnonzero(~found)
+        more, first = np.unique(key[miss], return_index=True)
+        u, rep = np.concatenate((u, more)), np.concatenate((rep, miss[first]))
     return factorize(key)
 
 
