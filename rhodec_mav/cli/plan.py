@@ -115,6 +115,10 @@ def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
 
 def load_target(target: str, lenient: bool = False) -> Problem:
     """The Problem a TARGET names (module docstring)."""
+    path = Path(target)
+    if path.suffix == ".dpomdp" and path.is_file():  # (the benchmarks are not loaded)
+        model = read_dpomdp_file(path, lenient)
+        return Problem(model, DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", target)
     from rhodec_mav.domains.benchmarks import benchmark_model, benchmark_names, is_benchmark
     from rhodec_mav.mission import resolve_mission
     from rhodec_mav.missions import mission_names

@@ -49,7 +49,7 @@ from rhodec_mav.domains.dpomdp_scan import (
 #: when they hold this many bytes in all (module constants: the tests set them to 0).
 MIN_CHARS, NUMBER_BYTES = BULK_MIN_CHARS, 1 << 16
 #: Unmatched lines starting with ``T:`` / ``O:`` / ``R:`` beyond this: use the full scan.
-MAX_LEFT = 4096
+MAX_LEFT = 64
 #: Templates tried per kind.
 MAX_TEMPLATES = 12
 #: Widest field / value (bytes) read by words.
