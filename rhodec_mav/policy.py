@@ -407,7 +407,7 @@ def propagate(model: RhoDecPOMDP, p: np.ndarray, actions: np.ndarray) -> np.ndar
     flat_p = p.reshape(-1, S)
     flat_a = actions.reshape(-1)
     out = np.empty((flat_p.shape[0], Z * S))
-    for a in np.unique(flat_a):
+    for a in np.unique(flat_a, return_index=True)[0]:  # (plain unique loads numpy.ma)
         rows = flat_a == a
         out[rows] = successor_mass(model, flat_p[rows], int(a))
     out = out.reshape(*lead, *model.n_observations, S)

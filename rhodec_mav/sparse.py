@@ -147,7 +147,7 @@ class SparseTransitions:
         B = np.asarray(B, dtype=float)
         acts = np.broadcast_to(np.asarray(acts), B.shape[:-1])
         out = np.zeros((*B.shape[:-1], self.shape[2]))
-        for a in np.unique(acts):
+        for a in np.unique(acts, return_index=True)[0]:  # (plain unique loads numpy.ma)
             rows = acts == a
             out[rows] = self.left(B[rows], int(a))
         return out

@@ -407,6 +407,7 @@ class TemplateScan:
         out = BulkEntries()
         back: list[np.ndarray] = []
         data, words = self.data, self._words
+        known: dict[tuple[str, str], int] = {}  # resolved field texts (of every template)
         for byte, key in _KEYS.items():
             kinds = _KINDS[byte]
             every = -1 if key == "R" else 0
@@ -424,8 +425,10 @@ class TemplateScan:
                     except _Collision:
                         raise BulkFallback from None
                     table = np.array(
-                        [resolve(kind, data[p : p + width].decode("ascii"))
-                         for p in (st[rep] + o).tolist()],
+                        [known[(kind, t)] if (kind, t) in known
+                         else known.setdefault((kind, t), resolve(kind, t))
+                         for t in (data[p : p + width].decode("ascii")
+                                   for p in (st[rep] + o).tolist())],
                         dtype=np.int64,
                     )
                     ids[f] = table[codes]

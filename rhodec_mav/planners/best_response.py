@@ -70,7 +70,7 @@ def _children(model: RhoDecPOMDP, M: np.ndarray, joint: np.ndarray, agent: int,
     N, R, S = M.shape
     Z = model.n_joint_observations
     out = np.empty((N, R, Z * S))
-    for a in np.unique(joint):
+    for a in np.unique(joint, return_index=True)[0]:  # (plain unique loads numpy.ma)
         if stop_at is not None and time.perf_counter() > stop_at:
             raise DeadlineReached
         rows = np.flatnonzero(joint == a)

@@ -162,8 +162,8 @@ class BeliefMemo:
     """
 
     def __init__(self, n_states: int) -> None:
-        rng = np.random.default_rng(0x5EED)
-        self._mult = rng.integers(1, 2**62, size=n_states, dtype=np.int64) | 1
+        i = np.arange(1, n_states + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+        self._mult = ((i ^ i >> np.uint64(29)) * np.uint64(0xBF58476D1CE4E5B9)).view(np.int64) | 1
         self._runs: list[tuple[np.ndarray, np.ndarray]] = []
         self.size = 0
 
