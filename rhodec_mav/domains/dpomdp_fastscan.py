@@ -533,8 +533,9 @@ class NumberLines:
         edge = np.empty(len(cls) + 1, dtype=bool)
         edge[0], edge[-1] = solid[0], solid[-1]
         np.not_equal(solid[1:], solid[:-1], out=edge[1:-1])
-        bounds = np.flatnonzero(edge) + lo
-        ts, tlen = bounds[0::2], bounds[1::2] - bounds[0::2]
+        bounds = np.flatnonzero(edge).reshape(-1, 2)  # (start, end) of each token
+        ts, tlen = bounds[:, 0] + lo, bounds[:, 1] - bounds[:, 0]
+        del bounds, edge, solid
         words = _Words(data)
         wide = np.flatnonzero(tlen > _WIDE)
         if len(wide):
