@@ -135,7 +135,7 @@ def _hashed_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     sample and extended until every key finds itself in the table (:func:`factorize` past
     1024 distinct keys)."""
     n = len(key)
-    at = np.append(np.arange(0, n, max(1, n // 2048)), n - 1)
+    at = np.append(np.arange(min(n, 2048), dtype=np.int64) * 2654435761 % n, n - 1)  # scattered
     u, first = np.unique(key[at], return_index=True)
     rep = at[first]
     while len(u) <= 1024:
@@ -156,6 +156,7 @@ def _hashed_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if found.all():
             return tidx[slot], rep
         miss = np.flatnonzero(~found)
+        miss = np.concatenate((miss[:1024], miss[:: max(1, len(miss) // 1024)]))  # a sample
         more, first = np.unique(key[miss], return_index=True)
         u, rep = np.concatenate((u, more)), np.concatenate((rep, miss[first]))
     return factorize(key)
@@ -239,8 +240,18 @@ class TemplateScan:
         if n < 64 or not data.isascii():
             return
         buf = np.frombuffer(data, dtype=np.uint8)
-        ends = np.flatnonzero(buf == 10)
-        low = np.count_nonzero(buf < 32)
+        # line ends and the control characters, 8 MiB at a time (one scratch mask: no
+        # fresh memory for a mask of the whole text)
+        chunk = 1 << 23
+        mask, parts, low = np.empty(min(n, chunk), dtype=bool), [], 0
+        for c0 in range(0, n, chunk):
+            piece = buf[c0 : c0 + chunk]
+            m = mask[: len(piece)]
+            np.equal(piece, 10, out=m)
+            parts.append(np.flatnonzero(m) + c0)
+            np.less(piece, 32, out=m)
+            low += int(np.count_nonzero(m))
+        ends = np.concatenate(parts)
         if low != len(ends) and not np.isin(buf[np.flatnonzero(buf < 32)], (9, 10)).all():
             return  # a control character (a line separator, NUL): the full scan decides
         if data[-1] != 10:
