@@ -102,7 +102,7 @@ def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
     from rhodec_mav.domains.dpomdp import DPOMDPError, parse_dpomdp, read_dpomdp_text
     from rhodec_mav.domains.dpomdp_format import _OutOfRange
 
-    text = read_dpomdp_text(path)
+    text = read_dpomdp_text(path, ascii_bytes=True)
     try:
         parsed = parse_dpomdp(text, source=path.name, strict=not lenient)
     except _OutOfRange as exc:
@@ -115,6 +115,10 @@ def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
 
 def load_target(target: str, lenient: bool = False) -> Problem:
     """The Problem a TARGET names (module docstring)."""
+    path = Path(target)
+    if path.suffix == ".dpomdp" and path.is_file():  # (the benchmarks are not loaded)
+        model = read_dpomdp_file(path, lenient)
+        return Problem(model, DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", target)
     from rhodec_mav.domains.benchmarks import benchmark_model, benchmark_names, is_benchmark
     from rhodec_mav.mission import resolve_mission
     from rhodec_mav.missions import mission_names

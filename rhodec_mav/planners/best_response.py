@@ -68,7 +68,7 @@ def _children(model: RhoDecPOMDP, M: np.ndarray, joint: np.ndarray, agent: int,
     n = model.n_agents
     N, R, S = M.shape
     Z = model.n_joint_observations
-    acts = np.unique(joint)
+    acts = np.unique(joint, return_index=True)[0]  # (plain unique loads numpy.ma)
     if len(acts) == 1:  # one joint action for every row (e.g. open-loop others): no copies
         if stop_at is not None and time.perf_counter() > stop_at:
             raise DeadlineReached

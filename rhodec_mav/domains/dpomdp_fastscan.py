@@ -1,0 +1,599 @@
+"""Line-template scanning of big ``.dpomdp`` files (a faster :class:`.dpomdp_scan.TextScan`).
+
+MADP's generated files are millions of single-line entries of one *shape*: every ``R`` line
+of the 432-state fire-fighting file is ``R: go0 go1 : s_000_00 : s_010_0S : * : -1.5`` with
+its ``:`` at the same offsets from the line start. :class:`TemplateScan` finds the lines by
+one byte scan for ``\\n`` only (no scan for ``:``, whose 8 M positions cost more than the
+rest), and for each kind ``T`` / ``O`` / ``R`` learns the colon offsets of a few *templates*
+from sample lines; a line whose bytes at a template's offsets are all ``:`` is a candidate
+with fixed-width fields:
+
+* field f is the bytes between its two colons (at most 32); its exact key is the tuple of
+  its 8-byte words, hashed into one ``uint64`` and **verified** word by word against the
+  representative of its hash (a collision abandons the scan), so each distinct field text
+  is resolved by the parser once;
+* the value is the bytes after the last colon (at most 32, to the line end), keyed the same
+  way with its length; each distinct value text is converted by Python's ``float`` once
+  and kept only if it is a NUMBER (as :meth:`.dpomdp_scan.TextScan._values`).
+
+A field with an extra ``:`` or a ``#`` does not resolve and a value with one is not a
+number, so such a line goes back to the text lines, where the parser's general path reads
+it (or reports it) exactly as the line-by-line reader. When the templates leave more than
+:data:`MAX_LEFT` candidate-looking lines unmatched, the scan gives up (``ok`` False) and the
+parser uses :class:`.dpomdp_scan.TextScan`. Lines of numbers are converted in bulk by
+:func:`number_lines`.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from collections.abc import Callable
+
+import numpy as np
+
+from rhodec_mav.domains.dpomdp_scan import (
+    _COLONS,
+    _KEYS,
+    _KINDS,
+    _MULTIPLIERS,
+    _NUMBER_BYTES,
+    BULK_MIN_CHARS,
+    BulkEntries,
+    BulkFallback,
+    TextScan,
+    _distinct,
+    factorize,
+)
+
+#: Texts shorter than this are read line by line; lines of numbers are converted in bulk
+#: when they hold this many bytes in all (module constants: the tests set them to 0).
+MIN_CHARS, NUMBER_BYTES = BULK_MIN_CHARS, 1 << 16
+#: Unmatched lines starting with ``T:`` / ``O:`` / ``R:`` beyond this: use the full scan.
+MAX_LEFT = 64
+#: Templates tried per kind.
+MAX_TEMPLATES = 12
+#: Widest field / value (bytes) read by words.
+_WIDE = 32
+#: ``_LOW[k]``: the low k bytes of a uint64 word.
+_LOW = np.array([(1 << (8 * k)) - 1 for k in range(8)] + [(1 << 64) - 1], dtype=np.uint64)
+#: Odd multipliers combining the words of a text into one hash.
+_MIX = [np.uint64(m) for m in (
+    0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB, 0xD6E8FEB86659FD93,
+    0xA0761D6478BD642F)]
+
+
+def open_scan(text: str | bytes) -> TemplateScan | TextScan | None:
+    """The bulk scan of a text: :class:`TemplateScan` where it applies, else
+    :class:`.dpomdp_scan.TextScan`, None for a short text or one neither covers."""
+    if len(text) < max(MIN_CHARS, 1):
+        return None
+    if isinstance(text, bytes) or text.isascii():
+        data = text if isinstance(text, bytes) else text.encode("ascii")
+        fast = TemplateScan(data)
+        if fast.ok:
+            return fast
+    scan = TextScan(text if isinstance(text, str) else text.decode("utf-8"))
+    return scan if scan.ok else None
+
+
+class _Words:
+    """``words[p]``: the 8 bytes of the text from each position p (increasing), as a
+    little-endian uint64; past the text's end the bytes are blanks."""
+
+    def __init__(self, data: bytes) -> None:
+        n = len(data)
+        self.last = n - 8
+        self.view = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
+        self.tail0 = max(0, n - 1024)
+        tail = data[self.tail0 :] + b" " * 1024
+        self.tail = np.ndarray((len(tail) - 7,), dtype="<u8", buffer=tail, strides=(1,))
+
+    def __getitem__(self, p: np.ndarray) -> np.ndarray:
+        if not len(p) or p[-1] <= self.last:
+            return self.view[p]
+        k = len(p) - int(np.searchsorted(p, self.last, side="right"))
+        out = self.view[p[: len(p) - k]] if k < len(p) else np.zeros(0, dtype=np.uint64)
+        return np.concatenate((out, self.tail[p[len(p) - k :] - self.tail0]))
+
+
+class _Collision(Exception):
+    """Two different texts got one hash (never seen; the scan is then abandoned)."""
+
+
+def text_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """``(codes, rep)`` as :func:`.dpomdp_scan.factorize` of the byte ranges
+    [st, st + length) (length ≤ 32; the text has no NUL byte, so the masked words and the
+    length identify a range's bytes). Raises :class:`_Collision` if the hash is not exact."""
+    fixed = np.isscalar(length) or np.ndim(length) == 0
+    top = int(length) if fixed else int(np.max(length, initial=0))
+    parts = []
+    for k in range(max(1, -(-top // 8))):
+        if fixed:
+            mask = _LOW[min(8, top - 8 * k)]
+        else:
+            mask = _LOW[np.clip(length - 8 * k, 0, 8)]
+        parts.append(words[st + 8 * k] & mask)
+    if not fixed:
+        parts.append(np.asarray(length, dtype=np.uint64))
+    if len(parts) == 1:
+        return factorize(parts[0])
+    h = parts[0] * _MIX[0]
+    for k, p in enumerate(parts[1:], 1):
+        h ^= p * _MIX[k]
+        h = (h << np.uint64(17)) | (h >> np.uint64(47))
+    codes, rep = factorize(h)
+    for p in parts:
+        if not np.array_equal(p[rep][codes], p):
+            raise _Collision
+    return codes, rep
+
+
+def _hashed_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(codes, rep)`` of uint64 keys (codes in any order: rep[c] a position of the c-th
+    distinct key): a collision-free multiplicative hash of the distinct keys, found from a
+    sample and extended until every key finds itself in the table (:func:`factorize` past
+    1024 distinct keys)."""
+    n = len(key)
+    at = np.append(np.arange(min(n, 2048), dtype=np.int64) * 2654435761 % n, n - 1)  # scattered
+    u, first = np.unique(key[at], return_index=True)
+    rep = at[first]
+    while len(u) <= 1024:
+        bits = max(4, (2 * len(u) * len(u)).bit_length())
+        shift = np.uint64(64 - bits)
+        for m in _MULTIPLIERS:
+            slot_u = (u * m) >> shift
+            if len(_distinct(slot_u)) == len(u):
+                break
+        else:
+            break
+        tkey = np.full(1 << bits, u[0], dtype=np.uint64)  # an empty slot never matches
+        tidx = np.zeros(1 << bits, dtype=np.int64)
+        tkey[slot_u] = u
+        tidx[slot_u] = np.arange(len(u))
+        slot = (key * m) >> shift
+        found = tkey[slot] == key
+        if found.all():
+            return tidx[slot], rep
+        miss = np.flatnonzero(~found)
+        miss = np.concatenate((miss[:1024], miss[:: max(1, len(miss) // 1024)]))  # a sample
+        more, first = np.unique(key[miss], return_index=True)
+        u, rep = np.concatenate((u, more)), np.concatenate((rep, miss[first]))
+    return factorize(key)
+
+
+def word_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_hashed_codes` of keys that come in runs (a field of sorted entries) over the
+    runs' first keys only, else over all."""
+    n = len(key)
+    if n < 2:
+        return factorize(key)
+    change = key[1:] != key[:-1]
+    runs = int(np.count_nonzero(change)) + 1
+    if runs * 4 > n:
+        return _hashed_codes(key)
+    heads = np.concatenate(([0], np.flatnonzero(change) + 1))
+    c, rep = _hashed_codes(key[heads])
+    return np.repeat(c, np.diff(np.append(heads, n))), heads[rep]
+
+
+def short_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`text_keys` with the ranges of at most 8 bytes keyed by their one word
+    (:func:`word_codes`) and only the longer ones by :func:`text_keys`."""
+    if np.ndim(length) == 0:
+        if int(length) > 8:
+            return text_keys(words, st, length)
+        return word_codes(words[st] & _LOW[int(length)])
+    key = words[st] & _LOW[np.minimum(length, 8)]
+    long = np.flatnonzero(length > 8)
+    if len(long):
+        key[long] = 0  # no text of 1..8 bytes has key 0: the long ones are keyed apart
+    codes, rep = word_codes(key)
+    if len(long):
+        c2, r2 = text_keys(words, st[long], length[long])
+        codes[long] = len(rep) + c2
+        rep = np.concatenate((rep, long[r2]))
+    return codes, rep
+
+
+def _template(line: bytes, colons: int) -> tuple[list, list, int] | None:
+    """The shape of a sample line with ``colons`` colons (None otherwise, or when a field is
+    wider than 32 bytes): ``(checks, fields, value)`` — checks (offset, length, bytes as a
+    word) of each colon with the blanks around it, fields (offset, width) of each field's
+    text between them, the value's offset."""
+    offs = [i for i, c in enumerate(line) if c == 58]
+    if len(offs) != colons or offs[0] != 1:
+        return None
+    lead, trail = [], [0]
+    for a, b in zip(offs, offs[1:] + [len(line)], strict=True):
+        piece = line[a + 1 : b]
+        lead.append(min(4, len(piece) - len(piece.lstrip(b" "))))
+        rest = piece[lead[-1] :]
+        trail.append(min(3, len(rest) - len(rest.rstrip(b" "))))
+    checks = []
+    for k, o in enumerate(offs):
+        st, ln = o - trail[k], trail[k] + 1 + lead[k]
+        checks.append((st, ln, int.from_bytes(line[st : st + ln], "little")))
+    fields = []
+    for k in range(colons - 1):
+        st = offs[k] + 1 + lead[k]
+        width = offs[k + 1] - trail[k + 1] - st
+        if width > _WIDE:
+            return None
+        fields.append((st, width))
+    return checks, fields, offs[-1] + 1 + lead[-1]
+
+
+class TemplateScan:
+    """The text's lines and its scalar entries by line templates (module docstring); the
+    interface of :class:`.dpomdp_scan.TextScan` (``ok``, ``lines``, ``last_line``,
+    :meth:`numbers`, :meth:`entries`)."""
+
+    def __init__(self, data: bytes) -> None:
+        self.ok = False
+        self.lines: list[tuple[int, str]] = []
+        self.last_line = 1
+        self.data = data
+        self._numbers = None
+        n = len(data)
+        if n < 64 or not data.isascii():
+            return
+        buf = np.frombuffer(data, dtype=np.uint8)
+        # line ends and the control characters, 8 MiB at a time (one scratch mask: no
+        # fresh memory for a mask of the whole text)
+        chunk = 1 << 23
+        mask, parts, low = np.empty(min(n, chunk), dtype=bool), [], 0
+        for c0 in range(0, n, chunk):
+            piece = buf[c0 : c0 + chunk]
+            m = mask[: len(piece)]
+            np.equal(piece, 10, out=m)
+            parts.append(np.flatnonzero(m) + c0)
+            np.less(piece, 32, out=m)
+            low += int(np.count_nonzero(m))
+        ends = np.concatenate(parts)
+        if low != len(ends) and not np.isin(buf[np.flatnonzero(buf < 32)], (9, 10)).all():
+            return  # a control character (a line separator, NUL): the full scan decides
+        if data[-1] != 10:
+            ends = np.append(ends, n)
+        starts = np.empty_like(ends)
+        starts[0] = 0
+        starts[1:] = ends[:-1] + 1
+        self.last_line = max(1, len(ends))
+        self._starts, self._ends = starts, ends
+        words = _Words(data)
+        head = buf[starts[starts < n]]
+        if len(head) < len(starts):
+            head = np.append(head, np.zeros(len(starts) - len(head), dtype=np.uint8))
+        looks = buf[np.minimum(starts + 1, n - 1)] == 58
+        self.groups: dict[str, list] = {}
+        left: list[np.ndarray] = []
+        try:
+            for byte, key in _KEYS.items():
+                rows = np.flatnonzero(looks & (head == byte))
+                self.groups[key], rest = self._match(rows, _COLONS[byte], buf, words)
+                left.append(rest)
+        except _Collision:
+            return
+        rest = np.concatenate(left)
+        if len(rest) > MAX_LEFT:
+            return
+        self.ok = True
+        self._words = words
+        self._buf = buf
+        text_rows = np.ones(len(ends), dtype=bool)
+        for groups in self.groups.values():
+            for g in groups:
+                text_rows[g[0]] = False
+        other = np.flatnonzero(text_rows)
+        self._numbers = NumberLines(data, buf, starts, ends, other)
+        if self._numbers.ok:
+            # a converted line of numbers after the first line that starts like an entry
+            # (so after the header: else the parser reports an error and the line-by-line
+            # reader reads again) is never read as text: "#" (no text line is) stands for it
+            sep = buf[np.minimum(starts + 1, n - 1)]
+            entry = np.isin(head, (84, 79, 82)) & ((sep == 58) | (sep == 32) | (sep == 9))
+            first = int(np.argmax(entry)) if entry.any() else len(ends)
+            later = other[(other > first) & self._numbers.valid[other]]
+            text_rows[later] = False
+            self.lines = _merge(self._text_lines(np.flatnonzero(text_rows)),
+                                [(r, "#") for r in (later + 1).tolist()])
+        else:
+            self.lines = self._text_lines(other)
+
+    def _match(self, rows: np.ndarray, colons: int, buf: np.ndarray, words: np.ndarray
+               ) -> tuple[list, np.ndarray]:
+        """Templates over the lines ``rows``: a list of (rows, field ranges, value range,
+        value codes, value table, good) and the rows no template matched."""
+        out = []
+        data, starts, ends = self.data, self._starts, self._ends
+        skipped: list[np.ndarray] = []
+        tried = 0
+        while len(rows) and tried < MAX_TEMPLATES:
+            tried += 1
+            r = int(rows[0])
+            shape = _template(data[starts[r] : ends[r]], colons)
+            if shape is None:  # not a one-line scalar entry (or too wide): a text line
+                skipped.append(rows[:1])
+                rows = rows[1:]
+                continue
+            checks, fields, value = shape
+            # the line's first K words hold every checked byte: one masked compare a word
+            K = -(-value // 8)
+            masks, pats = [0] * K, [0] * K
+            for o, ln, pattern in checks:
+                for b in range(ln):
+                    k, at = divmod(o + b, 8)
+                    masks[k] |= 0xFF << (8 * at)
+                    pats[k] |= ((pattern >> (8 * b)) & 0xFF) << (8 * at)
+            st, en = starts[rows], ends[rows]
+            hit = en >= st + value
+            W, p = [], np.empty_like(st)
+            for k in range(K):
+                np.add(st, 8 * k, out=p)
+                W.append(words[p])
+                if masks[k]:
+                    hit &= (W[k] & np.uint64(masks[k])) == np.uint64(pats[k])
+            vst = st + value
+            hit &= en - vst <= _WIDE
+            sel = np.flatnonzero(hit)
+            if len(sel) == len(rows):
+                mine, rows = rows, rows[:0]
+            else:
+                mine, rows = rows[sel], rows[~hit]
+                st, vst, en = st[sel], vst[sel], en[sel]
+                W = [w[sel] for w in W]
+            keys: list[np.ndarray | None] = []
+            for o, width in fields:
+                i, at = divmod(o, 8)
+                if width > 8:
+                    keys.append(None)  # keyed from the text (text_keys)
+                elif at == 0:
+                    keys.append(W[i] & _LOW[width])
+                elif at + width <= 8:
+                    keys.append((W[i] >> np.uint64(8 * at)) & _LOW[width])
+                else:
+                    key = W[i] >> np.uint64(8 * at)
+                    key |= W[i + 1] << np.uint64(64 - 8 * at)
+                    keys.append(key & _LOW[width])
+            del W
+            vcodes, vrep = short_keys(words, vst, en - vst)
+            out.append((mine, st, fields, keys, vst, en, vcodes, vrep))
+        return out, np.concatenate(skipped + [rows])
+
+    def _text_lines(self, rows: np.ndarray) -> list[tuple[int, str]]:
+        data, starts, ends = self.data, self._starts, self._ends
+        out = []
+        if not len(rows):
+            return out
+        lo, hi = int(starts[rows[0]]), int(ends[rows[-1]])
+        st, en = starts[rows], ends[rows]
+        if 2 * int((en - st).sum()) > hi - lo:  # mostly these lines: decode them at once
+            text, st, en = data[lo:hi].decode("ascii"), st - lo, en - lo
+        else:
+            text = None
+        hashes = b"#" in data
+        for r, a, b in zip(rows.tolist(), st.tolist(), en.tolist(), strict=True):
+            c = text[a:b] if text is not None else data[a:b].decode("ascii")
+            if hashes and "#" in c:
+                c = c.partition("#")[0]
+            c = c.strip()
+            if c:
+                out.append((r + 1, c))
+        return out
+
+    def numbers(self, no: int) -> np.ndarray | None:
+        """The numbers of physical line ``no`` if it was converted in bulk, else None."""
+        return self._numbers.row(no) if self._numbers.ok else None
+
+    def block(self, lines: list[tuple[int, str]], pos: int, rows: int, cols: int
+              ) -> np.ndarray | None:
+        """The (rows, cols) matrix of the text lines ``lines[pos : pos + rows]`` if each is
+        a converted line of ``cols`` numbers, else None (then read them row by row)."""
+        if not self._numbers.ok or pos + rows > len(lines):
+            return None
+        return self._numbers.block([no for no, _ in lines[pos : pos + rows]], cols)
+
+    def _values(self, vst: np.ndarray, en: np.ndarray, codes: np.ndarray, rep: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """(value of each entry, whether it is a NUMBER — None: all are) from the distinct
+        value texts."""
+        data = self.data
+        table = np.zeros(len(rep))
+        good = np.ones(len(rep), dtype=bool)
+        for c, (a, b) in enumerate(zip(vst[rep].tolist(), en[rep].tolist(), strict=True)):
+            piece = data[a:b]
+            try:
+                good[c] = not piece.translate(None, _NUMBER_BYTES)
+                table[c] = float(piece)
+            except ValueError:
+                good[c] = False
+        return table[codes], (None if good.all() else good[codes])
+
+    def entries(
+        self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int]
+    ) -> tuple[list[tuple[int, str]], BulkEntries]:
+        """As :meth:`.dpomdp_scan.TextScan.entries`."""
+        header_end = lines[body_start - 1][0] if body_start else 0
+        out = BulkEntries()
+        back: list[np.ndarray] = []
+        data, words = self.data, self._words
+        known: dict[tuple[str, str], int] = {}  # resolved field texts (of every template)
+        for byte, key in _KEYS.items():
+            kinds = _KINDS[byte]
+            every = -1 if key == "R" else 0
+            parts_ids, parts_v, parts_rows = [], [], []
+            for rows, st, fields, keys, vst, en, vcodes, vrep in self.groups[key]:
+                if len(rows) and int(rows[0]) + 1 <= header_end:
+                    raise BulkFallback  # a scalar entry before the header is complete
+                ids = np.empty((len(kinds), len(rows)), dtype=np.int64)
+                valid = True
+                for f, (kind, (o, width), key_f) in enumerate(zip(kinds, fields, keys,
+                                                                  strict=True)):
+                    try:
+                        codes, rep = (short_keys(words, st + o, width) if key_f is None
+                                      else word_codes(key_f))
+                    except _Collision:
+                        raise BulkFallback from None
+                    table = np.array(
+                        [known[(kind, t)] if (kind, t) in known
+                         else known.setdefault((kind, t), resolve(kind, t))
+                         for t in (data[p : p + width].decode("ascii")
+                                   for p in (st[rep] + o).tolist())],
+                        dtype=np.int64,
+                    )
+                    ids[f] = table[codes]
+                    valid &= bool((table >= (0 if f < 2 else every)).all())
+                value, good = self._values(vst, en, vcodes, vrep)
+                if valid and good is None:
+                    ok = np.ones(0, dtype=bool)
+                else:
+                    ok = (ids[:2] >= 0).all(axis=0) & (ids[2:] >= every).all(axis=0)
+                    if good is not None:
+                        ok &= good
+                if not ok.all():
+                    back.append(rows[~ok])
+                    ids, value, rows = ids[:, ok], value[ok], rows[ok]
+                parts_ids.append(ids)
+                parts_v.append(value)
+                parts_rows.append(rows)
+            if len(parts_rows) == 1:
+                ids, value, rows = parts_ids[0], parts_v[0], parts_rows[0]
+            elif parts_rows:
+                rows = np.concatenate(parts_rows)
+                order = np.argsort(rows, kind="stable")
+                rows = rows[order]
+                ids = np.concatenate(parts_ids, axis=1)[:, order]
+                value = np.concatenate(parts_v)[order]
+            else:
+                ids = np.zeros((len(kinds), 0), dtype=np.int64)
+                value, rows = np.zeros(0), np.zeros(0, dtype=np.int64)
+            out.ids[key], out.values[key], out.line_nos[key] = ids, value, rows + 1
+        if back:
+            more = self._text_lines(np.sort(np.concatenate(back)))
+            lines = lines[:body_start] + sorted(lines[body_start:] + more)
+        body_nos = np.array([no for no, _ in lines[body_start:]], dtype=np.int64)
+        for key in _KEYS.values():
+            out.gpos[key] = np.searchsorted(body_nos, out.line_nos[key])
+        out.all_gpos = None  # BulkEntries.check_block searches each kind's gpos
+        return lines, out
+
+
+#: ``bytes.translate`` table of :func:`number_lines`: blanks 0, NUMBER characters 1,
+#: ``\n`` 2, anything else 3 (odd: part of a token; the line is not converted).
+_CLASS = bytes(0 if c in b" \t" else 1 if c in _NUMBER_BYTES else 2 if c == 10 else 3
+               for c in range(256))
+
+
+def _merge(a: list[tuple[int, str]], b: list[tuple[int, str]]) -> list[tuple[int, str]]:
+    """Two lists of (line number, text) sorted by line number, merged."""
+    if not b:
+        return a
+    if not a or a[-1][0] < b[0][0]:
+        return a + b
+    return sorted(a + b)
+
+
+def _common_token(data: bytes, ts: np.ndarray, tlen: np.ndarray) -> str | None:
+    """The token of at most 8 bytes that makes half of 512 tokens spread over the text, if
+    it is a NUMBER (by the translate check and ``float``), else None."""
+    step = max(1, len(ts) // 512)
+    k = len(ts[::step])
+    if not k:
+        return None
+    counts = Counter(data[a : a + b] for a, b in zip(ts[::step].tolist(), tlen[::step].tolist(),
+                                                       strict=True) if b <= 8)
+    if not counts:
+        return None
+    top, count = counts.most_common(1)[0]
+    if 2 * count < k or top.translate(None, _NUMBER_BYTES):
+        return None
+    try:
+        float(top)
+    except ValueError:
+        return None
+    return top.decode("ascii")
+
+
+class NumberLines:
+    """Bulk conversion of the lines of numbers among the lines ``rows`` (line r holds the
+    bytes [starts[r], ends[r]), ends[r] its ``\\n``); ``ok`` False when there is too little
+    to convert.
+
+    A line qualifies when its bytes are NUMBER characters and blanks only and each of its
+    blank-separated tokens (``str.split``) is a number by Python's ``float``, as the
+    line-by-line reader's ``floats``; each distinct token text is converted once (tokens of
+    at most 8 bytes keyed by one word, longer ones by :func:`text_keys`)."""
+
+    def __init__(self, data: bytes, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray,
+                 rows: np.ndarray) -> None:
+        n = len(buf)
+        rows = rows[ends[rows] > starts[rows]]
+        self.ok = len(rows) > 0 and int((ends[rows] - starts[rows]).sum()) >= NUMBER_BYTES
+        if not self.ok:
+            return
+        lo, hi = int(starts[rows[0]]), int(ends[rows[-1]]) + 1
+        cls = np.frombuffer(data[lo:hi].translate(_CLASS), dtype=np.uint8)
+        # every line in [lo, hi) outside ``rows`` has a ':' (a scalar entry): class 3
+        valid = np.zeros(len(ends) + 1, dtype=bool)  # by line index
+        valid[rows] = True
+        bad = np.flatnonzero(cls == 3)
+        if len(bad):
+            valid[np.searchsorted(ends, bad + lo)] = False
+        solid = (cls & 1).view(bool)
+        edge = np.empty(len(cls) + 1, dtype=bool)
+        edge[0], edge[-1] = solid[0], solid[-1]
+        np.not_equal(solid[1:], solid[:-1], out=edge[1:-1])
+        bounds = np.flatnonzero(edge).reshape(-1, 2)  # (start, end) of each token
+        ts, tlen = bounds[:, 0] + lo, bounds[:, 1] - bounds[:, 0]
+        del bounds, edge, solid
+        words = _Words(data)
+        wide = np.flatnonzero(tlen > _WIDE)
+        if len(wide):
+            valid[np.searchsorted(ends, ts[wide])] = False
+            tlen[wide] = _WIDE
+        common = _common_token(data, ts, tlen)
+        if common is None:
+            values, rest = np.empty(len(ts)), np.arange(len(ts))
+        else:  # the most frequent token ("0.0" of sparse matrices) compared in one pass
+            top = common.encode("ascii")
+            hit = (words[ts] & _LOW[len(top)]) == np.uint64(int.from_bytes(top, "little"))
+            hit &= tlen == len(top)
+            values, rest = np.full(len(ts), float(common)), np.flatnonzero(~hit)
+        if len(rest):
+            rts, rlen = ts[rest], tlen[rest]
+            try:
+                codes, rep = short_keys(words, rts, rlen)
+            except _Collision:
+                self.ok = False
+                return
+            table = np.zeros(len(rep))
+            good = np.ones(len(rep), dtype=bool)
+            for c, (a, k) in enumerate(zip(rts[rep].tolist(), rlen[rep].tolist(), strict=True)):
+                try:
+                    table[c] = float(data[a : a + k])
+                except ValueError:
+                    good[c] = False
+            if not good.all():
+                valid[np.searchsorted(ends, rts[~good[codes]])] = False
+            values[rest] = table[codes]
+        self.values = values
+        self.valid = valid
+        # tokens of line r: values[off[r] : off[r + 1]] (lines outside [lo, hi): none)
+        self.off = np.searchsorted(ts, np.append(starts, n))
+
+    def row(self, no: int) -> np.ndarray | None:
+        """The numbers of physical line ``no`` if it was converted, else None."""
+        if not self.valid[no - 1]:
+            return None
+        return self.values[self.off[no - 1] : self.off[no]]
+
+    def block(self, nos: list[int], cols: int) -> np.ndarray | None:
+        """The (len(nos), cols) matrix of the lines ``nos`` when each was converted and has
+        ``cols`` numbers, else None."""
+        r = np.array(nos, dtype=np.int64) - 1
+        first, last = self.off[r], self.off[r + 1]
+        if not (self.valid[r].all() and ((last - first) == cols).all()
+                and (first[1:] == last[:-1]).all()):
+            return None
+        return self.values[first[0] : last[-1]].reshape(len(nos), cols)
