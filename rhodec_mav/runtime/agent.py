@@ -111,6 +111,7 @@ class Agent:
         self.camera = camera_actions(self.model)[self.i]
         self.policy: msg.PolicyPacket | None = None
         self.pending: dict[int, msg.PolicyPacket] = {}
+        self.answered = False  # a policy query of this process was answered with a policy
         #: the last policy packet said the ground station's mission log is degraded
         self.gcs_log_degraded = False
         self._memo: dict[tuple[int, int], int] = {}  # (epoch, stage) → observations used
@@ -152,20 +153,22 @@ class Agent:
             return None
         return PacketAuth(self.key, self.instance, self.incarnation)
 
-    def _receive(self, key: str, payload: bytes) -> None:
+    def _receive(self, key: str, payload: bytes) -> bool:
+        """Handle one inbox item; True if it was a valid policy packet for this agent (kept
+        or ignored as older than the one in hand)."""
         if key == GCS_TOKEN_EVENT:
             self._on_gcs_alive(payload == b"up")
-            return
+            return False
         try:
             auth = None if self.key is None else PacketAuth(self.key, self.instance)
             pkt = msg.decode(payload, self.limits, expect="policy", key=key, auth=auth)
         except msg.PacketError as err:
             self.rejects.add(err, key)
             self._say(f"rejected packet on {key}: {err.reason}: {err}", logging.WARNING)
-            return
+            return False
         assert isinstance(pkt, msg.PolicyPacket)
         if pkt.agent != self.id:
-            return
+            return False
         if pkt.log_degraded != self.gcs_log_degraded:  # issue #13: told by the policy packets
             self.gcs_log_degraded = pkt.log_degraded
             self._say("the ground station's mission log cannot be written; it keeps planning"
@@ -183,12 +186,13 @@ class Agent:
                 self.pending = {e: p for e, p in self.pending.items()
                                 if p.incarnation == pkt.incarnation}
                 self.pending[pkt.epoch] = pkt
-                return
+                return True
         if self.policy is not None and pkt.epoch <= self.policy.epoch and \
                 pkt.incarnation <= self.policy.incarnation:
-            return
+            return True
         if pkt.epoch not in self.pending:
             self.pending[pkt.epoch] = pkt
+        return True
 
     #: Longest wait (s) at the end of the mission for a ground station whose token vanished:
     #: a station that finished the mission leaves too, and the agent cannot tell the two apart.
@@ -238,15 +242,43 @@ class Agent:
                 return
             self._receive(key, payload)
 
-    def _query_policy(self) -> None:
+    def _query_policy(self) -> bool:
+        """Ask the ground station's queryable for this agent's policy; True if it answered
+        with one (the station answers from its current state: the epoch in force)."""
         try:
             replies = self.transport.query(self.keys.policy(self.id), b"",
                                            timeout=self.query_timeout)
         except Exception as exc:  # noqa: BLE001 - the transport may be going down
             self._say(f"policy query failed: {exc}", logging.WARNING)
-            return
+            return False
+        answered = False
         for key, payload in replies:
-            self._receive(key, payload)
+            answered = self._receive(key, payload) or answered
+        self.answered = self.answered or answered
+        return answered
+
+    def _start_policy(self, timeout: float) -> bool:
+        """(Re)start: wait up to ``timeout`` s for a policy, then adopt the *current* one.
+
+        A policy put that reaches a freshly started process is not necessarily current: it
+        may be a late redundant copy (redundancy.py: ``policy_timeout / (2 k)`` after the
+        first) or a delayed packet of an epoch that is already over, while the station is
+        epochs further on. Only the station's answer to the policy query comes from its
+        current state. So unless a query answered already, the agent queries at once (up
+        to ``runtime.policy_queries`` times, back to back, until one answers) and adopts the
+        newest epoch (of the station's highest incarnation) among the answer and what it
+        received; older ones are dropped, and any that arrive later are refused
+        (:meth:`_receive`: not newer than the policy in hand). Without any answer (every
+        reply lost) it starts with the newest epoch it received. Returns False if no policy
+        came within ``timeout``."""
+        if not self._wait_policy(0, timeout):
+            return False
+        for _ in range(max(1, self.policy_queries)):
+            if self.answered or self.stop.is_set() or self._query_policy():
+                break
+        self._drain()
+        self._adopt(max(p.start_step for p in self.pending.values()))
+        return self.policy is not None
 
     def _adopt(self, step: int) -> None:
         """Switch to the newest received policy whose start step has come.
@@ -520,12 +552,11 @@ class Agent:
     def _run(self) -> int:
         cfg = self.settings
         self._say(f"waiting for a policy from the ground station (up to {cfg.startup_timeout:g} s)")
-        if not self._wait_policy(0, cfg.startup_timeout):
+        if not self._start_policy(cfg.startup_timeout):
             if self.stop.is_set():
                 return 0
             raise AgentError(f"no policy from the ground station within {cfg.startup_timeout:g} s "
                              f"(is 'rhodec-gcs run' up and reachable?)")
-        self._adopt(max(p.start_step for p in self.pending.values()))
         assert self.policy is not None
         k = self.policy.start_step
         self.first_step = k

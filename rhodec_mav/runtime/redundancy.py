@@ -14,7 +14,9 @@ copies an interval apart decorrelates them from a burst.
   configuration's replay guard accepts it; the same entries, so the station counts it a
   duplicate and never lets it change what it recorded — ground_station.py ``_on_history``).
 * Ground station → agent: every policy packet ``runtime.policy_copies`` times (default 2),
-  ``policy_timeout / (2 k)`` apart (the same bytes; the agent ignores an epoch it has).
+  ``policy_timeout / (2 k)`` apart (the same bytes; the agent ignores an epoch it has); a
+  copy still pending when the next epoch's packet goes out is dropped (never a stale epoch
+  after a newer one).
 * The agent's policy query at a period boundary: ``runtime.policy_queries`` (default 3) times
   within ``policy_timeout`` (:func:`query_times`); 1 = the cadence before.
 
@@ -163,6 +165,12 @@ class PolicyPublisher:
     """The ground station's policy puts: each packet ``runtime.policy_copies`` times,
     ``policy_timeout / (2 k)`` apart (the same bytes; an agent ignores an epoch it has).
 
+    A later copy goes out only while its packet is still the agent's newest: once a newer
+    packet has been put for that agent (the next epoch), the copies still pending of the
+    older one are dropped — a late copy of an epoch that is over would otherwise reach an
+    agent that just (re)started, which cannot tell it from the current one (agent.py
+    ``_start_policy``).
+
     Parameters
     ----------
     transport : Transport
@@ -181,12 +189,22 @@ class PolicyPublisher:
         self.copies = int(settings.mission.runtime.get("policy_copies", 1))  # type: ignore[call-overload]
         self.interval = copy_interval(settings.policy_timeout, self.copies)
         self.repeater = Repeater("gcs-policy-copies", clock)
+        self._lock = threading.Lock()
+        self._latest: dict[int, int] = {}  # agent → number of its newest put
 
     def put(self, agent: int, payload: bytes) -> None:
-        """Put ``payload`` on agent ``agent``'s policy key k times (:func:`put_copies`)."""
+        """Put ``payload`` on agent ``agent``'s policy key k times (:func:`put_copies`); the
+        later copies are dropped once a newer packet is put for ``agent``."""
         key = self.keys.policy(agent)
-        put_copies(lambda p: self.transport.put(key, p), [payload] * self.copies,
-                   self.interval, self.repeater)
+        with self._lock:
+            number = self._latest[agent] = self._latest.get(agent, 0) + 1
+
+        def put_if_newest(p: bytes) -> None:
+            with self._lock:  # held across the put: no older copy overtakes a newer put
+                if self._latest[agent] == number:  # else superseded by a newer policy
+                    self.transport.put(key, p)
+
+        put_copies(put_if_newest, [payload] * self.copies, self.interval, self.repeater)
 
     def close(self) -> None:
         """Stop the repeater (pending copies are dropped)."""

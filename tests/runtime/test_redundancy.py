@@ -144,3 +144,93 @@ def test_repo_missions_load_with_the_new_keys():
     for path in sorted((REPO / "missions").glob("*.toml")):
         rt = load_mission(path).runtime
         assert 1 <= int(rt["history_copies"]) <= 16
+
+
+# ---- a restarted agent and the late copy of an epoch that is over ---------------------------
+
+
+def _signed_policy(s, auth, epoch: int, rule: int = 0) -> bytes:
+    from rhodec_mav.runtime import messages as msg
+
+    n_o = s.model.n_observations[1]
+    rules = ((rule,), (rule,) * n_o, (rule,) * n_o**2)
+    return msg.encode(msg.PolicyPacket(s.name, 2, epoch, epoch, epoch * s.c, n_o, rules), auth)
+
+
+def test_a_restarted_agent_refuses_a_late_copy_of_an_epoch_that_is_over():
+    """The CI failure of tests/e2e/test_distributed_mission.py (killed agent restarts): the
+    late redundant copy of an old epoch's packet reached the restarted agent 2 ms after it
+    began waiting, and it started there. Now a put received at start is checked against the
+    station's answer to the policy query (its current epoch): the stale packet is refused,
+    the current one adopted, and the stale one arriving again later is refused too."""
+    from rhodec_mav.runtime.agent import Agent
+    from rhodec_mav.runtime.mission_key import PacketAuth
+    from rhodec_mav.runtime.transport import MemoryBus
+    from tests.runtime.test_mission_key import KEY, Still, settings
+
+    s = settings()
+    bus = MemoryBus()
+    station = bus.transport()
+    auth = PacketAuth(KEY, "a" * 16, 1)
+    stale, current = _signed_policy(s, auth, 2, rule=1), _signed_policy(s, auth, 4)
+    asked = []
+    station.queryable(s.keys.all_policies, lambda k, p: asked.append(k) or current)
+    agent = Agent(s, 2, bus.transport(), Still(2), out=None, key=KEY)
+    agent.start()
+    station.put(s.keys.policy(2), stale)  # the late copy, before anything else
+    assert agent._start_policy(timeout=5.0)
+    assert asked == [s.keys.policy(2)]  # asked at once, not after the first query interval
+    assert (agent.policy.epoch, agent.policy.start_step) == (4, 4 * s.c)
+    assert agent.pending == {}
+    station.put(s.keys.policy(2), stale)  # and again, later: still refused
+    agent._drain()
+    assert agent.policy.epoch == 4 and agent.pending == {}
+    assert agent.rejects.total == 0
+    agent.close()
+
+
+def test_a_fresh_agent_still_starts_on_the_put_when_no_query_answers():
+    """No answer to any query (the queryable unreachable, or every reply lost): the agent
+    starts with the newest epoch it received, after ``policy_queries`` tries, not a wait."""
+    from rhodec_mav.runtime.agent import Agent
+    from rhodec_mav.runtime.transport import MemoryBus
+    from tests.runtime.test_mission_key import Still, settings
+
+    s = settings()
+    bus = MemoryBus()
+    agent = Agent(s, 2, bus.transport(), Still(2), out=None)
+    tries = []
+    agent._query_policy = lambda: tries.append(1) and False  # type: ignore[method-assign]
+    agent.start()
+    bus.transport().put(s.keys.policy(2), _signed_policy(s, None, 0))
+    assert agent._start_policy(timeout=5.0)
+    assert agent.policy.epoch == 0 and len(tries) == agent.policy_queries == 3
+    agent.close()
+
+
+def test_the_ground_station_drops_a_pending_copy_once_a_newer_policy_went_out():
+    """PolicyPublisher: epoch 2's second copy is still pending when epoch 3's packet goes out
+    for the same agent: it is dropped; epoch 3's copies and another agent's go out."""
+    from rhodec_mav.runtime.redundancy import PolicyPublisher
+    from rhodec_mav.runtime.transport import MemoryBus
+    from tests.runtime.test_mission_key import settings
+
+    s = settings()
+    bus = MemoryBus()
+    got: list[tuple[str, bytes]] = []
+    bus.transport().subscribe(s.keys.all_policies, lambda k, p: got.append((k, p)))
+    pub = PolicyPublisher(bus.transport(), s)
+    assert pub.copies == 2
+    pub.interval = 0.2  # the copies are due 0.2 s after their first put
+    pub.put(2, b"epoch 2")
+    pub.put(1, b"epoch 2 of agent 1")
+    pub.put(2, b"epoch 3")
+    deadline = time.monotonic() + 10
+    while len(got) < 5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.05)
+    pub.close()
+    p1, p2 = s.keys.policy(1), s.keys.policy(2)
+    # the repeater runs the copies in due order: epoch 2's would have come before epoch 3's
+    assert got == [(p2, b"epoch 2"), (p1, b"epoch 2 of agent 1"), (p2, b"epoch 3"),
+                   (p1, b"epoch 2 of agent 1"), (p2, b"epoch 3")]
