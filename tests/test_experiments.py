@@ -181,13 +181,25 @@ def test_mean_episode_total_matches_the_exact_policy_value(model):
         assert abs(np.mean(totals) - exact) < 4 * se, (name, np.mean(totals), exact, se)
 
 
-def test_mean_of_one_period_episodes_matches_the_optimal_value(model):
+def test_mean_of_one_period_episodes_matches_the_optimal_value(model, monkeypatch):
     n = 600
     sol = solve(MAAStar(), model, 3)
+    # every episode plans its one period from b0: the same exact solve, so it is done once
+    # (the episodes then differ only in their world seeds, as before)
+    solved: list[np.ndarray] = []
+
+    def same_solve(planner, m, h, b0=None):
+        assert m is model and h == 3 and isinstance(planner, MAAStar)
+        assert np.array_equal(b0, model.b0)
+        solved.append(b0)
+        return sol
+
+    monkeypatch.setattr("rhodec_mav.planners.solve", same_solve)
     totals = [
         simulate_episode(model, PeriodicPlanner(MAAStar, 3, 3), seed=s, steps=3).total()
         for s in range(n)
     ]
+    assert len(solved) == n
     se = np.std(totals, ddof=1) / np.sqrt(n)
     assert abs(np.mean(totals) - sol.value) < 4 * se
     assert sol.value == pytest.approx(-7.159871, abs=1e-6)  # design.md §3 check value
