@@ -166,10 +166,36 @@ def _run(module: tuple[str, ...], args: tuple[str, ...], files: dict[str, str]
                           text=True, timeout=120, env=env, cwd=str(REPO), check=False)
 
 
+#: What the forked cases' warm interpreter imports once (tests/fork_runner.py).
+#: (not the programs' own entry modules: ``-m`` runs those fresh)
+PRELOAD = ("numpy", "pymavlink.mavutil", "rhodec_mav.mission", "rhodec_mav.runtime.agent",
+           "rhodec_mav.runtime.mavlink_backend", "sitl_mock.cli")
+
+
 def test_every_bad_input_is_one_line_and_exit_2(tmp_path):
+    """The first case of each program in a fresh interpreter (nothing else on stderr from
+    its start-up either), the others as forked children of a warm one (fork_runner.py: the
+    same process semantics, without importing numpy and the rest 50 times)."""
+    from tests.fork_runner import ForkServer
+
     files = _fixtures(tmp_path)
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        results = list(pool.map(lambda c: _run(c[1], c[2], files), CASES))
+    fresh = {CASES.index(next(c for c in CASES if c[1] == m)) for m in (GCS, AGENT, SITL)}
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    servers = [ForkServer(PRELOAD, cwd=REPO, env=env) for _ in range(2)]
+
+    def one(i: int) -> subprocess.CompletedProcess[str]:
+        _, module, args = CASES[i]
+        if i in fresh:
+            return _run(module, args, files)
+        argv = [a.format(**files) if a.startswith("{") else a for a in args]
+        return servers[i % 2].run(module[0], argv)
+
+    try:
+        with ThreadPoolExecutor(max_workers=4) as pool:
+            results = list(pool.map(one, range(len(CASES))))
+    finally:
+        for s in servers:
+            s.close()
     failures = []
     for (name, _, _), res in zip(CASES, results, strict=True):
         lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
