@@ -12,6 +12,8 @@ fit the test budget on two shared cores."""
 
 from __future__ import annotations
 
+import contextlib
+import subprocess
 from dataclasses import replace
 
 import numpy as np
@@ -20,6 +22,7 @@ import pytest
 import rhodec_mav.experiments.sectors as sectors
 from rhodec_mav.domains.sector_simulation import Report
 from rhodec_mav.mission import load_mission
+from rhodec_mav.runtime.processes import Processes
 from rhodec_mav.runtime.sector_payload import as_float32
 from rhodec_mav.runtime.sector_planning import mission_params, sector_for_yaw, yaw_from_direction
 from tests.conftest import REPO
@@ -45,18 +48,45 @@ def _float32_sense(orig):
     return sense
 
 
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """seed → (the running mission, the in-process experiment's episode): the three seeds'
+    missions run at once (each its own SITL, agents and station; they share nothing but the
+    machine — with step period 0 and 60 s timeouts the run does not depend on its speed),
+    the in-process episodes computed here meanwhile, the missions finished before the first
+    test checks its seed."""
+    H = load_mission(MISSION).horizon
+    procs = Processes()
+    try:
+        out = {seed: launch(procs, tmp_path_factory.mktemp(f"seed{seed}"), c=H, steps=STEPS,
+                            period=0.0, seed=seed, mission=MISSION, policy_timeout=60.0,
+                            history_timeout=30.0, step_timeout=30.0, timeout=300)
+               for seed in SEEDS}
+        params = replace(mission_params(load_mission(MISSION)), steps=STEPS)
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(sectors, "sense", _float32_sense(sectors.sense))
+            episodes = {seed: sectors.run_seed(params, seed, ("rho",), STEPS)["rho"]
+                        for seed in SEEDS}
+        for run in out.values():  # (a process still running fails its seed's test)
+            for p, limit in ((run.gcs, 300), *((a, 30) for a in run.agents)):
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    p.wait(limit)
+        yield {seed: (out[seed], episodes[seed]) for seed in SEEDS}
+    finally:
+        procs.stop_all()
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", SEEDS)
-def test_distributed_run_equals_the_in_process_experiment(procs, tmp_path, monkeypatch, seed):
+def test_distributed_run_equals_the_in_process_experiment(runs, seed):
     mission = MISSION
     H = load_mission(mission).horizon
     assert H == 3 and load_mission(mission).communication_period == H
-    run = launch(procs, tmp_path, c=H, steps=STEPS, period=0.0, seed=seed, mission=mission,
-                 policy_timeout=60.0, history_timeout=30.0, step_timeout=30.0, timeout=300)
+    run, ep = runs[seed]
     assert run.gcs is not None
-    assert run.gcs.wait(300) == 0, run.gcs_out()
+    assert run.gcs.wait(1) == 0, run.gcs_out()
     for a in run.agents:
-        assert a.wait(30) == 0
+        assert a.wait(1) == 0
     summary = run.summary()
     assert summary["policy_steps"] == STEPS  # every step on its epoch's planned policy
     periods = {r["period"]: r for r in run.records() if r["kind"] == "period"}
@@ -65,9 +95,6 @@ def test_distributed_run_equals_the_in_process_experiment(procs, tmp_path, monke
     n = len(fed)
     assert n >= STEPS - H  # every closed period (the last one's histories close the mission)
 
-    monkeypatch.setattr(sectors, "sense", _float32_sense(sectors.sense))
-    params = replace(mission_params(load_mission(mission)), steps=STEPS)
-    ep = sectors.run_seed(params, seed, ("rho",), STEPS)["rho"]
     assert summary["actions"] == ep.actions.tolist()
     assert [sorted(f) for f in fed] == [[i + 1 for i in (0, 1) if ep.fed[t, i]]
                                         for t in range(n)]
