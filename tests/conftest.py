@@ -68,3 +68,24 @@ def random_model(
         objective=objective,
         name="random",
     )
+
+
+# ---- the doc's Table II commands, started early in the background -------------------------
+
+
+def pytest_collection_modifyitems(session, config, items) -> None:
+    """When the session runs tests/test_reproduction_doc.py's command check, start its
+    commands now (niced background jobs: test_reproduction_doc.start_tables)."""
+    if any("test_reproduction_doc.py::test_doc_table_equals" in item.nodeid for item in items):
+        from tests.test_reproduction_doc import start_tables
+
+        start_tables()
+
+
+def pytest_unconfigure(config) -> None:
+    """End the background jobs still running (their PIDs), whatever ended the session."""
+    import sys
+
+    mod = sys.modules.get("tests.test_reproduction_doc")
+    if mod is not None:
+        mod.stop_tables()
