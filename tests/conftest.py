@@ -73,6 +73,7 @@ def random_model(
 # ---- the doc's Table II commands, started early in the background -------------------------
 
 
+@pytest.hookimpl(trylast=True)  # after -k / -m deselected what will not run
 def pytest_collection_modifyitems(session, config, items) -> None:
     """When the session runs tests/test_reproduction_doc.py's command check, start its
     commands now (niced background jobs: test_reproduction_doc.start_tables)."""
