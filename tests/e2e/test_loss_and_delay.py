@@ -78,11 +78,11 @@ def test_loss_settings_from_mission_and_command_line(tmp_path):
 
 def lossy_run(procs, tmp_path, loss: float, steps: int, delay_periods: float = 2.0):
     delay = delay_periods * PERIOD
-    z = ["--zenoh-loss", str(loss), "--zenoh-delay", str(delay), "--fault-seed", "5"]
+    z = ["--zenoh-loss", str(loss), "--zenoh-delay", str(delay), "--fault-seed", "6"]
     t0 = time.monotonic()
     run = launch(procs, tmp_path, c=3, steps=steps, period=PERIOD,
                  sitl_extra=["--loss", str(loss), "--delay", str(delay / 2), "--jitter",
-                             str(delay / 2), "--fault-seed", "5"],
+                             str(delay / 2), "--fault-seed", "6"],
                  agent_extra=z, gcs_extra=z, step_timeout=0.5, history_timeout=0.3,
                  policy_timeout=0.2)
     assert run.gcs is not None
