@@ -69,37 +69,53 @@ def intruder(procs, work: Path, packets: list[tuple[str, bytes]], *, connect: st
 # ---- point 1: restart is resumption ---------------------------------------------------------
 
 
-@pytest.mark.parametrize("outage", [1.0, 3.0, 10.0, pytest.param(30.0, marks=pytest.mark.slow)])
-def test_ground_station_restart_after_an_outage_loses_nothing(procs, tmp_path, outage):
+@pytest.mark.parametrize("outages", [(1.0, 3.0), pytest.param((10.0, 30.0),
+                                                                marks=pytest.mark.slow)],
+                         ids=["1s+3s", "10s+30s"])
+def test_ground_station_restart_after_an_outage_loses_nothing(procs, tmp_path, outages):
     """kill -9 at step ≥ 9, restarted ``outage`` seconds later on the same log: the agents
     re-attach (the restarted station's incarnation), re-send what it missed, and nothing is
-    closed silent — every step equals the world's."""
+    closed silent — every step equals the world's. The two outages of a pair are two
+    independent missions flown side by side (own SITL, ports, log), so the test waits out
+    the longer outage only."""
     c, period = 3, 0.1
-    # agents fly on without the station at about (c·period + policy_timeout) per period;
-    # the mission must outlast the outage, and the outage stay within 30 re-sendable periods
-    policy_timeout = 0.3 if outage < 30 else 1.0
-    per_step = (c * period + policy_timeout) / c
-    steps = 12 + int((outage + 5.0) / per_step) + 30  # (+5 s: the restart itself, loaded)
-    steps -= steps % c
-    run = launch(procs, tmp_path, c=c, steps=steps, period=period, step_timeout=0.5,
-                 history_timeout=0.5, policy_timeout=policy_timeout, timeout=150)
-    wait_until(lambda: closed_steps(run.log) >= 9, 40, "9 steps closed")
-    assert run.gcs is not None
-    os.kill(run.gcs.pid, signal.SIGKILL)
-    run.gcs.wait(5)
-    killed_at = closed_steps(run.log)
-    time.sleep(outage)
-    run.start_gcs()
-    finish(run, 120)
-    assert_recorded_as_the_world(run, steps, c, restarts=1)
-    recs = run.records()
-    restart = next(r for r in recs if r["kind"] == "restart")
-    assert restart["next_step"] == killed_at + 1 and restart["incarnation"] == 2
-    for i in (1, 2):
-        text = lines(tmp_path / f"agent{i}.out")
-        back = [j for j, x in enumerate(text) if "ground station incarnation 2" in x]
-        assert back, f"agent {i} never re-attached"
-        assert any(" policy:" in x for x in text[back[0]:]), f"agent {i}: no plan after"
+    runs = []
+    for outage in outages:
+        # agents fly on without the station at about (c·period + policy_timeout) per period;
+        # the mission must outlast the outage, and the outage stay within 30 re-sendable
+        # periods
+        policy_timeout = 0.3 if outage < 30 else 1.0
+        per_step = (c * period + policy_timeout) / c
+        steps = 12 + int((outage + 5.0) / per_step) + 30  # (+5 s: the restart itself, loaded)
+        steps -= steps % c
+        work = tmp_path / f"outage{outage:g}"
+        work.mkdir()
+        run = launch(procs, work, c=c, steps=steps, period=period, step_timeout=0.5,
+                     history_timeout=0.5, policy_timeout=policy_timeout, timeout=150)
+        runs.append((outage, run, steps, work))
+    killed_at = {}
+    for outage, run, _, _ in runs:
+        wait_until(lambda run=run: closed_steps(run.log) >= 9, 40, "9 steps closed")
+        assert run.gcs is not None
+        os.kill(run.gcs.pid, signal.SIGKILL)
+        run.gcs.wait(5)
+        killed_at[outage] = closed_steps(run.log)
+    down = time.monotonic()
+    for outage, run, _, _ in sorted(runs, key=lambda r: r[0]):
+        time.sleep(max(0.0, down + outage - time.monotonic()))
+        run.start_gcs()
+    for outage, run, steps, work in runs:
+        finish(run, 120)
+        assert_recorded_as_the_world(run, steps, c, restarts=1)
+        recs = run.records()
+        restart = next(r for r in recs if r["kind"] == "restart")
+        assert restart["next_step"] == killed_at[outage] + 1 and restart["incarnation"] == 2
+        for i in (1, 2):
+            text = lines(work / f"agent{i}.out")
+            back = [j for j, x in enumerate(text) if "ground station incarnation 2" in x]
+            assert back, f"outage {outage:g} s: agent {i} never re-attached"
+            assert any(" policy:" in x for x in text[back[0]:]), \
+                f"outage {outage:g} s: agent {i}: no plan after"
 
 
 # ---- point 2: plausibility, not just schema ---------------------------------------------------
