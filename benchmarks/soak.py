@@ -56,6 +56,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from rhodec_mav.mission import PLANNERS  # noqa: E402
 from rhodec_mav.runtime.processes import Processes  # noqa: E402
 from tests.runtime_harness import (  # noqa: E402
     MISSION,
@@ -370,7 +371,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--period-steps", "--c", dest="period_steps", type=int, default=1,
                    help="--load: communication period c in steps (1)")
     p.add_argument("--planner", default=None,
-                   choices=("maa_star", "auto", "jesp", "brute_force"),
+                   choices=PLANNERS,
                    help="--load: the mission's planner (default maa_star for h = 1, else auto)")
     p.add_argument("--solve-deadline", type=float, default=None,
                    help="--load: fixed solve deadline in s (default 0.8 × the step period)")

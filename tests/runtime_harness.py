@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -198,3 +199,20 @@ def agent_rules(work: Path, n_agents: int, steps: int, tag: str = "") -> dict[st
                     if len(rules.get(t, {})) == n_agents
                     and all(r == "policy" for r in rules[t].values()))
     return {"policy": on_policy, "fallback": steps - on_policy}
+
+
+def fly_in_process(gs: Any, agents: Sequence[Any], log: Any, timeout: float = 60.0,
+                   before_run: Callable[[], None] | None = None) -> Any:
+    """Run a started in-process ground station ``gs`` with ``agents`` as threads until the
+    mission ends (``gs.run(timeout)``), join them (10 s each), close ``log``; returns the
+    summary. ``before_run``: called once the agents' threads run, before the station's loop."""
+    threads = [threading.Thread(target=a.run, daemon=True) for a in agents]
+    for t in threads:
+        t.start()
+    if before_run is not None:
+        before_run()
+    summary = gs.run(timeout=timeout)
+    for t in threads:
+        t.join(10)
+    log.close()
+    return summary

@@ -54,7 +54,7 @@ LEVEL_CHUNK_FLOATS = 1 << 14
 TINY = float(np.finfo(float).tiny)
 
 
-def _xlogx(x: np.ndarray) -> np.ndarray:
+def xlogx(x: np.ndarray) -> np.ndarray:
     """x ln x elementwise for x ≥ 0 (0 at x = 0)."""
     out = np.maximum(x, TINY)
     np.log(out, out=out)
@@ -81,7 +81,7 @@ class SuccessorEntropy:
         A, S, Z = O.shape
         self.shape = (A, Z)
         self.shared_T = T[0] if bool(np.all(T == T[0:1])) else None
-        olo = _xlogx(O)
+        olo = xlogx(O)
         if self.shared_T is not None:
             # O_zf[s', z·|A| + a] (z-major: the z-sum is one product with ``sum_z``)
             self.O_zf = O.transpose(1, 2, 0).reshape(S, Z * A)
@@ -99,8 +99,8 @@ class SuccessorEntropy:
         """α·G(J_{a,z}) = α η(z|b,a) g(τ(b,a,z)) for ``beliefs[N, S]`` → ``[N, A, Z]``."""
         pi = np.einsum("ns,ast->ant", beliefs, self.T)  # [A, N, S']
         eta = np.matmul(pi, self.O)  # [A, N, Z]
-        jlogj = np.matmul(_xlogx(pi), self.O) + np.matmul(pi, self.OlogO)
-        return (self.scale * (_xlogx(eta) - jlogj)).transpose(1, 0, 2)
+        jlogj = np.matmul(xlogx(pi), self.O) + np.matmul(pi, self.OlogO)
+        return (self.scale * (xlogx(eta) - jlogj)).transpose(1, 0, 2)
 
     def terminal_future(self, beliefs: np.ndarray) -> np.ndarray:
         """W_0(b)[a] = −α Σ_z η(z|b,a) g(τ(b,a,z)) for ``beliefs[N, S]`` → ``[N, A]``.
@@ -110,8 +110,8 @@ class SuccessorEntropy:
         if self.shared_T is None:
             return -self.successor_costs(beliefs).sum(axis=-1)
         pi = beliefs @ self.shared_T  # [N, S']
-        eta_log = _xlogx(pi @ self.O_zf) @ self.sum_z  # Σ_z η ln η, [N, A]
-        jlogj = _xlogx(pi) @ self.o_sum + pi @ self.olo_sum
+        eta_log = xlogx(pi @ self.O_zf) @ self.sum_z  # Σ_z η ln η, [N, A]
+        jlogj = xlogx(pi) @ self.o_sum + pi @ self.olo_sum
         return -self.scale * (eta_log - jlogj)
 
 

@@ -26,6 +26,7 @@ import numpy as np
 
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.errors import DeadlineReached
+from rhodec_mav.planners.structured import TINY, xlogx
 from rhodec_mav.policy import (
     JointPolicy,
     evaluate_batch,
@@ -36,17 +37,6 @@ from rhodec_mav.policy import (
 
 #: Rows × |Z| per chunk of :class:`SuccessorCosts` (its temporaries; deadline checks between).
 COST_CHUNK_FLOATS = 1 << 16
-#: x ln x is evaluated as x·ln(max(x, TINY)) (0 at x = 0; one pass, no mask).
-TINY = float(np.finfo(float).tiny)
-
-
-def _xlogx(x: np.ndarray) -> np.ndarray:
-    out = np.maximum(x, TINY)
-    np.log(out, out=out)
-    out *= x
-    return out
-
-
 def observation_table(model: RhoDecPOMDP, a: int) -> np.ndarray:
     """O_a[s', z] of joint action ``a`` (from the factors of a factored model; |S|·|Z|)."""
     if model.factored:
@@ -84,7 +74,7 @@ class SuccessorCosts:
         got = self._tables.get(a)
         if got is None:
             O_a = observation_table(self.model, a)  # noqa: N806
-            got = (O_a, _xlogx(O_a))
+            got = (O_a, xlogx(O_a))
             self._tables[a] = got
         return got
 
@@ -119,7 +109,7 @@ class SuccessorCosts:
                 lg *= eta
                 g = np.matmul(ones, lg.reshape(n, k, Z))  # Σ_r η ln η, [n, Z]
                 pi3 = pi.reshape(n, k, S)
-                g -= np.matmul(ones, _xlogx(pi).reshape(n, k, S)) @ O_a
+                g -= np.matmul(ones, xlogx(pi).reshape(n, k, S)) @ O_a
                 g -= np.matmul(ones, pi3) @ olo
                 out[c : c + step] += g
         return self.scale * out

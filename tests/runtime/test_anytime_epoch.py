@@ -16,6 +16,7 @@ from rhodec_mav.runtime.epoch_planning import best_so_far, solve_epoch
 from rhodec_mav.runtime.providers import make_provider
 from rhodec_mav.runtime.settings import runtime_settings
 from tests.runtime.test_ground_station import MISSION
+from tests.runtime_harness import fly_in_process
 
 
 def settings_with_deadline(deadline):
@@ -63,7 +64,6 @@ def test_end_to_end_cut_solves_reach_the_agents_as_planned_policies(tmp_path):
     a planned policy — the ground station publishes the search's anytime answer (the better of
     its constant joint action and the last epoch's policy) with its bound, never the mission's
     fallback rule."""
-    import threading
 
     from rhodec_mav.runtime.agent import Agent
     from rhodec_mav.runtime.ground_station import GroundStation
@@ -82,13 +82,7 @@ def test_end_to_end_cut_solves_reach_the_agents_as_planned_policies(tmp_path):
     gs.start()
     agents = [Agent(s, i + 1, bus.transport(), WorldPayload(world, i), out=None)
               for i in range(2)]
-    threads = [threading.Thread(target=a.run, daemon=True) for a in agents]
-    for t in threads:
-        t.start()
-    summary = gs.run(timeout=60)
-    for t in threads:
-        t.join(10)
-    log.close()
+    summary = fly_in_process(gs, agents, log, 60)
     assert summary is not None and summary["steps"] == 12
     assert summary["policy_steps"] == 12
     records, problems = read_log(tmp_path / "log.jsonl")

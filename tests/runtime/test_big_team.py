@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import re
-import threading
 
 import numpy as np
 import pytest
@@ -24,6 +23,7 @@ from rhodec_mav.runtime.transport import MemoryBus
 from sitl_mock.world import World
 from tests.conftest import REPO
 from tests.runtime.test_ground_station import WorldPayload
+from tests.runtime_harness import fly_in_process
 
 
 def fleet(path, n: int = 8, locations: int = 8, h: int = 3, c: int = 3):  # noqa: ANN001, ANN201
@@ -69,13 +69,7 @@ def test_eight_mavs_on_eight_locations_plan_through_the_ground_station(tmp_path,
     gs.start()
     agents = [Agent(s, i + 1, bus.transport(), WorldPayload(world, i), out=None)
               for i in range(8)]
-    threads = [threading.Thread(target=a.run, daemon=True) for a in agents]
-    for t in threads:
-        t.start()
-    summary = gs.run(timeout=60)
-    for t in threads:
-        t.join(10)
-    log.close()
+    summary = fly_in_process(gs, agents, log, 60)
     assert summary is not None and lost
     records, problems = read_log(tmp_path / "log.jsonl")
     assert not problems

@@ -6,7 +6,6 @@ its replay."""
 from __future__ import annotations
 
 import json
-import threading
 import time
 
 import numpy as np
@@ -24,6 +23,7 @@ from rhodec_mav.runtime.settings import runtime_settings
 from rhodec_mav.runtime.transport import MemoryBus
 from sitl_mock.world import World
 from tests.conftest import REPO
+from tests.runtime_harness import fly_in_process
 
 MISSION = REPO / "missions" / "two_mav_tracking.toml"
 
@@ -69,15 +69,8 @@ def run(tmp_path, c=3, steps=51, drop=None, inject=None, history_timeout=0.3, wa
     gs.start()
     agents = [Agent(s, i + 1, bus.transport(), WorldPayload(world, i), out=None)
               for i in range(2)]
-    threads = [threading.Thread(target=a.run, daemon=True) for a in agents]
-    for t in threads:
-        t.start()
-    if inject is not None:
-        inject(spy, s)
-    summary = gs.run(timeout=30)
-    for t in threads:
-        t.join(10)
-    log.close()
+    summary = fly_in_process(gs, agents, log, 30,
+                             None if inject is None else lambda: inject(spy, s))
     return s, gs, agents, summary, statuses, spy
 
 

@@ -7,7 +7,6 @@ on the in-memory transport, the SITL world driven directly."""
 from __future__ import annotations
 
 import json
-import threading
 
 import numpy as np
 import pytest
@@ -30,6 +29,7 @@ from rhodec_mav.runtime.settings import runtime_settings
 from rhodec_mav.runtime.transport import MemoryBus
 from sitl_mock.world import World
 from tests.runtime.test_ground_station import MISSION, WorldPayload
+from tests.runtime_harness import fly_in_process
 
 
 def test_predicted_belief_is_the_period_belief_with_every_history_missing():
@@ -104,13 +104,7 @@ def _run(tmp_path, drop, steps=12, c=3, silence_queries=(2,), box=None):
     for a in agents:
         if a.id in silence_queries:  # no answer to its queries: it has only what is put
             a._query_policy = lambda: None  # type: ignore[method-assign]
-    threads = [threading.Thread(target=a.run, daemon=True) for a in agents]
-    for t in threads:
-        t.start()
-    summary = gs.run(timeout=60)
-    for t in threads:
-        t.join(10)
-    log.close()
+    summary = fly_in_process(gs, agents, log, 60)
     return s, world, summary, statuses
 
 
