@@ -36,12 +36,13 @@ names the file and the key.
 from __future__ import annotations
 
 import math
-import tomllib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from rhodec_mav.missions import resolve_mission  # (re-exported: its home loads no numpy)
 from rhodec_mav.model import ModelError, Objective, RhoDecPOMDP
+from rhodec_mav.planners.registry import HEURISTICS, PLANNERS, make_planner
 
 
 class MissionError(ValueError):
@@ -56,7 +57,6 @@ FALLBACKS = (
     "turn_taking_rc",
     "first_action",
 )
-PLANNERS = ("maa_star", "brute_force", "auto", "jesp", "policy_graph")
 
 _MISSION_KEYS: dict[str, type | tuple[type, ...]] = {
     "name": str,
@@ -238,46 +238,10 @@ class Mission:
         return _replace(self, objective=obj, model=self.model.replace(objective=obj))
 
 
-def make_planner(name: str, heuristic: str) -> object:
-    """A fresh planner of one of :data:`PLANNERS`: ``MAAStar`` (with ``heuristic``),
-    ``BruteForce``, ``JESP``, ``PolicyGraphSearch`` (policy graphs improved by sampled
-    backups, for teams past JESP's best responses) or ``AutoPlanner`` (the approximate
-    answer, then MAA* from it within the deadline)."""
-    from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar, PolicyGraphSearch
-
-    if name == "brute_force":
-        return BruteForce()
-    if name == "auto":
-        return AutoPlanner(heuristic=heuristic)
-    if name == "jesp":
-        return JESP()
-    if name == "policy_graph":
-        return PolicyGraphSearch()
-    return MAAStar(heuristic=heuristic)
-
-
 def _replace(m: Mission, **changes: object) -> Mission:
     import dataclasses
 
     return dataclasses.replace(m, **changes)  # type: ignore[arg-type]
-
-
-def resolve_mission(path: str | Path) -> Path:
-    """The mission file that ``path`` names: the path itself when it exists; else the
-    packaged mission (:mod:`rhodec_mav.missions`) when ``path`` is a bare name
-    (``two_mav_tracking`` or ``two_mav_tracking.toml``) or ``missions/NAME.toml`` (the
-    checkout's spelling, also valid after a wheel install); else ``path`` unchanged."""
-    from rhodec_mav.missions import packaged_mission
-
-    p = Path(path)
-    if p.exists():
-        return p
-    parts = p.parts
-    if len(parts) == 1 or (len(parts) == 2 and parts[0] == "missions"):
-        found = packaged_mission(parts[-1])
-        if found is not None:
-            return found
-    return p
 
 
 def load_mission(path: str | Path) -> Mission:
@@ -308,6 +272,8 @@ def load_mission(path: str | Path) -> Mission:
 
 
 def parse_mission(text: str, source: str = "<mission>", base: Path | None = None) -> Mission:
+    import tomllib
+
     base = base or Path.cwd()
     try:
         data = tomllib.loads(text)
@@ -407,12 +373,9 @@ def _from_data(data: dict[str, object], source: str, base: Path) -> Mission:
     if pname not in PLANNERS:
         raise MissionError(f"planner.name: expected one of {', '.join(PLANNERS)}, got {pname!r}")
     heuristic = str(planner.get("heuristic", "auto"))
-    from rhodec_mav.planners.bounds import BOUNDS
-
-    if heuristic not in BOUNDS and heuristic != "auto":
-        raise MissionError(
-            f"planner.heuristic: expected auto or one of {', '.join(BOUNDS)}, got {heuristic!r}"
-        )
+    if heuristic not in HEURISTICS and heuristic != "auto":
+        raise MissionError(f"planner.heuristic: expected auto or one of {', '.join(HEURISTICS)}, "
+                           f"got {heuristic!r}")
     model = DOMAIN_BUILDERS[str(kind)](params, base, "domain")
     model = model.replace(objective=objective)
     if fallback != "first_action":

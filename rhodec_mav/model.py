@@ -27,8 +27,6 @@ Objectives (design.md §2), with b_t the joint belief after joint history θ_t a
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -513,11 +511,10 @@ class RhoDecPOMDP:
 def model_hash(model: RhoDecPOMDP) -> str:
     """A stable fingerprint of the model's dynamics and rewards (hex SHA-256).
 
-    Hashes the agent sizes ``n_actions``, ``n_observations`` and the bytes of ``T``, ``O``
-    and ``R`` (float64, little-endian, C order), so two models built the same way on any
-    machine hash alike. The settings a command can override (``b0``, ``discount``, ``alpha``,
-    ``uncertainty``, ``objective``) and the names are not part of it: a policy file records
-    them beside the hash.
+    Hashes the agent sizes ``n_actions``, ``n_observations`` and the bytes of ``T``, ``O`` and
+    ``R`` (float64, little-endian, C order): two models built alike on any machine hash alike.
+    The settings a command can override (``b0``, ``discount``, ``alpha``, ``uncertainty``,
+    ``objective``) and the names are not part of it: a policy file records them beside it.
 
     A factored model hashes the bytes of the joint O it stands for (built one joint action
     at a time, never whole), so its hash is the joint model's; past ``MAX_JOINT_ENTRIES``
@@ -527,6 +524,8 @@ def model_hash(model: RhoDecPOMDP) -> str:
     cached = model.__dict__.get("_hash")
     if cached is not None:
         return str(cached)
+    import hashlib  # (on first use: start-up time, issue #18)
+    import json
     h = hashlib.sha256()
     h.update(json.dumps([list(model.n_actions), list(model.n_observations)]).encode())
     for key in ("T", "O", "R"):
@@ -545,6 +544,7 @@ def tensor_bytes(model: RhoDecPOMDP, key: str) -> Iterator[bytes]:
     so the stream is the dense tensor's; a factored O past ``MAX_JOINT_ENTRIES`` joint entries
     streams ``b"factored"`` and its factors instead.
     """
+    import json
     A, S, Z = model.n_joint_actions, model.n_states, model.n_joint_observations
     d = model.__dict__
     if key == "T" and model.T_sparse is not None and "T" not in d:

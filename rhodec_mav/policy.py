@@ -18,7 +18,6 @@ planner uses.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -167,6 +166,8 @@ class JointPolicy:
     def to_json(
         self, model: RhoDecPOMDP | None = None, planned_for: dict[str, object] | None = None
     ) -> str:
+        import json
+
         return json.dumps(self.to_dict(model, planned_for), separators=(",", ":"))
 
     @classmethod
@@ -276,6 +277,8 @@ def _reject_constant(name: str) -> None:
 
 def _load_json(text: str, source: str) -> object:
     """Strict JSON: NaN / Infinity and nesting deeper than the interpreter allows refused."""
+    import json
+
     try:
         return json.loads(text, parse_constant=_reject_constant)
     except json.JSONDecodeError as exc:

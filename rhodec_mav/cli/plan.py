@@ -15,39 +15,49 @@ note on stderr says so.
 from __future__ import annotations
 
 import argparse
-import json
-import logging
 import sys
-from dataclasses import dataclass
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from rhodec_mav.errors import bounded_int, finite_float
-from rhodec_mav.mission import PLANNERS, MissionError, load_mission, make_planner
-from rhodec_mav.model import RhoDecPOMDP, belief_from, model_hash
-from rhodec_mav.planners.base import PlannerError, Solution, solve
-from rhodec_mav.planners.bounds import BOUNDS as HEURISTICS
-from rhodec_mav.policy import planning_record, read_planning_record
+from rhodec_mav.planners.registry import HEURISTICS, PLANNERS, make_planner
 
-log = logging.getLogger(__name__)
+if TYPE_CHECKING:  # the rest is imported where it is used (start-up time, issue #18)
+    import logging
+
+    import numpy as np
+
+    from rhodec_mav.model import RhoDecPOMDP
+    from rhodec_mav.planners.base import Solution
 
 DEFAULT_DPOMDP_HORIZON = 3
 
 
-@dataclass
+def _log() -> logging.Logger:
+    import logging
+
+    return logging.getLogger(__name__)
+
+
 class Problem:
     """What a TARGET argument names: a model, a horizon and a planner choice."""
 
-    model: RhoDecPOMDP
-    horizon: int
-    planner_name: str
-    heuristic: str
-    source: str
+    def __init__(
+        self, model: RhoDecPOMDP, horizon: int, planner_name: str, heuristic: str, source: str
+    ) -> None:
+        self.model = model
+        self.horizon = horizon
+        self.planner_name = planner_name
+        self.heuristic = heuristic
+        self.source = source
+
+    def __repr__(self) -> str:
+        return (f"Problem(model={self.model!r}, horizon={self.horizon!r}, planner_name="
+                f"{self.planner_name!r}, heuristic={self.heuristic!r}, source={self.source!r})")
 
 
 def add_target_options(p: argparse.ArgumentParser) -> None:
-    from rhodec_mav.domains.benchmarks import benchmark_names
+    from rhodec_mav.domains.benchmark_index import benchmark_names
     from rhodec_mav.missions import mission_names
 
     p.add_argument(
@@ -109,33 +119,50 @@ def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
         what = f"{exc.what} (--lenient skips such entries)"
         raise DPOMDPError(exc.source, exc.line, what) from None
     for warning in parsed.warnings:
-        log.warning("%s: %s", path.name, warning)
+        _log().warning("%s: %s", path.name, warning)
     return parsed.to_model(name=path.stem)
+
+
+def target_kind(target: str) -> str:
+    """What TARGET names, without reading it: ``dpomdp`` (a .dpomdp file), ``mission`` (a
+    .toml file or a packaged mission), ``benchmark`` or ``unknown`` (:func:`load_target`)."""
+    from rhodec_mav.domains.benchmark_index import is_benchmark
+    from rhodec_mav.missions import resolve_mission
+
+    path = Path(target)
+    if path.suffix == ".dpomdp" and path.is_file():  # (the benchmarks are not loaded)
+        return "dpomdp"
+    if path.suffix == ".toml" or resolve_mission(path) != path:
+        return "mission"
+    if path.suffix == ".dpomdp":
+        return "dpomdp"
+    if not path.suffix and is_benchmark(target):
+        return "benchmark"
+    return "unknown"
 
 
 def load_target(target: str, lenient: bool = False) -> Problem:
     """The Problem a TARGET names (module docstring)."""
-    path = Path(target)
-    if path.suffix == ".dpomdp" and path.is_file():  # (the benchmarks are not loaded)
-        model = read_dpomdp_file(path, lenient)
+    kind = target_kind(target)
+    if kind == "dpomdp":
+        model = read_dpomdp_file(Path(target), lenient)
         return Problem(model, DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", target)
-    from rhodec_mav.domains.benchmarks import benchmark_model, benchmark_names, is_benchmark
-    from rhodec_mav.mission import resolve_mission
-    from rhodec_mav.missions import mission_names
+    if kind == "mission":
+        from rhodec_mav.mission import load_mission
 
-    path = Path(target)
-    resolved = resolve_mission(path)
-    if path.suffix == ".toml" or resolved != path:
-        mission = load_mission(resolved)
+        mission = load_mission(target)
         return Problem(
             mission.model, mission.horizon, mission.planner_name, mission.heuristic, target
         )
-    if path.suffix == ".dpomdp":
-        model = read_dpomdp_file(path, lenient)
-        return Problem(model, DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", target)
-    if not path.suffix and is_benchmark(target):
+    if kind == "benchmark":
+        from rhodec_mav.domains.benchmarks import benchmark_model
+
         model = benchmark_model(target)
         return Problem(model, DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", target)
+    from rhodec_mav.domains.benchmark_index import benchmark_names
+    from rhodec_mav.mission import MissionError
+    from rhodec_mav.missions import mission_names
+
     raise MissionError(
         f"{target}: expected a .toml mission file, a .dpomdp file, a packaged mission "
         f"({', '.join(mission_names())}) or a benchmark ({', '.join(benchmark_names())})"
@@ -143,6 +170,8 @@ def load_target(target: str, lenient: bool = False) -> Problem:
 
 
 def load_problem(args: argparse.Namespace) -> tuple[Problem, np.ndarray]:
+    import numpy as np
+
     prob = load_target(args.target, getattr(args, "lenient", False))
     changes: dict[str, object] = {}
     if args.discount is not None:
@@ -161,6 +190,11 @@ def load_problem(args: argparse.Namespace) -> tuple[Problem, np.ndarray]:
 
 
 def parse_belief(text: str | None, model: RhoDecPOMDP) -> np.ndarray:
+    import numpy as np
+
+    from rhodec_mav.model import belief_from
+    from rhodec_mav.planners.base import PlannerError
+
     if text is None:
         return model.b0
     if text.strip() == "uniform":
@@ -179,6 +213,11 @@ def parse_belief(text: str | None, model: RhoDecPOMDP) -> np.ndarray:
 
 def _named_belief(text: str, model: RhoDecPOMDP) -> np.ndarray:
     """``name=p,name=p,…`` → a belief (states not named get 0)."""
+    import numpy as np
+
+    from rhodec_mav.model import belief_from
+    from rhodec_mav.planners.base import PlannerError
+
     names = list(model.state_names or ())
     b = np.zeros(model.n_states)
     for item in (x.strip() for x in text.replace(";", ",").split(",")):
@@ -206,7 +245,13 @@ def state_listing(model: RhoDecPOMDP, limit: int = 32) -> str:
 
 
 def cmd_solve(args: argparse.Namespace) -> int:
+    from rhodec_mav.planners.threads import preset_blas_threads
+
+    if (args.planner or _default_planner(args.target)) == "maa_star":
+        preset_blas_threads(1)  # MAA*'s BLAS pool, set before numpy starts it (threads.py)
     prob, b0 = load_problem(args)
+    from rhodec_mav.planners.base import solve
+
     planner = make_planner(args.planner or prob.planner_name, args.heuristic or prob.heuristic)
     sol: Solution = solve(
         planner,
@@ -216,10 +261,16 @@ def cmd_solve(args: argparse.Namespace) -> int:
         deadline=args.deadline,
     )
     if args.policy_out:
+        from rhodec_mav.policy import planning_record
+
         record = planning_record(prob.model, prob.horizon, b0)
         text = sol.policy.to_json(prob.model, planned_for=record)
         _write_policy(Path(args.policy_out), text + "\n")
     if args.json:
+        import json
+
+        from rhodec_mav.model import model_hash
+
         out = sol.to_dict(prob.model)
         out["problem"] = prob.source
         out["model"] = prob.model.describe()
@@ -241,6 +292,12 @@ def cmd_solve(args: argparse.Namespace) -> int:
     return 0
 
 
+def _default_planner(target: str) -> str | None:
+    """The planner a TARGET asks for, when known without reading it (a mission's is in its
+    file: None)."""
+    return None if target_kind(target) == "mission" else "maa_star"
+
+
 def _write_policy(path: Path, text: str) -> None:
     """Write the policy file; an unwritable path is the user's mistake (one line, exit 2)."""
     from rhodec_mav.policy import PolicyError
@@ -253,6 +310,10 @@ def _write_policy(path: Path, text: str) -> None:
 
 def _check_finite(b0: np.ndarray, model: RhoDecPOMDP) -> None:
     """NaN or ±inf in the belief or the model's α, discount: refused (one line)."""
+    import numpy as np
+
+    from rhodec_mav.planners.base import PlannerError
+
     if not np.all(np.isfinite(b0)):
         raise PlannerError("--belief: NaN and infinity are not probabilities")
     for name in ("alpha", "discount"):
@@ -262,7 +323,12 @@ def _check_finite(b0: np.ndarray, model: RhoDecPOMDP) -> None:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from rhodec_mav.policy import evaluate_batch, simulate
+    import json
+
+    import numpy as np
+
+    from rhodec_mav.planners.base import PlannerError
+    from rhodec_mav.policy import evaluate_batch, read_planning_record, simulate
 
     prob, b0 = load_problem(args)
     from rhodec_mav.policy import read_policy_file
@@ -271,7 +337,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     policy, data = read_policy_file(path)
     record = read_planning_record(data, str(path))
     if record is None:
-        log.warning("%s records no planning settings (an older file): evaluated with the "
+        _log().warning("%s records no planning settings (an older file): evaluated with the "
                     "target's objective, alpha, g, discount and b0", path)
     else:
         prob.model, b0 = apply_planning_record(record, prob, args, b0, str(path))
@@ -311,6 +377,7 @@ def apply_planning_record(
     """The target's model with the policy file's settings (those no option overrides),
     and the belief to evaluate from. Raises PolicyError when the policy was planned for
     another model (its model hash differs)."""
+    from rhodec_mav.model import belief_from, model_hash
     from rhodec_mav.policy import PolicyError
 
     ours = model_hash(prob.model)
@@ -339,6 +406,7 @@ def _uncertainty_named(name: str, source: str) -> object:
     import re
 
     from rhodec_mav.model import uncertainty_by_name
+    from rhodec_mav.planners.base import PlannerError
     from rhodec_mav.policy import PolicyError
 
     m = re.fullmatch(r"entropy\(base=([0-9.e+-]+)\)", name)
@@ -352,6 +420,8 @@ def _uncertainty_named(name: str, source: str) -> object:
 
 def _json_safe(value: object) -> object:
     """``value`` with every NaN / ±inf float replaced by None (JSON has no NaN)."""
+    import numpy as np
+
     if isinstance(value, float | np.floating):
         return float(value) if np.isfinite(value) else None
     if isinstance(value, dict):

@@ -44,13 +44,13 @@ Problems (name: definition, source):
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from importlib import resources
 
 import numpy as np
 
+from rhodec_mav.domains.benchmark_index import benchmark_names, is_benchmark
+from rhodec_mav.domains.benchmark_index import canonical_name as _canonical
 from rhodec_mav.model import ModelError, RhoDecPOMDP
 
 __all__ = [
@@ -269,35 +269,6 @@ BENCHMARKS: dict[str, Callable[[], RhoDecPOMDP]] = {
     "2generals": two_generals,
     "prisoners": prisoners,
 }
-_ALIASES = {
-    "tiger": "dectiger",
-    "dec-tiger": "dectiger",
-    "broadcast": "broadcastChannel",
-    "broadcast-channel": "broadcastChannel",
-    "meeting": "GridSmall",
-    "grid": "GridSmall",
-    "twogenerals": "2generals",
-    "two-generals": "2generals",
-    "recycling-robots": "recycling",
-}
-
-
-def benchmark_names() -> tuple[str, ...]:
-    """The benchmark names, in the order of :data:`BENCHMARKS`."""
-    return tuple(BENCHMARKS)
-
-
-def _canonical(name: str) -> str | None:
-    key = name.strip().lower()
-    for n in BENCHMARKS:
-        if n.lower() == key:
-            return n
-    return _ALIASES.get(key)
-
-
-def is_benchmark(name: str) -> bool:
-    """Whether ``name`` (case-insensitive, or an alias such as ``tiger``) is a benchmark."""
-    return _canonical(name) is not None
 
 
 def benchmark_model(name: str, **changes: object) -> RhoDecPOMDP:
@@ -335,6 +306,9 @@ class BenchmarkValue:
 
 def benchmark_values() -> tuple[BenchmarkValue, ...]:
     """Rows of ``benchmark_values.tsv`` (package data): problem, discount, horizon, value."""
+    import csv
+    from importlib import resources
+
     text = resources.files("rhodec_mav.domains").joinpath("benchmark_values.tsv").read_text(
         encoding="utf-8"
     )

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-__all__ = ["DEFAULT_MISSION", "MISSIONS_DIR", "mission_names", "packaged_mission"]
+__all__ = [
+    "DEFAULT_MISSION", "MISSIONS_DIR", "mission_names", "packaged_mission", "resolve_mission",
+]
 
 #: The directory holding the packaged ``*.toml`` missions.
 MISSIONS_DIR = Path(__file__).resolve().parent
@@ -26,6 +28,22 @@ def packaged_mission(name: str) -> Path | None:
     stem = name[: -len(".toml")] if name.endswith(".toml") else name
     path = MISSIONS_DIR / f"{stem}.toml"
     return path if stem and "/" not in stem and path.is_file() else None
+
+
+def resolve_mission(path: str | Path) -> Path:
+    """The mission file that ``path`` names: the path itself when it exists; else the
+    packaged mission when ``path`` is a bare name (``two_mav_tracking`` or
+    ``two_mav_tracking.toml``) or ``missions/NAME.toml`` (the checkout's spelling, also valid
+    after a wheel install); else ``path`` unchanged (re-exported by :mod:`rhodec_mav.mission`)."""
+    p = Path(path)
+    if p.exists():
+        return p
+    parts = p.parts
+    if len(parts) == 1 or (len(parts) == 2 and parts[0] == "missions"):
+        found = packaged_mission(parts[-1])
+        if found is not None:
+            return found
+    return p
 
 
 #: The paper's mission, the default of ``demo`` and the experiments.
