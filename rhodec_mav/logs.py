@@ -21,70 +21,41 @@ Formats:
 The live per-step view of ``rhodec-gcs run`` / ``demo`` is not logging: it stays on stdout.
 A record with ``extra={"view": True}`` (the ground station's view lines, logged as well) goes
 to the log file only.
+
+Start-up (issue #18): importing this module loads no :mod:`logging` (the formatters are in
+:mod:`rhodec_mav.log_formats`). ``rhodec-gcs`` calls :func:`setup_from_args` with
+``defer=True``: in a process that has not imported :mod:`logging` and logs to no file, the
+setup then happens when :mod:`logging` is first imported (right after its import, before
+anything can log) or when a Python warning is first shown, whichever comes first — the
+records and warnings come out exactly as with the setup done at once, and a command that
+never logs (``solve`` of a benchmark) never loads :mod:`logging` at all.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
-import logging
 import sys
-import time
-from pathlib import Path
-from typing import Any, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
+
+if TYPE_CHECKING:
+    import argparse
+    import logging
+    from pathlib import Path
 
 #: The --log-level choices.
 LEVELS = ("debug", "info", "warning", "error")
 #: The --log-format choices.
 FORMATS = ("text", "json")
 
-#: LogRecord attributes that are not structured fields.
-_STANDARD = frozenset(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {
-    "message", "asctime", "taskName", "view"}
-
 #: Handlers installed by :func:`setup_logging` (removed by the next call).
-_OURS: list[logging.Handler] = []
-
-
-def _iso(created: float) -> str:
-    t = time.gmtime(created)
-    return time.strftime("%Y-%m-%dT%H:%M:%S", t) + f".{int(created * 1000) % 1000:03d}Z"
-
-
-class TextFormatter(logging.Formatter):
-    """``TIME LEVEL logger: message`` (UTC, ISO 8601, milliseconds)."""
-
-    def format(self, record: logging.LogRecord) -> str:
-        line = f"{_iso(record.created)} {record.levelname} {record.name}: {record.getMessage()}"
-        if record.exc_info:
-            line += "\n" + self.formatException(record.exc_info)
-        return line
-
-
-class JsonFormatter(logging.Formatter):
-    """One JSON object per record: time, level, logger, message and the structured fields
-    passed in ``extra`` (values that are not JSON become their ``str``)."""
-
-    def format(self, record: logging.LogRecord) -> str:
-        d: dict[str, Any] = {"time": _iso(record.created), "level": record.levelname,
-                             "logger": record.name, "message": record.getMessage()}
-        for k, v in vars(record).items():
-            if k not in _STANDARD and not k.startswith("_"):
-                d[k] = v
-        if record.exc_info:
-            d["exc"] = self.formatException(record.exc_info)
-        return json.dumps(d, default=str, ensure_ascii=False)
-
-
-class _NotView(logging.Filter):
-    def filter(self, record: logging.LogRecord) -> bool:
-        return not getattr(record, "view", False)
+_OURS: list[Any] = []
 
 
 def make_formatter(fmt: str) -> logging.Formatter:
     """The formatter of ``fmt`` ("text" or "json")."""
     if fmt not in FORMATS:
         raise ValueError(f"log format {fmt!r} is not one of {', '.join(FORMATS)}")
+    from rhodec_mav.log_formats import JsonFormatter, TextFormatter
+
     return JsonFormatter() if fmt == "json" else TextFormatter()
 
 
@@ -99,13 +70,20 @@ def setup_logging(level: str = "info", fmt: str = "text", file: str | Path | Non
     file: also append the records to this file (its directory is created); None: stderr only.
     stream: the console stream (default ``sys.stderr`` at the time of the call).
 
-    A second call replaces the handlers of the first (tests call the entry points repeatedly).
+    A second call replaces the handlers of the first (tests call the entry points repeatedly),
+    and a setup still deferred by :func:`setup_from_args` is dropped.
     Raises ``ValueError`` for an unknown level or format and ``OSError`` when the file cannot be
     opened.
     """
+    _cancel_deferred()
     if level not in LEVELS:
         raise ValueError(f"log level {level!r} is not one of {', '.join(LEVELS)}")
     formatter = make_formatter(fmt)
+    import logging
+    from pathlib import Path
+
+    from rhodec_mav.log_formats import NotView
+
     root = logging.getLogger()
     for h in _OURS:
         root.removeHandler(h)
@@ -113,7 +91,7 @@ def setup_logging(level: str = "info", fmt: str = "text", file: str | Path | Non
     _OURS.clear()
     console = logging.StreamHandler(stream if stream is not None else sys.stderr)
     console.setFormatter(formatter)
-    console.addFilter(_NotView())
+    console.addFilter(NotView())
     handlers: list[logging.Handler] = [console]
     if file is not None:
         path = Path(file)
@@ -143,10 +121,111 @@ def add_log_options(p: argparse.ArgumentParser, file_option: bool = True) -> Non
                        help="also append the log records to FILE")
 
 
-def setup_from_args(args: argparse.Namespace, default_file: str | Path | None = None
-                    ) -> logging.Logger:
+def setup_from_args(args: argparse.Namespace, default_file: str | Path | None = None,
+                    *, defer: bool = False) -> logging.Logger | None:
     """:func:`setup_logging` from the options of :func:`add_log_options` (``--log-file``, else
-    ``default_file``)."""
+    ``default_file``).
+
+    With ``defer``, no file and :mod:`logging` not imported yet, the setup waits for the first
+    import of :mod:`logging` or the first warning shown (module docstring) and None is
+    returned.
+    """
     file = getattr(args, "log_file", None) or default_file
-    return setup_logging(getattr(args, "log_level", "info"), getattr(args, "log_format", "text"),
-                         file)
+    level, fmt = getattr(args, "log_level", "info"), getattr(args, "log_format", "text")
+    if defer and file is None and "logging" not in sys.modules:
+        if level not in LEVELS:  # the errors of setup_logging, at once
+            raise ValueError(f"log level {level!r} is not one of {', '.join(LEVELS)}")
+        if fmt not in FORMATS:
+            raise ValueError(f"log format {fmt!r} is not one of {', '.join(FORMATS)}")
+        _defer(level, fmt)
+        return None
+    return setup_logging(level, fmt, file)
+
+
+# ---- the deferred setup ------------------------------------------------------------------------
+
+#: (level, format) of the setup waiting for logging's first import; None: none waits.
+_DEFERRED: tuple[str, str] | None = None
+#: warnings.showwarning as it was when the setup was deferred.
+_SHOWWARNING: Any = None
+
+
+class _SetUpOnImport:
+    """A ``sys.meta_path`` finder that runs the deferred setup right after :mod:`logging`'s
+    first import (its spec is the next finders'; only its loader's ``exec_module`` is
+    wrapped)."""
+
+    def find_spec(self, name: str, path: object = None, target: object = None) -> Any:
+        if name != "logging" or _DEFERRED is None:
+            return None
+        _remove_finder()
+        import importlib.util
+
+        spec = importlib.util.find_spec(name)
+        loader = spec.loader if spec is not None else None
+        if loader is None or not hasattr(loader, "exec_module"):
+            _run_deferred()  # (no loader to wrap: set up now; logging is imported meanwhile)
+            return spec
+        exec_module = loader.exec_module
+
+        def exec_then_set_up(module: object) -> None:
+            exec_module(module)
+            _run_deferred()
+
+        loader.exec_module = exec_then_set_up  # type: ignore[method-assign]
+        return spec
+
+
+_FINDER = _SetUpOnImport()
+
+
+def _showwarning_deferred(message: Any, category: Any, filename: str, lineno: int,
+                          file: Any = None, line: str | None = None) -> None:
+    """warnings.showwarning while the setup waits: set up (import logging), then show the
+    warning as the setup's ``captureWarnings`` does."""
+    import logging  # (runs the deferred setup, which restores the original showwarning)
+
+    show = getattr(logging, "_showwarning", None) or _SHOWWARNING
+    show(message, category, filename, lineno, file, line)
+
+
+def _defer(level: str, fmt: str) -> None:
+    global _DEFERRED, _SHOWWARNING
+    import warnings
+
+    _DEFERRED = (level, fmt)
+    if warnings.showwarning is not _showwarning_deferred:
+        _SHOWWARNING = warnings.showwarning
+        warnings.showwarning = _showwarning_deferred
+    if _FINDER not in sys.meta_path:
+        sys.meta_path.insert(0, _FINDER)
+
+
+def _remove_finder() -> None:
+    while _FINDER in sys.meta_path:
+        sys.meta_path.remove(_FINDER)
+
+
+def _cancel_deferred() -> None:
+    """Drop a deferred setup: the finder, and warnings.showwarning back as it was."""
+    global _DEFERRED
+    _DEFERRED = None
+    _remove_finder()
+    import warnings
+
+    if warnings.showwarning is _showwarning_deferred:
+        warnings.showwarning = _SHOWWARNING
+
+
+def _run_deferred() -> None:
+    if _DEFERRED is not None:
+        level, fmt = _DEFERRED
+        setup_logging(level, fmt)  # (cancels the deferral first)
+
+
+def __getattr__(name: str) -> Any:  # the formatters' old home (rhodec_mav.log_formats)
+    if name in ("TextFormatter", "JsonFormatter"):
+        from rhodec_mav import log_formats
+
+        return getattr(log_formats, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -134,7 +134,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rhodec_mav.logs import setup_from_args
 
     try:
-        setup_from_args(args)  # 'run' adds its file next to the mission log (cli/run.py)
+        # (deferred until something imports logging, e.g. solve never does; 'run' adds its
+        # file next to the mission log, cli/run.py)
+        setup_from_args(args, defer=True)
         return int(args.func(args) or 0)
     except user_errors() as exc:
         msg = str(exc)
