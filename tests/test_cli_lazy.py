@@ -80,6 +80,8 @@ NOT_FOR_A_BENCHMARK = (
     "rhodec_mav.planners.policy_graph",
     "rhodec_mav.planners.brute_force",
     "rhodec_mav.graph_mc",
+    "shutil",  # argparse's help width (cli/main.help_width)
+    "rhodec_mav.domains.published_values",  # the benchmark value table
 )
 #: ... and ``solve --help`` not these either (its choices come from light modules).
 NOT_FOR_HELP = (
@@ -208,3 +210,17 @@ def test_solve_presets_the_blas_pool_before_numpy_starts_it() -> None:
     env = dict(_child_env(), OMP_NUM_THREADS="2")
     with_variable = _run_child(BLAS_CHILD.format(before=""), env).split()
     assert with_variable[:2] == ["False", "None"] and with_variable[-1] == "False"
+
+
+@pytest.mark.parametrize("columns", [None, "60", "0", "-3", "wide"])
+def test_help_width_is_argparses_default(monkeypatch, columns) -> None:
+    """cli/main.help_width (argparse's default width without importing shutil)."""
+    import shutil
+
+    from rhodec_mav.cli.main import help_width
+
+    if columns is None:
+        monkeypatch.delenv("COLUMNS", raising=False)
+    else:
+        monkeypatch.setenv("COLUMNS", columns)
+    assert help_width() == shutil.get_terminal_size().columns - 2

@@ -77,6 +77,42 @@ def _add_log_options(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
         add_log_options(command)
 
 
+def help_width() -> int:
+    """argparse's default help width, ``shutil.get_terminal_size().columns - 2`` (``COLUMNS``
+    when a positive integer, else the terminal of ``sys.__stdout__``, else 80), without
+    importing :mod:`shutil` (and its compression modules: ~3 ms of start-up)."""
+    import os
+
+    try:
+        columns = int(os.environ["COLUMNS"])
+    except (KeyError, ValueError):
+        columns = 0
+    if columns <= 0:
+        try:
+            columns = os.get_terminal_size(sys.__stdout__.fileno()).columns or 80  # type: ignore[union-attr]
+        except (AttributeError, ValueError, OSError):
+            columns = 80
+    return columns - 2
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's formatter, its default width from :func:`help_width`."""
+
+    def __init__(self, prog: str, indent_increment: int = 2, max_help_position: int = 24,
+                 width: int | None = None, **kwargs: object) -> None:
+        width = help_width() if width is None else width
+        super().__init__(prog, indent_increment, max_help_position, width, **kwargs)  # type: ignore[arg-type]
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse's parser with :class:`HelpFormatter` by default; its subcommands' parsers are
+    of this class too (``add_subparsers`` makes them of the parent's class)."""
+
+    def __init__(self, *args: object, formatter_class: type = HelpFormatter,
+                 **kwargs: object) -> None:
+        super().__init__(*args, formatter_class=formatter_class, **kwargs)  # type: ignore[arg-type, misc]
+
+
 _VERSION_HELP = "show program's version number and exit"
 
 
@@ -94,7 +130,7 @@ class _VersionAction(argparse.Action):
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The parser; with ``argv`` only the chosen subcommand's module is imported (the
     others get a placeholder with their help line), without it every module is."""
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="rhodec-gcs",
         description=(
             "Ground station of rhodec-mav: plan optimal rhoDec-POMDP policies for a team of "

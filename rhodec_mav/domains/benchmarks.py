@@ -45,13 +45,16 @@ Problems (name: definition, source):
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rhodec_mav.domains.benchmark_index import benchmark_names, is_benchmark
 from rhodec_mav.domains.benchmark_index import canonical_name as _canonical
 from rhodec_mav.model import ModelError, RhoDecPOMDP
+
+if TYPE_CHECKING:  # (at run time from __getattr__ below, on first use)
+    from rhodec_mav.domains.published_values import BenchmarkValue, benchmark_values
 
 __all__ = [
     "BENCHMARKS",
@@ -294,26 +297,11 @@ def benchmark_model(name: str, **changes: object) -> RhoDecPOMDP:
     return model.replace(**changes) if changes else model
 
 
-@dataclass(frozen=True)
-class BenchmarkValue:
-    """A published optimal value V*(b0) of ``problem`` at ``horizon`` with ``discount``."""
+def __getattr__(name: str) -> object:
+    """``BenchmarkValue`` and ``benchmark_values`` are :mod:`~rhodec_mav.domains.published_values`'s
+    (not loaded to solve a benchmark: start-up time, issue #18)."""
+    if name in ("BenchmarkValue", "benchmark_values"):
+        from rhodec_mav.domains import published_values
 
-    problem: str
-    discount: float
-    horizon: int
-    value: float
-
-
-def benchmark_values() -> tuple[BenchmarkValue, ...]:
-    """Rows of ``benchmark_values.tsv`` (package data): problem, discount, horizon, value."""
-    import csv
-    from importlib import resources
-
-    text = resources.files("rhodec_mav.domains").joinpath("benchmark_values.tsv").read_text(
-        encoding="utf-8"
-    )
-    lines = [line for line in text.splitlines() if line.strip() and not line.startswith("#")]
-    return tuple(
-        BenchmarkValue(r["problem"], float(r["discount"]), int(r["horizon"]), float(r["value"]))
-        for r in csv.DictReader(lines, delimiter="\t")
-    )
+        return getattr(published_values, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
