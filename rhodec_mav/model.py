@@ -516,17 +516,18 @@ def model_hash(model: RhoDecPOMDP) -> str:
     The settings a command can override (``b0``, ``discount``, ``alpha``, ``uncertainty``,
     ``objective``) and the names are not part of it: a policy file records them beside it.
 
-    A factored model hashes the bytes of the joint O it stands for (built one joint action
-    at a time, never whole), so its hash is the joint model's; past ``MAX_JOINT_ENTRIES``
-    joint entries it hashes its factors instead (a different, equally stable, fingerprint).
-    A model made from a joint one by :func:`factor_observations` keeps the joint one's hash.
+    A factored model hashes the joint O it stands for (one joint action at a time, never
+    whole): its hash is the joint model's; past ``MAX_JOINT_ENTRIES`` joint entries, its
+    factors (another stable fingerprint). :func:`factor_observations` keeps the hash.
     """
     cached = model.__dict__.get("_hash")
     if cached is not None:
         return str(cached)
-    import hashlib  # (on first use: start-up time, issue #18)
-    import json
-    h = hashlib.sha256()
+    import json  # (on first use; no OpenSSL for a small model: start-up time, issue #18)
+
+    from rhodec_mav.digest import sha256
+    A, S, Z = model.n_joint_actions, model.n_states, model.n_joint_observations
+    h = sha256(8 * A * S * (S + Z + 1))  # the bytes of T, O and R
     h.update(json.dumps([list(model.n_actions), list(model.n_observations)]).encode())
     for key in ("T", "O", "R"):
         for chunk in tensor_bytes(model, key):
@@ -582,12 +583,11 @@ def factor_observations(
     """The model with its observations stored per agent if its joint O factors (to ``tol``
     in every entry, :func:`~rhodec_mav.factored.factor_joint`), else the model itself.
 
-    The factored model keeps the joint model's :func:`model_hash`. With ``keep_joint``
-    (default) it also keeps the joint O it was given as its ``model.O`` (so whatever reads
-    ``O`` sees the very same numbers, bit for bit — the product of the factors may differ
-    from them in the last bits); the hot paths use the factors either way, and the kernel
-    TO is not built. ``keep_joint=False`` drops it (``model.O`` is then the product). One
-    agent, or a model already factored, is returned unchanged.
+    The factored model keeps the joint model's :func:`model_hash`. With ``keep_joint`` (default)
+    it also keeps the joint O it was given as its ``model.O`` (read as given, bit for bit; the
+    product of the factors may differ in the last bits); the hot paths use the factors either
+    way, and the kernel TO is not built. ``keep_joint=False`` drops it (``model.O`` is then the
+    product). One agent, or a model already factored, is returned unchanged.
     """
     if model.factored or model.n_agents < 2:
         return model

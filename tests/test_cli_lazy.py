@@ -111,6 +111,7 @@ def test_solve_imports_no_runtime_and_no_heavy_extra(argv: list[str]) -> None:
         assert "rhodec_mav.cli.plan" not in mods
     if "--json" in argv:
         assert json.loads(out)["value"] == pytest.approx(-4.0)
+        assert "hashlib" not in mods and "_hashlib" not in mods  # a small model: rhodec_mav.digest
     if argv[0] == "solve" and "--help" in argv:
         assert "dectiger" in out and "policy_graph" in out and "hybrid" in out
         assert [m for m in NOT_FOR_A_BENCHMARK + NOT_FOR_HELP if m in mods] == []
@@ -224,3 +225,23 @@ def test_help_width_is_argparses_default(monkeypatch, columns) -> None:
     else:
         monkeypatch.setenv("COLUMNS", columns)
     assert help_width() == shutil.get_terminal_size().columns - 2
+
+
+def test_model_hash_digest_is_hashlibs_whichever_implementation() -> None:
+    import hashlib
+
+    from rhodec_mav import digest
+    from rhodec_mav.domains.benchmarks import benchmark_model
+    from rhodec_mav.model import model_hash, tensor_bytes
+
+    for size in (0, 1000, digest.SMALL_BYTES, digest.SMALL_BYTES + 1, 1 << 20):
+        data = bytes(range(256)) * (size // 256) + b"x" * (size % 256)
+        h = digest.sha256(size)
+        h.update(data)
+        assert h.hexdigest() == hashlib.sha256(data).hexdigest()
+    model = benchmark_model("GridSmall")
+    h = hashlib.sha256(json.dumps([list(model.n_actions), list(model.n_observations)]).encode())
+    for key in ("T", "O", "R"):
+        for chunk in tensor_bytes(model, key):
+            h.update(chunk)
+    assert model_hash(model) == h.hexdigest()

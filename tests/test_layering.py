@@ -32,6 +32,7 @@ LAYERS = {
     "rhodec_mav.extras": 0,  # the optional-dependency guard, imports nothing of the package
     "rhodec_mav.logs": 0,  # logging setup (stdlib only), used by every entry point
     "rhodec_mav.log_formats": 0,  # the formatters of rhodec_mav.logs (stdlib only)
+    "rhodec_mav.digest": 0,  # SHA-256 objects of model_hash (stdlib only)
     "rhodec_mav.missions": 0,  # package data (the mission files) and their lookup
     "rhodec_mav.model": 0,
     "rhodec_mav.factored": 0,  # per-agent observation factors (arrays only, below model)
