@@ -22,11 +22,15 @@ import math
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rhodec_mav.belief import successor_mass
-from rhodec_mav.model import Objective, RhoDecPOMDP, model_hash
+from rhodec_mav.model import RhoDecPOMDP, model_hash
+
+if TYPE_CHECKING:  # (at run time from __getattr__ below, on first use)
+    from rhodec_mav.evaluation import Evaluation, SampledEpisode
 
 POLICY_SCHEMA_VERSION = 1
 
@@ -364,16 +368,6 @@ def open_loop_policy(model: RhoDecPOMDP, plan: Sequence[Sequence[int]]) -> Joint
 # ---- exact evaluation ----------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Evaluation:
-    """V(π) and its parts: ``value = reward − alpha·uncertainty`` (discounted as in the model)."""
-
-    value: float
-    reward: float
-    uncertainty: float
-    objective: Objective
-
-
 def _stage_rules(policies: Sequence[JointPolicy], t: int) -> list[np.ndarray]:
     """Per agent: [P, |Z_i|^t] action arrays of stage t over a batch of joint policies."""
     n = policies[0].n_agents
@@ -434,6 +428,8 @@ def evaluate_batch(
     model: RhoDecPOMDP, policies: Sequence[JointPolicy], b0: np.ndarray | None = None
 ) -> list[Evaluation]:
     """Exact V(π) for each joint policy (same horizon), forward enumeration, vectorised."""
+    from rhodec_mav.evaluation import Evaluation
+
     if not policies:
         return []
     h = policies[0].horizon
@@ -473,17 +469,6 @@ def evaluate(model: RhoDecPOMDP, policy: JointPolicy, b0: np.ndarray | None = No
 # ---- Monte-Carlo simulation ----------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class SampledEpisode:
-    """One sampled run: ``states[t]`` (t = 0..h), ``actions[t]``, ``observations[t]`` (t = 1..h
-    stored at index t−1) and the realised return Σ_t γ^t ρ-terms with the true joint belief."""
-
-    states: tuple[int, ...]
-    actions: tuple[tuple[int, ...], ...]
-    observations: tuple[tuple[int, ...], ...]
-    total: float
-
-
 def simulate(
     model: RhoDecPOMDP,
     policy: JointPolicy,
@@ -505,6 +490,7 @@ def simulate_episodes(
     b0: np.ndarray | None = None,
 ) -> Iterator[SampledEpisode]:
     from rhodec_mav import sampling  # local import: sampling depends on model only
+    from rhodec_mav.evaluation import SampledEpisode
 
     policy.check_fits(model)
     b_init = model.b0 if b0 is None else np.asarray(b0, dtype=float)
@@ -543,3 +529,13 @@ def count_local_policies(n_actions: int, n_observations: int, horizon: int) -> i
     """|A_i|^((|Z_i|^h − 1)/(|Z_i| − 1)): number of deterministic local policies."""
     nodes = sum(n_observations**t for t in range(horizon))
     return n_actions**nodes
+
+
+def __getattr__(name: str) -> object:
+    """``Evaluation`` and ``SampledEpisode`` are :mod:`rhodec_mav.evaluation`'s (made on first
+    use: a dataclass costs ~1 ms to create, and a solve needs neither; issue #18)."""
+    if name in ("Evaluation", "SampledEpisode"):
+        from rhodec_mav import evaluation
+
+        return getattr(evaluation, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -82,6 +82,7 @@ NOT_FOR_A_BENCHMARK = (
     "rhodec_mav.graph_mc",
     "shutil",  # argparse's help width (cli/main.help_width)
     "rhodec_mav.domains.published_values",  # the benchmark value table
+    "rhodec_mav.evaluation",  # evaluate_batch's and simulate_episodes' result classes
 )
 #: ... and ``solve --help`` not these either (its choices come from light modules).
 NOT_FOR_HELP = (

@@ -42,6 +42,7 @@ LAYERS = {
     "rhodec_mav.belief": 1,
     "rhodec_mav.returns": 1,
     "rhodec_mav.policy": 2,
+    "rhodec_mav.evaluation": 2,  # evaluate_batch's and simulate_episodes' results (policy's)
     "rhodec_mav.graph_mc": 2,  # policy graphs and their batched Monte Carlo (uses policy)
     "rhodec_mav.planners": 3,
     "rhodec_mav.domains": 4,
