@@ -129,7 +129,9 @@ class _VersionAction(argparse.Action):
 
 def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
     """The parser; with ``argv`` only the chosen subcommand's module is imported (the
-    others get a placeholder with their help line), without it every module is."""
+    others get a placeholder with their help line, which only the top-level ``--help`` and
+    its errors show: none when ``argv`` starts with the command), without it every module
+    is."""
     parser = ArgumentParser(
         prog="rhodec-gcs",
         description=(
@@ -148,6 +150,10 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
         one_line_error(parser)
         return parser
     chosen = _chosen_command(argv)
+    if chosen is not None and argv[0] == chosen and _register(sub, COMMANDS[chosen][0]):
+        _add_log_options(sub)  # (the subparser takes every word after the command)
+        one_line_error(parser)
+        return parser
     registered: set[str] = set()
     for command, (module_name, help_line) in COMMANDS.items():
         if command in registered:
