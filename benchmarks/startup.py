@@ -1,11 +1,13 @@
 """Start-up of ``rhodec-gcs``: whole-process wall time, min of N runs (hyperfine-like).
 
-Rows: ``python -c pass``, ``python -c 'import numpy'``, ``rhodec-gcs --help``,
-``rhodec-gcs solve --help`` and ``rhodec-gcs solve dectiger --horizon 2`` (the whole
-process: start-up, model, search, output), each run as ``python -m rhodec_mav.cli.main``
-with this interpreter: wall time and CPU time (user + system of the child, which load on
-the machine disturbs less), each also above ``import numpy`` (issue #18's target: within
-50 ms for ``solve``). ``--compare PATH`` adds a column for another checkout
+Rows: ``python -c pass``, ``python -c 'import numpy'``, the same with
+``OPENBLAS_NUM_THREADS=1`` (``solve`` with MAA* starts numpy with that one-thread BLAS pool,
+``rhodec_mav/planners/threads.py``: this row shows what of its margin is the cheaper numpy),
+``rhodec-gcs --help``, ``rhodec-gcs solve --help`` and ``rhodec-gcs solve dectiger --horizon
+2`` (the whole process: start-up, model, search, output), each run as ``python -m
+rhodec_mav.cli.main`` with this interpreter: wall time and CPU time (user + system of the
+child, which load on the machine disturbs less), each also above ``import numpy`` (issue
+#18's target: within 50 ms for ``solve``). ``--compare PATH`` adds a column for another checkout
 (its ``PATH`` first on ``PYTHONPATH``, e.g. the main branch before the lazy imports).
 Runs alternate between the rows (and the trees), so load changes hit every row alike.
 ``PYTHONDONTWRITEBYTECODE`` is removed from the children's environment (an installed package
@@ -33,18 +35,23 @@ REPO = Path(__file__).resolve().parents[1]
 CACHE = Path(tempfile.gettempdir()) / "rhodec-startup-pycache"
 
 CLI = ["-m", "rhodec_mav.cli.main"]
-ROWS: list[tuple[str, list[str]]] = [
-    ("python -c pass", ["-c", "pass"]),
-    ("python -c 'import numpy'", ["-c", "import numpy"]),
-    ("rhodec-gcs --help", [*CLI, "--help"]),
-    ("rhodec-gcs solve --help", [*CLI, "solve", "--help"]),
-    ("rhodec-gcs solve dectiger --horizon 2", [*CLI, "solve", "dectiger", "--horizon", "2"]),
+#: (label, arguments, environment variables set for the row).
+ROWS: list[tuple[str, list[str], dict[str, str]]] = [
+    ("python -c pass", ["-c", "pass"], {}),
+    ("python -c 'import numpy'", ["-c", "import numpy"], {}),
+    ("  the same, 1 BLAS thread", ["-c", "import numpy"], {"OPENBLAS_NUM_THREADS": "1"}),
+    ("rhodec-gcs --help", [*CLI, "--help"], {}),
+    ("rhodec-gcs solve --help", [*CLI, "solve", "--help"], {}),
+    ("rhodec-gcs solve dectiger --horizon 2", [*CLI, "solve", "dectiger", "--horizon", "2"], {}),
 ]
+#: Set by the user, these would change what the rows measure (the BLAS pool's size).
+POOL_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
 
 
-def run_once(args: list[str], tree: Path) -> tuple[float, float]:
+def run_once(args: list[str], tree: Path, extra: dict[str, str]) -> tuple[float, float]:
     """(wall seconds, CPU seconds user + system) of one child process."""
-    env = dict(os.environ, PYTHONPATH=str(tree), PYTHONPYCACHEPREFIX=str(CACHE / tree.name))
+    env = {k: v for k, v in os.environ.items() if k not in POOL_VARIABLES}
+    env.update(extra, PYTHONPATH=str(tree), PYTHONPYCACHEPREFIX=str(CACHE / tree.name))
     env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: compiled modules are cached
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
@@ -69,15 +76,15 @@ def main() -> int:
     args = ap.parse_args()
     trees = [REPO] + ([args.compare.resolve()] if args.compare else [])
     inf = float("inf")
-    wall = {(label, t): inf for label, _ in ROWS for t in range(len(trees))}
+    wall = {(label, t): inf for label, _, _ in ROWS for t in range(len(trees))}
     cpu = dict(wall)
-    for _label, cmd in ROWS:  # warm-up: write the bytecode caches
+    for _label, cmd, extra in ROWS:  # warm-up: write the bytecode caches
         for tree in trees:
-            run_once(cmd, tree)
+            run_once(cmd, tree, extra)
     for _ in range(args.runs):
-        for label, cmd in ROWS:
+        for label, cmd, extra in ROWS:
             for t, tree in enumerate(trees):
-                w, c = run_once(cmd, tree)
+                w, c = run_once(cmd, tree, extra)
                 wall[label, t] = min(wall[label, t], w)
                 cpu[label, t] = min(cpu[label, t], c)
     numpy_label = "python -c 'import numpy'"
@@ -85,7 +92,7 @@ def main() -> int:
     for name in ["this tree"] + (["compare"] if args.compare else []):
         head += f" | {name + ' wall ms':>16} {'- numpy':>8} {'CPU ms':>7} {'- numpy':>8}"
     print(head)
-    for label, _ in ROWS:
+    for label, _, _ in ROWS:
         line = f"{label:40}"
         for t in range(len(trees)):
             w, c = 1000 * wall[label, t], 1000 * cpu[label, t]
@@ -94,6 +101,7 @@ def main() -> int:
         print(line)
     if args.compare:
         print(f"compare = {trees[1]}")
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} (at the end)")
     return 0
 
 
