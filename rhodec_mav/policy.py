@@ -427,10 +427,22 @@ def uncertainty_mass(model: RhoDecPOMDP, p: np.ndarray) -> np.ndarray:
     return model.uncertainty.mass_weighted(flat).sum(axis=-1)
 
 
+#: Floats of joint mass one :func:`evaluate_batch` call holds at once (128 MB): the policies
+#: are valued in groups, and a terminal uncertainty term in row blocks, to stay within it.
+EVAL_CHUNK_FLOATS = 1 << 24
+
+
 def evaluate_batch(
     model: RhoDecPOMDP, policies: Sequence[JointPolicy], b0: np.ndarray | None = None
 ) -> list[Evaluation]:
-    """Exact V(π) for each joint policy (same horizon), forward enumeration, vectorised."""
+    """Exact V(π) for each joint policy (same horizon), forward enumeration, vectorised.
+
+    The mass ``p[P, H_1, …, H_n, s]`` is carried to stage h − 1 for at most
+    ``EVAL_CHUNK_FLOATS`` floats at a time: the policies are valued in groups of that size
+    (one at a time if one alone is larger), and a terminal term Σ_θ P(θ) g(b_θ) of stage h is
+    summed from the stage-(h − 1) masses in row blocks (:func:`terminal_uncertainty`), never
+    formed whole. The values do not depend on the grouping (up to rounding).
+    """
     if not policies:
         return []
     h = policies[0].horizon
@@ -439,6 +451,18 @@ def evaluate_batch(
         if jp.horizon != h:
             raise PolicyError("evaluate_batch needs policies of one horizon")
     b = model.b0 if b0 is None else np.asarray(b0, dtype=float)
+    per_policy = model.n_states * model.n_joint_observations ** max(0, h - 1)
+    group = max(1, EVAL_CHUNK_FLOATS // per_policy)
+    out: list[Evaluation] = []
+    for c in range(0, len(policies), group):
+        out += _evaluate_group(model, policies[c : c + group], b, h)
+    return out
+
+
+def _evaluate_group(
+    model: RhoDecPOMDP, policies: Sequence[JointPolicy], b: np.ndarray, h: int
+) -> list[Evaluation]:
+    """:func:`evaluate_batch` for one group of policies (the mass of all at once)."""
     P = len(policies)
     n = model.n_agents
     p = np.broadcast_to(b, (P,) + (1,) * n + (model.n_states,)).copy()
@@ -452,14 +476,36 @@ def evaluate_batch(
         reward += gamma**t * (p * Rg).reshape(P, -1).sum(axis=1)
         if model.alpha and obj.per_step:
             unc += gamma**t * uncertainty_mass(model, p)
-        if t + 1 < h or (model.alpha and obj.terminal):
+        if t + 1 < h:
             p = propagate(model, p, acts)
-    if model.alpha and obj.terminal:
-        unc += gamma**h * uncertainty_mass(model, p)
+        elif model.alpha and obj.terminal:
+            unc += gamma**h * terminal_uncertainty(model, p, acts)
     return [
         Evaluation(float(r - model.alpha * u), float(r), float(u), obj)
         for r, u in zip(reward, unc, strict=True)
     ]
+
+
+def terminal_uncertainty(model: RhoDecPOMDP, p: np.ndarray, actions: np.ndarray) -> np.ndarray:
+    """Σ_θ' P(θ') g(b_θ') over the successors θ' = θz of the stage-(h − 1) mass, per batch row.
+
+    ``p[P, H_1, …, H_n, s]`` and the last joint actions ``actions[P, H_1, …, H_n]`` → ``[P]``:
+    the successor masses J[z, s'] = Σ_s p(θ, s) T[a, s, s'] O[a, s', z] of
+    :func:`~rhodec_mav.belief.successor_mass`, in blocks of at most ``EVAL_CHUNK_FLOATS``
+    floats (the order of histories does not matter to the sum).
+    """
+    P, S, Z = p.shape[0], model.n_states, model.n_joint_observations
+    flat_p = p.reshape(P, -1, S)
+    flat_a = actions.reshape(P, -1)
+    rows = max(1, EVAL_CHUNK_FLOATS // (Z * S))
+    out = np.zeros(P)
+    for j in range(P):
+        for a in np.unique(flat_a[j], return_index=True)[0]:
+            idx = np.flatnonzero(flat_a[j] == a)
+            for c in range(0, idx.size, rows):
+                J = successor_mass(model, flat_p[j, idx[c : c + rows]], int(a))
+                out[j] += model.uncertainty.mass_weighted(J.reshape(-1, S)).sum()
+    return out
 
 
 def evaluate(model: RhoDecPOMDP, policy: JointPolicy, b0: np.ndarray | None = None) -> float:

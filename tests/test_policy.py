@@ -87,6 +87,32 @@ def test_batch_equals_single_and_parts_add_up():
         assert ev.value == pytest.approx(ev.reward - m.alpha * ev.uncertainty)
 
 
+@pytest.mark.parametrize("objective", ["final", "each_step_and_final", "paper"])
+def test_a_small_memory_budget_groups_policies_and_blocks_the_terminal_term(
+    monkeypatch, objective
+):
+    """With room for one policy's mass at a time and 3 successor rows per block, every value
+    still equals the naive recursion (issue #18: 2 MAVs on 8 locations, h = 4, final, once
+    asked for 10 GiB at once)."""
+    import rhodec_mav.policy as policy_module
+
+    rng = np.random.default_rng(17)
+    m = random_model(rng, n_states=3, n_obs=3, alpha=0.9, objective=objective)
+    pis = [random_policy(m, 3, rng) for _ in range(5)]
+    want = [naive_value(m, pi) for pi in pis]
+    per_policy = m.n_states * m.n_joint_observations ** 2
+    monkeypatch.setattr(policy_module, "EVAL_CHUNK_FLOATS", per_policy)
+    sizes = []
+    real = policy_module.successor_mass
+    monkeypatch.setattr(policy_module, "successor_mass",
+                        lambda model, M, a: sizes.append(M.shape[0]) or real(model, M, a))
+    got = [ev.value for ev in evaluate_batch(m, pis)]
+    assert got == pytest.approx(want, abs=1e-10)
+    if m.objective.terminal:
+        # terminal blocks: EVAL_CHUNK_FLOATS // (Z·S) = 9 rows of the 81 stage-2 histories
+        assert sizes and max(sizes) == per_policy // (m.n_joint_observations * m.n_states)
+
+
 def test_monte_carlo_agrees_with_exact_value_at_1e_minus_4():
     rng = np.random.default_rng(6)
     m = random_model(rng, n_states=3, alpha=1.0, objective="each_step_and_final")
