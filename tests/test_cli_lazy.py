@@ -246,3 +246,28 @@ def test_model_hash_digest_is_hashlibs_whichever_implementation() -> None:
         for chunk in tensor_bytes(model, key):
             h.update(chunk)
     assert model_hash(model) == h.hexdigest()
+
+
+def test_gc_paused_restores_the_collector() -> None:
+    """cli/startup.gc_paused: off inside, as before after (also after an exception)."""
+    import gc
+
+    from rhodec_mav.cli.startup import gc_paused
+
+    assert gc.isenabled()
+    with gc_paused():
+        assert not gc.isenabled()
+        with gc_paused():
+            assert not gc.isenabled()
+        assert not gc.isenabled()  # the outer block enables it again, not the inner one
+    assert gc.isenabled()
+    with pytest.raises(KeyError), gc_paused():
+        raise KeyError("x")
+    assert gc.isenabled()
+    gc.disable()
+    try:
+        with gc_paused():
+            pass
+        assert not gc.isenabled()  # it was disabled before: it stays so
+    finally:
+        gc.enable()

@@ -170,9 +170,12 @@ def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from rhodec_mav.cli.startup import gc_paused
+
     words = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(words)
-    args = parser.parse_args(words)
+    with gc_paused():  # (start-up: cli/startup.py)
+        parser = build_parser(words)
+        args = parser.parse_args(words)
     from rhodec_mav.logs import setup_from_args
 
     try:

@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from rhodec_mav.cli.startup import gc_paused
 from rhodec_mav.errors import bounded_int, finite_float
 from rhodec_mav.planners.registry import HEURISTICS, PLANNERS, make_planner
 
@@ -249,10 +250,12 @@ def cmd_solve(args: argparse.Namespace) -> int:
 
     if (args.planner or _default_planner(args.target)) == "maa_star":
         preset_blas_threads(1)  # MAA*'s BLAS pool, set before numpy starts it (threads.py)
-    prob, b0 = load_problem(args)
-    from rhodec_mav.planners.base import solve
+    with gc_paused():  # the imports and the model (cli/startup.py)
+        prob, b0 = load_problem(args)
+        from rhodec_mav.planners.base import solve
 
-    planner = make_planner(args.planner or prob.planner_name, args.heuristic or prob.heuristic)
+        planner = make_planner(args.planner or prob.planner_name,
+                               args.heuristic or prob.heuristic)
     sol: Solution = solve(
         planner,
         prob.model,
