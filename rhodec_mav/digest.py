@@ -1,16 +1,16 @@
 """SHA-256 objects for :func:`rhodec_mav.model.model_hash`, chosen by the input's size.
 
-``import hashlib`` loads OpenSSL (``_hashlib``: 3–8 ms of start-up measured here), which a
-small model does not need: up to :data:`SMALL_BYTES` the interpreter's own SHA-256 module is
-used (``_sha2`` from Python 3.12, ``_sha256`` before), beyond it hashlib's (OpenSSL, about
-5× faster per byte: 64 MiB in 0.09 s against 0.5 s here). Both compute the same digest.
+``import hashlib`` loads OpenSSL (``_hashlib``: 3–5 ms in ``python -X importtime -c 'import
+hashlib'`` here), which a small model does not need: up to :data:`SMALL_BYTES` the
+interpreter's own SHA-256 module is used (``_sha2`` from Python 3.12, ``_sha256`` before),
+beyond it hashlib's (OpenSSL, several times faster per byte). Both compute the same digest.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-#: Largest input (bytes) hashed with the built-in implementation (≈ 2 ms of it here).
+#: Largest input (bytes) hashed with the built-in implementation.
 SMALL_BYTES = 1 << 18
 
 

@@ -579,7 +579,7 @@ def count_local_policies(n_actions: int, n_observations: int, horizon: int) -> i
 
 def __getattr__(name: str) -> object:
     """``Evaluation`` and ``SampledEpisode`` are :mod:`rhodec_mav.evaluation`'s (made on first
-    use: a dataclass costs ~1 ms to create, and a solve needs neither; issue #18)."""
+    use: a dataclass's methods are compiled when it is made, and a solve needs neither)."""
     if name in ("Evaluation", "SampledEpisode"):
         from rhodec_mav import evaluation
 

@@ -80,7 +80,7 @@ def _add_log_options(sub: argparse._SubParsersAction) -> None:  # type: ignore[t
 def help_width() -> int:
     """argparse's default help width, ``shutil.get_terminal_size().columns - 2`` (``COLUMNS``
     when a positive integer, else the terminal of ``sys.__stdout__``, else 80), without
-    importing :mod:`shutil` (and its compression modules: ~3 ms of start-up)."""
+    importing :mod:`shutil` (and its compression modules: ~3 ms in ``python -X importtime``)."""
     import os
 
     try:

@@ -10,7 +10,7 @@ the pool is left as it is).
 A process that knows before importing numpy that it will solve with one BLAS thread
 (``rhodec-gcs solve`` with MAA*) calls :func:`preset_blas_threads` first: OpenBLAS then starts
 with that pool (``OPENBLAS_NUM_THREADS``), numpy's import is cheaper (no worker threads to
-start: ≈ 40 ms of CPU less on this machine, ``benchmarks/startup.py``) and
+start: the ``1 BLAS thread`` row of ``benchmarks/startup.py``) and
 :func:`blas_threads` has nothing to change, so neither threadpoolctl nor its scan of the
 loaded libraries is needed (issue #18: start-up).
 """
