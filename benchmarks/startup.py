@@ -3,12 +3,15 @@
 Rows: ``python -c pass``, ``python -c 'import numpy'``, the same with
 ``OPENBLAS_NUM_THREADS=1`` (``solve`` with MAA* starts numpy with that one-thread BLAS pool,
 ``rhodec_mav/planners/threads.py``: this row shows what of its margin is the cheaper numpy),
-``rhodec-gcs --help``, ``rhodec-gcs solve --help`` and ``rhodec-gcs solve dectiger --horizon
-2`` (the whole process: start-up, model, search, output), each run as ``python -m
-rhodec_mav.cli.main`` with this interpreter: wall time and CPU time (user + system of the
-child, which load on the machine disturbs less), each also above ``import numpy`` (issue
-#18's target: within 50 ms for ``solve``). ``--compare PATH`` adds a column for another checkout
-(its ``PATH`` first on ``PYTHONPATH``, e.g. the main branch before the lazy imports).
+``rhodec-gcs --help``, ``rhodec-gcs solve --help``, ``rhodec-gcs solve dectiger --horizon
+2`` (the whole process: start-up, model, search, output) and, when the shared problems are
+beside the repository, ``benchmarks/solve.py``'s whole-process command for dectiger h5 (the
+``.dpomdp`` file read, ``--json``: its ``process s`` column, MADP's 0.20 s in issue #18),
+each run as ``python -m rhodec_mav.cli.main`` with this interpreter: wall time and CPU time
+(user + system of the child, which load on the machine disturbs less), each also above
+``import numpy`` (issue #18's target: within 50 ms for ``solve``). ``--compare PATH`` adds a
+column for another checkout (its ``PATH`` first on ``PYTHONPATH``, e.g. the main branch
+before the lazy imports).
 Runs alternate between the rows (and the trees), so load changes hit every row alike.
 ``PYTHONDONTWRITEBYTECODE`` is removed from the children's environment (an installed package
 has its ``__pycache__``; without it every module is compiled at every start-up); the caches go
@@ -44,6 +47,12 @@ ROWS: list[tuple[str, list[str], dict[str, str]]] = [
     ("rhodec-gcs solve --help", [*CLI, "solve", "--help"], {}),
     ("rhodec-gcs solve dectiger --horizon 2", [*CLI, "solve", "dectiger", "--horizon", "2"], {}),
 ]
+#: benchmarks/solve.py's whole-process command for dectiger h5 (issue #18's MADP table).
+DECTIGER = REPO.parent / "shared" / "problems" / "dectiger.dpomdp"
+if DECTIGER.is_file():
+    ROWS.append(("solve dectiger.dpomdp --horizon 5 --json", [
+        *CLI, "solve", str(DECTIGER), "--horizon", "5", "--json", "--discount", "1.0",
+        "--heuristic", "auto"], {}))
 #: Set by the user, these would change what the rows measure (the BLAS pool's size).
 POOL_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
 
