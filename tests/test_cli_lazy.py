@@ -67,6 +67,8 @@ def _modules_after(argv: list[str]) -> tuple[set[str], str]:
 #: imports of issue #18 and is not needed to solve a benchmark and print the answer.
 NOT_FOR_A_BENCHMARK = (
     "logging",  # rhodec_mav.logs: set up on logging's first import (none here)
+    "traceback",  # (logging's)
+    "threading",  # (logging's, threadpoolctl's)
     "json",  # model_hash, policy files, --json, JSON log records
     "hashlib",  # model_hash (--json, --policy-out)
     "tomllib",  # mission files
