@@ -29,6 +29,7 @@ one stage with one agent's action overridden).
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -223,15 +224,18 @@ class EpisodeSampler:
         return self.model.belief_cost(b, normalised=True)
 
     # ---- runs -----------------------------------------------------------------------------
-    def run(self, graphs: Sequence[LocalGraph], record: bool = False
-            ) -> np.ndarray | Trajectory:
-        """The N returns of the joint graph (a :class:`Trajectory` with ``record``)."""
-        N, n = self.episodes, self.model.n_agents
+    def run(self, graphs: Sequence[LocalGraph], record: bool = False,
+            rows: np.ndarray | None = None) -> np.ndarray | Trajectory:
+        """The N returns of the joint graph (a :class:`Trajectory` with ``record``); with
+        ``rows`` (episode indices) the returns of those episodes only, the same numbers as
+        the full run's entries (their uniforms are the same): a run cut into pieces."""
+        n = self.model.n_agents
+        ep = np.arange(self.episodes) if rows is None else np.asarray(rows, dtype=np.int64)
+        N = len(ep)
         cdf0 = np.broadcast_to(np.cumsum(self.b0), (N, len(self.b0)))
-        s = _draw(cdf0, self.u0)
+        s = _draw(cdf0, self.u0[ep])
         b = np.broadcast_to(self.b0, (N, len(self.b0))).copy()
         nodes = np.zeros((N, n), dtype=np.int64)
-        ep = np.arange(N)
         if not record:
             return self.rollout(graphs, 0, ep, s, b, nodes)
         traj = Trajectory([], [], [], [], np.zeros(N))
@@ -299,6 +303,27 @@ class EpisodeSampler:
         if self.terminal:
             total -= self.model.discount**h * self._cost(b)
         return total
+
+
+def run_until(
+    sampler: EpisodeSampler, graph_sets: Sequence[Sequence[LocalGraph]],
+    stop_at: float | None, chunk: int = 250,
+) -> list[np.ndarray]:
+    """The returns of every joint graph of ``graph_sets`` on the sampler's episodes, run
+    chunk by chunk (all graphs on a chunk, then the next) until every episode is done or
+    ``time.perf_counter()`` passes ``stop_at`` after the first chunk: the first k episodes of
+    the same sample for every graph (paired), so the estimator is the same with fewer
+    samples (``len`` of the arrays says how many)."""
+    out: list[list[np.ndarray]] = [[] for _ in graph_sets]
+    for c in range(0, sampler.episodes, max(2, chunk)):
+        if c and stop_at is not None and time.perf_counter() > stop_at:
+            break
+        rows = np.arange(c, min(sampler.episodes, c + max(2, chunk)))
+        for k, g in enumerate(graph_sets):
+            r = sampler.run(g, rows=rows)
+            assert isinstance(r, np.ndarray)
+            out[k].append(r)
+    return [np.concatenate(x) for x in out]
 
 
 def simulate_batch(model: RhoDecPOMDP, policy: JointPolicy, episodes: int, seed: int = 0,

@@ -64,6 +64,8 @@ MC_EPISODES = 500
 SELECT_EPISODES = 100
 #: Floats the upper bound's belief backups may touch (sets the exact part's size).
 BOUND_FLOATS = 1 << 24
+#: Successor floats (beliefs × |A|·|Z|·|S|) per piece of a tree-bound level between clock checks.
+TREE_CHUNK_FLOATS = 1 << 20
 #: Rounds of best responses per start at most (each round: one best response per agent).
 MAX_ROUNDS = 50
 
@@ -125,16 +127,18 @@ def certified_bound(
     the smallest bound that finished is returned.
     """
     from rhodec_mav.planners.bounds import count_backups, make_bound
+    from rhodec_mav.planners.closed_bounds import root_backup_bound
 
     b = np.asarray(b0, dtype=float)[None]
     per_backup = model.n_joint_actions * model.n_joint_observations * model.n_states
-    if per_backup > max_floats:  # not even one backup at b0 fits: its closed form (MDP leaves)
-        from rhodec_mav.planners.closed_bounds import root_backup_bound
-
-        return root_backup_bound(model, b0, horizon), "tree(depth=1) + mdp, closed form"
-    # always: one exact backup at b0 over MDP leaves (|A|·|Z|·|S| floats), then tighter ones
-    # while time is left; every one is admissible, so the smallest is kept
-    best, name = tree_bound(model, b0, horizon, 1 if horizon > 1 else 0, 0), "tree(depth=1) + mdp"
+    # always, first: one exact backup at b0 over MDP leaves in its closed form (the sum over
+    # z collapses on linear leaves: |A|·|S|² floats, never interrupted, = tree(depth=1) over
+    # MDP leaves); then tighter ones while time is left, each cut at ``stop_at``; every one
+    # is admissible, so the smallest that finished is kept (the best certified so far)
+    best = root_backup_bound(model, b0, horizon)
+    if per_backup > max_floats:  # not even one explicit backup at b0 fits
+        return best, "tree(depth=1) + mdp, closed form"
+    name = "tree(depth=1) + mdp"
     max_backups = max(1, max_floats // per_backup)
     try:
         if count_backups(model, b0, horizon, max_backups, stop_at) <= max_backups:
@@ -176,6 +180,7 @@ def tree_bound(
     from rhodec_mav.planners.bounds import HybridBound, MDPBound
 
     leaf = HybridBound(model, depth=leaf_depth) if leaf_depth else MDPBound(model)
+    leaf.stop_at = stop_at  # the hybrid leaves' exact part is cut there too
     per_step = bool(model.alpha) and model.objective.per_step
     terminal = bool(model.alpha) and model.objective.terminal
 
@@ -189,14 +194,20 @@ def tree_bound(
         keys, first, inverse = np.unique(np.round(B, 12), axis=0, return_index=True,
                                          return_inverse=True)
         U = B[first]
-        q = model.stage_reward(U, belief_term=per_step, normalised=True)
+        q = np.array(model.stage_reward(U, belief_term=per_step, normalised=True), dtype=float)
         if k > 1 or terminal:
-            J = predict_all(model, U)  # [N, A, Z, S]
-            eta = J.sum(axis=-1)
-            ok = eta > 1e-300
-            vals = np.zeros_like(eta)
-            vals[ok] = eta[ok] * V(J[ok] / eta[ok][:, None], k - 1, d - 1)
-            q = q + model.discount * vals.sum(axis=-1)
+            # in chunks of TREE_CHUNK_FLOATS successor floats, the clock checked between them
+            step = max(1, TREE_CHUNK_FLOATS // (model.n_joint_actions
+                                                * model.n_joint_observations * model.n_states))
+            for c in range(0, len(U), step):
+                if stop_at is not None and time.perf_counter() > stop_at:
+                    raise DeadlineReached
+                J = predict_all(model, U[c : c + step])  # [N, A, Z, S]
+                eta = J.sum(axis=-1)
+                ok = eta > 1e-300
+                vals = np.zeros_like(eta)
+                vals[ok] = eta[ok] * V(J[ok] / eta[ok][:, None], k - 1, d - 1)
+                q[c : c + step] += model.discount * vals.sum(axis=-1)
         return q.max(axis=1)[inverse.reshape(-1)]
 
     return float(V(np.asarray(b0, dtype=float)[None], horizon, depth)[0])

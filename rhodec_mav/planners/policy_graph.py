@@ -61,7 +61,14 @@ import time
 
 import numpy as np
 
-from rhodec_mav.graph_mc import EpisodeSampler, LocalGraph, Trajectory, graph_of, policy_of
+from rhodec_mav.graph_mc import (
+    EpisodeSampler,
+    LocalGraph,
+    Trajectory,
+    graph_of,
+    policy_of,
+    run_until,
+)
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.base import PlannerError, Solution
 from rhodec_mav.policy import JointPolicy, evaluate_batch
@@ -80,6 +87,8 @@ BOUND_MORE_SECONDS = 0.5
 MAX_WIDTH = 15
 #: Episodes the starts are ranked on (their order only; the search draws its own).
 RANK_EPISODES = 300
+#: Share of the deadline kept after the final valuation (it stops there, chunk by chunk).
+FINAL_MARGIN = 0.03
 #: Sweeps over all nodes per start at most (each sweep: every visited node backed up once).
 MAX_SWEEPS = 30
 
@@ -258,6 +267,13 @@ class PolicyGraphSearch:
                 assert isinstance(traj, Trajectory)
         return graphs, False
 
+    @staticmethod
+    def _final_stop(stop_at: float, deadline: float | None) -> float:
+        """When the final valuation stops (``FINAL_MARGIN`` of the deadline before it: the
+        answer's assembly and, with more than ``BOUND_MORE_SECONDS`` left, a bigger bound
+        that is itself cut at the deadline)."""
+        return stop_at - FINAL_MARGIN * float(deadline or 0.0)
+
     # ---- solve -----------------------------------------------------------------------------
     def solve(
         self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
@@ -321,6 +337,9 @@ class PolicyGraphSearch:
         # by 2 nodes per stage and searched on, while the graphs can grow
         width, k = self.width, 0
         while deadline is not None and stopped != "deadline" and width < MAX_WIDTH:
+            if search_stop is not None and time.perf_counter() > search_stop:
+                stopped = "deadline"
+                break
             label, graphs = max(candidates[1:], key=lambda c: float(np.mean(base.run(c[1]))))
             width += 2
             wider = [widen(g, width, na) for g, na in zip(graphs, model.n_actions, strict=True)]
@@ -339,7 +358,13 @@ class PolicyGraphSearch:
             vals = [e.value for e in evaluate_batch(model, pols, b0)]
         else:  # validation sample; exactly valued then (where it fits) only the winner
             sel = EpisodeSampler(model, horizon, self.select_episodes, self.seed + 1_000_003, b0)
-            vals = [float(np.mean(sel.run(g))) for _, g in candidates]  # type: ignore[arg-type]
+            # under a deadline cut (chunk by chunk, all candidates on the same episodes) at
+            # half the time left before the final valuation's stop
+            sel_stop = None if stop_at is None else (
+                time.perf_counter() + 0.5 * max(0.0, self._final_stop(stop_at, deadline)
+                                                - time.perf_counter()))
+            vals = [float(np.mean(r)) for r in
+                    run_until(sel, [g for _, g in candidates], sel_stop)]
         best = int(np.argmax(vals))
         if exact and deadline is not None:
             assert start_value is not None
@@ -357,13 +382,14 @@ class PolicyGraphSearch:
         else:
             seed = self.seed + 2_000_003
             fin = EpisodeSampler(model, horizon, self.episodes, seed, b0)
-            ret = fin.run(candidates[best][1])
-            ret0 = fin.run(candidates[0][1])
-            assert isinstance(ret, np.ndarray) and isinstance(ret0, np.ndarray)
+            # paired, chunk by chunk; under a deadline the first k episodes of the sample
+            ret, ret0 = run_until(fin, [candidates[best][1], candidates[0][1]],
+                                  None if stop_at is None else self._final_stop(stop_at,
+                                                                                deadline))
             value = float(ret.mean())
             half = 1.96 * float(ret.std(ddof=1)) / math.sqrt(len(ret))
             d = ret - ret0
-            stats.update(value_method=f"monte-carlo ({self.episodes} episodes, batched, "
+            stats.update(value_method=f"monte-carlo ({len(ret)} episodes, batched, "
                                       f"seed {seed})",
                          value_ci95=half, gain_vs_start=float(d.mean()),
                          gain_ci95=1.96 * float(d.std(ddof=1)) / math.sqrt(len(d)))

@@ -1,5 +1,7 @@
 """JESP, its exact best response, the auto planner and MAA*'s incumbent, on random models."""
 
+import time
+
 import numpy as np
 import pytest
 
@@ -7,7 +9,8 @@ from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar, solve
 from rhodec_mav.planners import jesp as jesp_module
 from rhodec_mav.planners.best_response import best_response
 from rhodec_mav.planners.brute_force import local_policies
-from rhodec_mav.planners.jesp import certified_bound, random_joint_policy
+from rhodec_mav.planners.closed_bounds import root_backup_bound
+from rhodec_mav.planners.jesp import certified_bound, random_joint_policy, tree_bound
 from rhodec_mav.policy import JointPolicy, evaluate
 from tests.conftest import random_model
 
@@ -80,6 +83,16 @@ def test_tree_bound_is_admissible_at_every_depth(case):
     for floats in (1, 1 << 8, 1 << 12, 1 << 20):
         upper, name = certified_bound(m, h, m.b0, max_floats=floats)
         assert opt <= upper + 1e-9, name
+    # a deadline already past: the best bound certified so far (the closed form, computed
+    # first and never cut), still admissible, at every horizon (h = 1: the one-step optimum)
+    for hh in range(1, h + 1):
+        opt_h = solve(BruteForce(), m, hh).value
+        upper, name = certified_bound(m, hh, m.b0, stop_at=time.perf_counter() - 1.0)
+        assert upper == pytest.approx(root_backup_bound(m, m.b0, hh), abs=1e-12), name
+        assert opt_h <= upper + 1e-9, name
+        # the explicit one-backup tree equals the closed form from h = 2 on
+        if hh > 1:
+            assert tree_bound(m, m.b0, hh, 1, 0) == pytest.approx(upper, abs=1e-9)
 
 
 @pytest.mark.parametrize("case", CASES[:5])

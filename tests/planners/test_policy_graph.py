@@ -1,11 +1,19 @@
 """The policy-graph search, its graphs and the batched Monte-Carlo sampler, on small models."""
 
+import time
 from functools import cache
 
 import numpy as np
 import pytest
 
-from rhodec_mav.graph_mc import EpisodeSampler, LocalGraph, graph_of, policy_of, simulate_batch
+from rhodec_mav.graph_mc import (
+    EpisodeSampler,
+    LocalGraph,
+    graph_of,
+    policy_of,
+    run_until,
+    simulate_batch,
+)
 from rhodec_mav.planners import AutoPlanner, BruteForce, PolicyGraphSearch, solve
 from rhodec_mav.planners import auto as auto_module
 from rhodec_mav.planners import policy_graph as pg_module
@@ -58,6 +66,16 @@ def test_batched_monte_carlo_is_unbiased(factored):
         half = 1.96 * r.std(ddof=1) / np.sqrt(len(r))
         assert abs(r.mean() - evaluate(m, pol)) <= 2.5 * half
         assert np.array_equal(r, simulate_batch(m, pol, 4000, seed=1))  # seeded
+        # a run cut into pieces (rows; run_until chunk by chunk) gives the same numbers,
+        # and a clock already past stops it after its first chunk, for every graph alike
+        smp = EpisodeSampler(m, 3, 4000, seed=1)
+        g = graph_of(pol)
+        assert np.array_equal(smp.run(g, rows=np.arange(1000, 1500)), r[1000:1500])
+        full, again = run_until(smp, [g, g], None, chunk=700)
+        assert np.array_equal(full, r) and np.array_equal(again, r)
+        cut = run_until(smp, [g, graph_of(open_loop_policy(m, [[0] * m.n_agents] * 3))],
+                        time.perf_counter() - 1.0, chunk=300)
+        assert [len(x) for x in cut] == [300, 300] and np.array_equal(cut[0], r[:300])
 
 
 @pytest.mark.parametrize("case", CASES[:3])
