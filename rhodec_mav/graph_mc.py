@@ -30,6 +30,7 @@ one stage with one agent's action overridden).
 from __future__ import annotations
 
 import time
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -40,6 +41,8 @@ from rhodec_mav.policy import JointPolicy, LocalPolicy
 
 #: Largest |A|·|S|·|S| (or |A|·|S|·|Z|) for which cumulative tables are kept for sampling.
 TABLE_ENTRIES = 1 << 22
+#: The sampling tables per model (a model is immutable; its tables are built once).
+_TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 @dataclass
@@ -85,6 +88,9 @@ class LocalGraph:
     def from_local(cls, policy: LocalPolicy) -> LocalGraph:
         """The policy tree with identical subtrees merged (bottom-up, by (action, children))."""
         h, Z = policy.horizon, policy.n_observations
+        if all(np.all(r == r.flat[0]) for r in policy.rules):  # open loop: a node per stage
+            return cls([np.array([int(r.flat[0])], np.int64) for r in policy.rules],
+                       [np.zeros((1, Z), np.int64) for _ in range(h - 1)], Z)
         ids = None  # node id of each history of stage t+1
         actions: list[np.ndarray] = [np.empty(0, np.int64)] * h
         edges: list[np.ndarray] = [np.empty((0, Z), np.int64)] * max(0, h - 1)
@@ -153,26 +159,36 @@ class EpisodeSampler:
         obj = model.objective
         self.per_step = bool(model.alpha) and obj.per_step
         self.terminal = bool(model.alpha) and obj.terminal
+        cached = _TABLES.get(model)
+        if cached is None:
+            cached = _TABLES[model] = self._tables(model)
+        self.T, self.cumT, self.cumO, self.lik = cached
+        self.n_z = [int(z) for z in model.n_observations]
+
+    @staticmethod
+    def _tables(model: RhoDecPOMDP) -> tuple:
+        """(T, cumT, cumO, lik) of ``model`` (computed once per model, ``_TABLES``)."""
+        S, A = model.n_states, model.n_joint_actions
         # tables flattened over their first two axes: one integer index per row gathers
         # faster than two (row a·|S| + s of cumT, a·|S| + s' of cumO, a·|Z_i| + z of lik)
-        self.T = self.cumT = None
+        T = cumT = None
         if A * S * S <= TABLE_ENTRIES:
             # dense; from a sparse T without caching it on the model (model.T would, and
             # that changes which path the model's batched predictions take)
             sp = model.T_sparse
-            self.T = sp.dense() if sp is not None else np.asarray(model.T)
-            self.cumT = np.cumsum(self.T, axis=2).reshape(A * S, S)  # [a·S + s, s']
+            T = sp.dense() if sp is not None else np.asarray(model.T)
+            cumT = np.cumsum(T, axis=2).reshape(A * S, S)  # [a·S + s, s']
         if model.factored:
             fs = model.O_factors or ()
-            self.cumO = [np.cumsum(f, axis=2).reshape(A * S, -1) for f in fs]  # [a·S + s', z_i]
-            self.lik = [f.reshape(A * f.shape[1], S) for f in model.factors_zt]  # [a·Z_i + z, s']
+            cumO = [np.cumsum(f, axis=2).reshape(A * S, -1) for f in fs]  # [a·S + s', z_i]
+            lik = [f.reshape(A * f.shape[1], S) for f in model.factors_zt]  # [a·Z_i + z, s']
         else:
             O = model.O  # noqa: E741
-            self.cumO = ([np.cumsum(O, axis=2).reshape(A * S, -1)] if O.size <= TABLE_ENTRIES
-                         else None)
+            cumO = ([np.cumsum(O, axis=2).reshape(A * S, -1)] if O.size <= TABLE_ENTRIES
+                    else None)
             Z = O.shape[2]
-            self.lik = [np.ascontiguousarray(np.swapaxes(O, 1, 2)).reshape(A * Z, S)]
-        self.n_z = [int(z) for z in model.n_observations]
+            lik = [np.ascontiguousarray(np.swapaxes(O, 1, 2)).reshape(A * Z, S)]
+        return T, cumT, cumO, lik
 
     # ---- one step -------------------------------------------------------------------------
     def _predict(self, b: np.ndarray, a: np.ndarray) -> np.ndarray:

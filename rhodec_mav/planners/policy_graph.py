@@ -89,6 +89,10 @@ MAX_WIDTH = 15
 RANK_EPISODES = 300
 #: Share of the deadline kept after the final valuation (it stops there, chunk by chunk).
 FINAL_MARGIN = 0.03
+#: Share of the deadline the starts' set-up (graphs, ranking) may take (at least one start).
+SETUP_SHARE = 0.25
+#: Episodes per piece of the ranking runs (the clock is checked between pieces).
+RANK_CHUNK = 100
 #: Sweeps over all nodes per start at most (each sweep: every visited node backed up once).
 MAX_SWEEPS = 30
 
@@ -293,18 +297,31 @@ class PolicyGraphSearch:
                                    bigger=False)
             stats["bound_seconds"] = time.perf_counter() - t_bound
         starts = start_policies(model, horizon, b0)
-        graphs0 = [[widen(g, self.width, na) for g, na in zip(graph_of(p), model.n_actions,
-                                                                strict=True)]
-                   for _, p in starts]
-        # the starts, ranked on a few episodes
+        # the starts, ranked on a few episodes (the first k of one sample, chunk by chunk);
+        # under a deadline built and ranked one after the other until SETUP_SHARE of it
+        # (at least the first): what is not reached by then could not be searched anyway
+        setup_stop = None if stop_at is None else start + SETUP_SHARE * float(deadline or 0)
         n_rank = min(self.search_episodes, RANK_EPISODES)
         rank_sampler = EpisodeSampler(model, horizon, n_rank, self.seed, b0)
-        vals = [float(np.mean(rank_sampler.run(g))) for g in graphs0]  # type: ignore[arg-type]
+        graphs0: list[list[LocalGraph]] = []
+        vals = []
+        run_seconds, ran = 0.0, 0
+        for j, (_, p) in enumerate(starts):
+            if j and setup_stop is not None and time.perf_counter() > setup_stop:
+                starts = starts[:j]
+                break
+            graphs0.append([widen(g, self.width, na)
+                            for g, na in zip(graph_of(p), model.n_actions, strict=True)])
+            t_run = time.perf_counter()
+            r = run_until(rank_sampler, [graphs0[-1]], setup_stop, chunk=RANK_CHUNK)[0]
+            run_seconds += time.perf_counter() - t_run
+            vals.append(float(np.mean(r)))
+            ran += len(r)
+        # the time of an episode (the rank runs, whose batches are smaller: an upper estimate)
+        per_episode = run_seconds / max(1, ran)
+        stats["starts_ranked"] = len(starts)
         order = sorted(range(len(starts)), key=lambda j: -vals[j])
         base = EpisodeSampler(model, horizon, self.search_episodes, self.seed, b0)
-        t_run = time.perf_counter()  # one run of the best start times an episode
-        base.run(graphs0[order[0]])
-        per_episode = (time.perf_counter() - t_run) / self.search_episodes
         # kept for the end: validation (3 candidates) and the final value (2 runs: the
         # answer and the start, paired), each 1.2 times an episode of the starts
         start_value = None
