@@ -150,7 +150,7 @@ class EpisodeSampler:
                  b0: np.ndarray | None = None) -> None:
         self.model, self.horizon, self.episodes = model, int(horizon), int(episodes)
         self.b0 = np.asarray(model.b0 if b0 is None else b0, dtype=float)
-        n, S, A = model.n_agents, model.n_states, model.n_joint_actions
+        n = model.n_agents
         rng = np.random.default_rng(seed)
         self.u0 = rng.random(self.episodes)
         self.uT = rng.random((self.episodes, self.horizon))
