@@ -11,6 +11,8 @@ history), for every MAV i:
   s_3 and z_3 draws); the best class (mean ± standard error) and the gain of the best
   own-history rule, Σ_ψ max(0, Σ_{e∈ψ} Δ_e) / N (in-sample: biased up, never down);
 * **stage 1**: the same per own history z_1 (8 classes), camera at t = 2 after it;
+* **entropy split**: E[H(b_3)] = E[H(status | ·)] + E[H(location | status, ·)] (what a
+  bound that reveals the status or the location gives away);
 * **oracle** (``--oracle-episodes`` b_2's, ``--oracle-draws`` (s_2, s_3, z_3) draws per b_2 from
   the exact joint belief b_2): Δ_i(b_2) = E[R − H(b_3) | b_2, MAV i radar] − E[… | camera];
   E[max(0, max_i Δ_i(b_2))] bounds (up to its sampling noise, which only raises it) what any
@@ -72,6 +74,15 @@ def main(argv: list[str] | None = None) -> int:
     traj = smp.run(base, record=True)
     print(f"cameras_only: {traj.total.mean():.4f} ± "
           f"{1.96 * traj.total.std(ddof=1) / math.sqrt(N):.4f} ({N} episodes, seed {args.seed})")
+    # where the final entropy sits: status vs location given status (b_3 of cameras_only)
+    _, _, b3, _ = smp.step(base, 2, np.arange(N), traj.s[2], traj.b[2], traj.nodes[2])
+
+    def ent(p: np.ndarray) -> np.ndarray:
+        return -(np.where(p > 0, p * np.log2(np.maximum(p, 1e-300)), 0.0)).sum(axis=1)
+
+    h_all, h_status = ent(b3), ent(b3.reshape(N, 2, L).sum(axis=2))
+    print(f"E[H(b_3)] = {h_all.mean():.4f} bits = E[H(status)] {h_status.mean():.4f} + "
+          f"E[H(location | status)] {(h_all - h_status).mean():.4f}")
     print("| MAV | stage 2: best own history (z1, z2) | Δ mean ± se | best rule gain (in-sample) "
           "| stage 1: best z1 | Δ mean ± se | best rule gain (in-sample) |")
     print("|---|---|---|---|---|---|---|")

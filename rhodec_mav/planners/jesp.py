@@ -64,6 +64,8 @@ MC_EPISODES = 500
 SELECT_EPISODES = 100
 #: Floats the upper bound's belief backups may touch (sets the exact part's size).
 BOUND_FLOATS = 1 << 24
+#: Share of a deadline by which the upper bound stops before it (its cut granularity).
+BOUND_MARGIN = 0.05
 #: Successor floats (beliefs × |A|·|Z|·|S|) per piece of a tree-bound level between clock checks.
 TREE_CHUNK_FLOATS = 1 << 20
 #: Rounds of best responses per start at most (each round: one best response per agent).
@@ -127,7 +129,7 @@ def certified_bound(
     the smallest bound that finished is returned.
     """
     from rhodec_mav.planners.bounds import count_backups, make_bound
-    from rhodec_mav.planners.closed_bounds import root_backup_bound
+    from rhodec_mav.planners.closed_bounds import mutual_information_bound, root_backup_bound
 
     b = np.asarray(b0, dtype=float)[None]
     per_backup = model.n_joint_actions * model.n_joint_observations * model.n_states
@@ -135,10 +137,14 @@ def certified_bound(
     # z collapses on linear leaves: |A|·|S|² floats, never interrupted, = tree(depth=1) over
     # MDP leaves); then tighter ones while time is left, each cut at ``stop_at``; every one
     # is admissible, so the smallest that finished is kept (the best certified so far)
-    best = root_backup_bound(model, b0, horizon)
+    best, name = root_backup_bound(model, b0, horizon), "tree(depth=1) + mdp"
+    # terminal entropy on a factored model: hybrid(1) leaves of a mutual-information floor
+    # (closed form too; never above the plain one, and applicable without any z)
+    mi = mutual_information_bound(model, b0, horizon)
+    if mi is not None and mi < best:
+        best, name = mi, "tree(depth=1) + hybrid(1, mutual information)"
     if per_backup > max_floats:  # not even one explicit backup at b0 fits
-        return best, "tree(depth=1) + mdp, closed form"
-    name = "tree(depth=1) + mdp"
+        return best, f"{name}, closed form"
     max_backups = max(1, max_floats // per_backup)
     try:
         if count_backups(model, b0, horizon, max_backups, stop_at) <= max_backups:
@@ -337,7 +343,11 @@ class JESP:
                 search_stop, time.perf_counter() + 0.5 * (stop_at - time.perf_counter()))
             value, how = value_of(model, found.policy, b0, self.episodes, self.seed, final_stop)
         stats.update(how)
-        upper, bound_name = certified_bound(model, horizon, b0, stop_at)
+        # cut BOUND_MARGIN of the deadline early: a bound's pieces between clock checks
+        # take up to ~0.1 s on a loaded machine (the closed form is always there)
+        upper, bound_name = certified_bound(
+            model, horizon, b0, None if stop_at is None or deadline is None
+            else stop_at - BOUND_MARGIN * float(deadline))
         stats["bound"] = bound_name
         stats.update(best_start=found.label, stopped=found.stopped or "converged",
                      seconds=time.perf_counter() - start)

@@ -282,7 +282,7 @@ class PolicyGraphSearch:
     def solve(
         self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
     ) -> Solution:
-        from rhodec_mav.planners.jesp import exact_evaluation_fits, start_policies
+        from rhodec_mav.planners.jesp import BOUND_MARGIN, exact_evaluation_fits, start_policies
 
         start = time.perf_counter()
         stop_at = None if deadline is None else start + float(deadline)
@@ -417,7 +417,8 @@ class PolicyGraphSearch:
         else:
             upper, bound_name = quick
             if stop_at is not None and stop_at - t_bound > BOUND_MORE_SECONDS:
-                other = deadline_bound(model, horizon, b0, stop_at)
+                other = deadline_bound(model, horizon, b0,
+                                       stop_at - BOUND_MARGIN * float(deadline or 0.0))
                 if other[0] < upper:
                     upper, bound_name = other
         if exact:

@@ -9,7 +9,7 @@ from rhodec_mav.planners import JESP, AutoPlanner, BruteForce, MAAStar, solve
 from rhodec_mav.planners import jesp as jesp_module
 from rhodec_mav.planners.best_response import best_response
 from rhodec_mav.planners.brute_force import local_policies
-from rhodec_mav.planners.closed_bounds import root_backup_bound
+from rhodec_mav.planners.closed_bounds import mutual_information_bound, root_backup_bound
 from rhodec_mav.planners.jesp import certified_bound, random_joint_policy, tree_bound
 from rhodec_mav.policy import JointPolicy, evaluate
 from tests.conftest import random_model
@@ -88,11 +88,13 @@ def test_tree_bound_is_admissible_at_every_depth(case):
     for hh in range(1, h + 1):
         opt_h = solve(BruteForce(), m, hh).value
         upper, name = certified_bound(m, hh, m.b0, stop_at=time.perf_counter() - 1.0)
-        assert upper == pytest.approx(root_backup_bound(m, m.b0, hh), abs=1e-12), name
+        closed = root_backup_bound(m, m.b0, hh)
+        mi = mutual_information_bound(m, m.b0, hh)
+        assert upper == pytest.approx(min(closed, closed if mi is None else mi), abs=1e-12)
         assert opt_h <= upper + 1e-9, name
         # the explicit one-backup tree equals the closed form from h = 2 on
         if hh > 1:
-            assert tree_bound(m, m.b0, hh, 1, 0) == pytest.approx(upper, abs=1e-9)
+            assert tree_bound(m, m.b0, hh, 1, 0) == pytest.approx(closed, abs=1e-9)
 
 
 @pytest.mark.parametrize("case", CASES[:5])
@@ -223,3 +225,33 @@ def test_ladder_start_is_the_prepended_shorter_answer():
                 assert lp.rules[t][hist] == short.local[i].rules[t - 1][hist % no ** (t - 1)]
     sol = solve(JESP(restarts=0), m, h)
     assert sol.stats["best_start"].startswith("ladder") or sol.stats["starts"] >= 1
+
+
+def test_mutual_information_bound_is_admissible():
+    """The mutual-information floor is below the exact expected entropy at every (a, s), and
+    its closed-form bound lies between the optimum (brute force) and the plain closed form:
+    random factored models (final / each_step_and_final) and the MAV domain, 2 MAVs h2–h3."""
+    from rhodec_mav.belief import predict_all
+    from rhodec_mav.domains.mav_tracking import mav_tracking_model
+    from rhodec_mav.planners.closed_bounds import mutual_information_floor
+    from tests.test_factored import random_factored
+
+    rng = np.random.default_rng(3)
+    for k in range(4):
+        n = 2 + k % 2
+        m = random_factored(rng, n_agents=n, n_obs=(2, 3, 2), alpha=1.0 + k % 2,
+                            objective=("final", "each_step_and_final")[k % 2])
+        J = predict_all(m, np.eye(m.n_states))  # [s, a, z, s']
+        eta = J.sum(axis=-1)
+        exact = (eta * m.uncertainty(J / eta[..., None])).sum(axis=-1).T  # [a, s]
+        assert np.all(mutual_information_floor(m, np.asarray(m.T)) <= exact + 1e-12)
+        for h in (1, 2):  # (h3 on the MAV model below: 1 M joint policies here)
+            opt = solve(BruteForce(), m, h).value
+            mi = mutual_information_bound(m, m.b0, h)
+            assert mi is not None and opt <= mi + 1e-9 <= root_backup_bound(m, m.b0, h) + 2e-9
+    m = mav_tracking_model(objective="final")
+    for h, opt in ((2, solve(BruteForce(), m, 2).value), (3, -1.957951094)):  # h3: MAA*
+        mi = mutual_information_bound(m, m.b0, h)
+        assert mi is not None and opt <= mi + 1e-9 < root_backup_bound(m, m.b0, h)
+        assert certified_bound(m, h, m.b0)[0] <= mi + 1e-12
+    assert mutual_information_bound(mav_tracking_model(objective="paper"), m.b0, 3) is None
