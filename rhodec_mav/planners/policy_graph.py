@@ -92,7 +92,7 @@ FINAL_MARGIN = 0.03
 #: Share of the deadline the starts' set-up (graphs, ranking) may take (at least one start).
 SETUP_SHARE = 0.25
 #: Episodes per piece of the ranking runs (the clock is checked between pieces).
-RANK_CHUNK = 100
+RANK_CHUNK = 150
 #: Sweeps over all nodes per start at most (each sweep: every visited node backed up once).
 MAX_SWEEPS = 30
 
@@ -305,23 +305,20 @@ class PolicyGraphSearch:
         rank_sampler = EpisodeSampler(model, horizon, n_rank, self.seed, b0)
         graphs0: list[list[LocalGraph]] = []
         vals = []
-        run_seconds, ran = 0.0, 0
         for j, (_, p) in enumerate(starts):
             if j and setup_stop is not None and time.perf_counter() > setup_stop:
                 starts = starts[:j]
                 break
             graphs0.append([widen(g, self.width, na)
                             for g, na in zip(graph_of(p), model.n_actions, strict=True)])
-            t_run = time.perf_counter()
             r = run_until(rank_sampler, [graphs0[-1]], setup_stop, chunk=RANK_CHUNK)[0]
-            run_seconds += time.perf_counter() - t_run
             vals.append(float(np.mean(r)))
-            ran += len(r)
-        # the time of an episode (the rank runs, whose batches are smaller: an upper estimate)
-        per_episode = run_seconds / max(1, ran)
         stats["starts_ranked"] = len(starts)
         order = sorted(range(len(starts)), key=lambda j: -vals[j])
         base = EpisodeSampler(model, horizon, self.search_episodes, self.seed, b0)
+        t_run = time.perf_counter()  # one run of the best start times an episode
+        base.run(graphs0[order[0]])
+        per_episode = (time.perf_counter() - t_run) / self.search_episodes
         # kept for the end: validation (3 candidates) and the final value (2 runs: the
         # answer and the start, paired), each 1.2 times an episode of the starts
         start_value = None
@@ -380,8 +377,15 @@ class PolicyGraphSearch:
             sel_stop = None if stop_at is None else (
                 time.perf_counter() + 0.5 * max(0.0, self._final_stop(stop_at, deadline)
                                                 - time.perf_counter()))
-            vals = [float(np.mean(r)) for r in
-                    run_until(sel, [g for _, g in candidates], sel_stop)]
+            rets = run_until(sel, [g for _, g in candidates], sel_stop)
+            vals = [float(np.mean(r)) for r in rets]
+            if deadline is not None and not exact:
+                # a validation cut short is noisy: a candidate must beat the best start by
+                # more than one paired standard error to be chosen over it
+                for k in range(1, len(rets)):
+                    d = rets[k] - rets[0]
+                    if len(d) < 2 or d.mean() <= float(d.std(ddof=1)) / math.sqrt(len(d)):
+                        vals[k] = -math.inf
         best = int(np.argmax(vals))
         if exact and deadline is not None:
             assert start_value is not None
