@@ -29,6 +29,8 @@ one stage with one agent's action overridden).
 
 from __future__ import annotations
 
+import time
+import weakref
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -39,6 +41,8 @@ from rhodec_mav.policy import JointPolicy, LocalPolicy
 
 #: Largest |A|·|S|·|S| (or |A|·|S|·|Z|) for which cumulative tables are kept for sampling.
 TABLE_ENTRIES = 1 << 22
+#: The sampling tables per model (a model is immutable; its tables are built once).
+_TABLES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 @dataclass
@@ -84,6 +88,9 @@ class LocalGraph:
     def from_local(cls, policy: LocalPolicy) -> LocalGraph:
         """The policy tree with identical subtrees merged (bottom-up, by (action, children))."""
         h, Z = policy.horizon, policy.n_observations
+        if all(np.all(r == r.flat[0]) for r in policy.rules):  # open loop: a node per stage
+            return cls([np.array([int(r.flat[0])], np.int64) for r in policy.rules],
+                       [np.zeros((1, Z), np.int64) for _ in range(h - 1)], Z)
         ids = None  # node id of each history of stage t+1
         actions: list[np.ndarray] = [np.empty(0, np.int64)] * h
         edges: list[np.ndarray] = [np.empty((0, Z), np.int64)] * max(0, h - 1)
@@ -143,7 +150,7 @@ class EpisodeSampler:
                  b0: np.ndarray | None = None) -> None:
         self.model, self.horizon, self.episodes = model, int(horizon), int(episodes)
         self.b0 = np.asarray(model.b0 if b0 is None else b0, dtype=float)
-        n, S, A = model.n_agents, model.n_states, model.n_joint_actions
+        n = model.n_agents
         rng = np.random.default_rng(seed)
         self.u0 = rng.random(self.episodes)
         self.uT = rng.random((self.episodes, self.horizon))
@@ -152,26 +159,36 @@ class EpisodeSampler:
         obj = model.objective
         self.per_step = bool(model.alpha) and obj.per_step
         self.terminal = bool(model.alpha) and obj.terminal
+        cached = _TABLES.get(model)
+        if cached is None:
+            cached = _TABLES[model] = self._tables(model)
+        self.T, self.cumT, self.cumO, self.lik = cached
+        self.n_z = [int(z) for z in model.n_observations]
+
+    @staticmethod
+    def _tables(model: RhoDecPOMDP) -> tuple:
+        """(T, cumT, cumO, lik) of ``model`` (computed once per model, ``_TABLES``)."""
+        S, A = model.n_states, model.n_joint_actions
         # tables flattened over their first two axes: one integer index per row gathers
         # faster than two (row a·|S| + s of cumT, a·|S| + s' of cumO, a·|Z_i| + z of lik)
-        self.T = self.cumT = None
+        T = cumT = None
         if A * S * S <= TABLE_ENTRIES:
             # dense; from a sparse T without caching it on the model (model.T would, and
             # that changes which path the model's batched predictions take)
             sp = model.T_sparse
-            self.T = sp.dense() if sp is not None else np.asarray(model.T)
-            self.cumT = np.cumsum(self.T, axis=2).reshape(A * S, S)  # [a·S + s, s']
+            T = sp.dense() if sp is not None else np.asarray(model.T)
+            cumT = np.cumsum(T, axis=2).reshape(A * S, S)  # [a·S + s, s']
         if model.factored:
             fs = model.O_factors or ()
-            self.cumO = [np.cumsum(f, axis=2).reshape(A * S, -1) for f in fs]  # [a·S + s', z_i]
-            self.lik = [f.reshape(A * f.shape[1], S) for f in model.factors_zt]  # [a·Z_i + z, s']
+            cumO = [np.cumsum(f, axis=2).reshape(A * S, -1) for f in fs]  # [a·S + s', z_i]
+            lik = [f.reshape(A * f.shape[1], S) for f in model.factors_zt]  # [a·Z_i + z, s']
         else:
             O = model.O  # noqa: E741
-            self.cumO = ([np.cumsum(O, axis=2).reshape(A * S, -1)] if O.size <= TABLE_ENTRIES
-                         else None)
+            cumO = ([np.cumsum(O, axis=2).reshape(A * S, -1)] if O.size <= TABLE_ENTRIES
+                    else None)
             Z = O.shape[2]
-            self.lik = [np.ascontiguousarray(np.swapaxes(O, 1, 2)).reshape(A * Z, S)]
-        self.n_z = [int(z) for z in model.n_observations]
+            lik = [np.ascontiguousarray(np.swapaxes(O, 1, 2)).reshape(A * Z, S)]
+        return T, cumT, cumO, lik
 
     # ---- one step -------------------------------------------------------------------------
     def _predict(self, b: np.ndarray, a: np.ndarray) -> np.ndarray:
@@ -223,15 +240,18 @@ class EpisodeSampler:
         return self.model.belief_cost(b, normalised=True)
 
     # ---- runs -----------------------------------------------------------------------------
-    def run(self, graphs: Sequence[LocalGraph], record: bool = False
-            ) -> np.ndarray | Trajectory:
-        """The N returns of the joint graph (a :class:`Trajectory` with ``record``)."""
-        N, n = self.episodes, self.model.n_agents
+    def run(self, graphs: Sequence[LocalGraph], record: bool = False,
+            rows: np.ndarray | None = None) -> np.ndarray | Trajectory:
+        """The N returns of the joint graph (a :class:`Trajectory` with ``record``); with
+        ``rows`` (episode indices) the returns of those episodes only, the same numbers as
+        the full run's entries (their uniforms are the same): a run cut into pieces."""
+        n = self.model.n_agents
+        ep = np.arange(self.episodes) if rows is None else np.asarray(rows, dtype=np.int64)
+        N = len(ep)
         cdf0 = np.broadcast_to(np.cumsum(self.b0), (N, len(self.b0)))
-        s = _draw(cdf0, self.u0)
+        s = _draw(cdf0, self.u0[ep])
         b = np.broadcast_to(self.b0, (N, len(self.b0))).copy()
         nodes = np.zeros((N, n), dtype=np.int64)
-        ep = np.arange(N)
         if not record:
             return self.rollout(graphs, 0, ep, s, b, nodes)
         traj = Trajectory([], [], [], [], np.zeros(N))
@@ -299,6 +319,27 @@ class EpisodeSampler:
         if self.terminal:
             total -= self.model.discount**h * self._cost(b)
         return total
+
+
+def run_until(
+    sampler: EpisodeSampler, graph_sets: Sequence[Sequence[LocalGraph]],
+    stop_at: float | None, chunk: int = 250,
+) -> list[np.ndarray]:
+    """The returns of every joint graph of ``graph_sets`` on the sampler's episodes, run
+    chunk by chunk (all graphs on a chunk, then the next) until every episode is done or
+    ``time.perf_counter()`` passes ``stop_at`` after the first chunk: the first k episodes of
+    the same sample for every graph (paired), so the estimator is the same with fewer
+    samples (``len`` of the arrays says how many)."""
+    out: list[list[np.ndarray]] = [[] for _ in graph_sets]
+    for c in range(0, sampler.episodes, max(2, chunk)):
+        if c and stop_at is not None and time.perf_counter() > stop_at:
+            break
+        rows = np.arange(c, min(sampler.episodes, c + max(2, chunk)))
+        for k, g in enumerate(graph_sets):
+            r = sampler.run(g, rows=rows)
+            assert isinstance(r, np.ndarray)
+            out[k].append(r)
+    return [np.concatenate(x) for x in out]
 
 
 def simulate_batch(model: RhoDecPOMDP, policy: JointPolicy, episodes: int, seed: int = 0,

@@ -61,7 +61,14 @@ import time
 
 import numpy as np
 
-from rhodec_mav.graph_mc import EpisodeSampler, LocalGraph, Trajectory, graph_of, policy_of
+from rhodec_mav.graph_mc import (
+    EpisodeSampler,
+    LocalGraph,
+    Trajectory,
+    graph_of,
+    policy_of,
+    run_until,
+)
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.base import PlannerError, Solution
 from rhodec_mav.policy import JointPolicy, evaluate_batch
@@ -80,6 +87,12 @@ BOUND_MORE_SECONDS = 0.5
 MAX_WIDTH = 15
 #: Episodes the starts are ranked on (their order only; the search draws its own).
 RANK_EPISODES = 300
+#: Share of the deadline kept after the final valuation (it stops there, chunk by chunk).
+FINAL_MARGIN = 0.03
+#: Share of the deadline the starts' set-up (graphs, ranking) may take (at least one start).
+SETUP_SHARE = 0.25
+#: Episodes per piece of the ranking runs (the clock is checked between pieces).
+RANK_CHUNK = 150
 #: Sweeps over all nodes per start at most (each sweep: every visited node backed up once).
 MAX_SWEEPS = 30
 
@@ -258,11 +271,18 @@ class PolicyGraphSearch:
                 assert isinstance(traj, Trajectory)
         return graphs, False
 
+    @staticmethod
+    def _final_stop(stop_at: float, deadline: float | None) -> float:
+        """When the final valuation stops (``FINAL_MARGIN`` of the deadline before it: the
+        answer's assembly and, with more than ``BOUND_MORE_SECONDS`` left, a bigger bound
+        that is itself cut at the deadline)."""
+        return stop_at - FINAL_MARGIN * float(deadline or 0.0)
+
     # ---- solve -----------------------------------------------------------------------------
     def solve(
         self, model: RhoDecPOMDP, horizon: int, b0: np.ndarray, deadline: float | None = None
     ) -> Solution:
-        from rhodec_mav.planners.jesp import exact_evaluation_fits, start_policies
+        from rhodec_mav.planners.jesp import BOUND_MARGIN, exact_evaluation_fits, start_policies
 
         start = time.perf_counter()
         stop_at = None if deadline is None else start + float(deadline)
@@ -277,13 +297,23 @@ class PolicyGraphSearch:
                                    bigger=False)
             stats["bound_seconds"] = time.perf_counter() - t_bound
         starts = start_policies(model, horizon, b0)
-        graphs0 = [[widen(g, self.width, na) for g, na in zip(graph_of(p), model.n_actions,
-                                                                strict=True)]
-                   for _, p in starts]
-        # the starts, ranked on a few episodes
+        # the starts, ranked on a few episodes (the first k of one sample, chunk by chunk);
+        # under a deadline built and ranked one after the other until SETUP_SHARE of it
+        # (at least the first): what is not reached by then could not be searched anyway
+        setup_stop = None if stop_at is None else start + SETUP_SHARE * float(deadline or 0)
         n_rank = min(self.search_episodes, RANK_EPISODES)
         rank_sampler = EpisodeSampler(model, horizon, n_rank, self.seed, b0)
-        vals = [float(np.mean(rank_sampler.run(g))) for g in graphs0]  # type: ignore[arg-type]
+        graphs0: list[list[LocalGraph]] = []
+        vals = []
+        for j, (_, p) in enumerate(starts):
+            if j and setup_stop is not None and time.perf_counter() > setup_stop:
+                starts = starts[:j]
+                break
+            graphs0.append([widen(g, self.width, na)
+                            for g, na in zip(graph_of(p), model.n_actions, strict=True)])
+            r = run_until(rank_sampler, [graphs0[-1]], setup_stop, chunk=RANK_CHUNK)[0]
+            vals.append(float(np.mean(r)))
+        stats["starts_ranked"] = len(starts)
         order = sorted(range(len(starts)), key=lambda j: -vals[j])
         base = EpisodeSampler(model, horizon, self.search_episodes, self.seed, b0)
         t_run = time.perf_counter()  # one run of the best start times an episode
@@ -321,6 +351,9 @@ class PolicyGraphSearch:
         # by 2 nodes per stage and searched on, while the graphs can grow
         width, k = self.width, 0
         while deadline is not None and stopped != "deadline" and width < MAX_WIDTH:
+            if search_stop is not None and time.perf_counter() > search_stop:
+                stopped = "deadline"
+                break
             label, graphs = max(candidates[1:], key=lambda c: float(np.mean(base.run(c[1]))))
             width += 2
             wider = [widen(g, width, na) for g, na in zip(graphs, model.n_actions, strict=True)]
@@ -339,7 +372,20 @@ class PolicyGraphSearch:
             vals = [e.value for e in evaluate_batch(model, pols, b0)]
         else:  # validation sample; exactly valued then (where it fits) only the winner
             sel = EpisodeSampler(model, horizon, self.select_episodes, self.seed + 1_000_003, b0)
-            vals = [float(np.mean(sel.run(g))) for _, g in candidates]  # type: ignore[arg-type]
+            # under a deadline cut (chunk by chunk, all candidates on the same episodes) at
+            # half the time left before the final valuation's stop
+            sel_stop = None if stop_at is None else (
+                time.perf_counter() + 0.5 * max(0.0, self._final_stop(stop_at, deadline)
+                                                - time.perf_counter()))
+            rets = run_until(sel, [g for _, g in candidates], sel_stop)
+            vals = [float(np.mean(r)) for r in rets]
+            if deadline is not None and not exact:
+                # a validation cut short is noisy: a candidate must beat the best start by
+                # more than one paired standard error to be chosen over it
+                for k in range(1, len(rets)):
+                    d = rets[k] - rets[0]
+                    if len(d) < 2 or d.mean() <= float(d.std(ddof=1)) / math.sqrt(len(d)):
+                        vals[k] = -math.inf
         best = int(np.argmax(vals))
         if exact and deadline is not None:
             assert start_value is not None
@@ -357,13 +403,14 @@ class PolicyGraphSearch:
         else:
             seed = self.seed + 2_000_003
             fin = EpisodeSampler(model, horizon, self.episodes, seed, b0)
-            ret = fin.run(candidates[best][1])
-            ret0 = fin.run(candidates[0][1])
-            assert isinstance(ret, np.ndarray) and isinstance(ret0, np.ndarray)
+            # paired, chunk by chunk; under a deadline the first k episodes of the sample
+            ret, ret0 = run_until(fin, [candidates[best][1], candidates[0][1]],
+                                  None if stop_at is None else self._final_stop(stop_at,
+                                                                                deadline))
             value = float(ret.mean())
             half = 1.96 * float(ret.std(ddof=1)) / math.sqrt(len(ret))
             d = ret - ret0
-            stats.update(value_method=f"monte-carlo ({self.episodes} episodes, batched, "
+            stats.update(value_method=f"monte-carlo ({len(ret)} episodes, batched, "
                                       f"seed {seed})",
                          value_ci95=half, gain_vs_start=float(d.mean()),
                          gain_ci95=1.96 * float(d.std(ddof=1)) / math.sqrt(len(d)))
@@ -374,7 +421,8 @@ class PolicyGraphSearch:
         else:
             upper, bound_name = quick
             if stop_at is not None and stop_at - t_bound > BOUND_MORE_SECONDS:
-                other = deadline_bound(model, horizon, b0, stop_at)
+                other = deadline_bound(model, horizon, b0,
+                                       stop_at - BOUND_MARGIN * float(deadline or 0.0))
                 if other[0] < upper:
                     upper, bound_name = other
         if exact:
