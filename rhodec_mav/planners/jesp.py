@@ -58,6 +58,9 @@ from rhodec_mav.policy import (
 
 #: Exact evaluation up to this many joint histories at the deepest stage it reaches.
 EXACT_EVAL_HISTORIES = 1 << 18
+#: ... and, for a terminal entropy term taken from stage h − 1, up to this many successors
+#: (stage-(h − 1) histories × |Z|): each costs |S| floats of work although none is stored.
+EXACT_EVAL_SUCCESSORS = 1 << 22
 #: Monte-Carlo episodes when the value cannot be computed exactly.
 MC_EPISODES = 500
 #: Monte-Carlo episodes when starts are compared (the answer gets ``episodes``).
@@ -80,9 +83,16 @@ def _eval_depth(model: RhoDecPOMDP, horizon: int) -> int:
 
 def exact_evaluation_fits(model: RhoDecPOMDP, horizon: int) -> bool:
     """Whether :func:`~rhodec_mav.policy.evaluate_batch` enumerates at most
-    ``EXACT_EVAL_HISTORIES`` joint histories for this horizon."""
-    log = _eval_depth(model, horizon) * math.log2(model.n_joint_observations)
-    return log <= math.log2(EXACT_EVAL_HISTORIES) + 1e-9
+    ``EXACT_EVAL_HISTORIES`` joint histories for this horizon, and a terminal entropy term
+    from stage h − 1 costs at most ``EXACT_EVAL_SUCCESSORS`` successors (8 MAVs on 4
+    locations at h = 2: 2^16 histories, but 2^32 successors)."""
+    lz = math.log2(model.n_joint_observations)
+    if _eval_depth(model, horizon) * lz > math.log2(EXACT_EVAL_HISTORIES) + 1e-9:
+        return False
+    terminal = bool(model.alpha) and model.objective.terminal
+    if terminal and model.uncertainty.entropy_base is not None:
+        return horizon * lz <= math.log2(EXACT_EVAL_SUCCESSORS) + 1e-9
+    return True
 
 
 def value_of(

@@ -37,6 +37,8 @@ from rhodec_mav.policy import (
 
 #: Rows × |Z| per chunk of :class:`SuccessorCosts` (its temporaries; deadline checks between).
 COST_CHUNK_FLOATS = 1 << 16
+#: Floats of O_a tables :meth:`SuccessorCosts.tables` keeps (256 MB; emptied when full).
+TABLE_CACHE_FLOATS = 1 << 25
 def observation_table(model: RhoDecPOMDP, a: int) -> np.ndarray:
     """O_a[s', z] of joint action ``a`` (from the factors of a factored model; |S|·|Z|)."""
     if model.factored:
@@ -74,6 +76,8 @@ class SuccessorCosts:
         got = self._tables.get(a)
         if got is None:
             O_a = observation_table(self.model, a)  # noqa: N806
+            if len(self._tables) * 2 * O_a.size >= TABLE_CACHE_FLOATS:
+                self._tables.clear()  # big teams: |S|·|Z| per action, many actions
             got = (O_a, xlogx(O_a))
             self._tables[a] = got
         return got
@@ -88,30 +92,36 @@ class SuccessorCosts:
         N, R, S = M.shape
         Z = self.model.n_joint_observations
         out = np.zeros((N, Z))
+        width = max(Z, S)
         for a in np.unique(joint):
             O_a, olo = self.tables(int(a))  # noqa: N806
-            rows = np.flatnonzero(joint == a)
-            k = len(rows)
-            ones = np.ones(k)
-            step = max(1, COST_CHUNK_FLOATS // max(1, k * max(Z, S)))
-            eta_buf = np.empty((min(step, N) * k, Z))
-            log_buf = np.empty_like(eta_buf)
-            for c in range(0, N, step):
-                if stop_at is not None and time.perf_counter() > stop_at:
-                    raise DeadlineReached
-                blk = M[c : c + step] if k == R else M[c : c + step][:, rows]
-                n = blk.shape[0]
-                pi = self.model.transition_left(blk.reshape(-1, S), int(a))  # [n·k, S']
-                eta, lg = eta_buf[: n * k], log_buf[: n * k]
-                np.matmul(pi, O_a, out=eta)
-                np.maximum(eta, TINY, out=lg)
-                np.log(lg, out=lg)
-                lg *= eta
-                g = np.matmul(ones, lg.reshape(n, k, Z))  # Σ_r η ln η, [n, Z]
-                pi3 = pi.reshape(n, k, S)
-                g -= np.matmul(ones, xlogx(pi).reshape(n, k, S)) @ O_a
-                g -= np.matmul(ones, pi3) @ olo
-                out[c : c + step] += g
+            rows_a = np.flatnonzero(joint == a)
+            # rows in blocks of at most COST_CHUNK_FLOATS / |Z| (the sum over r is split);
+            # a block of all R rows reads M as it is
+            per = max(1, COST_CHUNK_FLOATS // width)
+            for b in range(0, rows_a.size, per):
+                rows = rows_a[b : b + per]
+                k = len(rows)
+                ones = np.ones(k)
+                step = max(1, COST_CHUNK_FLOATS // max(1, k * width))
+                eta_buf = np.empty((min(step, N) * k, Z))
+                log_buf = np.empty_like(eta_buf)
+                for c in range(0, N, step):
+                    if stop_at is not None and time.perf_counter() > stop_at:
+                        raise DeadlineReached
+                    blk = M[c : c + step] if k == R else M[c : c + step][:, rows]
+                    n = blk.shape[0]
+                    pi = self.model.transition_left(blk.reshape(-1, S), int(a))  # [n·k, S']
+                    eta, lg = eta_buf[: n * k], log_buf[: n * k]
+                    np.matmul(pi, O_a, out=eta)
+                    np.maximum(eta, TINY, out=lg)
+                    np.log(lg, out=lg)
+                    lg *= eta
+                    g = np.matmul(ones, lg.reshape(n, k, Z))  # Σ_r η ln η, [n, Z]
+                    pi3 = pi.reshape(n, k, S)
+                    g -= np.matmul(ones, xlogx(pi).reshape(n, k, S)) @ O_a
+                    g -= np.matmul(ones, pi3) @ olo
+                    out[c : c + step] += g
         return self.scale * out
 
     def by_own_observation(

@@ -209,6 +209,27 @@ def test_policy_values_equal_evaluate(case):
         assert v == pytest.approx(evaluate(m, p), abs=1e-12)
 
 
+def test_policy_values_in_row_blocks_and_big_teams_by_monte_carlo(monkeypatch):
+    """Successor costs summed in blocks of one row (a team whose |Z| fills the chunk) equal
+    evaluate(); and exactness is refused where the terminal term alone would cost 2^32
+    successors (8 MAVs on 4 locations, h = 2, final: once a 32 GiB buffer)."""
+    from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions
+    from rhodec_mav.planners import successor_costs
+    from rhodec_mav.planners.jesp import exact_evaluation_fits
+
+    m, h = make(CASES[1])
+    rng = np.random.default_rng(3)
+    pols = [random_joint_policy(m, h, rng) for _ in range(3)]
+    monkeypatch.setattr(successor_costs, "COST_CHUNK_FLOATS", m.n_joint_observations)
+    for v, p in zip(successor_costs.policy_values(m, pols, m.b0), pols, strict=True):
+        assert v == pytest.approx(evaluate(m, p), abs=1e-12)
+    big = mav_tracking_model(mav_positions=spread_positions(8, 4), n_locations=4,
+                             objective="final")
+    assert not exact_evaluation_fits(big, 2)
+    small = mav_tracking_model(objective="final")
+    assert exact_evaluation_fits(small, 5)  # 2 MAVs, h5: 16^4 histories × 16 = 2^20
+
+
 def test_ladder_start_is_the_prepended_shorter_answer():
     """prepend_stage: stage 0 = π'`s, then π' restarted after the first observation."""
     from rhodec_mav.planners.horizon_ladder import prepend_stage
