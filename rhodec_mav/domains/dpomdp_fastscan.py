@@ -266,11 +266,20 @@ class TemplateScan:
         if len(head) < len(starts):
             head = np.append(head, np.zeros(len(starts) - len(head), dtype=np.uint8))
         looks = buf[np.minimum(starts + 1, n - 1)] == 58
+        # a line ending in ':' ("T: a : s :", "O: a : s' :"): a row-form entry
+        open_end = buf[np.maximum(ends - 1, 0)] == 58
         self.groups: dict[str, list] = {}
+        self.row_groups: dict[str, list] = {"T": [], "O": []}
         left: list[np.ndarray] = []
         try:
             for byte, key in _KEYS.items():
                 rows = np.flatnonzero(looks & (head == byte))
+                if key in self.row_groups:
+                    ro = open_end[rows]
+                    self.row_groups[key], rest = self._match(rows[ro], _COLONS[byte] - 1,
+                                                             buf, words)
+                    rows = rows[~ro]
+                    left.append(rest)
                 self.groups[key], rest = self._match(rows, _COLONS[byte], buf, words)
                 left.append(rest)
         except _Collision:
@@ -282,7 +291,7 @@ class TemplateScan:
         self._words = words
         self._buf = buf
         text_rows = np.ones(len(ends), dtype=bool)
-        for groups in self.groups.values():
+        for groups in (*self.groups.values(), *self.row_groups.values()):
             for g in groups:
                 text_rows[g[0]] = False
         other = np.flatnonzero(text_rows)
@@ -410,14 +419,78 @@ class TemplateScan:
                 good[c] = False
         return table[codes], (None if good.all() else good[codes])
 
+    def _field_ids(self, kinds: tuple[str, ...], st: np.ndarray, fields: list, keys: list,
+                   resolve: Callable[[str, str], int], known: dict, every: int
+                   ) -> tuple[np.ndarray, bool]:
+        """``ids[f]``: the resolved index of field f of each line of a template (kinds[f],
+        at offset / width fields[f]) and whether every one is a single item (or, past the
+        first two fields, ``every`` = -1 for every item)."""
+        data, words = self.data, self._words
+        ids = np.empty((len(kinds), len(st)), dtype=np.int64)
+        valid = True
+        for f, (kind, (o, width), key_f) in enumerate(zip(kinds, fields, keys, strict=True)):
+            try:
+                codes, rep = (short_keys(words, st + o, width) if key_f is None
+                              else word_codes(key_f))
+            except _Collision:
+                raise BulkFallback from None
+            table = np.array(
+                [known[(kind, t)] if (kind, t) in known
+                 else known.setdefault((kind, t), resolve(kind, t))
+                 for t in (data[p : p + width].decode("ascii") for p in (st[rep] + o).tolist())],
+                dtype=np.int64,
+            )
+            ids[f] = table[codes]
+            valid &= bool((table >= (0 if f < 2 else every)).all())
+        return ids, valid
+
+    def _row_entries(self, group: tuple, kinds: tuple[str, ...],
+                     resolve: Callable[[str, str], int], known: dict,
+                     back: list[np.ndarray], data_rows: list[np.ndarray]
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The row-form entries ``T: a : s :`` / ``O: a : s' :`` of one template whose next
+        physical line is a converted line of n = |S| (T) / |Z| (O) numbers, as n scalar
+        entries each: ids (3, k·n) = (a, s, column), the values (row-major), and the entry's
+        line index for each (an entry is then the same as its n scalar entries: every cell
+        of the row and the row's line). The others go to ``back`` (read as text), the data
+        lines taken to ``data_rows``."""
+        rows, st, fields, keys, vst, en = group[:6]
+        if not self._row_width:
+            back.append(rows)
+            return None
+        n = self._row_width[kinds[2]]
+        ids, _ = self._field_ids(kinds[:2], st, fields, keys, resolve, known, 0)
+        ok = (ids >= 0).all(axis=0) & (en == vst)
+        nums = self._numbers
+        if not nums.ok:
+            ok[:] = False
+        else:
+            d = np.minimum(rows + 1, len(nums.valid) - 2)
+            ok &= (rows + 1 == d) & nums.valid[d] & (nums.off[d + 1] - nums.off[d] == n)
+        if not ok.all():
+            back.append(rows[~ok])
+        if not ok.any():
+            return None
+        rows, ids = rows[ok], ids[:, ok]
+        data_rows.append(rows + 1)
+        k = len(rows)
+        at = (nums.off[rows + 1][:, None] + np.arange(n)).reshape(-1)
+        out = np.empty((3, k * n), dtype=np.int64)
+        out[0], out[1] = np.repeat(ids[0], n), np.repeat(ids[1], n)
+        out[2] = np.tile(np.arange(n), k)
+        return out, nums.values[at], np.repeat(rows, n)
+
     def entries(
-        self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int]
+        self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int],
+        sizes: tuple[int, ...] = (),
     ) -> tuple[list[tuple[int, str]], BulkEntries]:
-        """As :meth:`.dpomdp_scan.TextScan.entries`."""
+        """As :meth:`.dpomdp_scan.TextScan.entries`; with ``sizes`` = (|S|, |Z|) the
+        row-form entries too (:meth:`_row_entries`)."""
+        self._row_width = dict(zip("sz", sizes, strict=True)) if sizes else {}
         header_end = lines[body_start - 1][0] if body_start else 0
         out = BulkEntries()
         back: list[np.ndarray] = []
-        data, words = self.data, self._words
+        data_rows: list[np.ndarray] = []
         known: dict[tuple[str, str], int] = {}  # resolved field texts (of every template)
         for byte, key in _KEYS.items():
             kinds = _KINDS[byte]
@@ -426,24 +499,7 @@ class TemplateScan:
             for rows, st, fields, keys, vst, en, vcodes, vrep in self.groups[key]:
                 if len(rows) and int(rows[0]) + 1 <= header_end:
                     raise BulkFallback  # a scalar entry before the header is complete
-                ids = np.empty((len(kinds), len(rows)), dtype=np.int64)
-                valid = True
-                for f, (kind, (o, width), key_f) in enumerate(zip(kinds, fields, keys,
-                                                                  strict=True)):
-                    try:
-                        codes, rep = (short_keys(words, st + o, width) if key_f is None
-                                      else word_codes(key_f))
-                    except _Collision:
-                        raise BulkFallback from None
-                    table = np.array(
-                        [known[(kind, t)] if (kind, t) in known
-                         else known.setdefault((kind, t), resolve(kind, t))
-                         for t in (data[p : p + width].decode("ascii")
-                                   for p in (st[rep] + o).tolist())],
-                        dtype=np.int64,
-                    )
-                    ids[f] = table[codes]
-                    valid &= bool((table >= (0 if f < 2 else every)).all())
+                ids, valid = self._field_ids(kinds, st, fields, keys, resolve, known, every)
                 value, good = self._values(vst, en, vcodes, vrep)
                 if valid and good is None:
                     ok = np.ones(0, dtype=bool)
@@ -457,6 +513,14 @@ class TemplateScan:
                 parts_ids.append(ids)
                 parts_v.append(value)
                 parts_rows.append(rows)
+            for group in self.row_groups.get(key, ()):
+                if len(group[0]) and int(group[0][0]) + 1 <= header_end:
+                    raise BulkFallback
+                got = self._row_entries(group, kinds, resolve, known, back, data_rows)
+                if got is not None:
+                    parts_ids.append(got[0])
+                    parts_v.append(got[1])
+                    parts_rows.append(got[2])
             if len(parts_rows) == 1:
                 ids, value, rows = parts_ids[0], parts_v[0], parts_rows[0]
             elif parts_rows:
@@ -469,6 +533,9 @@ class TemplateScan:
                 ids = np.zeros((len(kinds), 0), dtype=np.int64)
                 value, rows = np.zeros(0), np.zeros(0, dtype=np.int64)
             out.ids[key], out.values[key], out.line_nos[key] = ids, value, rows + 1
+        if data_rows:  # the rows of numbers read with their row-form entries
+            drop = set((np.concatenate(data_rows) + 1).tolist())
+            lines = lines[:body_start] + [x for x in lines[body_start:] if x[0] not in drop]
         if back:
             more = self._text_lines(np.sort(np.concatenate(back)))
             lines = lines[:body_start] + sorted(lines[body_start:] + more)

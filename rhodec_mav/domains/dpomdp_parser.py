@@ -621,7 +621,7 @@ class _Parser:
         self.scalars: ScalarEntries | BulkEntries
         if self.scan is not None:
             self.lines, self.scalars = self.scan.entries(
-                self.lines, self.pos, self._scalar_field
+                self.lines, self.pos, self._scalar_field, self.O.shape[1:]
             )
         else:
             self.scalars = ScalarEntries(

@@ -366,11 +366,14 @@ class TextScan:
         return out
 
     def entries(
-        self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int]
+        self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int],
+        sizes: tuple[int, ...] = (),
     ) -> tuple[list[tuple[int, str]], BulkEntries]:
         """Resolve the candidates after the header (``lines[:body_start]``) with
         ``resolve(kind, field text)`` (k ≥ 0, −1 every item, :data:`GENERAL`); returns the
-        text lines with the rejected candidates put back, and the scalar entries."""
+        text lines with the rejected candidates put back, and the scalar entries (``sizes``
+        = (|S|, |Z|): unused here, :meth:`.dpomdp_fastscan.TemplateScan.entries` reads
+        row-form entries with them)."""
         ci, marks, pad = self.cand, self._marks, self.bytes.pad
         header_end = lines[body_start - 1][0] if body_start else 0
         if len(ci) and ci[0] + 1 <= header_end:
