@@ -278,3 +278,68 @@ def test_word_codes_are_exact() -> None:
         codes, rep = word_codes(key)
         assert np.array_equal(key[rep][codes], key)
         assert len(rep) == len(np.unique(key))
+
+
+def _row_layout(seed: int) -> str:
+    """A random model written in the row layout — ``T: a : s :`` / ``O: a : s' :`` each
+    followed by a row of |S| / |Z| numbers — with, here and there, a wildcard ``*`` in an
+    entry, a ``uniform`` / ``identity`` matrix entry, a scalar entry, a comment or blank line
+    between an entry and its row, a row one number short, and blanks / tabs."""
+    rng = random.Random(seed)
+    S, n_a, n_z = rng.randint(2, 9), (2, rng.randint(1, 3)), (2, 2)
+    states = [f"s{k:02d}" for k in range(S)] if seed % 3 else [str(k) for k in range(S)]
+    acts = [[f"a{i}{k}" for k in range(n)] for i, n in enumerate(n_a)]
+    obs = [[f"o{i}{k}" for k in range(n)] for i, n in enumerate(n_z)]
+    Z = 4
+    header = " ".join(states) if seed % 3 else str(S)  # (a count: states by index)
+    lines = ["agents: 2", "discount: 0.95", "values: reward", f"states: {header}",
+             "start:", "uniform", "actions:", *(" ".join(a) for a in acts), "observations:",
+             *(" ".join(o) for o in obs)]
+    joint = [f"{x} {y}" for x in acts[0] for y in acts[1]]
+    for key, n in (("T", S), ("O", Z)):
+        for ja in joint:
+            if rng.random() < 0.1:
+                lines += [f"{key}: {ja} :", "uniform" if key == "O" or rng.random() < 0.5
+                          else "identity"]
+            for s in states:
+                c = rng.random()
+                a_txt = "*" if c < 0.03 else ja
+                s_txt = "*" if 0.03 <= c < 0.06 else s
+                lines.append(f"{key}: {a_txt} : {s_txt} :")
+                if 0.06 <= c < 0.08:
+                    lines.append(rng.choice(["# a comment", ""]))
+                width = n - 1 if 0.08 <= c < 0.09 else n
+                lines.append(" ".join(rng.choice(NUMBERS) for _ in range(width)))
+                if 0.09 <= c < 0.12:
+                    end = rng.choice(states if key == "T" else ["0", "1"])
+                    lines.append(f"{key}: {ja} : {s} : {end} : 0.5")
+    lines += [f"R: {ja} : {s} : * : * : {rng.choice(NUMBERS)}" for ja in joint for s in states]
+    for _ in range(rng.randint(0, 3)):
+        k = rng.randrange(12, len(lines))
+        lines[k] = rng.choice([lines[k] + "  ", lines[k].replace(" : ", "\t:\t", 1)])
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_row_layout_files_read_like_the_old_reader(seed: int,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row-form entries are read by the line templates (each as |S| / |Z| scalar entries),
+    entry by entry as the old reader, wildcards, ``uniform`` / ``identity`` and the
+    corrupted rows included."""
+    text = _row_layout(seed)
+    monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
+    monkeypatch.setattr(dpomdp_fastscan, "NUMBER_BYTES", 0)
+    taken: list[int] = []
+    original = TemplateScan._row_entries
+
+    def spy(self, group, *args):  # noqa: ANN001, ANN002, ANN202
+        got = original(self, group, *args)
+        taken.append(0 if got is None else got[0].shape[1])
+        return got
+
+    monkeypatch.setattr(TemplateScan, "_row_entries", spy)
+    assert isinstance(open_scan(text), TemplateScan)
+    new = outcome(parse_dpomdp, text, True)
+    assert_same(new, outcome(parse_dpomdp_baseline, text, True))
+    if not isinstance(new, str):
+        assert sum(taken) > 0  # the fast path was taken
