@@ -5,7 +5,9 @@
 memory; min of N runs, CPU time of this process). Files: the shared problems
 (``../shared/problems/*.dpomdp`` beside the repo; else the built-in benchmarks written with
 ``write_dpomdp``) and fire-fighting files built by :mod:`rhodec_mav.domains.fire_fighting`,
-in the explicit matrix layout of ``write_dpomdp`` and in MADP's own sparse layout (one line
+in the explicit matrix layout of ``write_dpomdp``, in a row layout (each matrix as
+|S| ``T: a : s :`` / ``O: a : s' :`` entries, each followed by its row) and in MADP's own
+sparse layout (one line
 per non-zero T / O entry and one ``R: a : s : s' : * : r`` line per (a, s, s'), which is what
 MADP's 432-state ``fireFighting_2_3_3`` file with positions looks like). Each row also checks
 that both parsers give the same T, O, b0 and R (R to 1e-12: the new reader sums the
@@ -48,7 +50,9 @@ FIRE_FIGHTING = [
     (2, 4, 3, False, "matrix"),  # 81 states, 16 joint actions
     (2, 4, 3, False, "sparse"),
     (2, 3, 5, False, "matrix"),  # 125 states
+    (2, 4, 3, False, "rows"),  # "T: a : s :" / "O: a : s' :" each followed by a row
     (2, 3, 3, True, "matrix"),  # 432 states, 9 joint actions (MADP's file size)
+    (2, 3, 3, True, "rows"),
     (2, 3, 3, True, "sparse"),  # ... in MADP's layout: 1.68 M reward lines
 ]
 QUICK = [(2, 3, 3, False, "matrix"), (2, 3, 3, False, "sparse"), (2, 4, 3, False, "sparse")]
@@ -78,6 +82,22 @@ def mars_sized(seed: int = 0, successors: int = 3, observations: int = 2):  # no
     )
 
 
+def row_layout(text: str, n_states: int) -> str:
+    """The matrix-layout text of :func:`dumps_dpomdp` with each ``T: a :`` / ``O: a :``
+    matrix written as |S| row-form entries ``T: a : s :`` + row (the states by index)."""
+    lines, out, i = text.split("\n"), [], 0
+    while i < len(lines):
+        line = lines[i]
+        if line[:2] in ("T:", "O:") and line.count(":") == 2 and line.endswith(":"):
+            for s in range(n_states):
+                out += [f"{line} {s} :", lines[i + 1 + s]]
+            i += 1 + n_states
+        else:
+            out.append(line)
+            i += 1
+    return "\n".join(out)
+
+
 def sources(quick: bool) -> list[tuple[str, str]]:
     """(label, text) of every file of the benchmark."""
     out: list[tuple[str, str]] = []
@@ -95,6 +115,8 @@ def sources(quick: bool) -> list[tuple[str, str]]:
             text = dumps_dpomdp(model, form="sparse", reward_next=reward_by_next_state(model))
         else:
             text = dumps_dpomdp(model)
+            if layout == "rows":
+                text = row_layout(text, len(model.T[0]))
         out.append((f"{fire_fighting_name(n, h, f, positions=pos)} [{layout}]", text))
     return out
 

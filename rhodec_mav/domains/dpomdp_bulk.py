@@ -70,8 +70,12 @@ def assign_scalars(
     becomes the line of the last entry that touched the row."""
     a, s, t = idx
     flat = np.ravel_multi_index((a, s, t), P.shape)
-    keep = last_wins(flat)
-    P.reshape(-1)[flat[keep]] = values[keep]
+    n = len(flat)
+    if n > 1 and int(flat[-1]) - int(flat[0]) == n - 1 and bool((flat[1:] > flat[:-1]).all()):
+        P.reshape(-1)[int(flat[0]) : int(flat[-1]) + 1] = values  # one run of cells, in order
+    else:
+        keep = last_wins(flat)
+        P.reshape(-1)[flat[keep]] = values[keep]
     rows = np.ravel_multi_index((a, s), lines.shape)
     keep = last_wins(rows)
     lines.reshape(-1)[rows[keep]] = line_nos[keep]
