@@ -52,6 +52,8 @@ MIN_CHARS, NUMBER_BYTES = BULK_MIN_CHARS, 1 << 16
 MAX_LEFT = 64
 #: Templates tried per kind.
 MAX_TEMPLATES = 12
+#: Lines whose words are read together (their text stays in the cache meanwhile).
+CHUNK = 1 << 14
 #: Widest field / value (bytes) read by words.
 _WIDE = 32
 #: ``_LOW[k]``: the low k bytes of a uint64 word.
@@ -82,6 +84,7 @@ class _Words:
 
     def __init__(self, data: bytes) -> None:
         n = len(data)
+        self.data = data
         self.last = n - 8
         self.view = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
         self.tail0 = max(0, n - 1024)
@@ -94,6 +97,26 @@ class _Words:
         k = len(p) - int(np.searchsorted(p, self.last, side="right"))
         out = self.view[p[: len(p) - k]] if k < len(p) else np.zeros(0, dtype=np.uint64)
         return np.concatenate((out, self.tail[p[len(p) - k :] - self.tail0]))
+
+    def run(self, first: int, step: int, count: int) -> np.ndarray:
+        """``self[first + step · arange(count)]``: a strided view of the text (no gather)
+        when the words lie inside it."""
+        if count and first + (count - 1) * step <= self.last:
+            return np.ndarray((count,), dtype="<u8", buffer=self.data, offset=first,
+                              strides=(step,))
+        return self[first + step * np.arange(count, dtype=np.int64)]
+
+
+def _step(st: np.ndarray) -> int:
+    """d if the positions ``st`` are first + d · i (lines of one length in a row: their
+    words are strided views, :meth:`_Words.run`), else 0."""
+    n = len(st)
+    if n < 64:
+        return 0
+    d = int(st[1] - st[0])
+    if d <= 0 or int(st[-1] - st[0]) != d * (n - 1) or not bool((np.diff(st) == d).all()):
+        return 0
+    return d
 
 
 class _Collision(Exception):
@@ -177,15 +200,17 @@ def word_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.repeat(c, np.diff(np.append(heads, n))), heads[rep]
 
 
-def short_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int
-               ) -> tuple[np.ndarray, np.ndarray]:
+def short_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int,
+               key: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """:func:`text_keys` with the ranges of at most 8 bytes keyed by their one word
-    (:func:`word_codes`) and only the longer ones by :func:`text_keys`."""
+    (:func:`word_codes`) and only the longer ones by :func:`text_keys`; ``key``: the
+    ranges' first words masked to min(length, 8) bytes, if already at hand (overwritten)."""
     if np.ndim(length) == 0:
         if int(length) > 8:
             return text_keys(words, st, length)
         return word_codes(words[st] & _LOW[int(length)])
-    key = words[st] & _LOW[np.minimum(length, 8)]
+    if key is None:
+        key = words[st] & _LOW[np.minimum(length, 8)]
     long = np.flatnonzero(length > 8)
     if len(long):
         key[long] = 0  # no text of 1..8 bytes has key 0: the long ones are keyed apart
@@ -195,6 +220,19 @@ def short_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int
         codes[long] = len(rep) + c2
         rep = np.concatenate((rep, long[r2]))
     return codes, rep
+
+
+def _field_key(W: list[np.ndarray], o: int, width: int) -> np.ndarray:
+    """The key of the field of ``width`` ≤ 8 bytes at offset o of the lines whose words
+    (at offsets 0, 8, ...) are ``W``: its bytes as a little-endian word."""
+    i, at = divmod(o, 8)
+    if at == 0:
+        return W[i] & _LOW[width]
+    if at + width <= 8:
+        return (W[i] >> np.uint64(8 * at)) & _LOW[width]
+    key = W[i] >> np.uint64(8 * at)
+    key |= W[i + 1] << np.uint64(64 - 8 * at)
+    return key & _LOW[width]
 
 
 def _template(line: bytes, colons: int) -> tuple[list, list, int] | None:
@@ -266,16 +304,14 @@ class TemplateScan:
         if len(head) < len(starts):
             head = np.append(head, np.zeros(len(starts) - len(head), dtype=np.uint8))
         looks = buf[np.minimum(starts + 1, n - 1)] == 58
-        # a line ending in ':' ("T: a : s :", "O: a : s' :"): a row-form entry
-        open_end = buf[np.maximum(ends - 1, 0)] == 58
         self.groups: dict[str, list] = {}
         self.row_groups: dict[str, list] = {"T": [], "O": []}
         left: list[np.ndarray] = []
         try:
             for byte, key in _KEYS.items():
                 rows = np.flatnonzero(looks & (head == byte))
-                if key in self.row_groups:
-                    ro = open_end[rows]
+                if key in self.row_groups:  # ending in ':': "T: a : s :", "O: a : s' :"
+                    ro = buf[np.maximum(ends[rows] - 1, 0)] == 58
                     self.row_groups[key], rest = self._match(rows[ro], _COLONS[byte] - 1,
                                                              buf, words)
                     rows = rows[~ro]
@@ -336,37 +372,38 @@ class TemplateScan:
                     masks[k] |= 0xFF << (8 * at)
                     pats[k] |= ((pattern >> (8 * b)) & 0xFF) << (8 * at)
             st, en = starts[rows], ends[rows]
-            hit = en >= st + value
-            W, p = [], np.empty_like(st)
-            for k in range(K):
-                np.add(st, 8 * k, out=p)
-                W.append(words[p])
-                if masks[k]:
-                    hit &= (W[k] & np.uint64(masks[k])) == np.uint64(pats[k])
             vst = st + value
-            hit &= en - vst <= _WIDE
+            vlen = en - vst
+            hit = (vlen >= 0) & (vlen <= _WIDE)
+            # the words of the lines, CHUNK lines at a time (the chunk's text stays in the
+            # cache for all its words): the checks, the fields' keys, the value's word
+            step, nr = _step(st), len(rows)
+            keys: list[np.ndarray | None] = [
+                None if width > 8 else np.empty(nr, dtype=np.uint64) for _, width in fields]
+            vkey = np.empty(nr, dtype=np.uint64)
+            for c0 in range(0, nr, CHUNK):
+                sl = slice(c0, min(nr, c0 + CHUNK))
+                W = []
+                for k in range(K):
+                    W.append(words.run(int(st[c0]) + 8 * k, step, sl.stop - c0) if step
+                             else words[st[sl] + 8 * k])
+                    if masks[k]:
+                        hit[sl] &= (W[k] & np.uint64(masks[k])) == np.uint64(pats[k])
+                for key, (o, width) in zip(keys, fields, strict=True):
+                    if key is not None:
+                        key[sl] = _field_key(W, o, width)
+                vw = (words.run(int(vst[c0]), step, sl.stop - c0) if step
+                      else words[vst[sl]])
+                vkey[sl] = vw & _LOW[np.clip(vlen[sl], 0, 8)]
+            del W
             sel = np.flatnonzero(hit)
             if len(sel) == len(rows):
                 mine, rows = rows, rows[:0]
             else:
                 mine, rows = rows[sel], rows[~hit]
-                st, vst, en = st[sel], vst[sel], en[sel]
-                W = [w[sel] for w in W]
-            keys: list[np.ndarray | None] = []
-            for o, width in fields:
-                i, at = divmod(o, 8)
-                if width > 8:
-                    keys.append(None)  # keyed from the text (text_keys)
-                elif at == 0:
-                    keys.append(W[i] & _LOW[width])
-                elif at + width <= 8:
-                    keys.append((W[i] >> np.uint64(8 * at)) & _LOW[width])
-                else:
-                    key = W[i] >> np.uint64(8 * at)
-                    key |= W[i + 1] << np.uint64(64 - 8 * at)
-                    keys.append(key & _LOW[width])
-            del W
-            vcodes, vrep = short_keys(words, vst, en - vst)
+                st, vst, en, vlen, vkey = st[sel], vst[sel], en[sel], vlen[sel], vkey[sel]
+                keys = [None if key is None else key[sel] for key in keys]
+            vcodes, vrep = short_keys(words, vst, vlen, key=vkey)
             out.append((mine, st, fields, keys, vst, en, vcodes, vrep))
         return out, np.concatenate(skipped + [rows])
 
