@@ -281,17 +281,19 @@ class TemplateScan:
         # line ends and the control characters, 8 MiB at a time (one scratch mask: no
         # fresh memory for a mask of the whole text)
         chunk = 1 << 23
-        mask, parts, low = np.empty(min(n, chunk), dtype=bool), [], 0
-        for c0 in range(0, n, chunk):
+        mask, parts = np.empty(min(n, chunk), dtype=bool), []
+        for c0 in range(0, n, chunk):  # the control characters: "\n" (and tabs) only
             piece = buf[c0 : c0 + chunk]
             m = mask[: len(piece)]
-            np.equal(piece, 10, out=m)
-            parts.append(np.flatnonzero(m) + c0)
             np.less(piece, 32, out=m)
-            low += int(np.count_nonzero(m))
+            ctrl = np.flatnonzero(m)
+            nl = piece[ctrl] == 10
+            if not nl.all():
+                if not bool((piece[ctrl[~nl]] == 9).all()):
+                    return  # a control character (a line separator, NUL): the full scan decides
+                ctrl = ctrl[nl]
+            parts.append(ctrl + c0)
         ends = np.concatenate(parts)
-        if low != len(ends) and not np.isin(buf[np.flatnonzero(buf < 32)], (9, 10)).all():
-            return  # a control character (a line separator, NUL): the full scan decides
         if data[-1] != 10:
             ends = np.append(ends, n)
         starts = np.empty_like(ends)
@@ -300,10 +302,13 @@ class TemplateScan:
         self.last_line = max(1, len(ends))
         self._starts, self._ends = starts, ends
         words = _Words(data)
-        head = buf[starts[starts < n]]
-        if len(head) < len(starts):
-            head = np.append(head, np.zeros(len(starts) - len(head), dtype=np.uint8))
-        looks = buf[np.minimum(starts + 1, n - 1)] == 58
+        # each line's first two bytes by one gather (a line's byte past the text: 0 / ':'?)
+        pair = np.ndarray((n - 1,), dtype="<u2", buffer=data, strides=(1,))[
+            np.minimum(starts, n - 2)]
+        head, looks = (pair & 0xFF).astype(np.uint8), (pair >> 8) == 58
+        for r in np.flatnonzero(starts > n - 2).tolist():  # the last line or two
+            head[r] = buf[starts[r]] if starts[r] < n else 0
+            looks[r] = buf[min(int(starts[r]) + 1, n - 1)] == 58
         self.groups: dict[str, list] = {}
         self.row_groups: dict[str, list] = {"T": [], "O": []}
         left: list[np.ndarray] = []
