@@ -334,7 +334,7 @@ def test_row_layout_files_read_like_the_old_reader(seed: int,
 
     def spy(self, group, *args):  # noqa: ANN001, ANN002, ANN202
         got = original(self, group, *args)
-        taken.append(0 if got is None else got[0].shape[1])
+        taken.append(0 if got is None else len(got[2]))
         return got
 
     monkeypatch.setattr(TemplateScan, "_row_entries", spy)

@@ -62,13 +62,31 @@ def last_wins(keys: np.ndarray) -> np.ndarray:
 def assign_scalars(
     P: np.ndarray,
     lines: np.ndarray,
-    idx: tuple[np.ndarray, np.ndarray, np.ndarray],
+    idx: tuple[np.ndarray, np.ndarray, np.ndarray] | np.ndarray,
     values: np.ndarray,
     line_nos: np.ndarray,
+    rows: np.ndarray | None = None,
 ) -> None:
     """``P[a, s, t] = v`` for queued entries in file order (last wins); ``lines[a, s]``
-    becomes the line of the last entry that touched the row."""
+    becomes the line of the last entry that touched the row. An entry with t = -1 - j is a
+    row-form entry: ``P[a, s, :] = rows[j]`` (its value is not used)."""
     a, s, t = idx
+    if rows is not None and len(t) and int(t.min()) < 0:
+        whole = t < 0
+        if bool(whole.all()):  # rows only: the last row of each (a, s) wins
+            cells = a * P.shape[1] + s
+            keep = last_wins(cells)
+            P.reshape(-1, P.shape[2])[cells[keep]] = rows[-1 - t[keep]]
+            lines.reshape(-1)[cells[keep]] = line_nos[keep]
+            return
+        n = P.shape[2]  # rows among scalars: each row as its n scalars, in file order
+        count = np.where(whole, n, 1)
+        rep = np.repeat(np.arange(len(t)), count)
+        col = np.arange(len(rep)) - (np.cumsum(count) - count)[rep]
+        row = whole[rep]
+        j = np.where(whole, -1 - t, 0)[rep]
+        values = np.where(row, rows[j, np.minimum(col, n - 1)], values[rep])
+        a, s, t, line_nos = a[rep], s[rep], np.where(row, col, t[rep]), line_nos[rep]
     flat = np.ravel_multi_index((a, s, t), P.shape)
     n = len(flat)
     if n > 1 and int(flat[-1]) - int(flat[0]) == n - 1 and bool((flat[1:] > flat[:-1]).all()):

@@ -488,14 +488,14 @@ class TemplateScan:
 
     def _row_entries(self, group: tuple, kinds: tuple[str, ...],
                      resolve: Callable[[str, str], int], known: dict,
-                     back: list[np.ndarray], data_rows: list[np.ndarray]
-                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+                     back: list[np.ndarray], data_rows: list[np.ndarray], first: int
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         """The row-form entries ``T: a : s :`` / ``O: a : s' :`` of one template whose next
-        physical line is a converted line of n = |S| (T) / |Z| (O) numbers, as n scalar
-        entries each: ids (3, k·n) = (a, s, column), the values (row-major), and the entry's
-        line index for each (an entry is then the same as its n scalar entries: every cell
-        of the row and the row's line). The others go to ``back`` (read as text), the data
-        lines taken to ``data_rows``."""
+        physical line is a converted line of n = |S| (T) / |Z| (O) numbers: ids (3, k) =
+        (a, s, -1 - j) with j the entry's row in ``blocks`` (:func:`.dpomdp_bulk.
+        assign_scalars` sets P[a, s, :] to it), values (unused) and line indices, and the
+        rows (k, n). The others go to ``back`` (read as text), the data lines taken to
+        ``data_rows``; j counts from ``first``."""
         rows, st, fields, keys, vst, en = group[:6]
         if not self._row_width:
             back.append(rows)
@@ -516,11 +516,15 @@ class TemplateScan:
         rows, ids = rows[ok], ids[:, ok]
         data_rows.append(rows + 1)
         k = len(rows)
-        at = (nums.off[rows + 1][:, None] + np.arange(n)).reshape(-1)
-        out = np.empty((3, k * n), dtype=np.int64)
-        out[0], out[1] = np.repeat(ids[0], n), np.repeat(ids[1], n)
-        out[2] = np.tile(np.arange(n), k)
-        return out, nums.values[at], np.repeat(rows, n)
+        lo, hi = int(nums.off[rows[0] + 1]), int(nums.off[rows[-1] + 2])
+        if hi - lo == k * n:  # the rows' numbers are one run (nothing converted between)
+            block = nums.values[lo:hi].reshape(k, n)
+        else:
+            block = nums.values[nums.off[rows + 1][:, None] + np.arange(n)]
+        out = np.empty((3, k), dtype=np.int64)
+        out[:2] = ids
+        out[2] = -1 - (first + np.arange(k))
+        return out, np.zeros(k), rows, block
 
     def entries(
         self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int],
@@ -555,14 +559,19 @@ class TemplateScan:
                 parts_ids.append(ids)
                 parts_v.append(value)
                 parts_rows.append(rows)
+            blocks: list[np.ndarray] = []
             for group in self.row_groups.get(key, ()):
                 if len(group[0]) and int(group[0][0]) + 1 <= header_end:
                     raise BulkFallback
-                got = self._row_entries(group, kinds, resolve, known, back, data_rows)
+                got = self._row_entries(group, kinds, resolve, known, back, data_rows,
+                                        sum(len(b) for b in blocks))
                 if got is not None:
                     parts_ids.append(got[0])
                     parts_v.append(got[1])
                     parts_rows.append(got[2])
+                    blocks.append(got[3])
+            if blocks:
+                out.rows[key] = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
             if len(parts_rows) == 1:
                 ids, value, rows = parts_ids[0], parts_v[0], parts_rows[0]
             elif parts_rows:

@@ -573,7 +573,7 @@ class _Parser:
                 self.rewards.add_block(ids[0], ids[1], ids[2], ids[3], v)
             else:
                 P, lines = (self.T, self.T_lines) if key == "T" else (self.O, self.O_lines)
-                assign_scalars(P, lines, (ids[0], ids[1], ids[2]), v, nos)
+                assign_scalars(P, lines, ids, v, nos, getattr(self.scalars, "rows", {}).get(key))
 
     # -- driver -------------------------------------------------------------------------
     def parse(self) -> ParsedDPOMDP:

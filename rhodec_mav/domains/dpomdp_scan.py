@@ -193,6 +193,8 @@ class BulkEntries:
         self.line_nos: dict[str, np.ndarray] = {}
         self.done = {"T": 0, "O": 0, "R": 0}
         self.all_gpos: np.ndarray | None = np.zeros(0, dtype=np.int64)
+        #: ``rows[key][j]``: the row of numbers of the row-form entry with ids[2] = -1 - j
+        self.rows: dict[str, np.ndarray] = {}
 
     def next_general(self, i: int) -> int:
         """Every text line is a general entry (the scalar ones are not text lines)."""
