@@ -188,16 +188,26 @@ def _hashed_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def word_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_hashed_codes` of keys that come in runs (a field of sorted entries) over the
     runs' first keys only, else over all."""
+    runs = run_codes(key)
+    if runs is None:
+        return factorize(key) if len(key) < 2 else _hashed_codes(key)
+    c, rep, counts = runs
+    return np.repeat(c, counts), rep
+
+
+def run_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """For keys in at most n / 4 runs of equal keys: (code of each run, rep as in
+    :func:`_hashed_codes`, length of each run); None otherwise."""
     n = len(key)
     if n < 2:
-        return factorize(key)
+        return None
     change = key[1:] != key[:-1]
     runs = int(np.count_nonzero(change)) + 1
     if runs * 4 > n:
-        return _hashed_codes(key)
+        return None
     heads = np.concatenate(([0], np.flatnonzero(change) + 1))
     c, rep = _hashed_codes(key[heads])
-    return np.repeat(c, np.diff(np.append(heads, n))), heads[rep]
+    return c, heads[rep], np.diff(np.append(heads, n))
 
 
 def short_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int,
@@ -471,9 +481,14 @@ class TemplateScan:
         ids = np.empty((len(kinds), len(st)), dtype=np.int64)
         valid = True
         for f, (kind, (o, width), key_f) in enumerate(zip(kinds, fields, keys, strict=True)):
+            runs = None if key_f is None else run_codes(key_f)
             try:
-                codes, rep = (short_keys(words, st + o, width) if key_f is None
-                              else word_codes(key_f))
+                if runs is not None:  # the field in runs: resolved per run
+                    codes, rep, counts = runs
+                elif key_f is None:
+                    codes, rep = short_keys(words, st + o, width)
+                else:
+                    codes, rep = factorize(key_f) if len(key_f) < 2 else _hashed_codes(key_f)
             except _Collision:
                 raise BulkFallback from None
             table = np.array(
@@ -482,7 +497,7 @@ class TemplateScan:
                  for t in (data[p : p + width].decode("ascii") for p in (st[rep] + o).tolist())],
                 dtype=np.int64,
             )
-            ids[f] = table[codes]
+            ids[f] = table[codes] if runs is None else np.repeat(table[codes], counts)
             valid &= bool((table >= (0 if f < 2 else every)).all())
         return ids, valid
 
