@@ -16,6 +16,14 @@ with fixed-width fields:
   way with its length; each distinct value text is converted by Python's ``float`` once
   and kept only if it is a NUMBER (as :meth:`.dpomdp_scan.TextScan._values`).
 
+The words of a template's lines are read :data:`CHUNK` lines at a time (each chunk's text
+stays in the cache for all its words), as strided views where the lines have one length
+in a row (MADP's ``R`` lines). Row-form entries ``T: a : s :`` / ``O: a : s' :`` (a line
+ending in ``:``) get templates of their own; one whose next physical line is a converted
+line of |S| / |Z| numbers is a single bulk entry (t = -1 - j: the j-th row of
+``BulkEntries.rows``, assigned as a row by :func:`.dpomdp_bulk.assign_scalars`) and its
+row is no text line; any other goes back to the text lines.
+
 A field with an extra ``:`` or a ``#`` does not resolve and a value with one is not a
 number, so such a line goes back to the text lines, where the parser's general path reads
 it (or reports it) exactly as the line-by-line reader. When the templates leave more than
