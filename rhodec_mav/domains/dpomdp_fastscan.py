@@ -39,17 +39,27 @@ from collections.abc import Callable
 
 import numpy as np
 
+from rhodec_mav.domains.dpomdp_keys import (  # noqa: F401  (word_codes: for the tests)
+    _LOW,
+    _WIDE,
+    _Collision,
+    _field_key,
+    _hashed_codes,
+    _step,
+    _Words,
+    run_codes,
+    short_keys,
+    word_codes,
+)
 from rhodec_mav.domains.dpomdp_scan import (
     _COLONS,
     _KEYS,
     _KINDS,
-    _MULTIPLIERS,
     _NUMBER_BYTES,
     BULK_MIN_CHARS,
     BulkEntries,
     BulkFallback,
     TextScan,
-    _distinct,
     factorize,
 )
 
@@ -62,16 +72,6 @@ MAX_LEFT = 64
 MAX_TEMPLATES = 12
 #: Lines whose words are read together (their text stays in the cache meanwhile).
 CHUNK = 1 << 14
-#: Widest field / value (bytes) read by words.
-_WIDE = 32
-#: ``_LOW[k]``: the low k bytes of a uint64 word.
-_LOW = np.array([(1 << (8 * k)) - 1 for k in range(8)] + [(1 << 64) - 1], dtype=np.uint64)
-#: Odd multipliers combining the words of a text into one hash.
-_MIX = [np.uint64(m) for m in (
-    0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB, 0xD6E8FEB86659FD93,
-    0xA0761D6478BD642F)]
-
-
 def open_scan(text: str | bytes) -> TemplateScan | TextScan | None:
     """The bulk scan of a text: :class:`TemplateScan` where it applies, else
     :class:`.dpomdp_scan.TextScan`, None for a short text or one neither covers."""
@@ -84,173 +84,6 @@ def open_scan(text: str | bytes) -> TemplateScan | TextScan | None:
             return fast
     scan = TextScan(text if isinstance(text, str) else text.decode("utf-8"))
     return scan if scan.ok else None
-
-
-class _Words:
-    """``words[p]``: the 8 bytes of the text from each position p (increasing), as a
-    little-endian uint64; past the text's end the bytes are blanks."""
-
-    def __init__(self, data: bytes) -> None:
-        n = len(data)
-        self.data = data
-        self.last = n - 8
-        self.view = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
-        self.tail0 = max(0, n - 1024)
-        tail = data[self.tail0 :] + b" " * 1024
-        self.tail = np.ndarray((len(tail) - 7,), dtype="<u8", buffer=tail, strides=(1,))
-
-    def __getitem__(self, p: np.ndarray) -> np.ndarray:
-        if not len(p) or p[-1] <= self.last:
-            return self.view[p]
-        k = len(p) - int(np.searchsorted(p, self.last, side="right"))
-        out = self.view[p[: len(p) - k]] if k < len(p) else np.zeros(0, dtype=np.uint64)
-        return np.concatenate((out, self.tail[p[len(p) - k :] - self.tail0]))
-
-    def run(self, first: int, step: int, count: int) -> np.ndarray:
-        """``self[first + step · arange(count)]``: a strided view of the text (no gather)
-        when the words lie inside it."""
-        if count and first + (count - 1) * step <= self.last:
-            return np.ndarray((count,), dtype="<u8", buffer=self.data, offset=first,
-                              strides=(step,))
-        return self[first + step * np.arange(count, dtype=np.int64)]
-
-
-def _step(st: np.ndarray) -> int:
-    """d if the positions ``st`` are first + d · i (lines of one length in a row: their
-    words are strided views, :meth:`_Words.run`), else 0."""
-    n = len(st)
-    if n < 64:
-        return 0
-    d = int(st[1] - st[0])
-    if d <= 0 or int(st[-1] - st[0]) != d * (n - 1) or not bool((np.diff(st) == d).all()):
-        return 0
-    return d
-
-
-class _Collision(Exception):
-    """Two different texts got one hash (never seen; the scan is then abandoned)."""
-
-
-def text_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """``(codes, rep)`` as :func:`.dpomdp_scan.factorize` of the byte ranges
-    [st, st + length) (length ≤ 32; the text has no NUL byte, so the masked words and the
-    length identify a range's bytes). Raises :class:`_Collision` if the hash is not exact."""
-    fixed = np.isscalar(length) or np.ndim(length) == 0
-    top = int(length) if fixed else int(np.max(length, initial=0))
-    parts = []
-    for k in range(max(1, -(-top // 8))):
-        if fixed:
-            mask = _LOW[min(8, top - 8 * k)]
-        else:
-            mask = _LOW[np.clip(length - 8 * k, 0, 8)]
-        parts.append(words[st + 8 * k] & mask)
-    if not fixed:
-        parts.append(np.asarray(length, dtype=np.uint64))
-    if len(parts) == 1:
-        return factorize(parts[0])
-    h = parts[0] * _MIX[0]
-    for k, p in enumerate(parts[1:], 1):
-        h ^= p * _MIX[k]
-        h = (h << np.uint64(17)) | (h >> np.uint64(47))
-    codes, rep = factorize(h)
-    for p in parts:
-        if not np.array_equal(p[rep][codes], p):
-            raise _Collision
-    return codes, rep
-
-
-def _hashed_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(codes, rep)`` of uint64 keys (codes in any order: rep[c] a position of the c-th
-    distinct key): a collision-free multiplicative hash of the distinct keys, found from a
-    sample and extended until every key finds itself in the table (:func:`factorize` past
-    1024 distinct keys)."""
-    n = len(key)
-    at = np.append(np.arange(min(n, 2048), dtype=np.int64) * 2654435761 % n, n - 1)  # scattered
-    u, first = np.unique(key[at], return_index=True)
-    rep = at[first]
-    while len(u) <= 1024:
-        bits = max(4, (2 * len(u) * len(u)).bit_length())
-        shift = np.uint64(64 - bits)
-        for m in _MULTIPLIERS:
-            slot_u = (u * m) >> shift
-            if len(_distinct(slot_u)) == len(u):
-                break
-        else:
-            break
-        tkey = np.full(1 << bits, u[0], dtype=np.uint64)  # an empty slot never matches
-        tidx = np.zeros(1 << bits, dtype=np.int64)
-        tkey[slot_u] = u
-        tidx[slot_u] = np.arange(len(u))
-        slot = (key * m) >> shift
-        found = tkey[slot] == key
-        if found.all():
-            return tidx[slot], rep
-        miss = np.flatnonzero(~found)
-        miss = np.concatenate((miss[:1024], miss[:: max(1, len(miss) // 1024)]))  # a sample
-        more, first = np.unique(key[miss], return_index=True)
-        u, rep = np.concatenate((u, more)), np.concatenate((rep, miss[first]))
-    return factorize(key)
-
-
-def word_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_hashed_codes` of keys that come in runs (a field of sorted entries) over the
-    runs' first keys only, else over all."""
-    runs = run_codes(key)
-    if runs is None:
-        return factorize(key) if len(key) < 2 else _hashed_codes(key)
-    c, rep, counts = runs
-    return np.repeat(c, counts), rep
-
-
-def run_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """For keys in at most n / 4 runs of equal keys: (code of each run, rep as in
-    :func:`_hashed_codes`, length of each run); None otherwise."""
-    n = len(key)
-    if n < 2:
-        return None
-    change = key[1:] != key[:-1]
-    runs = int(np.count_nonzero(change)) + 1
-    if runs * 4 > n:
-        return None
-    heads = np.concatenate(([0], np.flatnonzero(change) + 1))
-    c, rep = _hashed_codes(key[heads])
-    return c, heads[rep], np.diff(np.append(heads, n))
-
-
-def short_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int,
-               key: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`text_keys` with the ranges of at most 8 bytes keyed by their one word
-    (:func:`word_codes`) and only the longer ones by :func:`text_keys`; ``key``: the
-    ranges' first words masked to min(length, 8) bytes, if already at hand (overwritten)."""
-    if np.ndim(length) == 0:
-        if int(length) > 8:
-            return text_keys(words, st, length)
-        return word_codes(words[st] & _LOW[int(length)])
-    if key is None:
-        key = words[st] & _LOW[np.minimum(length, 8)]
-    long = np.flatnonzero(length > 8)
-    if len(long):
-        key[long] = 0  # no text of 1..8 bytes has key 0: the long ones are keyed apart
-    codes, rep = word_codes(key)
-    if len(long):
-        c2, r2 = text_keys(words, st[long], length[long])
-        codes[long] = len(rep) + c2
-        rep = np.concatenate((rep, long[r2]))
-    return codes, rep
-
-
-def _field_key(W: list[np.ndarray], o: int, width: int) -> np.ndarray:
-    """The key of the field of ``width`` ≤ 8 bytes at offset o of the lines whose words
-    (at offsets 0, 8, ...) are ``W``: its bytes as a little-endian word."""
-    i, at = divmod(o, 8)
-    if at == 0:
-        return W[i] & _LOW[width]
-    if at + width <= 8:
-        return (W[i] >> np.uint64(8 * at)) & _LOW[width]
-    key = W[i] >> np.uint64(8 * at)
-    key |= W[i + 1] << np.uint64(64 - 8 * at)
-    return key & _LOW[width]
 
 
 def _template(line: bytes, colons: int) -> tuple[list, list, int] | None:
