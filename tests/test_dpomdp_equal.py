@@ -343,3 +343,34 @@ def test_row_layout_files_read_like_the_old_reader(seed: int,
     assert_same(new, outcome(parse_dpomdp_baseline, text, True))
     if not isinstance(new, str):
         assert sum(taken) > 0  # the fast path was taken
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_lines_of_one_length_read_as_strided_words(seed: int,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """MADP's ``R: a : s : s' : * : r`` lines all of one length (fixed-width names and
+    values, to the end of the file): their words are strided views of the text, the last
+    ones past the text's end read as blanks — the same as the old reader."""
+    from rhodec_mav import domains
+    from rhodec_mav.model import RhoDecPOMDP
+
+    rng = np.random.default_rng(seed)
+    S, A, Z = 8, 6, 4
+    T = rng.integers(0, 3, (A, S, S)).astype(float) + np.eye(S)
+    O = rng.integers(0, 3, (A, S, Z)).astype(float) + 1.0
+    model = RhoDecPOMDP(T=T / T.sum(-1, keepdims=True), O=O / O.sum(-1, keepdims=True),
+                        R=np.zeros((S, A)), b0=np.full(S, 1.0 / S), n_actions=(2, 3),
+                        n_observations=(2, 2), name="strided")
+    r_next = rng.choice([-1.5, -2.5, -0.5, -3.5], (A, S, S))  # one width: 4 characters
+    text = dumps_dpomdp(model, form="sparse", reward_next=r_next)
+    if seed % 2:
+        text = text.rstrip("\n")  # the last line without its newline
+    monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
+    steps: list[int] = []
+    original = domains.dpomdp_fastscan._step
+    monkeypatch.setattr(dpomdp_fastscan, "_step", lambda st: steps.append(original(st))
+                        or steps[-1])
+    monkeypatch.setattr(dpomdp_fastscan, "CHUNK", 100 if seed < 2 else 1 << 14)
+    assert isinstance(open_scan(text), TemplateScan)
+    assert_same(outcome(parse_dpomdp, text, True), outcome(parse_dpomdp_baseline, text, True))
+    assert max(steps) > 0  # the R lines were read as strided views
