@@ -232,33 +232,43 @@ class TemplateScan:
             vlen = en - vst
             hit = (vlen >= 0) & (vlen <= _WIDE)
             # the words of the lines, CHUNK lines at a time (the chunk's text stays in the
-            # cache for all its words): the checks, the fields' keys, the value's word
-            step, nr = _step(st), len(rows)
+            # cache for all its words): the checks, then the fields' keys and the value's
+            # word of the lines that pass them (in order: m of them so far)
+            step, nr, m = _step(st), len(rows), 0
             keys: list[np.ndarray | None] = [
                 None if width > 8 else np.empty(nr, dtype=np.uint64) for _, width in fields]
             vkey = np.empty(nr, dtype=np.uint64)
             for c0 in range(0, nr, CHUNK):
                 sl = slice(c0, min(nr, c0 + CHUNK))
-                W = []
+                W, hc = [], hit[sl]
                 for k in range(K):
                     W.append(words.run(int(st[c0]) + 8 * k, step, sl.stop - c0) if step
                              else words[st[sl] + 8 * k])
                     if masks[k]:
-                        hit[sl] &= (W[k] & np.uint64(masks[k])) == np.uint64(pats[k])
+                        hc &= (W[k] & np.uint64(masks[k])) == np.uint64(pats[k])
+                if bool(hc.all()):
+                    vw = (words.run(int(vst[c0]), step, sl.stop - c0) if step
+                          else words[vst[sl]])
+                    vl = vlen[sl]
+                else:
+                    at = np.flatnonzero(hc)
+                    W = [w[at] for w in W]
+                    vw, vl = words[vst[sl][at]], vlen[sl][at]
+                got = len(vl)
                 for key, (o, width) in zip(keys, fields, strict=True):
                     if key is not None:
-                        key[sl] = _field_key(W, o, width)
-                vw = (words.run(int(vst[c0]), step, sl.stop - c0) if step
-                      else words[vst[sl]])
-                vkey[sl] = vw & _LOW[np.clip(vlen[sl], 0, 8)]
+                        key[m : m + got] = _field_key(W, o, width)
+                vkey[m : m + got] = vw & _LOW[np.minimum(vl, 8)]
+                m += got
             del W
             sel = np.flatnonzero(hit)
+            keys = [None if key is None else key[:m] for key in keys]
+            vkey = vkey[:m]
             if len(sel) == len(rows):
                 mine, rows = rows, rows[:0]
             else:
                 mine, rows = rows[sel], rows[~hit]
-                st, vst, en, vlen, vkey = st[sel], vst[sel], en[sel], vlen[sel], vkey[sel]
-                keys = [None if key is None else key[sel] for key in keys]
+                st, vst, en, vlen = st[sel], vst[sel], en[sel], vlen[sel]
             vcodes, vrep = short_keys(words, vst, vlen, key=vkey)
             out.append((mine, st, fields, keys, vst, en, vcodes, vrep))
         return out, np.concatenate(skipped + [rows])
