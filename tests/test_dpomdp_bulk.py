@@ -61,3 +61,35 @@ def test_cost_files_negate_blocks_and_bad_numbers_are_located() -> None:
     bad = HEAD + "R: 0 : s0 : s1 : * : 7\nT: 0 : s0 : s1 : 0.5x\nR: 0 : s0 : s1 : * : 1e\n"
     with pytest.raises(ValueError, match=r"<string>:19: .*'0.5x' is not a number"):
         parse_dpomdp(bad)
+
+
+def test_assign_scalars_runs_and_rows_equal_one_by_one() -> None:
+    """``assign_scalars`` on random batches — scalar entries (one run of cells in order, or
+    any), row entries (t = -1 - j) and both mixed — equals applying them one by one."""
+    from rhodec_mav.domains.dpomdp_bulk import assign_scalars
+
+    rng = np.random.default_rng(3)
+    A, S, n = 3, 4, 5
+    for trial in range(60):
+        k = int(rng.integers(1, 30))
+        if trial % 4 == 0:  # one run of cells in file order
+            first = int(rng.integers(0, A * S * n - k))
+            a, s, t = np.unravel_index(np.arange(first, first + k), (A, S, n))
+        else:
+            a, s = rng.integers(0, A, k), rng.integers(0, S, k)
+            t = rng.integers(0, n, k)
+        rows = rng.random((k, n))
+        if trial % 4 >= 2:  # row entries among them (all rows when trial % 4 == 3)
+            whole = np.ones(k, bool) if trial % 4 == 3 else rng.random(k) < 0.5
+            t = np.where(whole, -1 - np.arange(k), t)
+        v, nos = rng.random(k), np.arange(1, k + 1)
+        P, lines = np.zeros((A, S, n)), np.zeros((A, S), dtype=np.int64)
+        assign_scalars(P, lines, np.array([a, s, t]), v, nos, rows)
+        P2, lines2 = np.zeros((A, S, n)), np.zeros((A, S), dtype=np.int64)
+        for i in range(k):
+            if t[i] < 0:
+                P2[a[i], s[i]] = rows[-1 - t[i]]
+            else:
+                P2[a[i], s[i], t[i]] = v[i]
+            lines2[a[i], s[i]] = nos[i]
+        assert P.tobytes() == P2.tobytes() and lines.tobytes() == lines2.tobytes(), trial
