@@ -278,3 +278,99 @@ def test_word_codes_are_exact() -> None:
         codes, rep = word_codes(key)
         assert np.array_equal(key[rep][codes], key)
         assert len(rep) == len(np.unique(key))
+
+
+def _row_layout(seed: int) -> str:
+    """A random model written in the row layout — ``T: a : s :`` / ``O: a : s' :`` each
+    followed by a row of |S| / |Z| numbers — with, here and there, a wildcard ``*`` in an
+    entry, a ``uniform`` / ``identity`` matrix entry, a scalar entry, a comment or blank line
+    between an entry and its row, a row one number short, and blanks / tabs."""
+    rng = random.Random(seed)
+    S, n_a, n_z = rng.randint(2, 9), (2, rng.randint(1, 3)), (2, 2)
+    states = [f"s{k:02d}" for k in range(S)] if seed % 3 else [str(k) for k in range(S)]
+    acts = [[f"a{i}{k}" for k in range(n)] for i, n in enumerate(n_a)]
+    obs = [[f"o{i}{k}" for k in range(n)] for i, n in enumerate(n_z)]
+    Z = 4
+    header = " ".join(states) if seed % 3 else str(S)  # (a count: states by index)
+    lines = ["agents: 2", "discount: 0.95", "values: reward", f"states: {header}",
+             "start:", "uniform", "actions:", *(" ".join(a) for a in acts), "observations:",
+             *(" ".join(o) for o in obs)]
+    joint = [f"{x} {y}" for x in acts[0] for y in acts[1]]
+    for key, n in (("T", S), ("O", Z)):
+        for ja in joint:
+            if rng.random() < 0.1:
+                lines += [f"{key}: {ja} :", "uniform" if key == "O" or rng.random() < 0.5
+                          else "identity"]
+            for s in states:
+                c = rng.random()
+                a_txt = "*" if c < 0.03 else ja
+                s_txt = "*" if 0.03 <= c < 0.06 else s
+                lines.append(f"{key}: {a_txt} : {s_txt} :")
+                if 0.06 <= c < 0.08:
+                    lines.append(rng.choice(["# a comment", ""]))
+                width = n - 1 if 0.08 <= c < 0.09 else n
+                lines.append(" ".join(rng.choice(NUMBERS) for _ in range(width)))
+                if 0.09 <= c < 0.12:
+                    end = rng.choice(states if key == "T" else ["0", "1"])
+                    lines.append(f"{key}: {ja} : {s} : {end} : 0.5")
+    lines += [f"R: {ja} : {s} : * : * : {rng.choice(NUMBERS)}" for ja in joint for s in states]
+    for _ in range(rng.randint(0, 3)):
+        k = rng.randrange(12, len(lines))
+        lines[k] = rng.choice([lines[k] + "  ", lines[k].replace(" : ", "\t:\t", 1)])
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("seed", range(24))
+def test_row_layout_files_read_like_the_old_reader(seed: int,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """Row-form entries are read by the line templates (each as |S| / |Z| scalar entries),
+    entry by entry as the old reader, wildcards, ``uniform`` / ``identity`` and the
+    corrupted rows included."""
+    text = _row_layout(seed)
+    monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
+    monkeypatch.setattr(dpomdp_fastscan, "NUMBER_BYTES", 0)
+    taken: list[int] = []
+    original = TemplateScan._row_entries
+
+    def spy(self, group, *args):  # noqa: ANN001, ANN002, ANN202
+        got = original(self, group, *args)
+        taken.append(0 if got is None else len(got[2]))
+        return got
+
+    monkeypatch.setattr(TemplateScan, "_row_entries", spy)
+    assert isinstance(open_scan(text), TemplateScan)
+    new = outcome(parse_dpomdp, text, True)
+    assert_same(new, outcome(parse_dpomdp_baseline, text, True))
+    if not isinstance(new, str):
+        assert sum(taken) > 0  # the fast path was taken
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_lines_of_one_length_read_as_strided_words(seed: int,
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    """MADP's ``R: a : s : s' : * : r`` lines all of one length (fixed-width names and
+    values, to the end of the file): their words are strided views of the text, the last
+    ones past the text's end read as blanks — the same as the old reader."""
+    from rhodec_mav import domains
+    from rhodec_mav.model import RhoDecPOMDP
+
+    rng = np.random.default_rng(seed)
+    S, A, Z = 8, 6, 4
+    T = rng.integers(0, 3, (A, S, S)).astype(float) + np.eye(S)
+    O = rng.integers(0, 3, (A, S, Z)).astype(float) + 1.0
+    model = RhoDecPOMDP(T=T / T.sum(-1, keepdims=True), O=O / O.sum(-1, keepdims=True),
+                        R=np.zeros((S, A)), b0=np.full(S, 1.0 / S), n_actions=(2, 3),
+                        n_observations=(2, 2), name="strided")
+    r_next = rng.choice([-1.5, -2.5, -0.5, -3.5], (A, S, S))  # one width: 4 characters
+    text = dumps_dpomdp(model, form="sparse", reward_next=r_next)
+    if seed % 2:
+        text = text.rstrip("\n")  # the last line without its newline
+    monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
+    steps: list[int] = []
+    original = domains.dpomdp_fastscan._step
+    monkeypatch.setattr(dpomdp_fastscan, "_step", lambda st: steps.append(original(st))
+                        or steps[-1])
+    monkeypatch.setattr(dpomdp_fastscan, "CHUNK", 100 if seed < 2 else 1 << 14)
+    assert isinstance(open_scan(text), TemplateScan)
+    assert_same(outcome(parse_dpomdp, text, True), outcome(parse_dpomdp_baseline, text, True))
+    assert max(steps) > 0  # the R lines were read as strided views

@@ -16,6 +16,14 @@ with fixed-width fields:
   way with its length; each distinct value text is converted by Python's ``float`` once
   and kept only if it is a NUMBER (as :meth:`.dpomdp_scan.TextScan._values`).
 
+The words of a template's lines are read :data:`CHUNK` lines at a time (each chunk's text
+stays in the cache for all its words), as strided views where the lines have one length
+in a row (MADP's ``R`` lines). Row-form entries ``T: a : s :`` / ``O: a : s' :`` (a line
+ending in ``:``) get templates of their own; one whose next physical line is a converted
+line of |S| / |Z| numbers is a single bulk entry (t = -1 - j: the j-th row of
+``BulkEntries.rows``, assigned as a row by :func:`.dpomdp_bulk.assign_scalars`) and its
+row is no text line; any other goes back to the text lines.
+
 A field with an extra ``:`` or a ``#`` does not resolve and a value with one is not a
 number, so such a line goes back to the text lines, where the parser's general path reads
 it (or reports it) exactly as the line-by-line reader. When the templates leave more than
@@ -31,17 +39,27 @@ from collections.abc import Callable
 
 import numpy as np
 
+from rhodec_mav.domains.dpomdp_keys import (  # noqa: F401  (word_codes: for the tests)
+    _LOW,
+    _WIDE,
+    _Collision,
+    _field_key,
+    _hashed_codes,
+    _step,
+    _Words,
+    run_codes,
+    short_keys,
+    word_codes,
+)
 from rhodec_mav.domains.dpomdp_scan import (
     _COLONS,
     _KEYS,
     _KINDS,
-    _MULTIPLIERS,
     _NUMBER_BYTES,
     BULK_MIN_CHARS,
     BulkEntries,
     BulkFallback,
     TextScan,
-    _distinct,
     factorize,
 )
 
@@ -52,16 +70,8 @@ MIN_CHARS, NUMBER_BYTES = BULK_MIN_CHARS, 1 << 16
 MAX_LEFT = 64
 #: Templates tried per kind.
 MAX_TEMPLATES = 12
-#: Widest field / value (bytes) read by words.
-_WIDE = 32
-#: ``_LOW[k]``: the low k bytes of a uint64 word.
-_LOW = np.array([(1 << (8 * k)) - 1 for k in range(8)] + [(1 << 64) - 1], dtype=np.uint64)
-#: Odd multipliers combining the words of a text into one hash.
-_MIX = [np.uint64(m) for m in (
-    0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB, 0xD6E8FEB86659FD93,
-    0xA0761D6478BD642F)]
-
-
+#: Lines whose words are read together (their text stays in the cache meanwhile).
+CHUNK = 1 << 14
 def open_scan(text: str | bytes) -> TemplateScan | TextScan | None:
     """The bulk scan of a text: :class:`TemplateScan` where it applies, else
     :class:`.dpomdp_scan.TextScan`, None for a short text or one neither covers."""
@@ -74,127 +84,6 @@ def open_scan(text: str | bytes) -> TemplateScan | TextScan | None:
             return fast
     scan = TextScan(text if isinstance(text, str) else text.decode("utf-8"))
     return scan if scan.ok else None
-
-
-class _Words:
-    """``words[p]``: the 8 bytes of the text from each position p (increasing), as a
-    little-endian uint64; past the text's end the bytes are blanks."""
-
-    def __init__(self, data: bytes) -> None:
-        n = len(data)
-        self.last = n - 8
-        self.view = np.ndarray((n - 7,), dtype="<u8", buffer=data, strides=(1,))
-        self.tail0 = max(0, n - 1024)
-        tail = data[self.tail0 :] + b" " * 1024
-        self.tail = np.ndarray((len(tail) - 7,), dtype="<u8", buffer=tail, strides=(1,))
-
-    def __getitem__(self, p: np.ndarray) -> np.ndarray:
-        if not len(p) or p[-1] <= self.last:
-            return self.view[p]
-        k = len(p) - int(np.searchsorted(p, self.last, side="right"))
-        out = self.view[p[: len(p) - k]] if k < len(p) else np.zeros(0, dtype=np.uint64)
-        return np.concatenate((out, self.tail[p[len(p) - k :] - self.tail0]))
-
-
-class _Collision(Exception):
-    """Two different texts got one hash (never seen; the scan is then abandoned)."""
-
-
-def text_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int
-              ) -> tuple[np.ndarray, np.ndarray]:
-    """``(codes, rep)`` as :func:`.dpomdp_scan.factorize` of the byte ranges
-    [st, st + length) (length ≤ 32; the text has no NUL byte, so the masked words and the
-    length identify a range's bytes). Raises :class:`_Collision` if the hash is not exact."""
-    fixed = np.isscalar(length) or np.ndim(length) == 0
-    top = int(length) if fixed else int(np.max(length, initial=0))
-    parts = []
-    for k in range(max(1, -(-top // 8))):
-        if fixed:
-            mask = _LOW[min(8, top - 8 * k)]
-        else:
-            mask = _LOW[np.clip(length - 8 * k, 0, 8)]
-        parts.append(words[st + 8 * k] & mask)
-    if not fixed:
-        parts.append(np.asarray(length, dtype=np.uint64))
-    if len(parts) == 1:
-        return factorize(parts[0])
-    h = parts[0] * _MIX[0]
-    for k, p in enumerate(parts[1:], 1):
-        h ^= p * _MIX[k]
-        h = (h << np.uint64(17)) | (h >> np.uint64(47))
-    codes, rep = factorize(h)
-    for p in parts:
-        if not np.array_equal(p[rep][codes], p):
-            raise _Collision
-    return codes, rep
-
-
-def _hashed_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(codes, rep)`` of uint64 keys (codes in any order: rep[c] a position of the c-th
-    distinct key): a collision-free multiplicative hash of the distinct keys, found from a
-    sample and extended until every key finds itself in the table (:func:`factorize` past
-    1024 distinct keys)."""
-    n = len(key)
-    at = np.append(np.arange(min(n, 2048), dtype=np.int64) * 2654435761 % n, n - 1)  # scattered
-    u, first = np.unique(key[at], return_index=True)
-    rep = at[first]
-    while len(u) <= 1024:
-        bits = max(4, (2 * len(u) * len(u)).bit_length())
-        shift = np.uint64(64 - bits)
-        for m in _MULTIPLIERS:
-            slot_u = (u * m) >> shift
-            if len(_distinct(slot_u)) == len(u):
-                break
-        else:
-            break
-        tkey = np.full(1 << bits, u[0], dtype=np.uint64)  # an empty slot never matches
-        tidx = np.zeros(1 << bits, dtype=np.int64)
-        tkey[slot_u] = u
-        tidx[slot_u] = np.arange(len(u))
-        slot = (key * m) >> shift
-        found = tkey[slot] == key
-        if found.all():
-            return tidx[slot], rep
-        miss = np.flatnonzero(~found)
-        miss = np.concatenate((miss[:1024], miss[:: max(1, len(miss) // 1024)]))  # a sample
-        more, first = np.unique(key[miss], return_index=True)
-        u, rep = np.concatenate((u, more)), np.concatenate((rep, miss[first]))
-    return factorize(key)
-
-
-def word_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_hashed_codes` of keys that come in runs (a field of sorted entries) over the
-    runs' first keys only, else over all."""
-    n = len(key)
-    if n < 2:
-        return factorize(key)
-    change = key[1:] != key[:-1]
-    runs = int(np.count_nonzero(change)) + 1
-    if runs * 4 > n:
-        return _hashed_codes(key)
-    heads = np.concatenate(([0], np.flatnonzero(change) + 1))
-    c, rep = _hashed_codes(key[heads])
-    return np.repeat(c, np.diff(np.append(heads, n))), heads[rep]
-
-
-def short_keys(words: np.ndarray, st: np.ndarray, length: np.ndarray | int
-               ) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`text_keys` with the ranges of at most 8 bytes keyed by their one word
-    (:func:`word_codes`) and only the longer ones by :func:`text_keys`."""
-    if np.ndim(length) == 0:
-        if int(length) > 8:
-            return text_keys(words, st, length)
-        return word_codes(words[st] & _LOW[int(length)])
-    key = words[st] & _LOW[np.minimum(length, 8)]
-    long = np.flatnonzero(length > 8)
-    if len(long):
-        key[long] = 0  # no text of 1..8 bytes has key 0: the long ones are keyed apart
-    codes, rep = word_codes(key)
-    if len(long):
-        c2, r2 = text_keys(words, st[long], length[long])
-        codes[long] = len(rep) + c2
-        rep = np.concatenate((rep, long[r2]))
-    return codes, rep
 
 
 def _template(line: bytes, colons: int) -> tuple[list, list, int] | None:
@@ -243,17 +132,19 @@ class TemplateScan:
         # line ends and the control characters, 8 MiB at a time (one scratch mask: no
         # fresh memory for a mask of the whole text)
         chunk = 1 << 23
-        mask, parts, low = np.empty(min(n, chunk), dtype=bool), [], 0
-        for c0 in range(0, n, chunk):
+        mask, parts = np.empty(min(n, chunk), dtype=bool), []
+        for c0 in range(0, n, chunk):  # the control characters: "\n" (and tabs) only
             piece = buf[c0 : c0 + chunk]
             m = mask[: len(piece)]
-            np.equal(piece, 10, out=m)
-            parts.append(np.flatnonzero(m) + c0)
             np.less(piece, 32, out=m)
-            low += int(np.count_nonzero(m))
+            ctrl = np.flatnonzero(m)
+            nl = piece[ctrl] == 10
+            if not nl.all():
+                if not bool((piece[ctrl[~nl]] == 9).all()):
+                    return  # a control character (a line separator, NUL): the full scan decides
+                ctrl = ctrl[nl]
+            parts.append(ctrl + c0)
         ends = np.concatenate(parts)
-        if low != len(ends) and not np.isin(buf[np.flatnonzero(buf < 32)], (9, 10)).all():
-            return  # a control character (a line separator, NUL): the full scan decides
         if data[-1] != 10:
             ends = np.append(ends, n)
         starts = np.empty_like(ends)
@@ -262,15 +153,25 @@ class TemplateScan:
         self.last_line = max(1, len(ends))
         self._starts, self._ends = starts, ends
         words = _Words(data)
-        head = buf[starts[starts < n]]
-        if len(head) < len(starts):
-            head = np.append(head, np.zeros(len(starts) - len(head), dtype=np.uint8))
-        looks = buf[np.minimum(starts + 1, n - 1)] == 58
+        # each line's first two bytes by one gather (a line's byte past the text: 0 / ':'?)
+        pair = np.ndarray((n - 1,), dtype="<u2", buffer=data, strides=(1,))[
+            np.minimum(starts, n - 2)]
+        head, looks = (pair & 0xFF).astype(np.uint8), (pair >> 8) == 58
+        for r in np.flatnonzero(starts > n - 2).tolist():  # the last line or two
+            head[r] = buf[starts[r]] if starts[r] < n else 0
+            looks[r] = buf[min(int(starts[r]) + 1, n - 1)] == 58
         self.groups: dict[str, list] = {}
+        self.row_groups: dict[str, list] = {"T": [], "O": []}
         left: list[np.ndarray] = []
         try:
             for byte, key in _KEYS.items():
                 rows = np.flatnonzero(looks & (head == byte))
+                if key in self.row_groups:  # ending in ':': "T: a : s :", "O: a : s' :"
+                    ro = buf[np.maximum(ends[rows] - 1, 0)] == 58
+                    self.row_groups[key], rest = self._match(rows[ro], _COLONS[byte] - 1,
+                                                             buf, words)
+                    rows = rows[~ro]
+                    left.append(rest)
                 self.groups[key], rest = self._match(rows, _COLONS[byte], buf, words)
                 left.append(rest)
         except _Collision:
@@ -282,7 +183,7 @@ class TemplateScan:
         self._words = words
         self._buf = buf
         text_rows = np.ones(len(ends), dtype=bool)
-        for groups in self.groups.values():
+        for groups in (*self.groups.values(), *self.row_groups.values()):
             for g in groups:
                 text_rows[g[0]] = False
         other = np.flatnonzero(text_rows)
@@ -327,37 +228,48 @@ class TemplateScan:
                     masks[k] |= 0xFF << (8 * at)
                     pats[k] |= ((pattern >> (8 * b)) & 0xFF) << (8 * at)
             st, en = starts[rows], ends[rows]
-            hit = en >= st + value
-            W, p = [], np.empty_like(st)
-            for k in range(K):
-                np.add(st, 8 * k, out=p)
-                W.append(words[p])
-                if masks[k]:
-                    hit &= (W[k] & np.uint64(masks[k])) == np.uint64(pats[k])
             vst = st + value
-            hit &= en - vst <= _WIDE
+            vlen = en - vst
+            hit = (vlen >= 0) & (vlen <= _WIDE)
+            # the words of the lines, CHUNK lines at a time (the chunk's text stays in the
+            # cache for all its words): the checks, then the fields' keys and the value's
+            # word of the lines that pass them (in order: m of them so far)
+            step, nr, m = _step(st), len(rows), 0
+            keys: list[np.ndarray | None] = [
+                None if width > 8 else np.empty(nr, dtype=np.uint64) for _, width in fields]
+            vkey = np.empty(nr, dtype=np.uint64)
+            for c0 in range(0, nr, CHUNK):
+                sl = slice(c0, min(nr, c0 + CHUNK))
+                W, hc = [], hit[sl]
+                for k in range(K):
+                    W.append(words.run(int(st[c0]) + 8 * k, step, sl.stop - c0) if step
+                             else words[st[sl] + 8 * k])
+                    if masks[k]:
+                        hc &= (W[k] & np.uint64(masks[k])) == np.uint64(pats[k])
+                if bool(hc.all()):
+                    vw = (words.run(int(vst[c0]), step, sl.stop - c0) if step
+                          else words[vst[sl]])
+                    vl = vlen[sl]
+                else:
+                    at = np.flatnonzero(hc)
+                    W = [w[at] for w in W]
+                    vw, vl = words[vst[sl][at]], vlen[sl][at]
+                got = len(vl)
+                for key, (o, width) in zip(keys, fields, strict=True):
+                    if key is not None:
+                        key[m : m + got] = _field_key(W, o, width)
+                vkey[m : m + got] = vw & _LOW[np.minimum(vl, 8)]
+                m += got
+            del W
             sel = np.flatnonzero(hit)
+            keys = [None if key is None else key[:m] for key in keys]
+            vkey = vkey[:m]
             if len(sel) == len(rows):
                 mine, rows = rows, rows[:0]
             else:
                 mine, rows = rows[sel], rows[~hit]
-                st, vst, en = st[sel], vst[sel], en[sel]
-                W = [w[sel] for w in W]
-            keys: list[np.ndarray | None] = []
-            for o, width in fields:
-                i, at = divmod(o, 8)
-                if width > 8:
-                    keys.append(None)  # keyed from the text (text_keys)
-                elif at == 0:
-                    keys.append(W[i] & _LOW[width])
-                elif at + width <= 8:
-                    keys.append((W[i] >> np.uint64(8 * at)) & _LOW[width])
-                else:
-                    key = W[i] >> np.uint64(8 * at)
-                    key |= W[i + 1] << np.uint64(64 - 8 * at)
-                    keys.append(key & _LOW[width])
-            del W
-            vcodes, vrep = short_keys(words, vst, en - vst)
+                st, vst, en, vlen = st[sel], vst[sel], en[sel], vlen[sel]
+            vcodes, vrep = short_keys(words, vst, vlen, key=vkey)
             out.append((mine, st, fields, keys, vst, en, vcodes, vrep))
         return out, np.concatenate(skipped + [rows])
 
@@ -410,14 +322,87 @@ class TemplateScan:
                 good[c] = False
         return table[codes], (None if good.all() else good[codes])
 
+    def _field_ids(self, kinds: tuple[str, ...], st: np.ndarray, fields: list, keys: list,
+                   resolve: Callable[[str, str], int], known: dict, every: int
+                   ) -> tuple[np.ndarray, bool]:
+        """``ids[f]``: the resolved index of field f of each line of a template (kinds[f],
+        at offset / width fields[f]) and whether every one is a single item (or, past the
+        first two fields, ``every`` = -1 for every item)."""
+        data, words = self.data, self._words
+        ids = np.empty((len(kinds), len(st)), dtype=np.int64)
+        valid = True
+        for f, (kind, (o, width), key_f) in enumerate(zip(kinds, fields, keys, strict=True)):
+            runs = None if key_f is None else run_codes(key_f)
+            try:
+                if runs is not None:  # the field in runs: resolved per run
+                    codes, rep, counts = runs
+                elif key_f is None:
+                    codes, rep = short_keys(words, st + o, width)
+                else:
+                    codes, rep = factorize(key_f) if len(key_f) < 2 else _hashed_codes(key_f)
+            except _Collision:
+                raise BulkFallback from None
+            table = np.array(
+                [known[(kind, t)] if (kind, t) in known
+                 else known.setdefault((kind, t), resolve(kind, t))
+                 for t in (data[p : p + width].decode("ascii") for p in (st[rep] + o).tolist())],
+                dtype=np.int64,
+            )
+            ids[f] = table[codes] if runs is None else np.repeat(table[codes], counts)
+            valid &= bool((table >= (0 if f < 2 else every)).all())
+        return ids, valid
+
+    def _row_entries(self, group: tuple, kinds: tuple[str, ...],
+                     resolve: Callable[[str, str], int], known: dict,
+                     back: list[np.ndarray], data_rows: list[np.ndarray], first: int
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """The row-form entries ``T: a : s :`` / ``O: a : s' :`` of one template whose next
+        physical line is a converted line of n = |S| (T) / |Z| (O) numbers: ids (3, k) =
+        (a, s, -1 - j) with j the entry's row in ``blocks`` (:func:`.dpomdp_bulk.
+        assign_scalars` sets P[a, s, :] to it), values (unused) and line indices, and the
+        rows (k, n). The others go to ``back`` (read as text), the data lines taken to
+        ``data_rows``; j counts from ``first``."""
+        rows, st, fields, keys, vst, en = group[:6]
+        if not self._row_width:
+            back.append(rows)
+            return None
+        n = self._row_width[kinds[2]]
+        ids, _ = self._field_ids(kinds[:2], st, fields, keys, resolve, known, 0)
+        ok = (ids >= 0).all(axis=0) & (en == vst)
+        nums = self._numbers
+        if not nums.ok:
+            ok[:] = False
+        else:
+            d = np.minimum(rows + 1, len(nums.valid) - 2)
+            ok &= (rows + 1 == d) & nums.valid[d] & (nums.off[d + 1] - nums.off[d] == n)
+        if not ok.all():
+            back.append(rows[~ok])
+        if not ok.any():
+            return None
+        rows, ids = rows[ok], ids[:, ok]
+        data_rows.append(rows + 1)
+        k = len(rows)
+        lo, hi = int(nums.off[rows[0] + 1]), int(nums.off[rows[-1] + 2])
+        if hi - lo == k * n:  # the rows' numbers are one run (nothing converted between)
+            block = nums.values[lo:hi].reshape(k, n)
+        else:
+            block = nums.values[nums.off[rows + 1][:, None] + np.arange(n)]
+        out = np.empty((3, k), dtype=np.int64)
+        out[:2] = ids
+        out[2] = -1 - (first + np.arange(k))
+        return out, np.zeros(k), rows, block
+
     def entries(
-        self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int]
+        self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int],
+        sizes: tuple[int, ...] = (),
     ) -> tuple[list[tuple[int, str]], BulkEntries]:
-        """As :meth:`.dpomdp_scan.TextScan.entries`."""
+        """As :meth:`.dpomdp_scan.TextScan.entries`; with ``sizes`` = (|S|, |Z|) the
+        row-form entries too (:meth:`_row_entries`)."""
+        self._row_width = dict(zip("sz", sizes, strict=True)) if sizes else {}
         header_end = lines[body_start - 1][0] if body_start else 0
         out = BulkEntries()
         back: list[np.ndarray] = []
-        data, words = self.data, self._words
+        data_rows: list[np.ndarray] = []
         known: dict[tuple[str, str], int] = {}  # resolved field texts (of every template)
         for byte, key in _KEYS.items():
             kinds = _KINDS[byte]
@@ -426,24 +411,7 @@ class TemplateScan:
             for rows, st, fields, keys, vst, en, vcodes, vrep in self.groups[key]:
                 if len(rows) and int(rows[0]) + 1 <= header_end:
                     raise BulkFallback  # a scalar entry before the header is complete
-                ids = np.empty((len(kinds), len(rows)), dtype=np.int64)
-                valid = True
-                for f, (kind, (o, width), key_f) in enumerate(zip(kinds, fields, keys,
-                                                                  strict=True)):
-                    try:
-                        codes, rep = (short_keys(words, st + o, width) if key_f is None
-                                      else word_codes(key_f))
-                    except _Collision:
-                        raise BulkFallback from None
-                    table = np.array(
-                        [known[(kind, t)] if (kind, t) in known
-                         else known.setdefault((kind, t), resolve(kind, t))
-                         for t in (data[p : p + width].decode("ascii")
-                                   for p in (st[rep] + o).tolist())],
-                        dtype=np.int64,
-                    )
-                    ids[f] = table[codes]
-                    valid &= bool((table >= (0 if f < 2 else every)).all())
+                ids, valid = self._field_ids(kinds, st, fields, keys, resolve, known, every)
                 value, good = self._values(vst, en, vcodes, vrep)
                 if valid and good is None:
                     ok = np.ones(0, dtype=bool)
@@ -457,6 +425,19 @@ class TemplateScan:
                 parts_ids.append(ids)
                 parts_v.append(value)
                 parts_rows.append(rows)
+            blocks: list[np.ndarray] = []
+            for group in self.row_groups.get(key, ()):
+                if len(group[0]) and int(group[0][0]) + 1 <= header_end:
+                    raise BulkFallback
+                got = self._row_entries(group, kinds, resolve, known, back, data_rows,
+                                        sum(len(b) for b in blocks))
+                if got is not None:
+                    parts_ids.append(got[0])
+                    parts_v.append(got[1])
+                    parts_rows.append(got[2])
+                    blocks.append(got[3])
+            if blocks:
+                out.rows[key] = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
             if len(parts_rows) == 1:
                 ids, value, rows = parts_ids[0], parts_v[0], parts_rows[0]
             elif parts_rows:
@@ -469,6 +450,9 @@ class TemplateScan:
                 ids = np.zeros((len(kinds), 0), dtype=np.int64)
                 value, rows = np.zeros(0), np.zeros(0, dtype=np.int64)
             out.ids[key], out.values[key], out.line_nos[key] = ids, value, rows + 1
+        if data_rows:  # the rows of numbers read with their row-form entries
+            drop = set((np.concatenate(data_rows) + 1).tolist())
+            lines = lines[:body_start] + [x for x in lines[body_start:] if x[0] not in drop]
         if back:
             more = self._text_lines(np.sort(np.concatenate(back)))
             lines = lines[:body_start] + sorted(lines[body_start:] + more)

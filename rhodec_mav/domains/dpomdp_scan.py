@@ -193,6 +193,8 @@ class BulkEntries:
         self.line_nos: dict[str, np.ndarray] = {}
         self.done = {"T": 0, "O": 0, "R": 0}
         self.all_gpos: np.ndarray | None = np.zeros(0, dtype=np.int64)
+        #: ``rows[key][j]``: the row of numbers of the row-form entry with ids[2] = -1 - j
+        self.rows: dict[str, np.ndarray] = {}
 
     def next_general(self, i: int) -> int:
         """Every text line is a general entry (the scalar ones are not text lines)."""
@@ -366,11 +368,14 @@ class TextScan:
         return out
 
     def entries(
-        self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int]
+        self, lines: list[tuple[int, str]], body_start: int, resolve: Callable[[str, str], int],
+        sizes: tuple[int, ...] = (),
     ) -> tuple[list[tuple[int, str]], BulkEntries]:
         """Resolve the candidates after the header (``lines[:body_start]``) with
         ``resolve(kind, field text)`` (k ≥ 0, −1 every item, :data:`GENERAL`); returns the
-        text lines with the rejected candidates put back, and the scalar entries."""
+        text lines with the rejected candidates put back, and the scalar entries (``sizes``
+        = (|S|, |Z|): unused here, :meth:`.dpomdp_fastscan.TemplateScan.entries` reads
+        row-form entries with them)."""
         ci, marks, pad = self.cand, self._marks, self.bytes.pad
         header_end = lines[body_start - 1][0] if body_start else 0
         if len(ci) and ci[0] + 1 <= header_end:
