@@ -61,6 +61,9 @@ EXACT_EVAL_HISTORIES = 1 << 18
 #: ... and, for a terminal entropy term taken from stage h − 1, up to this many successors
 #: (stage-(h − 1) histories × |Z|): each costs |S| floats of work although none is stored.
 EXACT_EVAL_SUCCESSORS = 1 << 22
+#: Seconds per unit of exact valuation work (:func:`exact_evaluation_seconds`), about the
+#: slowest seen on this machine's kind (2 MAVs on 8 locations, paper, h4: 6 policies 3.0 s).
+EXACT_EVAL_SECONDS_PER_UNIT = 1.2e-7
 #: Monte-Carlo episodes when the value cannot be computed exactly.
 MC_EPISODES = 500
 #: Monte-Carlo episodes when starts are compared (the answer gets ``episodes``).
@@ -95,16 +98,40 @@ def exact_evaluation_fits(model: RhoDecPOMDP, horizon: int) -> bool:
     return True
 
 
+def exact_evaluation_seconds(model: RhoDecPOMDP, horizon: int, n_policies: int = 1) -> float:
+    """Predicted seconds of :func:`~rhodec_mav.planners.successor_costs.policy_values` for
+    ``n_policies`` policies: P·|S|·|Z|^(h−1) units (the stage-(h − 1) mass), times
+    1 + |Z|/16 for a terminal term (its successors' costs), at
+    ``EXACT_EVAL_SECONDS_PER_UNIT``. Under a deadline, a valuation predicted past it is
+    made by Monte Carlo instead (which stops on the clock)."""
+    Z, S = model.n_joint_observations, model.n_states
+    units = n_policies * S * float(Z) ** max(0, horizon - 1)
+    if model.alpha and model.objective.terminal:
+        units *= 1 + Z / 16
+    return units * EXACT_EVAL_SECONDS_PER_UNIT
+
+
+def _exact_in_time(model: RhoDecPOMDP, horizon: int, n: int, stop_at: float | None) -> bool:
+    """Exact valuation fits (:func:`exact_evaluation_fits`) and, with a deadline, its
+    predicted time (:func:`exact_evaluation_seconds`) ends before ``stop_at``."""
+    if not exact_evaluation_fits(model, horizon):
+        return False
+    return stop_at is None or (
+        time.perf_counter() + exact_evaluation_seconds(model, horizon, n) <= stop_at)
+
+
 def value_of(
     model: RhoDecPOMDP, policy: JointPolicy, b0: np.ndarray, episodes: int = MC_EPISODES,
-    seed: int = 0, stop_at: float | None = None,
+    seed: int = 0, stop_at: float | None = None, exact_by: float | None = None,
 ) -> tuple[float, dict[str, float | int | str]]:
     """V(π) exactly where it fits, else a seeded Monte-Carlo mean with a 95 % interval.
 
     ``stop_at`` (a ``time.perf_counter()`` instant): the Monte-Carlo mean stops there, after
     at least 2 episodes — the first k of the ``episodes`` seeded episodes, the same estimator
-    with fewer samples (the reported count and interval say how many)."""
-    if exact_evaluation_fits(model, policy.horizon):
+    with fewer samples (the reported count and interval say how many); and the value is
+    exact only where its predicted time ends before ``exact_by`` (default ``stop_at``;
+    :func:`_exact_in_time`)."""
+    if _exact_in_time(model, policy.horizon, 1, stop_at if exact_by is None else exact_by):
         return policy_values(model, [policy], b0)[0], {"value_method": "exact"}
     if stop_at is None:
         returns = simulate(model, policy, episodes, seed=seed, b0=b0)
@@ -338,8 +365,11 @@ class JESP:
         stop_at = None if deadline is None else start + float(deadline)
         stats: dict[str, float | int | str] = {"starts": 0, "best_responses": 0}
         # the policy search first, the bound in the deadline's last ``bound_share``
+        # ... less the predicted time of the answer's exact valuation (a quarter at most)
+        reserve = 0.0 if deadline is None or not exact_evaluation_fits(model, horizon) else min(
+            0.25 * float(deadline), exact_evaluation_seconds(model, horizon))
         search_stop = None if deadline is None else (
-            start + (1.0 - self.bound_share) * float(deadline))
+            start + (1.0 - self.bound_share) * float(deadline) - reserve)
         stats["best_response_agents"] = sum(self._fits(model, horizon))
         rng = np.random.default_rng(self.seed)
         found = self._search(model, horizon, b0, search_stop, deadline is not None, stats, rng,
@@ -351,7 +381,8 @@ class JESP:
         else:
             final_stop = None if stop_at is None or search_stop is None else max(
                 search_stop, time.perf_counter() + 0.5 * (stop_at - time.perf_counter()))
-            value, how = value_of(model, found.policy, b0, self.episodes, self.seed, final_stop)
+            value, how = value_of(model, found.policy, b0, self.episodes, self.seed, final_stop,
+                                  exact_by=stop_at)
         stats.update(how)
         # cut BOUND_MARGIN of the deadline early: a bound's pieces between clock checks
         # take up to ~0.1 s on a loaded machine (the closed form is always there)
@@ -412,7 +443,7 @@ class JESP:
                 first = 1
             best.policy, best.label = starts[0][1], starts[0][0]
         if not (ladder and any(fits)):
-            if exact_evaluation_fits(model, horizon):
+            if _exact_in_time(model, horizon, len(starts), search_stop):
                 vals = policy_values(model, [p for _, p in starts], b0)
                 exact = True
             else:

@@ -230,6 +230,24 @@ def test_policy_values_in_row_blocks_and_big_teams_by_monte_carlo(monkeypatch):
     assert exact_evaluation_fits(small, 5)  # 2 MAVs, h5: 16^4 histories × 16 = 2^20
 
 
+def test_an_exact_valuation_predicted_past_the_deadline_is_made_by_monte_carlo(monkeypatch):
+    """value_of under a deadline: exact only where its predicted time ends before the
+    deadline (or ``exact_by``); else Monte Carlo, whose interval is reported."""
+    m, h = make(CASES[0])
+    pi = random_joint_policy(m, h, np.random.default_rng(1))
+    exact = evaluate(m, pi)
+    v, how = jesp_module.value_of(m, pi, m.b0, 50, 0, time.perf_counter() + 60)
+    assert how["value_method"] == "exact" and v == pytest.approx(exact, abs=1e-12)
+    monkeypatch.setattr(jesp_module, "EXACT_EVAL_SECONDS_PER_UNIT", 1.0)  # 1 s per unit
+    v, how = jesp_module.value_of(m, pi, m.b0, 50, 0, time.perf_counter() + 60)
+    assert how["value_method"].startswith("monte-carlo") and "value_ci95" in how
+    v, how = jesp_module.value_of(m, pi, m.b0, 50, 0, time.perf_counter() + 60,
+                                  exact_by=time.perf_counter() + 1e6)
+    assert how["value_method"] == "exact"
+    v, how = jesp_module.value_of(m, pi, m.b0, 50, 0)  # no deadline: exact
+    assert how["value_method"] == "exact"
+
+
 def test_ladder_start_is_the_prepended_shorter_answer():
     """prepend_stage: stage 0 = π'`s, then π' restarted after the first observation."""
     from rhodec_mav.planners.horizon_ladder import prepend_stage
