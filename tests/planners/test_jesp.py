@@ -238,8 +238,8 @@ def test_an_exact_valuation_predicted_past_the_deadline_is_made_by_monte_carlo(m
     exact = evaluate(m, pi)
     v, how = jesp_module.value_of(m, pi, m.b0, 50, 0, time.perf_counter() + 60)
     assert how["value_method"] == "exact" and v == pytest.approx(exact, abs=1e-12)
-    monkeypatch.setattr(jesp_module, "EXACT_EVAL_SECONDS_PER_UNIT", 1.0)  # 1 s per unit
-    v, how = jesp_module.value_of(m, pi, m.b0, 50, 0, time.perf_counter() + 60)
+    monkeypatch.setattr(jesp_module, "EXACT_EVAL_SECONDS_PER_UNIT", 1.0)  # 32 units: 32 s
+    v, how = jesp_module.value_of(m, pi, m.b0, 50, 0, time.perf_counter() + 10)
     assert how["value_method"].startswith("monte-carlo") and "value_ci95" in how
     v, how = jesp_module.value_of(m, pi, m.b0, 50, 0, time.perf_counter() + 60,
                                   exact_by=time.perf_counter() + 1e6)
