@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -70,17 +71,99 @@ def random_model(
     )
 
 
+# ---- the order of the tests, for two pytest-xdist workers ------------------------------------
+
+#: Roughly how long (s, on one idle core; ``pytest --durations``) the longest tests and
+#: modules take, by node-id prefix. The suite runs on two pytest-xdist workers
+#: (``--dist loadgroup --no-loadscope-reorder``: pyproject.toml), which take the tests in
+#: collection order; sorting the long ones first (longest first) and leaving the many short
+#: ones for the end lets both workers end at about the same time. Only the order depends on
+#: these figures (a stale one costs balance, never a result).
+LONG_TESTS: dict[str, float] = {
+    "tests/e2e/test_field_faults.py::test_ground_station_restart_after_an_outage_loses_"
+    "nothing[10s+30s]": 47,
+    "tests/e2e/test_sector_equivalence.py": 40,  # one group: its module fixture runs once
+    "tests/e2e/test_field_faults.py::test_ground_station_restart_after_an_outage_loses_"
+    "nothing[1s+3s]": 17,
+    "tests/sitl/test_mavproxy.py::test_mavproxy_accepts": 16,
+    "tests/test_dask_executor.py": 15,  # one group: its module's LocalCluster
+    "tests/e2e/test_field_faults.py::test_forged_and_replayed_status": 14,
+    "tests/e2e/test_field_faults.py::test_endpoint_taken_over": 13,
+    "tests/e2e/test_running_faults.py::test_log_on_dev_full": 13,
+    "tests/e2e/test_demo_signals.py::test_no_child_outlives": 12,
+    "tests/e2e/test_loss_and_delay.py::test_mission_completes_under_loss_and_delay[0.5]": 12,
+    "tests/e2e/test_sector_mission.py::test_sector_mission_points": 11,
+    "tests/e2e/test_crash_recovery.py::test_ground_station_killed_between": 11,
+    "tests/e2e/test_crash_recovery.py::test_ground_station_kill_and_restart": 11,
+    "tests/e2e/test_loss_full_mission.py": 10,
+    "tests/test_experiments.py": 10,  # one group: its module fixtures
+    "tests/e2e/test_field_faults.py::test_forged_histories_for_future": 9,
+    "tests/e2e/test_loss_and_delay.py::test_mission_completes_under_loss_and_delay[0.3]": 8,
+    "tests/planners/test_maa_star.py::test_maa_star_equals_brute_force_two_agents_h3": 8,
+    "tests/e2e/": 5,  # the other end-to-end tests: processes that mostly wait
+    "tests/sitl/": 2,
+    "tests/runtime/test_big_team.py": 4,  # one group: its module fixture
+}
+
+#: Run last: its commands are background jobs at the lowest priority (below), which use what
+#: CPU the other tests leave idle until then.
+LAST = "tests/test_reproduction_doc.py::test_doc_table_equals"
+
+
+def _weight(nodeid: str) -> float:
+    if nodeid.startswith(LAST):
+        return -1.0
+    return max((w for prefix, w in LONG_TESTS.items() if nodeid.startswith(prefix)),
+               default=0.0)
+
+
 # ---- the doc's Table II commands, started early in the background -------------------------
+
+
+def _worker(config: pytest.Config) -> bool:
+    """Whether this process is a pytest-xdist worker (the controller runs no tests)."""
+    return hasattr(config, "workerinput")
+
+
+def _start_doc_tables(nodeids: list[str]) -> None:
+    """When the session runs tests/test_reproduction_doc.py's command check, start its
+    commands now (niced background jobs: test_reproduction_doc.start_tables)."""
+    if any(nodeid.startswith(LAST) for nodeid in nodeids):
+        from tests.test_reproduction_doc import start_tables
+
+        start_tables()
 
 
 @pytest.hookimpl(trylast=True)  # after -k / -m deselected what will not run
 def pytest_collection_modifyitems(session, config, items) -> None:
-    """When the session runs tests/test_reproduction_doc.py's command check, start its
-    commands now (niced background jobs: test_reproduction_doc.start_tables)."""
-    if any("test_reproduction_doc.py::test_doc_table_equals" in item.nodeid for item in items):
-        from tests.test_reproduction_doc import start_tables
+    """Longest tests first (:data:`LONG_TESTS`), the others in collection order, the same
+    order in every process (pytest-xdist checks that its workers collected alike); without
+    pytest-xdist workers, start the doc's commands here."""
+    order = {id(item): i for i, item in enumerate(items)}
+    items.sort(key=lambda item: (-_weight(item.nodeid), order[id(item)]))
+    if not _worker(config):
+        _start_doc_tables([item.nodeid for item in items])
 
-        start_tables()
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node) -> None:
+    """pytest-xdist controller: tell each worker where the doc's jobs write (the controller
+    starts them, once, when the first worker has collected the doc test)."""
+    from tests import test_reproduction_doc as doc
+
+    node.workerinput[doc.DIR_VAR] = str(doc.jobs_dir())
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_node_collection_finished(node, ids) -> None:
+    _start_doc_tables(list(ids))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """A pytest-xdist worker finds the controller's doc jobs in the directory it was given
+    (test_reproduction_doc.jobs_dir reads it from the environment)."""
+    if _worker(config) and "RHODEC_DOC_TABLES_DIR" in config.workerinput:
+        os.environ["RHODEC_DOC_TABLES_DIR"] = config.workerinput["RHODEC_DOC_TABLES_DIR"]
 
 
 def pytest_unconfigure(config) -> None:

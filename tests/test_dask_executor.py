@@ -32,6 +32,9 @@ from rhodec_mav.experiments.report import (
 )
 from rhodec_mav.experiments.table2 import run_table2
 
+#: one pytest-xdist unit, so that its module's LocalCluster is built once
+pytestmark = pytest.mark.xdist_group("test_dask_executor")
+
 distributed = pytest.importorskip("distributed")
 
 SOURCE = ExperimentSource(str(resolve_mission_path(None)))

@@ -36,6 +36,9 @@ from rhodec_mav.planners import MAAStar, solve
 from rhodec_mav.planners.baselines import HEURISTIC_POLICIES, heuristic_policy
 from rhodec_mav.policy import evaluate
 
+#: one pytest-xdist unit, so that its module fixtures (Fig. 2, a small Table II) are built once
+pytestmark = pytest.mark.xdist_group("test_experiments")
+
 MISSION = resolve_mission_path(None)
 SOURCE = ExperimentSource(str(MISSION))
 

@@ -10,6 +10,7 @@ test (tests/conftest.py), so they use the CPU the e2e tests leave idle.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import re
 import shutil
@@ -17,6 +18,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -42,46 +44,80 @@ def test_the_doc_marks_the_hostile_table():
 
 
 #: What a background job runs: the command parsed by the CLI's own parser, on 2 workers
-#: (the result does not depend on them), its Markdown table written to the file argv[2].
+#: (the result does not depend on them), its Markdown table written to the file argv[2] and
+#: then its exit status to argv[3] (the job is done when that file exists).
 _JOB = """
-import argparse, os, shlex, sys
+import argparse, os, shlex, sys, traceback
 os.nice(19)  # the lowest CPU priority (its worker processes inherit it)
 from pathlib import Path
-from rhodec_mav.cli.experiment import register, table2_from_args
-from rhodec_mav.experiments.table2 import markdown_table2
-parser = argparse.ArgumentParser(prog="rhodec-gcs")
-register(parser.add_subparsers(dest="command", required=True))
-args = parser.parse_args(shlex.split(sys.argv[1])[1:])  # drop the program name
-args.workers, args.quiet = 2, True
-Path(sys.argv[2]).write_text(markdown_table2(table2_from_args(args)))
+code = 1
+try:
+    from rhodec_mav.cli.experiment import register, table2_from_args
+    from rhodec_mav.experiments.table2 import markdown_table2
+    parser = argparse.ArgumentParser(prog="rhodec-gcs")
+    register(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(shlex.split(sys.argv[1])[1:])  # drop the program name
+    args.workers, args.quiet = 2, True
+    Path(sys.argv[2]).write_text(markdown_table2(table2_from_args(args)))
+    code = 0
+except BaseException:
+    traceback.print_exc()
+finally:
+    Path(sys.argv[3] + ".tmp").write_text(str(code))
+    os.replace(sys.argv[3] + ".tmp", sys.argv[3])
+sys.exit(code)
 """
 
-_jobs: dict[str, tuple[subprocess.Popen[bytes], Path, Path]] = {}
-_dirs: list[Path] = []
+#: The jobs this process started: command -> the process.
+_jobs: dict[str, subprocess.Popen[bytes]] = {}
+#: The environment variable naming the directory of the jobs' files in a pytest-xdist
+#: worker: the controller's (tests/conftest.py), where it finds the jobs the controller started.
+DIR_VAR = "RHODEC_DOC_TABLES_DIR"
+_dir: Path | None = None
+_own_dir = False
+
+
+def jobs_dir() -> Path:
+    """The directory of the jobs' files: the controller's in a pytest-xdist worker, else
+    this process's own (made now)."""
+    global _dir, _own_dir
+    if _dir is None:
+        if os.environ.get(DIR_VAR) and os.environ.get("PYTEST_XDIST_WORKER"):
+            _dir = Path(os.environ[DIR_VAR])
+        else:
+            _dir, _own_dir = Path(tempfile.mkdtemp(prefix="rhodec-doc-tables-")), True
+    return _dir
+
+
+def _files(command: str) -> tuple[Path, Path, Path, Path]:
+    """(table, exit status, log, PID) files of the job of ``command``."""
+    key = hashlib.sha1(command.encode()).hexdigest()[:16]
+    return tuple(jobs_dir() / f"{key}.{ext}" for ext in ("md", "rc", "log", "pid"))  # type: ignore
 
 
 def start_tables(commands: list[str] | None = None) -> None:
     """Start the doc's commands (default: every marked one) as background jobs at the lowest
-    CPU priority (``nice`` 19), so they use the time the e2e tests before them leave idle
-    and never take a core from them; :func:`table_of` waits for one. Called once the test
-    session has collected the doc test (tests/conftest.py), or by the test itself."""
-    out = Path(tempfile.mkdtemp(prefix="rhodec-doc-tables-"))
-    _dirs.append(out)
-    for i, command in enumerate(commands or [c for c, _ in doc_tables()]):
-        if command in _jobs:
+    CPU priority (``nice`` 19), so they use the time the e2e tests leave idle and never take
+    a core from them; :func:`table_of` waits for one. Called by the process that runs the
+    session once it has collected the doc test (tests/conftest.py: the pytest-xdist
+    controller, or pytest itself without workers), or by the test itself."""
+    for command in commands or [c for c, _ in doc_tables()]:
+        table, rc, log, pid = _files(command)
+        if command in _jobs or pid.exists():  # started here, or by the controller
             continue
-        table, log = out / f"{i}.md", out / f"{i}.log"
         with open(log, "wb") as f:
-            proc = subprocess.Popen([sys.executable, "-c", _JOB, command, str(table)],
+            proc = subprocess.Popen([sys.executable, "-c", _JOB, command, str(table), str(rc)],
                                     stdout=f, stderr=subprocess.STDOUT, cwd=str(DOC.parents[1]),
                                     start_new_session=True)  # its own group: its workers too
-        _jobs[command] = (proc, table, log)
+        _jobs[command] = proc
+        pid.write_text(str(proc.pid))
 
 
 def stop_tables() -> None:
-    """End the background jobs still running (by their PIDs), forget them, remove their
-    files."""
-    for proc, _, _ in _jobs.values():
+    """End the background jobs this process started and that still run (by their PIDs),
+    forget them, remove their files (the directory if it is this process's own)."""
+    global _dir, _own_dir
+    for proc in _jobs.values():
         if proc.poll() is None:
             with contextlib.suppress(ProcessLookupError):
                 os.killpg(proc.pid, signal.SIGTERM)  # the job's own process group
@@ -92,24 +128,30 @@ def stop_tables() -> None:
                     os.killpg(proc.pid, signal.SIGKILL)
                 proc.wait(5)
     _jobs.clear()
-    while _dirs:
-        shutil.rmtree(_dirs.pop(), ignore_errors=True)
+    if _dir is not None and _own_dir:
+        shutil.rmtree(_dir, ignore_errors=True)
+        _dir, _own_dir = None, False
 
 
 def table_of(command: str, timeout: float = 900.0) -> str:
-    """The Markdown table ``command`` gives (its background job, started now if it was not)."""
+    """The Markdown table ``command`` gives (its background job, started now if it was not;
+    it may be the pytest-xdist controller's, so it is waited for through its files)."""
     start_tables([command])
-    proc, table, log = _jobs[command]
-    # nothing else runs while this test waits: back to the normal priority where allowed
-    # (root or CAP_SYS_NICE), else it stays niced
-    with contextlib.suppress(OSError):
-        os.setpriority(os.PRIO_PGRP, proc.pid, 0)
-    try:
-        proc.wait(timeout)
-    except subprocess.TimeoutExpired:
-        stop_tables()
-        raise
-    assert proc.returncode == 0, log.read_text(errors="replace")[-3000:]
+    table, rc, log, pid = _files(command)
+    # this test waits for it: back to the normal priority where allowed (root or
+    # CAP_SYS_NICE), else it stays niced
+    with contextlib.suppress(OSError, ValueError):
+        os.setpriority(os.PRIO_PGRP, int(pid.read_text()), 0)
+    deadline = time.monotonic() + timeout
+    while not rc.exists():
+        proc = _jobs.get(command)
+        if proc is not None and proc.poll() is not None and not rc.exists():
+            break  # ended without its exit status (killed)
+        if time.monotonic() > deadline:
+            stop_tables()
+            raise TimeoutError(f"`{command}` still running after {timeout:.0f} s")
+        time.sleep(0.5)
+    assert rc.exists() and rc.read_text() == "0", log.read_text(errors="replace")[-3000:]
     return table.read_text()
 
 

@@ -28,6 +28,9 @@ from rhodec_mav.runtime.sector_planning import mission_params, sector_for_yaw, y
 from tests.conftest import REPO
 from tests.runtime_harness import launch
 
+#: one pytest-xdist unit, so that its module fixture (three missions, ~36 s) is built once
+pytestmark = pytest.mark.xdist_group("test_sector_equivalence")
+
 STEPS = 100
 SEEDS = (0, 1, 2)
 MISSION = str(REPO / "missions" / "sector_tracking.toml")

@@ -25,6 +25,9 @@ from tests.conftest import REPO
 from tests.runtime.test_ground_station import WorldPayload
 from tests.runtime_harness import fly_in_process
 
+#: one pytest-xdist unit, so that its module fixture (the 8-MAV mission) is built once
+pytestmark = pytest.mark.xdist_group("test_big_team")
+
 
 def fleet(path, n: int = 8, locations: int = 8, h: int = 3, c: int = 3):  # noqa: ANN001, ANN201
     """The paper's mission for n MAVs on ``locations`` locations, planner auto, written to
