@@ -83,8 +83,10 @@ def test_ground_station_restart_after_an_outage_loses_nothing(procs, tmp_path, o
     for outage in outages:
         # agents fly on without the station at about (c·period + policy_timeout) per period;
         # the mission must outlast the outage, and the outage stay within 30 re-sendable
-        # periods
-        policy_timeout = 0.3 if outage < 30 else 1.0
+        # periods (Agent.MAX_RESEND) with a wide margin for the restart itself, which takes
+        # seconds on a loaded machine (the suite runs on two workers): 30 · 1.3 s = 39 s for
+        # outages up to 10 s, 30 · 2.3 s = 69 s for 30 s
+        policy_timeout = 1.0 if outage <= 10 else 2.0
         per_step = (c * period + policy_timeout) / c
         steps = 12 + int((outage + 5.0) / per_step) + 30  # (+5 s: the restart itself, loaded)
         steps -= steps % c
@@ -93,16 +95,16 @@ def test_ground_station_restart_after_an_outage_loses_nothing(procs, tmp_path, o
         run = launch(procs, work, c=c, steps=steps, period=period, step_timeout=0.5,
                      history_timeout=0.5, policy_timeout=policy_timeout, timeout=150)
         runs.append((outage, run, steps, work))
-    killed_at = {}
+    killed_at, down = {}, {}
     for outage, run, _, _ in runs:
         wait_until(lambda run=run: closed_steps(run.log) >= 9, 40, "9 steps closed")
         assert run.gcs is not None
         os.kill(run.gcs.pid, signal.SIGKILL)
+        down[outage] = time.monotonic()  # each run's outage from its own kill
         run.gcs.wait(5)
         killed_at[outage] = closed_steps(run.log)
-    down = time.monotonic()
-    for outage, run, _, _ in sorted(runs, key=lambda r: r[0]):
-        time.sleep(max(0.0, down + outage - time.monotonic()))
+    for outage, run, _, _ in sorted(runs, key=lambda r: down[r[0]] + r[0]):
+        time.sleep(max(0.0, down[outage] + outage - time.monotonic()))
         run.start_gcs()
     for outage, run, steps, work in runs:
         finish(run, 120)
