@@ -140,10 +140,10 @@ def table_of(command: str, timeout: float = 900.0) -> str:
     it may be the pytest-xdist controller's, so it is waited for through its files)."""
     start_tables([command])
     table, rc, log, pid = _files(command)
-    # this test waits for it: back to the normal priority where allowed (root or
-    # CAP_SYS_NICE), else it stays niced
+    # this test waits for it: up to this process's own priority where allowed (root or
+    # CAP_SYS_NICE; not above it: a suite run under ``nice`` stays there), else it stays niced
     with contextlib.suppress(OSError, ValueError):
-        os.setpriority(os.PRIO_PGRP, int(pid.read_text()), 0)
+        os.setpriority(os.PRIO_PGRP, int(pid.read_text()), os.getpriority(os.PRIO_PROCESS, 0))
     deadline = time.monotonic() + timeout
     while not rc.exists():
         proc = _jobs.get(command)
