@@ -25,6 +25,8 @@ from pathlib import Path
 
 import pytest
 
+from rhodec_mav.runtime.processes import _die_with_parent
+
 DOC = Path(__file__).resolve().parents[1] / "docs" / "reproduction.md"
 MARKER = re.compile(r"<!-- table2 from: (rhodec-gcs experiment table2[^>]*?) -->\n((?:\|.*\n)+)")
 
@@ -107,10 +109,11 @@ def start_tables(commands: list[str] | None = None) -> None:
         table, rc, log, pid = _files(command)
         if command in _jobs or pid.exists():  # started here, or by the controller
             continue
-        with open(log, "wb") as f:
+        with open(log, "wb") as f:  # (it gets SIGTERM if this process dies: _die_with_parent)
             proc = subprocess.Popen([sys.executable, "-c", _JOB, command, str(table), str(rc)],
                                     stdout=f, stderr=subprocess.STDOUT, cwd=str(DOC.parents[1]),
-                                    start_new_session=True)  # its own group: its workers too
+                                    start_new_session=True,  # its own group: its workers too
+                                    preexec_fn=_die_with_parent())
         _jobs[command] = proc
         pid.write_text(str(proc.pid))
 

@@ -108,8 +108,15 @@ def signal_demo(sig: signal.Signals) -> str:
 
 def test_no_child_outlives_the_demo_after_any_signal():
     sigs = [signal.SIGTERM, signal.SIGHUP, signal.SIGINT, signal.SIGKILL]
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        results = list(pool.map(signal_demo, sigs))
+    # SIGINT as in a terminal: a suite started as a background job (a shell without job
+    # control, nohup) has SIGINT ignored, and a child inherits SIG_IGN (Python then raises no
+    # KeyboardInterrupt); a handler here is reset to the default in the demo at exec
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            results = list(pool.map(signal_demo, sigs))
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert all(r.startswith("ok") for r in results), results
 
 
