@@ -30,6 +30,7 @@ import resource
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -64,14 +65,19 @@ def run_once(args: list[str], tree: Path, extra: dict[str, str]) -> tuple[float,
     env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: compiled modules are cached
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
-    subprocess.run(  # cwd = the tree: ``-m`` puts the working directory first on sys.path
-        [sys.executable, *args],
-        env=env,
-        cwd=tree,
-        stdout=subprocess.DEVNULL,
-        check=True,
-        timeout=120,
-    )
+    # cwd = the tree: ``-m`` puts the working directory first on sys.path. A blocking wait
+    # (a timer kills a child past 120 s): ``subprocess.run(timeout=…)`` polls with sleeps
+    # that grow to 50 ms, which rounded every wall time up to a 50 ms step.
+    proc = subprocess.Popen([sys.executable, *args], env=env, cwd=tree,
+                            stdout=subprocess.DEVNULL)
+    timer = threading.Timer(120, proc.kill)
+    timer.start()
+    try:
+        rc = proc.wait()
+    finally:
+        timer.cancel()
+    if rc != 0:
+        raise subprocess.CalledProcessError(rc, args)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
