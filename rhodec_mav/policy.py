@@ -479,6 +479,8 @@ def _evaluate_group(
             p = propagate(model, p, acts)
         elif model.alpha and obj.terminal:
             unc += gamma**h * terminal_uncertainty(model, p, acts)
+    if h == 0 and model.alpha and obj.terminal:
+        unc += uncertainty_mass(model, p)  # no step: the terminal term is g(b0)
     return [
         Evaluation(float(r - model.alpha * u), float(r), float(u), obj)
         for r, u in zip(reward, unc, strict=True)
