@@ -60,7 +60,8 @@ COMPARE_EPISODES, COMPARE_SEED = 4000, 987_654
 
 #: (n MAVs, L, objective, h) → optimum, MAA* run to the end (README's tables; 3 MAVs paper
 #: h3 and 2 MAVs on 8 locations paper h3: ``solve(MAAStar(memory_mb=1500.0), m, 3)``,
-#: optimal in 1.9 s and 2.0 s, docs/approximate.md).
+#: optimal in 1.9 s and 2.0 s, docs/approximate.md; 3 MAVs on 8 locations paper h3 the
+#: same way, optimal in 10.7 s, found by the full table of docs/approximate.md).
 KNOWN_OPTIMA: dict[tuple[int, int, str, int], float] = {
     (2, 4, "paper", 3): -7.159870519,
     (2, 4, "paper", 4): -8.922516928,
@@ -73,6 +74,7 @@ KNOWN_OPTIMA: dict[tuple[int, int, str, int], float] = {
     (3, 4, "final", 3): -1.509343972,
     (4, 4, "paper", 3): -5.981658624,
     (4, 4, "final", 2): -1.408601210,
+    (3, 8, "paper", 3): -8.578420868,
     (2, 8, "paper", 3): -10.004127389,
 }
 
