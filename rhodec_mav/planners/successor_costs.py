@@ -37,6 +37,8 @@ from rhodec_mav.policy import (
 
 #: Rows × |Z| per chunk of :class:`SuccessorCosts` (its temporaries; deadline checks between).
 COST_CHUNK_FLOATS = 1 << 16
+#: Rows × |Z| of one block of rows of :meth:`SuccessorCosts.by_observation` (32 MB buffers).
+ROW_BLOCK_FLOATS = 1 << 22
 #: Floats of O_a tables :meth:`SuccessorCosts.tables` keeps (256 MB; emptied when full).
 TABLE_CACHE_FLOATS = 1 << 25
 def observation_table(model: RhoDecPOMDP, a: int) -> np.ndarray:
@@ -96,9 +98,9 @@ class SuccessorCosts:
         for a in np.unique(joint):
             O_a, olo = self.tables(int(a))  # noqa: N806
             rows_a = np.flatnonzero(joint == a)
-            # rows in blocks of at most COST_CHUNK_FLOATS / |Z| (the sum over r is split);
-            # a block of all R rows reads M as it is
-            per = max(1, COST_CHUNK_FLOATS // width)
+            # rows in blocks of at most ROW_BLOCK_FLOATS / |Z| (the sum over r is split; only
+            # big teams have more); a block of all R rows reads M as it is
+            per = max(1, ROW_BLOCK_FLOATS // width)
             for b in range(0, rows_a.size, per):
                 rows = rows_a[b : b + per]
                 k = len(rows)

@@ -220,7 +220,7 @@ def test_policy_values_in_row_blocks_and_big_teams_by_monte_carlo(monkeypatch):
     m, h = make(CASES[1])
     rng = np.random.default_rng(3)
     pols = [random_joint_policy(m, h, rng) for _ in range(3)]
-    monkeypatch.setattr(successor_costs, "COST_CHUNK_FLOATS", m.n_joint_observations)
+    monkeypatch.setattr(successor_costs, "ROW_BLOCK_FLOATS", m.n_joint_observations)
     for v, p in zip(successor_costs.policy_values(m, pols, m.b0), pols, strict=True):
         assert v == pytest.approx(evaluate(m, p), abs=1e-12)
     big = mav_tracking_model(mav_positions=spread_positions(8, 4), n_locations=4,
