@@ -39,9 +39,11 @@ parser uses :class:`.dpomdp_scan.TextScan`. Lines of numbers are converted in bu
 from __future__ import annotations
 
 from collections.abc import Callable
+from itertools import repeat
 
 import numpy as np
 
+from rhodec_mav.domains import dpomdp_numbers as numbers_module
 from rhodec_mav.domains.dpomdp_keys import (  # noqa: F401  (word_codes: for the tests)
     _LOW,
     _WIDE,
@@ -55,7 +57,7 @@ from rhodec_mav.domains.dpomdp_keys import (  # noqa: F401  (word_codes: for the
     word_codes,
 )
 from rhodec_mav.domains.dpomdp_lines import DistinctLines, repeats
-from rhodec_mav.domains.dpomdp_numbers import NumberLines
+from rhodec_mav.domains.dpomdp_numbers import CompiledNumberLines, NumberLines
 from rhodec_mav.domains.dpomdp_runs import (
     Coded,
     expand,
@@ -232,12 +234,13 @@ class TemplateScan:
             # (so after the header: else the parser reports an error and the line-by-line
             # reader reads again) is never read as text: "#" (no text line is) stands for it
             sep = buf[np.minimum(starts + 1, n - 1)]
-            entry = np.isin(head, (84, 79, 82)) & ((sep == 58) | (sep == 32) | (sep == 9))
+            entry = ((head == 84) | (head == 79) | (head == 82)) & (
+                (sep == 58) | (sep == 32) | (sep == 9))
             first = int(np.argmax(entry)) if entry.any() else len(ends)
             later = other[(other > first) & self._numbers.valid[other]]
             text_rows[later] = False
             self.lines = _merge(self._text_lines(np.flatnonzero(text_rows)),
-                                [(r, "#") for r in (later + 1).tolist()])
+                                list(zip((later + 1).tolist(), repeat("#"))))
         else:
             self.lines = self._text_lines(other)
 
@@ -383,8 +386,11 @@ class TemplateScan:
               ) -> np.ndarray | None:
         """The (rows, cols) matrix of the text lines ``lines[pos : pos + rows]`` if each is
         a converted line of ``cols`` numbers, else None (then read them row by row)."""
-        if not self._numbers.ok or pos + rows > len(lines):
+        if not self._numbers.ok or pos + rows > len(lines) or rows < 1:
             return None
+        first, last = lines[pos][0], lines[pos + rows - 1][0]
+        if last - first == rows - 1:  # physical lines one after the other (no gaps)
+            return self._numbers.block(range(first, last + 1), cols)
         return self._numbers.block([no for no, _ in lines[pos : pos + rows]], cols)
 
     def _values(self, vst: np.ndarray, en: np.ndarray, codes: np.ndarray, rep: np.ndarray
@@ -609,10 +615,14 @@ class TemplateScan:
 
 
 def number_lines(data: bytes, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray,
-                 rows: np.ndarray) -> NumberLines | DistinctLines:
-    """The bulk conversion of the lines of numbers among ``rows``: once per distinct line
-    text when a sample of them repeats (:mod:`.dpomdp_lines`), else :class:`NumberLines`."""
+                 rows: np.ndarray) -> NumberLines | DistinctLines | CompiledNumberLines:
+    """The bulk conversion of the lines of numbers among ``rows``: by the compiled helper
+    where the install built it (:class:`.dpomdp_numbers.CompiledNumberLines`), else once
+    per distinct line text when a sample of them repeats (:mod:`.dpomdp_lines`), else
+    :class:`NumberLines`."""
     rows = rows[ends[rows] > starts[rows]]
+    if numbers_module.COMPILED is not None:
+        return CompiledNumberLines(data, starts, ends, rows, NUMBER_BYTES)
     if repeats(data, starts, ends, rows):
         return DistinctLines(data, starts, ends, rows, NUMBER_BYTES)
     return NumberLines(data, buf, starts, ends, rows, NUMBER_BYTES)

@@ -2,7 +2,14 @@
 row-form entries): :class:`NumberLines`, each distinct token text converted once, the most
 frequent token compared in one pass (:func:`_common_token`). Used by
 :mod:`.dpomdp_fastscan` (directly, or once per distinct line text through
-:class:`.dpomdp_lines.DistinctLines`)."""
+:class:`.dpomdp_lines.DistinctLines`).
+
+:class:`CompiledNumberLines` gives the same answers by the compiled helper
+``_number_lines`` (C, one pass over the bytes of the lines), when the install built it
+(``COMPILED`` is then the module; else None and the numpy path reads the lines). The
+numpy path spends ~15 passes over every token (token bounds, words, hashed keys of the
+distinct texts, one ``float`` per distinct text); on a 0.6 MB matrix file that is 40 % of
+the read, against a few ns a token in C."""
 
 from __future__ import annotations
 
@@ -17,6 +24,11 @@ from rhodec_mav.domains.dpomdp_scan import _NUMBER_BYTES
 #: ``\n`` 2, anything else 3 (odd: part of a token; the line is not converted).
 _CLASS = bytes(0 if c in b" \t" else 1 if c in _NUMBER_BYTES else 2 if c == 10 else 3
                for c in range(256))
+
+try:  # the compiled helper (setup.py builds it where a C compiler is found)
+    from rhodec_mav.domains import _number_lines as COMPILED
+except ImportError:  # pragma: no cover - an install without a C compiler
+    COMPILED = None
 
 
 
@@ -126,12 +138,61 @@ class NumberLines:
             return self.values[int(first[0]) : int(first[0]) + len(r) * cols].reshape(-1, cols)
         return self.values[first[:, None] + np.arange(cols)]
 
-    def block(self, nos: list[int], cols: int) -> np.ndarray | None:
-        """The (len(nos), cols) matrix of the lines ``nos`` when each was converted and has
-        ``cols`` numbers, else None."""
+    def block(self, nos: list[int] | range, cols: int) -> np.ndarray | None:
+        """The (len(nos), cols) matrix of the lines ``nos`` (increasing) when each was
+        converted and has ``cols`` numbers, else None."""
+        if isinstance(nos, range):  # consecutive lines: slices
+            a, b = nos.start - 1, nos.stop - 1
+            off = self.off[a : b + 1]
+            if not (self.valid[a:b].all() and (np.diff(off) == cols).all()):
+                return None
+            return self.values[int(off[0]) : int(off[-1])].reshape(b - a, cols)
         r = np.array(nos, dtype=np.int64) - 1
         first, last = self.off[r], self.off[r + 1]
         if not (self.valid[r].all() and ((last - first) == cols).all()
                 and (first[1:] == last[:-1]).all()):
             return None
         return self.values[first[0] : last[-1]].reshape(len(nos), cols)
+
+
+class CompiledNumberLines:
+    """:class:`NumberLines`'s interface (``ok``, ``valid``, :meth:`row`, :meth:`counts`,
+    :meth:`rows_of`, :meth:`block`, by physical line index r = line number − 1) by the
+    compiled helper: the lines ``rows`` converted in one pass in C, each token to
+    ``float(token)`` bit for bit (``_number_lines.c``). A line is valid as in
+    NumberLines (blanks and NUMBER characters only, every token a number); a line
+    outside ``rows`` or not valid has no tokens here (NumberLines counts the tokens of
+    such lines, but no caller reads the count of a line that is not valid).
+
+    Parameters
+    ----------
+    data : the text; line r is ``data[starts[r] : ends[r]]``, ``ends[r]`` its ``\\n``
+    starts, ends : int64 arrays, one entry per line
+    rows : increasing int64 line indices to convert
+    min_bytes : ``ok`` is False when the non-empty ``rows`` hold fewer bytes (as NumberLines)
+    """
+
+    def __init__(self, data: bytes, starts: np.ndarray, ends: np.ndarray, rows: np.ndarray,
+                 min_bytes: int = 1 << 16) -> None:
+        rows = rows[ends[rows] > starts[rows]]
+        self.ok = (COMPILED is not None and len(rows) > 0
+                   and int((ends[rows] - starts[rows]).sum()) >= min_bytes)
+        if not self.ok:
+            return
+        rows = np.ascontiguousarray(rows, dtype=np.int64)
+        values, counts, valid = COMPILED.convert(
+            data, np.ascontiguousarray(starts, dtype=np.int64),
+            np.ascontiguousarray(ends, dtype=np.int64), rows)
+        self.values = np.frombuffer(values, dtype=np.float64)
+        per_line = np.zeros(len(ends) + 1, dtype=np.int64)
+        per_line[rows] = np.frombuffer(counts, dtype=np.int64)
+        # tokens of line r: values[off[r] : off[r + 1]]
+        self.off = np.zeros(len(ends) + 2, dtype=np.int64)
+        np.cumsum(per_line, out=self.off[1:])
+        self.valid = np.zeros(len(ends) + 1, dtype=bool)  # by line index
+        self.valid[rows] = np.frombuffer(valid, dtype=np.uint8).view(bool)
+
+    row = NumberLines.row
+    counts = NumberLines.counts
+    rows_of = NumberLines.rows_of
+    block = NumberLines.block

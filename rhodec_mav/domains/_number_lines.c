@@ -1,0 +1,254 @@
+/* Lines of numbers of a .dpomdp text converted in one pass (the compiled helper of
+ * rhodec_mav/domains/dpomdp_numbers.py, CompiledNumberLines; optional: without it the
+ * numpy path of NumberLines reads the same lines).
+ *
+ * convert(data, starts, ends, rows) -> (values, counts, valid)
+ *   data    bytes-like: the text
+ *   starts, ends  int64 buffers: line r holds data[starts[r] : ends[r]]
+ *   rows    int64 buffer: the lines to convert, increasing
+ *   values  bytes: float64 of the tokens of the valid rows, row after row
+ *   counts  bytes: int64 per row, its number of tokens (0 when the row is not valid)
+ *   valid   bytes: uint8 per row, 1 when every byte is a blank (space, tab) or one of
+ *           "0123456789eE+-." and every blank-separated token is a number by Python's
+ *           float() (its grammar restricted to those bytes), each at most MAX_TOKEN bytes.
+ *
+ * A token's value is float(token) bit for bit: m · 10^e in one IEEE operation (m · 10^e or
+ * m / 10^-e) when its significant digits m < 2^53 and |e| <= 22 (both operands exact, so the
+ * one rounding is the correct one: Clinger's fast path), else PyOS_string_to_double, the
+ * function float() itself uses.
+ */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stdint.h>
+#include <string.h>
+
+#define MAX_TOKEN 64
+#define SLOTS 4096 /* the cache of tokens off the fast path (a power of 2) */
+#define PROBES 8
+
+/* A token converted by PyOS_string_to_double and its value (len 0: free). The cache only
+ * saves time: a value is a function of the token's text, and the GIL is held throughout. */
+struct slot {
+    char text[MAX_TOKEN];
+    Py_ssize_t len;
+    double value;
+};
+static struct slot cache[SLOTS];
+
+static const double POW10[23] = {
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11,
+    1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
+
+/* The value of the token t[0 : n] into *out; 0 when it is not a number by float(). */
+static int
+token_value(const char *t, Py_ssize_t n, double *out)
+{
+    Py_ssize_t i = 0;
+    int negative = 0;
+    if (n > MAX_TOKEN)
+        return 0;
+    if (t[i] == '+' || t[i] == '-') {
+        negative = t[i] == '-';
+        i++;
+    }
+    uint64_t m = 0;
+    int digits = 0;         /* significant digits in m */
+    int exact = 1;          /* m holds every significant digit */
+    long e10 = 0;
+    int seen = 0;           /* digits before or after the point */
+    while (i < n && t[i] >= '0' && t[i] <= '9') {
+        seen = 1;
+        if (m == 0 && t[i] == '0') {
+            i++;
+            continue;
+        }
+        if (digits < 19) {
+            m = 10 * m + (uint64_t)(t[i] - '0');
+            digits++;
+        } else {
+            exact = 0;
+        }
+        i++;
+    }
+    if (i < n && t[i] == '.') {
+        i++;
+        while (i < n && t[i] >= '0' && t[i] <= '9') {
+            seen = 1;
+            if (m == 0 && t[i] == '0') {
+                e10--;
+                i++;
+                continue;
+            }
+            if (digits < 19) {
+                m = 10 * m + (uint64_t)(t[i] - '0');
+                digits++;
+                e10--;
+            } else {
+                exact = 0;
+            }
+            i++;
+        }
+    }
+    if (!seen)
+        return 0;
+    if (i < n && (t[i] == 'e' || t[i] == 'E')) {
+        i++;
+        int eneg = 0;
+        if (i < n && (t[i] == '+' || t[i] == '-')) {
+            eneg = t[i] == '-';
+            i++;
+        }
+        if (i >= n)
+            return 0;
+        long ev = 0;
+        while (i < n && t[i] >= '0' && t[i] <= '9') {
+            if (ev < 100000)
+                ev = 10 * ev + (t[i] - '0');
+            i++;
+        }
+        e10 += eneg ? -ev : ev;
+    }
+    if (i != n)
+        return 0;
+    if (exact && m <= ((uint64_t)1 << 53) && e10 >= -22 && e10 <= 22) {
+        double v = (double)m;
+        v = e10 < 0 ? v / POW10[-e10] : v * POW10[e10];
+        *out = negative ? -v : v;
+        return 1;
+    }
+    /* the grammar holds: the token seen before (the cache), else float()'s own
+     * conversion of a NUL-terminated copy */
+    uint64_t h = 1469598103934665603ULL;  /* FNV-1a */
+    for (Py_ssize_t j = 0; j < n; j++)
+        h = (h ^ (unsigned char)t[j]) * 1099511628211ULL;
+    struct slot *free_slot = NULL;
+    for (uint64_t probe = 0; probe < PROBES; probe++) {
+        struct slot *c = &cache[(h + probe) & (SLOTS - 1)];
+        if (c->len == n && memcmp(c->text, t, (size_t)n) == 0) {
+            *out = c->value;
+            return 1;
+        }
+        if (c->len == 0) {
+            free_slot = c;
+            break;
+        }
+    }
+    char copy[MAX_TOKEN + 1];
+    memcpy(copy, t, (size_t)n);
+    copy[n] = '\0';
+    char *end = NULL;
+    double v = PyOS_string_to_double(copy, &end, NULL);
+    if (v == -1.0 && PyErr_Occurred()) {
+        PyErr_Clear();
+        return 0;
+    }
+    if (end != copy + n)
+        return 0;
+    if (free_slot != NULL) {
+        memcpy(free_slot->text, t, (size_t)n);
+        free_slot->len = n;
+        free_slot->value = v;
+    }
+    *out = v;
+    return 1;
+}
+
+/* 0 blank, 1 number byte, 2 anything else (the row is not valid). */
+static unsigned char CLASS[256];
+
+static PyObject *
+convert(PyObject *self, PyObject *args)
+{
+    Py_buffer data, starts, ends, rows;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*", &data, &starts, &ends, &rows))
+        return NULL;
+    PyObject *result = NULL, *values = NULL, *counts = NULL, *valid = NULL;
+    const char *text = (const char *)data.buf;
+    const int64_t *st = (const int64_t *)starts.buf, *en = (const int64_t *)ends.buf;
+    const int64_t *rw = (const int64_t *)rows.buf;
+    Py_ssize_t n_lines = starts.len / 8, n_rows = rows.len / 8;
+    if (ends.len / 8 != n_lines) {
+        PyErr_SetString(PyExc_ValueError, "starts and ends differ in length");
+        goto done;
+    }
+    /* at most one token per two bytes of the rows */
+    Py_ssize_t room = 0;
+    for (Py_ssize_t k = 0; k < n_rows; k++) {
+        int64_t r = rw[k];
+        if (r < 0 || r >= n_lines || st[r] < 0 || en[r] > data.len || st[r] > en[r]) {
+            PyErr_SetString(PyExc_IndexError, "a row outside the text");
+            goto done;
+        }
+        room += (en[r] - st[r]) / 2 + 1;
+    }
+    values = PyBytes_FromStringAndSize(NULL, room * 8);
+    counts = PyBytes_FromStringAndSize(NULL, n_rows * 8);
+    valid = PyBytes_FromStringAndSize(NULL, n_rows);
+    if (values == NULL || counts == NULL || valid == NULL)
+        goto done;
+    double *out = (double *)PyBytes_AS_STRING(values);
+    int64_t *cnt = (int64_t *)PyBytes_AS_STRING(counts);
+    char *ok = PyBytes_AS_STRING(valid);
+    Py_ssize_t used = 0;
+    for (Py_ssize_t k = 0; k < n_rows; k++) {
+        const char *p = text + st[rw[k]], *end = text + en[rw[k]];
+        Py_ssize_t first = used;
+        int good = 1;
+        while (p < end) {
+            unsigned char c = CLASS[(unsigned char)*p];
+            if (c == 0) {
+                p++;
+                continue;
+            }
+            const char *t = p;
+            while (p < end && CLASS[(unsigned char)*p] == 1)
+                p++;
+            if (p < end && CLASS[(unsigned char)*p] == 2) {
+                good = 0;
+                break;
+            }
+            if (token_value(t, p - t, out + used) != 1) {
+                good = 0;
+                break;
+            }
+            used++;
+        }
+        if (!good)
+            used = first;
+        cnt[k] = used - first;
+        ok[k] = (char)good;
+    }
+    if (_PyBytes_Resize(&values, used * 8) < 0)
+        goto done;
+    result = Py_BuildValue("(OOO)", values, counts, valid);
+done:
+    Py_XDECREF(values);
+    Py_XDECREF(counts);
+    Py_XDECREF(valid);
+    PyBuffer_Release(&data);
+    PyBuffer_Release(&starts);
+    PyBuffer_Release(&ends);
+    PyBuffer_Release(&rows);
+    return result;
+}
+
+static PyMethodDef METHODS[] = {
+    {"convert", convert, METH_VARARGS,
+     "convert(data, starts, ends, rows) -> (values, counts, valid): the numbers of the "
+     "lines rows (bytes of float64, int64 per row, uint8 per row)."},
+    {NULL, NULL, 0, NULL}};
+
+static struct PyModuleDef MODULE = {PyModuleDef_HEAD_INIT, "_number_lines",
+                                    "Lines of numbers of a .dpomdp text, converted in C.",
+                                    -1, METHODS};
+
+PyMODINIT_FUNC
+PyInit__number_lines(void)
+{
+    for (int c = 0; c < 256; c++)
+        CLASS[c] = 2;
+    CLASS[' '] = CLASS['\t'] = 0;
+    for (const char *q = "0123456789eE+-."; *q; q++)
+        CLASS[(unsigned char)*q] = 1;
+    return PyModule_Create(&MODULE);
+}
