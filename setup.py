@@ -1,16 +1,16 @@
-"""The compiled helper of the ``.dpomdp`` reader (project metadata: pyproject.toml).
+"""The compiled kernels of the ``.dpomdp`` reader (project metadata: pyproject.toml).
 
-``rhodec_mav.domains._number_lines`` converts lines of numbers in C; it is optional: where
-no C compiler is found the install goes on without it and the reader's numpy path reads the
-same lines (rhodec_mav/domains/dpomdp_numbers.py)."""
+``rhodec_mav.domains._dpomdp_kernels`` converts lines of numbers and codes keys in C. It is
+optional: where no C compiler is found the install goes on without it, and the reader's
+numpy paths give the same answers (rhodec_mav/domains/dpomdp_kernels.py)."""
 
 from setuptools import Extension, setup
 
 setup(
     ext_modules=[
         Extension(
-            "rhodec_mav.domains._number_lines",
-            ["rhodec_mav/domains/_number_lines.c"],
+            "rhodec_mav.domains._dpomdp_kernels",
+            ["rhodec_mav/domains/_dpomdp_kernels.c"],
             optional=True,
         )
     ]

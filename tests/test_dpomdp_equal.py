@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from dpomdp_baseline import parse_dpomdp_baseline  # noqa: E402
 
-from rhodec_mav.domains import dpomdp_fastscan, dpomdp_numbers, dpomdp_scan  # noqa: E402
+from rhodec_mav.domains import dpomdp_fastscan, dpomdp_kernels, dpomdp_scan  # noqa: E402
 from rhodec_mav.domains.dpomdp import DPOMDPError, dumps_dpomdp, parse_dpomdp  # noqa: E402
 from rhodec_mav.domains.dpomdp_fastscan import TemplateScan, open_scan  # noqa: E402
 from rhodec_mav.domains.dpomdp_scan import TextScan, factorize  # noqa: E402
@@ -183,7 +183,7 @@ def test_random_files_read_like_the_old_reader(seed: int, monkeypatch: pytest.Mo
     if seed % 5 == 0:  # every template coded on its own (as the big ones), not jointly
         monkeypatch.setattr(dpomdp_fastscan, "JOINT_MAX", 0)
     if (seed // 2) % 2:  # lines of numbers by the numpy path, not the compiled helper
-        monkeypatch.setattr(dpomdp_numbers, "COMPILED", None)
+        monkeypatch.setattr(dpomdp_kernels, "KERNELS", None)
     assert_same(outcome(parse_dpomdp, text, strict), outcome(parse_dpomdp_baseline, text, strict))
 
 
@@ -225,7 +225,7 @@ def test_madp_layout_files_read_like_the_old_reader(seed: int,
     if seed % 3 == 0:  # every template coded on its own (as the big ones), not jointly
         monkeypatch.setattr(dpomdp_fastscan, "JOINT_MAX", 0)
     if seed % 4 < 2:  # lines of numbers by the numpy path, not the compiled helper
-        monkeypatch.setattr(dpomdp_numbers, "COMPILED", None)
+        monkeypatch.setattr(dpomdp_kernels, "KERNELS", None)
     assert isinstance(open_scan(text), TemplateScan)
     assert_same(outcome(parse_dpomdp, text, True), outcome(parse_dpomdp_baseline, text, True))
 
@@ -338,7 +338,7 @@ def test_row_layout_files_read_like_the_old_reader(seed: int,
     monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
     monkeypatch.setattr(dpomdp_fastscan, "NUMBER_BYTES", 0)
     if seed % 2:  # lines of numbers by the numpy path, not the compiled helper
-        monkeypatch.setattr(dpomdp_numbers, "COMPILED", None)
+        monkeypatch.setattr(dpomdp_kernels, "KERNELS", None)
     taken: list[int] = []
     original = TemplateScan._row_entries
 
@@ -415,7 +415,7 @@ def test_repeated_rows_read_once_like_the_old_reader(layout: str,
 
     monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
     monkeypatch.setattr(dpomdp_fastscan, "NUMBER_BYTES", 0)
-    monkeypatch.setattr(dpomdp_numbers, "COMPILED", None)  # (the compiled helper: all rows)
+    monkeypatch.setattr(dpomdp_kernels, "KERNELS", None)  # (the compiled helper: all rows)
     text = _repeated_rows_file(layout)
     fast = open_scan(text)
     assert isinstance(fast, TemplateScan) and isinstance(fast._numbers, DistinctLines)

@@ -1,4 +1,4 @@
-"""The compiled helper of the reader's lines of numbers (rhodec_mav/domains/_number_lines.c,
+"""The compiled helper of the reader's lines of numbers (rhodec_mav/domains/_dpomdp_kernels.c,
 :class:`~rhodec_mav.domains.dpomdp_numbers.CompiledNumberLines`): every token's value is
 Python's ``float(token)`` bit for bit, a line is valid exactly when each of its tokens is a
 number, and it answers as the numpy path (:class:`~rhodec_mav.domains.dpomdp_numbers.NumberLines`)
@@ -14,10 +14,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from rhodec_mav.domains import dpomdp_numbers
+from rhodec_mav.domains import dpomdp_kernels
 from rhodec_mav.domains.dpomdp_numbers import CompiledNumberLines, NumberLines
 
-COMPILED = dpomdp_numbers.COMPILED
+COMPILED = dpomdp_kernels.KERNELS
 needs_helper = pytest.mark.skipif(
     COMPILED is None, reason="the compiled helper was not built (no C compiler at install)")
 
@@ -38,7 +38,7 @@ def _lines(texts: list[str]) -> tuple[bytes, np.ndarray, np.ndarray]:
 
 def _convert(texts: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     data, starts, ends = _lines(texts)
-    values, counts, valid = COMPILED.convert(data, starts, ends,
+    values, counts, valid = COMPILED.number_lines(data, starts, ends,
                                              np.arange(len(texts), dtype=np.int64))
     return (np.frombuffer(values), np.frombuffer(counts, dtype=np.int64),
             np.frombuffer(valid, dtype=np.uint8).astype(bool))
@@ -153,6 +153,6 @@ def test_compiled_lines_answer_as_the_numpy_path(seed: int) -> None:
 def test_bad_rows_are_refused_not_read() -> None:
     data, starts, ends = _lines(["1 2", "3"])
     with pytest.raises(IndexError):
-        COMPILED.convert(data, starts, ends, np.array([0, 5], dtype=np.int64))
+        COMPILED.number_lines(data, starts, ends, np.array([0, 5], dtype=np.int64))
     with pytest.raises(ValueError):
-        COMPILED.convert(data, starts, ends[:1], np.array([0], dtype=np.int64))
+        COMPILED.number_lines(data, starts, ends[:1], np.array([0], dtype=np.int64))

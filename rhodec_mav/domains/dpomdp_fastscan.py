@@ -43,7 +43,7 @@ from itertools import repeat
 
 import numpy as np
 
-from rhodec_mav.domains import dpomdp_numbers as numbers_module
+from rhodec_mav.domains import dpomdp_kernels
 from rhodec_mav.domains.dpomdp_keys import (  # noqa: F401  (word_codes: for the tests)
     _LOW,
     _WIDE,
@@ -621,7 +621,7 @@ def number_lines(data: bytes, buf: np.ndarray, starts: np.ndarray, ends: np.ndar
     per distinct line text when a sample of them repeats (:mod:`.dpomdp_lines`), else
     :class:`NumberLines`."""
     rows = rows[ends[rows] > starts[rows]]
-    if numbers_module.COMPILED is not None:
+    if dpomdp_kernels.KERNELS is not None:
         return CompiledNumberLines(data, starts, ends, rows, NUMBER_BYTES)
     if repeats(data, starts, ends, rows):
         return DistinctLines(data, starts, ends, rows, NUMBER_BYTES)

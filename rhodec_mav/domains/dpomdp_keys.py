@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from rhodec_mav.domains import dpomdp_kernels
 from rhodec_mav.domains.dpomdp_scan import _MULTIPLIERS, factorize
 
 #: Widest field / value (bytes) read by words.
@@ -126,6 +127,10 @@ def _hashed_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = len(key)
     if n < 2:
         return factorize(key)
+    kernels = dpomdp_kernels.KERNELS
+    if kernels is not None:  # compiled: one pass (in order of first appearance)
+        codes, rep = kernels.word_codes(np.ascontiguousarray(key, dtype=np.uint64))
+        return np.frombuffer(codes, dtype=np.int64), np.frombuffer(rep, dtype=np.int64)
     if n <= _FEW:  # a few numpy calls (the tables' dozens cost more here)
         _, rep, codes = np.unique(key, return_index=True, return_inverse=True)
         return codes.reshape(-1), rep
@@ -197,6 +202,8 @@ def _table_codes(key: np.ndarray, u: np.ndarray) -> np.ndarray | None:
 def word_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_hashed_codes` of keys that come in runs (a field of sorted entries) over the
     runs' first keys only, else over all."""
+    if dpomdp_kernels.KERNELS is not None and len(key) > 1:  # compiled: one pass, runs or not
+        return _hashed_codes(key)
     runs = run_codes(key)
     if runs is None:
         return factorize(key) if len(key) < 2 else _hashed_codes(key)

@@ -5,11 +5,8 @@ frequent token compared in one pass (:func:`_common_token`). Used by
 :class:`.dpomdp_lines.DistinctLines`).
 
 :class:`CompiledNumberLines` gives the same answers by the compiled helper
-``_number_lines`` (C, one pass over the bytes of the lines), when the install built it
-(``COMPILED`` is then the module; else None and the numpy path reads the lines). The
-numpy path spends ~15 passes over every token (token bounds, words, hashed keys of the
-distinct texts, one ``float`` per distinct text); on a 0.6 MB matrix file that is 40 % of
-the read, against a few ns a token in C."""
+(C, one pass over the bytes of the lines, :mod:`.dpomdp_kernels`) when the install built
+it; else the numpy path reads the lines."""
 
 from __future__ import annotations
 
@@ -17,6 +14,7 @@ from collections import Counter
 
 import numpy as np
 
+from rhodec_mav.domains import dpomdp_kernels
 from rhodec_mav.domains.dpomdp_keys import _LOW, _WIDE, _Collision, _Words, short_keys
 from rhodec_mav.domains.dpomdp_scan import _NUMBER_BYTES
 
@@ -25,10 +23,6 @@ from rhodec_mav.domains.dpomdp_scan import _NUMBER_BYTES
 _CLASS = bytes(0 if c in b" \t" else 1 if c in _NUMBER_BYTES else 2 if c == 10 else 3
                for c in range(256))
 
-try:  # the compiled helper (setup.py builds it where a C compiler is found)
-    from rhodec_mav.domains import _number_lines as COMPILED
-except ImportError:  # pragma: no cover - an install without a C compiler
-    COMPILED = None
 
 
 
@@ -159,7 +153,7 @@ class CompiledNumberLines:
     """:class:`NumberLines`'s interface (``ok``, ``valid``, :meth:`row`, :meth:`counts`,
     :meth:`rows_of`, :meth:`block`, by physical line index r = line number − 1) by the
     compiled helper: the lines ``rows`` converted in one pass in C, each token to
-    ``float(token)`` bit for bit (``_number_lines.c``). A line is valid as in
+    ``float(token)`` bit for bit (``_dpomdp_kernels.c``). A line is valid as in
     NumberLines (blanks and NUMBER characters only, every token a number); a line
     outside ``rows`` or not valid has no tokens here (NumberLines counts the tokens of
     such lines, but no caller reads the count of a line that is not valid).
@@ -175,12 +169,13 @@ class CompiledNumberLines:
     def __init__(self, data: bytes, starts: np.ndarray, ends: np.ndarray, rows: np.ndarray,
                  min_bytes: int = 1 << 16) -> None:
         rows = rows[ends[rows] > starts[rows]]
-        self.ok = (COMPILED is not None and len(rows) > 0
+        kernels = dpomdp_kernels.KERNELS
+        self.ok = (kernels is not None and len(rows) > 0
                    and int((ends[rows] - starts[rows]).sum()) >= min_bytes)
         if not self.ok:
             return
         rows = np.ascontiguousarray(rows, dtype=np.int64)
-        values, counts, valid = COMPILED.convert(
+        values, counts, valid = kernels.number_lines(
             data, np.ascontiguousarray(starts, dtype=np.int64),
             np.ascontiguousarray(ends, dtype=np.int64), rows)
         self.values = np.frombuffer(values, dtype=np.float64)

@@ -1,14 +1,15 @@
-/* Lines of numbers of a .dpomdp text converted in one pass (the compiled helper of
- * rhodec_mav/domains/dpomdp_numbers.py, CompiledNumberLines; optional: without it the
- * numpy path of NumberLines reads the same lines).
+/* The compiled kernels of the .dpomdp reader (optional: setup.py builds them where a C
+ * compiler is found; without them the reader's numpy paths give the same answers).
  *
- * convert(data, starts, ends, rows) -> (values, counts, valid)
+ * number_lines(data, starts, ends, rows) -> (values, counts, valid): the lines of numbers
+ * of a text converted in one pass (rhodec_mav/domains/dpomdp_numbers.py,
+ * CompiledNumberLines):
  *   data    bytes-like: the text
  *   starts, ends  int64 buffers: line r holds data[starts[r] : ends[r]]
  *   rows    int64 buffer: the lines to convert, increasing
- *   values  bytes: float64 of the tokens of the valid rows, row after row
- *   counts  bytes: int64 per row, its number of tokens (0 when the row is not valid)
- *   valid   bytes: uint8 per row, 1 when every byte is a blank (space, tab) or one of
+ *   values  bytearray: float64 of the tokens of the valid rows, row after row
+ *   counts  bytearray: int64 per row, its number of tokens (0 when the row is not valid)
+ *   valid   bytearray: uint8 per row, 1 when every byte is a blank (space, tab) or one of
  *           "0123456789eE+-." and every blank-separated token is a number by Python's
  *           float() (its grammar restricted to those bytes), each at most MAX_TOKEN bytes.
  *
@@ -16,6 +17,12 @@
  * m / 10^-e) when its significant digits m < 2^53 and |e| <= 22 (both operands exact, so the
  * one rounding is the correct one: Clinger's fast path), else PyOS_string_to_double, the
  * function float() itself uses.
+ *
+ * word_codes(keys) -> (codes, rep): the distinct values of a uint64 buffer
+ * (rhodec_mav/domains/dpomdp_keys.py, _hashed_codes): codes[i] = c where keys[i] is the c-th
+ * distinct key in order of first appearance, rep[c] = its first position (int64 bytearrays).
+ * An open-addressing table of the distinct keys, doubled at half load: exact (keys compared
+ * whole), one multiply and a probe or two per key.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -157,7 +164,7 @@ token_value(const char *t, Py_ssize_t n, double *out)
 static unsigned char CLASS[256];
 
 static PyObject *
-convert(PyObject *self, PyObject *args)
+number_lines(PyObject *self, PyObject *args)
 {
     Py_buffer data, starts, ends, rows;
     if (!PyArg_ParseTuple(args, "y*y*y*y*", &data, &starts, &ends, &rows))
@@ -181,14 +188,14 @@ convert(PyObject *self, PyObject *args)
         }
         room += (en[r] - st[r]) / 2 + 1;
     }
-    values = PyBytes_FromStringAndSize(NULL, room * 8);
-    counts = PyBytes_FromStringAndSize(NULL, n_rows * 8);
-    valid = PyBytes_FromStringAndSize(NULL, n_rows);
+    values = PyByteArray_FromStringAndSize(NULL, room * 8);
+    counts = PyByteArray_FromStringAndSize(NULL, n_rows * 8);
+    valid = PyByteArray_FromStringAndSize(NULL, n_rows);
     if (values == NULL || counts == NULL || valid == NULL)
         goto done;
-    double *out = (double *)PyBytes_AS_STRING(values);
-    int64_t *cnt = (int64_t *)PyBytes_AS_STRING(counts);
-    char *ok = PyBytes_AS_STRING(valid);
+    double *out = (double *)PyByteArray_AS_STRING(values);
+    int64_t *cnt = (int64_t *)PyByteArray_AS_STRING(counts);
+    char *ok = PyByteArray_AS_STRING(valid);
     Py_ssize_t used = 0;
     for (Py_ssize_t k = 0; k < n_rows; k++) {
         const char *p = text + st[rw[k]], *end = text + en[rw[k]];
@@ -218,7 +225,7 @@ convert(PyObject *self, PyObject *args)
         cnt[k] = used - first;
         ok[k] = (char)good;
     }
-    if (_PyBytes_Resize(&values, used * 8) < 0)
+    if (PyByteArray_Resize(values, used * 8) < 0)
         goto done;
     result = Py_BuildValue("(OOO)", values, counts, valid);
 done:
@@ -232,18 +239,96 @@ done:
     return result;
 }
 
+/* A table of 2^bits slots: slot[k] = 1 + code of the key held there (0: empty). */
+static int
+grow(int64_t **slot, int *bits, const uint64_t *keys, const int64_t *rep, Py_ssize_t k)
+{
+    int nb = *bits + 1;
+    int64_t *fresh = PyMem_Calloc((size_t)1 << nb, sizeof(int64_t));
+    if (fresh == NULL)
+        return -1;
+    uint64_t mask = ((uint64_t)1 << nb) - 1;
+    for (Py_ssize_t c = 0; c < k; c++) {
+        uint64_t h = (keys[rep[c]] * 0x9E3779B97F4A7C15ULL) >> (64 - nb);
+        while (fresh[h])
+            h = (h + 1) & mask;
+        fresh[h] = c + 1;
+    }
+    PyMem_Free(*slot);
+    *slot = fresh;
+    *bits = nb;
+    return 0;
+}
+
+static PyObject *
+word_codes(PyObject *self, PyObject *args)
+{
+    Py_buffer buf;
+    if (!PyArg_ParseTuple(args, "y*", &buf))
+        return NULL;
+    PyObject *result = NULL, *codes = NULL, *reps = NULL;
+    int64_t *slot = NULL, *rep = NULL;
+    const uint64_t *keys = (const uint64_t *)buf.buf;
+    Py_ssize_t n = buf.len / 8, k = 0;
+    int bits = 5;
+    codes = PyByteArray_FromStringAndSize(NULL, n * 8);
+    rep = PyMem_Malloc((size_t)(n > 0 ? n : 1) * sizeof(int64_t));
+    slot = PyMem_Calloc((size_t)1 << bits, sizeof(int64_t));
+    if (codes == NULL || rep == NULL || slot == NULL) {
+        if (!PyErr_Occurred())
+            PyErr_NoMemory();
+        goto done;
+    }
+    int64_t *out = (int64_t *)PyByteArray_AS_STRING(codes);
+    for (Py_ssize_t i = 0; i < n; i++) {
+        uint64_t key = keys[i];
+        uint64_t mask = ((uint64_t)1 << bits) - 1;
+        uint64_t h = (key * 0x9E3779B97F4A7C15ULL) >> (64 - bits);
+        int64_t c;
+        for (;;) {
+            c = slot[h];
+            if (c == 0 || keys[rep[c - 1]] == key)
+                break;
+            h = (h + 1) & mask;
+        }
+        if (c == 0) {  /* a new key */
+            rep[k] = i;
+            slot[h] = ++k;
+            c = k;
+            if (2 * k > ((Py_ssize_t)1 << bits) && grow(&slot, &bits, keys, rep, k) < 0) {
+                PyErr_NoMemory();
+                goto done;
+            }
+        }
+        out[i] = c - 1;
+    }
+    reps = PyByteArray_FromStringAndSize((const char *)rep, k * 8);
+    if (reps != NULL)
+        result = Py_BuildValue("(OO)", codes, reps);
+done:
+    Py_XDECREF(codes);
+    Py_XDECREF(reps);
+    PyMem_Free(rep);
+    PyMem_Free(slot);
+    PyBuffer_Release(&buf);
+    return result;
+}
+
 static PyMethodDef METHODS[] = {
-    {"convert", convert, METH_VARARGS,
-     "convert(data, starts, ends, rows) -> (values, counts, valid): the numbers of the "
-     "lines rows (bytes of float64, int64 per row, uint8 per row)."},
+    {"number_lines", number_lines, METH_VARARGS,
+     "number_lines(data, starts, ends, rows) -> (values, counts, valid): the numbers of the "
+     "lines rows (bytearrays: float64, int64 per row, uint8 per row)."},
+    {"word_codes", word_codes, METH_VARARGS,
+     "word_codes(keys) -> (codes, rep): the codes of uint64 keys in order of first "
+     "appearance and each code's first position (int64 bytearrays)."},
     {NULL, NULL, 0, NULL}};
 
-static struct PyModuleDef MODULE = {PyModuleDef_HEAD_INIT, "_number_lines",
-                                    "Lines of numbers of a .dpomdp text, converted in C.",
-                                    -1, METHODS};
+static struct PyModuleDef MODULE = {PyModuleDef_HEAD_INIT, "_dpomdp_kernels",
+                                    "The compiled kernels of the .dpomdp reader.", -1,
+                                    METHODS};
 
 PyMODINIT_FUNC
-PyInit__number_lines(void)
+PyInit__dpomdp_kernels(void)
 {
     for (int c = 0; c < 256; c++)
         CLASS[c] = 2;
