@@ -156,3 +156,24 @@ def test_bad_rows_are_refused_not_read() -> None:
         COMPILED.number_lines(data, starts, ends, np.array([0, 5], dtype=np.int64))
     with pytest.raises(ValueError):
         COMPILED.number_lines(data, starts, ends[:1], np.array([0], dtype=np.int64))
+
+
+@needs_helper
+def test_entry_values_follow_the_readers_rule() -> None:
+    """range_values: one NUMBER between blanks is good, with float()'s value; blanks only,
+    two numbers, a CR, a word or a 65-byte number are not (the reader reads such lines
+    one by one)."""
+    from rhodec_mav.domains.dpomdp_numbers import range_values
+
+    texts = ["0.5", " 0.25\t", "1e-3  ", "", "   ", "0.5 0.5", "0.5\r", "x", "-0", "1" * 65,
+             "0.16000000000000003", "+.5", "5."]
+    data, starts, ends = _lines(texts)
+    values, good = range_values(data, starts, ends)
+    for k, t in enumerate(texts):
+        want = _expected(t)
+        ok = want is not None and len(want) == 1
+        assert good[k] == ok, t
+        assert not ok or _same_bits(values[k], want[0]), t
+    data, starts, ends = _lines(["0.5", "2"])
+    values, good = range_values(data, starts, ends)
+    assert good is None and values.tolist() == [0.5, 2.0]

@@ -57,7 +57,7 @@ from rhodec_mav.domains.dpomdp_keys import (  # noqa: F401  (word_codes: for the
     word_codes,
 )
 from rhodec_mav.domains.dpomdp_lines import DistinctLines, repeats
-from rhodec_mav.domains.dpomdp_numbers import CompiledNumberLines, NumberLines
+from rhodec_mav.domains.dpomdp_numbers import CompiledNumberLines, NumberLines, range_values
 from rhodec_mav.domains.dpomdp_runs import (
     Coded,
     expand,
@@ -456,11 +456,15 @@ class TemplateScan:
         if scalar:
             vst, en, vkey, vlen = (np.concatenate([g[j] for *_, g in scalar])
                                    for j in (4, 5, 6, 7))
-            try:
-                codes, rep = short_keys(self._words, vst, vlen, key=vkey)
-            except _Collision:
-                raise BulkFallback from None
-            value, good = self._values(vst, en, codes, rep)
+            compiled = range_values(self.data, vst, en)  # each text parsed in C
+            if compiled is not None:
+                value, good = compiled
+            else:  # each distinct text converted once
+                try:
+                    codes, rep = short_keys(self._words, vst, vlen, key=vkey)
+                except _Collision:
+                    raise BulkFallback from None
+                value, good = self._values(vst, en, codes, rep)
             at = 0
             for key, i, g in scalar:
                 n = len(g[0])

@@ -191,3 +191,27 @@ class CompiledNumberLines:
     counts = NumberLines.counts
     rows_of = NumberLines.rows_of
     block = NumberLines.block
+
+
+def range_values(data: bytes, starts: np.ndarray, ends: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """The value of each text ``data[starts[i] : ends[i]]`` that is one NUMBER between
+    blanks, by the compiled kernels: (values, good), ``good[i]`` False where the text is
+    not (its value then 0.0; ``good`` None when every text is one). None without the
+    kernels. As the reader's rule for an entry's value: NUMBER characters and blanks only,
+    and ``float(text)`` bit for bit."""
+    kernels = dpomdp_kernels.KERNELS
+    if kernels is None:
+        return None
+    n = len(starts)
+    got, counts, valid = kernels.number_lines(
+        data, np.ascontiguousarray(starts, dtype=np.int64),
+        np.ascontiguousarray(ends, dtype=np.int64), np.arange(n, dtype=np.int64))
+    counts = np.frombuffer(counts, dtype=np.int64)
+    good = np.frombuffer(valid, dtype=np.uint8).view(bool) & (counts == 1)
+    got = np.frombuffer(got, dtype=np.float64)
+    if bool(good.all()) and len(got) == n:
+        return got.copy(), None
+    values = np.zeros(n)
+    values[good] = got[np.cumsum(counts)[good] - 1]
+    return values, good
