@@ -23,6 +23,15 @@
  * distinct key in order of first appearance, rep[c] = its first position (int64 bytearrays).
  * An open-addressing table of the distinct keys, doubled at half load: exact (keys compared
  * whole), one multiply and a probe or two per key.
+ *
+ * match_rows(data, st, vst, vlen, hit, masks, pats, offsets, widths) -> (m, keys, vkey): one
+ * line template checked on every line (rhodec_mav/domains/dpomdp_fastscan.py, _match).
+ * Line i starts at st[i], its value at vst[i] with vlen[i] bytes (vlen of length 1: one for
+ * all); word(p) is the 8 bytes of the text from p as a little-endian uint64, blanks past its
+ * end. Line i passes when hit[i] and (word(st[i] + 8k) & masks[k]) == pats[k] for every k;
+ * hit (a writable uint8 buffer) is cleared where it does not. For the m lines that pass, in
+ * order: keys[f * n + j] = word(st + offsets[f]) & low(widths[f] bytes) and
+ * vkey[j] = word(vst) & low(min(vlen, 8) bytes) (uint64 bytearrays; n = len(st)).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -314,7 +323,91 @@ done:
     return result;
 }
 
+static inline uint64_t
+word_at(const unsigned char *d, Py_ssize_t len, int64_t p)
+{
+    uint64_t w = 0;
+    if (p >= 0 && p + 8 <= len) {
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+        memcpy(&w, d + p, 8);
+        return w;
+#endif
+    }
+    for (int i = 0; i < 8; i++) {
+        int64_t q = p + i;
+        uint64_t b = (q >= 0 && q < len) ? d[q] : ' ';
+        w |= b << (8 * i);
+    }
+    return w;
+}
+
+static inline uint64_t
+low_bytes(int64_t k)
+{
+    return k >= 8 ? ~(uint64_t)0 : (((uint64_t)1 << (8 * k)) - 1);
+}
+
+static PyObject *
+match_rows(PyObject *self, PyObject *args)
+{
+    Py_buffer data, st, vst, vlen, hit, masks, pats, offs, widths;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*w*y*y*y*y*", &data, &st, &vst, &vlen, &hit, &masks,
+                          &pats, &offs, &widths))
+        return NULL;
+    PyObject *result = NULL, *keys = NULL, *vkeys = NULL;
+    Py_ssize_t n = st.len / 8, K = masks.len / 8, F = offs.len / 8, nl = vlen.len / 8;
+    if (vst.len / 8 != n || hit.len != n || (nl != n && nl != 1) || pats.len / 8 != K
+        || widths.len / 8 != F) {
+        PyErr_SetString(PyExc_ValueError, "match_rows: buffers of different lengths");
+        goto done;
+    }
+    keys = PyByteArray_FromStringAndSize(NULL, F * n * 8);
+    vkeys = PyByteArray_FromStringAndSize(NULL, n * 8);
+    if (keys == NULL || vkeys == NULL)
+        goto done;
+    const unsigned char *d = (const unsigned char *)data.buf;
+    const int64_t *s = st.buf, *v = vst.buf, *vl = vlen.buf, *o = offs.buf, *wd = widths.buf;
+    const uint64_t *mk = masks.buf, *pt = pats.buf;
+    unsigned char *h = hit.buf;
+    uint64_t *ko = (uint64_t *)PyByteArray_AS_STRING(keys);
+    uint64_t *vo = (uint64_t *)PyByteArray_AS_STRING(vkeys);
+    Py_ssize_t m = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        if (!h[i])
+            continue;
+        int pass = 1;
+        for (Py_ssize_t k = 0; k < K && pass; k++)
+            if (mk[k] && (word_at(d, data.len, s[i] + 8 * k) & mk[k]) != pt[k])
+                pass = 0;
+        if (!pass) {
+            h[i] = 0;
+            continue;
+        }
+        for (Py_ssize_t f = 0; f < F; f++)
+            ko[f * n + m] = word_at(d, data.len, s[i] + o[f]) & low_bytes(wd[f]);
+        vo[m] = word_at(d, data.len, v[i]) & low_bytes(vl[nl == 1 ? 0 : i]);
+        m++;
+    }
+    result = Py_BuildValue("(nOO)", m, keys, vkeys);
+done:
+    Py_XDECREF(keys);
+    Py_XDECREF(vkeys);
+    PyBuffer_Release(&data);
+    PyBuffer_Release(&st);
+    PyBuffer_Release(&vst);
+    PyBuffer_Release(&vlen);
+    PyBuffer_Release(&hit);
+    PyBuffer_Release(&masks);
+    PyBuffer_Release(&pats);
+    PyBuffer_Release(&offs);
+    PyBuffer_Release(&widths);
+    return result;
+}
+
 static PyMethodDef METHODS[] = {
+    {"match_rows", match_rows, METH_VARARGS,
+     "match_rows(data, st, vst, vlen, hit, masks, pats, offsets, widths) -> (m, keys, vkey): "
+     "one line template checked on every line (hit cleared where it fails)."},
     {"number_lines", number_lines, METH_VARARGS,
      "number_lines(data, starts, ends, rows) -> (values, counts, valid): the numbers of the "
      "lines rows (bytearrays: float64, int64 per row, uint8 per row)."},

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from itertools import repeat
+from types import ModuleType
 
 import numpy as np
 
@@ -260,7 +261,8 @@ class TemplateScan:
         # the templates (filtered with ``rows``): each line's words gathered once (up to
         # JOINT_MAX lines; more are read CHUNK lines at a time, in the cache)
         cached: dict[int, np.ndarray] = {}
-        keep_words = len(rows) <= JOINT_MAX
+        kernels = dpomdp_kernels.KERNELS  # (the compiled template check: no words kept)
+        keep_words = len(rows) <= JOINT_MAX and kernels is None
         while len(rows) and tried < MAX_TEMPLATES:
             tried += 1
             if frequent:
@@ -282,7 +284,7 @@ class TemplateScan:
                     k, at = divmod(o + b, 8)
                     masks[k] |= 0xFF << (8 * at)
                     pats[k] |= ((pattern >> (8 * b)) & 0xFF) << (8 * at)
-            nr, m = len(rows), 0
+            nr, m, done = len(rows), 0, 0
             # lines of one length, one after the other (dpomdp_runs): views, one step
             L = uniform_length(starts, ends, rows, self._runs)
             if L:
@@ -314,8 +316,12 @@ class TemplateScan:
                     words, int(st[0]), step,
                     [(8 * k, masks[k], pats[k]) for k in range(K) if masks[k]], fields, keys,
                     (value, min(int(vlen), 8), vkey), CHUNK, nr):
-                m = nr  # every line passed: no chunk loop below
-            for c0 in range(0 if m == 0 else nr, nr, CHUNK):
+                m = done = nr  # every line passed: no chunk loop below
+            elif kernels is not None:  # compiled: every line in one pass
+                m = _compiled_match(kernels, data, st, vst, vlen, hit, masks, pats, fields,
+                                    keys, vkey)
+                done = nr
+            for c0 in range(done, nr, CHUNK):
                 sl = slice(c0, min(nr, c0 + CHUNK))
                 W, hc = [], hit[sl]
                 for k in range(K):
@@ -616,6 +622,30 @@ class TemplateScan:
             out.gpos[key] = ranks(body_nos, out.line_nos[key])
         out.all_gpos = None  # BulkEntries.check_block searches each kind's gpos
         return lines, out
+
+
+def _compiled_match(kernels: ModuleType, data: bytes, st: np.ndarray, vst: np.ndarray,
+                    vlen: np.ndarray, hit: np.ndarray, masks: list[int], pats: list[int],
+                    fields: list[tuple[int, int]], keys: list[np.ndarray | None],
+                    vkey: np.ndarray) -> int:
+    """The chunk loop of :meth:`TemplateScan._match` by the compiled ``match_rows``: ``hit``
+    cleared where the checks fail, the fields' keys (width ≤ 8) and the value's word of
+    the m lines that pass written to ``keys`` / ``vkey`` (in order); returns m."""
+    narrow = [f for f, (_, width) in enumerate(fields) if width <= 8]
+    i64 = np.int64
+    flags = hit.view(np.uint8)
+    m, out, vout = kernels.match_rows(
+        data, np.ascontiguousarray(st, dtype=i64), np.ascontiguousarray(vst, dtype=i64),
+        np.ascontiguousarray(np.atleast_1d(vlen), dtype=i64), flags,
+        np.array(masks, dtype=np.uint64), np.array(pats, dtype=np.uint64),
+        np.array([fields[f][0] for f in narrow], dtype=i64),
+        np.array([fields[f][1] for f in narrow], dtype=i64))
+    n = len(st)
+    out = np.frombuffer(out, dtype=np.uint64).reshape(len(narrow), n) if narrow else None
+    for j, f in enumerate(narrow):
+        keys[f][:m] = out[j, :m]
+    vkey[:m] = np.frombuffer(vout, dtype=np.uint64)[:m]
+    return m
 
 
 def number_lines(data: bytes, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray,
