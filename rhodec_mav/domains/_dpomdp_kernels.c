@@ -55,6 +55,30 @@ static const double POW10[23] = {
     1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11,
     1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
 
+static inline uint64_t
+word_at(const unsigned char *d, Py_ssize_t len, int64_t p)
+{
+    uint64_t w = 0;
+    if (p >= 0 && p + 8 <= len) {
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+        memcpy(&w, d + p, 8);
+        return w;
+#endif
+    }
+    for (int i = 0; i < 8; i++) {
+        int64_t q = p + i;
+        uint64_t b = (q >= 0 && q < len) ? d[q] : ' ';
+        w |= b << (8 * i);
+    }
+    return w;
+}
+
+static inline uint64_t
+low_bytes(int64_t k)
+{
+    return k >= 8 ? ~(uint64_t)0 : (((uint64_t)1 << (8 * k)) - 1);
+}
+
 /* The value of the token t[0 : n] into *out; 0 when it is not a number by float(). */
 static int
 token_value(const char *t, Py_ssize_t n, double *out)
@@ -205,7 +229,9 @@ number_lines(PyObject *self, PyObject *args)
     double *out = (double *)PyByteArray_AS_STRING(values);
     int64_t *cnt = (int64_t *)PyByteArray_AS_STRING(counts);
     char *ok = PyByteArray_AS_STRING(valid);
-    Py_ssize_t used = 0;
+    Py_ssize_t used = 0, prev_len = 0;
+    uint64_t prev_word = 0;
+    double prev_value = 0.0;
     for (Py_ssize_t k = 0; k < n_rows; k++) {
         const char *p = text + st[rw[k]], *end = text + en[rw[k]];
         Py_ssize_t first = used;
@@ -223,9 +249,23 @@ number_lines(PyObject *self, PyObject *args)
                 good = 0;
                 break;
             }
-            if (token_value(t, p - t, out + used) != 1) {
+            Py_ssize_t n_t = p - t;
+            uint64_t w = 0;
+            if (n_t <= 8) {  /* the previous short token again (the 0.0 of a sparse row) */
+                w = word_at((const unsigned char *)text, data.len, t - text) & low_bytes(n_t);
+                if (n_t == prev_len && w == prev_word) {
+                    out[used++] = prev_value;
+                    continue;
+                }
+            }
+            if (token_value(t, n_t, out + used) != 1) {
                 good = 0;
                 break;
+            }
+            if (n_t <= 8) {
+                prev_len = n_t;
+                prev_word = w;
+                prev_value = out[used];
             }
             used++;
         }
@@ -321,30 +361,6 @@ done:
     PyMem_Free(slot);
     PyBuffer_Release(&buf);
     return result;
-}
-
-static inline uint64_t
-word_at(const unsigned char *d, Py_ssize_t len, int64_t p)
-{
-    uint64_t w = 0;
-    if (p >= 0 && p + 8 <= len) {
-#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
-        memcpy(&w, d + p, 8);
-        return w;
-#endif
-    }
-    for (int i = 0; i < 8; i++) {
-        int64_t q = p + i;
-        uint64_t b = (q >= 0 && q < len) ? d[q] : ' ';
-        w |= b << (8 * i);
-    }
-    return w;
-}
-
-static inline uint64_t
-low_bytes(int64_t k)
-{
-    return k >= 8 ? ~(uint64_t)0 : (((uint64_t)1 << (8 * k)) - 1);
 }
 
 static PyObject *
