@@ -177,3 +177,27 @@ def test_entry_values_follow_the_readers_rule() -> None:
     data, starts, ends = _lines(["0.5", "2"])
     values, good = range_values(data, starts, ends)
     assert good is None and values.tolist() == [0.5, 2.0]
+
+
+@needs_helper
+@pytest.mark.parametrize("seed", range(4))
+def test_newlines_as_the_numpy_scan(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """dpomdp_runs._window_ends by the kernel and by numpy: the same newline positions, and
+    None for a byte >= 128 or a control character other than newline and tab."""
+    from rhodec_mav.domains import dpomdp_runs
+
+    rng = np.random.default_rng(seed)
+    alphabet = np.frombuffer(b"ab :0.1\n\t", dtype=np.uint8)
+    for trial in range(40):
+        buf = rng.choice(alphabet, size=int(rng.integers(0, 3000)))
+        if trial % 4 == 1 and len(buf):
+            buf[rng.integers(0, len(buf))] = rng.choice([0, 13, 31, 127, 128, 200])
+        lo = int(rng.integers(0, len(buf) + 1))
+        hi = int(rng.integers(lo, len(buf) + 1))
+        mask = np.empty(max(1, hi - lo), dtype=bool)
+        fast = dpomdp_runs._window_ends(buf, lo, hi, mask)
+        monkeypatch.setattr(dpomdp_kernels, "KERNELS", None)
+        slow = dpomdp_runs._window_ends(buf, lo, hi, mask)
+        monkeypatch.setattr(dpomdp_kernels, "KERNELS", COMPILED)
+        assert (fast is None) == (slow is None)
+        assert fast is None or np.array_equal(fast, slow)

@@ -32,6 +32,10 @@
  * hit (a writable uint8 buffer) is cleared where it does not. For the m lines that pass, in
  * order: keys[f * n + j] = word(st + offsets[f]) & low(widths[f] bytes) and
  * vkey[j] = word(vst) & low(min(vlen, 8) bytes) (uint64 bytearrays; n = len(st)).
+ *
+ * newlines(data, lo, hi) -> ends or None: the positions of the newlines in data[lo:hi]
+ * (an int64 bytearray), None if that piece holds a byte >= 128 or a control character other
+ * than newline and tab (rhodec_mav/domains/dpomdp_runs.py, _window_ends).
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -420,7 +424,50 @@ done:
     return result;
 }
 
+static PyObject *
+newlines(PyObject *self, PyObject *args)
+{
+    Py_buffer data;
+    Py_ssize_t lo, hi;
+    if (!PyArg_ParseTuple(args, "y*nn", &data, &lo, &hi))
+        return NULL;
+    PyObject *ends = NULL;
+    if (lo < 0 || hi > data.len || lo > hi) {
+        PyErr_SetString(PyExc_IndexError, "newlines: a piece outside the text");
+        goto done;
+    }
+    const unsigned char *d = (const unsigned char *)data.buf;
+    Py_ssize_t count = 0;
+    for (Py_ssize_t i = lo; i < hi; i++) {
+        unsigned char c = d[i];
+        if (c < 32 || c >= 128) {
+            if (c == 10)
+                count++;
+            else if (c != 9) {
+                Py_INCREF(Py_None);
+                ends = Py_None;
+                goto done;
+            }
+        }
+    }
+    ends = PyByteArray_FromStringAndSize(NULL, count * 8);
+    if (ends == NULL)
+        goto done;
+    int64_t *out = (int64_t *)PyByteArray_AS_STRING(ends);
+    const unsigned char *p = d + lo, *end = d + hi;
+    while (p < end && (p = memchr(p, '\n', (size_t)(end - p))) != NULL) {
+        *out++ = p - d;
+        p++;
+    }
+done:
+    PyBuffer_Release(&data);
+    return ends;
+}
+
 static PyMethodDef METHODS[] = {
+    {"newlines", newlines, METH_VARARGS,
+     "newlines(data, lo, hi) -> ends or None: the newline positions of data[lo:hi] (int64 "
+     "bytearray), None if it holds a byte >= 128 or a control character but newline, tab."},
     {"match_rows", match_rows, METH_VARARGS,
      "match_rows(data, st, vst, vlen, hit, masks, pats, offsets, widths) -> (m, keys, vkey): "
      "one line template checked on every line (hit cleared where it fails)."},

@@ -20,6 +20,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from rhodec_mav.domains import dpomdp_kernels
 from rhodec_mav.domains.dpomdp_keys import _LOW, _hashed_codes, _Words, run_codes, word_codes
 from rhodec_mav.domains.dpomdp_scan import factorize
 
@@ -97,6 +98,10 @@ _TAIL = 16
 def _window_ends(buf: np.ndarray, lo: int, hi: int, mask: np.ndarray) -> np.ndarray | None:
     """The ``\\n`` positions in buf[lo:hi]; None if it holds a byte ≥ 128 or a control
     character other than ``\\n`` and tab."""
+    kernels = dpomdp_kernels.KERNELS
+    if kernels is not None:  # compiled: one pass
+        got = kernels.newlines(buf, lo, hi)
+        return None if got is None else np.frombuffer(got, dtype=np.int64)
     piece = buf[lo:hi]
     if len(piece) and int(piece.max()) >= 128:
         return None
