@@ -80,7 +80,7 @@ word_at(const unsigned char *d, Py_ssize_t len, int64_t p)
 static inline uint64_t
 low_bytes(int64_t k)
 {
-    return k >= 8 ? ~(uint64_t)0 : (((uint64_t)1 << (8 * k)) - 1);
+    return k >= 8 ? ~(uint64_t)0 : k <= 0 ? 0 : (((uint64_t)1 << (8 * k)) - 1);
 }
 
 /* The value of the token t[0 : n] into *out; 0 when it is not a number by float(). */
