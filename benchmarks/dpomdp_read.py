@@ -19,6 +19,10 @@ expectation in another order).
 
 ``--baseline-limit`` skips the old parser on a file after one run slower than that many
 seconds (its time is then that one run, marked ``1×``).
+
+"after" reads with the compiled kernels of the reader where the install built them
+(:mod:`rhodec_mav.domains.dpomdp_kernels`); "numpy path" is the same reader with them off
+(``KERNELS = None``), in the same run — what an install without a C compiler gets.
 """
 
 from __future__ import annotations
@@ -159,8 +163,13 @@ def main() -> int:
     ap.add_argument("--quick", action="store_true", help="shared problems + 3 small files")
     ap.add_argument("--baseline-limit", type=float, default=120.0)
     args = ap.parse_args()
-    print("| file | |S| | |A| | lines | MB | before s | after s | speed-up | same |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    from rhodec_mav.domains import dpomdp_kernels
+
+    kernels = dpomdp_kernels.KERNELS
+    print(f"compiled kernels: {'built' if kernels is not None else 'not built'}")
+    print("| file | |S| | |A| | lines | MB | before s | after s | speed-up | numpy path s | "
+          "speed-up | same |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory():
         for label, text in sources(args.quick):
             new_t, _, new = cpu_time(
@@ -170,11 +179,19 @@ def main() -> int:
                 lambda t: parse_dpomdp_baseline(t, strict=False), text, args.repeat,
                 args.baseline_limit,
             )
+            dpomdp_kernels.KERNELS = None
+            try:
+                np_t, _, plain = cpu_time(
+                    lambda t: parse_dpomdp(t, strict=False), text, args.repeat, float("inf"))
+            finally:
+                dpomdp_kernels.KERNELS = kernels
             mark = "" if runs == args.repeat else f" ({runs}×)"
             print(
                 f"| {label} | {new.n_states} | {new.T.shape[0]} | {text.count(chr(10)):,} | "
                 f"{len(text) / 1e6:.1f} | {old_t:.3f} | {new_t:.3f} | {old_t / new_t:.1f}× | "
-                f"{'yes' if same(old, new) else 'NO'}{mark} |".replace(",", " "),
+                f"{np_t:.3f} | {old_t / np_t:.1f}× | "
+                f"{'yes' if same(old, new) and same(old, plain) else 'NO'}{mark} |"
+                .replace(",", " "),
                 flush=True,
             )
     return 0
