@@ -38,7 +38,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -55,6 +57,9 @@ from rhodec_mav.policy import (
     simulate,
     simulate_episodes,
 )
+
+if TYPE_CHECKING:
+    from rhodec_mav.planners.reveal_bound import Level
 
 #: Exact evaluation up to this many joint histories at the deepest stage it reaches.
 EXACT_EVAL_HISTORIES = 1 << 18
@@ -152,7 +157,7 @@ def value_of(
 
 def certified_bound(
     model: RhoDecPOMDP, horizon: int, b0: np.ndarray, stop_at: float | None = None,
-    max_floats: int = BOUND_FLOATS,
+    max_floats: int = BOUND_FLOATS, reveal_levels: Sequence[Level] | None = None,
 ) -> tuple[float, str]:
     """An admissible upper bound on the optimal value at b0 and its name.
 
@@ -167,6 +172,17 @@ def certified_bound(
     bound (:func:`~rhodec_mav.planners.reveal_bound.reveal_bound_in_time`, when three times
     its predicted time ends before ``stop_at``) before the tree bound; the smallest bound
     that finished is returned.
+
+    Parameters
+    ----------
+    model : the ρDec-POMDP
+    horizon : steps to go h ≥ 1
+    b0 : the belief ``b0[s]``
+    stop_at : a ``time.perf_counter()`` instant past which no bound is started or continued
+        (the closed forms always finish), or None
+    max_floats : floats of belief backups the MPOMDP / tree bounds may touch
+    reveal_levels : the class-reveal bound's levels tried, finest first (default
+        ``REVEAL_LEVELS``; ``()``: none)
     """
     from rhodec_mav.planners.bounds import count_backups, make_bound
     from rhodec_mav.planners.closed_bounds import mutual_information_bound, root_backup_bound
@@ -188,7 +204,7 @@ def certified_bound(
     def with_reveal(best: float, name: str) -> tuple[float, str]:
         # the class announced at the intermediate stages, member beliefs on a grid (no
         # joint z); a relaxation of the MPOMDP, so only where the exact MPOMDP does not fit
-        rv = reveal_bound_in_time(model, b0, horizon, stop_at)
+        rv = reveal_bound_in_time(model, b0, horizon, stop_at, reveal_levels)
         return (rv[0], f"class reveal (grid {rv[1]})") if rv is not None and rv[0] < best \
             else (best, name)
 

@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -70,7 +71,9 @@ from rhodec_mav.graph_mc import (
     run_until,
 )
 from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.planners import reveal_bound
 from rhodec_mav.planners.base import PlannerError, Solution
+from rhodec_mav.planners.reveal_bound import Level
 from rhodec_mav.policy import JointPolicy, evaluate_batch
 
 #: Episodes of the final Monte-Carlo value (when exact evaluation does not fit).
@@ -79,8 +82,13 @@ FINAL_EPISODES = 2000
 SEARCH_EPISODES = 1000
 #: Episodes of the validation sample that picks the answer among the candidates.
 SELECT_EPISODES = 1000
-#: Share of the deadline the first (cheap) bound may take (cut: the cheapest one it has).
-QUICK_BOUND_SHARE = 0.1
+#: Share of the deadline the first bound may take by default (``bound_share``): the closed
+#: forms, and the class-reveal bound at the finest level whose ``REVEAL_TIME_SAFETY`` times
+#: predicted seconds fit in it (so it is expected to take a sixth of the deadline at most).
+BOUND_SHARE = 0.5
+#: The first bound may take at least this share of the deadline (``bound_share`` = 0.1
+#: is the behaviour before it: the closed forms, the 2^20-float bounds, a cheap reveal level).
+MIN_BOUND_SHARE = 0.1
 #: Seconds that must be left for the second, bigger bound of :func:`deadline_bound`.
 BOUND_MORE_SECONDS = 0.5
 #: Widest graphs the anytime widening (a deadline with time left) grows to.
@@ -116,20 +124,29 @@ def widen(graph: LocalGraph, width: int, n_actions: int) -> LocalGraph:
 
 def deadline_bound(
     model: RhoDecPOMDP, horizon: int, b0: np.ndarray, stop_at: float | None,
-    bigger: bool = True,
+    bigger: bool = True, reveal_levels: Sequence[Level] | None = None,
 ) -> tuple[float, str]:
     """:func:`~rhodec_mav.planners.jesp.certified_bound` (admissible) within a deadline:
     without one at its default size; with one at 2^20 floats of backups (a few ms on the MAV
     models), or with ``bigger`` at 2^22 (0.2–0.4 s there) — only when at least
     ``BOUND_MORE_SECONDS`` are left, else the 2^20 one. The size-2^24 bound is not tried
-    under a deadline: parts of it cannot be interrupted and take half a second there."""
+    under a deadline: parts of it cannot be interrupted and take half a second there.
+
+    Parameters
+    ----------
+    model, horizon, b0 : the problem
+    stop_at : a ``time.perf_counter()`` instant, or None (no deadline)
+    bigger : 2^22 floats when ``BOUND_MORE_SECONDS`` are left
+    reveal_levels : the class-reveal levels tried (default all; ``certified_bound``)
+    """
     from rhodec_mav.planners.jesp import certified_bound
 
     if stop_at is None:
-        return certified_bound(model, horizon, b0)
+        return certified_bound(model, horizon, b0, reveal_levels=reveal_levels)
     floats = 1 << 22 if bigger and stop_at - time.perf_counter() > BOUND_MORE_SECONDS \
         else 1 << 20
-    return certified_bound(model, horizon, b0, stop_at, max_floats=floats)
+    return certified_bound(model, horizon, b0, stop_at, max_floats=floats,
+                           reveal_levels=reveal_levels)
 
 
 class PolicyGraphSearch:
@@ -145,6 +162,11 @@ class PolicyGraphSearch:
     kappa : a backup must gain more than ``kappa`` paired standard errors
     reserve : fraction of the deadline kept back beyond the predicted time of the final
         valuation (its prediction's error; the bound at 2^20 floats is computed first)
+    bound_share : under a deadline, the share of it the first bound may take (before the
+        search): the closed forms, and the class-reveal bound at the finest level whose
+        ``REVEAL_TIME_SAFETY`` × predicted seconds fit in it; the search has the rest, and
+        what is left after it goes to the finer levels only. At least ``MIN_BOUND_SHARE``
+        (0.1: the behaviour before this option)
     """
 
     name = "policy_graph"
@@ -154,12 +176,13 @@ class PolicyGraphSearch:
     def __init__(
         self, *, width: int = 3, seed: int = 0, episodes: int = FINAL_EPISODES,
         search_episodes: int = SEARCH_EPISODES, select_episodes: int = SELECT_EPISODES,
-        kappa: float = 1.0, reserve: float = 0.1,
+        kappa: float = 1.0, reserve: float = 0.1, bound_share: float = BOUND_SHARE,
     ) -> None:
         if width < 1 or episodes < 2 or search_episodes < 2 or select_episodes < 2 \
-                or kappa < 0 or not 0 <= reserve < 1:
+                or kappa < 0 or not 0 <= reserve < 1 or not 0 <= bound_share < 1:
             raise PlannerError("policy_graph: width ≥ 1, episodes ≥ 2, kappa ≥ 0, "
-                               "0 ≤ reserve < 1")
+                               "0 ≤ reserve < 1, 0 ≤ bound_share < 1")
+        self.bound_share = bound_share
         self.width, self.seed, self.episodes = width, seed, episodes
         self.search_episodes, self.select_episodes = search_episodes, select_episodes
         self.kappa, self.reserve = kappa, reserve
@@ -291,16 +314,27 @@ class PolicyGraphSearch:
         stats: dict[str, float | int | str] = {"backups": 0, "accepted": 0, "sweeps": 0,
                                                "starts": 0, "width": self.width}
         quick = None
+        finer: Sequence[Level] | None = None  # the reveal levels left for the end
         if stop_at is not None:  # a bound first: the answer has one whatever happens later
             t_bound = time.perf_counter()
-            quick = deadline_bound(model, horizon, b0, start + QUICK_BOUND_SHARE * float(deadline),
-                                   bigger=False)
+            # the closed forms, and the class-reveal bound at the finest level predicted
+            # (REVEAL_TIME_SAFETY ×) to end within bound_share of the deadline; the end
+            # tries only the finer levels (the coarser ones are not tighter)
+            first_stop = start + max(self.bound_share, MIN_BOUND_SHARE) * float(deadline)
+            levels = reveal_bound.REVEAL_LEVELS
+            k = reveal_bound.reveal_level_within(model, horizon, first_stop - t_bound, levels)
+            quick = deadline_bound(model, horizon, b0, first_stop, bigger=False,
+                                   reveal_levels=levels[k:])
+            finer = levels[:k]
             stats["bound_seconds"] = time.perf_counter() - t_bound
+            stats["first_bound"] = quick[1]
         starts = start_policies(model, horizon, b0)
         # the starts, ranked on a few episodes (the first k of one sample, chunk by chunk);
-        # under a deadline built and ranked one after the other until SETUP_SHARE of it
-        # (at least the first): what is not reached by then could not be searched anyway
-        setup_stop = None if stop_at is None else start + SETUP_SHARE * float(deadline or 0)
+        # under a deadline built and ranked one after the other until SETUP_SHARE of the
+        # time left after the first bound (at least the first): what is not reached by then
+        # could not be searched anyway
+        t_setup = time.perf_counter()
+        setup_stop = None if stop_at is None else t_setup + SETUP_SHARE * (stop_at - t_setup)
         n_rank = min(self.search_episodes, RANK_EPISODES)
         rank_sampler = EpisodeSampler(model, horizon, n_rank, self.seed, b0)
         graphs0: list[list[LocalGraph]] = []
@@ -422,7 +456,8 @@ class PolicyGraphSearch:
             upper, bound_name = quick
             if stop_at is not None and stop_at - t_bound > BOUND_MORE_SECONDS:
                 other = deadline_bound(model, horizon, b0,
-                                       stop_at - BOUND_MARGIN * float(deadline or 0.0))
+                                       stop_at - BOUND_MARGIN * float(deadline or 0.0),
+                                       reveal_levels=finer)
                 if other[0] < upper:
                     upper, bound_name = other
         if exact:

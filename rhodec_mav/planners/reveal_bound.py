@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -448,14 +448,46 @@ def reveal_seconds(
     return units * REVEAL_SECONDS_PER_UNIT + group_units * GROUP_SECONDS_PER_UNIT
 
 
+#: A level of ``REVEAL_LEVELS``: (grid points G, group observations of the no-announcement
+#: term, of the class term).
+Level = tuple[int, int, int]
+
+
+def reveal_level_within(
+    model: RhoDecPOMDP, horizon: int, seconds: float | None,
+    levels: Sequence[Level] | None = None,
+) -> int:
+    """The index in ``levels`` (default ``REVEAL_LEVELS``, finest first) of the first level
+    whose predicted seconds (:func:`reveal_seconds`) times ``REVEAL_TIME_SAFETY`` are at most
+    ``seconds`` (None: predicted within ``REVEAL_NO_DEADLINE_SECONDS``); ``len(levels)``
+    when none is.
+
+    Parameters
+    ----------
+    model : the ρDec-POMDP
+    horizon : steps to go h ≥ 1
+    seconds : the time the bound may take, or None (no deadline)
+    levels : the levels to choose from, finest first (default ``REVEAL_LEVELS``, read at
+        call time)
+    """
+    levels = REVEAL_LEVELS if levels is None else levels
+    for k, (G, group, cgroup) in enumerate(levels):
+        need = reveal_seconds(model, horizon, G, group, cgroup)
+        if (need <= REVEAL_NO_DEADLINE_SECONDS if seconds is None
+                else REVEAL_TIME_SAFETY * need <= seconds):
+            return k
+    return len(levels)
+
+
 def reveal_bound_in_time(
     model: RhoDecPOMDP, b0: np.ndarray, horizon: int, stop_at: float | None = None,
+    levels: Sequence[Level] | None = None,
 ) -> tuple[float, int] | None:
-    """:func:`class_reveal_bound` at the finest level of ``REVEAL_LEVELS`` predicted to end
-    before ``stop_at`` with ``REVEAL_TIME_SAFETY`` times its predicted seconds to spare
-    (without a deadline: within ``REVEAL_NO_DEADLINE_SECONDS``), and its
-    grid size; None where it does not apply, no level is predicted to fit, or the clock cut
-    it.
+    """:func:`class_reveal_bound` at the finest level of ``levels`` (default
+    ``REVEAL_LEVELS``) predicted to end before ``stop_at`` with ``REVEAL_TIME_SAFETY`` times
+    its predicted seconds to spare (:func:`reveal_level_within`; without a deadline: within
+    ``REVEAL_NO_DEADLINE_SECONDS``), and its grid size; None where it does not apply, no
+    level is predicted to fit, or the clock cut it.
 
     Parameters
     ----------
@@ -463,16 +495,18 @@ def reveal_bound_in_time(
     b0 : the belief ``b0[s]``
     horizon : steps to go h ≥ 1
     stop_at : a ``time.perf_counter()`` instant, or None
+    levels : the levels tried, finest first (default ``REVEAL_LEVELS``; a caller that has
+        already computed one passes only the finer ones)
     """
-    for G, group, cgroup in REVEAL_LEVELS:
-        need = reveal_seconds(model, horizon, G, group, cgroup)
-        if (need <= REVEAL_NO_DEADLINE_SECONDS if stop_at is None
-                else time.perf_counter() + REVEAL_TIME_SAFETY * need <= stop_at):
-            try:
-                value = class_reveal_bound(model, b0, horizon, grid_points=G, stop_at=stop_at,
-                                           group_observations=group,
-                                           class_group_observations=cgroup)
-            except DeadlineReached:
-                return None
-            return None if value is None else (value, G)
-    return None
+    levels = REVEAL_LEVELS if levels is None else levels
+    k = reveal_level_within(model, horizon,
+                            None if stop_at is None else stop_at - time.perf_counter(), levels)
+    if k == len(levels):
+        return None
+    G, group, cgroup = levels[k]
+    try:
+        value = class_reveal_bound(model, b0, horizon, grid_points=G, stop_at=stop_at,
+                                   group_observations=group, class_group_observations=cgroup)
+    except DeadlineReached:
+        return None
+    return None if value is None else (value, G)
