@@ -84,8 +84,8 @@ SEARCH_EPISODES = 1000
 SELECT_EPISODES = 1000
 #: Share of the deadline the first bound may take by default (``bound_share``): the closed
 #: forms, and the class-reveal bound at the finest level whose ``REVEAL_TIME_SAFETY`` times
-#: predicted seconds fit in it (so it is expected to take a sixth of the deadline at most).
-BOUND_SHARE = 0.5
+#: predicted seconds fit in it (so it is predicted to take 27 % of the deadline at most).
+BOUND_SHARE = 0.8
 #: The first bound may take at least this share of the deadline (``bound_share`` = 0.1
 #: is the behaviour before it: the closed forms, the 2^20-float bounds, a cheap reveal level).
 MIN_BOUND_SHARE = 0.1

@@ -144,3 +144,69 @@ def test_auto_runs_it_where_no_best_response_fits(monkeypatch):
     assert sol.planner.startswith("auto(policy_graph")
     assert optimum(0) <= sol.upper_bound + 1e-9
     assert sol.value == pytest.approx(evaluate(m, sol.policy), abs=1e-9)
+
+
+def _fake_reveal_seconds(seconds: dict[int, float]):
+    """A prediction of the class-reveal bound's seconds by grid size (machine-independent)."""
+    return lambda model, horizon, G, *_: seconds[G]  # noqa: ARG005
+
+
+def test_the_first_bound_takes_its_share_and_the_end_only_finer_levels(monkeypatch):
+    """Under a deadline d the first bound may take ``bound_share``·d: the class-reveal level
+    whose 3× predicted seconds fit there runs before the search (it is the answer's bound
+    unless a finer one finishes at the end), and the bound after the search tries only the
+    finer levels; with ``bound_share`` 0.1 (the behaviour before it) the same prediction
+    admits no level first. The bound stays ≥ the optimum (4 MAVs, final, h2: MAA*'s
+    −1.408601)."""
+    from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions
+    from rhodec_mav.planners import reveal_bound as rb
+
+    m = mav_tracking_model(mav_positions=spread_positions(4, 4), objective="final")
+    h, d = 2, 1.0
+    # 3× predicted: G = 65: 0.9 d, 33: 0.6 d, 17: 0.3 d, 9: 0.15 d
+    monkeypatch.setattr(rb, "reveal_seconds", _fake_reveal_seconds(
+        {65: 0.3 * d, 33: 0.2 * d, 17: 0.1 * d, 9: 0.05 * d}))
+    calls: list[tuple[float, tuple]] = []
+    real = pg_module.deadline_bound
+
+    def spy(model, horizon, b0, stop_at, bigger=True, reveal_levels=None):  # noqa: ANN001, ANN202
+        calls.append((stop_at - time.perf_counter(), tuple(reveal_levels)))
+        return real(model, horizon, b0, stop_at, bigger, reveal_levels)
+
+    monkeypatch.setattr(pg_module, "deadline_bound", spy)
+    small = {"search_episodes": 200, "select_episodes": 200, "episodes": 400}
+    sol = PolicyGraphSearch(bound_share=0.8, **small).solve(m, h, m.b0, deadline=d)
+    assert calls[0][0] <= 0.8 * d and calls[0][1] == rb.REVEAL_LEVELS[1:]  # G = 33 first
+    assert sol.stats["first_bound"] == "class reveal (grid 33)"
+    assert all(c[1] == rb.REVEAL_LEVELS[:1] for c in calls[1:])  # then G = 65 only
+    rv33 = rb.class_reveal_bound(m, m.b0, h, grid_points=33, group_observations=1 << 12,
+                                 class_group_observations=1 << 15)
+    assert rv33 is not None and -1.408601 <= sol.upper_bound <= rv33 + 1e-12
+    assert sol.value <= -1.408601 + 1e-6
+    calls.clear()
+    old = PolicyGraphSearch(bound_share=0.1, **small).solve(m, h, m.b0, deadline=d)
+    assert calls[0][1] == () and not str(old.stats["first_bound"]).startswith("class reveal")
+    assert -1.408601 <= old.upper_bound
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_reveal_bound_first_stays_above_the_optimum(monkeypatch, seed):
+    """Random factored models (4 states, so the class-reveal bound applies) with the MPOMDP
+    bound made not to fit: under a deadline the first bound is the class-reveal one, and
+    value ≤ optimum (brute force) ≤ reported bound."""
+    from rhodec_mav.planners import bounds
+    from rhodec_mav.planners import reveal_bound as rb
+
+    rng = np.random.default_rng(60 + seed)
+    objective = ("final", "each_step_and_final", "paper")[seed]
+    m = random_factored(rng, n_agents=2, n_states=4, n_obs=(2, 3), alpha=1.0 + seed % 2,
+                        objective=objective)
+    monkeypatch.setattr(bounds, "count_backups", lambda *_a, **_k: 1 << 62)
+    monkeypatch.setattr(rb, "reveal_seconds", _fake_reveal_seconds(
+        {65: 1e-3, 33: 1e-3, 17: 1e-3, 9: 1e-3}))
+    opt = solve(BruteForce(), m, 2).value
+    sol = PolicyGraphSearch(search_episodes=200, select_episodes=200).solve(
+        m, 2, m.b0, deadline=0.5)
+    assert sol.stats["first_bound"].startswith("class reveal (grid 65)")
+    assert sol.value <= opt + 1e-9 <= sol.upper_bound + 2e-9
+    assert sol.value == pytest.approx(evaluate(m, sol.policy), abs=1e-9)
