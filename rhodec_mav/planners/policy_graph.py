@@ -49,8 +49,12 @@ its 95 % half-width (``stats["value_method"]``,
 ``stats["value_ci95"]``); ``stats["gain_vs_start"]`` / ``["gain_ci95"]`` is the paired
 difference to the best start on those episodes. The upper bound is JESP's
 :func:`~rhodec_mav.planners.jesp.certified_bound` (admissible), so every answer has a
-certified gap; under a deadline a cheap one (:func:`deadline_bound`) is computed first and a
-bigger one at the end when time is left. The policy is a plain
+certified gap. Under a deadline the first bound (:func:`deadline_bound`) runs before the
+search and may take ``bound_share`` of the deadline: the closed forms and, where the MPOMDP
+bound does not fit, the class-reveal bound at the finest level whose ``REVEAL_TIME_SAFETY``
+times predicted seconds fit in that share (the search then has what it leaves, mostly: the
+prediction is three times its time); after the search, with at least ``BOUND_MORE_SECONDS``
+left, a bigger one, trying only the finer reveal levels. The policy is a plain
 :class:`~rhodec_mav.policy.JointPolicy` (the graphs unrolled into trees).
 """
 

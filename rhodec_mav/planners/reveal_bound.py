@@ -416,6 +416,11 @@ REVEAL_SECONDS_PER_UNIT = 1e-8
 #: Predicted seconds per unit A·C·G·|Z_G|·S/2 of the group terms (8 MAVs on 8 locations,
 #: G = 17 and 33, |Z_G| = 4096: 7.2 s and 13.9 s in all, at load average 2 ≈ 5e-9).
 GROUP_SECONDS_PER_UNIT = 5e-9
+#: Predicted seconds per joint action of the group terms at least (their Python work per
+#: group of agents: 8 MAVs on 4 locations, G = 9, |Z_G| = 512 took 0.7–1.2 s where the units
+#: above predict 0.2 s; 6 on 4: 0.17 s for 0.05 s; 1.2–1.5 ms per joint action in excess at
+#: L = 8, up to 3.9 ms at L = 4).
+GROUP_SECONDS_PER_ACTION = 1.8e-3
 #: Under a deadline a level is tried only if this many times its predicted seconds are left
 #: (the prediction was 2.2× low at 8 MAVs on 8 locations, G = 9, on a loaded machine).
 REVEAL_TIME_SAFETY = 3.0
@@ -436,7 +441,8 @@ def reveal_seconds(
     """Predicted seconds of :func:`class_reveal_bound`: the stages' splits and floors
     (``REVEAL_SECONDS_PER_UNIT``) plus the last stage's group terms, A·C·G·|Z_G|·S/2 and
     A·S·|Z_G'|·S/2 for the class term's few priors (``GROUP_SECONDS_PER_UNIT``; only with a
-    terminal entropy term)."""
+    terminal entropy term), and at least ``GROUP_SECONDS_PER_ACTION`` per joint action for
+    those."""
     S, A = model.n_states, model.n_joint_actions
     units = horizon * A * (S // 2) * grid_points * S * (sum(model.n_observations) + S)
     limit = GROUP_MAX_OBSERVATIONS if group_observations is None else group_observations
@@ -446,8 +452,9 @@ def reveal_seconds(
     climit = limit if class_group_observations is None else class_group_observations
     group_units += A * S * min(climit, math.prod(model.n_observations)) * (S // 2)
     if not (model.alpha and model.objective.terminal and model.uncertainty.entropy_base):
-        group_units = 0  # no last-stage entropy floors
-    return units * REVEAL_SECONDS_PER_UNIT + group_units * GROUP_SECONDS_PER_UNIT
+        return units * REVEAL_SECONDS_PER_UNIT  # no last-stage entropy floors
+    return units * REVEAL_SECONDS_PER_UNIT + max(group_units * GROUP_SECONDS_PER_UNIT,
+                                                 A * GROUP_SECONDS_PER_ACTION)
 
 
 #: A level of ``REVEAL_LEVELS``: (grid points G, group observations of the no-announcement
