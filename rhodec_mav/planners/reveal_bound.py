@@ -429,9 +429,11 @@ REVEAL_NO_DEADLINE_SECONDS = 60.0
 #: (grid points G, group observations of the no-announcement term, of the class term) tried,
 #: finest first: the first predicted to end before the deadline is used. (17, 2^9, 2^9): at
 #: 8 MAVs on 8 locations −0.5126 predicted 2.1 s, between (9, 2^12) −0.5373 (4.4 s) and
-#: (9, 2^9) −0.4708 (1.2 s), so that a 10 s deadline gets it.
+#: (9, 2^9) −0.4708 (1.2 s), so that a 10 s deadline gets it; (3, 2^9, 2^9): at 8 MAVs,
+#: L8, paper −4.3283 (closed form −4.0) in 0.07 s, predicted 0.24 s: within a 1 s deadline.
 REVEAL_LEVELS = ((65, 1 << 12, 1 << 15), (33, 1 << 12, 1 << 15), (17, 1 << 12, 1 << 12),
-                 (9, 1 << 12, 1 << 12), (17, 1 << 9, 1 << 9), (9, 1 << 9, 1 << 9))
+                 (9, 1 << 12, 1 << 12), (17, 1 << 9, 1 << 9), (9, 1 << 9, 1 << 9),
+                 (3, 1 << 9, 1 << 9))
 
 
 def reveal_seconds(

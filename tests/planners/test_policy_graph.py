@@ -163,9 +163,9 @@ def test_the_first_bound_takes_its_share_and_the_end_only_finer_levels(monkeypat
 
     m = mav_tracking_model(mav_positions=spread_positions(4, 4), objective="final")
     h, d = 2, 1.0
-    # 3× predicted: G = 65: 0.9 d, 33: 0.6 d, 17: 0.3 d, 9: 0.15 d
+    # 3× predicted: G = 65: 0.9 d, 33: 0.6 d, 17: 0.3 d, 9: 0.15 d, 3: 0.12 d
     monkeypatch.setattr(rb, "reveal_seconds", _fake_reveal_seconds(
-        {65: 0.3 * d, 33: 0.2 * d, 17: 0.1 * d, 9: 0.05 * d}))
+        {65: 0.3 * d, 33: 0.2 * d, 17: 0.1 * d, 9: 0.05 * d, 3: 0.04 * d}))
     calls: list[tuple[float, tuple]] = []
     real = pg_module.deadline_bound
 
@@ -203,7 +203,7 @@ def test_the_reveal_bound_first_stays_above_the_optimum(monkeypatch, seed):
                         objective=objective)
     monkeypatch.setattr(bounds, "count_backups", lambda *_a, **_k: 1 << 62)
     monkeypatch.setattr(rb, "reveal_seconds", _fake_reveal_seconds(
-        {65: 1e-3, 33: 1e-3, 17: 1e-3, 9: 1e-3}))
+        {65: 1e-3, 33: 1e-3, 17: 1e-3, 9: 1e-3, 3: 1e-3}))
     opt = solve(BruteForce(), m, 2).value
     sol = PolicyGraphSearch(search_episodes=200, select_episodes=200).solve(
         m, 2, m.b0, deadline=0.5)
