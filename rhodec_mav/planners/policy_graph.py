@@ -54,8 +54,8 @@ search and may take ``bound_share`` of the deadline: the closed forms and, where
 bound does not fit, the class-reveal bound at the finest level whose ``REVEAL_TIME_SAFETY``
 times predicted seconds fit in that share (the search has whatever time it leaves; with
 that margin it is expected to take a third of the share or less); after the search, with at
-least ``BOUND_MORE_SECONDS`` left, a bigger one, trying only the finer reveal levels. The policy is a plain
-:class:`~rhodec_mav.policy.JointPolicy` (the graphs unrolled into trees).
+least ``BOUND_MORE_SECONDS`` left, a bigger one, trying only the finer reveal levels. The
+policy is a plain :class:`~rhodec_mav.policy.JointPolicy` (the graphs unrolled into trees).
 """
 
 from __future__ import annotations
