@@ -59,7 +59,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -416,15 +416,24 @@ REVEAL_SECONDS_PER_UNIT = 1e-8
 #: Predicted seconds per unit A·C·G·|Z_G|·S/2 of the group terms (8 MAVs on 8 locations,
 #: G = 17 and 33, |Z_G| = 4096: 7.2 s and 13.9 s in all, at load average 2 ≈ 5e-9).
 GROUP_SECONDS_PER_UNIT = 5e-9
+#: Predicted seconds per joint action of the group terms at least (their Python work per
+#: group of agents: 8 MAVs on 4 locations, G = 9, |Z_G| = 512 took 0.7–1.2 s where the units
+#: above predict 0.2 s; 6 on 4: 0.17 s for 0.05 s; 1.2–1.5 ms per joint action in excess at
+#: L = 8, up to 3.9 ms at L = 4).
+GROUP_SECONDS_PER_ACTION = 1.8e-3
 #: Under a deadline a level is tried only if this many times its predicted seconds are left
 #: (the prediction was 2.2× low at 8 MAVs on 8 locations, G = 9, on a loaded machine).
 REVEAL_TIME_SAFETY = 3.0
 #: Most predicted seconds of the bound when there is no deadline.
 REVEAL_NO_DEADLINE_SECONDS = 60.0
 #: (grid points G, group observations of the no-announcement term, of the class term) tried,
-#: finest first: the first predicted to end before the deadline is used.
+#: finest first: the first predicted to end before the deadline is used. (17, 2^9, 2^9): at
+#: 8 MAVs on 8 locations −0.5126 predicted 2.1 s, between (9, 2^12) −0.5373 (4.4 s) and
+#: (9, 2^9) −0.4708 (1.2 s), so that a 10 s deadline gets it; (3, 2^9, 2^9): at 8 MAVs,
+#: L8, paper −4.3283 (closed form −4.0) in 0.07 s, predicted 0.24 s: within a 1 s deadline.
 REVEAL_LEVELS = ((65, 1 << 12, 1 << 15), (33, 1 << 12, 1 << 15), (17, 1 << 12, 1 << 12),
-                 (9, 1 << 12, 1 << 12), (9, 1 << 9, 1 << 9))
+                 (9, 1 << 12, 1 << 12), (17, 1 << 9, 1 << 9), (9, 1 << 9, 1 << 9),
+                 (3, 1 << 9, 1 << 9))
 
 
 def reveal_seconds(
@@ -434,7 +443,8 @@ def reveal_seconds(
     """Predicted seconds of :func:`class_reveal_bound`: the stages' splits and floors
     (``REVEAL_SECONDS_PER_UNIT``) plus the last stage's group terms, A·C·G·|Z_G|·S/2 and
     A·S·|Z_G'|·S/2 for the class term's few priors (``GROUP_SECONDS_PER_UNIT``; only with a
-    terminal entropy term)."""
+    terminal entropy term), and at least ``GROUP_SECONDS_PER_ACTION`` per joint action for
+    those."""
     S, A = model.n_states, model.n_joint_actions
     units = horizon * A * (S // 2) * grid_points * S * (sum(model.n_observations) + S)
     limit = GROUP_MAX_OBSERVATIONS if group_observations is None else group_observations
@@ -444,18 +454,51 @@ def reveal_seconds(
     climit = limit if class_group_observations is None else class_group_observations
     group_units += A * S * min(climit, math.prod(model.n_observations)) * (S // 2)
     if not (model.alpha and model.objective.terminal and model.uncertainty.entropy_base):
-        group_units = 0  # no last-stage entropy floors
-    return units * REVEAL_SECONDS_PER_UNIT + group_units * GROUP_SECONDS_PER_UNIT
+        return units * REVEAL_SECONDS_PER_UNIT  # no last-stage entropy floors
+    return units * REVEAL_SECONDS_PER_UNIT + max(group_units * GROUP_SECONDS_PER_UNIT,
+                                                 A * GROUP_SECONDS_PER_ACTION)
+
+
+#: A level of ``REVEAL_LEVELS``: (grid points G, group observations of the no-announcement
+#: term, of the class term).
+Level = tuple[int, int, int]
+
+
+def reveal_level_within(
+    model: RhoDecPOMDP, horizon: int, seconds: float | None,
+    levels: Sequence[Level] | None = None,
+) -> int:
+    """The index in ``levels`` (default ``REVEAL_LEVELS``, finest first) of the first level
+    whose predicted seconds (:func:`reveal_seconds`) times ``REVEAL_TIME_SAFETY`` are at most
+    ``seconds`` (None: predicted within ``REVEAL_NO_DEADLINE_SECONDS``); ``len(levels)``
+    when none is.
+
+    Parameters
+    ----------
+    model : the ρDec-POMDP
+    horizon : steps to go h ≥ 1
+    seconds : the time the bound may take, or None (no deadline)
+    levels : the levels to choose from, finest first (default ``REVEAL_LEVELS``, read at
+        call time)
+    """
+    levels = REVEAL_LEVELS if levels is None else levels
+    for k, (G, group, cgroup) in enumerate(levels):
+        need = reveal_seconds(model, horizon, G, group, cgroup)
+        if (need <= REVEAL_NO_DEADLINE_SECONDS if seconds is None
+                else REVEAL_TIME_SAFETY * need <= seconds):
+            return k
+    return len(levels)
 
 
 def reveal_bound_in_time(
     model: RhoDecPOMDP, b0: np.ndarray, horizon: int, stop_at: float | None = None,
+    levels: Sequence[Level] | None = None,
 ) -> tuple[float, int] | None:
-    """:func:`class_reveal_bound` at the finest level of ``REVEAL_LEVELS`` predicted to end
-    before ``stop_at`` with ``REVEAL_TIME_SAFETY`` times its predicted seconds to spare
-    (without a deadline: within ``REVEAL_NO_DEADLINE_SECONDS``), and its
-    grid size; None where it does not apply, no level is predicted to fit, or the clock cut
-    it.
+    """:func:`class_reveal_bound` at the finest level of ``levels`` (default
+    ``REVEAL_LEVELS``) predicted to end before ``stop_at`` with ``REVEAL_TIME_SAFETY`` times
+    its predicted seconds to spare (:func:`reveal_level_within`; without a deadline: within
+    ``REVEAL_NO_DEADLINE_SECONDS``), and its grid size; None where it does not apply, no
+    level is predicted to fit, or the clock cut it.
 
     Parameters
     ----------
@@ -463,16 +506,18 @@ def reveal_bound_in_time(
     b0 : the belief ``b0[s]``
     horizon : steps to go h ≥ 1
     stop_at : a ``time.perf_counter()`` instant, or None
+    levels : the levels tried, finest first (default ``REVEAL_LEVELS``; a caller that has
+        already computed one passes only the finer ones)
     """
-    for G, group, cgroup in REVEAL_LEVELS:
-        need = reveal_seconds(model, horizon, G, group, cgroup)
-        if (need <= REVEAL_NO_DEADLINE_SECONDS if stop_at is None
-                else time.perf_counter() + REVEAL_TIME_SAFETY * need <= stop_at):
-            try:
-                value = class_reveal_bound(model, b0, horizon, grid_points=G, stop_at=stop_at,
-                                           group_observations=group,
-                                           class_group_observations=cgroup)
-            except DeadlineReached:
-                return None
-            return None if value is None else (value, G)
-    return None
+    levels = REVEAL_LEVELS if levels is None else levels
+    k = reveal_level_within(model, horizon,
+                            None if stop_at is None else stop_at - time.perf_counter(), levels)
+    if k == len(levels):
+        return None
+    G, group, cgroup = levels[k]
+    try:
+        value = class_reveal_bound(model, b0, horizon, grid_points=G, stop_at=stop_at,
+                                   group_observations=group, class_group_observations=cgroup)
+    except DeadlineReached:
+        return None
+    return None if value is None else (value, G)
