@@ -93,6 +93,25 @@ class SparseTransitions:
             self._cache["rows"] = rows
         return rows  # type: ignore[return-value]
 
+    def flat_indices(self) -> np.ndarray:
+        """(a·|S| + s)·|S| + s' of each entry (int64), cached."""
+        flat = self._cache.get("flat")
+        if flat is None:
+            flat = self._rows() * self.shape[2] + self.indices
+            self._cache["flat"] = flat
+        return flat  # type: ignore[return-value]
+
+    def values_at(self, flat: np.ndarray) -> np.ndarray:
+        """T at the flat indices ``flat`` (as ``dense().reshape(-1)[flat]``: 0.0 where no
+        entry is stored). Needs the entries in increasing flat order (rows in order, columns
+        increasing within each, as :meth:`from_dense` builds them)."""
+        keys = self.flat_indices()
+        flat = np.asarray(flat, dtype=np.int64)
+        if not keys.size:
+            return np.zeros(flat.shape)
+        pos = np.minimum(np.searchsorted(keys, flat), keys.size - 1)
+        return np.where(keys[pos] == flat, self.data[pos], 0.0)
+
     def row(self, a: int, s: int) -> np.ndarray:
         """T[a, s, :] (dense)."""
         r = int(a) * self.shape[1] + int(s)

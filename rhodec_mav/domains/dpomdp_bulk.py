@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from rhodec_mav.domains.dpomdp_format import DPOMDPError, _is_number
+from rhodec_mav.sparse import SparseTransitions
 
 #: A character that cannot occur in a number of the format.
 _NOT_NUMERIC = re.compile(r"[^0-9eE+\-.\s]")
@@ -211,12 +212,16 @@ class OutcomeBlocks(Mapping[tuple[int, int], np.ndarray]):
 
 
 def reduce_rewards(
-    records: RewardRecords, T: np.ndarray, O: np.ndarray  # noqa: E741 - the paper's name
+    records: RewardRecords, T: np.ndarray | SparseTransitions,
+    O: np.ndarray,  # noqa: E741 - the paper's name
 ) -> tuple[np.ndarray, dict[tuple[int, int], tuple[float, tuple[np.ndarray, ...]]]]:
     """R[s, a] from the records (module docstring), and the outcome-dependent pairs.
 
-    Returns ``(R, detail)`` with ``detail[(s, a)] = (b, (x, y, r))`` for the pairs whose
-    block is not constant (records deduplicated, in an order where none overlaps another).
+    ``T[a, s, s']`` dense or in CSR (:mod:`.dpomdp_sparse_t`: entries in flat order): the
+    same sums either way (a CSR T is made dense only for the records :func:`_rows_only`
+    does not cover). Returns ``(R, detail)`` with ``detail[(s, a)] = (b, (x, y, r))`` for
+    the pairs whose block is not constant (records deduplicated, in an order where none
+    overlaps another).
     """
     A, S, Z = O.shape
     R = np.zeros((S, A))
@@ -244,6 +249,8 @@ def reduce_rewards(
         if not live.any():
             return R, {}
         a, s, x, y, r, pair = (v[live] for v in (a, s, x, y, r, pair))
+    if isinstance(T, SparseTransitions):
+        T = T.dense()
     kind = np.where(x < 0, 2, np.where(y < 0, 1, 0))  # 0 cell, 1 row (all z), 2 column
     # pairs with several kinds: expand their rows and columns into cells
     kinds_of_pair = np.zeros((S * A, 3), dtype=bool)
@@ -316,7 +323,7 @@ def reduce_rewards(
 
 def _rows_only(
     a: np.ndarray, s: np.ndarray, x: np.ndarray, r: np.ndarray,
-    T: np.ndarray, O: np.ndarray,  # noqa: E741 - the paper's name
+    T: np.ndarray | SparseTransitions, O: np.ndarray,  # noqa: E741 - the paper's name
 ) -> tuple[np.ndarray, dict[tuple[int, int], tuple[float, tuple[np.ndarray, ...]]]] | None:
     """:func:`reduce_rewards` when every record is a row ``R: a : s : s' : * : r`` (MADP's
     layout), each (a, s, s') once, sorted by (a, s): the same result in fewer passes (no
@@ -330,7 +337,8 @@ def _rows_only(
     cell = row * S + x
     if len(cell) > 1 and not bool((cell[1:] > cell[:-1]).all()):
         return None
-    w = T.reshape(-1)[cell] * osum.reshape(-1)[a * S + x]
+    w = (T.values_at(cell) if isinstance(T, SparseTransitions) else T.reshape(-1)[cell]
+         ) * osum.reshape(-1)[a * S + x]
     w *= r
     total = np.bincount(row, weights=w, minlength=A * S)
     bounds = np.searchsorted(row, np.arange(A * S + 1))
@@ -360,19 +368,27 @@ def _in_grid_order(a: np.ndarray, s: np.ndarray, x: np.ndarray, A: int, S: int) 
             and bool((x.reshape(A * S, S) == np.arange(S)).all()))
 
 
-def _grid(r: np.ndarray, T: np.ndarray, osum: np.ndarray
+def _grid(r: np.ndarray, T: np.ndarray | SparseTransitions, osum: np.ndarray
           ) -> tuple[np.ndarray, dict[tuple[int, int], tuple[float, tuple[np.ndarray, ...]]]]:
     """:func:`_rows_only` for records r[a, s, s'] covering every (a, s, s') in order: the
     same sums (sequential over s', as ``np.bincount``) over the arrays' shapes; over the
     non-zero T[a, s, s'] only when they are few and every r and Σ_z O is finite (a zero
     term changes at most the sign of a zero partial sum, and the sums start at +0.0)."""
     A, S, _ = r.shape
-    nz = np.flatnonzero(T)
-    if 2 * len(nz) < T.size and bool(np.isfinite(osum).all()) and bool(np.isfinite(r).all()):
-        w = T.reshape(-1)[nz] * osum.reshape(-1)[nz // (S * S) * S + nz % S]
+    if isinstance(T, SparseTransitions):  # its non-zero entries, in flat order
+        keep = T.data != 0.0
+        nz, tv = T.flat_indices()[keep], T.data[keep]
+        size = r.size
+    else:
+        nz = np.flatnonzero(T)
+        tv, size = T.reshape(-1)[nz], T.size
+    if 2 * len(nz) < size and bool(np.isfinite(osum).all()) and bool(np.isfinite(r).all()):
+        w = tv * osum.reshape(-1)[nz // (S * S) * S + nz % S]
         w *= r.reshape(-1)[nz]
         total = np.bincount(nz // S, weights=w, minlength=A * S).reshape(A, S)
     else:
+        if isinstance(T, SparseTransitions):
+            T = T.dense()
         w = T * osum[:, None, :]
         w *= r
         np.cumsum(w, axis=2, out=w)

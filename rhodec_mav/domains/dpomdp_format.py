@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from rhodec_mav import model as model_mod
 from rhodec_mav.model import (
     PROBABILITY_TOLERANCE,
     ModelError,
@@ -20,6 +21,7 @@ from rhodec_mav.model import (
     check_distribution,
     factor_observations,
 )
+from rhodec_mav.sparse import SparseTransitions
 
 HEADER_KEYS = ("agents", "discount", "values", "states", "start", "actions", "observations")
 _HEADER_ORDER = ", ".join(HEADER_KEYS)
@@ -73,6 +75,11 @@ class ParsedDPOMDP:
         ``values: cost`` and already reduced by expectation over s', z), ``b0[s]``.
     ``reward_outcome[(s, a)][s', z]`` keeps the file's R(s, a, s', z) (reward sign) for the
     pairs whose reward depended on the end-state or the joint observation.
+
+    The reader gives T in CSR when every ``T`` entry of a big file set one cell
+    (:mod:`.dpomdp_sparse_t`): ``T_sparse`` (rows a·|S| + s, explicit zeros kept) and
+    ``T=None``; ``parsed.T`` is then its dense form, built on first access (and kept), and
+    :meth:`to_model` never builds it for a model that stores T sparse.
     """
 
     source: str
@@ -84,7 +91,7 @@ class ParsedDPOMDP:
     observation_names: tuple[tuple[str, ...], ...]
     n_actions: tuple[int, ...]
     n_observations: tuple[int, ...]
-    T: np.ndarray
+    T: np.ndarray | None
     O: np.ndarray  # noqa: E741 - the paper's name
     R: np.ndarray
     b0: np.ndarray
@@ -96,6 +103,30 @@ class ParsedDPOMDP:
     start_line: int = field(default=0, repr=False)
     discount_line: int = field(default=0, repr=False)
     last_line: int = field(default=0, repr=False)
+    T_sparse: SparseTransitions | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.T is None:
+            if self.T_sparse is None:
+                raise ValueError("give the transitions: T[a, s, s'] or T_sparse")
+            del self.__dict__["T"]  # built on first access (__getattr__)
+
+    def __getattr__(self, name: str) -> Any:
+        """``T``: the dense form of ``T_sparse``, built on first access and kept."""
+        sp = self.__dict__.get("T_sparse")
+        if name == "T" and sp is not None:
+            T = sp.dense()
+            self.__dict__["T"] = T
+            return T
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    @property
+    def T_shape(self) -> tuple[int, ...]:  # noqa: N802 - tensor name
+        """The shape (|A|, |S|, |S|) of T (without building a dense T)."""
+        if self.T_sparse is not None:
+            return tuple(self.T_sparse.shape)
+        assert self.T is not None
+        return tuple(self.T.shape)
 
     @property
     def n_agents(self) -> int:
@@ -159,8 +190,14 @@ class ParsedDPOMDP:
                 raise DPOMDPError(
                     self.source, self.discount_line, f"discount must be in (0, 1], got {discount:g}"
                 )
-        if self.T_lines.shape == self.T.shape[:2]:
-            self._check_rows(self.T, "T", self.T_lines, "s")
+        from rhodec_mav.domains.dpomdp_sparse_t import model_transitions, transitions_valid
+
+        sp, transitions = self.T_sparse, None
+        if self.T_lines.shape == self.T_shape[:2]:
+            if sp is None or not transitions_valid(sp):  # (the dense check: its message)
+                self._check_rows(self.T, "T", self.T_lines, "s")
+            if sp is not None:  # a valid CSR T: the model's, or its dense form
+                transitions = model_transitions(sp, lambda: self.T, model_mod.SPARSE_T_MIN_ENTRIES)
         if self.O_lines.shape == self.O.shape[:2]:
             self._check_rows(self.O, "O", self.O_lines, "s'")
         try:
@@ -169,7 +206,7 @@ class ParsedDPOMDP:
             raise DPOMDPError(self.source, self.start_line or None, str(exc)) from None
         try:
             model = RhoDecPOMDP(
-                T=self.T,
+                **(transitions or {"T": self.T}),  # type: ignore[arg-type]
                 O=self.O,
                 R=self.R,
                 b0=self.b0,

@@ -37,6 +37,7 @@ from rhodec_mav.domains.dpomdp_format import (
     _OutOfRange,
 )
 from rhodec_mav.domains.dpomdp_scan import BulkEntries, significant_lines
+from rhodec_mav.domains.dpomdp_sparse_t import TransitionEntries, assign_entry
 
 
 class _Parser:
@@ -517,36 +518,12 @@ class _Parser:
     def assign(
         self, key: str, idx: list[tuple[int, ...]], value: float | np.ndarray, line: int
     ) -> None:
-        if key == "T":
-            self._assign3(self.T, self.T_lines, idx, value, line)
+        if key == "T":  # kept sparse while each T entry sets one cell (dpomdp_sparse_t)
+            self.T.assign(idx, value, line)
         elif key == "O":
-            self._assign3(self.O, self.O_lines, idx, value, line)
+            assign_entry(self.O, self.O_lines, idx, value, line)
         else:
             self.rewards.add_entry(idx, value, len(self.states), self.O.shape[2])
-
-    @staticmethod
-    def _assign3(
-        P: np.ndarray,
-        lines: np.ndarray,
-        idx: list[tuple[int, ...]],
-        value: float | np.ndarray,
-        line: int,
-    ) -> None:
-        if len(idx) == 1:  # matrix form: value is (S, S|Z)
-            P[list(idx[0])] = value
-            lines[list(idx[0])] = line
-            return
-        aa, ss = idx[0], idx[1]
-        if len(idx) == 3:
-            tt = idx[2]
-            if len(aa) == 1 and len(ss) == 1 and len(tt) == 1:
-                P[aa[0], ss[0], tt[0]] = value
-                lines[aa[0], ss[0]] = line
-                return
-            P[np.ix_(aa, ss, tt)] = value
-        else:  # row form
-            P[np.ix_(aa, ss)] = value
-        lines[np.ix_(aa, ss)] = line
 
     # -- fast path for single-line scalar entries ----------------------------------------
     def _scalar_field(self, kind: str, text: str) -> int:
@@ -559,7 +536,7 @@ class _Parser:
         except DPOMDPError:
             return GENERAL
         size = len(self.states) if kind == "s" else (
-            self.T.shape[0] if kind == "a" else self.O.shape[2]
+            self.O.shape[0] if kind == "a" else self.O.shape[2]
         )
         return got[0] if len(got) == 1 else (-1 if len(got) == size else GENERAL)
 
@@ -572,8 +549,11 @@ class _Parser:
             if key == "R":
                 self.rewards.add_block(ids[0], ids[1], ids[2], ids[3], v)
             else:
-                P, lines = (self.T, self.T_lines) if key == "T" else (self.O, self.O_lines)
-                assign_scalars(P, lines, ids, v, nos, getattr(self.scalars, "rows", {}).get(key))
+                rows = getattr(self.scalars, "rows", {}).get(key)
+                if key == "T":
+                    self.T.add(ids, v, nos, rows)
+                else:
+                    assign_scalars(self.O, self.O_lines, ids, v, nos, rows)
 
     # -- driver -------------------------------------------------------------------------
     def parse(self) -> ParsedDPOMDP:
@@ -612,9 +592,9 @@ class _Parser:
             raise self.err(no, f"the model needs |A|·|S|² + |A|·|S|·|Z| = {size} probabilities "
                            f"({A} joint actions, {S} states, {Z} joint observations), more "
                            f"than this reader accepts ({MAX_TENSOR_ENTRIES})")
-        self.T = np.zeros((A, S, S))
         self.O = np.zeros((A, S, Z))
         self.T_lines = np.zeros((A, S), dtype=np.int64)
+        self.T = TransitionEntries(A, S, self.T_lines)
         self.O_lines = np.zeros((A, S), dtype=np.int64)
         self.rewards = RewardRecords()
         self.body_start = self.pos
@@ -660,7 +640,8 @@ class _Parser:
                 self.scalars.check_block(b, self.pos - self.body_start)
 
         self.flush(len(self.lines))
-        R, detail = reduce_rewards(self.rewards, self.T, self.O)
+        T = self.T.result()  # dense, or CSR if every T entry set one cell
+        R, detail = reduce_rewards(self.rewards, T, self.O)
         sign = -1.0 if values == "cost" else 1.0
         if values == "cost":
             R = -R
@@ -682,7 +663,8 @@ class _Parser:
             observation_names=self.obs_names,
             n_actions=self.n_actions,
             n_observations=self.n_obs,
-            T=self.T,
+            T=T if isinstance(T, np.ndarray) else None,
+            T_sparse=None if isinstance(T, np.ndarray) else T,
             O=self.O,
             R=R,
             b0=b0,

@@ -1,0 +1,219 @@
+"""The transitions of a ``.dpomdp`` file as they are read: kept sparse while every ``T``
+entry sets one cell, dense (as before) from the first entry that sets more.
+
+MADP's big files (Mars, the sparse fire-fighting layout) give T[a, s, s'] as one scalar
+line ``T: a : s : s' : p`` per non-zero entry: a few entries per row of |S|. Filling a dense
+(|A|, |S|, |S|) array for them (19 MB for Mars: its page faults alone are a quarter of the
+read) and converting it back to CSR in the model is avoidable. :class:`TransitionEntries`
+keeps each one-cell assignment as its flat cell index
+
+    c = (a·|S| + s)·|S| + s'          (row-major T[a, s, s']: CSR row r = a·|S| + s)
+
+and value, in file order; ``T_lines[a, s]`` (the line that last set a row, for located
+errors) is updated at once, exactly as the dense assignment does. Any other ``T`` entry
+(a ``*`` or subset field, ``uniform`` / ``identity``, a row or a matrix), or more kept
+entries than :data:`MAX_SHARE` of the cells, *materialises* the dense T: the kept
+assignments are applied in file order (the last one of a cell wins) and reading goes on
+exactly as before. A model of fewer than :data:`MIN_ENTRIES` cells is dense from the start.
+
+At the end (:meth:`TransitionEntries.result`) the dense T, or the CSR
+:class:`~rhodec_mav.sparse.SparseTransitions` of the kept assignments: for each cell its
+last value (last wins, as the dense assignment), explicit zeros kept (so its dense form is
+the dense reader's T bit for bit, ``-0.0`` included), rows r = a·|S| + s in order, columns
+s' increasing within a row. :func:`transitions_valid` checks its rows without a dense T and
+:func:`model_transitions` gives what the model stores.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from rhodec_mav.domains.dpomdp_bulk import assign_scalars, last_wins
+from rhodec_mav.model import PROBABILITY_TOLERANCE
+from rhodec_mav.sparse import SparseTransitions, sparse_nbytes
+
+#: Models with fewer cells |A|·|S|² are read into a dense T from the start (the model keeps
+#: a dense T below ``rhodec_mav.model.SPARSE_T_MIN_ENTRIES`` = 2^15 anyway). Module
+#: constant: the tests set it to 0.
+MIN_ENTRIES = 1 << 15
+#: More kept one-cell assignments than this share of the cells: the dense T is cheaper.
+MAX_SHARE = 0.5
+#: A row whose stored entries sum to within ``PROBABILITY_TOLERANCE - SUM_MARGIN`` of 1
+#: passes the dense check too, whatever the order of the additions (their rounding
+#: differs by at most ~2·|S|·ε·Σ|p| ≤ 3e-11 for |S| ≤ 100 000); closer rows are checked on
+#: the dense T.
+SUM_MARGIN = 1e-9
+
+
+def assign_entry(
+    P: np.ndarray,  # noqa: N803 - tensor name
+    lines: np.ndarray,
+    idx: Sequence[Sequence[int]],
+    value: float | np.ndarray,
+    line: int,
+) -> None:
+    """One general ``T`` / ``O`` entry into the dense ``P[a, s, ·]``: ``idx`` the index
+    lists of its fields (one: a matrix for every listed a; two: a row; three: cells),
+    ``lines[a, s]`` = ``line`` for every row it touches."""
+    if len(idx) == 1:  # matrix form: value is (S, S|Z)
+        P[list(idx[0])] = value
+        lines[list(idx[0])] = line
+        return
+    aa, ss = idx[0], idx[1]
+    if len(idx) == 3:
+        tt = idx[2]
+        if len(aa) == 1 and len(ss) == 1 and len(tt) == 1:
+            P[aa[0], ss[0], tt[0]] = value
+            lines[aa[0], ss[0]] = line
+            return
+        P[np.ix_(aa, ss, tt)] = value
+    else:  # row form
+        P[np.ix_(aa, ss)] = value
+    lines[np.ix_(aa, ss)] = line
+
+
+class TransitionEntries:
+    """The ``T`` assignments of a file being read (module docstring).
+
+    Parameters
+    ----------
+    n_actions, n_states
+        |A| (joint) and |S|: T is T[a, s, s'] of shape (|A|, |S|, |S|).
+    lines
+        ``T_lines[a, s]`` (int64, (|A|, |S|)), updated in place by every assignment.
+    """
+
+    def __init__(self, n_actions: int, n_states: int, lines: np.ndarray) -> None:
+        self.shape = (n_actions, n_states, n_states)
+        self.lines = lines
+        self.size = n_actions * n_states * n_states
+        self.dense: np.ndarray | None = None if self.size >= MIN_ENTRIES else np.zeros(self.shape)
+        self._cells: list[np.ndarray] = []
+        self._values: list[np.ndarray] = []
+        self._kept = 0
+
+    def materialise(self) -> np.ndarray:
+        """The dense T[a, s, s'] with the kept assignments applied (last wins); reading
+        goes on into it."""
+        if self.dense is None:
+            self.dense = np.zeros(self.shape)
+            if self._cells:
+                cells, values = self._joined()
+                keep = last_wins(cells)
+                self.dense.reshape(-1)[cells[keep]] = values[keep]
+            self._cells, self._values = [], []
+        return self.dense
+
+    def add(self, ids: np.ndarray | tuple[np.ndarray, ...], values: np.ndarray,
+            line_nos: np.ndarray, rows: np.ndarray | None = None) -> None:
+        """Queued single-line entries (ids (a, s, s'); s' = -1 - j: the row-form entry of
+        ``rows[j]``), in file order, as :func:`.dpomdp_bulk.assign_scalars`."""
+        a, s, t = ids
+        if (self.dense is None and rows is not None and len(t) and int(t.min()) < 0) or (
+                self.dense is None and self._kept + len(t) > MAX_SHARE * self.size):
+            self.materialise()
+        if self.dense is not None:
+            assign_scalars(self.dense, self.lines, ids, values, line_nos, rows)
+            return
+        if not len(t):
+            return
+        _, S, _ = self.shape
+        row = np.asarray(a, dtype=np.int64) * S + s
+        self._cells.append(row * S + t)
+        self._values.append(np.asarray(values, dtype=float))
+        self._kept += len(t)
+        # as assign_scalars: in file order, the last line number of a row is its largest
+        np.maximum.at(self.lines.reshape(-1), row, line_nos)
+
+    def assign(self, idx: Sequence[Sequence[int]], value: float | np.ndarray, line: int
+               ) -> None:
+        """One general entry (:func:`assign_entry`): kept if it sets one cell, else the
+        dense T is materialised first."""
+        if self.dense is None and len(idx) == 3 and all(len(k) == 1 for k in idx) \
+                and np.ndim(value) == 0:
+            (a,), (s,), (t,) = idx
+            _, S, _ = self.shape
+            self._cells.append(np.array([(a * S + s) * S + t], dtype=np.int64))
+            self._values.append(np.array([value], dtype=float))
+            self._kept += 1
+            self.lines[a, s] = line
+            return
+        assign_entry(self.materialise(), self.lines, idx, value, line)
+
+    def _joined(self) -> tuple[np.ndarray, np.ndarray]:
+        if len(self._cells) == 1:
+            return self._cells[0], self._values[0]
+        return np.concatenate(self._cells), np.concatenate(self._values)
+
+    def result(self) -> np.ndarray | SparseTransitions:
+        """The dense T if materialised, else the CSR of the kept assignments (last wins,
+        explicit zeros kept; module docstring)."""
+        if self.dense is not None:
+            return self.dense
+        A, S, _ = self.shape
+        if self._cells:
+            cells, values = self._joined()
+        else:
+            cells, values = np.zeros(0, dtype=np.int64), np.zeros(0)
+        if len(cells) > 1 and not bool((cells[1:] > cells[:-1]).all()):
+            order = np.argsort(cells, kind="stable")  # ties in file order: the last wins
+            cells = cells[order]
+            last = np.append(cells[1:] != cells[:-1], True)
+            cells, values = cells[last], values[order[last]]
+        rows = cells // S
+        indptr = np.searchsorted(rows, np.arange(A * S + 1)).astype(np.int64)
+        out = SparseTransitions(self.shape, indptr, (cells - rows * S).astype(np.int32),
+                                np.array(values, dtype=float))
+        for arr in (out.indptr, out.indices, out.data):
+            arr.setflags(write=False)
+        out._cache["flat"] = cells  # (SparseTransitions.flat_indices)
+        return out
+
+
+def transitions_valid(sp: SparseTransitions) -> bool:
+    """Whether every row T[a, s, ·] of ``sp`` surely passes the dense check
+    (:func:`rhodec_mav.model.check_distribution`: no negative entry, |Σ − 1| ≤
+    ``PROBABILITY_TOLERANCE``), by its stored entries: finite, none negative and each row's
+    sum within ``SUM_MARGIN`` inside the tolerance. False means: check the dense T (the
+    message and the located line are its)."""
+    data = sp.data
+    if not bool(np.isfinite(data).all()) or bool((data < 0.0).any()):
+        return False
+    A, S, _ = sp.shape
+    sums = np.bincount(np.repeat(np.arange(A * S), np.diff(sp.indptr)), weights=data,
+                       minlength=A * S)
+    return bool((np.abs(sums - 1.0) <= PROBABILITY_TOLERANCE - SUM_MARGIN).all())
+
+
+def model_transitions(sp: SparseTransitions, dense: Callable[[], np.ndarray],
+                      min_entries: int) -> dict[str, object]:
+    """The transitions the model stores for a valid ``sp``, as keyword arguments of
+    :class:`~rhodec_mav.model.RhoDecPOMDP`: ``T_sparse`` (its non-zero entries, as
+    :meth:`SparseTransitions.from_dense` of the dense T) when the model would store the
+    dense T so (|A|·|S|² ≥ ``min_entries`` and the CSR takes fewer bytes), else ``T`` =
+    ``dense()``.
+
+    Parameters
+    ----------
+    sp
+        T[a, s, s'] in CSR over rows a·|S| + s (explicit zeros allowed).
+    dense
+        Gives the dense T (called only when it is the model's).
+    min_entries
+        ``rhodec_mav.model.SPARSE_T_MIN_ENTRIES``.
+    """
+    A, S, S2 = sp.shape
+    nz = sp.data != 0.0  # (as np.nonzero: -0.0 is a zero)
+    nnz = int(np.count_nonzero(nz))
+    if A * S * S2 < min_entries or sparse_nbytes(nnz, A * S) >= 8 * A * S * S2:
+        return {"T": dense(), "T_sparse": None}
+    if nnz < len(nz):
+        rows = np.repeat(np.arange(A * S), np.diff(sp.indptr))
+        counts = np.bincount(rows[nz], minlength=A * S)
+        indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        sp = SparseTransitions(sp.shape, indptr, sp.indices[nz], sp.data[nz])
+        for arr in (sp.indptr, sp.indices, sp.data):
+            arr.setflags(write=False)
+    return {"T": None, "T_sparse": sp}
