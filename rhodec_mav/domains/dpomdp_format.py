@@ -6,7 +6,7 @@ token patterns, size limits, :class:`DPOMDPError` and the parse result :class:`P
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +21,7 @@ from rhodec_mav.model import (
     check_distribution,
     factor_observations,
 )
-from rhodec_mav.sparse import SparseTransitions
+from rhodec_mav.sparse import SparseTransitions, sparse_nbytes
 
 HEADER_KEYS = ("agents", "discount", "values", "states", "start", "actions", "observations")
 _HEADER_ORDER = ", ".join(HEADER_KEYS)
@@ -30,6 +30,11 @@ _INDEX = re.compile(r"\d+\Z")
 _IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_-]*\Z")
 _KEY = re.compile(r"([A-Za-z]+)(?:[ \t]+([A-Za-z]+))?[ \t]*:")
 _MAX_LISTED_NAMES = 12
+#: A row whose stored entries sum to within ``PROBABILITY_TOLERANCE - SUM_MARGIN`` of 1
+#: passes the dense check too, whatever the order of the additions (their rounding
+#: differs by at most ~2·|S|·ε·Σ|p| ≤ 3e-11 for |S| ≤ 100 000); closer rows are checked on
+#: the dense T (:func:`transitions_valid`).
+SUM_MARGIN = 1e-9
 
 
 #: Largest number of agents, states, actions or observations a file may declare.
@@ -190,8 +195,6 @@ class ParsedDPOMDP:
                 raise DPOMDPError(
                     self.source, self.discount_line, f"discount must be in (0, 1], got {discount:g}"
                 )
-        from rhodec_mav.domains.dpomdp_sparse_t import model_transitions, transitions_valid
-
         sp, transitions = self.T_sparse, None
         if self.T_lines.shape == self.T_shape[:2]:
             if sp is None or not transitions_valid(sp):  # (the dense check: its message)
@@ -224,3 +227,50 @@ class ParsedDPOMDP:
             raise DPOMDPError(self.source, None, str(exc)) from exc
         # observations independent given (s', a), exactly to 1e-12: stored per agent
         return factor_observations(model) if factor else model
+
+
+def transitions_valid(sp: SparseTransitions) -> bool:
+    """Whether every row T[a, s, ·] of ``sp`` surely passes the dense check
+    (:func:`rhodec_mav.model.check_distribution`: no negative entry, |Σ − 1| ≤
+    ``PROBABILITY_TOLERANCE``), by its stored entries: finite, none negative and each row's
+    sum within ``SUM_MARGIN`` inside the tolerance. False means: check the dense T (the
+    message and the located line are its)."""
+    data = sp.data
+    if not bool(np.isfinite(data).all()) or bool((data < 0.0).any()):
+        return False
+    A, S, _ = sp.shape
+    sums = np.bincount(np.repeat(np.arange(A * S), np.diff(sp.indptr)), weights=data,
+                       minlength=A * S)
+    return bool((np.abs(sums - 1.0) <= PROBABILITY_TOLERANCE - SUM_MARGIN).all())
+
+
+def model_transitions(sp: SparseTransitions, dense: Callable[[], np.ndarray],
+                      min_entries: int) -> dict[str, object]:
+    """The transitions the model stores for a valid ``sp``, as keyword arguments of
+    :class:`~rhodec_mav.model.RhoDecPOMDP`: ``T_sparse`` (its non-zero entries, as
+    :meth:`SparseTransitions.from_dense` of the dense T) when the model would store the
+    dense T so (|A|·|S|² ≥ ``min_entries`` and the CSR takes fewer bytes), else ``T`` =
+    ``dense()``.
+
+    Parameters
+    ----------
+    sp
+        T[a, s, s'] in CSR over rows a·|S| + s (explicit zeros allowed).
+    dense
+        Gives the dense T (called only when it is the model's).
+    min_entries
+        ``rhodec_mav.model.SPARSE_T_MIN_ENTRIES``.
+    """
+    A, S, S2 = sp.shape
+    nz = sp.data != 0.0  # (as np.nonzero: -0.0 is a zero)
+    nnz = int(np.count_nonzero(nz))
+    if A * S * S2 < min_entries or sparse_nbytes(nnz, A * S) >= 8 * A * S * S2:
+        return {"T": dense(), "T_sparse": None}
+    if nnz < len(nz):
+        rows = np.repeat(np.arange(A * S), np.diff(sp.indptr))
+        counts = np.bincount(rows[nz], minlength=A * S)
+        indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        sp = SparseTransitions(sp.shape, indptr, sp.indices[nz], sp.data[nz])
+        for arr in (sp.indptr, sp.indices, sp.data):
+            arr.setflags(write=False)
+    return {"T": None, "T_sparse": sp}

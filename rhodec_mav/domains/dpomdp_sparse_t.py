@@ -20,19 +20,18 @@ At the end (:meth:`TransitionEntries.result`) the dense T, or the CSR
 :class:`~rhodec_mav.sparse.SparseTransitions` of the kept assignments: for each cell its
 last value (last wins, as the dense assignment), explicit zeros kept (so its dense form is
 the dense reader's T bit for bit, ``-0.0`` included), rows r = a·|S| + s in order, columns
-s' increasing within a row. :func:`transitions_valid` checks its rows without a dense T and
-:func:`model_transitions` gives what the model stores.
+s' increasing within a row. :func:`.dpomdp_format.transitions_valid` checks its rows
+without a dense T and :func:`.dpomdp_format.model_transitions` gives what the model stores.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
 from rhodec_mav.domains.dpomdp_bulk import assign_scalars, last_wins
-from rhodec_mav.model import PROBABILITY_TOLERANCE
-from rhodec_mav.sparse import SparseTransitions, sparse_nbytes
+from rhodec_mav.sparse import SparseTransitions
 
 #: Models with fewer cells |A|·|S|² are read into a dense T from the start (the model keeps
 #: a dense T below ``rhodec_mav.model.SPARSE_T_MIN_ENTRIES`` = 2^15 anyway). Module
@@ -40,11 +39,6 @@ from rhodec_mav.sparse import SparseTransitions, sparse_nbytes
 MIN_ENTRIES = 1 << 15
 #: More kept one-cell assignments than this share of the cells: the dense T is cheaper.
 MAX_SHARE = 0.5
-#: A row whose stored entries sum to within ``PROBABILITY_TOLERANCE - SUM_MARGIN`` of 1
-#: passes the dense check too, whatever the order of the additions (their rounding
-#: differs by at most ~2·|S|·ε·Σ|p| ≤ 3e-11 for |S| ≤ 100 000); closer rows are checked on
-#: the dense T.
-SUM_MARGIN = 1e-9
 
 
 def assign_entry(
@@ -170,50 +164,3 @@ class TransitionEntries:
             arr.setflags(write=False)
         out._cache["flat"] = cells  # (SparseTransitions.flat_indices)
         return out
-
-
-def transitions_valid(sp: SparseTransitions) -> bool:
-    """Whether every row T[a, s, ·] of ``sp`` surely passes the dense check
-    (:func:`rhodec_mav.model.check_distribution`: no negative entry, |Σ − 1| ≤
-    ``PROBABILITY_TOLERANCE``), by its stored entries: finite, none negative and each row's
-    sum within ``SUM_MARGIN`` inside the tolerance. False means: check the dense T (the
-    message and the located line are its)."""
-    data = sp.data
-    if not bool(np.isfinite(data).all()) or bool((data < 0.0).any()):
-        return False
-    A, S, _ = sp.shape
-    sums = np.bincount(np.repeat(np.arange(A * S), np.diff(sp.indptr)), weights=data,
-                       minlength=A * S)
-    return bool((np.abs(sums - 1.0) <= PROBABILITY_TOLERANCE - SUM_MARGIN).all())
-
-
-def model_transitions(sp: SparseTransitions, dense: Callable[[], np.ndarray],
-                      min_entries: int) -> dict[str, object]:
-    """The transitions the model stores for a valid ``sp``, as keyword arguments of
-    :class:`~rhodec_mav.model.RhoDecPOMDP`: ``T_sparse`` (its non-zero entries, as
-    :meth:`SparseTransitions.from_dense` of the dense T) when the model would store the
-    dense T so (|A|·|S|² ≥ ``min_entries`` and the CSR takes fewer bytes), else ``T`` =
-    ``dense()``.
-
-    Parameters
-    ----------
-    sp
-        T[a, s, s'] in CSR over rows a·|S| + s (explicit zeros allowed).
-    dense
-        Gives the dense T (called only when it is the model's).
-    min_entries
-        ``rhodec_mav.model.SPARSE_T_MIN_ENTRIES``.
-    """
-    A, S, S2 = sp.shape
-    nz = sp.data != 0.0  # (as np.nonzero: -0.0 is a zero)
-    nnz = int(np.count_nonzero(nz))
-    if A * S * S2 < min_entries or sparse_nbytes(nnz, A * S) >= 8 * A * S * S2:
-        return {"T": dense(), "T_sparse": None}
-    if nnz < len(nz):
-        rows = np.repeat(np.arange(A * S), np.diff(sp.indptr))
-        counts = np.bincount(rows[nz], minlength=A * S)
-        indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-        sp = SparseTransitions(sp.shape, indptr, sp.indices[nz], sp.data[nz])
-        for arr in (sp.indptr, sp.indices, sp.data):
-            arr.setflags(write=False)
-    return {"T": None, "T_sparse": sp}
