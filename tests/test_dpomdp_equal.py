@@ -20,7 +20,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
 from dpomdp_baseline import parse_dpomdp_baseline  # noqa: E402
 
-from rhodec_mav.domains import dpomdp_fastscan, dpomdp_kernels, dpomdp_scan  # noqa: E402
+from rhodec_mav import model as model_module  # noqa: E402
+from rhodec_mav.domains import (  # noqa: E402
+    dpomdp_fastscan,
+    dpomdp_kernels,
+    dpomdp_scan,
+    dpomdp_sparse_t,
+)
 from rhodec_mav.domains.dpomdp import DPOMDPError, dumps_dpomdp, parse_dpomdp  # noqa: E402
 from rhodec_mav.domains.dpomdp_fastscan import TemplateScan, open_scan  # noqa: E402
 from rhodec_mav.domains.dpomdp_scan import TextScan, factorize  # noqa: E402
@@ -151,11 +157,31 @@ def outcome(fn, text: str, strict: bool):  # noqa: ANN001, ANN201
         return str(exc)
 
 
-def assert_same(new, old) -> None:  # noqa: ANN001
+def model_outcome(parsed):  # noqa: ANN001, ANN201
+    """(T dense, O, R, whether T is stored sparse) of ``parsed.to_model()``, or its error."""
+    try:
+        m = parsed.to_model(factor=False)
+    except DPOMDPError as exc:
+        return str(exc)
+    return (m.T.tobytes(), m.O.tobytes(), m.R, m.T_sparse is not None,
+            None if m.T_sparse is None else (m.T_sparse.indptr.tobytes(),
+                                             m.T_sparse.indices.tobytes()))
+
+
+def assert_same(new, old, model: bool = False) -> None:  # noqa: ANN001
+    """The same parse (or error) and, with ``model``, the same model (or error)."""
     assert type(new) is type(old), (new, old)
     if isinstance(new, str):
         assert new == old
         return
+    if model:
+        got, want = model_outcome(new), model_outcome(old)
+        assert type(got) is type(want), (got, want)
+        if isinstance(got, str):
+            assert got == want
+        else:
+            assert got[:2] == want[:2] and got[3:] == want[3:]
+            np.testing.assert_allclose(got[2], want[2], rtol=1e-12, atol=1e-12)
     for name in ("T", "O", "b0", "T_lines", "O_lines"):
         assert getattr(new, name).tobytes() == getattr(old, name).tobytes(), name
     np.testing.assert_allclose(new.R, old.R, rtol=1e-12, atol=1e-12)
@@ -184,7 +210,12 @@ def test_random_files_read_like_the_old_reader(seed: int, monkeypatch: pytest.Mo
         monkeypatch.setattr(dpomdp_fastscan, "JOINT_MAX", 0)
     if (seed // 2) % 2:  # lines of numbers by the numpy path, not the compiled helper
         monkeypatch.setattr(dpomdp_kernels, "KERNELS", None)
-    assert_same(outcome(parse_dpomdp, text, strict), outcome(parse_dpomdp_baseline, text, strict))
+    if seed % 3 != 2:  # T kept sparse while every T entry sets one cell (dpomdp_sparse_t)
+        monkeypatch.setattr(dpomdp_sparse_t, "MIN_ENTRIES", 0)
+    if seed % 6 < 3:  # and the model stores it sparse when smaller
+        monkeypatch.setattr(model_module, "SPARSE_T_MIN_ENTRIES", 0)
+    assert_same(outcome(parse_dpomdp, text, strict), outcome(parse_dpomdp_baseline, text, strict),
+                model=True)
 
 
 def _madp_layout(seed: int, form: str) -> str:
@@ -226,8 +257,14 @@ def test_madp_layout_files_read_like_the_old_reader(seed: int,
         monkeypatch.setattr(dpomdp_fastscan, "JOINT_MAX", 0)
     if seed % 4 < 2:  # lines of numbers by the numpy path, not the compiled helper
         monkeypatch.setattr(dpomdp_kernels, "KERNELS", None)
+    monkeypatch.setattr(dpomdp_sparse_t, "MIN_ENTRIES", 0 if seed % 4 else 1 << 15)
+    monkeypatch.setattr(dpomdp_sparse_t, "MAX_SHARE", 1.0)  # (these T are dense-ish)
+    monkeypatch.setattr(model_module, "SPARSE_T_MIN_ENTRIES", 0 if seed % 8 < 4 else 1 << 15)
     assert isinstance(open_scan(text), TemplateScan)
-    assert_same(outcome(parse_dpomdp, text, True), outcome(parse_dpomdp_baseline, text, True))
+    new = outcome(parse_dpomdp, text, True)
+    assert_same(new, outcome(parse_dpomdp_baseline, text, True), model=True)
+    if seed % 4 and not isinstance(new, str):  # (the sparse layout: T read as CSR)
+        assert (new.T_sparse is not None) == (seed % 2 == 1)
 
 
 def test_the_generator_reaches_both_paths() -> None:
