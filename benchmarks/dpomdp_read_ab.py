@@ -6,11 +6,14 @@ turn, round after round, so both see the same machine load. Per file: the CPU ti
 over ``--repeat`` rounds) of :func:`parse_dpomdp` and of ``parsed.to_model()``, and the
 frozen pre-#18 parser (benchmarks/dpomdp_baseline.py, in this checkout's worker, min of 3
 runs, stopped after one run past ``--baseline-limit`` s) for the speed-up of each against
-it. Files: MADP's ``Mars.dpomdp`` (``$RHODEC_EXTRA_PROBLEMS``, default ``../extra_problems``),
-the 256-state stand-in and ``fireFighting_2_3_3_pos`` in MADP's sparse layout (both built
-as in benchmarks/dpomdp_read.py).
+it. With ``--fresh`` each round's parse is the first big one of a new worker (warmed up
+on a small file only), as in ``rhodec-gcs solve FILE``: the first touch of the pages of a
+big fresh array is then paid (a long-lived process reuses freed memory). Files: MADP's
+``Mars.dpomdp`` (``$RHODEC_EXTRA_PROBLEMS``, default ``../extra_problems``), the 256-state
+stand-in and ``fireFighting_2_3_3_pos`` in MADP's sparse layout (both built as in
+benchmarks/dpomdp_read.py).
 
-    python benchmarks/dpomdp_read_ab.py --other ../main [--repeat 7]
+    python benchmarks/dpomdp_read_ab.py --other ../main [--repeat 7] [--fresh]
 """
 
 from __future__ import annotations
@@ -29,7 +32,10 @@ import sys, time
 sys.path.insert(0, sys.argv[1])
 sys.path.insert(0, sys.argv[1] + "/benchmarks")
 from rhodec_mav.domains.dpomdp import parse_dpomdp
+from rhodec_mav.domains.benchmarks import benchmark_model
+from rhodec_mav.domains.dpomdp import dumps_dpomdp
 texts = [open(p).read() for p in sys.argv[2:]]
+parse_dpomdp(dumps_dpomdp(benchmark_model("dectiger"))).to_model()  # (warm-up: small)
 for line in sys.stdin:
     cmd, i = line.split()
     text = texts[int(i)]
@@ -76,6 +82,7 @@ def main() -> int:
     ap.add_argument("--other", type=Path, required=True, help="the other checkout")
     ap.add_argument("--repeat", type=int, default=7)
     ap.add_argument("--baseline-limit", type=float, default=120.0)
+    ap.add_argument("--fresh", action="store_true", help="a new worker for every round")
     args = ap.parse_args()
     files = texts()
     with tempfile.TemporaryDirectory() as tmp:
@@ -84,11 +91,19 @@ def main() -> int:
             paths.append(os.path.join(tmp, f"{k}.dpomdp"))
             Path(paths[-1]).write_text(text)
         env = dict(os.environ, PYTHONPATH="")
-        workers = {
-            name: subprocess.Popen([sys.executable, "-c", WORKER, str(root), *paths],
-                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                                   env=env, cwd=tmp)
-            for name, root in (("other", args.other.resolve()), ("this", REPO))}
+        roots = {"other": args.other.resolve(), "this": REPO}
+
+        def start(name: str) -> subprocess.Popen:
+            return subprocess.Popen([sys.executable, "-c", WORKER, str(roots[name]), *paths],
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                                    env=env, cwd=tmp)
+
+        def stop(w: subprocess.Popen) -> None:
+            assert w.stdin is not None
+            w.stdin.close()
+            w.wait(timeout=60)
+
+        workers = {name: start(name) for name in roots}
 
         def ask(name: str, cmd: str, i: int) -> tuple[float, float]:
             w = workers[name]
@@ -98,7 +113,8 @@ def main() -> int:
             a, b = w.stdout.readline().split()
             return float(a), float(b)
 
-        print(f"other = {args.other}; CPU s, min of {args.repeat} interleaved rounds")
+        fresh = " (each the first big parse of a fresh process)" if args.fresh else ""
+        print(f"other = {args.other}; CPU s, min of {args.repeat} interleaved rounds{fresh}")
         print("| file | baseline parse s | other parse s | this parse s | other × | this × "
               "| other to_model s | this to_model s |")
         print("|---|---|---|---|---|---|---|---|")
@@ -112,14 +128,15 @@ def main() -> int:
             for _ in range(args.repeat):
                 for name in ("other", "this"):
                     got = ask(name, "run", i)
+                    if args.fresh:
+                        stop(workers[name])
+                        workers[name] = start(name)
                     best[name] = [min(x, y) for x, y in zip(best[name], got, strict=True)]
             o, t = best["other"], best["this"]
             print(f"| {label} | {base:.3f} | {o[0]:.4f} | {t[0]:.4f} | {base / o[0]:.1f}× | "
                   f"{base / t[0]:.1f}× | {o[1]:.4f} | {t[1]:.4f} |", flush=True)
         for w in workers.values():
-            assert w.stdin is not None
-            w.stdin.close()
-            w.wait(timeout=60)
+            stop(w)
     return 0
 
 
