@@ -2,18 +2,21 @@
 
 "before" is the frozen pre-#18 parser (benchmarks/dpomdp_baseline.py), "after" the package's
 :func:`rhodec_mav.domains.dpomdp.parse_dpomdp`; both parse the same text (file already in
-memory; min of N runs, CPU time of this process). Files: the shared problems
-(``../shared/problems/*.dpomdp`` beside the repo; else the built-in benchmarks written with
-``write_dpomdp``), MADP's own ``Mars.dpomdp`` and ``Grid3x3corners.dpomdp`` when
-``$RHODEC_EXTRA_PROBLEMS`` (default ``../extra_problems``, as benchmarks/solve.py) holds
-them, and fire-fighting files built by :mod:`rhodec_mav.domains.fire_fighting`,
-in the explicit matrix layout of ``write_dpomdp``, in a row layout (each matrix as
-|S| ``T: a : s :`` / ``O: a : s' :`` entries, each followed by its row) and in MADP's own
-sparse layout (one line
-per non-zero T / O entry and one ``R: a : s : s' : * : r`` line per (a, s, s'), which is what
-MADP's 432-state ``fireFighting_2_3_3`` file with positions looks like). Each row also checks
-that both parsers give the same T, O, b0 and R (R to 1e-12: the new reader sums the
-expectation in another order).
+memory; min of N runs, CPU time of this process). The new reader returns T in CSR
+(``parsed.T_sparse``, :mod:`rhodec_mav.domains.dpomdp_sparse_t`) when every T entry of a big
+file is a scalar ``T: a : s : s' : p`` (column "T": csr / dense); ``same`` then compares its
+dense form, built on first access of ``parsed.T`` after the timed runs, bit for bit. Files:
+the shared problems (``../shared/problems/*.dpomdp`` beside the repo; else the built-in
+benchmarks written with ``write_dpomdp``), MADP's own ``Mars.dpomdp`` and
+``Grid3x3corners.dpomdp`` when ``$RHODEC_EXTRA_PROBLEMS`` (default ``../extra_problems``, as
+benchmarks/solve.py) holds them, and fire-fighting files built by
+:mod:`rhodec_mav.domains.fire_fighting`, in the explicit matrix layout of ``write_dpomdp``,
+in a row layout (each matrix as |S| ``T: a : s :`` / ``O: a : s' :`` entries, each followed
+by its row) and in MADP's own sparse layout (one line per non-zero T / O entry and one
+``R: a : s : s' : * : r`` line per (a, s, s'), which is what MADP's 432-state
+``fireFighting_2_3_3`` file with positions looks like). Each row also checks that both
+parsers give the same T, O, b0 and R (R to 1e-12: the new reader sums the expectation in
+another order).
 
     python benchmarks/dpomdp_read.py [--repeat 3] [--quick] [--baseline-limit 120]
 
@@ -168,8 +171,8 @@ def main() -> int:
     kernels = dpomdp_kernels.KERNELS
     print(f"compiled kernels: {'built' if kernels is not None else 'not built'}")
     print("| file | |S| | |A| | lines | MB | before s | after s | speed-up | numpy path s | "
-          "speed-up | same |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "speed-up | T | same |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory():
         for label, text in sources(args.quick):
             new_t, _, new = cpu_time(
@@ -186,10 +189,11 @@ def main() -> int:
             finally:
                 dpomdp_kernels.KERNELS = kernels
             mark = "" if runs == args.repeat else f" ({runs}×)"
+            form = "dense" if new.T_sparse is None else "csr"  # (same() densifies it)
             print(
-                f"| {label} | {new.n_states} | {new.T.shape[0]} | {text.count(chr(10)):,} | "
+                f"| {label} | {new.n_states} | {new.T_shape[0]} | {text.count(chr(10)):,} | "
                 f"{len(text) / 1e6:.1f} | {old_t:.3f} | {new_t:.3f} | {old_t / new_t:.1f}× | "
-                f"{np_t:.3f} | {old_t / np_t:.1f}× | "
+                f"{np_t:.3f} | {old_t / np_t:.1f}× | {form} | "
                 f"{'yes' if same(old, new) and same(old, plain) else 'NO'}{mark} |"
                 .replace(",", " "),
                 flush=True,
