@@ -94,8 +94,10 @@ def parse_dpomdp(
     are read as UTF-8 (so is an ``mmap`` of them, :func:`read_dpomdp_text`).
 
     Tensors are ``T[a, s, s']``, ``O[a, s', z]``, ``R[s, a]``, ``b0[s]`` with joint indices
-    last agent fastest. ``source`` prefixes error messages. With ``strict=False`` entries
-    whose numeric index is out of range are skipped and listed in ``warnings``.
+    last agent fastest; a big file whose every T entry is a scalar ``T: a : s : s' : p``
+    gives T in CSR (``T_sparse``; ``parsed.T`` densifies it on first access,
+    :mod:`.dpomdp_sparse_t`). ``source`` prefixes error messages. With ``strict=False``
+    entries whose numeric index is out of range are skipped and listed in ``warnings``.
     Raises :class:`DPOMDPError`.
     """
     parser = _Parser(text, source, strict)
