@@ -6,7 +6,9 @@ Rows: ``python -c pass``, ``python -c 'import numpy'``, the same with
 ``rhodec-gcs --help``, ``rhodec-gcs solve --help``, ``rhodec-gcs solve dectiger --horizon
 2`` (the whole process: start-up, model, search, output) and, when the shared problems are
 beside the repository, ``benchmarks/solve.py``'s whole-process command for dectiger h5 (the
-``.dpomdp`` file read, ``--json``: its ``process s`` column, MADP's 0.20 s in issue #18),
+``.dpomdp`` file read, ``--json``: its ``process s`` column, MADP's 0.20 s in issue #18)
+and ``solve Mars.dpomdp --horizon 2`` when ``$RHODEC_EXTRA_PROBLEMS`` (default
+``../extra_problems``) holds MADP's file,
 each run as ``python -m rhodec_mav.cli.main`` with this interpreter: wall time and CPU time
 (user + system of the child, which load on the machine disturbs less), each also above
 ``import numpy`` (issue #18's target: within 50 ms for ``solve``). ``--compare PATH`` adds a
@@ -54,6 +56,13 @@ if DECTIGER.is_file():
     ROWS.append(("solve dectiger.dpomdp --horizon 5 --json", [
         *CLI, "solve", str(DECTIGER), "--horizon", "5", "--json", "--discount", "1.0",
         "--heuristic", "auto"], {}))
+#: MADP's 256-state Mars file (not in the repository), as benchmarks/dpomdp_read.py: the
+#: whole process of a big sparse ``.dpomdp`` read and solved.
+MARS = Path(os.environ.get("RHODEC_EXTRA_PROBLEMS", str(REPO.parent / "extra_problems"))
+            ) / "Mars.dpomdp"
+if MARS.is_file():
+    ROWS.append(("solve Mars.dpomdp --horizon 2", [*CLI, "solve", str(MARS), "--horizon", "2"],
+                 {}))
 #: Set by the user, these would change what the rows measure (the BLAS pool's size).
 POOL_VARIABLES = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
 
