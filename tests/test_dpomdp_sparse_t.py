@@ -30,8 +30,9 @@ def scalar_file(rng: np.random.Generator, *, n_states: int = S, duplicates: int 
     states by name or index, joint actions by names or index), ``duplicates`` entries
     written twice (first a wrong value, the right one later: last wins), a few explicit
     zeros and a ``-0.0``; ``reward`` ``plain`` (``R: a : s : * : * : r``), ``next`` (one
-    ``R: a : s : s' : * : r`` per (a, s, s'), MADP's layout) or ``cells`` (``R: a : s : s' :
-    z : r`` here and there: the general reduction); no entry for the row ``skip`` (a, s)."""
+    ``R: a : s : s' : * : r`` per (a, s, s'), MADP's layout), ``some`` (those of every other
+    s' only) or ``cells`` (``R: a : s : s' : z : r`` here and there: the general
+    reduction); no entry for the row ``skip`` (a, s)."""
     names = [f"x{k}" for k in range(n_states)]
     acts = [[f"a{i}{k}" for k in range(n)] for i, n in enumerate(A_SIZES)]
     joint = [f"{x} {y}" for x in acts[0] for y in acts[1]]
@@ -61,9 +62,10 @@ def scalar_file(rng: np.random.Generator, *, n_states: int = S, duplicates: int 
         entries.insert(int(rng.integers(0, k + 1)), f"{head}: 0.75")  # overwritten later
     lines += entries
     lines += ["O: * : * : * : 0.25"]
-    if reward == "next":
+    if reward in ("next", "some"):  # every s' / every other s': _grid / _rows_only
         lines += [f"R: {ja} : {names[s]} : {names[t]} : * : {rng.integers(-3, 3) / 2}"
-                  for ja in joint for s in range(n_states) for t in range(n_states)]
+                  for ja in joint for s in range(n_states)
+                  for t in range(0, n_states, 1 if reward == "next" else 2)]
     else:
         lines += [f"R: {ja} : {names[s]} : * : * : {rng.integers(-9, 9) / 4}"
                   for ja in joint for s in range(n_states)]
@@ -91,13 +93,14 @@ def small_sparse(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(model_module, "SPARSE_T_MIN_ENTRIES", 0)
 
 
-@pytest.mark.parametrize("reward", ["plain", "next", "cells"])
+@pytest.mark.parametrize("reward", ["plain", "next", "some", "cells"])
 def test_all_scalar_T_read_sparse_last_wins(reward: str, monkeypatch: pytest.MonkeyPatch
                                             ) -> None:
     rng = np.random.default_rng(len(reward))
-    if reward == "next":
+    few = reward in ("next", "some")  # (fewer R lines)
+    if few:
         small_sparse(monkeypatch)
-    text = scalar_file(rng, reward=reward, n_states=32 if reward == "next" else S)
+    text = scalar_file(rng, reward=reward, n_states=32 if few else S)
     check(text, sparse=True)
     new = parse_dpomdp(text)
     sp = new.T_sparse
