@@ -6,13 +6,14 @@ token patterns, size limits, :class:`DPOMDPError` and the parse result :class:`P
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from rhodec_mav import model as model_mod
 from rhodec_mav.model import (
     PROBABILITY_TOLERANCE,
     ModelError,
@@ -20,6 +21,7 @@ from rhodec_mav.model import (
     check_distribution,
     factor_observations,
 )
+from rhodec_mav.sparse import SparseTransitions, sparse_nbytes
 
 HEADER_KEYS = ("agents", "discount", "values", "states", "start", "actions", "observations")
 _HEADER_ORDER = ", ".join(HEADER_KEYS)
@@ -28,6 +30,11 @@ _INDEX = re.compile(r"\d+\Z")
 _IDENT = re.compile(r"[A-Za-z][A-Za-z0-9_-]*\Z")
 _KEY = re.compile(r"([A-Za-z]+)(?:[ \t]+([A-Za-z]+))?[ \t]*:")
 _MAX_LISTED_NAMES = 12
+#: A row whose stored entries sum to within ``PROBABILITY_TOLERANCE - SUM_MARGIN`` of 1
+#: passes the dense check too, whatever the order of the additions (their rounding
+#: differs by at most ~2·|S|·ε·Σ|p| ≤ 3e-11 for |S| ≤ 100 000); closer rows are checked on
+#: the dense T (:func:`transitions_valid`).
+SUM_MARGIN = 1e-9
 
 
 #: Largest number of agents, states, actions or observations a file may declare.
@@ -73,6 +80,11 @@ class ParsedDPOMDP:
         ``values: cost`` and already reduced by expectation over s', z), ``b0[s]``.
     ``reward_outcome[(s, a)][s', z]`` keeps the file's R(s, a, s', z) (reward sign) for the
     pairs whose reward depended on the end-state or the joint observation.
+
+    The reader gives T in CSR when every ``T`` entry of a big file set one cell
+    (:mod:`.dpomdp_sparse_t`): ``T_sparse`` (rows a·|S| + s, explicit zeros kept) and
+    ``T=None``; ``parsed.T`` is then its dense form, built on first access (and kept), and
+    :meth:`to_model` never builds it for a model that stores T sparse.
     """
 
     source: str
@@ -84,7 +96,7 @@ class ParsedDPOMDP:
     observation_names: tuple[tuple[str, ...], ...]
     n_actions: tuple[int, ...]
     n_observations: tuple[int, ...]
-    T: np.ndarray
+    T: np.ndarray | None
     O: np.ndarray  # noqa: E741 - the paper's name
     R: np.ndarray
     b0: np.ndarray
@@ -96,6 +108,30 @@ class ParsedDPOMDP:
     start_line: int = field(default=0, repr=False)
     discount_line: int = field(default=0, repr=False)
     last_line: int = field(default=0, repr=False)
+    T_sparse: SparseTransitions | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.T is None:
+            if self.T_sparse is None:
+                raise ValueError("give the transitions: T[a, s, s'] or T_sparse")
+            del self.__dict__["T"]  # built on first access (__getattr__)
+
+    def __getattr__(self, name: str) -> Any:
+        """``T``: the dense form of ``T_sparse``, built on first access and kept."""
+        sp = self.__dict__.get("T_sparse")
+        if name == "T" and sp is not None:
+            T = sp.dense()
+            self.__dict__["T"] = T
+            return T
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
+    @property
+    def T_shape(self) -> tuple[int, ...]:  # noqa: N802 - tensor name
+        """The shape (|A|, |S|, |S|) of T (without building a dense T)."""
+        if self.T_sparse is not None:
+            return tuple(self.T_sparse.shape)
+        assert self.T is not None
+        return tuple(self.T.shape)
 
     @property
     def n_agents(self) -> int:
@@ -159,8 +195,12 @@ class ParsedDPOMDP:
                 raise DPOMDPError(
                     self.source, self.discount_line, f"discount must be in (0, 1], got {discount:g}"
                 )
-        if self.T_lines.shape == self.T.shape[:2]:
-            self._check_rows(self.T, "T", self.T_lines, "s")
+        sp, transitions = self.T_sparse, None
+        if self.T_lines.shape == self.T_shape[:2]:
+            if sp is None or not transitions_valid(sp):  # (the dense check: its message)
+                self._check_rows(self.T, "T", self.T_lines, "s")
+            if sp is not None:  # a valid CSR T: the model's, or its dense form
+                transitions = model_transitions(sp, lambda: self.T, model_mod.SPARSE_T_MIN_ENTRIES)
         if self.O_lines.shape == self.O.shape[:2]:
             self._check_rows(self.O, "O", self.O_lines, "s'")
         try:
@@ -169,7 +209,7 @@ class ParsedDPOMDP:
             raise DPOMDPError(self.source, self.start_line or None, str(exc)) from None
         try:
             model = RhoDecPOMDP(
-                T=self.T,
+                **(transitions or {"T": self.T}),  # type: ignore[arg-type]
                 O=self.O,
                 R=self.R,
                 b0=self.b0,
@@ -187,3 +227,50 @@ class ParsedDPOMDP:
             raise DPOMDPError(self.source, None, str(exc)) from exc
         # observations independent given (s', a), exactly to 1e-12: stored per agent
         return factor_observations(model) if factor else model
+
+
+def transitions_valid(sp: SparseTransitions) -> bool:
+    """Whether every row T[a, s, ·] of ``sp`` surely passes the dense check
+    (:func:`rhodec_mav.model.check_distribution`: no negative entry, |Σ − 1| ≤
+    ``PROBABILITY_TOLERANCE``), by its stored entries: finite, none negative and each row's
+    sum within ``SUM_MARGIN`` inside the tolerance. False means: check the dense T (the
+    message and the located line are its)."""
+    data = sp.data
+    if not bool(np.isfinite(data).all()) or bool((data < 0.0).any()):
+        return False
+    A, S, _ = sp.shape
+    sums = np.bincount(np.repeat(np.arange(A * S), np.diff(sp.indptr)), weights=data,
+                       minlength=A * S)
+    return bool((np.abs(sums - 1.0) <= PROBABILITY_TOLERANCE - SUM_MARGIN).all())
+
+
+def model_transitions(sp: SparseTransitions, dense: Callable[[], np.ndarray],
+                      min_entries: int) -> dict[str, object]:
+    """The transitions the model stores for a valid ``sp``, as keyword arguments of
+    :class:`~rhodec_mav.model.RhoDecPOMDP`: ``T_sparse`` (its non-zero entries, as
+    :meth:`SparseTransitions.from_dense` of the dense T) when the model would store the
+    dense T so (|A|·|S|² ≥ ``min_entries`` and the CSR takes fewer bytes), else ``T`` =
+    ``dense()``.
+
+    Parameters
+    ----------
+    sp
+        T[a, s, s'] in CSR over rows a·|S| + s (explicit zeros allowed).
+    dense
+        Gives the dense T (called only when it is the model's).
+    min_entries
+        ``rhodec_mav.model.SPARSE_T_MIN_ENTRIES``.
+    """
+    A, S, S2 = sp.shape
+    nz = sp.data != 0.0  # (as np.nonzero: -0.0 is a zero)
+    nnz = int(np.count_nonzero(nz))
+    if A * S * S2 < min_entries or sparse_nbytes(nnz, A * S) >= 8 * A * S * S2:
+        return {"T": dense(), "T_sparse": None}
+    if nnz < len(nz):
+        rows = np.repeat(np.arange(A * S), np.diff(sp.indptr))
+        counts = np.bincount(rows[nz], minlength=A * S)
+        indptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        sp = SparseTransitions(sp.shape, indptr, sp.indices[nz], sp.data[nz])
+        for arr in (sp.indptr, sp.indices, sp.data):
+            arr.setflags(write=False)
+    return {"T": None, "T_sparse": sp}
