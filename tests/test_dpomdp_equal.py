@@ -29,6 +29,7 @@ from rhodec_mav.domains import (  # noqa: E402
 )
 from rhodec_mav.domains.dpomdp import DPOMDPError, dumps_dpomdp, parse_dpomdp  # noqa: E402
 from rhodec_mav.domains.dpomdp_fastscan import TemplateScan, open_scan  # noqa: E402
+from rhodec_mav.domains.dpomdp_numbers import CompiledNumberLines, NumberLines  # noqa: E402
 from rhodec_mav.domains.dpomdp_scan import TextScan, factorize  # noqa: E402
 from rhodec_mav.domains.fire_fighting import fire_fighting, reward_by_next_state  # noqa: E402
 
@@ -442,8 +443,9 @@ def _repeated_rows_file(layout: str) -> str:
     return row_layout(text, len(model.T[0])) if layout == "rows" else text
 
 
+@pytest.mark.parametrize("kernels", [False, True])
 @pytest.mark.parametrize("layout", ["matrix", "rows"])
-def test_repeated_rows_read_once_like_the_old_reader(layout: str,
+def test_repeated_rows_read_once_like_the_old_reader(layout: str, kernels: bool,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     """Lines of numbers converted once per distinct text (dpomdp_lines.DistinctLines): the
     same model as the old reader; corrupted copies of a repeated row (one number short, a
@@ -452,10 +454,16 @@ def test_repeated_rows_read_once_like_the_old_reader(layout: str,
 
     monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
     monkeypatch.setattr(dpomdp_fastscan, "NUMBER_BYTES", 0)
-    monkeypatch.setattr(dpomdp_kernels, "KERNELS", None)  # (the compiled helper: all rows)
+    if kernels:  # the distinct texts converted by the kernels (rows of any length)
+        if dpomdp_kernels.KERNELS is None:
+            pytest.skip("the compiled kernels were not built (no C compiler at install)")
+        monkeypatch.setattr(dpomdp_fastscan, "LONG_ROWS", 0)
+    else:
+        monkeypatch.setattr(dpomdp_kernels, "KERNELS", None)
     text = _repeated_rows_file(layout)
     fast = open_scan(text)
     assert isinstance(fast, TemplateScan) and isinstance(fast._numbers, DistinctLines)
+    assert isinstance(fast._numbers.inner, CompiledNumberLines if kernels else NumberLines)
     assert fast._numbers.ok and len(set(fast._numbers.code.tolist())) < 400
     assert_same(parse_dpomdp(text), parse_dpomdp_baseline(text))
     lines = text.split("\n")

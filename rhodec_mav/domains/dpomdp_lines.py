@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from rhodec_mav.domains.dpomdp_numbers import NumberLines
+from rhodec_mav.domains import dpomdp_kernels
+from rhodec_mav.domains.dpomdp_numbers import CompiledNumberLines, NumberLines
 
 #: Lines sampled to decide whether the lines repeat (:func:`repeats`).
 SAMPLE = 64
@@ -48,8 +49,12 @@ class DistinctLines:
         joined = b"\n".join(index) + b"\n"
         lens = np.fromiter(map(len, index), dtype=np.int64, count=len(index))
         ends_d = np.cumsum(lens + 1) - 1
-        inner = NumberLines(joined, np.frombuffer(joined, dtype=np.uint8), ends_d - lens, ends_d,
-                        np.arange(len(index)), 0)
+        inner: NumberLines | CompiledNumberLines
+        if dpomdp_kernels.KERNELS is not None:
+            inner = CompiledNumberLines(joined, ends_d - lens, ends_d, np.arange(len(index)), 0)
+        else:
+            inner = NumberLines(joined, np.frombuffer(joined, dtype=np.uint8), ends_d - lens,
+                                ends_d, np.arange(len(index)), 0)
         self.ok = inner.ok
         if not self.ok:
             return
