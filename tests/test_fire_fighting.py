@@ -118,3 +118,20 @@ def test_matrix_and_sparse_forms_agree() -> None:
     sparse = parse_dpomdp(dumps_dpomdp(m, form="sparse")).to_model()
     for what in ("T", "O", "R", "b0"):
         assert getattr(dense, what).tobytes() == getattr(sparse, what).tobytes(), what
+
+
+@pytest.mark.parametrize("args", [(2, 3, 3, True), (2, 2, 3, True), (2, 3, 3, False)])
+def test_sparse_generator_equals_the_dense_one(args: tuple[int, int, int, bool]) -> None:
+    """The CSR construction (the default past MAX_JOINT_ENTRIES, e.g. 2025 states) gives
+    the dense construction's T, O and b0 entry by entry (bit for bit) and its R to rounding."""
+    n, h, f, pos = args
+    dense = fire_fighting(n, h, f, positions=pos, sparse=False)
+    sparse = fire_fighting(n, h, f, positions=pos, sparse=True)
+    assert sparse.T_sparse is not None and "T" not in sparse.__dict__
+    for what in ("T", "O", "b0"):
+        assert getattr(sparse, what).tobytes() == getattr(dense, what).tobytes(), what
+    np.testing.assert_allclose(sparse.R, dense.R, rtol=0, atol=1e-12)
+    assert sparse.state_names == dense.state_names
+    if dense.T_sparse is not None:  # the model's own CSR of the dense T: the same entries
+        for what in ("indptr", "indices", "data"):
+            assert np.array_equal(getattr(sparse.T_sparse, what), getattr(dense.T_sparse, what))

@@ -42,7 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from rhodec_mav.model import ModelError, RhoDecPOMDP
+from rhodec_mav.model import MAX_JOINT_ENTRIES, ModelError, RhoDecPOMDP
+from rhodec_mav.sparse import SparseTransitions
 
 __all__ = ["PUBLISHED_VALUES", "fire_fighting", "fire_fighting_name", "write_fire_fighting"]
 
@@ -86,6 +87,7 @@ def fire_fighting(
     positions: bool = False,
     graph: bool = False,
     name: str | None = None,
+    sparse: bool | None = None,
 ) -> RhoDecPOMDP:
     """The fire-fighting Dec-POMDP (module docstring) as a :class:`RhoDecPOMDP`.
 
@@ -101,6 +103,13 @@ def fire_fighting(
         Agent i chooses between houses i and i + 1 (``left`` / ``right``).
     name:
         The model's name (default :func:`fire_fighting_name`).
+    sparse:
+        Build T[a, s, s'] directly in CSR (:class:`~rhodec_mav.sparse.SparseTransitions`,
+        rows a·|S| + s, columns s' increasing; the model's ``T_sparse``) instead of dense.
+        Default: when the dense T would have more than ``MAX_JOINT_ENTRIES`` entries
+        (2 agents, 4 houses, 3 levels with positions: 16 · 2025² = 6.6e7). T, O and b0 are
+        the dense construction's bit for bit; R(s, a) = Σ_{s'} T[a, s, s'] r(s') is summed
+        over the stored entries only (equal up to the last bits).
 
     Raises ModelError for sizes out of range.
     """
@@ -115,9 +124,10 @@ def fire_fighting(
     actions = ("left", "right") if graph else tuple(f"go{h}" for h in range(H))
     n_act = len(actions)
     A = n_act**n
-    if A * S * S > 1 << 27:
-        raise ModelError(f"fire fighting with {S} states and {A} joint actions is too big")
     Z = 2**n
+    too_big = A * S * (Z + (2**H if sparse or A * S * S > MAX_JOINT_ENTRIES else S))
+    if too_big > 1 << 27:
+        raise ModelError(f"fire fighting with {S} states and {A} joint actions is too big")
     level_vecs = list(itertools.product(range(L), repeat=H))  # last house fastest
     pos_vecs = list(itertools.product(range(n_pos), repeat=n)) if positions else [()]
 
@@ -126,25 +136,25 @@ def fire_fighting(
 
     # per joint action: the houses, the agent count per house, the next positions
     joint = list(itertools.product(range(n_act), repeat=n))
-    T = np.zeros((A, S, S))
+    n_pp = n_pos**n
     O = np.zeros((A, S, Z))  # noqa: E741 - the paper's name
     fl_reward = np.array([-float(sum(v)) for v in level_vecs])
-    r_next = np.tile(fl_reward[:, None], (1, n_pos**n)).reshape(-1)  # reward of each s'
-    for a, acts in enumerate(joint):
+    r_next = np.tile(fl_reward[:, None], (1, n_pp)).reshape(-1)  # reward of each s'
+    rows_of: list[list[np.ndarray]] = []  # rows_of[a][f] = P(next levels | levels f, a)
+    next_of: list[int] = []
+    for acts in joint:
         houses = [house_of(i, k) for i, k in enumerate(acts)]
         counts = [houses.count(h) for h in range(H)]
-        next_pos = (
-            int(np.ravel_multi_index(houses, (n_pos,) * n)) if positions else 0
-        )
-        for f_idx, levels in enumerate(level_vecs):
+        next_of.append(int(np.ravel_multi_index(houses, (n_pos,) * n)) if positions else 0)
+        level_rows = []
+        for levels in level_vecs:
             row = np.ones(1)
             for h in range(H):
                 neighbour = (h > 0 and levels[h - 1] > 0) or (h + 1 < H and levels[h + 1] > 0)
                 row = np.kron(row, _house_next(levels[h], neighbour, counts[h], L))
-            dest = np.zeros((n_levels_states, n_pos**n))
-            dest[:, next_pos] = row
-            for p_idx in range(len(pos_vecs)):
-                T[a, f_idx * n_pos**n + p_idx] = dest.reshape(-1)
+            level_rows.append(row)
+        rows_of.append(level_rows)
+        a = len(rows_of) - 1
         # observations: P(z | s', a) = Π_i P(z_i | level at agent i's house in s')
         for f_idx, levels in enumerate(level_vecs):
             for p_idx, pos in enumerate(pos_vecs):
@@ -160,8 +170,21 @@ def fire_fighting(
                 row = np.ones(1)
                 for v in per_agent:
                     row = np.kron(row, v)
-                O[a, f_idx * n_pos**n + p_idx] = row
-    R = np.einsum("ast,t->sa", T, r_next)
+                O[a, f_idx * n_pp + p_idx] = row
+    if sparse is None:
+        sparse = A * S * S > MAX_JOINT_ENTRIES
+    T_sparse = _sparse_transitions(rows_of, next_of, S, n_pp) if sparse else None
+    if T_sparse is not None:
+        T = None
+        R = T_sparse.expect(r_next)
+    else:
+        T = np.zeros((A, S, S))
+        for a, level_rows in enumerate(rows_of):
+            for f_idx, row in enumerate(level_rows):
+                dest = np.zeros((n_levels_states, n_pp))
+                dest[:, next_of[a]] = row
+                T[a, f_idx * n_pp:(f_idx + 1) * n_pp] = dest.reshape(-1)
+        R = np.einsum("ast,t->sa", T, r_next)
     b0 = np.zeros(S)
     start = int(np.ravel_multi_index((H,) * n, (n_pos,) * n)) if positions else 0
     b0[np.arange(n_levels_states) * n_pos**n + start] = 1.0 / n_levels_states
@@ -174,6 +197,7 @@ def fire_fighting(
             state_names.append(text)
     return RhoDecPOMDP(
         T=T,
+        T_sparse=T_sparse,
         O=O,
         R=R,
         b0=b0,
@@ -185,6 +209,41 @@ def fire_fighting(
         action_names=(actions,) * n,
         observation_names=(("Flames__", "NoFlames"),) * n,
     )
+
+
+def _sparse_transitions(
+    rows_of: list[list[np.ndarray]], next_of: list[int], S: int, n_pp: int  # noqa: N803
+) -> SparseTransitions:
+    """T[a, s, s'] in CSR (rows r = a·|S| + s, s = f·n_pp + p, columns increasing).
+
+    Parameters
+    ----------
+    rows_of
+        ``rows_of[a][f]`` = P(next fire levels f' | levels f, a) over the L^H level vectors.
+    next_of
+        ``next_of[a]`` = the agents' flat position p' after joint action a (0 without
+        positions).
+    S, n_pp
+        |S| and the number of position vectors n_pp (S = L^H · n_pp).
+
+    Row (a, f·n_pp + p) is the same for every position p: T[a, s, f'·n_pp + p'] =
+    rows_of[a][f][f'] at p' = next_of[a], 0 elsewhere. Only the non-zero entries are kept
+    (as :meth:`SparseTransitions.from_dense` of the dense T).
+    """
+    A = len(rows_of)
+    counts, cols, vals = [], [], []
+    for a, level_rows in enumerate(rows_of):
+        for row in level_rows:
+            nz = np.flatnonzero(row)
+            counts.append(np.full(n_pp, len(nz), dtype=np.int64))
+            cols.append(np.tile(nz * n_pp + next_of[a], n_pp))
+            vals.append(np.tile(row[nz], n_pp))
+    indptr = np.concatenate([[0], np.cumsum(np.concatenate(counts))]).astype(np.int64)
+    out = SparseTransitions((A, S, S), indptr, np.concatenate(cols).astype(np.int32),
+                            np.concatenate(vals).astype(float))
+    for arr in (out.indptr, out.indices, out.data):
+        arr.setflags(write=False)
+    return out
 
 
 def reward_by_next_state(model: RhoDecPOMDP) -> np.ndarray:
