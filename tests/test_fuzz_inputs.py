@@ -58,12 +58,18 @@ def test_oversized_dpomdp_is_refused_at_once() -> None:
     """A file declaring 10⁹ states used to allocate until the machine ran out of memory."""
     head = "agents: 2\ndiscount: 1\nvalues: reward\nstates: {n}\nstart: uniform\n" \
            "actions:\n2\n2\nobservations:\n2\n2\n"
-    for n in (10**9, 3000):
-        t0 = time.perf_counter()
-        with pytest.raises(DPOMDPError, match="more than this reader accepts"):
-            parse_dpomdp(head.format(n=n), "big.dpomdp")
-        assert time.perf_counter() - t0 < 1.0
+    t0 = time.perf_counter()
+    with pytest.raises(DPOMDPError, match="more than this reader accepts"):
+        parse_dpomdp(head.format(n=10**9), "big.dpomdp")
+    # 3000 states: the dense T would pass the limit, so T is read sparse (only O counts up
+    # front); an entry that needs the dense T is refused at its line, and a T without
+    # entries is refused by the row check on the CSR (no dense T either way)
     assert 4 * 3000 * 3000 > MAX_TENSOR_ENTRIES
+    with pytest.raises(DPOMDPError, match=r"big.dpomdp:12: this T entry needs the dense T"):
+        parse_dpomdp(head.format(n=3000) + "T: * :\nuniform\n", "big.dpomdp")
+    with pytest.raises(DPOMDPError, match="no entry of the file sets this row"):
+        parse_dpomdp(head.format(n=3000), "big.dpomdp").to_model()
+    assert time.perf_counter() - t0 < 1.0
 
 
 # ---- numerically hostile models ---------------------------------------------------------------

@@ -190,7 +190,9 @@ def dumps_dpomdp(
     (the layout of MADP's generated files) one ``T: a : s : s' : p`` / ``O: a : s' : z : p``
     line per non-zero entry, and, if ``reward_next[a, s, s']`` is given, one
     ``R: a : s : s' : * : r`` line per (a, s, s') instead of R(s, a) (it must have
-    Σ_{s'} T r = R; the reader reduces it back, equal up to rounding).
+    Σ_{s'} T r = R; the reader reduces it back, equal up to rounding) — past
+    :data:`REWARD_ALL_CELLS_MAX` cells only for the (a, s, s') with T[a, s, s'] > 0. A
+    sparse T (``model.T_sparse``) is written from its stored entries, never densified.
     ``alpha``, the uncertainty function and the objective are not part of the format.
     Raises ValueError for names that are not valid ``.dpomdp`` identifiers or a bad form.
     """
@@ -236,6 +238,28 @@ def dumps_dpomdp(
     return "\n".join(out) + "\n"
 
 
+def _positive_entries(model: RhoDecPOMDP, key: str) -> tuple[np.ndarray, np.ndarray]:
+    """The entries P[a, i, j] > 0 of T (``key="T"``) or O, in row-major (a, i, j) order:
+    ``(idx, values)`` with ``idx`` of shape (k, 3). A CSR T (``model.T_sparse``) is read
+    as such, never densified."""
+    sp = model.T_sparse if key == "T" else None
+    if sp is None:
+        P = model.T if key == "T" else model.O
+        nz = np.argwhere(P > 0.0)
+        return nz, P[tuple(nz.T)]
+    A, S, _ = sp.shape
+    rows = np.repeat(np.arange(A * S), np.diff(sp.indptr))
+    keep = sp.data > 0.0  # (CSR columns increase within a row: row-major order)
+    rows = rows[keep]
+    return np.stack([rows // S, rows % S, sp.indices[keep]], axis=1), sp.data[keep]
+
+
+#: A model of at most this many (a, s, s') cells gets one ``R: a : s : s' : * : r`` line per
+#: cell from :func:`dumps_dpomdp` (``form="sparse"``, ``reward_next``, MADP's layout); a
+#: bigger one only for the cells with T[a, s, s'] > 0 (the others weigh 0 in R(s, a)).
+REWARD_ALL_CELLS_MAX = 1 << 22
+
+
 def _sparse_entries(
     model: RhoDecPOMDP,
     out: list[str],
@@ -245,10 +269,12 @@ def _sparse_entries(
     reward_next: np.ndarray | None,
 ) -> None:
     jo = [" ".join(c) for c in itertools.product(*obs_names)]
-    for key, P, cols in (("T", model.T, state_names), ("O", model.O, jo)):
-        nz = np.argwhere(P > 0.0)
-        values = P[tuple(nz.T)].tolist()
-        for (a, s, t), v in zip(nz.tolist(), values, strict=True):
+    t_nz: np.ndarray | None = None
+    for key, cols in (("T", state_names), ("O", jo)):
+        nz, values = _positive_entries(model, key)
+        if key == "T":
+            t_nz = nz
+        for (a, s, t), v in zip(nz.tolist(), values.tolist(), strict=True):
             out.append(f"{key}: {joint[a]} : {state_names[s]} : {cols[t]} : {v!r}")
     if reward_next is None:
         R = model.R.tolist()
@@ -256,7 +282,15 @@ def _sparse_entries(
             for s, sname in enumerate(state_names):
                 out.append(f"R: {ja} : {sname} : * : * : {float(R[s][a])!r}")
         return
-    r = np.asarray(reward_next, dtype=float).tolist()
+    A, S = model.n_joint_actions, model.n_states
+    r_all = np.asarray(reward_next, dtype=float)  # (a broadcast view stays one)
+    if A * S * S > REWARD_ALL_CELLS_MAX:  # the cells T > 0 only, (a, s, s') in order
+        assert t_nz is not None
+        rv = r_all[tuple(t_nz.T)].tolist()
+        out.extend(f"R: {joint[a]} : {state_names[s]} : {state_names[t]} : * : {v!r}"
+                   for (a, s, t), v in zip(t_nz.tolist(), rv, strict=True))
+        return
+    r = r_all.tolist()
     for a, ja in enumerate(joint):
         for s, sname in enumerate(state_names):
             row = r[a][s]

@@ -158,18 +158,44 @@ class ParsedDPOMDP:
         except ModelError as exc:
             bad = (P < 0.0).any(axis=-1) | (np.abs(P.sum(axis=-1) - 1.0) > PROBABILITY_TOLERANCE)
             a, s = (int(k) for k in np.argwhere(bad)[0])
-            where = (
-                f"(joint action {a} = '{self.joint_action_label(a)}', "
-                f"{inner} = {s} = '{self.state_names[s]}')"
-            )
-            line = int(lines[a, s])
-            if line == 0:
-                raise DPOMDPError(
-                    self.source,
-                    self.last_line,
-                    f"{exc} {where}: no entry of the file sets this row",
-                ) from None
-            raise DPOMDPError(self.source, line, f"{exc} {where}; this line set it last") from None
+            self._row_error(exc, a, s, lines, inner)
+
+    def _check_sparse_rows(self, sp: SparseTransitions) -> None:
+        """:meth:`_check_rows` of T on its CSR (no dense T): the first negative entry
+        T[a, s, s'] in (a, s, s') order, else the first row (a, s) whose sum is off by
+        more than ``PROBABILITY_TOLERANCE``; the same messages."""
+        A, S, _ = sp.shape
+        rows = np.repeat(np.arange(A * S), np.diff(sp.indptr))
+        neg = np.flatnonzero(sp.data < 0.0)
+        if len(neg):
+            k = int(neg[0])
+            r = int(rows[k])
+            exc = ModelError(f"T[{r // S}, {r % S}, {int(sp.indices[k])}] = "
+                             f"{float(sp.data[k]):g} is negative")
+            self._row_error(exc, r // S, r % S, self.T_lines, "s")
+        sums = np.bincount(rows, weights=sp.data, minlength=A * S)
+        bad = np.flatnonzero(np.abs(sums - 1.0) > PROBABILITY_TOLERANCE)
+        if len(bad):
+            r = int(bad[0])
+            exc = ModelError(f"T[a={r // S}, s={r % S}, :] sums to {float(sums[r]):.10g}, "
+                             f"expected 1 (tolerance {PROBABILITY_TOLERANCE:g})")
+            self._row_error(exc, r // S, r % S, self.T_lines, "s")
+
+    def _row_error(self, exc: ModelError, a: int, s: int, lines: np.ndarray, inner: str
+                   ) -> None:
+        """Raise the located DPOMDPError for the invalid row (a, ``inner`` = s)."""
+        where = (
+            f"(joint action {a} = '{self.joint_action_label(a)}', "
+            f"{inner} = {s} = '{self.state_names[s]}')"
+        )
+        line = int(lines[a, s])
+        if line == 0:
+            raise DPOMDPError(
+                self.source,
+                self.last_line,
+                f"{exc} {where}: no entry of the file sets this row",
+            ) from None
+        raise DPOMDPError(self.source, line, f"{exc} {where}; this line set it last") from None
 
     def to_model(
         self,
@@ -197,6 +223,9 @@ class ParsedDPOMDP:
                 )
         sp, transitions = self.T_sparse, None
         if self.T_lines.shape == self.T_shape[:2]:
+            if (sp is not None and not transitions_valid(sp)
+                    and sp.shape[0] * sp.shape[1] * sp.shape[2] > MAX_TENSOR_ENTRIES):
+                self._check_sparse_rows(sp)  # (its dense T is more than the reader accepts)
             if sp is None or not transitions_valid(sp):  # (the dense check: its message)
                 self._check_rows(self.T, "T", self.T_lines, "s")
             if sp is not None:  # a valid CSR T: the model's, or its dense form

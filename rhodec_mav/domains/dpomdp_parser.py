@@ -29,7 +29,6 @@ from rhodec_mav.domains.dpomdp_format import (
     _KEY,
     HEADER_KEYS,
     MAX_COUNT,
-    MAX_TENSOR_ENTRIES,
     DPOMDPError,
     ParsedDPOMDP,
     _is_number,
@@ -37,7 +36,7 @@ from rhodec_mav.domains.dpomdp_format import (
     _OutOfRange,
 )
 from rhodec_mav.domains.dpomdp_scan import BulkEntries, significant_lines
-from rhodec_mav.domains.dpomdp_sparse_t import TransitionEntries, assign_entry
+from rhodec_mav.domains.dpomdp_sparse_t import TransitionEntries, assign_entry, check_sizes
 
 
 class _Parser:
@@ -587,14 +586,10 @@ class _Parser:
         self.action_index = [{nm: k for k, nm in enumerate(x)} for x in self.action_names]
         self.obs_index = [{nm: k for k, nm in enumerate(x)} for x in self.obs_names]
         S, A, Z = len(self.states), math.prod(self.n_actions), math.prod(self.n_obs)
-        size = A * S * S + A * S * Z
-        if size > MAX_TENSOR_ENTRIES:
-            raise self.err(no, f"the model needs |A|·|S|² + |A|·|S|·|Z| = {size} probabilities "
-                           f"({A} joint actions, {S} states, {Z} joint observations), more "
-                           f"than this reader accepts ({MAX_TENSOR_ENTRIES})")
+        t_limit = check_sizes(A, S, Z, self.source, no)  # only the dense part counts
         self.O = np.zeros((A, S, Z))
         self.T_lines = np.zeros((A, S), dtype=np.int64)
-        self.T = TransitionEntries(A, S, self.T_lines)
+        self.T = TransitionEntries(A, S, self.T_lines, t_limit, self.source)
         self.O_lines = np.zeros((A, S), dtype=np.int64)
         self.rewards = RewardRecords()
         self.body_start = self.pos
