@@ -40,7 +40,7 @@ import time
 import numpy as np
 
 from rhodec_mav.belief import predict_all
-from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.model import MAX_JOINT_ENTRIES, RhoDecPOMDP
 from rhodec_mav.planners.bounds import MPOMDPBound, QBGBound
 from rhodec_mav.planners.errors import DeadlineReached
 
@@ -77,10 +77,16 @@ class SuccessorEntropy:
         if base is None:
             raise ValueError("the successor-entropy shortcut needs g = Shannon entropy")
         self.scale = float(model.alpha) / math.log(base)
-        T, O = model.T, model.O  # [A, S, S'], [A, S', Z]
+        sp = model.T_sparse
+        # a CSR T whose dense form passes MAX_JOINT_ENTRIES stays CSR: π by transition_left
+        self.sparse_model = model if (
+            sp is not None and "T" not in model.__dict__
+            and math.prod(sp.shape) > MAX_JOINT_ENTRIES) else None
+        T = None if self.sparse_model is not None else model.T  # [A, S, S']
+        O = model.O  # [A, S', Z]  # noqa: E741
         A, S, Z = O.shape
         self.shape = (A, Z)
-        self.shared_T = T[0] if bool(np.all(T == T[0:1])) else None
+        self.shared_T = T[0] if T is not None and bool(np.all(T == T[0:1])) else None
         olo = xlogx(O)
         if self.shared_T is not None:
             # O_zf[s', z·|A| + a] (z-major: the z-sum is one product with ``sum_z``)
@@ -97,7 +103,10 @@ class SuccessorEntropy:
 
     def successor_costs(self, beliefs: np.ndarray) -> np.ndarray:
         """α·G(J_{a,z}) = α η(z|b,a) g(τ(b,a,z)) for ``beliefs[N, S]`` → ``[N, A, Z]``."""
-        pi = np.einsum("ns,ast->ant", beliefs, self.T)  # [A, N, S']
+        if self.sparse_model is not None:
+            pi = self.sparse_model.transition_left(beliefs).transpose(1, 0, 2)  # [A, N, S']
+        else:
+            pi = np.einsum("ns,ast->ant", beliefs, self.T)  # [A, N, S']
         eta = np.matmul(pi, self.O)  # [A, N, Z]
         jlogj = np.matmul(xlogx(pi), self.O) + np.matmul(pi, self.OlogO)
         return (self.scale * (xlogx(eta) - jlogj)).transpose(1, 0, 2)
