@@ -547,14 +547,13 @@ class FreudenthalGrid:
         lam = np.empty((N, S))
         lam[:, 1:] = ds[:, :-1] - ds[:, 1:]
         lam[:, 0] = 1.0 - lam[:, 1:].sum(axis=1)
-        steps = np.zeros((N, S, S), dtype=np.int64)  # steps[n, k] = Σ_{j<k} e_{p_j}
-        onehot = np.zeros((N, S), dtype=np.int64)
+        # vertex k = v + Σ_{j<k} e_{p_j}: code (linear, mod 2^64) code(v) + Σ_{j<k} mult[p_j]
         vi = v.astype(np.int64)
-        for k in range(1, S):
-            onehot[np.arange(N), p[:, k - 1]] += 1
-            steps[:, k] = onehot
-        verts = vi[:, None, :] + steps  # [N, S(k), S]
-        codes = self._code(verts.reshape(-1, S))
+        codes = np.zeros((N, S), dtype=np.int64)
+        codes[:, 0] = self._code(vi)
+        with np.errstate(over="ignore"):
+            codes[:, 1:] = self._mult[p[:, :-1]]
+            np.cumsum(codes, axis=1, out=codes)
         pos = np.searchsorted(self._codes, codes)
         pos[pos == self._codes.size] = 0
         idx = self._index[pos].reshape(N, S)
@@ -632,7 +631,8 @@ class GridBound(_WithExactPart):
         values = self.vertex_values(k)
         m = self.model
         out = np.empty((p.shape[0], m.n_joint_actions))
-        step = max(1, (1 << 14) // (m.n_joint_actions * m.n_joint_observations))
+        AZ = m.n_joint_actions * m.n_joint_observations  # (J: ≤ 2^22 floats per chunk)
+        step = max(1, min((1 << 14) // AZ, (1 << 22) // (AZ * m.n_states)))
         for c in range(0, p.shape[0], step):
             if self.stop_at is not None and time.perf_counter() > self.stop_at:
                 raise DeadlineReached

@@ -119,3 +119,19 @@ def test_backup_count_predicts_the_exact_bounds_work(objective, horizon):
             assert (n > limit) == (bound.backups > limit), (limit, n, bound.backups)
             if bound.backups <= limit < unmerged:
                 assert n == bound.backups
+
+
+def test_grid_weights_reconstruct_the_belief_without_the_vertex_tensor() -> None:
+    """FreudenthalGrid.weights hashes the simplex's vertices from [N, S] running sums (no
+    [N, S, S] tensor: 2025 states would need 32 MB per belief): Σ_k λ_k v^k = b, the
+    vertices on the grid, for resolutions 1..3."""
+    from rhodec_mav.planners.bounds import FreudenthalGrid
+
+    rng = np.random.default_rng(7)
+    for S, r in ((5, 3), (12, 2), (60, 1)):
+        grid = FreudenthalGrid(S, r)
+        B = rng.dirichlet(np.full(S, 0.5), size=50)
+        idx, lam = grid.weights(B)
+        np.testing.assert_allclose(np.einsum("nk,nks->ns", lam, grid.beliefs[idx]), B,
+                                   atol=1e-12)
+        np.testing.assert_allclose(lam.sum(axis=1), 1.0, atol=1e-12)
