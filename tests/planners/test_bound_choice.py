@@ -87,3 +87,16 @@ def test_qbg_root_games_are_cheap_on_every_published_problem() -> None:
 
     wide = random_model(np.random.default_rng(7), n_agents=2, n_states=3, n_actions=5, n_obs=9)
     assert qbg_root_floats(wide) == 25 * 5**9 * 81 * 25 > QBG_MAX_ROOT_FLOATS
+
+
+def test_count_stops_at_the_memory_cap(monkeypatch: pytest.MonkeyPatch) -> None:
+    """count_backups keeps one level's posteriors (|S| floats each): past COUNT_MAX_FLOATS
+    it answers limit + 1 ("more than the limit") instead of growing (7 GB for 2025 states at
+    h = 6 before the cap)."""
+    from rhodec_mav.planners import belief_count
+
+    m = benchmark_model("dectiger")
+    full = count_backups(m, m.b0, 6, 1 << 20)
+    assert full <= 1 << 20
+    monkeypatch.setattr(belief_count, "COUNT_MAX_FLOATS", 40)
+    assert count_backups(m, m.b0, 6, 1 << 20) == (1 << 20) + 1
