@@ -95,8 +95,7 @@ def test_count_stops_at_the_memory_cap(monkeypatch: pytest.MonkeyPatch) -> None:
     h = 6 before the cap)."""
     from rhodec_mav.planners import belief_count
 
-    m = benchmark_model("dectiger")
-    full = count_backups(m, m.b0, 6, 1 << 20)
-    assert full <= 1 << 20
-    monkeypatch.setattr(belief_count, "COUNT_MAX_FLOATS", 40)
-    assert count_backups(m, m.b0, 6, 1 << 20) == (1 << 20) + 1
+    m = benchmark_model("GridSmall")
+    assert count_backups(m, m.b0, 6, 1 << 18) == 69_261  # distinct beliefs, counted
+    monkeypatch.setattr(belief_count, "COUNT_MAX_FLOATS", 16 * 100)  # 100 beliefs
+    assert count_backups(m, m.b0, 6, 1 << 18) == (1 << 18) + 1
