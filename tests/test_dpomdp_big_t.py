@@ -125,3 +125,23 @@ def test_small_sparse_writer_is_unchanged() -> None:
     m = fire_fighting(2, 2, 3)
     text = dumps_dpomdp(m, form="sparse", reward_next=reward_by_next_state(m))
     assert text.count("\nR: ") == m.n_joint_actions * m.n_states**2
+
+
+def test_general_rewards_reduce_on_the_csr(monkeypatch: pytest.MonkeyPatch) -> None:
+    """R entries by cell (z given), by row (every z) and by column (every s') with a CSR T
+    whose dense form does not fit: reduced on the stored entries (no dense T), the same R
+    as the dense reading to rounding."""
+    rewards = "\n".join([
+        "R: * : * : * : * : -1", "R: 0 : s3 : s3 : 1 : 5", "R: 1 : s4 : s6 : * : 2.5",
+        "R: 2 : s7 : * : 0 : 4", "R: 3 : s9 : s12 : 0 : 3", "R: 3 : s9 : * : 1 : -2",
+        "R: 3 : s9 : s10 : * : 7"]) + "\n"
+    text = _synthetic(rewards)
+    dense = parse_dpomdp(text, "syn.dpomdp")
+    assert dense.T_sparse is None or dense.T_sparse.shape[1] == 81
+    monkeypatch.setattr(dpomdp_format, "MAX_TENSOR_ENTRIES", 20_000)
+    monkeypatch.setattr(dpomdp_sparse_t, "MIN_ENTRIES", 0)
+    _no_dense(monkeypatch)
+    sparse = parse_dpomdp(text, "syn.dpomdp")
+    assert sparse.T_sparse is not None
+    np.testing.assert_allclose(sparse.R, dense.R, rtol=0, atol=1e-12)
+    assert sparse.R[3, 0] != -1.0 and sparse.R[9, 3] != -1.0  # the records did count

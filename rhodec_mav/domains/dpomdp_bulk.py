@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from rhodec_mav.domains import dpomdp_format
 from rhodec_mav.domains.dpomdp_format import DPOMDPError, _is_number
 from rhodec_mav.sparse import SparseTransitions
 
@@ -249,8 +250,9 @@ def reduce_rewards(
         if not live.any():
             return R, {}
         a, s, x, y, r, pair = (v[live] for v in (a, s, x, y, r, pair))
-    if isinstance(T, SparseTransitions):
-        T = T.dense()
+    if isinstance(T, SparseTransitions) and T.shape[0] * T.shape[1] * T.shape[2] <= \
+            dpomdp_format.MAX_TENSOR_ENTRIES:
+        T = T.dense()  # (the dense sums, as before; a bigger T stays CSR: _sparse_weights)
     kind = np.where(x < 0, 2, np.where(y < 0, 1, 0))  # 0 cell, 1 row (all z), 2 column
     # pairs with several kinds: expand their rows and columns into cells
     kinds_of_pair = np.zeros((S * A, 3), dtype=bool)
@@ -282,15 +284,18 @@ def reduce_rewards(
         a, s, x, y, r, kind, pair = (v[keep] for v in (a, s, x, y, r, kind, pair))
     b = base[pair]
     osum = O.sum(axis=2)  # (A, S')
-    w = np.empty(len(a))
-    c = kind == 0
-    w[c] = T[a[c], s[c], x[c]] * O[a[c], x[c], y[c]]
-    c = kind == 1
-    w[c] = T[a[c], s[c], x[c]] * osum[a[c], x[c]]
-    c = kind == 2
-    if c.any():
-        w[c] = np.einsum("ij,ij->i", T[a[c], s[c], :], O[a[c], :, y[c]])
-    mass = np.einsum("ast,at->as", T, osum)  # (A, S)
+    if isinstance(T, SparseTransitions):
+        w, mass = _sparse_weights(T, O, osum, a, s, x, y, kind)
+    else:
+        w = np.empty(len(a))
+        c = kind == 0
+        w[c] = T[a[c], s[c], x[c]] * O[a[c], x[c], y[c]]
+        c = kind == 1
+        w[c] = T[a[c], s[c], x[c]] * osum[a[c], x[c]]
+        c = kind == 2
+        if c.any():
+            w[c] = np.einsum("ij,ij->i", T[a[c], s[c], :], O[a[c], :, y[c]])
+        mass = np.einsum("ast,at->as", T, osum)  # (A, S)
     count = np.bincount(pair, minlength=S * A)
     touched = np.flatnonzero(count)
     total = np.bincount(pair, weights=(r - b) * w, minlength=S * A)
@@ -319,6 +324,49 @@ def reduce_rewards(
             sel = order[lo:hi]
             detail[(p_ // A, p_ % A)] = (float(base[p_]), (x[sel], y[sel], r[sel]))
     return R, detail
+
+
+def _sparse_weights(
+    T: SparseTransitions, O: np.ndarray, osum: np.ndarray,  # noqa: E741, N803
+    a: np.ndarray, s: np.ndarray, x: np.ndarray, y: np.ndarray, kind: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`reduce_rewards`' record weights and masses from a CSR T (never dense):
+
+        w = T[a, s, x] O[a, x, y]                (kind 0, a cell),
+        w = T[a, s, x] Σ_z O[a, x, z]            (kind 1, a row: every z),
+        w = Σ_{s'} T[a, s, s'] O[a, s', y]       (kind 2, a column: every s'),
+        m[a, s] = Σ_{s'} T[a, s, s'] Σ_z O[a, s', z],
+
+    summed over the stored entries only (equal to the dense sums up to rounding).
+
+    Parameters
+    ----------
+    T
+        T[a, s, s'] in CSR (rows a·|S| + s).
+    O, osum
+        O[a, s', z] and Σ_z O[a, s', z] as ``[a, s']``.
+    a, s, x, y, kind
+        The records (x = s', y = z; -1 where ``kind`` says "every").
+    """
+    A, S, _ = T.shape
+    w = np.zeros(len(a))
+    cell = kind != 2
+    flat = (a[cell] * S + s[cell]) * S + x[cell]
+    tv = T.values_at(flat)
+    w[cell] = tv * np.where(kind[cell] == 0, O[a[cell], x[cell], np.maximum(y[cell], 0)],
+                            osum[a[cell], x[cell]])
+    col = np.flatnonzero(kind == 2)
+    if len(col):
+        r = a[col] * S + s[col]
+        lo, counts = T.indptr[r], T.indptr[r + 1] - T.indptr[r]
+        rep = np.repeat(np.arange(len(col)), counts)
+        e = lo[rep] + (np.arange(len(rep)) - np.repeat(np.cumsum(counts) - counts, counts))
+        terms = T.data[e] * O[a[col][rep], T.indices[e], y[col][rep]]
+        w[col] = np.bincount(rep, weights=terms, minlength=len(col))
+    rows = np.repeat(np.arange(A * S), np.diff(T.indptr))
+    mass = np.bincount(rows, weights=T.data * osum[rows // S, T.indices],
+                       minlength=A * S).reshape(A, S)
+    return w, mass
 
 
 def _rows_only(
