@@ -38,6 +38,7 @@ import numpy as np
 
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.policy import JointPolicy, LocalPolicy
+from rhodec_mav.sparse import SparseTransitions
 
 #: Largest |A|·|S|·|S| (or |A|·|S|·|Z|) for which cumulative tables are kept for sampling.
 TABLE_ENTRIES = 1 << 22
@@ -121,6 +122,32 @@ def _draw(cdf: np.ndarray, u: np.ndarray) -> np.ndarray:
     return np.minimum(np.count_nonzero(cdf <= x[:, None], axis=1), cdf.shape[1] - 1)
 
 
+#: Per model with a CSR T and no dense table: its rows' cumulative sums (:func:`_csr_cumulative`).
+_ROWS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _csr_cumulative(sp: SparseTransitions) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(cum[r, k], cols[r, k]): row r = a·|S| + s of a CSR T as its stored entries, padded to
+    the longest row L — cum the running sums (sequential, as ``np.cumsum`` of the dense row:
+    the zeros between entries add nothing), cols their s' (pad: |S| − 1). ``_draw`` on cum then
+    gives entry k, and s' = cols[r, k], the same draw as on the dense row's cumulative sums
+    (k past the row: |S| − 1, as there). (None, None) past ``TABLE_ENTRIES`` padded cells.
+    """
+    A, S, _ = sp.shape
+    counts = np.diff(sp.indptr)
+    L = int(counts.max()) if counts.size else 0
+    if A * S * L > TABLE_ENTRIES or L == 0:
+        return None, None
+    rows = np.repeat(np.arange(A * S), counts)
+    pos = np.arange(sp.nnz) - np.repeat(sp.indptr[:-1], counts)
+    vals = np.zeros((A * S, L))
+    vals[rows, pos] = sp.data
+    cols = np.full((A * S, L), S - 1, dtype=np.int64)
+    cols[rows, pos] = sp.indices
+    np.cumsum(vals, axis=1, out=vals)
+    return vals, cols
+
+
 @dataclass
 class Trajectory:
     """The recorded base run: per stage t (0..h−1) states ``s[t]`` [N], beliefs ``b[t]``
@@ -163,6 +190,9 @@ class EpisodeSampler:
         if cached is None:
             cached = _TABLES[model] = self._tables(model)
         self.T, self.cumT, self.cumO, self.lik = cached
+        self.rowT = _ROWS.get(model) if self.cumT is None else None
+        if self.cumT is None and self.rowT is None and model.T_sparse is not None:
+            self.rowT = _ROWS[model] = _csr_cumulative(model.T_sparse)
         self.n_z = [int(z) for z in model.n_observations]
 
     @staticmethod
@@ -208,6 +238,12 @@ class EpisodeSampler:
     def _next_state(self, s: np.ndarray, a: np.ndarray, u: np.ndarray) -> np.ndarray:
         if self.cumT is not None:
             return _draw(self.cumT[a * self.model.n_states + s], u)
+        if self.rowT is not None and self.rowT[0] is not None:  # the CSR rows: [M, L]
+            cum, cols = self.rowT
+            r = a * self.model.n_states + s
+            k = _draw(cum[r], u)
+            return np.where(k < cols.shape[1], cols[r, np.minimum(k, cols.shape[1] - 1)],
+                            self.model.n_states - 1)
         onehot = np.zeros((len(s), self.model.n_states))
         onehot[np.arange(len(s)), s] = 1.0
         return _draw(np.cumsum(self._predict(onehot, a), axis=1), u)

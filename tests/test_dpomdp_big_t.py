@@ -145,3 +145,22 @@ def test_general_rewards_reduce_on_the_csr(monkeypatch: pytest.MonkeyPatch) -> N
     assert sparse.T_sparse is not None
     np.testing.assert_allclose(sparse.R, dense.R, rtol=0, atol=1e-12)
     assert sparse.R[3, 0] != -1.0 and sparse.R[9, 3] != -1.0  # the records did count
+
+
+def test_sampled_next_states_from_the_csr_rows_equal_the_dense_draws() -> None:
+    """graph_mc draws s' of a CSR T past its dense table from the rows' stored entries
+    (_csr_cumulative): the same draws as the dense rows' cumulative sums, u near 1 included."""
+    from rhodec_mav import graph_mc
+
+    sp = fire_fighting(2, 3, 3, positions=True).T_sparse
+    assert sp is not None
+    cum, cols = graph_mc._csr_cumulative(sp)
+    assert cum is not None and cols is not None
+    A, S, _ = sp.shape
+    dense = np.cumsum(sp.dense(), axis=2).reshape(A * S, S)
+    rng = np.random.default_rng(0)
+    r, u = rng.integers(0, A * S, 20_000), rng.random(20_000)
+    u[:5] = np.nextafter(1.0, 0.0)
+    k = graph_mc._draw(cum[r], u)
+    got = np.where(k < cols.shape[1], cols[r, np.minimum(k, cols.shape[1] - 1)], S - 1)
+    np.testing.assert_array_equal(got, graph_mc._draw(dense[r], u))
