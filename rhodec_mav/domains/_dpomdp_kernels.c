@@ -437,8 +437,26 @@ newlines(PyObject *self, PyObject *args)
         goto done;
     }
     const unsigned char *d = (const unsigned char *)data.buf;
-    Py_ssize_t count = 0;
-    for (Py_ssize_t i = lo; i < hi; i++) {
+    Py_ssize_t count = 0, i = lo;
+    /* 8 bytes at a time: with no high bit set, a byte b < 32 iff (b + 0x60) has no high
+     * bit, and b == 10 (or 9) iff b ^ 10 (or b ^ 9) is 0 (b + 0x7F has no high bit): exact
+     * per byte, no carry between bytes */
+    const uint64_t H = 0x8080808080808080ULL, L7 = 0x7F7F7F7F7F7F7F7FULL;
+    for (; i + 8 <= hi; i += 8) {
+        uint64_t w;
+        memcpy(&w, d + i, 8);
+        if (w & H)
+            break;  /* a byte >= 128: the bytewise loop below decides */
+        uint64_t low = ~(w + 0x6060606060606060ULL) & H;
+        if (!low)
+            continue;
+        uint64_t x = w ^ 0x0A0A0A0A0A0A0A0AULL, y = w ^ 0x0909090909090909ULL;
+        uint64_t nl = ~((x & L7) + L7) & ~x & H, tab = ~((y & L7) + L7) & ~y & H;
+        if (low & ~(nl | tab))
+            break;  /* another control character: the bytewise loop decides */
+        count += __builtin_popcountll(nl);
+    }
+    for (; i < hi; i++) {
         unsigned char c = d[i];
         if (c < 32 || c >= 128) {
             if (c == 10)
@@ -454,11 +472,22 @@ newlines(PyObject *self, PyObject *args)
     if (ends == NULL)
         goto done;
     int64_t *out = (int64_t *)PyByteArray_AS_STRING(ends);
-    const unsigned char *p = d + lo, *end = d + hi;
-    while (p < end && (p = memchr(p, '\n', (size_t)(end - p))) != NULL) {
-        *out++ = p - d;
-        p++;
+    Py_ssize_t j = lo;  /* every byte is now known < 128: the newlines of each word */
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+    for (; j + 8 <= hi; j += 8) {
+        uint64_t w;
+        memcpy(&w, d + j, 8);
+        uint64_t x = w ^ 0x0A0A0A0A0A0A0A0AULL;
+        uint64_t nl = ~((x & L7) + L7) & ~x & H;
+        while (nl) {  /* byte k of the word: bit 8k + 7 */
+            *out++ = j + __builtin_ctzll(nl) / 8;
+            nl &= nl - 1;
+        }
     }
+#endif
+    for (; j < hi; j++)
+        if (d[j] == '\n')
+            *out++ = j;
 done:
     PyBuffer_Release(&data);
     return ends;
