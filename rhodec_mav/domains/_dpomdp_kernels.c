@@ -6,7 +6,7 @@
  * CompiledNumberLines):
  *   data    bytes-like: the text
  *   starts, ends  int64 buffers: line r holds data[starts[r] : ends[r]]
- *   rows    int64 buffer: the lines to convert, increasing
+ *   rows    int64 buffer: the lines to convert (their order is the order of values)
  *   values  bytearray: float64 of the tokens of the valid rows, row after row
  *   counts  bytearray: int64 per row, its number of tokens (0 when the row is not valid)
  *   valid   bytearray: uint8 per row, 1 when every byte is a blank (space, tab) or one of
@@ -14,9 +14,10 @@
  *           float() (its grammar restricted to those bytes), each at most MAX_TOKEN bytes.
  *
  * A token's value is float(token) bit for bit: m · 10^e in one IEEE operation (m · 10^e or
- * m / 10^-e) when its significant digits m < 2^53 and |e| <= 22 (both operands exact, so the
- * one rounding is the correct one: Clinger's fast path), else PyOS_string_to_double, the
- * function float() itself uses.
+ * m / 10^-e) when its significant digits m <= 2^53 and |e| <= 22 (both operands exact, so
+ * the one rounding is the correct one: Clinger's fast path; only where doubles are evaluated
+ * in double precision, FLT_EVAL_METHOD 0), else PyOS_string_to_double, the function float()
+ * itself uses. A token of at most 8 bytes equal to the token before it takes its value.
  *
  * word_codes(keys) -> (codes, rep): the distinct values of a uint64 buffer
  * (rhodec_mav/domains/dpomdp_keys.py, _hashed_codes): codes[i] = c where keys[i] is the c-th
@@ -39,6 +40,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <float.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -154,12 +156,14 @@ token_value(const char *t, Py_ssize_t n, double *out)
     }
     if (i != n)
         return 0;
+#if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD == 0
     if (exact && m <= ((uint64_t)1 << 53) && e10 >= -22 && e10 <= 22) {
         double v = (double)m;
         v = e10 < 0 ? v / POW10[-e10] : v * POW10[e10];
         *out = negative ? -v : v;
         return 1;
     }
+#endif
     /* the grammar holds: the token seen before (the cache), else float()'s own
      * conversion of a NUL-terminated copy */
     uint64_t h = 1469598103934665603ULL;  /* FNV-1a */
