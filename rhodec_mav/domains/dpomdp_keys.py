@@ -199,11 +199,17 @@ def _table_codes(key: np.ndarray, u: np.ndarray) -> np.ndarray | None:
     return None
 
 
+#: With the compiled kernels, keys this many or more are first looked at for runs (a
+#: field of sorted entries, MADP's 1.68 M ``R`` lines: one key per run hashed); fewer are
+#: hashed in C at once.
+RUNS_FIRST = 1 << 16
+
+
 def word_codes(key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """:func:`_hashed_codes` of keys that come in runs (a field of sorted entries) over the
     runs' first keys only, else over all."""
-    if dpomdp_kernels.KERNELS is not None and len(key) > 1:  # compiled: one pass, runs or not
-        return _hashed_codes(key)
+    if dpomdp_kernels.KERNELS is not None and 1 < len(key) < RUNS_FIRST:
+        return _hashed_codes(key)  # compiled: one pass, runs or not
     runs = run_codes(key)
     if runs is None:
         return factorize(key) if len(key) < 2 else _hashed_codes(key)
