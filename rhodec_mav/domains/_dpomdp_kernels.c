@@ -85,6 +85,46 @@ low_bytes(int64_t k)
     return k >= 8 ? ~(uint64_t)0 : k <= 0 ? 0 : (((uint64_t)1 << (8 * k)) - 1);
 }
 
+/* The cache's hash of a token: its 8-byte words (the last one masked), multiplied in. */
+static inline uint64_t
+token_hash(const char *t, Py_ssize_t n)
+{
+    uint64_t h = (uint64_t)n * 0x9E3779B97F4A7C15ULL;
+    Py_ssize_t j = 0;
+    for (; j + 8 <= n; j += 8) {
+        uint64_t w;
+        memcpy(&w, t + j, 8);
+        h = (h ^ w) * 0xBF58476D1CE4E5B9ULL;
+        h ^= h >> 31;
+    }
+    if (j < n) {
+        uint64_t w = 0;
+        memcpy(&w, t + j, (size_t)(n - j));
+        h = (h ^ w) * 0x94D049BB133111EBULL;
+        h ^= h >> 29;
+    }
+    return h;
+}
+
+/* The cache's slot of the token t[0 : n]: the one holding it (*found = 1), else the free
+ * slot it would take (NULL when its probes are all taken, *found = 0). */
+static inline struct slot *
+cache_slot(const char *t, Py_ssize_t n, int *found)
+{
+    uint64_t h = token_hash(t, n);
+    *found = 0;
+    for (uint64_t probe = 0; probe < PROBES; probe++) {
+        struct slot *c = &cache[(h + probe) & (SLOTS - 1)];
+        if (c->len == n && memcmp(c->text, t, (size_t)n) == 0) {
+            *found = 1;
+            return c;
+        }
+        if (c->len == 0)
+            return c;
+    }
+    return NULL;
+}
+
 /* The value of the token t[0 : n] into *out; 0 when it is not a number by float(). */
 static int
 token_value(const char *t, Py_ssize_t n, double *out)
@@ -93,6 +133,14 @@ token_value(const char *t, Py_ssize_t n, double *out)
     int negative = 0;
     if (n > MAX_TOKEN)
         return 0;
+    if (n > 16) {  /* long: likely off the fast path, so maybe in the cache (valid there) */
+        int found;
+        struct slot *c = cache_slot(t, n, &found);
+        if (found) {
+            *out = c->value;
+            return 1;
+        }
+    }
     if (t[i] == '+' || t[i] == '-') {
         negative = t[i] == '-';
         i++;
@@ -166,20 +214,11 @@ token_value(const char *t, Py_ssize_t n, double *out)
 #endif
     /* the grammar holds: the token seen before (the cache), else float()'s own
      * conversion of a NUL-terminated copy */
-    uint64_t h = 1469598103934665603ULL;  /* FNV-1a */
-    for (Py_ssize_t j = 0; j < n; j++)
-        h = (h ^ (unsigned char)t[j]) * 1099511628211ULL;
-    struct slot *free_slot = NULL;
-    for (uint64_t probe = 0; probe < PROBES; probe++) {
-        struct slot *c = &cache[(h + probe) & (SLOTS - 1)];
-        if (c->len == n && memcmp(c->text, t, (size_t)n) == 0) {
-            *out = c->value;
-            return 1;
-        }
-        if (c->len == 0) {
-            free_slot = c;
-            break;
-        }
+    int found;
+    struct slot *free_slot = cache_slot(t, n, &found);
+    if (found) {
+        *out = free_slot->value;
+        return 1;
     }
     char copy[MAX_TOKEN + 1];
     memcpy(copy, t, (size_t)n);
