@@ -447,24 +447,28 @@ def _repeated_rows_file(layout: str) -> str:
 @pytest.mark.parametrize("layout", ["matrix", "rows"])
 def test_repeated_rows_read_once_like_the_old_reader(layout: str, kernels: bool,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
-    """Lines of numbers converted once per distinct text (dpomdp_lines.DistinctLines): the
-    same model as the old reader; corrupted copies of a repeated row (one number short, a
-    token that is no number, a comment after it) give the old reader's result or error."""
+    """Lines of numbers converted once per distinct text (numpy: dpomdp_lines.DistinctLines;
+    compiled: a repeated row copied in number_lines): the same model as the old reader;
+    corrupted copies of a repeated row (one number short, a token that is no number, a
+    comment after it) give the old reader's result or error."""
     from rhodec_mav.domains.dpomdp_lines import DistinctLines
 
     monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
     monkeypatch.setattr(dpomdp_fastscan, "NUMBER_BYTES", 0)
-    if kernels:  # the distinct texts converted by the kernels (rows of any length)
+    if kernels:
         if dpomdp_kernels.KERNELS is None:
             pytest.skip("the compiled kernels were not built (no C compiler at install)")
-        monkeypatch.setattr(dpomdp_fastscan, "LONG_ROWS", 0)
     else:
         monkeypatch.setattr(dpomdp_kernels, "KERNELS", None)
     text = _repeated_rows_file(layout)
     fast = open_scan(text)
-    assert isinstance(fast, TemplateScan) and isinstance(fast._numbers, DistinctLines)
-    assert isinstance(fast._numbers.inner, CompiledNumberLines if kernels else NumberLines)
-    assert fast._numbers.ok and len(set(fast._numbers.code.tolist())) < 400
+    assert isinstance(fast, TemplateScan) and fast._numbers.ok
+    if kernels:
+        assert isinstance(fast._numbers, CompiledNumberLines)
+    else:
+        assert isinstance(fast._numbers, DistinctLines)
+        assert isinstance(fast._numbers.inner, NumberLines)
+        assert len(set(fast._numbers.code.tolist())) < 400
     assert_same(parse_dpomdp(text), parse_dpomdp_baseline(text))
     lines = text.split("\n")
     rows = [i for i, line in enumerate(lines) if line[:1].isdigit()]

@@ -150,6 +150,34 @@ def test_compiled_lines_answer_as_the_numpy_path(seed: int) -> None:
 
 
 @needs_helper
+@pytest.mark.parametrize("seed", range(3))
+def test_repeated_rows_take_the_numbers_of_their_text(seed: int) -> None:
+    """A row of 32 bytes or more equal to an earlier one is copied, not converted: every
+    row still gets the numbers and verdict of its own text — among near-copies (one byte
+    changed, one token short, a blank added, a bad token) and short rows that repeat."""
+    rng = random.Random(seed)
+    base = [" ".join(rng.choice(["0", "0.0", "1", "0.25", "1e-3", "0.1234567890123"])
+                     for _ in range(rng.randint(8, 60))) for _ in range(6)]
+    variants = []
+    for row in base:
+        cut = rng.randrange(len(row))
+        variants += [row, row + " ", row.rsplit(" ", 1)[0], row[:cut] + "x" + row[cut + 1:],
+                     row.replace(" ", "\t", 2), row + " 1e5", "1 2"]
+    texts = [rng.choice(variants) for _ in range(600)]
+    assert len(set(texts)) < len(texts) // 4  # (many repeats)
+    _check(texts)
+    data, starts, ends = _lines(texts)  # the same physical line asked for twice
+    rows = np.array([3, 3, 0, 3], dtype=np.int64)
+    values, counts, valid = COMPILED.number_lines(data, starts, ends, rows)
+    counts = np.frombuffer(counts, dtype=np.int64)
+    want = [_expected(texts[r]) for r in rows.tolist()]
+    assert counts.tolist() == [0 if w is None else len(w) for w in want]
+    flat = [v for w in want if w is not None for v in w]
+    assert all(_same_bits(a, b) for a, b in zip(np.frombuffer(values).tolist(), flat,
+                                                strict=True))
+
+
+@needs_helper
 def test_bad_rows_are_refused_not_read() -> None:
     data, starts, ends = _lines(["1 2", "3"])
     with pytest.raises(IndexError):

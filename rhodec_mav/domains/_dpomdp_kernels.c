@@ -18,6 +18,9 @@
  * the one rounding is the correct one: Clinger's fast path; only where doubles are evaluated
  * in double precision, FLT_EVAL_METHOD 0), else PyOS_string_to_double, the function float()
  * itself uses. A token of at most 8 bytes equal to the token before it takes its value.
+ * A row of at least SAME_ROW bytes whose text equals an earlier row's (matrix files repeat
+ * their rows: a deterministic transition is zeros and one 1.0) takes that row's verdict and
+ * numbers by one copy; rows are hashed by line_hash and compared whole (memcmp).
  *
  * word_codes(keys) -> (codes, rep): the distinct values of a uint64 buffer
  * (rhodec_mav/domains/dpomdp_keys.py, _hashed_codes): codes[i] = c where keys[i] is the c-th
@@ -42,6 +45,7 @@
 #include <Python.h>
 #include <float.h>
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
 
 #define MAX_TOKEN 64
@@ -243,6 +247,28 @@ token_value(const char *t, Py_ssize_t n, double *out)
 /* 0 blank, 1 number byte, 2 anything else (the row is not valid). */
 static unsigned char CLASS[256];
 
+#define SAME_ROW 32 /* rows of this many bytes or more are looked up among the earlier ones */
+
+/* A row's hash: four independent lanes of 8-byte words (so the multiplies overlap), mixed
+ * with the length at the end. Only equal hashes are compared, whole. */
+static inline uint64_t
+line_hash(const char *t, Py_ssize_t n)
+{
+    uint64_t h0 = 0x9E3779B97F4A7C15ULL, h1 = 0xBF58476D1CE4E5B9ULL;
+    uint64_t h2 = 0x94D049BB133111EBULL, h3 = 0xD6E8FEB86659FD93ULL;
+    Py_ssize_t j = 0;
+    for (; j + 32 <= n; j += 32) {
+        uint64_t w[4];
+        memcpy(w, t + j, 32);
+        h0 = (h0 ^ w[0]) * 0xFF51AFD7ED558CCDULL;
+        h1 = (h1 ^ w[1]) * 0xC4CEB9FE1A85EC53ULL;
+        h2 = (h2 ^ w[2]) * 0xFF51AFD7ED558CCDULL;
+        h3 = (h3 ^ w[3]) * 0xC4CEB9FE1A85EC53ULL;
+    }
+    uint64_t h = (h0 ^ (h1 >> 29) ^ (h2 << 17) ^ (h3 >> 41)) + (uint64_t)n;
+    return token_hash(t + j, n - j) ^ (h * 0x9E3779B97F4A7C15ULL);
+}
+
 static PyObject *
 number_lines(PyObject *self, PyObject *args)
 {
@@ -276,12 +302,47 @@ number_lines(PyObject *self, PyObject *args)
     double *out = (double *)PyByteArray_AS_STRING(values);
     int64_t *cnt = (int64_t *)PyByteArray_AS_STRING(counts);
     char *ok = PyByteArray_AS_STRING(valid);
+    /* the earlier rows by their text: table[h] = 1 + k of the first row of a text (0:
+     * free; 2^bits >= 2 n_rows slots), at[k] = the first of row k's values */
+    int bits = 4;
+    while (((Py_ssize_t)1 << bits) < 2 * n_rows)
+        bits++;
+    uint64_t mask = ((uint64_t)1 << bits) - 1;
+    int64_t *table = calloc((size_t)1 << bits, sizeof(int64_t));
+    Py_ssize_t *at = malloc((size_t)(n_rows + 1) * sizeof(Py_ssize_t));
+    if (table == NULL || at == NULL) {
+        free(table);
+        free(at);
+        PyErr_NoMemory();
+        goto done;
+    }
     Py_ssize_t used = 0, prev_len = 0;
     uint64_t prev_word = 0;
     double prev_value = 0.0;
     for (Py_ssize_t k = 0; k < n_rows; k++) {
         const char *p = text + st[rw[k]], *end = text + en[rw[k]];
-        Py_ssize_t first = used;
+        Py_ssize_t first = used, n_row = end - p;
+        at[k] = first;
+        if (n_row >= SAME_ROW) {
+            uint64_t h = line_hash(p, n_row) & mask;
+            int seen = 0;
+            while (table[h]) {
+                int64_t j = table[h] - 1;
+                if (en[rw[j]] - st[rw[j]] == n_row
+                        && memcmp(text + st[rw[j]], p, (size_t)n_row) == 0) {
+                    memcpy(out + used, out + at[j], (size_t)cnt[j] * sizeof(double));
+                    used += cnt[j];
+                    cnt[k] = cnt[j];
+                    ok[k] = ok[j];
+                    seen = 1;
+                    break;
+                }
+                h = (h + 1) & mask;
+            }
+            if (seen)
+                continue;
+            table[h] = k + 1;
+        }
         int good = 1;
         while (p < end) {
             unsigned char c = CLASS[(unsigned char)*p];
@@ -321,6 +382,8 @@ number_lines(PyObject *self, PyObject *args)
         cnt[k] = used - first;
         ok[k] = (char)good;
     }
+    free(table);
+    free(at);
     if (PyByteArray_Resize(values, used * 8) < 0)
         goto done;
     result = Py_BuildValue("(OOO)", values, counts, valid);

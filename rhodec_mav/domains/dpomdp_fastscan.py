@@ -648,22 +648,14 @@ def _compiled_match(kernels: ModuleType, data: bytes, st: np.ndarray, vst: np.nd
     return m
 
 
-#: With the compiled kernels, repeated rows are converted once per distinct text only when
-#: the rows average this many bytes (the 432-state matrix file, 1.7 kB rows, 5 % distinct:
-#: 40 vs 56 ms; the 81-state one, 350 B rows, 21 % distinct: 12.4 vs 10.4 ms direct).
-LONG_ROWS = 1024
-
-
 def number_lines(data: bytes, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray,
                  rows: np.ndarray) -> NumberLines | DistinctLines | CompiledNumberLines:
-    """The bulk conversion of the lines of numbers among ``rows``: once per distinct line
-    text when a sample of them repeats (:mod:`.dpomdp_lines`; with the compiled kernels
-    only for rows of :data:`LONG_ROWS` bytes or more on average), else by the kernels
-    (:class:`.dpomdp_numbers.CompiledNumberLines`) or :class:`NumberLines`."""
+    """The bulk conversion of the lines of numbers among ``rows``: by the compiled kernels
+    where built (:class:`.dpomdp_numbers.CompiledNumberLines`, which convert a repeated row
+    of 32 bytes or more once and copy it), else once per distinct line text when a sample of
+    them repeats (:mod:`.dpomdp_lines`), else :class:`NumberLines`."""
     rows = rows[ends[rows] > starts[rows]]
-    if dpomdp_kernels.KERNELS is not None and not (
-            len(rows) and int((ends[rows] - starts[rows]).sum()) >= LONG_ROWS * len(rows)
-            and repeats(data, starts, ends, rows)):
+    if dpomdp_kernels.KERNELS is not None:
         return CompiledNumberLines(data, starts, ends, rows, NUMBER_BYTES)
     if repeats(data, starts, ends, rows):
         return DistinctLines(data, starts, ends, rows, NUMBER_BYTES)

@@ -7,14 +7,15 @@ zeros with one 1.0). :class:`DistinctLines` keys each line by its bytes (a dict 
 texts), converts the distinct lines only — joined by newlines, with
 :class:`.dpomdp_numbers.NumberLines` — and hands every physical line the numbers of its
 text: the same numbers, the same ``valid`` verdict (it depends on a line's bytes only).
+This is the numpy path's; the compiled kernels copy a repeated row themselves
+(``_dpomdp_kernels.c``, ``number_lines``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from rhodec_mav.domains import dpomdp_kernels
-from rhodec_mav.domains.dpomdp_numbers import CompiledNumberLines, NumberLines
+from rhodec_mav.domains.dpomdp_numbers import NumberLines
 
 #: Lines sampled to decide whether the lines repeat (:func:`repeats`).
 SAMPLE = 64
@@ -49,12 +50,8 @@ class DistinctLines:
         joined = b"\n".join(index) + b"\n"
         lens = np.fromiter(map(len, index), dtype=np.int64, count=len(index))
         ends_d = np.cumsum(lens + 1) - 1
-        inner: NumberLines | CompiledNumberLines
-        if dpomdp_kernels.KERNELS is not None:
-            inner = CompiledNumberLines(joined, ends_d - lens, ends_d, np.arange(len(index)), 0)
-        else:
-            inner = NumberLines(joined, np.frombuffer(joined, dtype=np.uint8), ends_d - lens,
-                                ends_d, np.arange(len(index)), 0)
+        inner = NumberLines(joined, np.frombuffer(joined, dtype=np.uint8), ends_d - lens,
+                            ends_d, np.arange(len(index)), 0)
         self.ok = inner.ok
         if not self.ok:
             return
