@@ -2,7 +2,9 @@
 
 "before" is the frozen pre-#18 parser (benchmarks/dpomdp_baseline.py), "after" the package's
 :func:`rhodec_mav.domains.dpomdp.parse_dpomdp`; both parse the same text (file already in
-memory; min of N runs, CPU time of this process). The new reader returns T in CSR
+memory; CPU time of this process, the min of N runs of each, interleaved: round k runs the
+new reader, the old one and the numpy path once each, so a slow phase of a shared machine
+falls on all three alike rather than on one block of runs). The new reader returns T in CSR
 (``parsed.T_sparse``, :mod:`rhodec_mav.domains.dpomdp_sparse_t`) when every T entry of a big
 file is a scalar ``T: a : s : s' : p`` (column "T": csr / dense); ``same`` then compares its
 dense form, built on first access of ``parsed.T`` after the timed runs, bit for bit. Files:
@@ -137,16 +139,36 @@ def sources(quick: bool) -> list[tuple[str, str]]:
     return out
 
 
-def cpu_time(fn, text: str, repeat: int, limit: float) -> tuple[float, int, object]:  # noqa: ANN001
-    best, runs, result = float("inf"), 0, None
+def cpu_times(fns: list, text: str, repeat: int, limits: list[float]
+              ) -> list[tuple[float, int, object]]:  # noqa: ANN001
+    """(min CPU time, runs, last result) of each of ``fns`` on ``text``: ``repeat`` rounds,
+    each running every function once in turn; a function stops being run after a run
+    slower than its limit."""
+    best = [float("inf")] * len(fns)
+    runs = [0] * len(fns)
+    result: list[object] = [None] * len(fns)
     for _ in range(repeat):
-        t0 = time.process_time()
-        result = fn(text)
-        best = min(best, time.process_time() - t0)
-        runs += 1
-        if best > limit:
-            break
-    return best, runs, result
+        for i, fn in enumerate(fns):
+            if runs[i] and best[i] > limits[i]:
+                continue
+            t0 = time.process_time()
+            result[i] = fn(text)
+            best[i] = min(best[i], time.process_time() - t0)
+            runs[i] += 1
+    return list(zip(best, runs, result, strict=True))
+
+
+def _numpy_path(kernels):  # noqa: ANN001, ANN202
+    """parse_dpomdp with the compiled kernels off (the reader's numpy paths)."""
+    from rhodec_mav.domains import dpomdp_kernels
+
+    def parse(text: str):  # noqa: ANN202
+        dpomdp_kernels.KERNELS = None
+        try:
+            return parse_dpomdp(text, strict=False)
+        finally:
+            dpomdp_kernels.KERNELS = kernels
+    return parse
 
 
 def same(a, b) -> bool:  # noqa: ANN001
@@ -175,19 +197,10 @@ def main() -> int:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory():
         for label, text in sources(args.quick):
-            new_t, _, new = cpu_time(
-                lambda t: parse_dpomdp(t, strict=False), text, args.repeat, float("inf")
-            )
-            old_t, runs, old = cpu_time(
-                lambda t: parse_dpomdp_baseline(t, strict=False), text, args.repeat,
-                args.baseline_limit,
-            )
-            dpomdp_kernels.KERNELS = None
-            try:
-                np_t, _, plain = cpu_time(
-                    lambda t: parse_dpomdp(t, strict=False), text, args.repeat, float("inf"))
-            finally:
-                dpomdp_kernels.KERNELS = kernels
+            (new_t, _, new), (old_t, runs, old), (np_t, _, plain) = cpu_times(
+                [lambda t: parse_dpomdp(t, strict=False),
+                 lambda t: parse_dpomdp_baseline(t, strict=False), _numpy_path(kernels)],
+                text, args.repeat, [float("inf"), args.baseline_limit, float("inf")])
             mark = "" if runs == args.repeat else f" ({runs}×)"
             form = "dense" if new.T_sparse is None else "csr"  # (same() densifies it)
             print(
