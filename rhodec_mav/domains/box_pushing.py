@@ -1,4 +1,4 @@
-"""Cooperative box pushing (Seuken and Zilberstein, UAI 2007), built from its published definition.
+"""Cooperative box pushing (Seuken and Zilberstein, UAI 2007): MADP's ``boxPushing``.
 
 Two agents on a 3 × 4 grid (rows 0 top … 2 bottom, columns 0 … 3). Row 0 is the goal row;
 row 1 holds a small box in column 0, the large box in columns 1–2 and a small box in column 3;
@@ -10,17 +10,19 @@ p0, p1, o0, o1 (o1 fastest), then 4 goal states — left small box, right small 
 boxes, large box in the goal row — 100 states. Start: agent 0 in column 0 facing east,
 agent 1 in column 3 facing west (deterministic).
 
-Actions (per agent): ``turnLeft``, ``turnRight`` (the orientation turns by 90°, always),
-``moveForward`` (executed w.p. p = 0.9, otherwise nothing happens), ``stay``.
-An executed move east/west enters the neighbouring cell of row 2 unless it is a wall, the
+Actions (per agent): ``turnLeft``, ``turnRight`` (the orientation turns by 90°),
+``moveForward``, ``stay``. Each agent's action is executed independently w.p. p = 0.9
+(turns and moves alike); otherwise nothing happens for that agent. Given the executed
+actions: a move east/west enters the neighbouring cell of row 2 unless it is a wall, the
 other agent's current cell, or the cell the other agent enters at the same step (then both
-stay); an executed move south is a wall. An executed move north pushes the box in front: a
-small box (columns 0, 3) reaches the goal row; the large box moves only if both agents,
-in columns 1 and 2, push it at the same step and both moves are executed (p²).
+stay); a move south is a wall. A move north pushes the box in front: a small box (columns
+0, 3) reaches the goal row; the large box moves only if both agents, in columns 1 and 2,
+push it at the same step (so w.p. p² when both push).
 
-Reward R(s, a) (expected over the outcomes): −0.1 per agent per step; −5 per executed move
-into a wall, into the other agent, or against the large box without the other agent's
-executed push; +10 per small box and +100 for the large box reaching the goal row. A box
+Reward R(s, a): the reward of the joint action *as chosen*, i.e. of the outcome in which
+both actions are executed, whether or not they then are: −0.1 per agent per step; −5 per
+move into a wall, into the other agent (or the cell it enters), or against the large box
+without the other agent's push; +10 per small box and +100 for the large box pushed. A box
 in the goal row sends the system to the goal state; from a goal state every joint action
 leads to the start state with reward 0 (the episode resets).
 
@@ -29,20 +31,25 @@ Observations (per agent, deterministic, of s'): what is in the cell in front of 
 agents observe ``empty`` (the goal states do not keep positions).
 
 Published optimal values (undiscounted, MADP's ``boxPushing``; the GMAA*-ICE tables of
-Oliehoek, Spaan, Amato and Whiteson, JAIR 2013, as given in the project's brief — not found
-by this module's author in the searchable literature): h = 2, 3, 4: 17.60, 66.081, 98.593.
-This reading reproduces h = 2 and 3 exactly (17.6, 66.081) and **not h = 4**: MAAStar gives
-84.04066 (h = 5: 88.259202). 98.593 is above this model's fully observable (MDP) value at
-h = 4, 90.3446, so no choice of the goal states' observations or reward, no reset to the
-start state, and no other movement rule with the same h = 2, 3 values (checked: turns
-executed w.p. 0.9 with deterministic pushes — the only other combination of 0.9 / 1 for
-turns, row moves and pushes matching h = 2, 3 — MDP 93.99) can reach it. Readings tried:
-goal-state observations (start-like / ``empty`` / the box), goal-state reward 0 / −0.2,
-immediate reset without goal states, absorbing goal states, a move into the cell the other
-agent leaves, no −5 for the large box pushed alone (h3 then 66.81), no −5 for bumping into
-the other agent; boxes that reappear with the agents in place (no reset) give h4 ≈ 136.9.
-MADP's file is therefore not reproduced at h = 4: the model is *not* registered as the
-benchmark ``boxPushing`` and is named :data:`NAME` (the Seuken–Zilberstein reading).
+Oliehoek, Spaan, Amato and Whiteson, JAIR 2013, as given in the project's brief): h = 2, 3,
+4: 17.60, 66.081, 98.593; h = 5: 107.72 (remembered, a secondary check). MAAStar on this
+model: 17.6, 66.081, 98.5936132, 107.7298514 — every published figure is the optimum
+truncated to its decimals. The two sources of the reading: h = 2 (turn, push the small
+boxes) is 2 · 0.9 · 10 − 0.4 = 17.6 whether the 0.9 is on the turn or on the push, and h = 3
+(move, turn, push the large box) has the large box's +100 w.p. 0.9⁴ = 0.6561 either way; at
+h = 4 they differ. The fully observable (MDP) values are 17.6, 66.81, 106.4306 (h = 2 … 4).
+
+The ``"sz"`` reading (:data:`NAME_SZ`, ``box_pushing(reading="sz")``) is the definition
+read literally: turns always executed and R(s, a) the reward expected over the executed
+outcomes (a push pays +10 only w.p. 0.9, a bump costs −5 only when the move is executed).
+It equals MADP's at h = 2, 3 (17.6, 66.081) but not at h = 4: 84.04066 (h = 5:
+88.259202), below even its MDP value 90.3446. Readings of the ``"sz"`` kind tried and
+rejected before (all below 98.593 at h = 4 or off at h = 2, 3): goal-state observations
+(start-like / ``empty`` / the box), goal-state reward 0 / −0.2, immediate reset without goal
+states, absorbing goal states, a move into the cell the other agent leaves, no −5 for the
+large box pushed alone (h3 66.81), no −5 for bumping into the other agent, turns executed
+w.p. 0.9 with deterministic pushes (MDP 93.99), boxes that reappear with the agents in place
+(h4 ≈ 136.9). ``benchmarks/box_pushing_variants.py`` prints the table of readings.
 """
 
 from __future__ import annotations
@@ -57,20 +64,31 @@ from rhodec_mav.model import RhoDecPOMDP
 __all__ = [
     "ACTIONS",
     "NAME",
+    "NAME_SZ",
     "OBSERVATIONS",
     "PUBLISHED_VALUES",
+    "READINGS",
+    "REMEMBERED_VALUES",
     "VALUES",
+    "VALUES_SZ",
     "box_pushing",
     "box_pushing_reward_next",
     "write_box_pushing",
 ]
 
-#: The model's name (not MADP's ``boxPushing``: this reading differs from it at h = 4).
-NAME = "boxPushing_sz"
+#: The model's name: MADP's ``boxPushing`` (the default reading reproduces its optima).
+NAME = "boxPushing"
+#: The name of the ``"sz"`` reading (equal to MADP's at h = 2, 3 only).
+NAME_SZ = "boxPushing_sz"
+#: The readings :func:`box_pushing` builds.
+READINGS = ("madp", "sz")
 #: Published optima of MADP's ``boxPushing`` (undiscounted): horizon -> (value, decimals).
 PUBLISHED_VALUES: dict[int, tuple[float, int]] = {2: (17.60, 2), 3: (66.081, 3), 4: (98.593, 3)}
-#: This model's optima (MAAStar, undiscounted): equal to the published ones at h = 2, 3 only.
-VALUES: dict[int, float] = {2: 17.6, 3: 66.081, 4: 84.04066, 5: 88.259202}
+#: Later published optima as remembered (a secondary check): horizon -> (value, decimals).
+REMEMBERED_VALUES: dict[int, tuple[float, int]] = {5: (107.72, 2)}
+#: This model's optima (MAAStar, undiscounted), per reading.
+VALUES: dict[int, float] = {2: 17.6, 3: 66.081, 4: 98.5936132, 5: 107.7298514}
+VALUES_SZ: dict[int, float] = {2: 17.6, 3: 66.081, 4: 84.04066, 5: 88.259202}
 ACTIONS = ("turnLeft", "turnRight", "moveForward", "stay")
 OBSERVATIONS = ("empty", "wall", "agent", "smallBox", "largeBox")
 
@@ -92,12 +110,14 @@ def _regular_states() -> list[tuple[int, int, int, int]]:
     ]
 
 
-def _agent_outcomes(action: int, orient: int, p: float) -> list[tuple[float, int, bool]]:
-    """(probability, new orientation, move executed) of one agent's action."""
-    if action == 0:
-        return [(1.0, (orient - 1) % 4, False)]
-    if action == 1:
-        return [(1.0, (orient + 1) % 4, False)]
+def _agent_outcomes(
+    action: int, orient: int, p: float, p_turn: float
+) -> list[tuple[float, int, bool]]:
+    """(probability, new orientation, move executed) of one agent's action: a turn is
+    executed w.p. ``p_turn``, a move w.p. ``p``; otherwise nothing happens."""
+    if action in (0, 1):
+        turned = (orient + (1 if action == 1 else -1)) % 4
+        return [(p_turn, turned, False), (1.0 - p_turn, orient, False)]
     if action == 2:
         return [(p, orient, True), (1.0 - p, orient, False)]
     return [(1.0, orient, False)]
@@ -147,8 +167,16 @@ def _front(pos: int, orient: int, other: int) -> int:
     return _AGENT if target == other else _EMPTY
 
 
-def _tensors(p: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _outcome_reward(bumps: int, small: list[int], large: bool) -> float:
+    return 2 * _STEP + _BUMP * bumps + _SMALL_R * len(small) + _LARGE_R * large
+
+
+def _tensors(p: float, reading: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """T[a, s, s'], O[a, s', z], R[s, a] and reward_next[a, s, s'] (module docstring)."""
+    if reading not in READINGS:
+        raise ValueError(f"reading must be one of {READINGS}, got {reading!r}")
+    intended = reading == "madp"
+    p_turn = p if intended else 1.0
     regular = _regular_states()
     index = {s: k for k, s in enumerate(regular)}
     n_states = len(regular) + len(_GOALS)
@@ -156,16 +184,19 @@ def _tensors(p: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     start = index[(0, 3, _E, _W)]
     T = np.zeros((16, n_states, n_states))
     mass = np.zeros((16, n_states, n_states))  # Σ P(outcome) · r(outcome) per s'
+    R = np.zeros((n_states, 16))
     for k, (p0, p1, o0, o1) in enumerate(regular):
         for a, (a0, a1) in enumerate(itertools.product(range(4), repeat=2)):
+            if intended:  # the reward of the joint action as chosen: both actions executed
+                _, small, large, bumps = _step((p0, p1), (o0, o1), (a0 == 2, a1 == 2))
+                R[k, a] = _outcome_reward(bumps, small, large)
             for (q0, n0, m0), (q1, n1, m1) in itertools.product(
-                _agent_outcomes(a0, o0, p), _agent_outcomes(a1, o1, p)
+                _agent_outcomes(a0, o0, p, p_turn), _agent_outcomes(a1, o1, p, p_turn)
             ):
                 q = q0 * q1
                 if q == 0.0:
                     continue
                 new, small, large, bumps = _step((p0, p1), (n0, n1), (m0, m1))
-                r = 2 * _STEP + _BUMP * bumps + _SMALL_R * len(small) + _LARGE_R * large
                 if large:
                     nxt = goal["goalLarge"]
                 elif len(small) == 2:
@@ -175,10 +206,12 @@ def _tensors(p: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
                 else:
                     nxt = index[(new[0], new[1], n0, n1)]
                 T[a, k, nxt] += q
+                r = R[k, a] if intended else _outcome_reward(bumps, small, large)
                 mass[a, k, nxt] += q * r
     for g in goal.values():
         T[:, g, start] = 1.0
-    R = mass.sum(axis=2).T
+    if not intended:
+        R = mass.sum(axis=2).T
     with np.errstate(invalid="ignore", divide="ignore"):
         reward_next = np.where(T > 0.0, mass / np.where(T > 0.0, T, 1.0), 0.0)
     O = np.zeros((16, n_states, 25))  # noqa: E741 - the paper's name
@@ -193,22 +226,29 @@ def _state_names() -> tuple[str, ...]:
     return (*names, *_GOALS)
 
 
-def box_pushing(p: float = 0.9, *, name: str = NAME) -> RhoDecPOMDP:
+def box_pushing(p: float = 0.9, *, reading: str = "madp", name: str | None = None) -> RhoDecPOMDP:
     """Cooperative box pushing (module docstring) as a :class:`RhoDecPOMDP`, discount 1.
 
     Parameters
     ----------
     p:
-        Probability that a ``moveForward`` is executed (0.9 in the definition).
+        Probability that an action is executed (0.9 in the definition): every action in
+        the ``"madp"`` reading, ``moveForward`` only in the ``"sz"`` reading.
+    reading:
+        ``"madp"`` (default; MADP's ``boxPushing``): R(s, a) is the reward of the joint
+        action as chosen. ``"sz"``: turns always executed, R(s, a) the reward expected over
+        the executed outcomes (equal to MADP's at h = 2, 3 only).
     name:
-        The model's name.
+        The model's name (default :data:`NAME` for ``"madp"``, :data:`NAME_SZ` for ``"sz"``).
 
     Index conventions of :mod:`rhodec_mav.model`: joint indices last agent fastest,
     ``T[a, s, s']``, ``O[a, s', z]`` with z = 5 · z_0 + z_1, ``R[s, a]``.
     """
-    T, O, R, _ = _tensors(float(p))  # noqa: E741
+    T, O, R, _ = _tensors(float(p), reading)  # noqa: E741
     b0 = np.zeros(T.shape[1])
     b0[_state_names().index("s0E3W")] = 1.0
+    if name is None:
+        name = NAME if reading == "madp" else NAME_SZ
     return RhoDecPOMDP(
         T=T, O=O, R=R, b0=b0, n_actions=(4, 4), n_observations=(5, 5), discount=1.0,
         name=name, state_names=_state_names(), action_names=(ACTIONS, ACTIONS),
@@ -216,14 +256,17 @@ def box_pushing(p: float = 0.9, *, name: str = NAME) -> RhoDecPOMDP:
     )  # fmt: skip
 
 
-def box_pushing_reward_next(p: float = 0.9) -> np.ndarray:
+def box_pushing_reward_next(p: float = 0.9, *, reading: str = "madp") -> np.ndarray:
     """R(s, a, s') as an (|A|, |S|, |S|) array: the expected reward of the outcomes that
-    lead to s' (0 where T = 0), so that Σ_{s'} T[a, s, s'] R(s, a, s') = R[s, a]."""
-    return _tensors(float(p))[3]
+    lead to s' (0 where T = 0), so that Σ_{s'} T[a, s, s'] R(s, a, s') = R[s, a]; in the
+    ``"madp"`` reading R(s, a, s') = R(s, a) wherever T > 0."""
+    return _tensors(float(p), reading)[3]
 
 
-def write_box_pushing(path: str | Path, *, form: str = "sparse") -> RhoDecPOMDP:
-    """Build :func:`box_pushing` and write it as ``.dpomdp``; returns the model.
+def write_box_pushing(
+    path: str | Path, *, form: str = "sparse", reading: str = "madp"
+) -> RhoDecPOMDP:
+    """Build :func:`box_pushing` (``reading``) and write it as ``.dpomdp``; returns the model.
 
     ``form="sparse"``: MADP's layout — one ``T: a : s : s' : p`` / ``O: a : s' : z : p`` line
     per non-zero entry and one ``R: a : s : * : * : r`` line per (joint action, state);
@@ -231,6 +274,6 @@ def write_box_pushing(path: str | Path, *, form: str = "sparse") -> RhoDecPOMDP:
     """
     from rhodec_mav.domains.dpomdp import write_dpomdp
 
-    model = box_pushing()
+    model = box_pushing(reading=reading)
     write_dpomdp(model, Path(path), form=form)
     return model
