@@ -20,8 +20,9 @@ and its anytime answer printed: best value found, upper bound, gap.
 ``--repeat`` runs of ``rhodec-gcs solve FILE --horizon H --json --discount D --heuristic X``
 (start-up, reading the shared ``.dpomdp`` file, planning, output; ``-`` for the MAV points and
 for variants without a command-line flag; ``DIFFERS`` if its value is not the solve's).
-The fire-fighting and box-pushing points (``boxPushing_sz``: domains/box_pushing.py, equal to
-MADP's boxPushing at h2, h3 only) are built in code and written as sparse ``.dpomdp`` files.
+The fire-fighting and box-pushing points (``boxPushing``: domains/box_pushing.py, MADP's
+boxPushing, equal to its published optima at h2-h4) are built in code and written as sparse
+``.dpomdp`` files.
 
     python benchmarks/solve.py [--limit 60] [--repeat 3] [--quick] [--variants auto,qbg]
                                [--only fireFighting,boxPushing]
@@ -76,7 +77,7 @@ def load(problem: str, discount: float):  # noqa: ANN201
     if problem.startswith("boxPushing"):
         from rhodec_mav.domains.box_pushing import box_pushing
 
-        return box_pushing()
+        return box_pushing(reading="sz" if problem == "boxPushing_sz" else "madp")
     if problem.startswith("fireFighting"):
         from rhodec_mav.domains.fire_fighting import fire_fighting
 
@@ -137,17 +138,18 @@ MADP_ISSUE18.update({  # the issue's 256-state and 81-state rows
     ("Grid3x3corners", 4): ("0.55", "MemoryError", "-"),
 })
 EXTRA_POINTS = [(p, 1.0, h, v[0]) for (p, h), v in EXTRA_VALUES.items()]
-#: Cooperative box pushing built in code (domains/box_pushing.py), compared with the
-#: published optima of MADP's boxPushing (value, decimals) where this reading reproduces
-#: them, h2 and h3. At h4 it is another model (its optimum 84.04066 < its MDP value
-#: 90.34 < the published 98.593): no published value and no MADP column there. Written as
-#: a sparse .dpomdp file for the whole process (its reading included).
-BOX_VALUES = {("boxPushing_sz", 2): (17.60, 2), ("boxPushing_sz", 3): (66.081, 3)}
+#: Cooperative box pushing built in code (domains/box_pushing.py, MADP's boxPushing),
+#: compared with its published optima (value, decimals; the published figures are the optima
+#: truncated: 98.5936 at h4). Written as a sparse .dpomdp file for the whole process (its
+#: reading included). The literal reading (``box_pushing(reading="sz")``, equal at h2, h3
+#: only) is loaded for the name ``boxPushing_sz`` but is no point of the suite.
+BOX_VALUES = {("boxPushing", 2): (17.60, 2), ("boxPushing", 3): (66.081, 3),
+              ("boxPushing", 4): (98.593, 3)}
 BOX_POINTS = [(p, 1.0, h, v[0]) for (p, h), v in BOX_VALUES.items()]
-BOX_POINTS.append(("boxPushing_sz", 1.0, 4, None))
 MADP_ISSUE18.update({  # the issue's "100-state, 16-joint-action problem" (MADP's boxPushing)
-    ("boxPushing_sz", 2): ("0.21", "0.38", "0.055"),
-    ("boxPushing_sz", 3): ("0.18", "0.31", "0.069"),
+    ("boxPushing", 2): ("0.21", "0.38", "0.055"),
+    ("boxPushing", 3): ("0.18", "0.31", "0.069"),
+    ("boxPushing", 4): ("133.9", "1.17", "1.14"),
 })
 #: Published values given to a number of decimals: ``ok`` = equal within 10^-decimals.
 DECIMALS = {**EXTRA_VALUES, **BOX_VALUES}
