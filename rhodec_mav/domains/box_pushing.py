@@ -34,22 +34,30 @@ Published optimal values (undiscounted, MADP's ``boxPushing``; the GMAA*-ICE tab
 Oliehoek, Spaan, Amato and Whiteson, JAIR 2013, as given in the project's brief): h = 2, 3,
 4: 17.60, 66.081, 98.593; h = 5: 107.72 (remembered, a secondary check). MAAStar on this
 model: 17.6, 66.081, 98.5936132, 107.7298514 — every published figure is the optimum
-truncated to its decimals. The two sources of the reading: h = 2 (turn, push the small
-boxes) is 2 · 0.9 · 10 − 0.4 = 17.6 whether the 0.9 is on the turn or on the push, and h = 3
-(move, turn, push the large box) has the large box's +100 w.p. 0.9⁴ = 0.6561 either way; at
-h = 4 they differ. The fully observable (MDP) values are 17.6, 66.81, 106.4306 (h = 2 … 4).
+truncated to its decimals. Why h = 2, 3 do not tell this reading from the literal one
+below: at h = 2 (turn, push the small boxes) 2 · 0.9 · 10 − 0.4 = 17.6 whether the 0.9 is
+on the turn (here) or on the push (there), and at h = 3 (move, turn, push the large box)
+the +100 comes w.p. 0.9⁴ = 0.6561 in both. At h = 4 they part: here a push is paid whether
+or not it is executed, and one that was not is repeated and paid again. The fully
+observable (MDP) values are 17.6, 66.81, 106.4306 (h = 2 … 4).
+
+Within this reading the goal states' observations (``empty`` or the box), a −5 for bumping
+into the other agent and moves into the cell it leaves change no optimum up to h = 5;
+absorbing goal states give the same h ≤ 4 but 107.8361 at h = 5, an immediate reset without
+goal states 98.4711 at h = 4, no −5 for the large box pushed alone 66.81 at h = 3.
 
 The ``"sz"`` reading (:data:`NAME_SZ`, ``box_pushing(reading="sz")``) is the definition
 read literally: turns always executed and R(s, a) the reward expected over the executed
 outcomes (a push pays +10 only w.p. 0.9, a bump costs −5 only when the move is executed).
 It equals MADP's at h = 2, 3 (17.6, 66.081) but not at h = 4: 84.04066 (h = 5:
-88.259202), below even its MDP value 90.3446. Readings of the ``"sz"`` kind tried and
-rejected before (all below 98.593 at h = 4 or off at h = 2, 3): goal-state observations
-(start-like / ``empty`` / the box), goal-state reward 0 / −0.2, immediate reset without goal
-states, absorbing goal states, a move into the cell the other agent leaves, no −5 for the
-large box pushed alone (h3 66.81), no −5 for bumping into the other agent, turns executed
-w.p. 0.9 with deterministic pushes (MDP 93.99), boxes that reappear with the agents in place
-(h4 ≈ 136.9). ``benchmarks/box_pushing_variants.py`` prints the table of readings.
+88.259202), below even its MDP value 90.3446. No variant of it gives 98.593 at h = 4:
+goal-state observations, absorbing goal states, moves into the cell the other agent leaves,
+no −5 for bumping the other agent (all 84.04066), goal-state reward −0.2 or an immediate
+reset (83.89144), no −5 for the large box alone (h3 66.81), turns executed w.p. 0.9 with
+pushes always (86.69422), boxes back with the agents in place (136.9351). Mixed readings
+are off at h = 2 or 3: turns w.p. 0.9 with expected rewards (h2 15.8), with only the box
+rewards as chosen (h3 65.5634) or only the bumps (h2 15.8); turns always with rewards as
+chosen (h2 19.6). ``python benchmarks/box_pushing_variants.py [--h5]`` prints that table.
 """
 
 from __future__ import annotations
