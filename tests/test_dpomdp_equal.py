@@ -428,6 +428,7 @@ def test_lines_of_one_length_read_as_strided_words(seed: int,
     monkeypatch.setattr(dpomdp_fastscan, "uniform_length",
                         lambda *args: steps.append(uniform(*args)) or steps[-1])
     monkeypatch.setattr(dpomdp_fastscan, "CHUNK", 100 if seed < 2 else 1 << 14)
+    monkeypatch.setattr(dpomdp_fastscan, "UNIFORM_MIN", 0)  # (not split: dpomdp_split)
     assert isinstance(open_scan(text), TemplateScan)
     assert_same(outcome(parse_dpomdp, text, True), outcome(parse_dpomdp_baseline, text, True))
     assert max(steps) > 0  # the R lines were read as strided views
@@ -509,13 +510,16 @@ def test_text_keys_are_exact() -> None:
         assert np.array_equal(key[rep][codes], key) and len(rep) == len(np.unique(key))
 
 
+@pytest.mark.parametrize("split", [False, True])
 @pytest.mark.parametrize("joint_max", [None, 0])
-def test_many_shapes_share_the_gathered_words(joint_max: int | None,
+def test_many_shapes_share_the_gathered_words(joint_max: int | None, split: bool,
                                               monkeypatch: pytest.MonkeyPatch) -> None:
     """Lines of many shapes (state names of 1-2 digits, extra blanks, a comment, a field
     wider than a template takes) read by several templates, which share each line's
     gathered words (``TemplateScan._match``), equal the old reader; so with every template
-    coded on its own (JOINT_MAX 0: words read a chunk at a time)."""
+    coded on its own (JOINT_MAX 0: words read a chunk at a time). With the lines split at
+    their colons first (``split``, :mod:`.dpomdp_split`): one group of nearly all lines,
+    the templates for the rest (the comment, the wide fields)."""
     from rhodec_mav.model import RhoDecPOMDP
 
     rng = np.random.default_rng(7)
@@ -542,8 +546,14 @@ def test_many_shapes_share_the_gathered_words(joint_max: int | None,
     monkeypatch.setattr(dpomdp_fastscan, "MIN_CHARS", 0)
     if joint_max is not None:
         monkeypatch.setattr(dpomdp_fastscan, "JOINT_MAX", joint_max)
+    monkeypatch.setattr(dpomdp_fastscan, "SPLIT", split)
     scan = open_scan(text)
-    assert isinstance(scan, TemplateScan) and len(scan.groups["T"]) >= 4
+    assert isinstance(scan, TemplateScan)
+    if split and dpomdp_kernels.KERNELS is not None:
+        n_t = sum(line[:2] == "T:" for line in lines)
+        assert len(scan.groups["T"][0][0]) >= n_t - 8
+    else:
+        assert len(scan.groups["T"]) >= 4
     assert_same(parse_dpomdp(text), parse_dpomdp_baseline(text))
 
 

@@ -40,6 +40,7 @@ def small(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(dpomdp_runs, "MIN_SPLIT", 16)
     monkeypatch.setattr(dpomdp_runs, "THREADS", 2)
     monkeypatch.setattr(dpomdp_fastscan, "JOINT_MAX", 4)  # big templates coded on their own
+    monkeypatch.setattr(dpomdp_fastscan, "UNIFORM_MIN", 4)  # long runs: not split
 
 
 def _plain_ends(data: bytes) -> np.ndarray:

@@ -37,6 +37,18 @@
  * order: keys[f * n + j] = word(st + offsets[f]) & low(widths[f] bytes) and
  * vkey[j] = word(vst) & low(min(vlen, 8) bytes) (uint64 bytearrays; n = len(st)).
  *
+ * split_rows(data, starts, ends, rows, colons, row_form) -> (m, hit, keys, vst, ven, vkey):
+ * the entry lines rows (each starting "T:", "O:" or "R:") split at their ':' in one pass,
+ * whatever their fields' widths (rhodec_mav/domains/dpomdp_split.py, split_group). Line r
+ * is data[starts[r] : ends[r]]. It *splits* when it has exactly `colons` ':' bytes, the
+ * first at its offset 1, and no '#'; each of its F = colons - 1 fields (the text between
+ * two ':', trimmed of blanks: space, tab) has 1..8 bytes; its value (the text after the
+ * last ':', trimmed) has 1..MAX_VALUE bytes, or 0 when row_form. hit (uint8 per row) is 1
+ * where row i splits; for the m rows that do, in order (j-th of them):
+ * keys[f * n + j] = word(field f's start) & low(its length) (so one key per field text, as
+ * match_rows), vst[j] / ven[j] = the value's start / end and vkey[j] = word(vst) &
+ * low(min(its length, 8)) (bytearrays: int64 / uint64; n = len(rows)).
+ *
  * newlines(data, lo, hi) -> ends or None: the positions of the newlines in data[lo:hi]
  * (an int64 bytearray), None if that piece holds a byte >= 128 or a control character other
  * than newline and tab (rhodec_mav/domains/dpomdp_runs.py, _window_ends).
@@ -530,6 +542,107 @@ done:
     return result;
 }
 
+#define MAX_COLONS 8  /* split_rows: ':' bytes of an entry line (R has 5) */
+#define MAX_VALUE 32  /* split_rows: bytes of a value (as the templates' values) */
+
+static inline int
+blank(unsigned char c)
+{
+    return c == ' ' || c == '\t';
+}
+
+static PyObject *
+split_rows(PyObject *self, PyObject *args)
+{
+    Py_buffer data, starts, ends, rows;
+    int colons, row_form;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*ip", &data, &starts, &ends, &rows, &colons,
+                          &row_form))
+        return NULL;
+    PyObject *result = NULL, *hits = NULL, *keys = NULL, *vsts = NULL, *vens = NULL;
+    PyObject *vkeys = NULL;
+    Py_ssize_t n_lines = starts.len / 8, n = rows.len / 8, F = colons - 1;
+    if (ends.len / 8 != n_lines || colons < 2 || colons > MAX_COLONS) {
+        PyErr_SetString(PyExc_ValueError, "split_rows: bad lengths or number of colons");
+        goto done;
+    }
+    hits = PyByteArray_FromStringAndSize(NULL, n);
+    keys = PyByteArray_FromStringAndSize(NULL, F * n * 8);
+    vsts = PyByteArray_FromStringAndSize(NULL, n * 8);
+    vens = PyByteArray_FromStringAndSize(NULL, n * 8);
+    vkeys = PyByteArray_FromStringAndSize(NULL, n * 8);
+    if (hits == NULL || keys == NULL || vsts == NULL || vens == NULL || vkeys == NULL)
+        goto done;
+    const unsigned char *d = (const unsigned char *)data.buf;
+    const int64_t *st = starts.buf, *en = ends.buf, *rw = rows.buf;
+    unsigned char *hit = (unsigned char *)PyByteArray_AS_STRING(hits);
+    uint64_t *ko = (uint64_t *)PyByteArray_AS_STRING(keys);
+    int64_t *vs = (int64_t *)PyByteArray_AS_STRING(vsts);
+    int64_t *ve = (int64_t *)PyByteArray_AS_STRING(vens);
+    uint64_t *vk = (uint64_t *)PyByteArray_AS_STRING(vkeys);
+    Py_ssize_t m = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int64_t r = rw[i];
+        if (r < 0 || r >= n_lines || st[r] < 0 || en[r] > data.len || st[r] > en[r]) {
+            PyErr_SetString(PyExc_IndexError, "split_rows: a row outside the text");
+            goto done;
+        }
+        int64_t p = st[r], e = en[r], at[MAX_COLONS];
+        int k = 0, good = 1;
+        for (int64_t q = p; q < e; q++) {  /* the ':' of the line (no '#') */
+            unsigned char c = d[q];
+            if (c == ':') {
+                if (k == colons) {
+                    good = 0;
+                    break;
+                }
+                at[k++] = q;
+            } else if (c == '#') {
+                good = 0;
+                break;
+            }
+        }
+        hit[i] = 0;
+        if (!good || k != colons || at[0] != p + 1)
+            continue;
+        for (Py_ssize_t f = 0; f < F && good; f++) {  /* field f: between ':' f and f + 1 */
+            int64_t a = at[f] + 1, b = at[f + 1];
+            while (a < b && blank(d[a]))
+                a++;
+            while (b > a && blank(d[b - 1]))
+                b--;
+            if (b - a < 1 || b - a > 8)
+                good = 0;
+            else  /* (written at m: kept only if the whole line splits) */
+                ko[f * n + m] = word_at(d, data.len, a) & low_bytes(b - a);
+        }
+        int64_t a = at[colons - 1] + 1, b = e;  /* the value: after the last ':' */
+        while (a < b && blank(d[a]))
+            a++;
+        while (b > a && blank(d[b - 1]))
+            b--;
+        if (!good || (row_form ? b != a : (b - a < 1 || b - a > MAX_VALUE)))
+            continue;
+        hit[i] = 1;
+        vs[m] = a;
+        ve[m] = b;
+        vk[m] = word_at(d, data.len, a) & low_bytes(b - a);
+        m++;
+    }
+    result = Py_BuildValue("(nOOOOO)", m, hits, keys, vsts, vens, vkeys);
+done:
+    Py_XDECREF(hits);
+    Py_XDECREF(keys);
+    Py_XDECREF(vsts);
+    Py_XDECREF(vens);
+    Py_XDECREF(vkeys);
+    PyBuffer_Release(&data);
+    PyBuffer_Release(&starts);
+    PyBuffer_Release(&ends);
+    PyBuffer_Release(&rows);
+    return result;
+}
+
 static PyObject *
 newlines(PyObject *self, PyObject *args)
 {
@@ -606,6 +719,9 @@ static PyMethodDef METHODS[] = {
     {"match_rows", match_rows, METH_VARARGS,
      "match_rows(data, st, vst, vlen, hit, masks, pats, offsets, widths) -> (m, keys, vkey): "
      "one line template checked on every line (hit cleared where it fails)."},
+    {"split_rows", split_rows, METH_VARARGS,
+     "split_rows(data, starts, ends, rows, colons, row_form) -> (m, hit, keys, vst, ven, "
+     "vkey): the entry lines rows split at their ':' (fields of 1..8 bytes, keyed)."},
     {"number_lines", number_lines, METH_VARARGS,
      "number_lines(data, starts, ends, rows) -> (values, counts, valid): the numbers of the "
      "lines rows (bytearrays: float64, int64 per row, uint8 per row)."},

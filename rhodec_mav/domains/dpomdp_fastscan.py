@@ -79,6 +79,7 @@ from rhodec_mav.domains.dpomdp_scan import (
     BulkFallback,
     TextScan,
 )
+from rhodec_mav.domains.dpomdp_split import split_group
 
 #: Texts shorter than this are read line by line; lines of numbers are converted in bulk
 #: when they hold this many bytes in all (module constants: the tests set them to 0).
@@ -135,6 +136,9 @@ def _template(line: bytes, colons: int) -> tuple[list, list, int] | None:
 #: their fields by runs / periods, :mod:`.dpomdp_runs`), the others together
 #: (:meth:`TemplateScan._code_all`).
 JOINT_MAX = 1 << 16
+#: Lines of one length in a row, more than this, keep the templates (:meth:`_groups`);
+#: SPLIT False: the templates only (for the tests).
+UNIFORM_MIN, SPLIT = JOINT_MAX, True
 #: Lines whose shapes are sampled (:func:`_frequent_shapes`), and from how many lines on.
 SAMPLE, SAMPLE_FROM = 16, 1024
 
@@ -208,11 +212,11 @@ class TemplateScan:
                 rows = np.flatnonzero(looks & (head == byte))
                 if key in self.row_groups:  # ending in ':': "T: a : s :", "O: a : s' :"
                     ro = buf[np.maximum(ends[rows] - 1, 0)] == 58
-                    self.row_groups[key], rest = self._match(rows[ro], _COLONS[byte] - 1,
-                                                             buf, words)
+                    self.row_groups[key], rest = self._groups(rows[ro], _COLONS[byte] - 1,
+                                                              True, buf, words)
                     rows = rows[~ro]
                     left.append(rest)
-                self.groups[key], rest = self._match(rows, _COLONS[byte], buf, words)
+                self.groups[key], rest = self._groups(rows, _COLONS[byte], False, buf, words)
                 left.append(rest)
                 if sum(len(r) for r in left) > MAX_LEFT:
                     return  # too many lines no template fits: the full scan (no more kinds)
@@ -244,6 +248,22 @@ class TemplateScan:
                                 list(zip((later + 1).tolist(), repeat("#"))))
         else:
             self.lines = self._text_lines(other)
+
+    def _groups(self, rows: np.ndarray, colons: int, row_form: bool, buf: np.ndarray,
+                words: np.ndarray) -> tuple[list, np.ndarray]:
+        """:meth:`_match` of the lines ``rows``; with the kernels, the lines that split at
+        their colons first, as one group (:func:`.dpomdp_split.split_group`)."""
+        kernels = dpomdp_kernels.KERNELS
+        if kernels is None or not SPLIT or not len(rows) or (
+                len(rows) > UNIFORM_MIN
+                and uniform_length(self._starts, self._ends, rows, self._runs)):
+            # (many lines of one length in a row: MADP's R lines, whose strided words
+            # (uniform_keys) are faster than a split of each line)
+            return self._match(rows, colons, buf, words)
+        group, rows = split_group(kernels, self.data, self._starts, self._ends, rows,
+                                  colons, row_form, words, JOINT_MAX)
+        out, rest = self._match(rows, colons, buf, words)
+        return ([group] if group is not None else []) + out, rest
 
     def _match(self, rows: np.ndarray, colons: int, buf: np.ndarray, words: np.ndarray
                ) -> tuple[list, np.ndarray]:
@@ -502,10 +522,14 @@ class TemplateScan:
             except _Collision:
                 raise BulkFallback from None
             rep = coded.rep
+            # the texts: a key's bytes (trailing NULs dropped: no text has one), else the
+            # field's bytes at its offset (a group of dpomdp_split has keys, no offsets)
+            texts = (key_f[rep].view("S8").tolist() if key_f is not None
+                     else [data[p : p + width] for p in (st[rep] + o).tolist()])
             table = np.array(
                 [known[(kind, t)] if (kind, t) in known
                  else known.setdefault((kind, t), resolve(kind, t))
-                 for t in (data[p : p + width].decode("ascii") for p in (st[rep] + o).tolist())],
+                 for t in (b.decode("ascii") for b in texts)],
                 dtype=np.int64,
             )
             expand(ids[f], table, coded)

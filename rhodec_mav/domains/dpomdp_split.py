@@ -1,0 +1,75 @@
+"""Entry lines split at their colons in one compiled pass (a group of
+:class:`.dpomdp_fastscan.TemplateScan`, compiled path only).
+
+A template (:meth:`.dpomdp_fastscan.TemplateScan._match`) fixes the offsets of a line's
+``:``; where the fields vary in width (MADP's Mars file: indices of 1-3 digits) a kind
+needs a dozen templates, each costing numpy calls. The kernel ``split_rows``
+(``_dpomdp_kernels.c``) instead splits every candidate line of a kind at its ``:`` bytes:
+a line *splits* when it has exactly the kind's number of ``:`` (the first at offset 1) and
+no ``#``, each field trimmed of blanks (space, tab) has 1..8 bytes and the value (after the
+last ``:``, trimmed) 1..32 bytes (none in a row form ``T: a : s :``). Field f's key is its
+trimmed text as one little-endian ``uint64`` word (the key a template gives the same
+text), the value's key its first 8 bytes. The lines that split make one group, in
+``_match``'s format; every other line goes through the templates unchanged.
+
+A field's text differs from a template's only by blanks around it, which neither the
+field resolver (:func:`.dpomdp_bulk.quick_field`, else the parser's general path: both
+split at blanks) nor the value rule (NUMBER characters and blanks, ``float``) sees, so
+the entries read are the templates' (and the line-by-line reader's).
+"""
+
+from __future__ import annotations
+
+from types import ModuleType
+
+import numpy as np
+
+from rhodec_mav.domains.dpomdp_keys import short_keys, word_codes
+
+
+def split_group(kernels: ModuleType, data: bytes, starts: np.ndarray, ends: np.ndarray,
+                rows: np.ndarray, colons: int, row_form: bool, words: np.ndarray,
+                joint_max: int) -> tuple[tuple | None, np.ndarray]:
+    """The lines ``rows`` (increasing) of one kind that split (module docstring) as one
+    group of :meth:`.dpomdp_fastscan.TemplateScan._match` — (rows, line starts, fields,
+    field keys, value starts, value ends, value keys, value lengths, ids buffer, coded
+    values) — or None when none does, and the rows that do not (for the templates).
+
+    Parameters
+    ----------
+    kernels : the compiled module (``split_rows``).
+    data, starts, ends : the text and its lines (line r is ``data[starts[r] : ends[r]]``).
+    rows : the candidate lines (their first bytes ``T:`` / ``O:`` / ``R:``).
+    colons : the number of ``:`` of the kind's entries (F = colons - 1 fields).
+    row_form : lines ``T: a : s :`` / ``O: a : s' :`` (an empty value).
+    words : the text's words (:class:`.dpomdp_keys._Words`), to code a big group's values.
+    joint_max : groups of more lines have their values coded here (``vcoded``), as
+        :data:`.dpomdp_fastscan.JOINT_MAX`.
+
+    The group's ``fields`` are (-1, 8) each: the offsets vary from line to line, and every
+    field has its key (the offsets are read only for keyless fields wider than 8 bytes).
+    Its value ends ``en`` are those of the trimmed values; ``ids buffer`` (F, m) holds the
+    keys (``keys[f]`` is its row f as uint64), to be overwritten by the resolved ids.
+    """
+    n, F = len(rows), colons - 1
+    i64 = np.int64
+    rows = np.ascontiguousarray(rows, dtype=i64)
+    m, hit, keys, vst, ven, vkey = kernels.split_rows(
+        data, np.ascontiguousarray(starts, dtype=i64), np.ascontiguousarray(ends, dtype=i64),
+        rows, colons, row_form)
+    hit = np.frombuffer(hit, dtype=np.uint8).view(bool)
+    if m == 0:
+        return None, rows
+    ids_buf = np.frombuffer(keys, dtype=i64).reshape(F, n)[:, :m]
+    mine, rest = (rows, rows[:0]) if m == n else (rows[hit], rows[~hit])
+    vst = np.frombuffer(vst, dtype=i64)[:m]
+    en = np.frombuffer(ven, dtype=i64)[:m]
+    vkey = np.frombuffer(vkey, dtype=np.uint64)[:m]
+    vlen = en - vst
+    vcoded = None  # a big group's values coded here (as _match's big templates)
+    if m > joint_max:
+        vcoded = (word_codes(vkey) if int(vlen.max()) <= 8
+                  else short_keys(words, vst, vlen, key=vkey))
+    group = (mine, starts[mine], [(-1, 8)] * F, [ids_buf[f].view(np.uint64) for f in range(F)],
+             vst, en, vkey, vlen, ids_buf, vcoded)
+    return group, rest
