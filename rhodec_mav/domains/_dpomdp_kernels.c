@@ -37,7 +37,8 @@
  * order: keys[f * n + j] = word(st + offsets[f]) & low(widths[f] bytes) and
  * vkey[j] = word(vst) & low(min(vlen, 8) bytes) (uint64 bytearrays; n = len(st)).
  *
- * split_rows(data, starts, ends, rows, colons, row_form) -> (m, hit, keys, vst, ven, vkey):
+ * split_rows(data, starts, ends, rows, colons, row_form) -> (m, hit, keys, vst, ven, vkey,
+ *                                                            values, good):
  * the entry lines rows (each starting "T:", "O:" or "R:") split at their ':' in one pass,
  * whatever their fields' widths (rhodec_mav/domains/dpomdp_split.py, split_group). Line r
  * is data[starts[r] : ends[r]]. It *splits* when it has exactly `colons` ':' bytes, the
@@ -47,7 +48,9 @@
  * where row i splits; for the m rows that do, in order (j-th of them):
  * keys[f * n + j] = word(field f's start) & low(its length) (so one key per field text, as
  * match_rows), vst[j] / ven[j] = the value's start / end and vkey[j] = word(vst) &
- * low(min(its length, 8)) (bytearrays: int64 / uint64; n = len(rows)).
+ * low(min(its length, 8)) (bytearrays: int64 / uint64; n = len(rows)); values[j] (float64)
+ * and good[j] (uint8) as number_lines' on the value alone (good: one token of number bytes,
+ * a number by float(), values[j] its value; else 0.0), both 0 in a row form.
  *
  * newlines(data, lo, hi) -> ends or None: the positions of the newlines in data[lo:hi]
  * (an int64 bytearray), None if that piece holds a byte >= 128 or a control character other
@@ -545,6 +548,9 @@ done:
 #define MAX_COLONS 8  /* split_rows: ':' bytes of an entry line (R has 5) */
 #define MAX_VALUE 32  /* split_rows: bytes of a value (as the templates' values) */
 
+/* each byte's high bit / low 7 bits (split_rows, newlines: 8 bytes at a time) */
+static const uint64_t H = 0x8080808080808080ULL, L7 = 0x7F7F7F7F7F7F7F7FULL;
+
 static inline int
 blank(unsigned char c)
 {
@@ -560,7 +566,7 @@ split_rows(PyObject *self, PyObject *args)
                           &row_form))
         return NULL;
     PyObject *result = NULL, *hits = NULL, *keys = NULL, *vsts = NULL, *vens = NULL;
-    PyObject *vkeys = NULL;
+    PyObject *vkeys = NULL, *vals = NULL, *goods = NULL;
     Py_ssize_t n_lines = starts.len / 8, n = rows.len / 8, F = colons - 1;
     if (ends.len / 8 != n_lines || colons < 2 || colons > MAX_COLONS) {
         PyErr_SetString(PyExc_ValueError, "split_rows: bad lengths or number of colons");
@@ -571,7 +577,10 @@ split_rows(PyObject *self, PyObject *args)
     vsts = PyByteArray_FromStringAndSize(NULL, n * 8);
     vens = PyByteArray_FromStringAndSize(NULL, n * 8);
     vkeys = PyByteArray_FromStringAndSize(NULL, n * 8);
-    if (hits == NULL || keys == NULL || vsts == NULL || vens == NULL || vkeys == NULL)
+    vals = PyByteArray_FromStringAndSize(NULL, n * 8);
+    goods = PyByteArray_FromStringAndSize(NULL, n);
+    if (hits == NULL || keys == NULL || vsts == NULL || vens == NULL || vkeys == NULL
+        || vals == NULL || goods == NULL)
         goto done;
     const unsigned char *d = (const unsigned char *)data.buf;
     const int64_t *st = starts.buf, *en = ends.buf, *rw = rows.buf;
@@ -580,6 +589,8 @@ split_rows(PyObject *self, PyObject *args)
     int64_t *vs = (int64_t *)PyByteArray_AS_STRING(vsts);
     int64_t *ve = (int64_t *)PyByteArray_AS_STRING(vens);
     uint64_t *vk = (uint64_t *)PyByteArray_AS_STRING(vkeys);
+    double *vv = (double *)PyByteArray_AS_STRING(vals);
+    char *vg = PyByteArray_AS_STRING(goods);
     Py_ssize_t m = 0;
     for (Py_ssize_t i = 0; i < n; i++) {
         int64_t r = rw[i];
@@ -589,17 +600,24 @@ split_rows(PyObject *self, PyObject *args)
         }
         int64_t p = st[r], e = en[r], at[MAX_COLONS];
         int k = 0, good = 1;
-        for (int64_t q = p; q < e; q++) {  /* the ':' of the line (no '#') */
-            unsigned char c = d[q];
-            if (c == ':') {
-                if (k == colons) {
-                    good = 0;
-                    break;
-                }
-                at[k++] = q;
-            } else if (c == '#') {
+        /* the ':' of the line (and no '#'), 8 bytes at a time: byte b of word w is c iff
+         * byte b of x = w ^ c..c is 0, iff bit 8b + 7 of ~((x & L7) + L7) & ~x is set
+         * (exact per byte: no carry between bytes) */
+        for (int64_t q = p; q < e && good; q += 8) {
+            uint64_t w = word_at(d, data.len, q);
+            uint64_t x = w ^ 0x3A3A3A3A3A3A3A3AULL, y = w ^ 0x2323232323232323ULL;
+            uint64_t colon = ~((x & L7) + L7) & ~x & H, hash = ~((y & L7) + L7) & ~y & H;
+            if (e - q < 8) {  /* the line's last bytes only */
+                colon &= low_bytes(e - q);
+                hash &= low_bytes(e - q);
+            }
+            if (hash)
                 good = 0;
-                break;
+            for (; colon && good; colon &= colon - 1) {
+                if (k == colons)
+                    good = 0;
+                else
+                    at[k++] = q + __builtin_ctzll(colon) / 8;
             }
         }
         hit[i] = 0;
@@ -627,15 +645,24 @@ split_rows(PyObject *self, PyObject *args)
         vs[m] = a;
         ve[m] = b;
         vk[m] = word_at(d, data.len, a) & low_bytes(b - a);
+        int number = b > a;  /* one token of number bytes (trimmed: no blank at its ends) */
+        for (int64_t q = a; q < b && number; q++)
+            number = CLASS[d[q]] == 1;
+        vv[m] = 0.0;
+        vg[m] = (char)(number && token_value((const char *)d + a, b - a, vv + m) == 1);
+        if (!vg[m])
+            vv[m] = 0.0;
         m++;
     }
-    result = Py_BuildValue("(nOOOOO)", m, hits, keys, vsts, vens, vkeys);
+    result = Py_BuildValue("(nOOOOOOO)", m, hits, keys, vsts, vens, vkeys, vals, goods);
 done:
     Py_XDECREF(hits);
     Py_XDECREF(keys);
     Py_XDECREF(vsts);
     Py_XDECREF(vens);
     Py_XDECREF(vkeys);
+    Py_XDECREF(vals);
+    Py_XDECREF(goods);
     PyBuffer_Release(&data);
     PyBuffer_Release(&starts);
     PyBuffer_Release(&ends);
@@ -660,7 +687,6 @@ newlines(PyObject *self, PyObject *args)
     /* 8 bytes at a time: with no high bit set, a byte b < 32 iff (b + 0x60) has no high
      * bit, and b == 10 (or 9) iff b ^ 10 (or b ^ 9) is 0 (b + 0x7F has no high bit): exact
      * per byte, no carry between bytes */
-    const uint64_t H = 0x8080808080808080ULL, L7 = 0x7F7F7F7F7F7F7F7FULL;
     for (; i + 8 <= hi; i += 8) {
         uint64_t w;
         memcpy(&w, d + i, 8);
@@ -721,7 +747,8 @@ static PyMethodDef METHODS[] = {
      "one line template checked on every line (hit cleared where it fails)."},
     {"split_rows", split_rows, METH_VARARGS,
      "split_rows(data, starts, ends, rows, colons, row_form) -> (m, hit, keys, vst, ven, "
-     "vkey): the entry lines rows split at their ':' (fields of 1..8 bytes, keyed)."},
+     "vkey, values, good): the entry lines rows split at their ':' (fields of 1..8 bytes, "
+     "keyed; the values converted)."},
     {"number_lines", number_lines, METH_VARARGS,
      "number_lines(data, starts, ends, rows) -> (values, counts, valid): the numbers of the "
      "lines rows (bytearrays: float64, int64 per row, uint8 per row)."},

@@ -79,7 +79,7 @@ from rhodec_mav.domains.dpomdp_scan import (
     BulkFallback,
     TextScan,
 )
-from rhodec_mav.domains.dpomdp_split import split_group
+from rhodec_mav.domains.dpomdp_split import Converted, split_group
 
 #: Texts shorter than this are read line by line; lines of numbers are converted in bulk
 #: when they hold this many bytes in all (module constants: the tests set them to 0).
@@ -261,7 +261,7 @@ class TemplateScan:
             # (uniform_keys) are faster than a split of each line)
             return self._match(rows, colons, buf, words)
         group, rows = split_group(kernels, self.data, self._starts, self._ends, rows,
-                                  colons, row_form, words, JOINT_MAX)
+                                  colons, row_form)
         out, rest = self._match(rows, colons, buf, words)
         return ([group] if group is not None else []) + out, rest
 
@@ -477,6 +477,8 @@ class TemplateScan:
             for i, g in enumerate(self.groups[key]):
                 if g[9] is None:
                     scalar.append((key, i, g))
+                elif isinstance(g[9], Converted):  # converted by dpomdp_split's kernel
+                    vals[(key, i)] = g[9]
                 else:  # a big template: its values coded in :meth:`_match`
                     vals[(key, i)] = self._values(g[4], g[5], *g[9])
         if scalar:

@@ -21,19 +21,27 @@ the entries read are the templates' (and the line-by-line reader's).
 from __future__ import annotations
 
 from types import ModuleType
+from typing import NamedTuple
 
 import numpy as np
 
-from rhodec_mav.domains.dpomdp_keys import short_keys, word_codes
+
+class Converted(NamedTuple):
+    """The values of a group converted by the kernel (the last element of its tuple): as
+    :func:`.dpomdp_numbers.range_values`, value[i] of line i and good[i] whether it is one
+    NUMBER between blanks (None: every one is)."""
+
+    value: np.ndarray
+    good: np.ndarray | None
 
 
 def split_group(kernels: ModuleType, data: bytes, starts: np.ndarray, ends: np.ndarray,
-                rows: np.ndarray, colons: int, row_form: bool, words: np.ndarray,
-                joint_max: int) -> tuple[tuple | None, np.ndarray]:
+                rows: np.ndarray, colons: int, row_form: bool
+                ) -> tuple[tuple | None, np.ndarray]:
     """The lines ``rows`` (increasing) of one kind that split (module docstring) as one
     group of :meth:`.dpomdp_fastscan.TemplateScan._match` — (rows, line starts, fields,
-    field keys, value starts, value ends, value keys, value lengths, ids buffer, coded
-    values) — or None when none does, and the rows that do not (for the templates).
+    field keys, value starts, value ends, value keys, value lengths, ids buffer, values) —
+    or None when none does, and the rows that do not (for the templates).
 
     Parameters
     ----------
@@ -42,34 +50,29 @@ def split_group(kernels: ModuleType, data: bytes, starts: np.ndarray, ends: np.n
     rows : the candidate lines (their first bytes ``T:`` / ``O:`` / ``R:``).
     colons : the number of ``:`` of the kind's entries (F = colons - 1 fields).
     row_form : lines ``T: a : s :`` / ``O: a : s' :`` (an empty value).
-    words : the text's words (:class:`.dpomdp_keys._Words`), to code a big group's values.
-    joint_max : groups of more lines have their values coded here (``vcoded``), as
-        :data:`.dpomdp_fastscan.JOINT_MAX`.
 
     The group's ``fields`` are (-1, 8) each: the offsets vary from line to line, and every
-    field has its key (the offsets are read only for keyless fields wider than 8 bytes).
-    Its value ends ``en`` are those of the trimmed values; ``ids buffer`` (F, m) holds the
-    keys (``keys[f]`` is its row f as uint64), to be overwritten by the resolved ids.
+    field has its key (read instead of the text at an offset). Its value ends ``en`` are
+    those of the trimmed values; ``ids buffer`` (F, m) holds the keys (``keys[f]`` is its
+    row f as uint64), to be overwritten by the resolved ids; its values are
+    :class:`Converted` (a template's: None, or the codes of a big template's values).
     """
     n, F = len(rows), colons - 1
     i64 = np.int64
     rows = np.ascontiguousarray(rows, dtype=i64)
-    m, hit, keys, vst, ven, vkey = kernels.split_rows(
+    m, hit, keys, vst, ven, vkey, value, good = kernels.split_rows(
         data, np.ascontiguousarray(starts, dtype=i64), np.ascontiguousarray(ends, dtype=i64),
         rows, colons, row_form)
-    hit = np.frombuffer(hit, dtype=np.uint8).view(bool)
     if m == 0:
         return None, rows
+    hit = np.frombuffer(hit, dtype=np.uint8).view(bool)
     ids_buf = np.frombuffer(keys, dtype=i64).reshape(F, n)[:, :m]
     mine, rest = (rows, rows[:0]) if m == n else (rows[hit], rows[~hit])
     vst = np.frombuffer(vst, dtype=i64)[:m]
     en = np.frombuffer(ven, dtype=i64)[:m]
-    vkey = np.frombuffer(vkey, dtype=np.uint64)[:m]
-    vlen = en - vst
-    vcoded = None  # a big group's values coded here (as _match's big templates)
-    if m > joint_max:
-        vcoded = (word_codes(vkey) if int(vlen.max()) <= 8
-                  else short_keys(words, vst, vlen, key=vkey))
+    good = np.frombuffer(good, dtype=np.uint8)[:m].view(bool)
+    values = Converted(np.frombuffer(value, dtype=np.float64)[:m],
+                       None if bool(good.all()) else good)
     group = (mine, starts[mine], [(-1, 8)] * F, [ids_buf[f].view(np.uint64) for f in range(F)],
-             vst, en, vkey, vlen, ids_buf, vcoded)
+             vst, en, np.frombuffer(vkey, dtype=np.uint64)[:m], en - vst, ids_buf, values)
     return group, rest
