@@ -131,11 +131,13 @@ def varying_width_file(seed: int) -> str:
     noise = [lambda x: x.replace(" : ", "  :\t", 1), lambda x: x + " # c",
              lambda x: x + " \t", lambda x: x + "#", lambda x: x.replace(": ", ":", 2),
              lambda x: x.replace(" : ", " : 00000000000", 1)]
-    if seed % 3 == 2:  # and lines the reader reports (an error even when not strict)
-        noise += [lambda x: x.rsplit(":", 1)[0] + ": 0.5x", lambda x: x.rsplit(":", 1)[0] + ":",
-                  lambda x: x.replace(":", ": :", 1), lambda x: x.replace(" 1", " #1", 1)]
     for k in rng.choice(body, 30, replace=False).tolist():
         lines[k] = noise[int(rng.integers(len(noise)))](lines[k])
+    if seed % 3 == 2:  # and one line the reader reports, late (an error even when not strict)
+        error = [lambda x: x.rsplit(":", 1)[0] + ":", lambda x: x.replace(" 1", " #1", 1),
+                 lambda x: x.rsplit(":", 1)[0] + ": 0.5x", lambda x: x.replace(":", ": :", 1)]
+        k = body[-int(rng.integers(2, 50))]
+        lines[k] = error[seed % 4](lines[k])
     return "\n".join(lines)
 
 
