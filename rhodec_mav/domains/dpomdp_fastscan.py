@@ -28,7 +28,10 @@ converted line of |S| / |Z| numbers is a single bulk entry (t = -1 - j: the j-th
 ``BulkEntries.rows``, assigned as a row by :func:`.dpomdp_bulk.assign_scalars`) and its row
 is no text line; any other goes back to the text lines.
 
-A field with an extra ``:`` or a ``#`` does not resolve and a value with one is not a
+With the compiled kernels, each kind's lines are first split at their ``:`` in one pass
+(:mod:`.dpomdp_split`: one group of every line whose fields have 1..8 bytes, whatever their
+widths; long runs of lines of one length keep the strided templates); the templates then
+take the lines left. A field with an extra ``:`` or a ``#`` does not resolve and a value with one is not a
 number, so such a line goes back to the text lines, where the parser's general path reads
 it (or reports it) exactly as the line-by-line reader. When the templates leave more than
 :data:`MAX_LEFT` candidate-looking lines unmatched, the scan gives up (``ok`` False) and the
@@ -40,7 +43,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from itertools import repeat
-from types import ModuleType
 
 import numpy as np
 
@@ -79,7 +81,7 @@ from rhodec_mav.domains.dpomdp_scan import (
     BulkFallback,
     TextScan,
 )
-from rhodec_mav.domains.dpomdp_split import Converted, split_group
+from rhodec_mav.domains.dpomdp_split import Converted, compiled_match, split_group
 
 #: Texts shorter than this are read line by line; lines of numbers are converted in bulk
 #: when they hold this many bytes in all (module constants: the tests set them to 0).
@@ -338,7 +340,7 @@ class TemplateScan:
                     (value, min(int(vlen), 8), vkey), CHUNK, nr):
                 m = done = nr  # every line passed: no chunk loop below
             elif kernels is not None:  # compiled: every line in one pass
-                m = _compiled_match(kernels, data, st, vst, vlen, hit, masks, pats, fields,
+                m = compiled_match(kernels, data, st, vst, vlen, hit, masks, pats, fields,
                                     keys, vkey)
                 done = nr
             for c0 in range(done, nr, CHUNK):
@@ -648,30 +650,6 @@ class TemplateScan:
             out.gpos[key] = ranks(body_nos, out.line_nos[key])
         out.all_gpos = None  # BulkEntries.check_block searches each kind's gpos
         return lines, out
-
-
-def _compiled_match(kernels: ModuleType, data: bytes, st: np.ndarray, vst: np.ndarray,
-                    vlen: np.ndarray, hit: np.ndarray, masks: list[int], pats: list[int],
-                    fields: list[tuple[int, int]], keys: list[np.ndarray | None],
-                    vkey: np.ndarray) -> int:
-    """The chunk loop of :meth:`TemplateScan._match` by the compiled ``match_rows``: ``hit``
-    cleared where the checks fail, the fields' keys (width ≤ 8) and the value's word of
-    the m lines that pass written to ``keys`` / ``vkey`` (in order); returns m."""
-    narrow = [f for f, (_, width) in enumerate(fields) if width <= 8]
-    i64 = np.int64
-    flags = hit.view(np.uint8)
-    m, out, vout = kernels.match_rows(
-        data, np.ascontiguousarray(st, dtype=i64), np.ascontiguousarray(vst, dtype=i64),
-        np.ascontiguousarray(np.atleast_1d(vlen), dtype=i64), flags,
-        np.array(masks, dtype=np.uint64), np.array(pats, dtype=np.uint64),
-        np.array([fields[f][0] for f in narrow], dtype=i64),
-        np.array([fields[f][1] for f in narrow], dtype=i64))
-    n = len(st)
-    out = np.frombuffer(out, dtype=np.uint64).reshape(len(narrow), n) if narrow else None
-    for j, f in enumerate(narrow):
-        keys[f][:m] = out[j, :m]
-    vkey[:m] = np.frombuffer(vout, dtype=np.uint64)[:m]
-    return m
 
 
 def number_lines(data: bytes, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray,

@@ -16,6 +16,8 @@ A field's text differs from a template's only by blanks around it, which neither
 field resolver (:func:`.dpomdp_bulk.quick_field`, else the parser's general path: both
 split at blanks) nor the value rule (NUMBER characters and blanks, ``float``) sees, so
 the entries read are the templates' (and the line-by-line reader's).
+
+:func:`compiled_match` is the compiled check of one template (``match_rows``).
 """
 
 from __future__ import annotations
@@ -76,3 +78,28 @@ def split_group(kernels: ModuleType, data: bytes, starts: np.ndarray, ends: np.n
     group = (mine, starts[mine], [(-1, 8)] * F, [ids_buf[f].view(np.uint64) for f in range(F)],
              vst, en, np.frombuffer(vkey, dtype=np.uint64)[:m], en - vst, ids_buf, values)
     return group, rest
+
+
+def compiled_match(kernels: ModuleType, data: bytes, st: np.ndarray, vst: np.ndarray,
+                   vlen: np.ndarray, hit: np.ndarray, masks: list[int], pats: list[int],
+                   fields: list[tuple[int, int]], keys: list[np.ndarray | None],
+                   vkey: np.ndarray) -> int:
+    """The chunk loop of :meth:`.dpomdp_fastscan.TemplateScan._match` (one template) by
+    the compiled ``match_rows``: ``hit`` cleared where the checks fail, the fields' keys
+    (width ≤ 8) and the value's word of the m lines that pass written to ``keys`` /
+    ``vkey`` (in order); returns m."""
+    narrow = [f for f, (_, width) in enumerate(fields) if width <= 8]
+    i64 = np.int64
+    flags = hit.view(np.uint8)
+    m, out, vout = kernels.match_rows(
+        data, np.ascontiguousarray(st, dtype=i64), np.ascontiguousarray(vst, dtype=i64),
+        np.ascontiguousarray(np.atleast_1d(vlen), dtype=i64), flags,
+        np.array(masks, dtype=np.uint64), np.array(pats, dtype=np.uint64),
+        np.array([fields[f][0] for f in narrow], dtype=i64),
+        np.array([fields[f][1] for f in narrow], dtype=i64))
+    n = len(st)
+    out = np.frombuffer(out, dtype=np.uint64).reshape(len(narrow), n) if narrow else None
+    for j, f in enumerate(narrow):
+        keys[f][:m] = out[j, :m]
+    vkey[:m] = np.frombuffer(vout, dtype=np.uint64)[:m]
+    return m
