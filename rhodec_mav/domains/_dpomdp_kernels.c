@@ -50,7 +50,9 @@
  * match_rows), vst[j] / ven[j] = the value's start / end and vkey[j] = word(vst) &
  * low(min(its length, 8)) (bytearrays: int64 / uint64; n = len(rows)); values[j] (float64)
  * and good[j] (uint8) as number_lines' on the value alone (good: one token of number bytes,
- * a number by float(), values[j] its value; else 0.0), both 0 in a row form.
+ * a number by float(), values[j] its value; else 0.0), both 0 in a row form. A value of at
+ * most 8 bytes equal to one of the last ones (a table of 2^VALUE_BITS by key) takes its
+ * value and verdict.
  *
  * newlines(data, lo, hi) -> ends or None: the positions of the newlines in data[lo:hi]
  * (an int64 bytearray), None if that piece holds a byte >= 128 or a control character other
@@ -547,6 +549,7 @@ done:
 
 #define MAX_COLONS 8  /* split_rows: ':' bytes of an entry line (R has 5) */
 #define MAX_VALUE 32  /* split_rows: bytes of a value (as the templates' values) */
+#define VALUE_BITS 6  /* split_rows: 2^VALUE_BITS short values kept, converted once */
 
 /* each byte's high bit / low 7 bits (split_rows, newlines: 8 bytes at a time) */
 static const uint64_t H = 0x8080808080808080ULL, L7 = 0x7F7F7F7F7F7F7F7FULL;
@@ -555,6 +558,21 @@ static inline int
 blank(unsigned char c)
 {
     return c == ' ' || c == '\t';
+}
+
+/* number_lines' verdict on the text t[0 : n] (n >= 0) as one token: 1 and its value in
+ * *out when every byte is a number byte and float() reads it, else 0 and 0.0 */
+static inline int
+value_of(const char *t, Py_ssize_t n, double *out)
+{
+    int number = n > 0;
+    for (Py_ssize_t q = 0; q < n && number; q++)
+        number = CLASS[(unsigned char)t[q]] == 1;
+    *out = 0.0;
+    if (number && token_value(t, n, out) == 1)
+        return 1;
+    *out = 0.0;
+    return 0;
 }
 
 static PyObject *
@@ -591,6 +609,12 @@ split_rows(PyObject *self, PyObject *args)
     uint64_t *vk = (uint64_t *)PyByteArray_AS_STRING(vkeys);
     double *vv = (double *)PyByteArray_AS_STRING(vals);
     char *vg = PyByteArray_AS_STRING(goods);
+    /* the values of at most 8 bytes converted last, by their key (direct-mapped: a key
+     * and length equal to a slot's are its text, whose value and verdict it holds) */
+    uint64_t seen_key[1 << VALUE_BITS];
+    int64_t seen_len[1 << VALUE_BITS] = {0};
+    double seen_value[1 << VALUE_BITS];
+    char seen_good[1 << VALUE_BITS];
     Py_ssize_t m = 0;
     for (Py_ssize_t i = 0; i < n; i++) {
         int64_t r = rw[i];
@@ -645,13 +669,21 @@ split_rows(PyObject *self, PyObject *args)
         vs[m] = a;
         ve[m] = b;
         vk[m] = word_at(d, data.len, a) & low_bytes(b - a);
-        int number = b > a;  /* one token of number bytes (trimmed: no blank at its ends) */
-        for (int64_t q = a; q < b && number; q++)
-            number = CLASS[d[q]] == 1;
-        vv[m] = 0.0;
-        vg[m] = (char)(number && token_value((const char *)d + a, b - a, vv + m) == 1);
-        if (!vg[m])
-            vv[m] = 0.0;
+        int64_t len = b - a;
+        unsigned slot = (unsigned)((vk[m] * 0x9E3779B97F4A7C15ULL) >> (64 - VALUE_BITS));
+        if (len <= 8 && seen_len[slot] == len && seen_key[slot] == vk[m]) {
+            vv[m] = seen_value[slot];  /* a short value seen before: the same text */
+            vg[m] = seen_good[slot];
+            m++;
+            continue;
+        }
+        vg[m] = (char)value_of((const char *)d + a, len, vv + m);
+        if (len <= 8 && len > 0) {
+            seen_len[slot] = len;
+            seen_key[slot] = vk[m];
+            seen_value[slot] = vv[m];
+            seen_good[slot] = vg[m];
+        }
         m++;
     }
     result = Py_BuildValue("(nOOOOOOO)", m, hits, keys, vsts, vens, vkeys, vals, goods);

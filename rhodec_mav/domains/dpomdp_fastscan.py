@@ -31,12 +31,12 @@ is no text line; any other goes back to the text lines.
 With the compiled kernels, each kind's lines are first split at their ``:`` in one pass
 (:mod:`.dpomdp_split`: one group of every line whose fields have 1..8 bytes, whatever their
 widths; long runs of lines of one length keep the strided templates); the templates then
-take the lines left. A field with an extra ``:`` or a ``#`` does not resolve and a value with one is not a
-number, so such a line goes back to the text lines, where the parser's general path reads
-it (or reports it) exactly as the line-by-line reader. When the templates leave more than
-:data:`MAX_LEFT` candidate-looking lines unmatched, the scan gives up (``ok`` False) and the
-parser uses :class:`.dpomdp_scan.TextScan`. Lines of numbers are converted in bulk by
-:func:`number_lines`.
+take the lines left. A field with an extra ``:`` or a ``#`` does not resolve and a value
+with one is not a number, so such a line goes back to the text lines, where the parser's
+general path reads it (or reports it) exactly as the line-by-line reader. When the
+templates leave more than :data:`MAX_LEFT` candidate-looking lines unmatched, the scan gives
+up (``ok`` False) and the parser uses :class:`.dpomdp_scan.TextScan`. Lines of numbers are
+converted in bulk by :func:`number_lines`.
 """
 
 from __future__ import annotations
