@@ -138,8 +138,8 @@ def _template(line: bytes, colons: int) -> tuple[list, list, int] | None:
 #: their fields by runs / periods, :mod:`.dpomdp_runs`), the others together
 #: (:meth:`TemplateScan._code_all`).
 JOINT_MAX = 1 << 16
-#: Lines of one length in a row, more than this, keep the templates (:meth:`_groups`);
-#: SPLIT False: the templates only (for the tests).
+#: Lines of one length in a row or of one sampled shape, more than this, keep the templates
+#: (:meth:`_groups`); SPLIT False: the templates only (for the tests).
 UNIFORM_MIN, SPLIT = JOINT_MAX, True
 #: Lines whose shapes are sampled (:func:`_frequent_shapes`), and from how many lines on.
 SAMPLE, SAMPLE_FROM = 16, 1024
@@ -258,9 +258,12 @@ class TemplateScan:
         kernels = dpomdp_kernels.KERNELS
         if kernels is None or not SPLIT or not len(rows) or (
                 len(rows) > UNIFORM_MIN
-                and uniform_length(self._starts, self._ends, rows, self._runs)):
+                and (uniform_length(self._starts, self._ends, rows, self._runs)
+                     or len(_frequent_shapes(self.data, self._starts, self._ends, rows,
+                                             colons)) <= 1)):
             # (many lines of one length in a row: MADP's R lines, whose strided words
-            # (uniform_keys) are faster than a split of each line)
+            # (uniform_keys) are faster than a split of each line; or of one shape in the
+            # sample: one template, whose chunked check is faster too)
             return self._match(rows, colons, buf, words)
         group, rows = split_group(kernels, self.data, self._starts, self._ends, rows,
                                   colons, row_form)
