@@ -344,7 +344,7 @@ class TemplateScan:
                 m = done = nr  # every line passed: no chunk loop below
             elif kernels is not None:  # compiled: every line in one pass
                 m = compiled_match(kernels, data, st, vst, vlen, hit, masks, pats, fields,
-                                    keys, vkey)
+                                   keys, vkey)
                 done = nr
             for c0 in range(done, nr, CHUNK):
                 sl = slice(c0, min(nr, c0 + CHUNK))
