@@ -37,6 +37,23 @@
  * order: keys[f * n + j] = word(st + offsets[f]) & low(widths[f] bytes) and
  * vkey[j] = word(vst) & low(min(vlen, 8) bytes) (uint64 bytearrays; n = len(st)).
  *
+ * split_rows(data, starts, ends, rows, colons, row_form) -> (m, hit, keys, vst, ven, vkey,
+ *                                                            values, good):
+ * the entry lines rows (each starting "T:", "O:" or "R:") split at their ':' in one pass,
+ * whatever their fields' widths (rhodec_mav/domains/dpomdp_split.py, split_group). Line r
+ * is data[starts[r] : ends[r]]. It *splits* when it has exactly `colons` ':' bytes, the
+ * first at its offset 1, and no '#'; each of its F = colons - 1 fields (the text between
+ * two ':', trimmed of blanks: space, tab) has 1..8 bytes; its value (the text after the
+ * last ':', trimmed) has 1..MAX_VALUE bytes, or 0 when row_form. hit (uint8 per row) is 1
+ * where row i splits; for the m rows that do, in order (j-th of them):
+ * keys[f * n + j] = word(field f's start) & low(its length) (so one key per field text, as
+ * match_rows), vst[j] / ven[j] = the value's start / end and vkey[j] = word(vst) &
+ * low(min(its length, 8)) (bytearrays: int64 / uint64; n = len(rows)); values[j] (float64)
+ * and good[j] (uint8) as number_lines' on the value alone (good: one token of number bytes,
+ * a number by float(), values[j] its value; else 0.0), both 0 in a row form. A value of at
+ * most 8 bytes equal to one of the last ones (a table of 2^VALUE_BITS by key) takes its
+ * value and verdict.
+ *
  * newlines(data, lo, hi) -> ends or None: the positions of the newlines in data[lo:hi]
  * (an int64 bytearray), None if that piece holds a byte >= 128 or a control character other
  * than newline and tab (rhodec_mav/domains/dpomdp_runs.py, _window_ends).
@@ -530,6 +547,161 @@ done:
     return result;
 }
 
+#define MAX_COLONS 8  /* split_rows: ':' bytes of an entry line (R has 5) */
+#define MAX_VALUE 32  /* split_rows: bytes of a value (as the templates' values) */
+#define VALUE_BITS 6  /* split_rows: 2^VALUE_BITS short values kept, converted once */
+
+/* each byte's high bit / low 7 bits (split_rows, newlines: 8 bytes at a time) */
+static const uint64_t H = 0x8080808080808080ULL, L7 = 0x7F7F7F7F7F7F7F7FULL;
+
+static inline int
+blank(unsigned char c)
+{
+    return c == ' ' || c == '\t';
+}
+
+/* number_lines' verdict on the text t[0 : n] (n >= 0) as one token: 1 and its value in
+ * *out when every byte is a number byte and float() reads it, else 0 and 0.0 */
+static inline int
+value_of(const char *t, Py_ssize_t n, double *out)
+{
+    int number = n > 0;
+    for (Py_ssize_t q = 0; q < n && number; q++)
+        number = CLASS[(unsigned char)t[q]] == 1;
+    *out = 0.0;
+    if (number && token_value(t, n, out) == 1)
+        return 1;
+    *out = 0.0;
+    return 0;
+}
+
+static PyObject *
+split_rows(PyObject *self, PyObject *args)
+{
+    Py_buffer data, starts, ends, rows;
+    int colons, row_form;
+    if (!PyArg_ParseTuple(args, "y*y*y*y*ip", &data, &starts, &ends, &rows, &colons,
+                          &row_form))
+        return NULL;
+    PyObject *result = NULL, *hits = NULL, *keys = NULL, *vsts = NULL, *vens = NULL;
+    PyObject *vkeys = NULL, *vals = NULL, *goods = NULL;
+    Py_ssize_t n_lines = starts.len / 8, n = rows.len / 8, F = colons - 1;
+    if (ends.len / 8 != n_lines || colons < 2 || colons > MAX_COLONS) {
+        PyErr_SetString(PyExc_ValueError, "split_rows: bad lengths or number of colons");
+        goto done;
+    }
+    hits = PyByteArray_FromStringAndSize(NULL, n);
+    keys = PyByteArray_FromStringAndSize(NULL, F * n * 8);
+    vsts = PyByteArray_FromStringAndSize(NULL, n * 8);
+    vens = PyByteArray_FromStringAndSize(NULL, n * 8);
+    vkeys = PyByteArray_FromStringAndSize(NULL, n * 8);
+    vals = PyByteArray_FromStringAndSize(NULL, n * 8);
+    goods = PyByteArray_FromStringAndSize(NULL, n);
+    if (hits == NULL || keys == NULL || vsts == NULL || vens == NULL || vkeys == NULL
+        || vals == NULL || goods == NULL)
+        goto done;
+    const unsigned char *d = (const unsigned char *)data.buf;
+    const int64_t *st = starts.buf, *en = ends.buf, *rw = rows.buf;
+    unsigned char *hit = (unsigned char *)PyByteArray_AS_STRING(hits);
+    uint64_t *ko = (uint64_t *)PyByteArray_AS_STRING(keys);
+    int64_t *vs = (int64_t *)PyByteArray_AS_STRING(vsts);
+    int64_t *ve = (int64_t *)PyByteArray_AS_STRING(vens);
+    uint64_t *vk = (uint64_t *)PyByteArray_AS_STRING(vkeys);
+    double *vv = (double *)PyByteArray_AS_STRING(vals);
+    char *vg = PyByteArray_AS_STRING(goods);
+    /* the values of at most 8 bytes converted last, by their key (direct-mapped: a key
+     * and length equal to a slot's are its text, whose value and verdict it holds) */
+    uint64_t seen_key[1 << VALUE_BITS];
+    int64_t seen_len[1 << VALUE_BITS] = {0};
+    double seen_value[1 << VALUE_BITS];
+    char seen_good[1 << VALUE_BITS];
+    Py_ssize_t m = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        int64_t r = rw[i];
+        if (r < 0 || r >= n_lines || st[r] < 0 || en[r] > data.len || st[r] > en[r]) {
+            PyErr_SetString(PyExc_IndexError, "split_rows: a row outside the text");
+            goto done;
+        }
+        int64_t p = st[r], e = en[r], at[MAX_COLONS];
+        int k = 0, good = 1;
+        /* the ':' of the line (and no '#'), 8 bytes at a time: byte b of word w is c iff
+         * byte b of x = w ^ c..c is 0, iff bit 8b + 7 of ~((x & L7) + L7) & ~x is set
+         * (exact per byte: no carry between bytes) */
+        for (int64_t q = p; q < e && good; q += 8) {
+            uint64_t w = word_at(d, data.len, q);
+            uint64_t x = w ^ 0x3A3A3A3A3A3A3A3AULL, y = w ^ 0x2323232323232323ULL;
+            uint64_t colon = ~((x & L7) + L7) & ~x & H, hash = ~((y & L7) + L7) & ~y & H;
+            if (e - q < 8) {  /* the line's last bytes only */
+                colon &= low_bytes(e - q);
+                hash &= low_bytes(e - q);
+            }
+            if (hash)
+                good = 0;
+            for (; colon && good; colon &= colon - 1) {
+                if (k == colons)
+                    good = 0;
+                else
+                    at[k++] = q + __builtin_ctzll(colon) / 8;
+            }
+        }
+        hit[i] = 0;
+        if (!good || k != colons || at[0] != p + 1)
+            continue;
+        for (Py_ssize_t f = 0; f < F && good; f++) {  /* field f: between ':' f and f + 1 */
+            int64_t a = at[f] + 1, b = at[f + 1];
+            while (a < b && blank(d[a]))
+                a++;
+            while (b > a && blank(d[b - 1]))
+                b--;
+            if (b - a < 1 || b - a > 8)
+                good = 0;
+            else  /* (written at m: kept only if the whole line splits) */
+                ko[f * n + m] = word_at(d, data.len, a) & low_bytes(b - a);
+        }
+        int64_t a = at[colons - 1] + 1, b = e;  /* the value: after the last ':' */
+        while (a < b && blank(d[a]))
+            a++;
+        while (b > a && blank(d[b - 1]))
+            b--;
+        if (!good || (row_form ? b != a : (b - a < 1 || b - a > MAX_VALUE)))
+            continue;
+        hit[i] = 1;
+        vs[m] = a;
+        ve[m] = b;
+        vk[m] = word_at(d, data.len, a) & low_bytes(b - a);
+        int64_t len = b - a;
+        unsigned slot = (unsigned)((vk[m] * 0x9E3779B97F4A7C15ULL) >> (64 - VALUE_BITS));
+        if (len <= 8 && seen_len[slot] == len && seen_key[slot] == vk[m]) {
+            vv[m] = seen_value[slot];  /* a short value seen before: the same text */
+            vg[m] = seen_good[slot];
+            m++;
+            continue;
+        }
+        vg[m] = (char)value_of((const char *)d + a, len, vv + m);
+        if (len <= 8 && len > 0) {
+            seen_len[slot] = len;
+            seen_key[slot] = vk[m];
+            seen_value[slot] = vv[m];
+            seen_good[slot] = vg[m];
+        }
+        m++;
+    }
+    result = Py_BuildValue("(nOOOOOOO)", m, hits, keys, vsts, vens, vkeys, vals, goods);
+done:
+    Py_XDECREF(hits);
+    Py_XDECREF(keys);
+    Py_XDECREF(vsts);
+    Py_XDECREF(vens);
+    Py_XDECREF(vkeys);
+    Py_XDECREF(vals);
+    Py_XDECREF(goods);
+    PyBuffer_Release(&data);
+    PyBuffer_Release(&starts);
+    PyBuffer_Release(&ends);
+    PyBuffer_Release(&rows);
+    return result;
+}
+
 static PyObject *
 newlines(PyObject *self, PyObject *args)
 {
@@ -547,7 +719,6 @@ newlines(PyObject *self, PyObject *args)
     /* 8 bytes at a time: with no high bit set, a byte b < 32 iff (b + 0x60) has no high
      * bit, and b == 10 (or 9) iff b ^ 10 (or b ^ 9) is 0 (b + 0x7F has no high bit): exact
      * per byte, no carry between bytes */
-    const uint64_t H = 0x8080808080808080ULL, L7 = 0x7F7F7F7F7F7F7F7FULL;
     for (; i + 8 <= hi; i += 8) {
         uint64_t w;
         memcpy(&w, d + i, 8);
@@ -606,6 +777,10 @@ static PyMethodDef METHODS[] = {
     {"match_rows", match_rows, METH_VARARGS,
      "match_rows(data, st, vst, vlen, hit, masks, pats, offsets, widths) -> (m, keys, vkey): "
      "one line template checked on every line (hit cleared where it fails)."},
+    {"split_rows", split_rows, METH_VARARGS,
+     "split_rows(data, starts, ends, rows, colons, row_form) -> (m, hit, keys, vst, ven, "
+     "vkey, values, good): the entry lines rows split at their ':' (fields of 1..8 bytes, "
+     "keyed; the values converted)."},
     {"number_lines", number_lines, METH_VARARGS,
      "number_lines(data, starts, ends, rows) -> (values, counts, valid): the numbers of the "
      "lines rows (bytearrays: float64, int64 per row, uint8 per row)."},

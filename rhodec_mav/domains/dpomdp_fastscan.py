@@ -28,19 +28,21 @@ converted line of |S| / |Z| numbers is a single bulk entry (t = -1 - j: the j-th
 ``BulkEntries.rows``, assigned as a row by :func:`.dpomdp_bulk.assign_scalars`) and its row
 is no text line; any other goes back to the text lines.
 
-A field with an extra ``:`` or a ``#`` does not resolve and a value with one is not a
-number, so such a line goes back to the text lines, where the parser's general path reads
-it (or reports it) exactly as the line-by-line reader. When the templates leave more than
-:data:`MAX_LEFT` candidate-looking lines unmatched, the scan gives up (``ok`` False) and the
-parser uses :class:`.dpomdp_scan.TextScan`. Lines of numbers are converted in bulk by
-:func:`number_lines`.
+With the compiled kernels, each kind's lines are first split at their ``:`` in one pass
+(:mod:`.dpomdp_split`: one group of every line whose fields have 1..8 bytes, whatever their
+widths; long runs of lines of one length keep the strided templates); the templates then
+take the lines left. A field with an extra ``:`` or a ``#`` does not resolve and a value
+with one is not a number, so such a line goes back to the text lines, where the parser's
+general path reads it (or reports it) exactly as the line-by-line reader. When the
+templates leave more than :data:`MAX_LEFT` candidate-looking lines unmatched, the scan gives
+up (``ok`` False) and the parser uses :class:`.dpomdp_scan.TextScan`. Lines of numbers are
+converted in bulk by :func:`number_lines`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from itertools import repeat
-from types import ModuleType
 
 import numpy as np
 
@@ -79,6 +81,7 @@ from rhodec_mav.domains.dpomdp_scan import (
     BulkFallback,
     TextScan,
 )
+from rhodec_mav.domains.dpomdp_split import Converted, compiled_match, split_group
 
 #: Texts shorter than this are read line by line; lines of numbers are converted in bulk
 #: when they hold this many bytes in all (module constants: the tests set them to 0).
@@ -135,6 +138,9 @@ def _template(line: bytes, colons: int) -> tuple[list, list, int] | None:
 #: their fields by runs / periods, :mod:`.dpomdp_runs`), the others together
 #: (:meth:`TemplateScan._code_all`).
 JOINT_MAX = 1 << 16
+#: Lines of one length in a row or of one sampled shape, more than this, keep the templates
+#: (:meth:`_groups`); SPLIT False: the templates only (for the tests).
+UNIFORM_MIN, SPLIT = JOINT_MAX, True
 #: Lines whose shapes are sampled (:func:`_frequent_shapes`), and from how many lines on.
 SAMPLE, SAMPLE_FROM = 16, 1024
 
@@ -208,11 +214,11 @@ class TemplateScan:
                 rows = np.flatnonzero(looks & (head == byte))
                 if key in self.row_groups:  # ending in ':': "T: a : s :", "O: a : s' :"
                     ro = buf[np.maximum(ends[rows] - 1, 0)] == 58
-                    self.row_groups[key], rest = self._match(rows[ro], _COLONS[byte] - 1,
-                                                             buf, words)
+                    self.row_groups[key], rest = self._groups(rows[ro], _COLONS[byte] - 1,
+                                                              True, buf, words)
                     rows = rows[~ro]
                     left.append(rest)
-                self.groups[key], rest = self._match(rows, _COLONS[byte], buf, words)
+                self.groups[key], rest = self._groups(rows, _COLONS[byte], False, buf, words)
                 left.append(rest)
                 if sum(len(r) for r in left) > MAX_LEFT:
                     return  # too many lines no template fits: the full scan (no more kinds)
@@ -244,6 +250,25 @@ class TemplateScan:
                                 list(zip((later + 1).tolist(), repeat("#"))))
         else:
             self.lines = self._text_lines(other)
+
+    def _groups(self, rows: np.ndarray, colons: int, row_form: bool, buf: np.ndarray,
+                words: np.ndarray) -> tuple[list, np.ndarray]:
+        """:meth:`_match` of the lines ``rows``; with the kernels, the lines that split at
+        their colons first, as one group (:func:`.dpomdp_split.split_group`)."""
+        kernels = dpomdp_kernels.KERNELS
+        if kernels is None or not SPLIT or not len(rows) or (
+                len(rows) > UNIFORM_MIN
+                and (uniform_length(self._starts, self._ends, rows, self._runs)
+                     or len(_frequent_shapes(self.data, self._starts, self._ends, rows,
+                                             colons)) <= 1)):
+            # (many lines of one length in a row: MADP's R lines, whose strided words
+            # (uniform_keys) are faster than a split of each line; or of one shape in the
+            # sample: one template, whose chunked check is faster too)
+            return self._match(rows, colons, buf, words)
+        group, rows = split_group(kernels, self.data, self._starts, self._ends, rows,
+                                  colons, row_form)
+        out, rest = self._match(rows, colons, buf, words)
+        return ([group] if group is not None else []) + out, rest
 
     def _match(self, rows: np.ndarray, colons: int, buf: np.ndarray, words: np.ndarray
                ) -> tuple[list, np.ndarray]:
@@ -318,8 +343,8 @@ class TemplateScan:
                     (value, min(int(vlen), 8), vkey), CHUNK, nr):
                 m = done = nr  # every line passed: no chunk loop below
             elif kernels is not None:  # compiled: every line in one pass
-                m = _compiled_match(kernels, data, st, vst, vlen, hit, masks, pats, fields,
-                                    keys, vkey)
+                m = compiled_match(kernels, data, st, vst, vlen, hit, masks, pats, fields,
+                                   keys, vkey)
                 done = nr
             for c0 in range(done, nr, CHUNK):
                 sl = slice(c0, min(nr, c0 + CHUNK))
@@ -457,6 +482,8 @@ class TemplateScan:
             for i, g in enumerate(self.groups[key]):
                 if g[9] is None:
                     scalar.append((key, i, g))
+                elif isinstance(g[9], Converted):  # converted by dpomdp_split's kernel
+                    vals[(key, i)] = g[9]
                 else:  # a big template: its values coded in :meth:`_match`
                     vals[(key, i)] = self._values(g[4], g[5], *g[9])
         if scalar:
@@ -502,10 +529,14 @@ class TemplateScan:
             except _Collision:
                 raise BulkFallback from None
             rep = coded.rep
+            # the texts: a key's bytes (trailing NULs dropped: no text has one), else the
+            # field's bytes at its offset (a group of dpomdp_split has keys, no offsets)
+            texts = (key_f[rep].view("S8").tolist() if key_f is not None
+                     else [data[p : p + width] for p in (st[rep] + o).tolist()])
             table = np.array(
                 [known[(kind, t)] if (kind, t) in known
                  else known.setdefault((kind, t), resolve(kind, t))
-                 for t in (data[p : p + width].decode("ascii") for p in (st[rep] + o).tolist())],
+                 for t in (b.decode("ascii") for b in texts)],
                 dtype=np.int64,
             )
             expand(ids[f], table, coded)
@@ -622,30 +653,6 @@ class TemplateScan:
             out.gpos[key] = ranks(body_nos, out.line_nos[key])
         out.all_gpos = None  # BulkEntries.check_block searches each kind's gpos
         return lines, out
-
-
-def _compiled_match(kernels: ModuleType, data: bytes, st: np.ndarray, vst: np.ndarray,
-                    vlen: np.ndarray, hit: np.ndarray, masks: list[int], pats: list[int],
-                    fields: list[tuple[int, int]], keys: list[np.ndarray | None],
-                    vkey: np.ndarray) -> int:
-    """The chunk loop of :meth:`TemplateScan._match` by the compiled ``match_rows``: ``hit``
-    cleared where the checks fail, the fields' keys (width ≤ 8) and the value's word of
-    the m lines that pass written to ``keys`` / ``vkey`` (in order); returns m."""
-    narrow = [f for f, (_, width) in enumerate(fields) if width <= 8]
-    i64 = np.int64
-    flags = hit.view(np.uint8)
-    m, out, vout = kernels.match_rows(
-        data, np.ascontiguousarray(st, dtype=i64), np.ascontiguousarray(vst, dtype=i64),
-        np.ascontiguousarray(np.atleast_1d(vlen), dtype=i64), flags,
-        np.array(masks, dtype=np.uint64), np.array(pats, dtype=np.uint64),
-        np.array([fields[f][0] for f in narrow], dtype=i64),
-        np.array([fields[f][1] for f in narrow], dtype=i64))
-    n = len(st)
-    out = np.frombuffer(out, dtype=np.uint64).reshape(len(narrow), n) if narrow else None
-    for j, f in enumerate(narrow):
-        keys[f][:m] = out[j, :m]
-    vkey[:m] = np.frombuffer(vout, dtype=np.uint64)[:m]
-    return m
 
 
 def number_lines(data: bytes, buf: np.ndarray, starts: np.ndarray, ends: np.ndarray,
