@@ -10,7 +10,8 @@ setup(
     ext_modules=[
         Extension(
             "rhodec_mav.domains._dpomdp_kernels",
-            ["rhodec_mav/domains/_dpomdp_kernels.c"],
+            ["rhodec_mav/domains/_dpomdp_kernels.c", "rhodec_mav/domains/_dpomdp_tokens.c"],
+            depends=["rhodec_mav/domains/_dpomdp_tokens.h"],
             optional=True,
         )
     ]

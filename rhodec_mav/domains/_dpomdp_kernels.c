@@ -13,11 +13,9 @@
  *           "0123456789eE+-." and every blank-separated token is a number by Python's
  *           float() (its grammar restricted to those bytes), each at most MAX_TOKEN bytes.
  *
- * A token's value is float(token) bit for bit: m · 10^e in one IEEE operation (m · 10^e or
- * m / 10^-e) when its significant digits m <= 2^53 and |e| <= 22 (both operands exact, so
- * the one rounding is the correct one: Clinger's fast path; only where doubles are evaluated
- * in double precision, FLT_EVAL_METHOD 0), else PyOS_string_to_double, the function float()
- * itself uses. A token of at most 8 bytes equal to the token before it takes its value.
+ * A token's value is float(token) bit for bit (_dpomdp_tokens.c: Clinger's fast path,
+ * else CPython's PyOS_string_to_double). A token of at most 8 bytes equal to the token
+ * before it takes its value.
  * A row of at least SAME_ROW bytes whose text equals an earlier row's (matrix files repeat
  * their rows: a deterministic transition is zeros and one 1.0) takes that row's verdict and
  * numbers by one copy; rows are hashed by line_hash and compared whole (memcmp).
@@ -58,208 +56,9 @@
  * (an int64 bytearray), None if that piece holds a byte >= 128 or a control character other
  * than newline and tab (rhodec_mav/domains/dpomdp_runs.py, _window_ends).
  */
-#define PY_SSIZE_T_CLEAN
-#include <Python.h>
-#include <float.h>
-#include <stdint.h>
 #include <stdlib.h>
-#include <string.h>
 
-#define MAX_TOKEN 64
-#define SLOTS 4096 /* the cache of tokens off the fast path (a power of 2) */
-#define PROBES 8
-
-/* A token converted by PyOS_string_to_double and its value (len 0: free). The cache only
- * saves time: a value is a function of the token's text, and the GIL is held throughout. */
-struct slot {
-    char text[MAX_TOKEN];
-    Py_ssize_t len;
-    double value;
-};
-static struct slot cache[SLOTS];
-
-static const double POW10[23] = {
-    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11,
-    1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
-
-static inline uint64_t
-word_at(const unsigned char *d, Py_ssize_t len, int64_t p)
-{
-    uint64_t w = 0;
-    if (p >= 0 && p + 8 <= len) {
-#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
-        memcpy(&w, d + p, 8);
-        return w;
-#endif
-    }
-    for (int i = 0; i < 8; i++) {
-        int64_t q = p + i;
-        uint64_t b = (q >= 0 && q < len) ? d[q] : ' ';
-        w |= b << (8 * i);
-    }
-    return w;
-}
-
-static inline uint64_t
-low_bytes(int64_t k)
-{
-    return k >= 8 ? ~(uint64_t)0 : k <= 0 ? 0 : (((uint64_t)1 << (8 * k)) - 1);
-}
-
-/* The cache's hash of a token: its 8-byte words (the last one masked), multiplied in. */
-static inline uint64_t
-token_hash(const char *t, Py_ssize_t n)
-{
-    uint64_t h = (uint64_t)n * 0x9E3779B97F4A7C15ULL;
-    Py_ssize_t j = 0;
-    for (; j + 8 <= n; j += 8) {
-        uint64_t w;
-        memcpy(&w, t + j, 8);
-        h = (h ^ w) * 0xBF58476D1CE4E5B9ULL;
-        h ^= h >> 31;
-    }
-    if (j < n) {
-        uint64_t w = 0;
-        memcpy(&w, t + j, (size_t)(n - j));
-        h = (h ^ w) * 0x94D049BB133111EBULL;
-        h ^= h >> 29;
-    }
-    return h;
-}
-
-/* The cache's slot of the token t[0 : n]: the one holding it (*found = 1), else the free
- * slot it would take (NULL when its probes are all taken, *found = 0). */
-static inline struct slot *
-cache_slot(const char *t, Py_ssize_t n, int *found)
-{
-    uint64_t h = token_hash(t, n);
-    *found = 0;
-    for (uint64_t probe = 0; probe < PROBES; probe++) {
-        struct slot *c = &cache[(h + probe) & (SLOTS - 1)];
-        if (c->len == n && memcmp(c->text, t, (size_t)n) == 0) {
-            *found = 1;
-            return c;
-        }
-        if (c->len == 0)
-            return c;
-    }
-    return NULL;
-}
-
-/* The value of the token t[0 : n] into *out; 0 when it is not a number by float(). */
-static int
-token_value(const char *t, Py_ssize_t n, double *out)
-{
-    Py_ssize_t i = 0;
-    int negative = 0;
-    if (n > MAX_TOKEN)
-        return 0;
-    if (n > 16) {  /* long: likely off the fast path, so maybe in the cache (valid there) */
-        int found;
-        struct slot *c = cache_slot(t, n, &found);
-        if (found) {
-            *out = c->value;
-            return 1;
-        }
-    }
-    if (t[i] == '+' || t[i] == '-') {
-        negative = t[i] == '-';
-        i++;
-    }
-    uint64_t m = 0;
-    int digits = 0;         /* significant digits in m */
-    int exact = 1;          /* m holds every significant digit */
-    long e10 = 0;
-    int seen = 0;           /* digits before or after the point */
-    while (i < n && t[i] >= '0' && t[i] <= '9') {
-        seen = 1;
-        if (m == 0 && t[i] == '0') {
-            i++;
-            continue;
-        }
-        if (digits < 19) {
-            m = 10 * m + (uint64_t)(t[i] - '0');
-            digits++;
-        } else {
-            exact = 0;
-        }
-        i++;
-    }
-    if (i < n && t[i] == '.') {
-        i++;
-        while (i < n && t[i] >= '0' && t[i] <= '9') {
-            seen = 1;
-            if (m == 0 && t[i] == '0') {
-                e10--;
-                i++;
-                continue;
-            }
-            if (digits < 19) {
-                m = 10 * m + (uint64_t)(t[i] - '0');
-                digits++;
-                e10--;
-            } else {
-                exact = 0;
-            }
-            i++;
-        }
-    }
-    if (!seen)
-        return 0;
-    if (i < n && (t[i] == 'e' || t[i] == 'E')) {
-        i++;
-        int eneg = 0;
-        if (i < n && (t[i] == '+' || t[i] == '-')) {
-            eneg = t[i] == '-';
-            i++;
-        }
-        if (i >= n)
-            return 0;
-        long ev = 0;
-        while (i < n && t[i] >= '0' && t[i] <= '9') {
-            if (ev < 100000)
-                ev = 10 * ev + (t[i] - '0');
-            i++;
-        }
-        e10 += eneg ? -ev : ev;
-    }
-    if (i != n)
-        return 0;
-#if defined(FLT_EVAL_METHOD) && FLT_EVAL_METHOD == 0
-    if (exact && m <= ((uint64_t)1 << 53) && e10 >= -22 && e10 <= 22) {
-        double v = (double)m;
-        v = e10 < 0 ? v / POW10[-e10] : v * POW10[e10];
-        *out = negative ? -v : v;
-        return 1;
-    }
-#endif
-    /* the grammar holds: the token seen before (the cache), else float()'s own
-     * conversion of a NUL-terminated copy */
-    int found;
-    struct slot *free_slot = cache_slot(t, n, &found);
-    if (found) {
-        *out = free_slot->value;
-        return 1;
-    }
-    char copy[MAX_TOKEN + 1];
-    memcpy(copy, t, (size_t)n);
-    copy[n] = '\0';
-    char *end = NULL;
-    double v = PyOS_string_to_double(copy, &end, NULL);
-    if (v == -1.0 && PyErr_Occurred()) {
-        PyErr_Clear();
-        return 0;
-    }
-    if (end != copy + n)
-        return 0;
-    if (free_slot != NULL) {
-        memcpy(free_slot->text, t, (size_t)n);
-        free_slot->len = n;
-        free_slot->value = v;
-    }
-    *out = v;
-    return 1;
-}
+#include "_dpomdp_tokens.h"
 
 /* 0 blank, 1 number byte, 2 anything else (the row is not valid). */
 static unsigned char CLASS[256];
@@ -383,7 +182,7 @@ number_lines(PyObject *self, PyObject *args)
                     continue;
                 }
             }
-            if (token_value(t, n_t, out + used) != 1) {
+            if (dpomdp_token_value(t, n_t, out + used) != 1) {
                 good = 0;
                 break;
             }
@@ -569,7 +368,7 @@ value_of(const char *t, Py_ssize_t n, double *out)
     for (Py_ssize_t q = 0; q < n && number; q++)
         number = CLASS[(unsigned char)t[q]] == 1;
     *out = 0.0;
-    if (number && token_value(t, n, out) == 1)
+    if (number && dpomdp_token_value(t, n, out) == 1)
         return 1;
     *out = 0.0;
     return 0;
