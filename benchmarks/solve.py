@@ -20,12 +20,15 @@ and its anytime answer printed: best value found, upper bound, gap.
 ``--repeat`` runs of ``rhodec-gcs solve FILE --horizon H --json --discount D --heuristic X``
 (start-up, reading the shared ``.dpomdp`` file, planning, output; ``-`` for the MAV points and
 for variants without a command-line flag; ``DIFFERS`` if its value is not the solve's).
+``--process-rounds K`` adds K runs of each point of the MADP table (issue #18's column) at
+the end, one point after the other in each round: that table's min then spans the whole
+benchmark, not a few seconds of it.
 The fire-fighting and box-pushing points (``boxPushing``: domains/box_pushing.py, MADP's
 boxPushing, equal to its published optima at h2-h4) are built in code and written as sparse
 ``.dpomdp`` files.
 
     python benchmarks/solve.py [--limit 60] [--repeat 3] [--quick] [--variants auto,qbg]
-                               [--only fireFighting,boxPushing]
+                               [--only fireFighting,boxPushing] [--process-rounds K]
 """
 
 from __future__ import annotations
@@ -283,34 +286,51 @@ def sparse_file(problem: str) -> str:
     return _SPARSE_FILES[problem]
 
 
+def process_command(problem: str, discount: float, horizon: int, variant: str
+                    ) -> list[str] | None:
+    """The ``rhodec-gcs solve TARGET --horizon H --json`` command of a point (None where the
+    point has no file or the variant is more than a heuristic)."""
+    target = cli_target(problem)
+    options = VARIANTS[variant]
+    if target is None or set(options) != {"heuristic"}:
+        return None
+    return [
+        sys.executable, "-m", "rhodec_mav.cli.main", "solve", target, "--horizon", str(horizon),
+        "--json", "--discount", repr(float(discount)), "--heuristic", str(options["heuristic"]),
+    ]
+
+
+def process_run(cmd: list[str], limit: float) -> tuple[float, float] | str:
+    """(wall seconds, value) of one fresh run of ``cmd``, or why there is none."""
+    t0 = time.perf_counter()
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=limit, env=ENV)
+    except subprocess.TimeoutExpired:
+        return "timeout"
+    took = time.perf_counter() - t0
+    if proc.returncode != 0:
+        return f"exit {proc.returncode}"
+    return took, float(json.loads(proc.stdout)["value"])
+
+
 def whole_process(
     problem: str, discount: float, horizon: int, variant: str, repeat: int, limit: float
 ) -> tuple[float, float] | str:
     """(min wall seconds, value) of ``rhodec-gcs solve TARGET --horizon H --json`` as a
     fresh process (start-up, reading and output included), ``repeat`` runs."""
-    target = cli_target(problem)
-    options = VARIANTS[variant]
-    if target is None or set(options) != {"heuristic"}:
+    cmd = process_command(problem, discount, horizon, variant)
+    if cmd is None:
         return "-"
-    cmd = [
-        sys.executable, "-m", "rhodec_mav.cli.main", "solve", target, "--horizon", str(horizon),
-        "--json", "--discount", repr(float(discount)), "--heuristic", str(options["heuristic"]),
-    ]
-    best, value = float("inf"), float("nan")
     try:
         subprocess.run(cmd, capture_output=True, timeout=limit, env=ENV)  # warm-up: the caches
     except subprocess.TimeoutExpired:
         return "timeout"
+    best, value = float("inf"), float("nan")
     for _ in range(repeat):
-        t0 = time.perf_counter()
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=limit, env=ENV)
-        except subprocess.TimeoutExpired:
-            return "timeout"
-        took = time.perf_counter() - t0
-        if proc.returncode != 0:
-            return f"exit {proc.returncode}"
-        best, value = min(best, took), float(json.loads(proc.stdout)["value"])
+        got = process_run(cmd, limit)
+        if isinstance(got, str):
+            return got
+        best, value = min(best, got[0]), got[1]
     return best, value
 
 
@@ -321,6 +341,11 @@ def main() -> int:
     ap.add_argument("--limit", type=float, default=60.0, help="seconds per run (default 60)")
     ap.add_argument(
         "--repeat", type=int, default=3, help="runs per point for the median (default 3)"
+    )
+    ap.add_argument(
+        "--process-rounds", type=int, default=0, metavar="K",
+        help="after the points, K more whole-process runs of each point of the MADP table, "
+             "one point after the other in each round (its min then spans the whole run)"
     )
     ap.add_argument(
         "--variants",
@@ -440,17 +465,30 @@ def main() -> int:
             )
             madp = MADP_ISSUE18.get((problem, h)) if disc == 1 else None
             if madp is not None and variant == variants[0]:
-                summary.append(f"| {problem} h{h} | {madp[0]} | {whole} | {med:.3f} | "
-                               f"{madp[1]} | {madp[2]} | {ok} |")
+                summary.append([f"| {problem} h{h} | {madp[0]} | ", whole,
+                                f" | {med:.3f} | {madp[1]} | {madp[2]} | {ok} |",
+                                process_command(problem, disc, h, variant), value])
         if values and max(values) - min(values) > 1e-6:
             print(f"{'':17} VARIANTS DISAGREE: {values}")
     if summary:
+        # more whole-process runs, one per point in each round, so that a slow phase of a
+        # shared machine does not fall on all the runs of one point
+        for _ in range(args.process_rounds):
+            for row in summary:
+                if row[3] is None or not row[1][:1].isdigit():
+                    continue
+                got = process_run(row[3], args.limit)
+                if isinstance(got, tuple) and abs(got[1] - row[4]) <= 1e-6:
+                    row[1] = f"{min(float(row[1]), got[0]):.3f}"
+        rounds = (f", then {args.process_rounds} interleaved rounds over every point"
+                  if args.process_rounds else "")
         print(f"\nIssue #18's MADP column beside this run ({variants[0]}; process = whole "
-              "`rhodec-gcs solve FILE --horizon H`, min of the runs; solve = median):\n")
+              f"`rhodec-gcs solve FILE --horizon H`, min of the runs{rounds}; solve = "
+              "median):\n")
         print("| point | MADP Overall s (issue) | process s | solve s | issue: process s | "
               "issue: solve s | optimal |")
         print("|---|---|---|---|---|---|---|")
-        print("\n".join(summary))
+        print("\n".join(row[0] + row[1] + row[2] for row in summary))
     return 0
 
 
