@@ -470,7 +470,7 @@ split_rows(PyObject *self, PyObject *args)
         vk[m] = word_at(d, data.len, a) & low_bytes(b - a);
         int64_t len = b - a;
         unsigned slot = (unsigned)((vk[m] * 0x9E3779B97F4A7C15ULL) >> (64 - VALUE_BITS));
-        if (len <= 8 && seen_len[slot] == len && seen_key[slot] == vk[m]) {
+        if (len > 0 && len <= 8 && seen_len[slot] == len && seen_key[slot] == vk[m]) {
             vv[m] = seen_value[slot];  /* a short value seen before: the same text */
             vg[m] = seen_good[slot];
             m++;
