@@ -71,6 +71,24 @@ def random_model(
     )
 
 
+
+def three_successor_model(rng: np.random.Generator, n_states: int, n_actions: int,
+                          name: str, n_obs: int = 2) -> RhoDecPOMDP:
+    """A random 2-agent model of MADP's sparse shape: 3 successors per (a, s) with weights
+    1 : 2 : 5, O[a, s', z] of weights 1-3, R rounded to 2 decimals, b0 uniform
+    (``n_actions`` and ``n_obs`` per agent; joint indices last agent fastest)."""
+    A, n_obs_joint = n_actions**2, n_obs**2
+    T = np.zeros((A, n_states, n_states))
+    for a in range(A):
+        for s in range(n_states):
+            T[a, s, rng.choice(n_states, 3, replace=False)] = (1, 2, 5)
+    T /= T.sum(axis=-1, keepdims=True)
+    O = rng.integers(1, 4, (A, n_states, n_obs_joint)).astype(float)  # noqa: E741
+    O /= O.sum(axis=-1, keepdims=True)
+    return RhoDecPOMDP(T=T, O=O, R=rng.normal(size=(n_states, A)).round(2),
+                       b0=np.full(n_states, 1.0 / n_states), n_actions=(n_actions,) * 2,
+                       n_observations=(n_obs,) * 2, name=name)
+
 # ---- the order of the tests, for two pytest-xdist workers ------------------------------------
 
 #: Roughly how long (s, on one idle core; ``pytest --durations``) the longest tests and

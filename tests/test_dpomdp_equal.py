@@ -520,20 +520,10 @@ def test_many_shapes_share_the_gathered_words(joint_max: int | None, split: bool
     coded on its own (JOINT_MAX 0: words read a chunk at a time). With the lines split at
     their colons first (``split``, :mod:`.dpomdp_split`): one group of nearly all lines,
     the templates for the rest (the comment, the wide fields)."""
-    from rhodec_mav.model import RhoDecPOMDP
+    from tests.conftest import three_successor_model
 
     rng = np.random.default_rng(7)
-    A, S, Z = 9, 60, 4
-    T = np.zeros((A, S, S))
-    for a in range(A):
-        for s in range(S):
-            T[a, s, rng.choice(S, 3, replace=False)] = (1, 2, 5)
-    T /= T.sum(axis=-1, keepdims=True)
-    O = rng.integers(1, 4, (A, S, Z)).astype(float)
-    O /= O.sum(axis=-1, keepdims=True)
-    model = RhoDecPOMDP(T=T, O=O, R=rng.normal(size=(S, A)).round(2),
-                        b0=np.full(S, 1.0 / S), n_actions=(3, 3), n_observations=(2, 2),
-                        name="shapes")
+    model = three_successor_model(rng, 60, 3, "shapes")
     lines = dumps_dpomdp(model, form="sparse").split("\n")
     body = [k for k, line in enumerate(lines) if line[:2] in ("T:", "O:")]
     for k in rng.choice(body, 8, replace=False).tolist():

@@ -108,19 +108,11 @@ def varying_width_file(seed: int) -> str:
     """A random model in MADP's sparse layout whose state indices have 1-3 digits (as
     MADP's Mars file: ``T: 0 1 : 12 : 104 : 0.9``), with formatting noise: blanks, tabs,
     comments, extra colons, fields wider than 8 bytes, ``#`` in a field, junk values."""
-    from rhodec_mav.model import RhoDecPOMDP
+    from tests.conftest import three_successor_model
 
     rng = np.random.default_rng(seed)
-    S, A, Z = 120, 4, 4
-    T = np.zeros((A, S, S))
-    for a in range(A):
-        for s in range(S):
-            T[a, s, rng.choice(S, 3, replace=False)] = (1, 2, 5)
-    T /= T.sum(axis=-1, keepdims=True)
-    O = rng.integers(1, 4, (A, S, Z)).astype(float)
-    O /= O.sum(axis=-1, keepdims=True)
-    model = RhoDecPOMDP(T=T, O=O, R=rng.normal(size=(S, A)).round(2), b0=np.full(S, 1.0 / S),
-                        n_actions=(2, 2), n_observations=(2, 2), name="widths")
+    S = 120
+    model = three_successor_model(rng, S, 2, "widths")
     lines = dumps_dpomdp(model, form="sparse").split("\n")
     for k, line in enumerate(lines):  # names as indices: fields of 1-3 digits
         if line[:2] in ("T:", "O:", "R:"):
