@@ -60,6 +60,13 @@
 
 #include "_dpomdp_tokens.h"
 
+/* Whether line r of a text of len bytes (line r: [st[r], en[r])) exists and lies in it. */
+static inline int
+row_inside(int64_t r, Py_ssize_t n_lines, const int64_t *st, const int64_t *en, Py_ssize_t len)
+{
+    return r >= 0 && r < n_lines && st[r] >= 0 && en[r] <= len && st[r] <= en[r];
+}
+
 /* 0 blank, 1 number byte, 2 anything else (the row is not valid). */
 static unsigned char CLASS[256];
 
@@ -104,7 +111,7 @@ number_lines(PyObject *self, PyObject *args)
     Py_ssize_t room = 0;
     for (Py_ssize_t k = 0; k < n_rows; k++) {
         int64_t r = rw[k];
-        if (r < 0 || r >= n_lines || st[r] < 0 || en[r] > data.len || st[r] > en[r]) {
+        if (!row_inside(r, n_lines, st, en, data.len)) {
             PyErr_SetString(PyExc_IndexError, "a row outside the text");
             goto done;
         }
@@ -417,7 +424,7 @@ split_rows(PyObject *self, PyObject *args)
     Py_ssize_t m = 0;
     for (Py_ssize_t i = 0; i < n; i++) {
         int64_t r = rw[i];
-        if (r < 0 || r >= n_lines || st[r] < 0 || en[r] > data.len || st[r] > en[r]) {
+        if (!row_inside(r, n_lines, st, en, data.len)) {
             PyErr_SetString(PyExc_IndexError, "split_rows: a row outside the text");
             goto done;
         }
