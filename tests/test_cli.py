@@ -73,11 +73,54 @@ def test_solve_text_and_evaluate_round_trip(capsys, tmp_path):
         (["solve", MISSION, "--horizon", "0"], "horizon must be an integer ≥ 1"),
         (["solve", "policy.txt"], "expected a .toml mission file, a .dpomdp file"),
         (["solve", MISSION, "--discount", "2"], "discount must be in (0, 1]"),
+        (["solve", "fireFighting_99_3_3"], "fireFighting_99_3_3: agents, houses and fire "
+         "levels must be at most 64, got 99_3_3"),
+        (["solve", "fireFighting_9_9_9"], "fireFighting_9_9_9: fire fighting with 387420489 "
+         "states and 387420489 joint actions is too big"),
+        (["solve", "fireFightingGraph_2_4_3"], "fireFightingGraph_2_4_3: the graph variant "
+         "has n_houses = n_agents + 1 = 3, got 4"),
+        (["solve", "fireFighting_2_3"], "or a generated problem (boxPushing, "
+         "fireFighting_N_H_F[_pos], fireFightingGraph_N_H_F)"),
     ],
 )
 def test_user_mistakes_are_one_line_errors(capsys, argv, msg):
     code, _, err = run(capsys, *argv)
     assert code == 2 and msg in err and "Traceback" not in err
+
+
+def test_generated_problems_are_solved_and_exported_by_their_madp_names(capsys, tmp_path):
+    """boxPushing and the fire-fighting family are built in code by name; the exported file
+    reads back to the same optimum (MADP's published values: domains/box_pushing.py,
+    tests/test_fire_fighting.py)."""
+    code, out, _ = run(capsys, "solve", "boxPushing", "--horizon", "3", "--json")
+    data = json.loads(out)
+    assert code == 0 and data["model"].startswith("boxPushing") and data["optimal"]
+    assert abs(data["value"] - 66.081) < 1e-9
+    values = {}
+    for name in ("fireFighting_2_3_3", "FIREFIGHTING_2_3_3_POS"):
+        code, out, _ = run(capsys, "solve", name, "--horizon", "2", "--json")
+        values[name] = json.loads(out)["value"]
+        assert code == 0
+    assert abs(values["fireFighting_2_3_3"] - (-4.383579259)) < 1e-8
+    assert abs(values["FIREFIGHTING_2_3_3_POS"] - values["fireFighting_2_3_3"]) < 1e-9
+    f = tmp_path / "ff.dpomdp"
+    code, out, _ = run(capsys, "export", "fireFighting_2_3_3", str(f))
+    assert code == 0 and "27 states" in out
+    code, out, _ = run(capsys, "solve", str(f), "--horizon", "2", "--json")
+    assert code == 0 and abs(json.loads(out)["value"] - values["fireFighting_2_3_3"]) < 1e-9
+
+
+def test_generated_names_parse_to_their_madp_names():
+    from rhodec_mav.domains.benchmark_index import generated_spec
+
+    spec = generated_spec("firefightinggraph_2_3_3")
+    assert spec is not None and spec.name == "fireFightingGraph_2_3_3" and spec.sizes == (2, 3, 3)
+    assert spec.flags == {"positions": False, "graph": True}
+    assert generated_spec(" boxpushing_SZ ").flags == {"reading": "sz"}
+    assert generated_spec("fireFighting_2_3_3_pos").name == "fireFighting_2_3_3_pos"
+    for other in ("fireFighting_2_3", "fireFighting_2_3_3_x", "boxPushing2", "dectiger", "",
+                  "fireFighting_-1_3_3", "fireFighting_1_1_1234567"):
+        assert generated_spec(other) is None
 
 
 def test_evaluate_rejects_a_bad_policy_file(capsys, tmp_path):

@@ -1,8 +1,9 @@
 """``rhodec-gcs solve`` and ``rhodec-gcs evaluate``.
 
 A TARGET is a mission file (``.toml``), a packaged mission's name (``two_mav_tracking``), a
-MADP ``.dpomdp`` file or a benchmark's name (``dectiger``, see
-:mod:`rhodec_mav.domains.benchmarks`).
+MADP ``.dpomdp`` file, a benchmark's name (``dectiger``, see
+:mod:`rhodec_mav.domains.benchmarks`) or a generated problem's MADP name (``boxPushing``,
+``fireFighting_2_3_3``, see :mod:`rhodec_mav.domains.generated`), built in code.
 
 ``solve --policy-out`` records in the policy file what the policy was planned for
 (:func:`rhodec_mav.policy.planning_record`: model hash, objective, α, g, discount, horizon,
@@ -58,15 +59,16 @@ class Problem:
 
 
 def add_target_options(p: argparse.ArgumentParser) -> None:
-    from rhodec_mav.domains.benchmark_index import benchmark_names
+    from rhodec_mav.domains.benchmark_index import GENERATED, benchmark_names
     from rhodec_mav.missions import mission_names
 
     p.add_argument(
         "target",
         metavar="MISSION|FILE.dpomdp|BENCHMARK",
         help="a mission file or packaged mission (" + ", ".join(mission_names()) + "), a "
-        "Dec-POMDP in the MADP .dpomdp format, or a benchmark problem by name ("
-        + ", ".join(benchmark_names()) + ")",
+        "Dec-POMDP in the MADP .dpomdp format, a benchmark problem by name ("
+        + ", ".join(benchmark_names()) + "), or a problem of the MADP distribution built "
+        "in code by its file name (" + ", ".join(GENERATED) + ", e.g. fireFighting_2_3_3)",
     )
     p.add_argument(
         "--horizon",
@@ -126,8 +128,9 @@ def read_dpomdp_file(path: Path, lenient: bool = False) -> RhoDecPOMDP:
 
 def target_kind(target: str) -> str:
     """What TARGET names, without reading it: ``dpomdp`` (a .dpomdp file), ``mission`` (a
-    .toml file or a packaged mission), ``benchmark`` or ``unknown`` (:func:`load_target`)."""
-    from rhodec_mav.domains.benchmark_index import is_benchmark
+    .toml file or a packaged mission), ``benchmark``, ``generated`` or ``unknown``
+    (:func:`load_target`)."""
+    from rhodec_mav.domains.benchmark_index import generated_spec, is_benchmark
     from rhodec_mav.missions import resolve_mission
 
     path = Path(target)
@@ -139,6 +142,12 @@ def target_kind(target: str) -> str:
         return "dpomdp"
     if not path.suffix and is_benchmark(target):
         return "benchmark"
+    if not path.suffix:
+        try:
+            if generated_spec(target) is not None:
+                return "generated"
+        except ValueError:  # the pattern with a size too big: load_target says so
+            return "generated"
     return "unknown"
 
 
@@ -160,13 +169,19 @@ def load_target(target: str, lenient: bool = False) -> Problem:
 
         model = benchmark_model(target)
         return Problem(model, DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", target)
-    from rhodec_mav.domains.benchmark_index import benchmark_names
+    if kind == "generated":
+        from rhodec_mav.domains.generated import generated_model
+
+        model = generated_model(target)
+        return Problem(model, DEFAULT_DPOMDP_HORIZON, "maa_star", "auto", target)
+    from rhodec_mav.domains.benchmark_index import GENERATED, benchmark_names
     from rhodec_mav.mission import MissionError
     from rhodec_mav.missions import mission_names
 
     raise MissionError(
         f"{target}: expected a .toml mission file, a .dpomdp file, a packaged mission "
-        f"({', '.join(mission_names())}) or a benchmark ({', '.join(benchmark_names())})"
+        f"({', '.join(mission_names())}), a benchmark ({', '.join(benchmark_names())}) or a "
+        f"generated problem ({', '.join(GENERATED)})"
     )
 
 
