@@ -427,6 +427,9 @@ def uncertainty_mass(model: RhoDecPOMDP, p: np.ndarray) -> np.ndarray:
 #: Floats of joint mass one :func:`evaluate_batch` call holds at once (128 MB): the policies
 #: are valued in groups, and a terminal uncertainty term in row blocks, to stay within it.
 EVAL_CHUNK_FLOATS = 1 << 24
+#: Floats of successor mass one block of the terminal term holds (2 MB: cache-sized blocks
+#: are faster than big ones; ``benchmarks/exact_evaluation.py``).
+TERMINAL_BLOCK_FLOATS = 1 << 18
 
 
 def evaluate_batch(
@@ -492,20 +495,26 @@ def terminal_uncertainty(model: RhoDecPOMDP, p: np.ndarray, actions: np.ndarray)
 
     ``p[P, H_1, …, H_n, s]`` and the last joint actions ``actions[P, H_1, …, H_n]`` → ``[P]``:
     the successor masses J[z, s'] = Σ_s p(θ, s) T[a, s, s'] O[a, s', z] of
-    :func:`~rhodec_mav.belief.successor_mass`, in blocks of at most ``EVAL_CHUNK_FLOATS``
-    floats (the order of histories does not matter to the sum).
+    :func:`~rhodec_mav.belief.successor_mass`. The (row, history) pairs of all P rows are
+    grouped by their joint action a, so that each a is one product per block of at most
+    ``EVAL_CHUNK_FLOATS`` floats, and each pair's Σ_z G(J[z]) is added to its row (the order
+    of histories does not matter to the sum).
     """
     P, S, Z = p.shape[0], model.n_states, model.n_joint_observations
-    flat_p = p.reshape(P, -1, S)
-    flat_a = actions.reshape(P, -1)
-    rows = max(1, EVAL_CHUNK_FLOATS // (Z * S))
+    flat_p = p.reshape(-1, S)  # pair k = j · (histories per row) + history
+    flat_a = actions.reshape(-1)
+    owner = np.arange(flat_a.size) // max(1, flat_a.size // P)
+    rows = max(1, min(EVAL_CHUNK_FLOATS, TERMINAL_BLOCK_FLOATS) // (Z * S))
+    order = np.argsort(flat_a, kind="stable")
+    cuts = np.flatnonzero(np.diff(flat_a[order])) + 1
     out = np.zeros(P)
-    for j in range(P):
-        for a in np.unique(flat_a[j], return_index=True)[0]:
-            idx = np.flatnonzero(flat_a[j] == a)
-            for c in range(0, idx.size, rows):
-                J = successor_mass(model, flat_p[j, idx[c : c + rows]], int(a))
-                out[j] += model.uncertainty.mass_weighted(J.reshape(-1, S)).sum()
+    for seg in np.split(order, cuts):
+        a = int(flat_a[seg[0]])
+        for c in range(0, seg.size, rows):
+            k = seg[c : c + rows]
+            J = successor_mass(model, flat_p[k], a)
+            g = model.uncertainty.mass_weighted(J.reshape(-1, S)).reshape(k.size, Z).sum(axis=1)
+            out += np.bincount(owner[k], weights=g, minlength=P)
     return out
 
 

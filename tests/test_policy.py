@@ -87,13 +87,15 @@ def test_batch_equals_single_and_parts_add_up():
         assert ev.value == pytest.approx(ev.reward - m.alpha * ev.uncertainty)
 
 
+@pytest.mark.parametrize("per_group", [1, 2])
 @pytest.mark.parametrize("objective", ["final", "each_step_and_final", "paper"])
 def test_a_small_memory_budget_groups_policies_and_blocks_the_terminal_term(
-    monkeypatch, objective
+    monkeypatch, objective, per_group
 ):
-    """With room for one policy's mass at a time and 3 successor rows per block, every value
-    still equals the naive recursion (issue #18: 2 MAVs on 8 locations, h = 4, final, once
-    asked for 10 GiB at once)."""
+    """With room for one or two policies' mass at a time and 9 · per_group successor rows
+    per block (the terminal term's blocks mix the histories of both policies of a group,
+    by joint action), every value still equals the naive recursion (issue #18: 2 MAVs on 8
+    locations, h = 4, final, once asked for 10 GiB at once)."""
     import rhodec_mav.policy as policy_module
 
     rng = np.random.default_rng(17)
@@ -101,7 +103,7 @@ def test_a_small_memory_budget_groups_policies_and_blocks_the_terminal_term(
     pis = [random_policy(m, 3, rng) for _ in range(5)]
     want = [naive_value(m, pi) for pi in pis]
     per_policy = m.n_states * m.n_joint_observations ** 2
-    monkeypatch.setattr(policy_module, "EVAL_CHUNK_FLOATS", per_policy)
+    monkeypatch.setattr(policy_module, "EVAL_CHUNK_FLOATS", per_group * per_policy)
     sizes = []
     real = policy_module.successor_mass
     monkeypatch.setattr(policy_module, "successor_mass",
@@ -109,8 +111,10 @@ def test_a_small_memory_budget_groups_policies_and_blocks_the_terminal_term(
     got = [ev.value for ev in evaluate_batch(m, pis)]
     assert got == pytest.approx(want, abs=1e-10)
     if m.objective.terminal:
-        # terminal blocks: EVAL_CHUNK_FLOATS // (Z·S) = 9 rows of the 81 stage-2 histories
-        assert sizes and max(sizes) == per_policy // (m.n_joint_observations * m.n_states)
+        # terminal blocks: EVAL_CHUNK_FLOATS // (Z·S) = 9 · per_group rows of the group's
+        # 81 · per_group stage-2 histories (one of the 4 joint actions has at least 21 each)
+        rows = per_group * per_policy // (m.n_joint_observations * m.n_states)
+        assert sizes and max(sizes) == rows
 
 
 def test_monte_carlo_agrees_with_exact_value_at_1e_minus_4():
