@@ -180,10 +180,12 @@ def test_the_memory_limit_does_cut_the_search_short():
 def test_auto_past_the_exact_search_on_random_models(monkeypatch):
     from rhodec_mav.planners import base
 
+    cases = (0, 1, 4, 6)
+    optima = {k: optimum("random", k) for k in cases}  # before the limit (any test order)
     monkeypatch.setattr(base, "MAX_JOINT_HISTORIES", 2)  # MAA* cannot represent these now
-    for k in (0, 1, 4, 6):
+    for k in cases:
         m, h = random_case(k)
-        opt = optimum("random", k)
+        opt = optima[k]
         sol = solve(AutoPlanner(), m, h, deadline=30.0)
         assert sol.stats["auto"] == "approximate"
         check(m, h, sol, opt, exact=False)
