@@ -80,6 +80,42 @@ def successor_mass(model: RhoDecPOMDP, masses: np.ndarray, joint_action: int) ->
     return masses @ model.TO[a].reshape(S, Z * S)
 
 
+def observation_table(model: RhoDecPOMDP, joint_action: int) -> np.ndarray:
+    """O_a[s', z] of one joint action (from the factors of a factored model; |S|·|Z|)."""
+    a = int(joint_action)
+    if model.factored:
+        ones = np.ones(model.n_states)
+        return expand_observations(ones, [F[a] for F in model.factors_zt]).T.copy()
+    return np.asarray(model.O[a], dtype=float)
+
+
+def successor_entropy(
+    model: RhoDecPOMDP, masses: np.ndarray, joint_action: int, table: np.ndarray | None = None
+) -> np.ndarray:
+    """Σ_z η_z H(J_z / η_z) in nats of each mass row's successors, without forming them.
+
+    For a row m[s] and joint action a, π = m·T[a] (the prediction, [S']) and the successor
+    for joint observation z is J_z = π ⊙ O_a[:, z], with η_z = π·O_a[:, z]. Since
+    Σ_z O_a[s', z] = 1,
+
+        Σ_z η_z H(J_z/η_z) = Σ_z η_z ln η_z − Σ_{z,s'} J ln J
+                           = Σ_z η_z ln η_z − Σ_{s'} π ln π − π·c_a,  c_a[s'] = Σ_z O ln O,
+
+    which costs one [S', Z] product and |S| + |Z| logarithms a row instead of the |Z|·|S|
+    of J (0 ln 0 = 0). ``masses[r, s]`` → ``[r]``; ``table`` is
+    (:func:`observation_table`, c_a) of ``joint_action`` when the caller has it.
+    """
+    from rhodec_mav.uncertainty import xlogx
+
+    a = int(joint_action)
+    if table is None:
+        O_a = observation_table(model, a)  # noqa: N806
+        table = (O_a, xlogx(O_a).sum(axis=1))
+    O_a, c_a = table  # noqa: N806
+    pi = model.transition_left(np.asarray(masses, dtype=float), a)  # [r, S']
+    return xlogx(pi @ O_a).sum(axis=1) - xlogx(pi).sum(axis=1) - pi @ c_a
+
+
 def observation_probability(
     model: RhoDecPOMDP, beliefs: np.ndarray, joint_action: int | np.ndarray
 ) -> np.ndarray:

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rhodec_mav.belief import successor_mass
+from rhodec_mav.belief import observation_table, successor_entropy, successor_mass
 from rhodec_mav.model import RhoDecPOMDP, model_hash
 
 if TYPE_CHECKING:  # (at run time from __getattr__ below, on first use)
@@ -495,25 +495,36 @@ def terminal_uncertainty(model: RhoDecPOMDP, p: np.ndarray, actions: np.ndarray)
 
     ``p[P, H_1, …, H_n, s]`` and the last joint actions ``actions[P, H_1, …, H_n]`` → ``[P]``:
     the successor masses J[z, s'] = Σ_s p(θ, s) T[a, s, s'] O[a, s', z] of
-    :func:`~rhodec_mav.belief.successor_mass`. The (row, history) pairs of all P rows are
-    grouped by their joint action a, so that each a is one product per block of at most
-    ``EVAL_CHUNK_FLOATS`` floats, and each pair's Σ_z G(J[z]) is added to its row (the order
-    of histories does not matter to the sum).
+    :func:`~rhodec_mav.belief.successor_mass`, or, for g = Shannon entropy, Σ_z G(J_z) by
+    the identity of :func:`~rhodec_mav.belief.successor_entropy` without forming J. The
+    (row, history) pairs of all P rows are grouped by their joint action a, so that each a is
+    one product per block of at most ``TERMINAL_BLOCK_FLOATS`` floats of J (and of
+    ``EVAL_CHUNK_FLOATS``), and each pair's Σ_z G(J_z) is added to its row (the order of
+    histories does not matter to the sum).
     """
     P, S, Z = p.shape[0], model.n_states, model.n_joint_observations
     flat_p = p.reshape(-1, S)  # pair k = j · (histories per row) + history
     flat_a = actions.reshape(-1)
     owner = np.arange(flat_a.size) // max(1, flat_a.size // P)
     rows = max(1, min(EVAL_CHUNK_FLOATS, TERMINAL_BLOCK_FLOATS) // (Z * S))
+    base = model.uncertainty.entropy_base
     order = np.argsort(flat_a, kind="stable")
     cuts = np.flatnonzero(np.diff(flat_a[order])) + 1
     out = np.zeros(P)
     for seg in np.split(order, cuts):
         a = int(flat_a[seg[0]])
+        if base is not None:
+            from rhodec_mav.uncertainty import xlogx
+
+            O_a = observation_table(model, a)  # noqa: N806
+            table = (O_a, xlogx(O_a).sum(axis=1))
         for c in range(0, seg.size, rows):
             k = seg[c : c + rows]
-            J = successor_mass(model, flat_p[k], a)
-            g = model.uncertainty.mass_weighted(J.reshape(-1, S)).reshape(k.size, Z).sum(axis=1)
+            if base is not None:
+                g = successor_entropy(model, flat_p[k], a, table) / math.log(base)
+            else:
+                J = successor_mass(model, flat_p[k], a)
+                g = model.uncertainty.mass_weighted(J.reshape(-1, S)).reshape(k.size, Z).sum(1)
             out += np.bincount(owner[k], weights=g, minlength=P)
     return out
 

@@ -80,19 +80,21 @@ class Uncertainty:
         return np.where(ok, eta * self(b), 0.0)
 
 
+def xlogx(x: np.ndarray) -> np.ndarray:
+    """x ln x elementwise, 0 where x ≤ 0 (the log only where x > 0: 1.6× faster than
+    ``np.where``)."""
+    x = np.asarray(x, dtype=float)
+    out = np.zeros_like(x)
+    np.log(x, out=out, where=x > 0.0)
+    out *= x
+    return out
+
+
 def shannon_entropy(base: float = 2.0) -> Uncertainty:
     """H(b) = −Σ_s b(s) log_base b(s), with 0 log 0 = 0. Bits by default."""
     if not base > 1.0:
         raise ModelError(f"entropy base must be > 1, got {base}")
     log_base = math.log(base)
-
-    def xlogx(x: np.ndarray) -> np.ndarray:
-        # x ln x with 0 where x ≤ 0; log only where positive (1.6× faster than np.where)
-        x = np.asarray(x, dtype=float)
-        out = np.zeros_like(x)
-        np.log(x, out=out, where=x > 0.0)
-        out *= x
-        return out
 
     def entropy(beliefs: np.ndarray) -> np.ndarray:
         return -xlogx(beliefs).sum(axis=-1) / log_base

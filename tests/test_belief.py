@@ -6,6 +6,8 @@ from rhodec_mav.belief import (
     filter_history,
     observation_probability,
     predict_all,
+    successor_entropy,
+    successor_mass,
     update,
 )
 from tests.conftest import random_model
@@ -70,3 +72,26 @@ def test_filter_history_probability_is_product_of_etas():
     b2, e2 = update(m, b1, 3, 0)
     b3, e3 = update(m, b2, 1, 1)
     assert np.allclose(b, b3) and p == pytest.approx(e1 * e2 * e3)
+
+
+def test_successor_entropy_equals_the_entropy_of_the_formed_successors():
+    """Σ_z η_z H(J_z/η_z) (nats) by the identity of successor_entropy against the formed
+    successors J of successor_mass: joint models with zero probabilities, a factored one (the
+    MAV domain, 3 MAVs), and rows of zero mass."""
+    from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions
+    from rhodec_mav.uncertainty import shannon_entropy
+
+    rng = np.random.default_rng(4)
+    models = [random_model(rng, n_states=4, n_actions=2, n_obs=3, sparse=sparse)
+              for sparse in (False, True)]
+    models.append(mav_tracking_model(mav_positions=spread_positions(3, 4)))
+    nats = shannon_entropy(np.e)
+    for m in models:
+        M = rng.dirichlet(np.ones(m.n_states), size=6) * rng.random((6, 1))
+        M[2] = 0.0  # a history of probability zero
+        for a in range(m.n_joint_actions):
+            J = successor_mass(m, M, a).reshape(6, m.n_joint_observations, m.n_states)
+            want = nats.mass_weighted(J).sum(axis=1)
+            got = successor_entropy(m, M, a)
+            np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-13)
+            assert got[2] == 0.0 and np.all(got[[0, 1, 3, 4, 5]] > 0)

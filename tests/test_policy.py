@@ -87,27 +87,35 @@ def test_batch_equals_single_and_parts_add_up():
         assert ev.value == pytest.approx(ev.reward - m.alpha * ev.uncertainty)
 
 
+@pytest.mark.parametrize("g", ["entropy", "entropy-e", "1-max"])
 @pytest.mark.parametrize("per_group", [1, 2])
 @pytest.mark.parametrize("objective", ["final", "each_step_and_final", "paper"])
 def test_a_small_memory_budget_groups_policies_and_blocks_the_terminal_term(
-    monkeypatch, objective, per_group
+    monkeypatch, objective, per_group, g
 ):
     """With room for one or two policies' mass at a time and 9 · per_group successor rows
     per block (the terminal term's blocks mix the histories of both policies of a group,
-    by joint action), every value still equals the naive recursion (issue #18: 2 MAVs on 8
-    locations, h = 4, final, once asked for 10 GiB at once)."""
+    by joint action), every value still equals the naive recursion, both for the entropy
+    (its identity, ``belief.successor_entropy``) and for another g (the successor masses)
+    (issue #18: 2 MAVs on 8 locations, h = 4, final, once asked for 10 GiB at once)."""
     import rhodec_mav.policy as policy_module
 
     rng = np.random.default_rng(17)
-    m = random_model(rng, n_states=3, n_obs=3, alpha=0.9, objective=objective)
+    m = random_model(rng, n_states=3, n_obs=3, alpha=0.9, objective=objective, uncertainty=g)
     pis = [random_policy(m, 3, rng) for _ in range(5)]
     want = [naive_value(m, pi) for pi in pis]
     per_policy = m.n_states * m.n_joint_observations ** 2
     monkeypatch.setattr(policy_module, "EVAL_CHUNK_FLOATS", per_group * per_policy)
     sizes = []
-    real = policy_module.successor_mass
-    monkeypatch.setattr(policy_module, "successor_mass",
-                        lambda model, M, a: sizes.append(M.shape[0]) or real(model, M, a))
+    spied = "successor_mass" if g == "1-max" else "successor_entropy"
+    real = getattr(policy_module, spied)
+
+    def spy(model, M, a, *rest):
+        if np.ndim(M) == 2 and M.shape[1] == m.n_states:
+            sizes.append(M.shape[0])
+        return real(model, M, a, *rest)
+
+    monkeypatch.setattr(policy_module, spied, spy)
     got = [ev.value for ev in evaluate_batch(m, pis)]
     assert got == pytest.approx(want, abs=1e-10)
     if m.objective.terminal:

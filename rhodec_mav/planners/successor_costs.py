@@ -24,6 +24,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from rhodec_mav.belief import observation_table
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.errors import DeadlineReached
 from rhodec_mav.planners.structured import TINY, xlogx
@@ -41,16 +42,6 @@ COST_CHUNK_FLOATS = 1 << 16
 ROW_BLOCK_FLOATS = 1 << 22
 #: Floats of O_a tables :meth:`SuccessorCosts.tables` keeps (256 MB; emptied when full).
 TABLE_CACHE_FLOATS = 1 << 25
-def observation_table(model: RhoDecPOMDP, a: int) -> np.ndarray:
-    """O_a[s', z] of joint action ``a`` (from the factors of a factored model; |S|·|Z|)."""
-    if model.factored:
-        from rhodec_mav.factored import expand_observations
-
-        return expand_observations(np.ones(model.n_states),
-                                   [F[a] for F in model.factors_zt]).T.copy()
-    return np.asarray(model.O[a], dtype=float)
-
-
 class SuccessorCosts:
     """α·Σ G(J_z) of the successors of mass rows, summed as the best response needs
     (module docstring's identity; g must be the Shannon entropy).
