@@ -90,30 +90,46 @@ def observation_table(model: RhoDecPOMDP, joint_action: int) -> np.ndarray:
 
 
 def successor_entropy(
-    model: RhoDecPOMDP, masses: np.ndarray, joint_action: int, table: np.ndarray | None = None
+    model: RhoDecPOMDP,
+    masses: np.ndarray,
+    joint_action: int,
+    table: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Σ_z η_z H(J_z / η_z) in nats of each mass row's successors, without forming them.
 
     For a row m[s] and joint action a, π = m·T[a] (the prediction, [S']) and the successor
-    for joint observation z is J_z = π ⊙ O_a[:, z], with η_z = π·O_a[:, z]. Since
-    Σ_z O_a[s', z] = 1,
+    for joint observation z is J_z = π ⊙ O_a[:, z], with η_z = π·O_a[:, z]. So
 
         Σ_z η_z H(J_z/η_z) = Σ_z η_z ln η_z − Σ_{z,s'} J ln J
-                           = Σ_z η_z ln η_z − Σ_{s'} π ln π − π·c_a,  c_a[s'] = Σ_z O ln O,
+                           = Σ_z η_z ln η_z − (π ln π)·o_a − π·c_a,
 
-    which costs one [S', Z] product and |S| + |Z| logarithms a row instead of the |Z|·|S|
-    of J (0 ln 0 = 0). ``masses[r, s]`` → ``[r]``; ``table`` is
-    (:func:`observation_table`, c_a) of ``joint_action`` when the caller has it.
+    o_a[s'] = Σ_z O_a[s', z] (1 up to rounding) and c_a[s'] = Σ_z O_a ln O_a: one [S', Z]
+    product and |S| + |Z| logarithms a row instead of the |Z|·|S| of J (0 ln 0 = 0).
+
+    Parameters
+    ----------
+    model, masses, joint_action:
+        The problem, mass rows ``masses[r, s]`` and one joint action a; returns ``[r]``.
+    table:
+        (O_a, c_a, o_a) of :func:`successor_entropy_table` when the caller has it.
     """
     from rhodec_mav.uncertainty import xlogx
 
     a = int(joint_action)
-    if table is None:
-        O_a = observation_table(model, a)  # noqa: N806
-        table = (O_a, xlogx(O_a).sum(axis=1))
-    O_a, c_a = table  # noqa: N806
+    O_a, c_a, o_a = successor_entropy_table(model, a) if table is None else table  # noqa: N806
     pi = model.transition_left(np.asarray(masses, dtype=float), a)  # [r, S']
-    return xlogx(pi @ O_a).sum(axis=1) - xlogx(pi).sum(axis=1) - pi @ c_a
+    return xlogx(pi @ O_a).sum(axis=1) - xlogx(pi) @ o_a - pi @ c_a
+
+
+def successor_entropy_table(
+    model: RhoDecPOMDP, joint_action: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(O_a[s', z], c_a[s'] = Σ_z O_a ln O_a, o_a[s'] = Σ_z O_a) for
+    :func:`successor_entropy`."""
+    from rhodec_mav.uncertainty import xlogx
+
+    O_a = observation_table(model, joint_action)  # noqa: N806
+    return O_a, xlogx(O_a).sum(axis=1), O_a.sum(axis=1)
 
 
 def observation_probability(

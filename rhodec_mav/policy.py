@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rhodec_mav.belief import observation_table, successor_entropy, successor_mass
+from rhodec_mav.belief import successor_entropy, successor_entropy_table, successor_mass
 from rhodec_mav.model import RhoDecPOMDP, model_hash
 
 if TYPE_CHECKING:  # (at run time from __getattr__ below, on first use)
@@ -514,10 +514,7 @@ def terminal_uncertainty(model: RhoDecPOMDP, p: np.ndarray, actions: np.ndarray)
     for seg in np.split(order, cuts):
         a = int(flat_a[seg[0]])
         if base is not None:
-            from rhodec_mav.uncertainty import xlogx
-
-            O_a = observation_table(model, a)  # noqa: N806
-            table = (O_a, xlogx(O_a).sum(axis=1))
+            table = successor_entropy_table(model, a)
         for c in range(0, seg.size, rows):
             k = seg[c : c + rows]
             if base is not None:

@@ -45,4 +45,3 @@ def generated_model(name: str) -> RhoDecPOMDP:
                              graph=bool(spec.flags["graph"]), name=spec.name)
     except ModelError as exc:
         raise ModelError(f"{spec.name}: {exc}") from None
-

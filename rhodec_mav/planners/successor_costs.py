@@ -42,6 +42,8 @@ COST_CHUNK_FLOATS = 1 << 16
 ROW_BLOCK_FLOATS = 1 << 22
 #: Floats of O_a tables :meth:`SuccessorCosts.tables` keeps (256 MB; emptied when full).
 TABLE_CACHE_FLOATS = 1 << 25
+
+
 class SuccessorCosts:
     """α·Σ G(J_z) of the successors of mass rows, summed as the best response needs
     (module docstring's identity; g must be the Shannon entropy).
