@@ -1,12 +1,16 @@
-"""Exact evaluation with a terminal uncertainty term: the terminal term of
-``policy.terminal_uncertainty`` per policy and joint action (before) against one product per
-joint action over all the policies of a group (now), interleaved round by round, min of the
-rounds, with the values compared.
+"""Exact evaluation's uncertainty terms, before and now, interleaved round by round, min of
+the rounds, with the values compared.
+
+Before (frozen here): every stage's term Σ_θ P(θ) g(b_θ) from the formed masses, and the
+terminal term from the formed successors of the stage-(h − 1) masses, policy by policy and
+joint action by joint action. Now (``policy.evaluate_batch``): for g = Shannon entropy every
+stage t ≥ 1's term and the terminal one from the stage before by the identity of
+``belief.successor_entropy``, the histories of all policies of a group taken together by
+joint action.
 
 The work is ``evaluate_batch`` on many joint policies — what ``BruteForce`` does (CHUNK =
 2048 policies per call) and what the heuristics' exact values in ``benchmarks/scale.py`` cost —
-under the ``final`` and ``each_step_and_final`` objectives (α = 1, entropy in bits); under
-``paper`` there is no terminal term, so ``paper`` rows measure the rest of the evaluation.
+under the three objectives (α = 1, entropy in bits).
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/exact_evaluation.py [--rounds 5]
 """
@@ -27,11 +31,20 @@ import rhodec_mav.policy as policy_module  # noqa: E402
 from rhodec_mav.belief import successor_mass  # noqa: E402
 from rhodec_mav.domains.benchmarks import benchmark_model  # noqa: E402
 from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions  # noqa: E402
+from rhodec_mav.evaluation import Evaluation  # noqa: E402
 from rhodec_mav.model import RhoDecPOMDP  # noqa: E402
 from rhodec_mav.planners import BruteForce, solve  # noqa: E402
-from rhodec_mav.policy import JointPolicy, LocalPolicy, evaluate_batch  # noqa: E402
+from rhodec_mav.policy import (  # noqa: E402
+    JointPolicy,
+    LocalPolicy,
+    _stage_rules,
+    evaluate_batch,
+    joint_action_grid,
+    propagate,
+    uncertainty_mass,
+)
 
-NEW = policy_module.terminal_uncertainty
+NEW = policy_module._evaluate_group
 
 
 def terminal_uncertainty_before(model: RhoDecPOMDP, p: np.ndarray,
@@ -49,6 +62,26 @@ def terminal_uncertainty_before(model: RhoDecPOMDP, p: np.ndarray,
                 J = successor_mass(model, flat_p[j, idx[c : c + rows]], int(a))
                 out[j] += model.uncertainty.mass_weighted(J.reshape(-1, S)).sum()
     return out
+
+
+def evaluate_group_before(model: RhoDecPOMDP, policies: list[JointPolicy], b: np.ndarray,
+                          h: int) -> list[Evaluation]:
+    """``policy._evaluate_group`` as it was (frozen): every stage's term from its masses."""
+    P, n = len(policies), model.n_agents
+    p = np.broadcast_to(b, (P,) + (1,) * n + (model.n_states,)).copy()
+    reward, unc = np.zeros(P), np.zeros(P)
+    gamma, obj = model.discount, model.objective
+    for t in range(h):
+        acts = joint_action_grid(model, _stage_rules(policies, t))
+        reward += gamma**t * (p * model.R.T[acts]).reshape(P, -1).sum(axis=1)
+        if model.alpha and obj.per_step:
+            unc += gamma**t * uncertainty_mass(model, p)
+        if t + 1 < h:
+            p = propagate(model, p, acts)
+        elif model.alpha and obj.terminal:
+            unc += gamma**h * terminal_uncertainty_before(model, p, acts)
+    return [Evaluation(float(r - model.alpha * u), float(r), float(u), obj)
+            for r, u in zip(reward, unc, strict=True)]
 
 
 def random_policies(model: RhoDecPOMDP, horizon: int, count: int,
@@ -70,7 +103,8 @@ def cases() -> list[tuple[str, Callable[[], list[float]]]]:
                     lambda m=bc: [solve(BruteForce(), m, 3).value]))
     for n, L, h, obj, count in [(2, 4, 4, "final", 300), (3, 4, 3, "final", 300),
                                 (2, 8, 3, "each_step_and_final", 300),
-                                (2, 4, 4, "paper", 300)]:
+                                (2, 4, 4, "paper", 300), (3, 4, 3, "paper", 300),
+                                (2, 4, 6, "paper", 2)]:
         m = mav_tracking_model(mav_positions=spread_positions(n, L), n_locations=L,
                                objective=obj)
         pols = random_policies(m, h, count, seed=3)
@@ -90,12 +124,12 @@ def main(argv: list[str] | None = None) -> int:
         best = {"before": float("inf"), "now": float("inf")}
         values: dict[str, list[float]] = {}
         for _ in range(args.rounds):
-            for which, fn in (("before", terminal_uncertainty_before), ("now", NEW)):
-                policy_module.terminal_uncertainty = fn
+            for which, fn in (("before", evaluate_group_before), ("now", NEW)):
+                policy_module._evaluate_group = fn
                 t = time.perf_counter()
                 values[which] = run()
                 best[which] = min(best[which], time.perf_counter() - t)
-        policy_module.terminal_uncertainty = NEW
+        policy_module._evaluate_group = NEW
         diff = max(abs(a - b) for a, b in zip(values["before"], values["now"], strict=True))
         print(f"| {label} | {best['before']:.3f} | {best['now']:.3f} | "
               f"{best['before'] / best['now']:.2f}× | {diff:.1e} |", flush=True)

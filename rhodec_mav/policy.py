@@ -441,7 +441,9 @@ def evaluate_batch(
     ``EVAL_CHUNK_FLOATS`` floats at a time: the policies are valued in groups of that size
     (one at a time if one alone is larger), and a terminal term Σ_θ P(θ) g(b_θ) of stage h is
     summed from the stage-(h − 1) masses in row blocks (:func:`terminal_uncertainty`), never
-    formed whole. The values do not depend on the grouping (up to rounding).
+    formed whole; for g = Shannon entropy so is every stage t ≥ 1's term Σ_θ P(θ) g(b_θ), from
+    the stage-(t − 1) masses (fewer logarithms than from the formed ones). The values do not
+    depend on the grouping (up to rounding).
     """
     if not policies:
         return []
@@ -472,13 +474,18 @@ def _evaluate_group(
     unc = np.zeros(P)
     gamma = model.discount
     obj = model.objective
+    # g = entropy: each stage t ≥ 1's term from stage t − 1's masses (the identity of
+    # belief.successor_entropy: |S| + |Z| logarithms a parent instead of |Z|·|S|)
+    from_parents = model.uncertainty.entropy_base is not None
     for t in range(h):
         acts = joint_action_grid(model, _stage_rules(policies, t))
         Rg = model.R.T[acts]  # [P, H..., S]
         reward += gamma**t * (p * Rg).reshape(P, -1).sum(axis=1)
-        if model.alpha and obj.per_step:
+        if model.alpha and obj.per_step and (t == 0 or not from_parents):
             unc += gamma**t * uncertainty_mass(model, p)
         if t + 1 < h:
+            if model.alpha and obj.per_step and from_parents:
+                unc += gamma ** (t + 1) * terminal_uncertainty(model, p, acts)
             p = propagate(model, p, acts)
         elif model.alpha and obj.terminal:
             unc += gamma**h * terminal_uncertainty(model, p, acts)
@@ -491,9 +498,11 @@ def _evaluate_group(
 
 
 def terminal_uncertainty(model: RhoDecPOMDP, p: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """Σ_θ' P(θ') g(b_θ') over the successors θ' = θz of the stage-(h − 1) mass, per batch row.
+    """Σ_θ' P(θ') g(b_θ') over the successors θ' = θz of one stage's mass, per batch row
+    (the terminal term from stage h − 1; for g = entropy every stage t ≥ 1's term, from t − 1).
 
-    ``p[P, H_1, …, H_n, s]`` and the last joint actions ``actions[P, H_1, …, H_n]`` → ``[P]``:
+    ``p[P, H_1, …, H_n, s]`` and that stage's joint actions ``actions[P, H_1, …, H_n]`` →
+    ``[P]``:
     the successor masses J[z, s'] = Σ_s p(θ, s) T[a, s, s'] O[a, s', z] of
     :func:`~rhodec_mav.belief.successor_mass`, or, for g = Shannon entropy, Σ_z G(J_z) by
     the identity of :func:`~rhodec_mav.belief.successor_entropy` without forming J. The
