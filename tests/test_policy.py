@@ -1,4 +1,3 @@
-import itertools
 import math
 
 import numpy as np
@@ -13,7 +12,7 @@ from rhodec_mav.policy import (
     evaluate_batch,
     simulate,
 )
-from tests.conftest import random_model
+from tests.conftest import naive_value, random_model
 
 
 def random_policy(model, horizon, rng):
@@ -23,40 +22,6 @@ def random_policy(model, horizon, rng):
             for na, no in zip(model.n_actions, model.n_observations, strict=True)
         )
     )
-
-
-def naive_value(model, policy, b0=None):
-    """Independent oracle: recursion over explicit joint histories with dict beliefs."""
-    b0 = model.b0 if b0 is None else b0
-    h, gamma, alpha = policy.horizon, model.discount, model.alpha
-    total = 0.0
-
-    def rec(t, prob_state, hists):
-        nonlocal total
-        mass = sum(prob_state)
-        if mass <= 0:
-            return
-        b = np.array(prob_state) / mass
-        if t == h:
-            if alpha and model.objective.terminal:
-                total -= gamma**h * alpha * mass * float(model.g(b))
-            return
-        ind = tuple(p.action(hh) for p, hh in zip(policy.local, hists, strict=True))
-        a = model.joint_action(ind)
-        total += gamma**t * sum(prob_state[s] * model.R[s, a] for s in range(model.n_states))
-        if alpha and model.objective.per_step:
-            total -= gamma**t * alpha * mass * float(model.g(b))
-        for zi in itertools.product(*[range(k) for k in model.n_observations]):
-            z = model.joint_observation(zi)
-            nxt = [
-                sum(prob_state[s] * model.T[a, s, s2] for s in range(model.n_states))
-                * model.O[a, s2, z]
-                for s2 in range(model.n_states)
-            ]
-            rec(t + 1, nxt, [hh + [zz] for hh, zz in zip(hists, zi, strict=True)])
-
-    rec(0, list(b0), [[] for _ in range(model.n_agents)])
-    return total
 
 
 @pytest.mark.parametrize("objective", ["paper", "final", "each_step_and_final"])

@@ -19,8 +19,8 @@ once. The best policy over all starts is kept.
 Its answer is a :class:`~rhodec_mav.planners.base.Solution` whose
 
 * ``value`` is the exact V(π) — the value of the tree DP of the best response that returned
-  π, or :func:`~rhodec_mav.planners.successor_costs.policy_values` (``evaluate_batch``, a
-  terminal entropy term from stage h − 1's masses) when the joint
+  π, or :func:`~rhodec_mav.policy.evaluate_batch` (the entropy terms from the stage
+  before's masses) when the joint
   histories of the evaluation are at most ``EXACT_EVAL_HISTORIES`` — else the mean of
   ``episodes`` seeded Monte-Carlo returns (:func:`~rhodec_mav.policy.simulate`, exact joint
   beliefs for ρ), ``stats["value_method"]`` and ``stats["value_ci95"]`` say which;
@@ -49,11 +49,11 @@ from rhodec_mav.planners.base import PlannerError, Solution
 from rhodec_mav.planners.best_response import BR_MAX_FLOATS, best_response, best_response_floats
 from rhodec_mav.planners.errors import DeadlineReached
 from rhodec_mav.planners.horizon_ladder import prepend_stage
-from rhodec_mav.planners.successor_costs import policy_values
 from rhodec_mav.policy import (
     JointPolicy,
     LocalPolicy,
     constant_policy,
+    evaluate_batch,
     simulate,
     simulate_episodes,
 )
@@ -84,7 +84,7 @@ MAX_ROUNDS = 50
 
 
 def _eval_depth(model: RhoDecPOMDP, horizon: int) -> int:
-    # a terminal entropy term is taken from stage h − 1 (successor_costs.policy_values)
+    # a terminal entropy term is taken from stage h − 1 (policy.terminal_uncertainty)
     terminal = bool(model.alpha) and model.objective.terminal
     return horizon if terminal and model.uncertainty.entropy_base is None else horizon - 1
 
@@ -104,7 +104,7 @@ def exact_evaluation_fits(model: RhoDecPOMDP, horizon: int) -> bool:
 
 
 def exact_evaluation_seconds(model: RhoDecPOMDP, horizon: int, n_policies: int = 1) -> float:
-    """Predicted seconds of :func:`~rhodec_mav.planners.successor_costs.policy_values` for
+    """Predicted seconds of :func:`~rhodec_mav.policy.evaluate_batch` for
     ``n_policies`` policies: P·|S|·|Z|^(h−1) units (the stage-(h − 1) mass), times
     1 + |Z|/16 for a terminal term (its successors' costs), at
     ``EXACT_EVAL_SECONDS_PER_UNIT``. Under a deadline, a valuation predicted past it is
@@ -137,7 +137,7 @@ def value_of(
     exact only where its predicted time ends before ``exact_by`` (default ``stop_at``;
     :func:`_exact_in_time`)."""
     if _exact_in_time(model, policy.horizon, 1, stop_at if exact_by is None else exact_by):
-        return policy_values(model, [policy], b0)[0], {"value_method": "exact"}
+        return evaluate_batch(model, [policy], b0)[0].value, {"value_method": "exact"}
     if stop_at is None:
         returns = simulate(model, policy, episodes, seed=seed, b0=b0)
     else:
@@ -474,7 +474,7 @@ class JESP:
             best.policy, best.label = starts[0][1], starts[0][0]
         if not (ladder and any(fits)):
             if _exact_in_time(model, horizon, len(starts), search_stop):
-                vals = policy_values(model, [p for _, p in starts], b0)
+                vals = [e.value for e in evaluate_batch(model, [p for _, p in starts], b0)]
                 exact = True
             else:
                 n_ep = min(self.episodes, SELECT_EPISODES)

@@ -1,5 +1,5 @@
-"""Belief costs of every successor of mass rows without forming the successors, and an exact
-policy value that uses them for the terminal stage (g = Shannon entropy).
+"""Belief costs of every successor of mass rows without forming the successors, per joint
+observation, as JESP's best response needs them (g = Shannon entropy).
 
 With π = m·T[a] the prediction of a mass row m[s] under joint action a and O_a[s', z] the
 joint observation probabilities, the successor for joint observation z is J_z = π ⊙ O_a[:, z]
@@ -9,18 +9,15 @@ and (the identity of :mod:`~rhodec_mav.planners.structured`; 0 ln 0 = 0)
     G(J_z) = η_z g(J_z/η_z) = (η_z ln η_z − Σ_{s'} J_z ln J_z) / ln base,
 
 so Σ_z G(J_z) of a row costs two products with [|S|, |Z|] tables, |S| + |Z| logarithms, and
-the linear part can be summed over rows before the products (:class:`SuccessorCosts`).
-
-:func:`policy_values` is :func:`~rhodec_mav.policy.evaluate_batch` (forward enumeration of
-the joint histories) whose terminal term −α γ^h Σ_θ G(P(θ_h, ·)) is taken from stage h − 1's
-masses by this identity: the joint histories of stage h (|Z| times as many) are never formed.
+the linear part can be summed over rows before the products (:class:`SuccessorCosts`). The
+exact policy values use the same identity, summed over z
+(:func:`~rhodec_mav.belief.successor_entropy` in :func:`~rhodec_mav.policy.evaluate_batch`).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -28,13 +25,6 @@ from rhodec_mav.belief import observation_table
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.errors import DeadlineReached
 from rhodec_mav.planners.structured import TINY, xlogx
-from rhodec_mav.policy import (
-    JointPolicy,
-    evaluate_batch,
-    joint_action_grid,
-    propagate,
-    uncertainty_mass,
-)
 
 #: Rows × |Z| per chunk of :class:`SuccessorCosts` (its temporaries; deadline checks between).
 COST_CHUNK_FLOATS = 1 << 16
@@ -128,41 +118,3 @@ class SuccessorCosts:
         C = self.by_observation(M, joint, stop_at).reshape(M.shape[0], *n_obs)
         others = tuple(1 + j for j in range(len(n_obs)) if j != agent)
         return C.sum(axis=others) if others else C
-
-
-
-
-def policy_values(
-    model: RhoDecPOMDP, policies: Sequence[JointPolicy], b0: np.ndarray
-) -> list[float]:
-    """Exact V(π) of each joint policy (one horizon): :func:`~rhodec_mav.policy.evaluate_batch`
-    with the terminal term from the stage-(h − 1) masses (module docstring) when there is
-    one and g is the Shannon entropy; evaluate_batch itself otherwise.
-
-    Parameters
-    ----------
-    model, policies, b0 : the problem, the joint policies (same horizon h), the initial belief
-    """
-    fast = SuccessorCosts.of(model)
-    if not policies or not (model.alpha and model.objective.terminal) or fast is None:
-        return [e.value for e in evaluate_batch(model, policies, b0)]
-    h = policies[0].horizon
-    n, S, gamma = model.n_agents, model.n_states, model.discount
-    P = len(policies)
-    p = np.broadcast_to(np.asarray(b0, dtype=float), (P,) + (1,) * n + (S,)).copy()
-    reward, unc = np.zeros(P), np.zeros(P)
-    for jp in policies:
-        jp.check_fits(model)
-        if jp.horizon != h:
-            raise ValueError("policy_values needs policies of one horizon")
-    for t in range(h):
-        rules = [np.stack([jp.local[i].rules[t] for jp in policies]) for i in range(n)]
-        acts = joint_action_grid(model, rules)
-        reward += gamma**t * (p * model.R.T[acts]).reshape(P, -1).sum(axis=1)
-        if model.objective.per_step:
-            unc += gamma**t * uncertainty_mass(model, p)
-        if t + 1 < h:
-            p = propagate(model, p, acts)
-    term = np.array([fast.by_observation(p[j].reshape(1, -1, S), acts[j].reshape(-1)).sum()
-                     for j in range(P)])  # α Σ_θ G of stage h, α included
-    return [float(v) for v in reward - model.alpha * unc - gamma**h * term]

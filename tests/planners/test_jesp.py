@@ -11,8 +11,8 @@ from rhodec_mav.planners.best_response import best_response
 from rhodec_mav.planners.brute_force import local_policies
 from rhodec_mav.planners.closed_bounds import mutual_information_bound, root_backup_bound
 from rhodec_mav.planners.jesp import certified_bound, random_joint_policy, tree_bound
-from rhodec_mav.policy import JointPolicy, evaluate
-from tests.conftest import random_model
+from rhodec_mav.policy import JointPolicy, evaluate, evaluate_batch
+from tests.conftest import naive_value, random_model
 
 CASES = [
     # seed, agents, states, horizon, alpha, objective, discount, uncertainty, sparse
@@ -198,31 +198,22 @@ def test_auto_answers_alone_past_the_exact_search(monkeypatch):
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_policy_values_equal_evaluate(case):
-    """The terminal entropy term from stage h − 1 (successor_costs) = evaluate()."""
-    from rhodec_mav.planners.successor_costs import policy_values
-
+def test_exact_values_equal_the_naive_recursion(case):
+    """JESP's exact valuations (evaluate_batch: the entropy terms from the stage before, the
+    terminal one in blocks) = the naive recursion, on every case (3 agents, nats, 1-max,
+    sparse, discount)."""
     m, h = make(case)
     rng = np.random.default_rng(case[0] + 7)
     pols = [random_joint_policy(m, h, rng) for _ in range(3)]
-    for v, p in zip(policy_values(m, pols, m.b0), pols, strict=True):
-        assert v == pytest.approx(evaluate(m, p), abs=1e-12)
+    for ev, p in zip(evaluate_batch(m, pols, m.b0), pols, strict=True):
+        assert ev.value == pytest.approx(naive_value(m, p), abs=1e-10)
 
 
-def test_policy_values_in_row_blocks_and_big_teams_by_monte_carlo(monkeypatch):
-    """Successor costs summed in blocks of one row (a team whose |Z| fills the chunk) equal
-    evaluate(); and exactness is refused where the terminal term alone would cost 2^32
-    successors (8 MAVs on 4 locations, h = 2, final: once a 32 GiB buffer)."""
+def test_exactness_is_refused_where_the_terminal_term_would_cost_2_32_successors():
+    """8 MAVs on 4 locations, h = 2, final (once a 32 GiB buffer): valued by Monte Carlo."""
     from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions
-    from rhodec_mav.planners import successor_costs
     from rhodec_mav.planners.jesp import exact_evaluation_fits
 
-    m, h = make(CASES[1])
-    rng = np.random.default_rng(3)
-    pols = [random_joint_policy(m, h, rng) for _ in range(3)]
-    monkeypatch.setattr(successor_costs, "ROW_BLOCK_FLOATS", m.n_joint_observations)
-    for v, p in zip(successor_costs.policy_values(m, pols, m.b0), pols, strict=True):
-        assert v == pytest.approx(evaluate(m, p), abs=1e-12)
     big = mav_tracking_model(mav_positions=spread_positions(8, 4), n_locations=4,
                              objective="final")
     assert not exact_evaluation_fits(big, 2)
