@@ -135,3 +135,17 @@ def test_sparse_generator_equals_the_dense_one(args: tuple[int, int, int, bool])
     if dense.T_sparse is not None:  # the model's own CSR of the dense T: the same entries
         for what in ("indptr", "indices", "data"):
             assert np.array_equal(getattr(sparse.T_sparse, what), getattr(dense.T_sparse, what))
+
+
+def test_the_2025_state_model_needs_no_joint_kernel_and_solves_at_h2() -> None:
+    """Built in code (``rhodec-gcs solve fireFighting_2_4_3_pos``), its observations are
+    stored per agent as the reader stores a file's, so the search never builds the kernel
+    TO[a, s, z, s'] (2.6e8 entries: it once refused the model); h2 gives the optimum of
+    the 81-state form (the positions change no value)."""
+    m = fire_fighting(2, 4, 3, positions=True)
+    assert m.factored and not m.joint_kernel_pays and m.n_states == 2025
+    sol = solve(MAAStar(), m, horizon=2)
+    flat = solve(MAAStar(), fire_fighting(2, 4, 3), horizon=2)
+    assert sol.optimal and flat.optimal
+    assert sol.value == pytest.approx(flat.value, abs=1e-9)
+    assert sol.value == pytest.approx(-7.719466667, abs=1e-9)

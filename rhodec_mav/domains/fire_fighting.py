@@ -42,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rhodec_mav.model import MAX_JOINT_ENTRIES, ModelError, RhoDecPOMDP
+from rhodec_mav.model import MAX_JOINT_ENTRIES, ModelError, RhoDecPOMDP, factor_observations
 from rhodec_mav.sparse import SparseTransitions
 
 __all__ = ["PUBLISHED_VALUES", "fire_fighting", "fire_fighting_name", "write_fire_fighting"]
@@ -195,7 +195,10 @@ def fire_fighting(
             if positions:
                 text += "_" + "".join("S" if p == H else str(p) for p in pos)
             state_names.append(text)
-    return RhoDecPOMDP(
+    # the agents observe independently given (s', a): O stored per agent, as the reader
+    # stores a file's (factor_observations keeps the hash), so that no joint kernel
+    # TO[a, s, z, s'] is needed (2 025 states: 2.6e8 entries)
+    return factor_observations(RhoDecPOMDP(
         T=T,
         T_sparse=T_sparse,
         O=O,
@@ -208,7 +211,7 @@ def fire_fighting(
         state_names=tuple(state_names),
         action_names=(actions,) * n,
         observation_names=(("Flames__", "NoFlames"),) * n,
-    )
+    ))
 
 
 def _sparse_transitions(
