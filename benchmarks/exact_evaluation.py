@@ -103,6 +103,7 @@ def cases() -> list[tuple[str, Callable[[], list[float]]]]:
                     lambda m=bc: [solve(BruteForce(), m, 3).value]))
     for n, L, h, obj, count in [(2, 4, 4, "final", 300), (3, 4, 3, "final", 300),
                                 (2, 8, 3, "each_step_and_final", 300),
+                                (4, 4, 3, "final", 20), (3, 8, 3, "final", 3),
                                 (2, 4, 4, "paper", 300), (3, 4, 3, "paper", 300),
                                 (2, 4, 6, "paper", 2)]:
         m = mav_tracking_model(mav_positions=spread_positions(n, L), n_locations=L,

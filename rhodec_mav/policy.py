@@ -507,16 +507,18 @@ def terminal_uncertainty(model: RhoDecPOMDP, p: np.ndarray, actions: np.ndarray)
     :func:`~rhodec_mav.belief.successor_mass`, or, for g = Shannon entropy, Σ_z G(J_z) by
     the identity of :func:`~rhodec_mav.belief.successor_entropy` without forming J. The
     (row, history) pairs of all P rows are grouped by their joint action a, so that each a is
-    one product per block of at most ``TERMINAL_BLOCK_FLOATS`` floats of J (and of
-    ``EVAL_CHUNK_FLOATS``), and each pair's Σ_z G(J_z) is added to its row (the order of
-    histories does not matter to the sum).
+    one product per block of at most ``TERMINAL_BLOCK_FLOATS`` floats (and
+    ``EVAL_CHUNK_FLOATS``) of J, or of π and η for the identity, and each pair's Σ_z G(J_z)
+    is added to its row (the order of histories does not matter to the sum).
     """
     P, S, Z = p.shape[0], model.n_states, model.n_joint_observations
     flat_p = p.reshape(-1, S)  # pair k = j · (histories per row) + history
     flat_a = actions.reshape(-1)
     owner = np.arange(flat_a.size) // max(1, flat_a.size // P)
-    rows = max(1, min(EVAL_CHUNK_FLOATS, TERMINAL_BLOCK_FLOATS) // (Z * S))
     base = model.uncertainty.entropy_base
+    # floats a block holds per history: J[z, s'] formed, or π[s'] and η[z] by the identity
+    width = Z * S if base is None else Z + S
+    rows = max(1, min(EVAL_CHUNK_FLOATS, TERMINAL_BLOCK_FLOATS) // width)
     order = np.argsort(flat_a, kind="stable")
     cuts = np.flatnonzero(np.diff(flat_a[order])) + 1
     out = np.zeros(P)

@@ -85,8 +85,10 @@ def test_a_small_memory_budget_groups_policies_and_blocks_the_terminal_term(
     assert got == pytest.approx(want, abs=1e-10)
     if m.objective.terminal:
         # terminal blocks: EVAL_CHUNK_FLOATS // (Z·S) = 9 · per_group rows of the group's
-        # 81 · per_group stage-2 histories (one of the 4 joint actions has at least 21 each)
-        rows = per_group * per_policy // (m.n_joint_observations * m.n_states)
+        # 81 · per_group stage-2 histories, or // (Z + S) = 20 · per_group by the identity
+        # (π and η only); one of the 4 joint actions has at least 21 · per_group of them
+        Z, S = m.n_joint_observations, m.n_states
+        rows = per_group * per_policy // (Z * S if g == "1-max" else Z + S)
         assert sizes and max(sizes) == rows
 
 
