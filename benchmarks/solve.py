@@ -77,15 +77,10 @@ def load(problem: str, discount: float):  # noqa: ANN201
         return mav_tracking_model(
             topology=parts[1], objective=objective, mav_positions=spread_positions(n_mavs)
         )
-    if problem.startswith("boxPushing"):
-        from rhodec_mav.domains.box_pushing import box_pushing
+    if problem.startswith(("boxPushing", "fireFighting")):
+        from rhodec_mav.domains.generated import generated_model
 
-        return box_pushing(reading="sz" if problem == "boxPushing_sz" else "madp")
-    if problem.startswith("fireFighting"):
-        from rhodec_mav.domains.fire_fighting import fire_fighting
-
-        n, h, f = (int(x) for x in problem.split("_")[1:4])
-        return fire_fighting(n, h, f, positions=problem.endswith("_pos"))
+        return generated_model(problem)
     if problem in {p for p, _ in EXTRA_VALUES}:
         from rhodec_mav.domains.dpomdp import read_dpomdp
 
