@@ -138,6 +138,7 @@ class MavlinkPayload(PayloadController):
         self._acks: dict[tuple[int, int], list[tuple[int, int, float]]] = {}
         self._last_heartbeat: float | None = None
         self._last_heard: float | None = None  # any message of the vehicle's system
+        self._reader_tick = self._reader_woke = time.monotonic()  # the reader's last pass, wake
         self.relay_status: tuple[int, int] | None = None
         self._params: dict[str, float] = {}  # PARAM_VALUEs of the autopilot (read_params)
         self._rejected = 0
@@ -241,7 +242,18 @@ class MavlinkPayload(PayloadController):
         now = time.monotonic()
         return (self.retry_to_deadline and deadline is not None and now < deadline
                 and self._last_heard is not None
-                and now - self._last_heard < self.heartbeat_timeout)
+                and self._silent_for(self._last_heard, now) < self.heartbeat_timeout)
+
+    def _silent_for(self, last: float, now: float) -> float:
+        """Seconds the vehicle has been silent since ``last`` (a time it was heard), as far as
+        the reader can tell: none while the reader itself has not run for half the heartbeat
+        timeout (this process stalled — CPU load, a paused VM: the vehicle's packets wait in
+        the socket, unread), and counted from the reader's wake-up after such a stall, so a
+        stall of our own is never taken for a silent vehicle. A vehicle silent past a stall
+        is declared lost ``heartbeat_timeout`` after the reader runs again."""
+        if now - self._reader_tick > self.heartbeat_timeout / 2:
+            return 0.0
+        return now - max(last, self._reader_woke)
 
     def measure_until(self, component: int, command: int, params: Sequence[float], step: int,
                       action: int, deadline: float) -> Detection:
@@ -375,6 +387,9 @@ class MavlinkPayload(PayloadController):
         next_hb = 0.0
         while not self._stop.is_set():
             now = time.monotonic()
+            if now - self._reader_tick > self.heartbeat_timeout / 2:
+                self._reader_woke = now  # the reader was starved: _silent_for
+            self._reader_tick = now
             if now >= next_hb:
                 next_hb = now + self.gcs_heartbeat_interval
                 try:
@@ -395,7 +410,8 @@ class MavlinkPayload(PayloadController):
     def _supervise(self) -> None:
         with self._cond:
             last = self._last_heartbeat
-        if last is not None and self.link_up and time.monotonic() - last > self.heartbeat_timeout:
+        if last is not None and self.link_up and \
+                self._silent_for(last, time.monotonic()) > self.heartbeat_timeout:
             self._set_link(False)
 
     def _dispatch(self, msg: object) -> None:

@@ -51,11 +51,21 @@ class WorldPayload(PayloadController):
         return Detection(self.mav + 1, 1, step, -1 if z is None else z, action)
 
 
-def run(tmp_path, c=3, steps=51, drop=None, inject=None, history_timeout=0.3, watch=None):
+#: Seconds for a timeout that a test needs never to fire: the agents, the station and the
+#: world share one process with the other xdist worker's tests, and a loaded CI machine may
+#: stall them all for seconds (a short timeout then fires as a packet comes in on resume).
+#: It costs nothing where every packet arrives: a wait ends when the packet does.
+NEVER = 60.0
+
+
+def run(tmp_path, c=3, steps=51, drop=None, inject=None, history_timeout=NEVER, watch=None):
+    """One in-process mission. ``history_timeout``: pass a short one where the test drops a
+    history (the station then waits that long for it); by default nothing closes by
+    deadline, so the run is the simulator's whatever the machine's load."""
     mission = load_mission(MISSION)
     s = runtime_settings(mission, c=c, steps=steps, seed=0, step_period=0.0,
-                         policy_timeout=5.0, history_timeout=history_timeout, exact=True)
-    world = World(s.model, seed=s.seed, step_timeout=2.0, n_steps=s.steps)
+                         policy_timeout=NEVER, history_timeout=history_timeout, exact=True)
+    world = World(s.model, seed=s.seed, step_timeout=NEVER, n_steps=s.steps)
     bus = MemoryBus()
     bus.dropped = drop
     statuses: list[msg.StatusPacket] = []
@@ -69,7 +79,7 @@ def run(tmp_path, c=3, steps=51, drop=None, inject=None, history_timeout=0.3, wa
     gs.start()
     agents = [Agent(s, i + 1, bus.transport(), WorldPayload(world, i), out=None)
               for i in range(2)]
-    summary = fly_in_process(gs, agents, log, 30,
+    summary = fly_in_process(gs, agents, log, 180,
                              None if inject is None else lambda: inject(spy, s))
     return s, gs, agents, summary, statuses, spy
 
@@ -148,7 +158,7 @@ def test_lost_history_is_marginalised_with_the_agents_policy(tmp_path):
             return True
         return False
 
-    s, gs, _, summary, statuses, _ = run(tmp_path, drop=drop)
+    s, gs, _, summary, statuses, _ = run(tmp_path, drop=drop, history_timeout=1.0)
     assert lost and summary is not None
     assert summary["marginalised_periods"] == [[2, [2]]]
     records, problems = read_log(tmp_path / "log.jsonl")

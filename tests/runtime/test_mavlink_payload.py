@@ -55,7 +55,7 @@ def make():
     made = []
 
     def factory(*, faults=None, signing_key=None, n=2, **kw):
-        m = SitlMission(MODEL, seed=21, step_timeout=5.0, heartbeat_interval=0.1,
+        m = SitlMission(MODEL, seed=21, step_timeout=60.0, heartbeat_interval=0.1,
                         faults=faults, signing_key=signing_key).start()
         made.append(m)
         ctrls = []
@@ -169,10 +169,52 @@ def test_udpin_connection_and_link_events():
             c.connect(3)
             assert events == [(LinkEvent.REGAINED, 1)]
             mission.world.run_joint((0, 0))  # the world reaches step 1: MAV 1 falls silent
-            end = time.monotonic() + 3
-            while len(events) < 2 and time.monotonic() < end:
+            end = time.monotonic() + 10
+            while (not events or events[-1] != (LinkEvent.LOST, 1)) and time.monotonic() < end:
                 time.sleep(0.02)
             assert events[-1] == (LinkEvent.LOST, 1) and not c.link_up
+        finally:
+            c.close()
+
+
+def test_a_stalled_reader_is_not_a_lost_link_and_a_silent_vehicle_still_is():
+    """This process stalls (CPU load, a paused VM) for three heartbeat timeouts: the vehicle's
+    HEARTBEATs wait unread in the socket, and pymavlink's wait comes back empty. That is no
+    link loss (no LOST event, commands may still be retransmitted); a vehicle that really
+    falls silent is still declared lost."""
+    port = free_udp_port()
+    events = []
+    with SitlMission(MODEL, seed=2, heartbeat_interval=0.05,
+                     peers={1: [("127.0.0.1", port)]},
+                     faults={1: MavFaults(silent_at_step=1)}) as mission:
+        c = MavlinkPayload(f"udpin:127.0.0.1:{port}", 1, heartbeat_timeout=0.3)
+        try:
+            c.on_link_event(lambda ev, sysid: events.append((ev, sysid)))
+            c.connect(3)
+            real = c._conn.recv_match
+            stalled, resumed = threading.Event(), threading.Event()
+
+            def recv_match(*args, **kwargs):
+                if not stalled.is_set():
+                    stalled.set()
+                    time.sleep(0.9)  # the reader starved; the wait then times out unread
+                    resumed.set()
+                    return None
+                return real(*args, **kwargs)
+
+            c._conn.recv_match = recv_match
+            stalled.wait(5)
+            time.sleep(0.45)  # mid-stall, the command thread's view: heard from
+            assert c._may_retry(time.monotonic() + 5)
+            assert resumed.wait(5)
+            time.sleep(0.6)  # two heartbeat timeouts past the stall
+            assert events == [(LinkEvent.REGAINED, 1)] and c.link_up
+            mission.world.run_joint((0, 0))  # MAV 1 falls silent for real
+            end = time.monotonic() + 10
+            while (not events or events[-1] != (LinkEvent.LOST, 1)) and time.monotonic() < end:
+                time.sleep(0.02)
+            assert events == [(LinkEvent.REGAINED, 1), (LinkEvent.LOST, 1)]
+            assert not c._may_retry(time.monotonic() + 5)  # silent, the reader running
         finally:
             c.close()
 

@@ -6,6 +6,7 @@ on the in-memory transport, the SITL world driven directly."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -28,7 +29,7 @@ from rhodec_mav.runtime.replay import verify_log
 from rhodec_mav.runtime.settings import runtime_settings
 from rhodec_mav.runtime.transport import MemoryBus
 from sitl_mock.world import World
-from tests.runtime.test_ground_station import MISSION, WorldPayload
+from tests.runtime.test_ground_station import MISSION, NEVER, WorldPayload
 from tests.runtime_harness import fly_in_process
 
 
@@ -83,11 +84,16 @@ def test_planned_horizon_and_the_mission_keys(tmp_path):
             load_mission(path)
 
 
-def _run(tmp_path, drop, steps=12, c=3, silence_queries=(2,), box=None):
+def _run(tmp_path, drop, steps=12, c=3, silence_queries=(2,), box=None, history_timeout=NEVER):
+    """The in-process mission. Only the silenced agents wait a short time (1 s) for a policy:
+    theirs is the wait that must end without one. Every other timeout is one that must not
+    fire (``NEVER``), whatever the machine's load; ``history_timeout``: a short one where the
+    test drops a history."""
     mission = load_mission(MISSION)
     s = runtime_settings(mission, c=c, steps=steps, seed=0, step_period=0.0,
-                         policy_timeout=1.0, history_timeout=0.3, exact=True)
-    world = World(s.model, seed=s.seed, step_timeout=2.0, n_steps=s.steps)
+                         policy_timeout=NEVER, history_timeout=history_timeout, exact=True)
+    silenced = dataclasses.replace(s, policy_timeout=1.0)
+    world = World(s.model, seed=s.seed, step_timeout=NEVER, n_steps=s.steps)
     bus = MemoryBus()
     bus.dropped = drop
     statuses: list[msg.StatusPacket] = []
@@ -97,14 +103,14 @@ def _run(tmp_path, drop, steps=12, c=3, silence_queries=(2,), box=None):
     log = MissionLog(tmp_path / "log.jsonl")
     gs = GroundStation(s, bus.transport(), log)
     gs.start()
-    agents = [Agent(s, i + 1, bus.transport(), WorldPayload(world, i), out=None)
-              for i in range(2)]
+    agents = [Agent(silenced if i + 1 in silence_queries else s, i + 1, bus.transport(),
+                    WorldPayload(world, i), out=None) for i in range(2)]
     if box is not None:
         box["agent"] = agents[1]
     for a in agents:
         if a.id in silence_queries:  # no answer to its queries: it has only what is put
             a._query_policy = lambda: None  # type: ignore[method-assign]
-    summary = fly_in_process(gs, agents, log, 60)
+    summary = fly_in_process(gs, agents, log, 180)
     return s, world, summary, statuses
 
 
@@ -193,7 +199,7 @@ def test_a_missing_history_of_a_continued_period_is_marginalised_with_the_rules_
         return ((key.endswith("agent/2/policy") and d["epoch"] == 1)
                 or (key.endswith("agent/2/history") and d["period"] == 1))
 
-    s, world, summary, statuses = _run(tmp_path, drop)
+    s, world, summary, statuses = _run(tmp_path, drop, history_timeout=1.0)
     assert summary is not None
     records = read_log(tmp_path / "log.jsonl")[0]
     period1 = next(r for r in records if r["kind"] == "period" and r["period"] == 1)

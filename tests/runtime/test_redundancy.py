@@ -85,7 +85,7 @@ def test_copies_never_change_the_record_and_are_never_late(tmp_path, copies, mon
         mission.runtime[key] = copies
     monkeypatch.setattr("tests.runtime.test_ground_station.load_mission",
                         lambda _path: mission)
-    s, gs, agents, summary, statuses, _ = run(tmp_path)
+    s, gs, agents, summary, statuses, _ = run(tmp_path, history_timeout=0.3)  # copies' spacing
     assert summary is not None
     ep = simulate_episode(s.model, PeriodicPlanner(s.mission.planner, s.mission.horizon, s.c),
                           s.seed, s.steps)
@@ -128,7 +128,7 @@ def test_two_lost_puts_cost_a_period_only_without_copies(tmp_path, copies, monke
             return puts[period] <= 2
         return False
 
-    s, gs, _, summary, _, _ = run(tmp_path, drop=drop)
+    s, gs, _, summary, _, _ = run(tmp_path, drop=drop, history_timeout=0.3)
     assert summary is not None and len(puts) == 17
     if copies == 1:
         assert summary["marginalised_periods"]
