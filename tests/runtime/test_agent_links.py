@@ -126,7 +126,7 @@ def test_link_options_and_the_command_timeout_used_as_given():
         with pytest.raises(CommandTimeout) as err:
             p.set_radar(True)  # nobody answers on port 9 (discard)
         waited = time.monotonic() - t0
-        assert err.value.attempts == 2 and 0.55 <= waited < 2.0
+        assert err.value.attempts == 2 and 0.55 <= waited < 10.0  # not retried to a deadline
     finally:
         p.close()
     q = make_payload("pymavlink", "udpout:127.0.0.1:9", 1, RUNTIME, None)

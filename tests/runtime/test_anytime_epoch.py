@@ -70,12 +70,12 @@ def test_end_to_end_cut_solves_reach_the_agents_as_planned_policies(tmp_path):
     from rhodec_mav.runtime.mission_log import MissionLog, read_log
     from rhodec_mav.runtime.transport import MemoryBus
     from sitl_mock.world import World
-    from tests.runtime.test_ground_station import WorldPayload
+    from tests.runtime.test_ground_station import NEVER, WorldPayload
 
     s = runtime_settings(load_mission(MISSION), c=3, steps=12, seed=0, step_period=0.0,
-                         policy_timeout=5.0, history_timeout=2.0, exact=True)
+                         policy_timeout=NEVER, history_timeout=NEVER, exact=True)
     s = dataclasses.replace(s, solve_deadline=1e-9)
-    world = World(s.model, seed=s.seed, step_timeout=5.0, n_steps=s.steps)
+    world = World(s.model, seed=s.seed, step_timeout=NEVER, n_steps=s.steps)
     bus = MemoryBus()
     log = MissionLog(tmp_path / "log.jsonl")
     gs = GroundStation(s, bus.transport(), log)

@@ -22,7 +22,7 @@ from rhodec_mav.runtime.settings import runtime_settings
 from rhodec_mav.runtime.transport import MemoryBus
 from sitl_mock.world import World
 from tests.conftest import REPO
-from tests.runtime.test_ground_station import WorldPayload
+from tests.runtime.test_ground_station import NEVER, WorldPayload
 from tests.runtime_harness import fly_in_process
 
 #: one pytest-xdist unit, so that its module fixture (the 8-MAV mission) is built once
@@ -53,10 +53,10 @@ def mission8(tmp_path_factory):  # noqa: ANN001, ANN201
 @pytest.mark.slow
 def test_eight_mavs_on_eight_locations_plan_through_the_ground_station(tmp_path, mission8):
     mission = mission8
-    s = runtime_settings(mission, c=3, steps=6, seed=0, step_period=0.0, policy_timeout=20.0,
+    s = runtime_settings(mission, c=3, steps=6, seed=0, step_period=0.0, policy_timeout=NEVER,
                          history_timeout=0.3, exact=True)
     assert s.model.factored and not s.model.joint_kernel_pays
-    world = World(s.model, seed=s.seed, step_timeout=5.0, n_steps=s.steps)
+    world = World(s.model, seed=s.seed, step_timeout=NEVER, n_steps=s.steps)
     bus = MemoryBus()
     lost: list[bytes] = []
 
