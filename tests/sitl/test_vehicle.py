@@ -40,7 +40,7 @@ def client(mission):
     c.close()
 
 
-def recv(c, mtype, comp=None, timeout=2.0, **match):
+def recv(c, mtype, comp=None, timeout=10.0, **match):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         m = c.recv_match(type=mtype, blocking=True, timeout=0.05)

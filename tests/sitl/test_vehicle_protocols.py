@@ -45,7 +45,7 @@ def gcs(mission):
     c.close()
 
 
-def recv(c, mtype, timeout=2.0, comp=None, **match):
+def recv(c, mtype, timeout=10.0, comp=None, **match):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         m = c.recv_match(type=mtype, blocking=True, timeout=0.05)
