@@ -226,3 +226,21 @@ def naive_value(model, policy, b0=None):
 
     rec(0, list(b0), [[] for _ in range(model.n_agents)])
     return total
+
+
+@pytest.fixture(autouse=True)
+def _no_stale_log_handlers():
+    """After each test, the console and file handlers an in-process entry point installed
+    (``rhodec_mav.logs.setup_logging``) are removed: their stream is the test's captured
+    stderr, closed once the test ends, and a thread of a later test writing to it fills the
+    output with ``--- Logging error ---`` tracebacks. The root logger's level is left as is."""
+    yield
+    import logging
+
+    from rhodec_mav import logs
+
+    root = logging.getLogger()
+    for h in logs._OURS:
+        root.removeHandler(h)
+        h.close()
+    logs._OURS.clear()
