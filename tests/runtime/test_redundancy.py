@@ -111,12 +111,12 @@ def test_copies_never_change_the_record_and_are_never_late(tmp_path, copies, mon
 
 @pytest.mark.parametrize("copies", [1, 3])
 def test_two_lost_puts_cost_a_period_only_without_copies(tmp_path, copies, monkeypatch):
-    """The first two puts of every history of agent 2 are lost. With three copies (0, 1/6,
-    1/3 s after the boundary) the third arrives within the 1 s history timeout: every period
-    is planned from both histories and the run is the simulator's. With one and a 0.3 s
-    timeout (the query re-sends it at 0.2 s, lost too, then at 0.45 s) periods are
-    marginalised. (A stall of the machine can only add marginalised periods to the second
-    case; the first has 0.67 s to spare.)"""
+    """The first two puts of every history of agent 2 are lost. With three copies (0, 0.05,
+    0.1 s after the boundary) the third arrives within the 0.3 s history timeout: every period
+    is planned from both histories and the run is the simulator's. With one (the query re-sends
+    it at 0.2 s, lost too, then at 0.45 s) periods are marginalised. The timeout has to be
+    short of the query's second re-send, so this is the one test here that a stall of the
+    machine longer than 0.2 s can fail (benchmarks/stall_suite.py)."""
     mission = load_mission(MISSION)
     mission.runtime.update(history_copies=copies, policy_queries=1)
     monkeypatch.setattr("tests.runtime.test_ground_station.load_mission",
@@ -130,8 +130,7 @@ def test_two_lost_puts_cost_a_period_only_without_copies(tmp_path, copies, monke
             return puts[period] <= 2
         return False
 
-    s, gs, _, summary, _, _ = run(tmp_path, drop=drop,
-                                  history_timeout=1.0 if copies > 1 else 0.3)
+    s, gs, _, summary, _, _ = run(tmp_path, drop=drop, history_timeout=0.3)
     assert summary is not None and len(puts) == 17
     if copies == 1:
         assert summary["marginalised_periods"]
