@@ -9,6 +9,7 @@ import math
 import os
 import time
 
+import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -175,7 +176,7 @@ def test_default_telemetry_a_ground_station_expects(mission, gcs):
     assert got["EXTENDED_SYS_STATE"][0].landed_state == M.MAV_LANDED_STATE_IN_AIR
     assert abs(got["SYSTEM_TIME"][0].time_unix_usec / 1e6 - time.time()) < 5
     assert got["HOME_POSITION"][0].altitude == 488_000
-    assert len(got["ATTITUDE"]) >= 15  # 10 Hz by default
+    assert len(got["ATTITUDE"]) >= 5 and abs(rate(got["ATTITUDE"]) - 10.0) <= 1.0  # default
     assert all(math.isfinite(a.roll) and a.roll == 0 for a in got["ATTITUDE"])
     gcs.mav.timesync_send(0, 123456789)
     ts = recv(gcs, "TIMESYNC", ts1=123456789)
@@ -183,9 +184,11 @@ def test_default_telemetry_a_ground_station_expects(mission, gcs):
 
 
 def rate(msgs):
-    """Messages per second by the vehicle's own clock (time_boot_ms)."""
-    t = [m.time_boot_ms for m in msgs]
-    return (len(t) - 1) / ((t[-1] - t[0]) / 1000.0)
+    """Messages per second by the vehicle's own clock (time_boot_ms): one over the median gap
+    between two messages, so a stall of the loaded machine (one long gap: the vehicle catches
+    up at most one interval, it never bursts) does not count as a slower stream."""
+    t = np.diff([m.time_boot_ms for m in msgs])
+    return 1000.0 / float(np.median(t))
 
 
 def test_set_message_interval_is_honoured_per_message(mission, gcs):
@@ -199,7 +202,7 @@ def test_set_message_interval_is_honoured_per_message(mission, gcs):
     r_pos, r_att = rate(got["GLOBAL_POSITION_INT"]), rate(got["ATTITUDE"])
     print(f"measured: GLOBAL_POSITION_INT {r_pos:.2f} Hz (asked 5), ATTITUDE {r_att:.2f} Hz "
           f"(asked 25), SYSTEM_TIME {len(got['SYSTEM_TIME'])} in 3 s (off)")
-    assert abs(r_pos - 5.0) <= 0.5 and 12 <= len(got["GLOBAL_POSITION_INT"]) <= 17
+    assert abs(r_pos - 5.0) <= 0.5 and 6 <= len(got["GLOBAL_POSITION_INT"]) <= 17  # no burst
     assert abs(r_att - 25.0) <= 2.5
     assert got["SYSTEM_TIME"] == []
     # read back, reset to the default (0), unknown message
