@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import threading
@@ -158,9 +159,12 @@ def test_denied_payload_and_in_progress(make):
     assert c2.stats.retries == 0
 
 
-def test_udpin_connection_and_link_events():
+@contextlib.contextmanager
+def udpin_link(events):
+    """MAV 1 (silent from step 1 on) sending to a ``udpin`` payload controller with a 0.3 s
+    heartbeat timeout, its link events appended to ``events``; yields (mission, controller),
+    connected."""
     port = free_udp_port()
-    events = []
     with SitlMission(MODEL, seed=2, heartbeat_interval=0.05,
                      peers={1: [("127.0.0.1", port)]},
                      faults={1: MavFaults(silent_at_step=1)}) as mission:
@@ -168,14 +172,25 @@ def test_udpin_connection_and_link_events():
         try:
             c.on_link_event(lambda ev, sysid: events.append((ev, sysid)))
             c.connect(3)
-            assert events == [(LinkEvent.REGAINED, 1)]
-            mission.world.run_joint((0, 0))  # the world reaches step 1: MAV 1 falls silent
-            end = time.monotonic() + 10
-            while (not events or events[-1] != (LinkEvent.LOST, 1)) and time.monotonic() < end:
-                time.sleep(0.02)
-            assert events[-1] == (LinkEvent.LOST, 1) and not c.link_up
+            yield mission, c
         finally:
             c.close()
+
+
+def fall_silent(mission, events):
+    """The world reaches step 1, so MAV 1 falls silent; wait (≤ 10 s) for the LOST event."""
+    mission.world.run_joint((0, 0))
+    end = time.monotonic() + 10
+    while (not events or events[-1] != (LinkEvent.LOST, 1)) and time.monotonic() < end:
+        time.sleep(0.02)
+
+
+def test_udpin_connection_and_link_events():
+    events = []
+    with udpin_link(events) as (mission, c):
+        assert events == [(LinkEvent.REGAINED, 1)]
+        fall_silent(mission, events)
+        assert events[-1] == (LinkEvent.LOST, 1) and not c.link_up
 
 
 def test_a_stalled_reader_is_not_a_lost_link_and_a_silent_vehicle_still_is():
@@ -183,41 +198,29 @@ def test_a_stalled_reader_is_not_a_lost_link_and_a_silent_vehicle_still_is():
     HEARTBEATs wait unread in the socket, and pymavlink's wait comes back empty. That is no
     link loss (no LOST event, commands may still be retransmitted); a vehicle that really
     falls silent is still declared lost."""
-    port = free_udp_port()
     events = []
-    with SitlMission(MODEL, seed=2, heartbeat_interval=0.05,
-                     peers={1: [("127.0.0.1", port)]},
-                     faults={1: MavFaults(silent_at_step=1)}) as mission:
-        c = MavlinkPayload(f"udpin:127.0.0.1:{port}", 1, heartbeat_timeout=0.3)
-        try:
-            c.on_link_event(lambda ev, sysid: events.append((ev, sysid)))
-            c.connect(3)
-            real = c._conn.recv_match
-            stalled, resumed = threading.Event(), threading.Event()
+    with udpin_link(events) as (mission, c):
+        real = c._conn.recv_match
+        stalled, resumed = threading.Event(), threading.Event()
 
-            def recv_match(*args, **kwargs):
-                if not stalled.is_set():
-                    stalled.set()
-                    time.sleep(0.9)  # the reader starved; the wait then times out unread
-                    resumed.set()
-                    return None
-                return real(*args, **kwargs)
+        def recv_match(*args, **kwargs):
+            if not stalled.is_set():
+                stalled.set()
+                time.sleep(0.9)  # the reader starved; the wait then times out unread
+                resumed.set()
+                return None
+            return real(*args, **kwargs)
 
-            c._conn.recv_match = recv_match
-            stalled.wait(5)
-            time.sleep(0.45)  # mid-stall, the command thread's view: heard from
-            assert c._may_retry(time.monotonic() + 5)
-            assert resumed.wait(5)
-            time.sleep(0.6)  # two heartbeat timeouts past the stall
-            assert events == [(LinkEvent.REGAINED, 1)] and c.link_up
-            mission.world.run_joint((0, 0))  # MAV 1 falls silent for real
-            end = time.monotonic() + 10
-            while (not events or events[-1] != (LinkEvent.LOST, 1)) and time.monotonic() < end:
-                time.sleep(0.02)
-            assert events == [(LinkEvent.REGAINED, 1), (LinkEvent.LOST, 1)]
-            assert not c._may_retry(time.monotonic() + 5)  # silent, the reader running
-        finally:
-            c.close()
+        c._conn.recv_match = recv_match
+        stalled.wait(5)
+        time.sleep(0.45)  # mid-stall, the command thread's view: heard from
+        assert c._may_retry(time.monotonic() + 5)
+        assert resumed.wait(5)
+        time.sleep(0.6)  # two heartbeat timeouts past the stall
+        assert events == [(LinkEvent.REGAINED, 1)] and c.link_up
+        fall_silent(mission, events)
+        assert events == [(LinkEvent.REGAINED, 1), (LinkEvent.LOST, 1)]
+        assert not c._may_retry(time.monotonic() + 5)  # silent, the reader running
 
 
 def test_signing_accepts_signed_and_rejects_unsigned(make, tmp_path):
