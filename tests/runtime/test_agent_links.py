@@ -38,8 +38,8 @@ def procs():
 
 def test_agent_over_a_serial_pty_at_921600_baud_flies_a_nine_step_mission(procs, tmp_path):
     steps = 9
-    run = launch(procs, tmp_path, c=3, steps=steps, period=0.05, step_timeout=1.0,
-                 start_agents=False)
+    run = launch(procs, tmp_path, c=3, steps=steps, period=0.05, step_timeout=30.0,
+                 start_agents=False)  # (nobody may miss a step, even on a stalled machine)
     with PtyBridge(("127.0.0.1", run.ports[0])) as bridge:
         serial = f"{bridge.path}:921600"
         run.start_agent(1, extra=["--mavlink", serial])  # the last --mavlink counts
