@@ -73,15 +73,15 @@ def main(argv: list[str] | None = None) -> int:
         rc = proc.wait()
         out.seek(0)
         text = out.read()
-    failed = re.findall(r"^FAILED (\S+)", text, flags=re.M)
+    failed = re.findall(r"^FAILED (\S+)(?: - (.*))?$", text, flags=re.M)
     summary = [x for x in text.splitlines() if re.search(r"\d+ (passed|failed)", x)]
     print(f"pauses of {args.stop:g} s every {args.run:g} s: {pauses} pauses, "
           f"{time.monotonic() - t0:.0f} s, pytest exit {rc}")
-    print("| failed test |\n|---|")
-    for name in failed:
-        print(f"| {name} |")
+    print("| failed test | why (pytest's summary line) |\n|---|---|")
+    for name, why in failed:
+        print(f"| {name} | {why[:160].replace('|', '/')} |")
     if not failed:
-        print("| (none) |")
+        print("| (none) | |")
     print(summary[-1] if summary else text[-2000:])
     return 0 if rc == 0 else 1
 
