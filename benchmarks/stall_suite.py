@@ -49,8 +49,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--run and --limit must be > 0, --stop ≥ 0")
     with tempfile.TemporaryFile("w+") as out:
         cmd = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "0", *rest]
+        env = {**os.environ, "COLUMNS": "400"}  # pytest's summary lines keep their reason
         proc = subprocess.Popen(cmd, cwd=REPO, stdout=out, stderr=subprocess.STDOUT,
-                                start_new_session=True)
+                                start_new_session=True, env=env)
         t0, pauses = time.monotonic(), 0
         try:
             while time.monotonic() - t0 < args.limit:
