@@ -135,8 +135,9 @@ def test_silent_payload_times_out_with_a_clear_error(make, to_deadline):
                          retry_to_deadline=to_deadline)
     c.connect(3)
     with pytest.raises(CommandTimeout) as err:
-        # the deadline is never what ends 5 attempts of 0.02 s, even on a stalled machine
-        c.trigger(0, timeout=1.5 if to_deadline else 10.0)
+        # to the deadline: 4 s, at least 1 s of it running beside a 3 s stall; without it,
+        # the deadline never ends 5 attempts of 0.02 s, even on a stalled machine
+        c.trigger(0, timeout=4.0 if to_deadline else 10.0)
     msg = str(err.value)
     assert "MAV_CMD_IMAGE_START_CAPTURE" in msg and "system 1 component 100" in msg
     if to_deadline:

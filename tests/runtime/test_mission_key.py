@@ -133,7 +133,9 @@ class Still(PayloadController):
 
 
 def test_ground_station_rejects_signed_but_implausible_and_replayed_packets():
-    s = settings(period=0.3)
+    # Δ = 3 s: steps 15 and 50 stay implausible for 24 s after the start (gcs_state.py
+    # Plausible.max_step), however long the machine stalls between start and puts
+    s = settings(period=3.0)
     bus = MemoryBus()
     gs = GroundStation(s, bus.transport(), auth=PacketAuth(KEY))
     gs.start()
