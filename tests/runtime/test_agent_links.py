@@ -38,8 +38,10 @@ def procs():
 
 def test_agent_over_a_serial_pty_at_921600_baud_flies_a_nine_step_mission(procs, tmp_path):
     steps = 9
+    # nobody may miss a step or fly one off the policy, even on a stalled machine: the
+    # timeouts are for packets that do not come, and here every packet comes
     run = launch(procs, tmp_path, c=3, steps=steps, period=0.05, step_timeout=30.0,
-                 start_agents=False)  # (nobody may miss a step, even on a stalled machine)
+                 policy_timeout=30.0, history_timeout=5.0, start_agents=False)
     with PtyBridge(("127.0.0.1", run.ports[0])) as bridge:
         serial = f"{bridge.path}:921600"
         run.start_agent(1, extra=["--mavlink", serial])  # the last --mavlink counts
