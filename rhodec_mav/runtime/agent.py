@@ -52,6 +52,7 @@ from rhodec_mav.runtime.settings import (
     RuntimeSettings,
     camera_actions,
 )
+from rhodec_mav.runtime.stall_clock import StallClock
 from rhodec_mav.runtime.step_resolution import rule_memory
 from rhodec_mav.runtime.transport import Transport, undeclare_all
 from rhodec_mav.runtime.world_check import (
@@ -103,7 +104,9 @@ class Agent:
         self.payload = payload
         self.out = out
         self.stop = stop or threading.Event()
-        self.clock = clock
+        self.clock = clock  # wall clock: step pacing, how long a step took
+        # the waits' deadlines (policy, ground station, world): skip this process's own stalls
+        self.deadline_clock = StallClock(clock, name=f"agent {agent_id}")
         self.query_timeout = query_timeout
         self.keys = settings.keys
         self.limits = settings.limits
@@ -206,9 +209,9 @@ class Agent:
             return
         self._say(f"mission over with the ground station down; waiting up to {timeout:g} s "
                   "for it to re-send the histories it missed")
-        end = self.clock() + timeout
+        end = self.deadline_clock.now() + timeout
         for _ in range(int(timeout / 0.05) + 1):
-            if not self.gcs_lost or self.stop.is_set() or self.clock() >= end:
+            if not self.gcs_lost or self.stop.is_set() or self.deadline_clock.now() >= end:
                 break
             try:
                 key, payload = self._inbox.get(timeout=0.05)
@@ -305,15 +308,16 @@ class Agent:
 
     def _wait_policy(self, start_step: int, timeout: float) -> bool:
         """Wait until a policy starting at ``start_step`` (or later epoch) is in hand."""
-        end = self.clock() + timeout
+        clock = self.deadline_clock.now
+        end = clock() + timeout
         first, every = query_times(timeout, self.policy_queries)
-        next_query = self.clock() + first
+        next_query = clock() + first
         while not self.stop.is_set():
             self._drain()
             if any(p.start_step >= start_step for p in self.pending.values()) or (
                     self.policy is not None and self.policy.start_step >= start_step):
                 return True
-            now = self.clock()
+            now = clock()
             if now >= end:
                 return False
             if now >= next_query:
@@ -394,7 +398,7 @@ class Agent:
         earlier steps are *unknown* instead (before a restart it may have acted in them).
         An entry of ``None`` is an unknown outcome (payload error).
         """
-        end = self.clock() + max(5.0, 4 * self.settings.step_period)
+        end = self.deadline_clock.now() + max(5.0, 4 * self.settings.step_period)
         # what the action indices mean in the policy in force (the sector mission's gimbal yaws)
         self.payload.set_action_parameters(self.policy.gimbal_yaw_deg if self.policy else None)
         while True:
@@ -418,7 +422,7 @@ class Agent:
                     out.append((booked, msg.HistoryEntry(booked, int(a), z, "missed")))
                 return nxt, out
             except CommandRejected as exc:
-                if exc.result == TEMPORARILY_REJECTED and self.clock() < end \
+                if exc.result == TEMPORARILY_REJECTED and self.deadline_clock.now() < end \
                         and not self.stop.is_set():
                     time.sleep(0.01)  # the world is not at this step yet
                     continue
@@ -504,6 +508,7 @@ class Agent:
         Raises :class:`AgentError` (naming both hashes) when the vehicle simulates another
         world than the mission's, once the ground station has asked for the report or
         ``startup_timeout`` has passed; the token is never declared then."""
+        self.deadline_clock.start()
         on_link = getattr(self.payload, "on_link_event", None)
         if on_link is not None:
             on_link(self._on_link)
@@ -524,8 +529,9 @@ class Agent:
             line = mismatch_message(self.settings.name, "the vehicle", theirs, mine)
             self._say(f"{line}; waiting for the ground station to ask (up to "
                       f"{self.settings.startup_timeout:g} s)", logging.ERROR)
-            end = self.clock() + self.settings.startup_timeout
-            while not asked.is_set() and not self.stop.is_set() and self.clock() < end:
+            end = self.deadline_clock.now() + self.settings.startup_timeout
+            while not asked.is_set() and not self.stop.is_set() and \
+                    self.deadline_clock.now() < end:
                 asked.wait(0.05)
             self.stop.wait(0.3)  # let the reply go out before the session closes
             raise AgentError(line)
@@ -540,6 +546,7 @@ class Agent:
     def close(self) -> None:
         self.repeater.close()
         undeclare_all(self._handles)
+        self.deadline_clock.stop()
 
     def run(self) -> int:
         """Fly the mission; returns the number of steps acted."""

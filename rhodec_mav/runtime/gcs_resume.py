@@ -90,7 +90,7 @@ def resume_station(gs: Any, records: list[dict[str, Any]]) -> None:  # noqa: ANN
             obs = [None if z is None else int(z) for z in r["observations"]]
             gs._record_step(t, acts, obs, r["rules"])
             gs.next_step = t + 1
-    now = gs.clock()
+    now, wall = gs.deadline_clock.now(), gs.clock()
     # the packets of what is still open, as if they had just arrived (no new log records)
     for seq, pkt in packets:
         if not gs._maybe_open(pkt):
@@ -103,7 +103,7 @@ def resume_station(gs: Any, records: list[dict[str, Any]]) -> None:  # noqa: ANN
                 per = gs.periods.setdefault(pkt.period, OpenPeriod())
                 if pkt.agent not in per.histories:
                     per.histories[pkt.agent] = (pkt, seq)
-                    per.first_seen = per.last_arrival = now
+                    per.first_seen, per.last_arrival = now, wall
         elif (isinstance(pkt, msg.StatusPacket)
               and gs.next_step <= pkt.step < gs.settings.steps):
             st = gs.steps.setdefault(pkt.step, OpenStep())
@@ -121,19 +121,19 @@ def resume_station(gs: Any, records: list[dict[str, Any]]) -> None:  # noqa: ANN
     if pl.started_at is not None and pl.step_period > 0:
         # a wall clock stepped back since the start must not make the steps already logged
         # implausible: the bound admits at least those
-        pl.started_at = min(pl.started_at, now - gs.next_step * pl.step_period / 1.25)
+        pl.started_at = min(pl.started_at, wall - gs.next_step * pl.step_period / 1.25)
     gs._prune_planning()
     gs._declare()
     gs.log.write("restart", **gs.resumed)
     if gs.epoch < 0:  # killed before epoch 0 went out: start as new
-        gs._epoch0 = gs._plan(0, gs.plan_beliefs[0], reason="start", ready_at=now)
+        gs._epoch0 = gs._plan(0, gs.plan_beliefs[0], reason="start", ready_at=wall)
         return
     with gs._lock:
         gs._started = True
     if gs.epoch < gs.next_period:
         # killed between the period record and its policy record: nobody has that epoch
         k = gs.next_period
-        gs._publish_epoch(gs._plan(k, gs.plan_beliefs[k], reason="resume", ready_at=now))
+        gs._publish_epoch(gs._plan(k, gs.plan_beliefs[k], reason="resume", ready_at=wall))
         return
     # the current epoch again, for agents that missed it while this process was down
     for agent, payload in sorted(gs._policy_packets.items()):

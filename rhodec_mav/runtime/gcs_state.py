@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.mission_key import PacketAuth
@@ -34,10 +34,19 @@ class AgentView:
                 "age": None if self.last_packet is None else round(now - self.last_packet, 3)}
 
 
+class Arrival(NamedTuple):
+    """When a packet arrived: on the wall clock (latencies, plausibility, ages) and on the
+    deadline clock (:class:`.stall_clock.StallClock`: what ``history_timeout`` counts)."""
+
+    wall: float
+    deadline: float
+
+
 @dataclass
 class OpenPeriod:
     """A period not closed yet: agent id → (its history packet, log seq), when the first sign
-    that the period is over came and when its last history arrived."""
+    that the period is over came (deadline clock) and when its last history arrived (wall
+    clock)."""
 
     histories: dict[int, tuple[msg.HistoryPacket, int]] = field(default_factory=dict)
     first_seen: float | None = None
@@ -47,7 +56,7 @@ class OpenPeriod:
 @dataclass
 class OpenStep:
     """A step the monitor has not closed: agent id → (its status packet, log seq), and when the
-    step was first seen."""
+    step was first seen (deadline clock)."""
 
     statuses: dict[int, tuple[msg.StatusPacket, int]] = field(default_factory=dict)
     first_seen: float | None = None

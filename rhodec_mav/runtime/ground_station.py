@@ -60,6 +60,7 @@ from rhodec_mav.runtime.epoch_planning import (
 )
 from rhodec_mav.runtime.gcs_state import (
     AgentView,
+    Arrival,
     OpenPeriod,
     OpenStep,
     Plausibility,
@@ -74,6 +75,7 @@ from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog
 from rhodec_mav.runtime.providers import make_provider
 from rhodec_mav.runtime.redundancy import PolicyPublisher
 from rhodec_mav.runtime.settings import RuntimeSettings, camera_actions
+from rhodec_mav.runtime.stall_clock import StallClock
 from rhodec_mav.runtime.step_resolution import (
     ContinuationMemory,
     StepTotals,
@@ -131,7 +133,9 @@ class GroundStation:
         self.transport = transport
         self.log: MissionLog | MemoryLog = MemoryLog() if log is None else log
         self.view = view
-        self.clock = clock
+        self.clock = clock  # wall clock: solve times, latencies, plausibility
+        # deadline time (history_timeout, startup, presence): skips this process's own stalls
+        self.deadline_clock = StallClock(clock, name="the ground station")
         self.keys = settings.keys
         self.limits = settings.limits
         self.n = self.model.n_agents
@@ -145,7 +149,7 @@ class GroundStation:
         self.publisher = PolicyPublisher(transport, settings, clock)  # k copies (redundancy.py)
         self._started = False
         self._seq = 0
-        self._t0 = clock()
+        self._t0 = self.deadline_clock.now()
         # planning state: only the open period's (closed ones are in the log)
         self.epoch = -1
         self.plan_beliefs: dict[int, np.ndarray] = {0: np.array(self.model.b0, dtype=float)}
@@ -172,7 +176,7 @@ class GroundStation:
         cfg = settings
         self.plausible = Plausibility(cfg.c, cfg.step_period)
         self.replays = ReplayGuard()
-        self.presence = Presence(self.n, clock(), startup_timeout=cfg.startup_timeout,
+        self.presence = Presence(self.n, self._t0, startup_timeout=cfg.startup_timeout,
                                  grace=cfg.history_timeout + cfg.c * cfg.step_period + 1.0,
                                  linger=max(2 * cfg.history_timeout, 1.0))
         # which rules an agent flew a period on when its next policy was late (bounded)
@@ -227,6 +231,7 @@ class GroundStation:
         """Subscribe, declare the queryables and the token, plan epoch 0."""
         if self.auth is not None:
             self.instance = self.auth.instance or new_instance()
+        self.deadline_clock.start()
         self._log_header()
         self._declare()
         self._epoch0 = self._plan(0, self.plan_beliefs[0], reason="start", ready_at=self.clock())
@@ -245,6 +250,7 @@ class GroundStation:
         Raises :class:`MissionError` for a log of another mission or a finished one."""
         from rhodec_mav.runtime.gcs_resume import resume_station
 
+        self.deadline_clock.start()
         resume_station(self, records)
 
     def _maybe_open(self, pkt: msg.HistoryPacket | msg.StatusPacket) -> bool:
@@ -264,11 +270,12 @@ class GroundStation:
                 del d[e]
 
     def _push(self, kind: str, key: str, payload: Any) -> None:  # noqa: ANN401
-        self._events.put((kind, key, payload, self.clock()))
+        self._events.put((kind, key, payload, Arrival(self.clock(), self.deadline_clock.now())))
 
     def close(self) -> None:
         self.publisher.close()
         undeclare_all(self._handles)
+        self.deadline_clock.stop()
 
     # ---- queryables (transport threads) --------------------------------------------------
     def _answer_policy(self, key: str, payload: bytes) -> bytes | None:
@@ -329,7 +336,7 @@ class GroundStation:
         self._timers()
         self.log.sync()
 
-    def _handle(self, kind: str, key: str, payload: Any, at: float) -> None:  # noqa: ANN401
+    def _handle(self, kind: str, key: str, payload: Any, at: Arrival) -> None:  # noqa: ANN401
         if kind == "alive":
             self._on_alive(key, bool(payload))
             return
@@ -349,17 +356,17 @@ class GroundStation:
                              packet=bytes(payload).decode("utf-8"))
         with self._lock:
             view = self.agents[pkt.agent]
-            view.last_packet = at
+            view.last_packet = at.wall
             view.packets += 1
         if isinstance(pkt, msg.HistoryPacket):
             self._on_history(pkt, seq, at)
         elif isinstance(pkt, msg.StatusPacket):
             self._on_status(pkt, seq, at)
 
-    def _admit(self, pkt: msg.HistoryPacket | msg.StatusPacket, at: float) -> None:
+    def _admit(self, pkt: msg.HistoryPacket | msg.StatusPacket, at: Arrival) -> None:
         """Plausibility (:class:`.gcs_state.Plausibility`) and, for authenticated packets,
         replays (:class:`.gcs_state.ReplayGuard`); raises :class:`.messages.PacketError`."""
-        self.plausible.check(pkt, at, self.epoch)
+        self.plausible.check(pkt, at.wall, self.epoch)
         if self.auth is not None and not self.replays.fresh(pkt.agent, pkt.incarnation,
                                                             pkt.seq):
             raise msg.PacketError("replayed", f"agent {pkt.agent} packet seq {pkt.seq} of "
@@ -375,7 +382,7 @@ class GroundStation:
             return
         with self._lock:
             self.agents[agent].alive = alive
-        self.presence.on_alive(agent, alive, self.clock())
+        self.presence.on_alive(agent, alive, self.deadline_clock.now())
         self.log.write("alive", agent=agent, alive=alive)
         with self._lock:
             again = self._policy_packets.get(agent) if alive and self._started else None
@@ -384,7 +391,7 @@ class GroundStation:
         if self.view is not None:
             self._say(f"  MAV{agent} {'up' if alive else 'DOWN'} (liveliness)", agent=agent)
 
-    def _on_history(self, pkt: msg.HistoryPacket, seq: int, at: float) -> None:
+    def _on_history(self, pkt: msg.HistoryPacket, seq: int, at: Arrival) -> None:
         with self._lock:
             self.agents[pkt.agent].last_history_period = max(
                 self.agents[pkt.agent].last_history_period, pkt.period)
@@ -403,7 +410,7 @@ class GroundStation:
                 pkt.period >= self.next_step // self.settings.c - 1:  # older: pruned (_close_step…)
             self._hist_index[(pkt.agent, pkt.period)] = (pkt, seq)
         # a history of period k says steps up to its end are over (for the monitor)
-        self._mark_steps_seen(min(pkt.end_step, self.settings.steps) - 1, at)
+        self._mark_steps_seen(min(pkt.end_step, self.settings.steps) - 1, at.deadline)
         if pkt.period < self.next_period:
             self._late(seq, "history of a closed period")
             return
@@ -413,15 +420,15 @@ class GroundStation:
             self.duplicates += 1
             return
         per.histories[pkt.agent] = (pkt, seq)
-        per.last_arrival = at
+        per.last_arrival = at.wall
         if per.first_seen is None:
-            per.first_seen = at
+            per.first_seen = at.deadline
 
     def _late(self, seq: int, why: str) -> None:
         self.late += 1
         self.log.write("late", packet_seq=seq, why=why)
 
-    def _on_status(self, pkt: msg.StatusPacket, seq: int, at: float) -> None:
+    def _on_status(self, pkt: msg.StatusPacket, seq: int, at: Arrival) -> None:
         with self._lock:
             v = self.agents[pkt.agent]
             v.last_step = max(v.last_step, pkt.step)
@@ -432,12 +439,12 @@ class GroundStation:
         for k in range(self.next_period, k_over + 1):
             per = self.periods.setdefault(k, OpenPeriod())
             if per.first_seen is None:
-                per.first_seen = at
+                per.first_seen = at.deadline
         self.continuation.status(pkt)
         if pkt.step < self.next_step or pkt.step >= self.settings.steps:
             self._late(seq, "status of a closed step")
             return
-        self._mark_steps_seen(pkt.step, at)
+        self._mark_steps_seen(pkt.step, at.deadline)
         st = self.steps[pkt.step]
         if pkt.agent in st.statuses:
             self.duplicates += 1
@@ -462,9 +469,11 @@ class GroundStation:
 
     # ---- timers: start barrier, periods, steps ----------------------------------------------
     def _timers(self) -> None:
-        now = self.clock()
+        # deadlines on the deadline clock (a stall of this process is not an agent's silence);
+        # a period closed by deadline is ready at that moment on the wall clock (its latency)
+        wall, now = self.clock(), self.deadline_clock.now()
         if not self._started:
-            self.world_check.poll(now)  # raises WorldMismatch: refuse to start
+            self.world_check.poll(wall)  # raises WorldMismatch: refuse to start
             with self._lock:
                 all_alive = all(v.alive for v in self.agents.values())
             if all_alive or now - self._t0 >= self.settings.startup_timeout:
@@ -480,13 +489,15 @@ class GroundStation:
             self._deadlines = True
             self._mark_steps_seen(self.settings.steps - 1, now - self.settings.history_timeout)
         for _ in range(1000):
-            if not self._close_period_if_ready(now):
+            if not self._close_period_if_ready(now, wall):
                 break
         for _ in range(10_000):
             if not self._close_step_if_ready(now):
                 break
 
-    def _close_period_if_ready(self, now: float) -> bool:
+    def _close_period_if_ready(self, now: float, wall: float) -> bool:
+        """Close the next period if every history is in, or ``history_timeout`` after its
+        first sign (``now``: deadline clock; ``wall``: wall clock, for its ready time)."""
         k = self.next_period
         if (k + 1) * self.settings.c >= self.settings.steps or k not in self.plan_policies:
             return False
@@ -495,9 +506,9 @@ class GroundStation:
             return False
         complete = [a for a, (p, _) in per.histories.items() if p.complete]
         if len(complete) == self.n:
-            reason, ready_at = "all", per.last_arrival or now
+            reason, ready_at = "all", per.last_arrival or wall
         elif self._deadlines and now >= per.first_seen + self.settings.history_timeout:
-            reason, ready_at = "deadline", now
+            reason, ready_at = "deadline", wall
         else:
             return False
         self._close_period(k, per, reason, ready_at)

@@ -1,0 +1,176 @@
+"""The deadline clock (runtime/stall_clock.py): it skips this process's own stalls, so the
+ground station does not count an agent silent, nor an agent give up on a policy, whose packet
+waits unread behind the stall; a peer that really stays silent still runs into the deadline."""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+
+import pytest
+
+from rhodec_mav.mission import load_mission
+from rhodec_mav.runtime import messages as msg
+from rhodec_mav.runtime.agent import Agent
+from rhodec_mav.runtime.ground_station import GroundStation
+from rhodec_mav.runtime.payload import Detection, PayloadController
+from rhodec_mav.runtime.settings import runtime_settings
+from rhodec_mav.runtime.stall_clock import StallClock
+from rhodec_mav.runtime.transport import MemoryBus
+from tests.conftest import REPO
+
+MISSION = REPO / "missions" / "two_mav_tracking.toml"
+
+
+def hold_the_interpreter(seconds: float) -> None:
+    """Stall every other Python thread of this process for ``seconds``: keep the interpreter
+    lock in a busy loop, with a switch interval longer than the loop (a thread that starts
+    waiting for the lock then waits for the loop to end), as a paused process would."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(seconds + 5.0)
+    try:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            pass
+    finally:
+        sys.setswitchinterval(old)
+
+
+def wait_for(cond, seconds: float = 5.0) -> bool:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return cond()
+
+
+# ---- the clock -----------------------------------------------------------------------------
+
+
+def test_the_clock_skips_a_gap_past_the_limit_and_is_continuous():
+    wall = [100.0]
+    clock = StallClock(lambda: wall[0], tick=0.05, limit=0.2).start()
+    try:
+        assert clock.now() == pytest.approx(100.0)
+        wall[0] = 100.1  # within the limit: counted, whether the watchdog ticked or not
+        assert clock.now() == pytest.approx(100.1)
+        assert wait_for(lambda: clock._last == 100.1)
+        wall[0] = 103.1  # 3 s without a tick: only the limit counts, before and after the
+        assert clock.now() == pytest.approx(100.3)  # watchdog has seen the gap
+        assert wait_for(lambda: clock.stalls == 1)
+        assert clock.now() == pytest.approx(100.3)
+        assert clock.skipped == pytest.approx(2.8) and clock.longest == pytest.approx(3.0)
+        wall[0] = 103.2  # and it runs on with the wall clock
+        assert clock.now() == pytest.approx(100.4)
+    finally:
+        clock.stop()
+    wall[0] = 110.0  # stopped: the wall clock less what was skipped
+    assert clock.now() == pytest.approx(110.0 - 2.8)
+    with pytest.raises(ValueError, match="tick < limit"):
+        StallClock(tick=0.3, limit=0.2)
+
+
+def test_a_held_interpreter_is_a_stall_and_the_clock_runs_on_after_it(caplog):
+    clock = StallClock(name="test").start()
+    try:
+        w0, d0 = time.monotonic(), clock.now()
+        hold_the_interpreter(1.0)
+        w1, d1 = time.monotonic(), clock.now()
+        assert w1 - w0 >= 1.0
+        assert 0.0 <= d1 - d0 <= 0.5  # at most the limit (0.2 s) of the stall, plus slack
+        assert wait_for(lambda: clock.stalls >= 1)
+        time.sleep(0.3)
+        assert clock.now() - d1 >= 0.1  # the clock runs again
+    finally:
+        clock.stop()
+    assert any("test did not run for" in r.getMessage() for r in caplog.records)
+
+
+# ---- the ground station ----------------------------------------------------------------------
+
+
+def status(s, agent: int, step: int, seq: int) -> bytes:
+    return msg.encode(msg.StatusPacket(s.name, agent, seq, step, 0, 0, 0, "policy", time.time()))
+
+
+def test_a_stall_of_the_station_is_not_an_agents_silence():
+    """Agent 1's status of step 0 is in; the station's process stalls for 3× the history
+    timeout; when it runs again, its timers run before agent 2's status (sent meanwhile) is
+    delivered. The step must wait for it. Agent 2 silent at step 1 is still counted silent
+    once the timeout has run."""
+    s = runtime_settings(load_mission(MISSION), c=3, steps=30, seed=0, step_period=0.3,
+                         policy_timeout=0.5, history_timeout=0.5, exact=True)
+    bus = MemoryBus()
+    gs = GroundStation(s, bus.transport())
+    gs.start()
+    peer = bus.transport()
+    try:
+        for i in (1, 2):
+            peer.declare_token(s.keys.alive(i))
+        gs.poll()
+        assert gs.epoch == 0
+        peer.put(s.keys.status(1), status(s, 1, 0, seq=1))
+        gs.poll()
+        assert 0 in gs.steps and gs.next_step == 0
+        hold_the_interpreter(1.5)
+        gs.poll()  # the timers, before the transport delivers what came during the stall
+        assert gs.next_step == 0, "the stall was taken for agent 2's silence"
+        peer.put(s.keys.status(2), status(s, 2, 0, seq=1))
+        gs.poll()
+        assert gs.next_step == 1
+        assert wait_for(lambda: gs.deadline_clock.stalls >= 1)
+        # a silent agent is still silent: step 1 closes without agent 2, after the timeout
+        peer.put(s.keys.status(1), status(s, 1, 1, seq=2))
+        gs.poll()
+        assert gs.next_step == 1
+        assert wait_for(lambda: (gs.poll(), gs.next_step == 2)[1], 5.0)
+        steps = [r for r in gs.log.records if r["kind"] == "step"]
+        assert [r["step"] for r in steps] == [0, 1]
+        assert steps[0]["used"]["2"] is not None and steps[0]["rules"] == ["policy", "policy"]
+        assert steps[1]["used"]["2"] is None and steps[1]["rules"][1] == "silent"
+    finally:
+        gs.close()
+
+
+# ---- an agent --------------------------------------------------------------------------------
+
+
+class Still(PayloadController):
+    def connect(self, timeout: float = 5.0) -> None: ...
+    def close(self) -> None: ...
+    def set_radar(self, on: bool, deadline: float | None = None) -> None: ...
+
+    def measure(self, action: int, step: int, deadline: float) -> Detection:
+        return Detection(self.system_id, 1, step, 0, action)
+
+
+def test_a_stall_of_the_agent_does_not_end_its_wait_for_a_policy():
+    """An agent waits up to 1 s for epoch 1's policy; 0.1 s in, its process stalls for 2 s;
+    its wait runs again, then the policy comes. It must be taken, not the wait given up; a
+    policy that never comes still ends the wait after the timeout."""
+    s = runtime_settings(load_mission(MISSION), c=3, steps=30, seed=0, step_period=0.3,
+                         policy_timeout=1.0, history_timeout=0.5, exact=True)
+    bus = MemoryBus()
+    agent = Agent(s, 1, bus.transport(), Still(1), out=None)
+    agent.start()
+    gcs = bus.transport()
+    n_o = s.model.n_observations[0]
+    rules = ((0,), (0,) * n_o, (0,) * n_o**2)
+    got: list[bool] = []
+    waiter = threading.Thread(target=lambda: got.append(agent._wait_policy(3, 1.0)))
+    try:
+        waiter.start()
+        time.sleep(0.1)
+        hold_the_interpreter(2.0)
+        time.sleep(0.1)  # the agent's wait runs before the policy is put
+        gcs.put(s.keys.policy(1), msg.encode(msg.PolicyPacket(s.name, 1, 1, 1, 3, n_o, rules)))
+        waiter.join(5.0)
+        assert got == [True], "the agent took its own stall for a late policy"
+        assert wait_for(lambda: agent.deadline_clock.stalls >= 1)
+        t0 = time.monotonic()
+        assert agent._wait_policy(6, 0.5) is False
+        assert 0.5 <= time.monotonic() - t0 < 5.0
+    finally:
+        agent.close()
