@@ -79,8 +79,16 @@ def run(tmp_path, c=3, steps=51, drop=None, inject=None, history_timeout=NEVER, 
     gs.start()
     agents = [Agent(s, i + 1, bus.transport(), WorldPayload(world, i), out=None)
               for i in range(2)]
-    summary = fly_in_process(gs, agents, log, 180,
-                             None if inject is None else lambda: inject(spy, s))
+
+    def before_run() -> None:
+        # an agent subscribes before it declares its token: inject once both tokens are up
+        end = time.monotonic() + NEVER
+        while time.monotonic() < end and len(
+                [k for k in spy.alive(s.keys.all_alive) if k != s.keys.gcs_alive]) < 2:
+            time.sleep(0.01)
+        inject(spy, s)
+
+    summary = fly_in_process(gs, agents, log, 180, None if inject is None else before_run)
     return s, gs, agents, summary, statuses, spy
 
 
