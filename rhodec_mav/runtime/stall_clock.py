@@ -45,17 +45,22 @@ class StallClock:
         A gap between ticks longer than this many seconds is a stall (default 0.2; > ``tick``).
         The part of the gap beyond ``limit`` is skipped.
     name:
-        Who this clock is for, in the warning logged for each stall.
+        Who this clock is for, in the line logged for each stall.
+    warn_after:
+        A stall of at least this many seconds is logged as a warning, a shorter one at debug
+        level (default 1.0: a loaded machine stalls for a few tenths of a second often).
     """
 
     def __init__(self, clock: Callable[[], float] = time.monotonic, *, tick: float = 0.05,
-                 limit: float = 0.2, name: str = "this process") -> None:
+                 limit: float = 0.2, name: str = "this process", warn_after: float = 1.0
+                 ) -> None:
         if not 0 < tick < limit:
             raise ValueError(f"StallClock needs 0 < tick < limit, got tick={tick}, limit={limit}")
         self.clock = clock
         self.tick = tick
         self.limit = limit
         self.name = name
+        self.warn_after = warn_after
         self.stalls = 0  # stalls seen
         self.skipped = 0.0  # S: seconds not counted
         self.longest = 0.0  # the longest gap between ticks, s
@@ -108,5 +113,6 @@ class StallClock:
             self.stalls += 1
             self.skipped += gap - self.limit
             self.longest = max(self.longest, gap)
-        log.warning("%s did not run for %.2f s (CPU load, a paused VM?): its deadlines do "
-                    "not count that time", self.name, gap)
+        log.log(logging.WARNING if gap >= self.warn_after else logging.DEBUG,
+                "%s did not run for %.2f s (CPU load, a paused VM?): its deadlines do not "
+                "count that time", self.name, gap)

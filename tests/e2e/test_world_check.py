@@ -58,7 +58,8 @@ def test_gcs_refuses_an_edited_mission_against_a_default_sitl(procs, tmp_path, a
     out, err = gcs.communicate(timeout=60)
     elapsed = time.monotonic() - t0
     assert gcs.returncode == 2, out + err
-    lines = err.strip().splitlines()
+    # one line, besides a warning that the machine stalled the station (stall_clock.py)
+    lines = [x for x in err.strip().splitlines() if "runtime.stall_clock" not in x]
     assert len(lines) == 1 and "Traceback" not in err, err
     assert lines[0].startswith("rhodec-gcs: error: mission two_mav_tracking: agent ")
     assert f"simulates world model {theirs}" in lines[0]

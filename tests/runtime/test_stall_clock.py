@@ -4,6 +4,7 @@ waits unread behind the stall; a peer that really stays silent still runs into t
 
 from __future__ import annotations
 
+import logging
 import sys
 import threading
 import time
@@ -14,11 +15,11 @@ from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.agent import Agent
 from rhodec_mav.runtime.ground_station import GroundStation
-from rhodec_mav.runtime.payload import Detection, PayloadController
 from rhodec_mav.runtime.settings import runtime_settings
 from rhodec_mav.runtime.stall_clock import StallClock
 from rhodec_mav.runtime.transport import MemoryBus
 from tests.conftest import REPO
+from tests.runtime.test_mission_key import Still
 
 MISSION = REPO / "missions" / "two_mav_tracking.toml"
 
@@ -49,7 +50,8 @@ def wait_for(cond, seconds: float = 5.0) -> bool:
 # ---- the clock -----------------------------------------------------------------------------
 
 
-def test_the_clock_skips_a_gap_past_the_limit_and_is_continuous():
+def test_the_clock_skips_a_gap_past_the_limit_and_is_continuous(caplog):
+    caplog.set_level(logging.DEBUG, logger="rhodec_mav.runtime.stall_clock")
     wall = [100.0]
     clock = StallClock(lambda: wall[0], tick=0.05, limit=0.2).start()
     try:
@@ -64,15 +66,26 @@ def test_the_clock_skips_a_gap_past_the_limit_and_is_continuous():
         assert clock.skipped == pytest.approx(2.8) and clock.longest == pytest.approx(3.0)
         wall[0] = 103.2  # and it runs on with the wall clock
         assert clock.now() == pytest.approx(100.4)
+        assert wait_for(lambda: clock._last == 103.2)
+        wall[0] = 103.7  # a short stall: skipped too, logged at debug level only
+        assert wait_for(lambda: clock.stalls == 2)
+        assert clock.now() == pytest.approx(100.6)
     finally:
         clock.stop()
     wall[0] = 110.0  # stopped: the wall clock less what was skipped
-    assert clock.now() == pytest.approx(110.0 - 2.8)
+    assert clock.now() == pytest.approx(110.0 - 2.8 - 0.3)
+    said = [(r.levelno, r.getMessage()) for r in caplog.records if r.name.endswith("stall_clock")]
+    assert said == [
+        (logging.WARNING, "this process did not run for 3.00 s (CPU load, a paused VM?): its "
+                          "deadlines do not count that time"),
+        (logging.DEBUG, "this process did not run for 0.50 s (CPU load, a paused VM?): its "
+                        "deadlines do not count that time")]
     with pytest.raises(ValueError, match="tick < limit"):
         StallClock(tick=0.3, limit=0.2)
 
 
 def test_a_held_interpreter_is_a_stall_and_the_clock_runs_on_after_it(caplog):
+    caplog.set_level(logging.DEBUG, logger="rhodec_mav.runtime.stall_clock")
     clock = StallClock(name="test").start()
     try:
         w0, d0 = time.monotonic(), clock.now()
@@ -135,15 +148,6 @@ def test_a_stall_of_the_station_is_not_an_agents_silence():
 
 
 # ---- an agent --------------------------------------------------------------------------------
-
-
-class Still(PayloadController):
-    def connect(self, timeout: float = 5.0) -> None: ...
-    def close(self) -> None: ...
-    def set_radar(self, on: bool, deadline: float | None = None) -> None: ...
-
-    def measure(self, action: int, step: int, deadline: float) -> Detection:
-        return Detection(self.system_id, 1, step, 0, action)
 
 
 def test_a_stall_of_the_agent_does_not_end_its_wait_for_a_policy():
