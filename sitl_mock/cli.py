@@ -28,6 +28,7 @@ from rhodec_mav.errors import bounded_int, finite_float, one_line_error
 from rhodec_mav.mission import Mission, MissionError, load_mission
 from rhodec_mav.model import ModelError
 from rhodec_mav.runtime.signing import SigningKeyError, load_key
+from rhodec_mav.runtime.stall_clock import StallClock
 from rhodec_mav.runtime.world_check import mission_world_hash
 from sitl_mock.faults import LinkFaults, MavFaults, PayloadFault, parse_mav_list
 from sitl_mock.mission import SitlMission
@@ -143,16 +144,18 @@ def _peers(values: Sequence[str]) -> dict[int, list[tuple[str, int]]]:
 
 def mission_world(mission: Mission, seed: int, steps: int | None, step_timeout: float,
                   ground_truth: str | None) -> dict[str, Any]:
-    """The :class:`SitlMission` keywords of ``mission``'s world (``world`` and
-    ``vehicle_class`` for the sector-tracking mission, none for a camera/radar mission);
+    """The :class:`SitlMission` keywords of ``mission``'s world (``world``, ``world_clock``
+    and ``vehicle_class`` for the sector-tracking mission, none for a camera/radar mission);
     raises :class:`MissionError` for a mission the mock cannot simulate."""
     if mission.domain_kind == "sector_tracking":  # target + gimbal sensors (sitl_mock/sector.py)
         from rhodec_mav.domains.sector_tracking import SectorTrackingParams
         from sitl_mock.sector import SectorVehicle, SectorWorld
 
-        return {"vehicle_class": SectorVehicle, "world": SectorWorld(
+        clock = StallClock(name="the SITL world")
+        return {"vehicle_class": SectorVehicle, "world_clock": clock, "world": SectorWorld(
             SectorTrackingParams.from_mapping(mission.domain_params), seed,
-            step_timeout=step_timeout, n_steps=steps, ground_truth=ground_truth)}
+            step_timeout=step_timeout, n_steps=steps, ground_truth=ground_truth,
+            clock=clock.now)}
     names = mission.model.action_names or ()
     for i in range(mission.model.n_agents):
         got = tuple(names[i]) if i < len(names) else ()

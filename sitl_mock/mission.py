@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from rhodec_mav.model import RhoDecPOMDP
+from rhodec_mav.runtime.stall_clock import StallClock
 from rhodec_mav.runtime.world_check import world_hash as model_world_hash
 from sitl_mock.faults import MavFaults
 from sitl_mock.vehicle import Address, MockVehicle
@@ -27,7 +28,8 @@ class SitlMission:
     number of MAVs and the world keywords are not used. ``world_hash``: the world-model hash
     the vehicles publish (parameters RDEC_MHASH0..3, :mod:`rhodec_mav.runtime.world_check`);
     default the hash of ``model`` for the camera/radar world, none for another ``world``
-    unless given.
+    unless given. ``world_clock``: the clock of the given ``world``'s step deadline, started
+    and stopped with the mission (default: one of its own for the world it makes).
     """
 
     def __init__(
@@ -51,10 +53,14 @@ class SitlMission:
         world: World | None = None,
         vehicle_class: type[MockVehicle] = MockVehicle,
         world_hash: str | None = None,
+        world_clock: StallClock | None = None,
     ) -> None:
+        # the step deadline skips this process's stalls: a stalled mock would otherwise count
+        # MAVs absent whose commands wait unread in its sockets (rhodec_mav.runtime.stall_clock)
+        self.world_clock = world_clock or StallClock(name="the SITL world")
         self.world = world if world is not None else World(
             model, model.n_agents, seed, step_timeout=step_timeout, n_steps=n_steps, b0=b0,
-            ground_truth=ground_truth, record_window=record_window,
+            ground_truth=ground_truth, record_window=record_window, clock=self.world_clock.now,
         )
         if world_hash is None and world is None:
             world_hash = model_world_hash(model)
@@ -89,6 +95,7 @@ class SitlMission:
         return self.vehicles[system_id - 1]
 
     def start(self) -> SitlMission:
+        self.world_clock.start()
         for v in self.vehicles:
             v.start()
         return self
@@ -98,6 +105,7 @@ class SitlMission:
         for v in self.vehicles:
             v.stop()
         self.world.close()
+        self.world_clock.stop()
 
     def __enter__(self) -> SitlMission:
         return self.start()

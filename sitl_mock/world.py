@@ -120,7 +120,8 @@ class World:
     resolves without the missing MAVs; ``None`` waits for all), ``n_steps`` (mission length;
     ``None`` unbounded), ``b0`` (initial belief to draw s_0 from; the model's by default),
     ``ground_truth`` (a path: the JSON Lines log is written there, one line per step,
-    flushed), ``clock`` (monotonic seconds; injectable for tests), ``record_window`` (how
+    flushed), ``clock`` (monotonic seconds for the step deadline; injectable for tests;
+    :class:`.SitlMission` gives it one that skips the process's own stalls), ``record_window`` (how
     many of the latest resolved steps' records are kept in memory; older steps are only in
     the ground-truth file, and acting in or waiting for them raises :class:`WorldError`).
     """
@@ -313,11 +314,13 @@ class World:
             return self._record_locked(step)
 
     def deadline(self) -> float | None:
-        """Clock time at which the current step resolves without the missing MAVs."""
+        """When the current step resolves without the missing MAVs, in ``time.monotonic``
+        seconds (the world's ``clock`` may be another: a fake one, or one that skips this
+        process's stalls)."""
         with self._cond:
             if self._first_act is None or self.step_timeout is None:
                 return None
-            return self._first_act + self.step_timeout
+            return time.monotonic() + (self._first_act + self.step_timeout - self._clock())
 
     def run_joint(self, actions: Sequence[int]) -> StepRecord:
         """Convenience for in-process use: every MAV takes ``actions[i]`` at the current step."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -216,3 +217,17 @@ def fly_in_process(gs: Any, agents: Sequence[Any], log: Any, timeout: float = 60
         t.join(10)
     log.close()
     return summary
+
+
+def hold_the_interpreter(seconds: float) -> None:
+    """Stall every other Python thread of this process for ``seconds``: keep the interpreter
+    lock in a busy loop, with a switch interval longer than the loop (a thread that starts
+    waiting for the lock then waits for the loop to end), as a paused process would."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(seconds + 5.0)
+    try:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            pass
+    finally:
+        sys.setswitchinterval(old)

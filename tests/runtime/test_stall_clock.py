@@ -5,7 +5,6 @@ waits unread behind the stall; a peer that really stays silent still runs into t
 from __future__ import annotations
 
 import logging
-import sys
 import threading
 import time
 
@@ -20,22 +19,9 @@ from rhodec_mav.runtime.stall_clock import StallClock
 from rhodec_mav.runtime.transport import MemoryBus
 from tests.conftest import REPO
 from tests.runtime.test_mission_key import Still
+from tests.runtime_harness import hold_the_interpreter
 
 MISSION = REPO / "missions" / "two_mav_tracking.toml"
-
-
-def hold_the_interpreter(seconds: float) -> None:
-    """Stall every other Python thread of this process for ``seconds``: keep the interpreter
-    lock in a busy loop, with a switch interval longer than the loop (a thread that starts
-    waiting for the lock then waits for the loop to end), as a paused process would."""
-    old = sys.getswitchinterval()
-    sys.setswitchinterval(seconds + 5.0)
-    try:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            pass
-    finally:
-        sys.setswitchinterval(old)
 
 
 def wait_for(cond, seconds: float = 5.0) -> bool:

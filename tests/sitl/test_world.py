@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import time
 
 import numpy as np
 import pytest
@@ -96,6 +97,30 @@ def test_deadline_counts_missing_mav_as_camera_without_observation():
     assert rec.delivered[0] is None and rec.delivered[1] == rec.observations[1]
     late = world.act(0, 1, 0)  # the late MAV learns it missed the step
     assert late.repeated and late.observation is None and world.step == 1
+
+
+def test_a_stall_of_the_mock_is_not_a_missing_mav():
+    """The mock's world counts its step deadline on a clock that skips the process's own
+    stalls (SitlMission's StallClock): MAV 0 has acted, the process stalls for 3× the step
+    timeout, the world ticks before MAV 1's act (waiting in its socket) is read: the step
+    waits for it. A MAV that stays away is still counted absent after the timeout."""
+    from sitl_mock.mission import SitlMission
+    from tests.runtime_harness import hold_the_interpreter
+
+    m = SitlMission(MODEL, seed=2, step_timeout=0.5).start()
+    try:
+        m.world.act(0, 1, 0)
+        hold_the_interpreter(1.5)
+        assert m.world.tick() is None and m.world.step == 0, "the stall was taken for MAV 1's"
+        rec = m.world.act(1, 0, 0).record
+        assert rec is not None and rec.reason == "all" and rec.acted == (True, True)
+        t0 = time.monotonic()
+        m.world.act(0, 1, 1)
+        rec = m.world.wait(1, 10.0)
+        assert rec is not None and rec.reason == "deadline" and rec.acted == (True, False)
+        assert time.monotonic() - t0 >= 0.5
+    finally:
+        m.stop()
 
 
 def test_a_step_resolved_by_the_deadline_inside_a_late_act_is_notified():
