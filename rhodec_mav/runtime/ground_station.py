@@ -133,9 +133,8 @@ class GroundStation:
         self.transport = transport
         self.log: MissionLog | MemoryLog = MemoryLog() if log is None else log
         self.view = view
-        self.clock = clock  # wall clock: solve times, latencies, plausibility
-        # deadline time (history_timeout, startup, presence): skips this process's own stalls
-        self.deadline_clock = StallClock(clock, name="the ground station")
+        self.clock = clock  # wall clock: solve times, latencies, plausibility; deadlines:
+        self.deadline_clock = StallClock(clock, name="the ground station")  # (stall_clock.py)
         self.keys = settings.keys
         self.limits = settings.limits
         self.n = self.model.n_agents
@@ -469,8 +468,7 @@ class GroundStation:
 
     # ---- timers: start barrier, periods, steps ----------------------------------------------
     def _timers(self) -> None:
-        # deadlines on the deadline clock (a stall of this process is not an agent's silence);
-        # a period closed by deadline is ready at that moment on the wall clock (its latency)
+        # deadlines on the deadline clock, a period's ready time (its latency) on the wall clock
         wall, now = self.clock(), self.deadline_clock.now()
         if not self._started:
             self.world_check.poll(wall)  # raises WorldMismatch: refuse to start
@@ -496,8 +494,6 @@ class GroundStation:
                 break
 
     def _close_period_if_ready(self, now: float, wall: float) -> bool:
-        """Close the next period if every history is in, or ``history_timeout`` after its
-        first sign (``now``: deadline clock; ``wall``: wall clock, for its ready time)."""
         k = self.next_period
         if (k + 1) * self.settings.c >= self.settings.steps or k not in self.plan_policies:
             return False
@@ -689,6 +685,7 @@ class GroundStation:
         if extra := self.provider.summary():
             self.summary["model"] = extra
         self.log.write("summary", summary=self.summary)
+        self.deadline_clock.stop()  # no deadline is left
 
     def _say(self, line: str, level: int = logging.INFO, **fields: Any) -> None:  # noqa: ANN401
         """A line of the live view: printed on ``view`` (stdout) and logged (logger

@@ -20,6 +20,7 @@ history-in → policy-out latency) stays on the wall clock: a stall is real dela
 The watchdog needs the interpreter lock: a C call that holds it for longer than ``limit`` is a
 stall too, rightly, since the transport's callbacks cannot deliver packets meanwhile.
 Before :meth:`start` and after :meth:`stop` the clock is the wall clock minus the stalls seen.
+The watchdog holds its clock only weakly: a clock nobody stops ends its thread with its owner.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import weakref
 from collections.abc import Callable
 
 log = logging.getLogger(__name__)
@@ -83,10 +85,11 @@ class StallClock:
         """Start the watchdog (idempotent); returns self."""
         with self._lock:
             if self._thread is None:
-                self._stop.clear()
+                self._stop = threading.Event()
                 self._last = self.clock()
-                self._thread = threading.Thread(target=self._run, name=f"stall-clock:{self.name}",
-                                                daemon=True)
+                self._thread = threading.Thread(
+                    target=_watch, args=(weakref.ref(self), self._stop, self.tick),
+                    name=f"stall-clock:{self.name}", daemon=True)
                 self._thread.start()
         return self
 
@@ -97,10 +100,6 @@ class StallClock:
         if thread is not None:
             self._stop.set()
             thread.join(timeout=1.0)
-            self._note(self.clock())
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.tick):
             self._note(self.clock())
 
     def _note(self, w: float) -> None:
@@ -116,3 +115,13 @@ class StallClock:
         log.log(logging.WARNING if gap >= self.warn_after else logging.DEBUG,
                 "%s did not run for %.2f s (CPU load, a paused VM?): its deadlines do not "
                 "count that time", self.name, gap)
+
+
+def _watch(ref: weakref.ref[StallClock], stop: threading.Event, tick: float) -> None:
+    """The watchdog: a tick every ``tick`` s until ``stop`` is set or the clock is gone."""
+    while not stop.wait(tick):
+        clock = ref()
+        if clock is None:
+            return
+        clock._note(clock.clock())
+        del clock

@@ -154,6 +154,7 @@ def test_ground_station_state_stays_bounded(tmp_path):
     assert worst[0] <= 2 and worst[1] <= 2 and worst[2] <= 3 and worst[3] <= 3, worst
     assert worst[4] <= 2 * 4 and worst[5] == 2, worst
     assert not hasattr(gs, "step_beliefs") and not hasattr(gs, "plans")
+    assert gs.deadline_clock._thread is None  # its watchdog ended with the mission
     assert len(logged("step", tmp_path)) == 100 and len(logged("policy", tmp_path)) == 100
 
 

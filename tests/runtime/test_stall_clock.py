@@ -39,7 +39,7 @@ def wait_for(cond, seconds: float = 5.0) -> bool:
 def test_the_clock_skips_a_gap_past_the_limit_and_is_continuous(caplog):
     caplog.set_level(logging.DEBUG, logger="rhodec_mav.runtime.stall_clock")
     wall = [100.0]
-    clock = StallClock(lambda: wall[0], tick=0.05, limit=0.2).start()
+    clock = StallClock(lambda: wall[0], tick=0.05, limit=0.2, name="the fake").start()
     try:
         assert clock.now() == pytest.approx(100.0)
         wall[0] = 100.1  # within the limit: counted, whether the watchdog ticked or not
@@ -60,11 +60,13 @@ def test_the_clock_skips_a_gap_past_the_limit_and_is_continuous(caplog):
         clock.stop()
     wall[0] = 110.0  # stopped: the wall clock less what was skipped
     assert clock.now() == pytest.approx(110.0 - 2.8 - 0.3)
-    said = [(r.levelno, r.getMessage()) for r in caplog.records if r.name.endswith("stall_clock")]
+    # (a real stall of this process meanwhile is another clock's: the fake one did not move)
+    said = [(r.levelno, r.getMessage()) for r in caplog.records
+            if r.getMessage().startswith("the fake ")]
     assert said == [
-        (logging.WARNING, "this process did not run for 3.00 s (CPU load, a paused VM?): its "
+        (logging.WARNING, "the fake did not run for 3.00 s (CPU load, a paused VM?): its "
                           "deadlines do not count that time"),
-        (logging.DEBUG, "this process did not run for 0.50 s (CPU load, a paused VM?): its "
+        (logging.DEBUG, "the fake did not run for 0.50 s (CPU load, a paused VM?): its "
                         "deadlines do not count that time")]
     with pytest.raises(ValueError, match="tick < limit"):
         StallClock(tick=0.3, limit=0.2)
@@ -164,3 +166,15 @@ def test_a_stall_of_the_agent_does_not_end_its_wait_for_a_policy():
         assert 0.5 <= time.monotonic() - t0 < 5.0
     finally:
         agent.close()
+
+
+def test_a_clock_nobody_stops_ends_its_watchdog_with_its_owner():
+    import gc
+
+    clock = StallClock(name="dropped").start()
+    thread = clock._thread
+    assert thread is not None and thread.is_alive()
+    del clock
+    gc.collect()
+    thread.join(2.0)
+    assert not thread.is_alive()
