@@ -65,7 +65,7 @@ class StallClock:
         self.warn_after = warn_after
         self.stalls = 0  # stalls seen
         self.skipped = 0.0  # S: seconds not counted
-        self.longest = 0.0  # the longest gap between ticks, s
+        self.longest = 0.0  # the longest stall (gap between ticks), s
         self._lock = threading.Lock()
         self._last = clock()
         self._stop = threading.Event()
