@@ -97,12 +97,13 @@ def status(s, agent: int, step: int, seq: int) -> bytes:
 
 
 def test_a_stall_of_the_station_is_not_an_agents_silence():
-    """Agent 1's status of step 0 is in; the station's process stalls for 3× the history
-    timeout; when it runs again, its timers run before agent 2's status (sent meanwhile) is
+    """Agent 1's status of step 0 is in; the station's process stalls for 2.5× the history
+    timeout (1 s: a loaded machine's slow moments, which are no stall, leave it most of its
+    time); when it runs again, its timers run before agent 2's status (sent meanwhile) is
     delivered. The step must wait for it. Agent 2 silent at step 1 is still counted silent
     once the timeout has run."""
     s = runtime_settings(load_mission(MISSION), c=3, steps=30, seed=0, step_period=0.3,
-                         policy_timeout=0.5, history_timeout=0.5, exact=True)
+                         policy_timeout=0.5, history_timeout=1.0, exact=True)
     bus = MemoryBus()
     gs = GroundStation(s, bus.transport())
     gs.start()
@@ -115,7 +116,7 @@ def test_a_stall_of_the_station_is_not_an_agents_silence():
         peer.put(s.keys.status(1), status(s, 1, 0, seq=1))
         gs.poll()
         assert 0 in gs.steps and gs.next_step == 0
-        hold_the_interpreter(1.5)
+        hold_the_interpreter(2.5)
         gs.poll()  # the timers, before the transport delivers what came during the stall
         assert gs.next_step == 0, "the stall was taken for agent 2's silence"
         peer.put(s.keys.status(2), status(s, 2, 0, seq=1))

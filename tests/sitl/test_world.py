@@ -101,16 +101,16 @@ def test_deadline_counts_missing_mav_as_camera_without_observation():
 
 def test_a_stall_of_the_mock_is_not_a_missing_mav():
     """The mock's world counts its step deadline on a clock that skips the process's own
-    stalls (SitlMission's StallClock): MAV 0 has acted, the process stalls for 3× the step
-    timeout, the world ticks before MAV 1's act (waiting in its socket) is read: the step
+    stalls (SitlMission's StallClock): MAV 0 has acted, the process stalls for 2.5× the step
+    timeout (1 s), the world ticks before MAV 1's act (waiting in its socket) is read: the step
     waits for it. A MAV that stays away is still counted absent after the timeout."""
     from sitl_mock.mission import SitlMission
     from tests.runtime_harness import hold_the_interpreter
 
-    m = SitlMission(MODEL, seed=2, step_timeout=0.5).start()
+    m = SitlMission(MODEL, seed=2, step_timeout=1.0).start()
     try:
         m.world.act(0, 1, 0)
-        hold_the_interpreter(1.5)
+        hold_the_interpreter(2.5)
         assert m.world.tick() is None and m.world.step == 0, "the stall was taken for MAV 1's"
         rec = m.world.act(1, 0, 0).record
         assert rec is not None and rec.reason == "all" and rec.acted == (True, True)
@@ -118,7 +118,7 @@ def test_a_stall_of_the_mock_is_not_a_missing_mav():
         m.world.act(0, 1, 1)
         rec = m.world.wait(1, 10.0)
         assert rec is not None and rec.reason == "deadline" and rec.acted == (True, False)
-        assert time.monotonic() - t0 >= 0.5
+        assert time.monotonic() - t0 >= 1.0
     finally:
         m.stop()
 
