@@ -310,6 +310,8 @@ def cmd_status(args: argparse.Namespace) -> int:
         print("  mission log: " + (f"DEGRADED (writes fail; {status.log['pending']} record(s) "
                                    "kept in memory, retried)" if status.log["degraded"]
                                    else "ok"))
+    if (line := stalls_line(status.stalls)) is not None:
+        print(line)
     print(f"  {'agent':>5} {'alive':>5} {'epoch':>5} {'step':>5} {'history':>7} {'rule':>8} "
           f"{'packets':>7} {'age s':>6}")
     for aid, v in sorted(status.agents.items(), key=lambda kv: int(kv[0])):
@@ -318,3 +320,13 @@ def cmd_status(args: argparse.Namespace) -> int:
               f"{v.get('last_step', -1):>5} {v.get('last_history_period', -1):>7} "
               f"{v.get('rule', '') or '-':>8} {v.get('packets', 0):>7} {age:>6}")
     return 0
+
+
+def stalls_line(stalls: dict[str, float] | None) -> str | None:
+    """The status line of the ground station's own stalls (its ``stalls`` field), or None
+    when it reports none (or is too old to report them)."""
+    if not stalls or not stalls["count"]:
+        return None
+    return (f"  ground station stalls: {stalls['count']:g} (its process did not run; longest "
+            f"{stalls['longest_s']:.2f} s; {stalls['skipped_s']:.2f} s not counted by its "
+            "deadlines)")

@@ -294,7 +294,7 @@ class GroundStation:
             agents = {str(i): v.status(now) for i, v in self.agents.items()}
             pkt = msg.GcsStatusPacket(self.settings.name, self._next_seq(), self.epoch,
                                       self.next_step - 1, agents, dict(self.rejects.counts),
-                                      log=log_state(self.log))
+                                      log=log_state(self.log), stalls=self.deadline_clock.seen())
         return msg.encode(pkt, self.signer)
 
     def _next_seq(self) -> int:

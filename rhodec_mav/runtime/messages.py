@@ -231,6 +231,9 @@ class GcsStatusPacket:
     incarnation: int = 0
     #: optional ``log`` field: ``{"degraded": bool, "pending": records not yet written}``
     log: dict[str, Any] | None = None
+    #: optional ``stalls`` field: the station's own stalls that its deadlines skipped
+    #: (:class:`.stall_clock.StallClock`), ``{"count": n, "skipped_s": s, "longest_s": s}``
+    stalls: dict[str, Any] | None = None
     kind: str = field(default="gcs_status", init=False)
 
     def to_json(self) -> dict[str, Any]:
@@ -241,6 +244,10 @@ class GcsStatusPacket:
         if self.log is not None:
             out["log"] = {"version": LOG_FIELD_VERSION, "degraded": bool(self.log["degraded"]),
                           "pending": int(self.log["pending"])}
+        if self.stalls is not None:
+            out["stalls"] = {"version": SENSOR_FIELD_VERSION, "count": int(self.stalls["count"]),
+                             "skipped_s": round(float(self.stalls["skipped_s"]), 3),
+                             "longest_s": round(float(self.stalls["longest_s"]), 3)}
         return out
 
 
@@ -331,7 +338,7 @@ _FIELDS = {
 _AUTH_FIELDS = frozenset({"instance", "incarnation", "mac"})
 _OPTIONAL = {"history": frozenset({"detections"}) | _AUTH_FIELDS,
              "policy": frozenset({"gimbal", "log"}) | _AUTH_FIELDS,
-             "status": _AUTH_FIELDS, "gcs_status": frozenset({"log"}) | _AUTH_FIELDS}
+             "status": _AUTH_FIELDS, "gcs_status": frozenset({"log", "stalls"}) | _AUTH_FIELDS}
 #: Version of the optional ``log`` field (policy and gcs_status packets, issue #13): the
 #: ground station's mission log state, ``{"version": 1, "degraded": bool[, "pending": n]}``.
 LOG_FIELD_VERSION = 1
@@ -412,9 +419,10 @@ def _decode(payload: bytes | bytearray | memoryview | str, limits: Limits,
             raise _bad("field 'rejected' must map reasons to counts")
         instance, incarnation = _authenticate(d, auth)
         log = _log_field(d["log"], {"version", "degraded", "pending"}) if "log" in d else None
+        stalls = _stalls_field(d["stalls"]) if "stalls" in d else None
         return GcsStatusPacket(mission, seq, _int(d, "epoch", -1), _int(d, "last_step", -1),
                                dict(agents), dict(rejected), instance=instance,
-                               incarnation=incarnation, log=log)
+                               incarnation=incarnation, log=log, stalls=stalls)
     if not 1 <= agent <= limits.n_agents:
         raise PacketError("unknown_agent", f"agent id {agent} is not one of 1..{limits.n_agents}")
     if key is not None:
@@ -528,6 +536,18 @@ def _log_field(v: object, fields: set[str]) -> dict[str, Any]:
     out: dict[str, Any] = {"degraded": v["degraded"]}
     if "pending" in fields:
         out["pending"] = _int(v, "pending", 0)
+    return out
+
+
+def _stalls_field(v: object) -> dict[str, Any]:
+    """The optional ``stalls`` field of a gcs_status packet: ``count`` ≥ 0 and two finite
+    durations ≥ 0, in seconds."""
+    d = _versioned(v, "stalls", {"version", "count", "skipped_s", "longest_s"})
+    out: dict[str, Any] = {"count": _int(d, "count", 0)}
+    for key in ("skipped_s", "longest_s"):
+        out[key] = _float(d, key)
+        if out[key] < 0:
+            raise _bad(f"field 'stalls.{key}' must be ≥ 0, got {out[key]!r:.20}")
     return out
 
 

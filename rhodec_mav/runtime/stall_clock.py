@@ -81,6 +81,11 @@ class StallClock:
 
     __call__ = now
 
+    def seen(self) -> dict[str, float]:
+        """The stalls so far: ``count``, ``skipped_s`` (S) and ``longest_s`` (the longest gap)."""
+        with self._lock:
+            return {"count": self.stalls, "skipped_s": self.skipped, "longest_s": self.longest}
+
     def start(self) -> StallClock:
         """Start the watchdog (idempotent); returns self."""
         with self._lock:

@@ -27,6 +27,8 @@ def packets() -> list[msg.Packet]:
         msg.StatusPacket("m1", 2, 1, 6, 1, 0, None, "missed", 1.0),
         msg.PolicyPacket("m1", 1, 3, 2, 6, 4, ((1,), (0, 1, 0, 1)), -7.1, 3.0),
         msg.GcsStatusPacket("m1", 4, 2, 10, {"1": {"alive": True}}, {"malformed": 1}),
+        msg.GcsStatusPacket("m1", 5, 2, 10, {}, {}, log={"degraded": False, "pending": 0},
+                            stalls={"count": 2, "skipped_s": 1.25, "longest_s": 1.5}),
     ]
 
 
@@ -140,3 +142,28 @@ def test_mutated_fields_decode_or_reject(packet, field, value):
     except msg.PacketError:
         return
     assert out.kind in msg.KINDS  # accepted only as a well-formed packet
+
+
+@pytest.mark.parametrize("stalls, why", [
+    ([], "must be an object"),
+    ({"version": 2, "count": 1, "skipped_s": 0.0, "longest_s": 0.0}, "version"),
+    ({"version": 1, "count": -1, "skipped_s": 0.0, "longest_s": 0.0}, "count"),
+    ({"version": 1, "count": 1, "skipped_s": float("nan"), "longest_s": 0.0}, "finite"),
+    ({"version": 1, "count": 1, "skipped_s": -0.5, "longest_s": 0.0}, "≥ 0"),
+    ({"version": 1, "count": 1, "skipped_s": 0.0}, "longest_s"),
+    ({"version": 1, "count": 1, "skipped_s": 0.0, "longest_s": 0.0, "x": 1}, "x"),
+])
+def test_a_bad_stalls_field_is_refused(stalls, why):
+    d = msg.GcsStatusPacket("m1", 4, 2, 10, {}, {}).to_json() | {"stalls": stalls}
+    with pytest.raises(msg.PacketError, match=why):
+        msg.decode(json.dumps(d), LIM, expect="gcs_status")
+
+
+def test_the_status_command_says_the_stations_stalls():
+    from rhodec_mav.cli.run import stalls_line
+
+    assert stalls_line(None) is None
+    assert stalls_line({"count": 0, "skipped_s": 0.0, "longest_s": 0.0}) is None
+    assert stalls_line({"count": 2, "skipped_s": 1.25, "longest_s": 1.5}) == (
+        "  ground station stalls: 2 (its process did not run; longest 1.50 s; 1.25 s not "
+        "counted by its deadlines)")

@@ -123,6 +123,9 @@ def test_a_stall_of_the_station_is_not_an_agents_silence():
         gs.poll()
         assert gs.next_step == 1
         assert wait_for(lambda: gs.deadline_clock.stalls >= 1)
+        said = msg.decode(gs._answer_status("", b""), s.limits, "gcs_status").stalls
+        assert said is not None and said["count"] >= 1 and 2.0 <= said["longest_s"]
+        assert said["skipped_s"] >= 2.0  # the 2.5 s stall less the 0.2 s limit, at least
         # a silent agent is still silent: step 1 closes without agent 2, after the timeout
         peer.put(s.keys.status(1), status(s, 1, 1, seq=2))
         gs.poll()
