@@ -107,6 +107,7 @@ class Agent:
         self.clock = clock  # wall clock: step pacing, how long a step took
         # the waits' deadlines (policy, ground station, world): skip this process's own stalls
         self.deadline_clock = StallClock(clock, name=f"agent {agent_id}")
+        payload.clock = self.deadline_clock.now  # the payload's deadlines too (payload.py)
         self.query_timeout = query_timeout
         self.keys = settings.keys
         self.limits = settings.limits

@@ -138,7 +138,7 @@ class MavlinkPayload(PayloadController):
         self._acks: dict[tuple[int, int], list[tuple[int, int, float]]] = {}
         self._last_heartbeat: float | None = None
         self._last_heard: float | None = None  # any message of the vehicle's system
-        self._reader_tick = self._reader_woke = time.monotonic()  # the reader's last pass, wake
+        self._reader_tick = self._reader_woke = self.clock()  # the reader's last pass, wake
         self.relay_status: tuple[int, int] | None = None
         self._params: dict[str, float] = {}  # PARAM_VALUEs of the autopilot (read_params)
         self._rejected = 0
@@ -150,10 +150,10 @@ class MavlinkPayload(PayloadController):
 
     # ---- lifecycle -------------------------------------------------------------------------
     def connect(self, timeout: float = 5.0) -> None:
-        end = time.monotonic() + timeout
+        end = self.clock() + timeout
         with self._cond:
             while self._last_heartbeat is None:
-                left = end - time.monotonic()
+                left = end - self.clock()
                 if left <= 0:
                     raise ConnectionTimeout(
                         f"no HEARTBEAT from system {self.system_id} component "
@@ -196,50 +196,50 @@ class MavlinkPayload(PayloadController):
         IN_PROGRESS stops the retransmission and waits up to ``in_progress_timeout`` for the
         final ACK.
         """
-        start = time.monotonic()
+        start = self.clock()
         key = (component, command)
         self.stats.commands += 1
         attempts = 0
         with self._cond:
             self._acks[key] = []
         while attempts < self.command_attempts or self._may_retry(deadline):
-            if deadline is not None and time.monotonic() >= deadline and attempts > 0:
+            if deadline is not None and self.clock() >= deadline and attempts > 0:
                 break
             self.send_command_long(component, command, params, attempts)
             attempts += 1
             self.stats.attempts += 1
             if attempts > 1:
                 self.stats.retries += 1
-            wait_end = time.monotonic() + self.command_timeout
+            wait_end = self.clock() + self.command_timeout
             if deadline is not None:
-                wait_end = min(wait_end, max(deadline, time.monotonic()))
+                wait_end = min(wait_end, max(deadline, self.clock()))
             with self._cond:
                 while True:
                     pending = self._acks.get(key, [])
                     if pending:
                         result, _progress, _t = pending.pop(0)
                         if result == MAV_RESULT_IN_PROGRESS:
-                            wait_end = max(wait_end, time.monotonic() + self.in_progress_timeout)
+                            wait_end = max(wait_end, self.clock() + self.in_progress_timeout)
                             continue
                         self._acks.pop(key, None)
-                        self.stats.round_trips.append(time.monotonic() - start)
+                        self.stats.round_trips.append(self.clock() - start)
                         if result == MAV_RESULT_ACCEPTED:
                             return attempts
                         raise CommandRejected(command, self.system_id, component, result, attempts)
-                    left = wait_end - time.monotonic()
+                    left = wait_end - self.clock()
                     if left <= 0:
                         break
                     self._cond.wait(left)
         with self._cond:
             self._acks.pop(key, None)
         raise CommandTimeout(command, self.system_id, component, attempts,
-                             time.monotonic() - start)
+                             self.clock() - start)
 
     def _may_retry(self, deadline: float | None) -> bool:
         """Retransmit past ``command_attempts``: only to a deadline, and only while the vehicle
         is heard from — any message of its system within ``heartbeat_timeout`` (under heavy
         loss its telemetry still comes when a few HEARTBEATs in a row are lost)."""
-        now = time.monotonic()
+        now = self.clock()
         return (self.retry_to_deadline and deadline is not None and now < deadline
                 and self._last_heard is not None
                 and self._silent_for(self._last_heard, now) < self.heartbeat_timeout)
@@ -266,7 +266,7 @@ class MavlinkPayload(PayloadController):
         ``deadline`` (or after ``command_attempts`` transmissions when the vehicle is not heard
         from):
         :class:`DetectionTimeout` if the command was ACKed, else :class:`CommandTimeout`."""
-        start = time.monotonic()
+        start = self.clock()
         key = (component, command)
         self.stats.commands += 1
         self.stats.detection_requests += 1
@@ -274,13 +274,13 @@ class MavlinkPayload(PayloadController):
         with self._cond:
             self._acks[key] = []
         try:
-            while attempts == 0 or (time.monotonic() < deadline and (
+            while attempts == 0 or (self.clock() < deadline and (
                     attempts < self.command_attempts or self._may_retry(deadline))):
                 self.send_command_long(component, command, params, attempts)
                 attempts += 1
                 self.stats.attempts += 1
                 self.stats.retries += attempts > 1
-                wait_end = min(time.monotonic() + self.command_timeout, deadline)
+                wait_end = min(self.clock() + self.command_timeout, deadline)
                 with self._cond:
                     while True:
                         det = self._take_detection(step)
@@ -289,15 +289,15 @@ class MavlinkPayload(PayloadController):
                         for result, _progress, _t in self._acks.get(key, []):
                             if result == MAV_RESULT_IN_PROGRESS:
                                 wait_end = max(wait_end, min(
-                                    deadline, time.monotonic() + self.in_progress_timeout))
+                                    deadline, self.clock() + self.in_progress_timeout))
                             elif result != MAV_RESULT_ACCEPTED:
                                 raise CommandRejected(command, self.system_id, component,
                                                       result, attempts)
                             elif not acked:
                                 acked = True
-                                self.stats.round_trips.append(time.monotonic() - start)
+                                self.stats.round_trips.append(self.clock() - start)
                         self._acks[key] = []
-                        left = wait_end - time.monotonic()
+                        left = wait_end - self.clock()
                         if left <= 0:
                             break
                         self._cond.wait(left)
@@ -306,9 +306,9 @@ class MavlinkPayload(PayloadController):
                 self._acks.pop(key, None)
         if acked:
             raise DetectionTimeout(self.system_id, step, action, attempts,
-                                   time.monotonic() - start)
+                                   self.clock() - start)
         raise CommandTimeout(command, self.system_id, component, attempts,
-                             time.monotonic() - start)
+                             self.clock() - start)
 
     # ---- the payload operations -------------------------------------------------------------
     def set_radar(self, on: bool, deadline: float | None = None) -> None:
@@ -337,10 +337,10 @@ class MavlinkPayload(PayloadController):
         with self._cond:
             self._wanted = (name, None)
         self.command(component, MAV_CMD_REQUEST_MESSAGE, (float(message_id),))
-        end = time.monotonic() + timeout
+        end = self.clock() + timeout
         with self._cond:
             while self._wanted[1] is None:
-                left = end - time.monotonic()
+                left = end - self.clock()
                 if left <= 0:
                     raise PayloadError(f"{name} from system {self.system_id} component "
                                        f"{component} did not arrive within {timeout:g} s")
@@ -366,10 +366,10 @@ class MavlinkPayload(PayloadController):
                 for n in missing:
                     self._conn.mav.param_request_read_send(
                         self.system_id, AUTOPILOT_COMPONENT, n.encode(), -1)
-            end = time.monotonic() + timeout
+            end = self.clock() + timeout
             with self._cond:
                 while any(n not in self._params for n in missing):
-                    left = end - time.monotonic()
+                    left = end - self.clock()
                     if left <= 0:
                         break
                     self._cond.wait(left)
@@ -386,7 +386,7 @@ class MavlinkPayload(PayloadController):
     def _read_loop(self) -> None:
         next_hb = 0.0
         while not self._stop.is_set():
-            now = time.monotonic()
+            now = self.clock()
             if now - self._reader_tick > self.heartbeat_timeout / 2:
                 self._reader_woke = now  # the reader was starved: _silent_for
             self._reader_tick = now
@@ -411,7 +411,7 @@ class MavlinkPayload(PayloadController):
         with self._cond:
             last = self._last_heartbeat
         if last is not None and self.link_up and \
-                self._silent_for(last, time.monotonic()) > self.heartbeat_timeout:
+                self._silent_for(last, self.clock()) > self.heartbeat_timeout:
             self._set_link(False)
 
     def _dispatch(self, msg: object) -> None:
@@ -423,19 +423,19 @@ class MavlinkPayload(PayloadController):
             return
         if msg.get_srcSystem() != self.system_id:  # type: ignore[attr-defined]
             return
-        self._last_heard = time.monotonic()
+        self._last_heard = self.clock()
         comp = msg.get_srcComponent()  # type: ignore[attr-defined]
         if mtype == "HEARTBEAT":
             if comp == AUTOPILOT_COMPONENT:
                 with self._cond:
-                    self._last_heartbeat = time.monotonic()
+                    self._last_heartbeat = self.clock()
                     self._cond.notify_all()
                 self._set_link(True)
         elif mtype == "COMMAND_ACK":
             key = (comp, int(msg.command))  # type: ignore[attr-defined]
             with self._cond:
                 if key in self._acks:
-                    self._acks[key].append((int(msg.result), int(msg.progress), time.monotonic()))  # type: ignore[attr-defined]
+                    self._acks[key].append((int(msg.result), int(msg.progress), self.clock()))  # type: ignore[attr-defined]
                     self._cond.notify_all()
         elif mtype == "DEBUG_VECT":
             name = msg.name  # type: ignore[attr-defined]

@@ -143,14 +143,14 @@ class MavsdkPayload(PayloadController):
         from mavsdk.plugins.camera import Camera
         from mavsdk.plugins.mavlink_direct import MavlinkDirect
 
-        end = time.monotonic() + timeout
+        end = self.clock() + timeout
         while self._system is None:
             for system in self._sdk.get_systems():
                 if system.get_system_id() == self.system_id and system.has_autopilot():
                     self._system = system
                     break
             if self._system is None:
-                if time.monotonic() >= end:
+                if self.clock() >= end:
                     raise ConnectionTimeout(
                         f"MAVSDK found no autopilot with system id {self.system_id} on "
                         f"{self.connection_string} within {timeout:g} s"
@@ -163,7 +163,7 @@ class MavsdkPayload(PayloadController):
         self._camera = Camera(self._system)
         # The Camera plugin only addresses cameras it has discovered (CAMERA_INFORMATION).
         while not self._camera.camera_list().cameras:
-            if time.monotonic() >= end:
+            if self.clock() >= end:
                 raise ConnectionTimeout(
                     f"MAVSDK discovered no camera on system {self.system_id} within {timeout:g} s"
                 )
@@ -194,15 +194,15 @@ class MavsdkPayload(PayloadController):
             target_system_id=self.system_id, target_component_id=component,
             fields_json=json.dumps(fields),
         )
-        start = time.monotonic()
+        start = self.clock()
         self.stats.commands += 1
         self.stats.attempts += 1
         try:
             ack = self._direct.send_command(msg)
         except MavlinkDirectError as exc:
             raise CommandTimeout(command, self.system_id, component, 1,
-                                 time.monotonic() - start) from exc
-        self.stats.round_trips.append(time.monotonic() - start)
+                                 self.clock() - start) from exc
+        self.stats.round_trips.append(self.clock() - start)
         result = int(json.loads(ack.fields_json or "{}").get("result", -1))
         if result != MAV_RESULT_ACCEPTED:
             raise CommandRejected(command, self.system_id, component, result, 1)
@@ -233,7 +233,7 @@ class MavsdkPayload(PayloadController):
         """Camera.take_photo on component 100, errors mapped to payload errors."""
         from mavsdk.plugins.camera import CameraError
 
-        start = time.monotonic()
+        start = self.clock()
         self.stats.commands += 1
         self.stats.attempts += 1
         try:
@@ -244,8 +244,8 @@ class MavsdkPayload(PayloadController):
                 raise CommandRejected(MAV_CMD_IMAGE_START_CAPTURE, self.system_id,
                                       CAMERA_COMPONENT, _CAMERA_REJECTIONS[name], 1) from exc
             raise CommandTimeout(MAV_CMD_IMAGE_START_CAPTURE, self.system_id, CAMERA_COMPONENT,
-                                 1, time.monotonic() - start) from exc
-        self.stats.round_trips.append(time.monotonic() - start)
+                                 1, self.clock() - start) from exc
+        self.stats.round_trips.append(self.clock() - start)
 
     def measure(self, action: int, step: int, deadline: float) -> Detection:
         if self._direct is None:

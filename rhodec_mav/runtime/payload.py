@@ -168,6 +168,11 @@ class PayloadController(abc.ABC):
     ``start_step`` (or pass ``step=`` explicitly). Subclasses implement the transport.
     ``command_timeout`` is the wait for one ACK attempt, ``command_attempts`` the number of
     transmissions of one command; ``trigger_timeout`` bounds a whole step.
+
+    Every time of a payload (deadlines, waits, the link's silence, round trips) is read from
+    :attr:`clock`: ``time.monotonic`` unless the agent flying it lends its deadline clock
+    (:class:`.stall_clock.StallClock`), so a stall of the agent's process is no lost detection
+    and no silent vehicle. The two agree until the first stall: set it before the first step.
     """
 
     #: Seconds to wait for a detection before asking for it again (backends set their own).
@@ -192,6 +197,7 @@ class PayloadController(abc.ABC):
         self.trigger_timeout = float(trigger_timeout)
         self.heartbeat_timeout = float(heartbeat_timeout)
         self.stats = CommandStats()
+        self.clock: Callable[[], float] = time.monotonic  # seconds (class docstring)
         self._radar_on: bool | None = None
         self._link_listeners: list[LinkListener] = []
         self._link_lock = threading.Lock()
@@ -218,7 +224,7 @@ class PayloadController(abc.ABC):
                 det = self._take_detection(step)
                 if det is not None:
                     return det
-                left = until - time.monotonic()
+                left = until - self.clock()
                 if left <= 0:
                     return None
                 self._cond.wait(left)
@@ -227,18 +233,18 @@ class PayloadController(abc.ABC):
                 resend: Callable[[], None]) -> Detection:
         """``send()`` the measurement command of ``step``, then wait for its detection; each
         ``detection_retry`` seconds without one (lost, or the step still open) ``resend()`` a
-        request for it, until ``deadline`` (time.monotonic) → :class:`DetectionTimeout`."""
-        start = time.monotonic()
+        request for it, until ``deadline`` (:attr:`clock`) → :class:`DetectionTimeout`."""
+        start = self.clock()
         requests = 1
         self.stats.detection_requests += 1
         send()
         while True:
-            det = self._wait_detection(step, min(deadline, time.monotonic() + self.detection_retry))
+            det = self._wait_detection(step, min(deadline, self.clock() + self.detection_retry))
             if det is not None:
                 return det
-            if time.monotonic() >= deadline:
+            if self.clock() >= deadline:
                 raise DetectionTimeout(self.system_id, step, action, requests,
-                                       time.monotonic() - start)
+                                       self.clock() - start)
             requests += 1
             self.stats.detection_requests += 1
             resend()
@@ -255,12 +261,12 @@ class PayloadController(abc.ABC):
     @abc.abstractmethod
     def set_radar(self, on: bool, deadline: float | None = None) -> None:
         """Switch the radar relay; returns once the vehicle has ACKed it (retransmitting up to
-        ``deadline``, time.monotonic seconds, when the backend retries to a deadline)."""
+        ``deadline``, :attr:`clock` seconds, when the backend retries to a deadline)."""
 
     @abc.abstractmethod
     def measure(self, action: int, step: int, deadline: float) -> Detection:
         """Send the measurement command of ``action`` for ``step`` and wait for the detection
-        until ``deadline`` (time.monotonic seconds)."""
+        until ``deadline`` (:attr:`clock` seconds)."""
 
     def trigger(self, action: int, *, step: int | None = None, timeout: float | None = None) -> int:
         """One step: radar relay as ``action`` needs, measurement, observation.
@@ -273,7 +279,7 @@ class PayloadController(abc.ABC):
             raise ValueError(f"action must be 0 (camera) or 1 (radar), got {action!r}")
         k = self.next_step if step is None else int(step)
         self.next_step = k + 1
-        deadline = time.monotonic() + (self.trigger_timeout if timeout is None else timeout)
+        deadline = self.clock() + (self.trigger_timeout if timeout is None else timeout)
         want = action == RADAR
         if self._radar_on is not want:
             self.set_radar(want, deadline)

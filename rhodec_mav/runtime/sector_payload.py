@@ -26,7 +26,6 @@ packet.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
@@ -102,7 +101,7 @@ class SectorPayload(MavlinkPayload):
             raise ValueError(f"action must be a sector 0..{len(self.yaws) - 1}, got {action!r}")
         k = self.next_step if step is None else int(step)
         self.next_step = k + 1
-        deadline = time.monotonic() + (self.trigger_timeout if timeout is None else timeout)
+        deadline = self.clock() + (self.trigger_timeout if timeout is None else timeout)
         yaw = as_float32(self.yaws[action])
         if self.pointed != yaw:
             self.point(yaw, deadline)

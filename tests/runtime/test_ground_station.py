@@ -46,7 +46,7 @@ class WorldPayload(PayloadController):
 
     def measure(self, action: int, step: int, deadline: float) -> Detection:
         res = self.world.act(self.mav, action, step)
-        rec = res.record or self.world.wait(step, max(0.0, deadline - time.monotonic()))
+        rec = res.record or self.world.wait(step, max(0.0, deadline - self.clock()))
         z = None if rec is None else rec.delivered[self.mav]
         return Detection(self.mav + 1, 1, step, -1 if z is None else z, action)
 

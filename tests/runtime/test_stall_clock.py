@@ -14,6 +14,7 @@ from rhodec_mav.mission import load_mission
 from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.agent import Agent
 from rhodec_mav.runtime.ground_station import GroundStation
+from rhodec_mav.runtime.payload import Detection, DetectionTimeout, PayloadError
 from rhodec_mav.runtime.settings import runtime_settings
 from rhodec_mav.runtime.stall_clock import StallClock
 from rhodec_mav.runtime.transport import MemoryBus
@@ -182,3 +183,57 @@ def test_a_clock_nobody_stops_ends_its_watchdog_with_its_owner():
     gc.collect()
     thread.join(2.0)
     assert not thread.is_alive()
+
+
+# ---- a payload, on the agent's deadline clock -------------------------------------------------
+
+
+class Listening(Still):
+    """A payload whose detection comes from its receiving side (as a backend's reader thread
+    puts it), waited for by the base class's ``_detect``."""
+
+    def measure(self, action: int, step: int, deadline: float) -> Detection:
+        return self._detect(step, action, deadline, send=lambda: None, resend=lambda: None)
+
+    def deliver(self, step: int, z: int) -> None:
+        with self._cond:
+            self._detections[step] = Detection(self.system_id, 1, step, z, 0)
+            self._cond.notify_all()
+
+
+@pytest.mark.parametrize("stalled", [False, True])
+def test_a_stall_of_the_agent_does_not_lose_a_detection_that_comes_after_it(stalled):
+    """The agent lends the payload its deadline clock: a step with a 1 s trigger timeout, the
+    process stalls for 2.5 s, the detection comes just after; it is the step's observation.
+    Without the stall a detection that never comes still ends the step after its 1 s."""
+    s = runtime_settings(load_mission(MISSION), c=3, steps=30, seed=0, step_period=0.3,
+                         policy_timeout=1.0, history_timeout=0.5, exact=True)
+    payload = Listening(1, trigger_timeout=1.0)
+    agent = Agent(s, 1, MemoryBus().transport(), payload, out=None)
+    assert payload.clock == agent.deadline_clock.now
+    agent.deadline_clock.start()
+    got: list[object] = []
+
+    def step() -> None:
+        try:
+            got.append(payload.trigger(0, step=0))
+        except PayloadError as exc:
+            got.append(exc)
+
+    worker = threading.Thread(target=step)
+    try:
+        t0 = time.monotonic()
+        worker.start()
+        if stalled:
+            time.sleep(0.1)
+            hold_the_interpreter(2.5)
+            time.sleep(0.1)  # the step's wait runs before the detection comes
+            payload.deliver(0, 3)
+        worker.join(10.0)
+        if stalled:
+            assert got == [3], "the agent took its own stall for a lost detection"
+        else:
+            assert len(got) == 1 and isinstance(got[0], DetectionTimeout)
+            assert 1.0 <= time.monotonic() - t0 < 10.0
+    finally:
+        agent.deadline_clock.stop()
