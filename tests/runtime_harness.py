@@ -4,6 +4,7 @@ through :class:`rhodec_mav.runtime.processes.Processes`, which stops each one by
 
 from __future__ import annotations
 
+import gc
 import json
 import subprocess
 import sys
@@ -222,7 +223,11 @@ def fly_in_process(gs: Any, agents: Sequence[Any], log: Any, timeout: float = 60
 def hold_the_interpreter(seconds: float) -> None:
     """Stall every other Python thread of this process for ``seconds``: keep the interpreter
     lock in a busy loop, with a switch interval longer than the loop (a thread that starts
-    waiting for the lock then waits for the loop to end), as a paused process would."""
+    waiting for the lock then waits for the loop to end), as a paused process would. The
+    garbage of earlier tests is collected first and the collector is off meanwhile: a
+    finalizer run inside the loop (a socket closed, a thread joined) would let go of the lock."""
+    gc.collect()
+    gc.disable()
     old = sys.getswitchinterval()
     sys.setswitchinterval(seconds + 5.0)
     try:
@@ -231,3 +236,4 @@ def hold_the_interpreter(seconds: float) -> None:
             pass
     finally:
         sys.setswitchinterval(old)
+        gc.enable()
