@@ -115,8 +115,9 @@ def test_two_lost_puts_cost_a_period_only_without_copies(tmp_path, copies, monke
     0.1 s after the boundary) the third arrives within the 0.3 s history timeout: every period
     is planned from both histories and the run is the simulator's. With one (the query re-sends
     it at 0.2 s, lost too, then at 0.45 s) periods are marginalised. The timeout has to be
-    short of the query's second re-send, so this is the one test here that a stall of the
-    machine longer than 0.2 s can fail (benchmarks/stall_suite.py)."""
+    short of the query's second re-send; both run on deadline clocks that skip a stall of the
+    process (runtime/stall_clock.py), so a stalled machine does not shift the one against the
+    other."""
     mission = load_mission(MISSION)
     mission.runtime.update(history_copies=copies, policy_queries=1)
     monkeypatch.setattr("tests.runtime.test_ground_station.load_mission",

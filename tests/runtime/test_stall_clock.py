@@ -20,18 +20,9 @@ from rhodec_mav.runtime.stall_clock import StallClock
 from rhodec_mav.runtime.transport import MemoryBus
 from tests.conftest import REPO
 from tests.runtime.test_mission_key import Still
-from tests.runtime_harness import hold_the_interpreter
+from tests.runtime_harness import hold_the_interpreter, wait_until
 
 MISSION = REPO / "missions" / "two_mav_tracking.toml"
-
-
-def wait_for(cond, seconds: float = 5.0) -> bool:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return cond()
 
 
 # ---- the clock -----------------------------------------------------------------------------
@@ -45,17 +36,17 @@ def test_the_clock_skips_a_gap_past_the_limit_and_is_continuous(caplog):
         assert clock.now() == pytest.approx(100.0)
         wall[0] = 100.1  # within the limit: counted, whether the watchdog ticked or not
         assert clock.now() == pytest.approx(100.1)
-        assert wait_for(lambda: clock._last == 100.1)
+        wait_until(lambda: clock._last == 100.1, 5.0, "a tick at 100.1")
         wall[0] = 103.1  # 3 s without a tick: only the limit counts, before and after the
         assert clock.now() == pytest.approx(100.3)  # watchdog has seen the gap
-        assert wait_for(lambda: clock.stalls == 1)
+        wait_until(lambda: clock.stalls == 1, 5.0, "the 3 s gap seen")
         assert clock.now() == pytest.approx(100.3)
         assert clock.skipped == pytest.approx(2.8) and clock.longest == pytest.approx(3.0)
         wall[0] = 103.2  # and it runs on with the wall clock
         assert clock.now() == pytest.approx(100.4)
-        assert wait_for(lambda: clock._last == 103.2)
+        wait_until(lambda: clock._last == 103.2, 5.0, "a tick at 103.2")
         wall[0] = 103.7  # a short stall: skipped too, logged at debug level only
-        assert wait_for(lambda: clock.stalls == 2)
+        wait_until(lambda: clock.stalls == 2, 5.0, "the 0.5 s gap seen")
         assert clock.now() == pytest.approx(100.6)
     finally:
         clock.stop()
@@ -82,7 +73,7 @@ def test_a_held_interpreter_is_a_stall_and_the_clock_runs_on_after_it(caplog):
         w1, d1 = time.monotonic(), clock.now()
         assert w1 - w0 >= 1.0
         assert 0.0 <= d1 - d0 <= 0.5  # at most the limit (0.2 s) of the stall, plus slack
-        assert wait_for(lambda: clock.stalls >= 1)
+        wait_until(lambda: clock.stalls >= 1, 5.0, "the stall seen")
         time.sleep(0.3)
         assert clock.now() - d1 >= 0.1  # the clock runs again
     finally:
@@ -123,7 +114,7 @@ def test_a_stall_of_the_station_is_not_an_agents_silence():
         peer.put(s.keys.status(2), status(s, 2, 0, seq=1))
         gs.poll()
         assert gs.next_step == 1
-        assert wait_for(lambda: gs.deadline_clock.stalls >= 1)
+        wait_until(lambda: gs.deadline_clock.stalls >= 1, 5.0, "the stall seen")
         said = msg.decode(gs._answer_status("", b""), s.limits, "gcs_status").stalls
         assert said is not None and said["count"] >= 1 and 2.0 <= said["longest_s"]
         assert said["skipped_s"] >= 2.0  # the 2.5 s stall less the 0.2 s limit, at least
@@ -131,7 +122,7 @@ def test_a_stall_of_the_station_is_not_an_agents_silence():
         peer.put(s.keys.status(1), status(s, 1, 1, seq=2))
         gs.poll()
         assert gs.next_step == 1
-        assert wait_for(lambda: (gs.poll(), gs.next_step == 2)[1], 5.0)
+        wait_until(lambda: (gs.poll(), gs.next_step == 2)[1], 5.0, "step 1 closed")
         steps = [r for r in gs.log.records if r["kind"] == "step"]
         assert [r["step"] for r in steps] == [0, 1]
         assert steps[0]["used"]["2"] is not None and steps[0]["rules"] == ["policy", "policy"]
@@ -165,7 +156,7 @@ def test_a_stall_of_the_agent_does_not_end_its_wait_for_a_policy():
         gcs.put(s.keys.policy(1), msg.encode(msg.PolicyPacket(s.name, 1, 1, 1, 3, n_o, rules)))
         waiter.join(5.0)
         assert got == [True], "the agent took its own stall for a late policy"
-        assert wait_for(lambda: agent.deadline_clock.stalls >= 1)
+        wait_until(lambda: agent.deadline_clock.stalls >= 1, 5.0, "the stall seen")
         t0 = time.monotonic()
         assert agent._wait_policy(6, 0.5) is False
         assert 0.5 <= time.monotonic() - t0 < 5.0
