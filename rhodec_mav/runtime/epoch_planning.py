@@ -195,6 +195,35 @@ def next_tail(settings: RuntimeSettings, model: RhoDecPOMDP, policy: JointPolicy
         return None
 
 
+def tail_ahead(settings: RuntimeSettings, model: RhoDecPOMDP, epoch: int, policy: JointPolicy,
+               belief: np.ndarray, *, slowest: int, interval: float
+               ) -> tuple[int, JointPolicy] | None:
+    """(epoch + 1, its continuation stages), planned right after epoch ``epoch`` is published
+    (:func:`next_tail` within half the time to the next epoch: c step periods, or
+    ``interval``, the time since the last publication, if longer), else epoch ``epoch``'s own
+    tail (:func:`tail_of`); None when there is nothing to continue or when every agent is past
+    epoch + 1's start (``slowest``, the lowest step an agent reported: catching up after a
+    restart, the interval then grows with each epoch).
+
+    Parameters
+    ----------
+    settings, model:
+        The run and epoch ``epoch``'s model.
+    epoch, policy, belief:
+        The epoch just published, its joint policy and the belief it was planned from.
+    slowest, interval:
+        The slowest agent's last step; seconds since the previous publication.
+    """
+    cfg = settings
+    if slowest >= (epoch + 1) * cfg.c or (epoch + 1) * cfg.c >= cfg.steps \
+            or policy.horizon <= cfg.mission.horizon:
+        return None
+    tail = next_tail(cfg, model, policy, belief,
+                     budget=0.5 * max(cfg.c * cfg.step_period, interval))
+    tail = tail or tail_of(policy, cfg.mission.horizon)
+    return None if tail is None else (epoch + 1, tail)
+
+
 def _block(settings: RuntimeSettings, model: RhoDecPOMDP, b: np.ndarray, k: int,
            deadline: float | None, t0: float) -> JointPolicy:
     """One continuation block of k stages from b, within what is left of ``deadline`` since

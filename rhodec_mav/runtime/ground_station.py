@@ -53,10 +53,9 @@ from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.epoch_planning import (
     PlannedEpoch,
     fallback_solution,
-    next_tail,
     policy_packets,
     solve_epoch,
-    tail_of,
+    tail_ahead,
 )
 from rhodec_mav.runtime.gcs_state import (
     AgentView,
@@ -71,7 +70,7 @@ from rhodec_mav.runtime.gcs_state import (
     preview,
 )
 from rhodec_mav.runtime.mission_key import PacketAuth, new_instance
-from rhodec_mav.runtime.mission_log import LOG_VERSION, MemoryLog, MissionLog
+from rhodec_mav.runtime.mission_log import MemoryLog, MissionLog
 from rhodec_mav.runtime.providers import make_provider
 from rhodec_mav.runtime.redundancy import PolicyPublisher
 from rhodec_mav.runtime.settings import RuntimeSettings, camera_actions
@@ -84,7 +83,13 @@ from rhodec_mav.runtime.step_resolution import (
     known_history,
     resolve_step,
 )
-from rhodec_mav.runtime.summary import count_resends, format_step, history_from_log, summarise
+from rhodec_mav.runtime.summary import (
+    count_resends,
+    format_plan,
+    format_step,
+    history_from_log,
+    summarise,
+)
 from rhodec_mav.runtime.transport import Transport, undeclare_all
 from rhodec_mav.runtime.world_check import WorldCheck, mission_world_hash
 
@@ -231,7 +236,7 @@ class GroundStation:
         if self.auth is not None:
             self.instance = self.auth.instance or new_instance()
         self.deadline_clock.start()
-        self._log_header()
+        self.log.write("header", **self.settings.log_header(self.instance))
         self._declare()
         self._epoch0 = self._plan(0, self.plan_beliefs[0], reason="start", ready_at=self.clock())
 
@@ -615,28 +620,17 @@ class GroundStation:
             self.publisher.put(agent, flag_log(payload, self.log, self.limits,  # type: ignore[arg-type]
                                                self.signer))
         if self.view is not None:
-            miss = (f", marginalised over MAV{'/MAV'.join(map(str, record['missing']))}"
-                    if record["missing"] else "")
-            self._say(f"  plan epoch {e} for steps {record['start_step']}.."
-                      f"{record['start_step'] + self.settings.c - 1}: value {sol.value:.4f}, solve "
-                      f"{1000 * record['solve_seconds']:.1f} ms, history-in→policy-out "
-                      f"{1000 * latency:.1f} ms ({record['reason']}{miss})", epoch=e)
+            self._say(format_plan(e, record, sol.value, self.settings.c), epoch=e)
             extra = self.provider.view(e)
             if extra:
                 self._say(extra)
-        # epoch e+1's continuation stages, planned now (off the history-in → policy-out path,
-        # within half the time to the next epoch: c step periods, or the last epoch's interval
-        # if longer), else epoch e's (epoch_planning.py); none while catching up after a restart
-        # (every agent past epoch e+1's start): the interval then grows with each epoch
-        self._tail, cfg = None, self.settings
+        # epoch e+1's continuation stages, planned now, off the history-in → policy-out path
+        # (epoch_planning.tail_ahead)
         interval, self._last_publish = out - (self._last_publish or out), out
         with self._lock:
-            behind = min(v.last_step for v in self.agents.values()) >= (e + 1) * cfg.c
-        if not behind and (e + 1) * cfg.c < cfg.steps and sol.policy.horizon > cfg.mission.horizon:
-            tail = next_tail(cfg, self.provider.model(e) or self.model, sol.policy, belief,
-                             budget=0.5 * max(cfg.c * cfg.step_period, interval))
-            tail = tail or tail_of(sol.policy, cfg.mission.horizon)
-            self._tail = None if tail is None else (e + 1, tail)
+            slowest = min(v.last_step for v in self.agents.values())
+        self._tail = tail_ahead(self.settings, self.provider.model(e) or self.model, e,
+                                sol.policy, belief, slowest=slowest, interval=interval)
 
     def _close_step_if_ready(self, now: float) -> bool:
         t = self.next_step
@@ -695,14 +689,3 @@ class GroundStation:
         print(line, file=self.view, flush=True)
         log.log(level, line.strip(), extra={"view": True, **fields})
 
-    def _log_header(self) -> None:
-        m, cfg = self.settings.mission, self.settings
-        self.log.write(
-            "header", log_version=LOG_VERSION, mission=m.name,
-            mission_file=str(m.path.resolve()) if m.path else None, horizon=m.horizon,
-            c=cfg.c, steps=cfg.steps, seed=cfg.seed, objective=m.objective.value,
-            model=self.model.describe(), b0=self.model.b0, step_period=cfg.step_period,
-            policy_timeout=cfg.policy_timeout, history_timeout=cfg.history_timeout,
-            solve_deadline=cfg.solve_deadline, planner=m.planner_name,
-            heuristic=m.heuristic, fallback=m.fallback,
-            **({"instance": self.instance} if self.instance else {}))

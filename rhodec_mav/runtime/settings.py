@@ -12,6 +12,7 @@ import argparse
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 from rhodec_mav.mission import Mission, MissionError
 from rhodec_mav.model import RhoDecPOMDP
@@ -47,6 +48,23 @@ class RuntimeSettings:
     @property
     def name(self) -> str:
         return self.mission.name
+
+    def log_header(self, instance: str = "") -> dict[str, Any]:
+        """The fields of a mission log's ``header`` record (mission_log.py): the log version,
+        these settings and the mission's model, b0 and planner; ``instance`` the mission's
+        instance id ("": not authenticated, left out)."""
+        from rhodec_mav.runtime.mission_log import LOG_VERSION
+
+        m = self.mission
+        return dict(
+            log_version=LOG_VERSION, mission=m.name,
+            mission_file=str(m.path.resolve()) if m.path else None, horizon=m.horizon,
+            c=self.c, steps=self.steps, seed=self.seed, objective=m.objective.value,
+            model=self.model.describe(), b0=self.model.b0, step_period=self.step_period,
+            policy_timeout=self.policy_timeout, history_timeout=self.history_timeout,
+            solve_deadline=self.solve_deadline, planner=m.planner_name,
+            heuristic=m.heuristic, fallback=m.fallback,
+            **({"instance": instance} if instance else {}))
 
     @property
     def limits(self) -> msg.Limits:

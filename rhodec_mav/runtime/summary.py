@@ -61,6 +61,17 @@ def format_step(model: RhoDecPOMDP, t: int, acts: list[int] | tuple[int, ...],
     return " | ".join(parts)
 
 
+def format_plan(epoch: int, record: dict[str, Any], value: float, c: int) -> str:
+    """The live view's line of a published epoch, from its ``policy`` record's figures
+    (start step, solve and latency seconds, reason, missing agents)."""
+    miss = (f", marginalised over MAV{'/MAV'.join(map(str, record['missing']))}"
+            if record["missing"] else "")
+    start = record["start_step"]
+    return (f"  plan epoch {epoch} for steps {start}..{start + c - 1}: value {value:.4f}, solve "
+            f"{1000 * record['solve_seconds']:.1f} ms, history-in→policy-out "
+            f"{1000 * record['latency_seconds']:.1f} ms ({record['reason']}{miss})")
+
+
 def episode_total(model: RhoDecPOMDP, beliefs: np.ndarray, joint_actions: np.ndarray,
                   objective: Objective) -> tuple[float, np.ndarray, np.ndarray]:
     """(total, expected_reward[t], uncertainty[t]) with the in-process simulator's formulas."""

@@ -19,8 +19,11 @@ from rhodec_mav.runtime import messages as msg
 from rhodec_mav.runtime.agent import Agent
 from rhodec_mav.runtime.epoch_planning import (
     continue_policy,
+    next_tail,
     planned_horizon,
     predicted_belief,
+    tail_ahead,
+    tail_of,
 )
 from rhodec_mav.runtime.ground_station import GroundStation
 from rhodec_mav.runtime.joint_belief import period_belief
@@ -65,6 +68,40 @@ def test_continuation_keeps_the_solve_and_appends_a_block_from_the_predicted_bel
         raise TimeoutError
 
     assert continue_policy(model, first, b0, 6, no_time).horizon == 3
+
+
+def test_the_tail_planned_ahead_is_next_epochs_or_none_when_nobody_can_fly_it(monkeypatch):
+    """tail_ahead: epoch e + 1's continuation planned from epoch e's policy (next_tail, with
+    half the time to the next epoch), epoch e's own tail when that fails, none when every
+    agent is already past epoch e + 1's start, for the mission's last epoch or for a policy
+    without continuation stages."""
+    from rhodec_mav.runtime import epoch_planning
+
+    mission = load_mission(MISSION)
+    s = runtime_settings(mission, c=3, steps=12, seed=0, step_period=0.5, exact=True)
+    model, b0 = s.model, np.asarray(s.model.b0, dtype=float)
+    first = solve(mission.planner(), model, 3, b0).policy
+    pol = continue_policy(model, first, b0, 6,
+                          lambda b, k: solve(mission.planner(), model, k, b).policy)
+    # an interval of NEVER: the budget (half of it) cannot run out, whatever the load
+    got = tail_ahead(s, model, 0, pol, b0, slowest=0, interval=NEVER)
+    want = next_tail(s, model, pol, b0, budget=NEVER / 2)
+    assert got is not None and got[0] == 1 and want is not None
+    assert got[1].to_dict(model) == want.to_dict(model)
+    budgets: list[float | None] = []
+    for planned in (None, first):  # next_tail fails / plans
+        monkeypatch.setattr(epoch_planning, "next_tail",
+                            lambda *a, budget=None, planned=planned: budgets.append(budget)
+                            or planned)
+        for interval in (0.0, 2.0):
+            got = tail_ahead(s, model, 0, pol, b0, slowest=2, interval=interval)
+            fell_back = tail_of(pol, 3) if planned is None else planned
+            assert got is not None and got[1].to_dict(model) == fell_back.to_dict(model)
+    assert budgets == [0.75, 1.0] * 2  # half of max(c · period, interval)
+    assert tail_ahead(s, model, 0, pol, b0, slowest=3, interval=0.0) is None  # all past step 3
+    assert tail_ahead(s, model, 3, pol, b0, slowest=0, interval=0.0) is None  # epoch 4: none
+    assert tail_ahead(s, model, 0, first, b0, slowest=0, interval=0.0) is None  # H = h
+    assert budgets == [0.75, 1.0] * 2
 
 
 def test_planned_horizon_and_the_mission_keys(tmp_path):
