@@ -80,12 +80,17 @@ class Uncertainty:
         return np.where(ok, eta * self(b), 0.0)
 
 
+#: Smallest positive normal float: :func:`xlogx` evaluates x ln x as x·ln(max(x, TINY)).
+TINY = float(np.finfo(float).tiny)
+
+
 def xlogx(x: np.ndarray) -> np.ndarray:
-    """x ln x elementwise, 0 where x ≤ 0 (the log only where x > 0: 1.6× faster than
-    ``np.where``)."""
+    """x ln x elementwise for x ≥ 0, 0 at x = 0, as x·ln(max(x, TINY)): one pass, no mask
+    (off by < 10⁻³⁰⁵ for a subnormal x). A negative x — rounding, −10⁻¹⁷ — gives
+    x·ln(TINY) ≈ −708·x, not 0. NaN stays NaN."""
     x = np.asarray(x, dtype=float)
-    out = np.zeros_like(x)
-    np.log(x, out=out, where=x > 0.0)
+    out = np.maximum(x, TINY)
+    np.log(out, out=out)
     out *= x
     return out
 

@@ -43,24 +43,12 @@ from rhodec_mav.belief import predict_all
 from rhodec_mav.model import MAX_JOINT_ENTRIES, RhoDecPOMDP
 from rhodec_mav.planners.bounds import MPOMDPBound, QBGBound
 from rhodec_mav.planners.errors import DeadlineReached
+from rhodec_mav.uncertainty import xlogx
 
 #: Successor masses η (rows × |A|·|Z|) per chunk of the level-one shortcut: small enough for
 #: the chunk's temporaries to stay in cache (measured fastest around 10⁴ floats), and the
 #: deadline is checked between chunks.
 LEVEL_CHUNK_FLOATS = 1 << 14
-
-#: Smallest positive normal float: x ln x is evaluated as x·ln(max(x, TINY)), 0 at x = 0 (off
-#: by < 10⁻³⁰⁵ for subnormal x; one pass, no mask).
-TINY = float(np.finfo(float).tiny)
-
-
-def xlogx(x: np.ndarray) -> np.ndarray:
-    """x ln x elementwise for x ≥ 0 (0 at x = 0)."""
-    out = np.maximum(x, TINY)
-    np.log(out, out=out)
-    out *= x
-    return out
-
 
 class SuccessorEntropy:
     """α·G(J_{a,z}) of every successor of a batch of beliefs (module docstring).

@@ -24,7 +24,7 @@ import numpy as np
 from rhodec_mav.belief import observation_table
 from rhodec_mav.model import RhoDecPOMDP
 from rhodec_mav.planners.errors import DeadlineReached
-from rhodec_mav.planners.structured import TINY, xlogx
+from rhodec_mav.uncertainty import TINY, xlogx
 
 #: Rows × |Z| per chunk of :class:`SuccessorCosts` (its temporaries; deadline checks between).
 COST_CHUNK_FLOATS = 1 << 16
