@@ -1,10 +1,12 @@
 """A process outside the mission that tries to steer a MAV over MAVLink (used by the tests).
 
 ``python -m tests.mav_intruder --port P [--key FILE] [--seconds S] [--system 1]`` sends, for S
-seconds, radar-relay on/off, radar measurements and camera captures to MAV ``system`` of the
-SITL mock on 127.0.0.1:P — signed with the key file if one is given, unsigned otherwise — and
-prints one JSON line: how many commands it sent, the COMMAND_ACK results it got back (by
-result name), and how many detections and heartbeats it heard.
+seconds of its own running (a stall of the host does not count:
+:class:`~rhodec_mav.runtime.stall_clock.StallClock`), radar-relay on/off, radar measurements
+and camera captures to MAV ``system`` of the SITL mock on 127.0.0.1:P — signed with the key
+file if one is given, unsigned otherwise — and prints one JSON line: how many commands it
+sent, the COMMAND_ACK results it got back (by result name), and how many detections and
+heartbeats it heard.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from rhodec_mav.runtime.protocol import (  # noqa: E402
     MAV_RESULT_NAMES,
 )
 from rhodec_mav.runtime.signing import load_key  # noqa: E402
+from rhodec_mav.runtime.stall_clock import StallClock  # noqa: E402
 
 MAV_CMD_DO_SET_RELAY = 181
 MAV_CMD_IMAGE_START_CAPTURE = 2000
@@ -44,9 +47,10 @@ def main(argv: list[str] | None = None) -> int:
     acks: Counter[str] = Counter()
     heard: Counter[str] = Counter()
     sent = 0
-    end = time.monotonic() + args.seconds
+    clock = StallClock(name="the MAVLink intruder", warn_after=float("inf")).start()
+    end = clock.now() + args.seconds
     n = 0
-    while time.monotonic() < end:
+    while clock.now() < end and n < 100_000:
         n += 1
         sysid = args.system
         conn.mav.heartbeat_send(18, 8, 0, 0, 4)
@@ -67,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
                 acks[MAV_RESULT_NAMES.get(int(m.result), str(m.result))] += 1
             elif kind in ("HEARTBEAT", "DEBUG_VECT"):
                 heard[kind] += 1
+    clock.stop()
     conn.close()
     print(json.dumps({"sent": sent, "acks": dict(acks), "heard": dict(heard),
                       "signed": bool(args.key)}), flush=True)

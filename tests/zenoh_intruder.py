@@ -2,7 +2,9 @@
 
 ``python -m tests.zenoh_intruder (--listen EP | --connect EP) --packets FILE [--seconds S]
 [--every DT] [--answer-policies]`` reads FILE — JSON lines ``{"key": K, "payload": TEXT}`` —
-and puts every payload on its key every DT seconds for S seconds; with ``--answer-policies``
+and puts every payload on its key every DT seconds for S seconds of its own running (a stall
+of the host does not count: :class:`~rhodec_mav.runtime.stall_clock.StallClock`, as the
+mission's processes count their deadlines); with ``--answer-policies``
 it also declares a queryable on every ``…/policy`` key of the file (answering with that
 payload) and a liveliness token on ``rhodec/<m>/alive/gcs`` — what a process that took the
 ground station's endpoint while it was down would do. Prints one JSON line: how many puts.
@@ -14,6 +16,7 @@ import argparse
 import json
 import time
 
+from rhodec_mav.runtime.stall_clock import StallClock
 from rhodec_mav.runtime.transport import ZenohTransport
 
 
@@ -37,14 +40,16 @@ def main(argv: list[str] | None = None) -> int:
                     handles.append(t.queryable(pk["key"], lambda k, q, b=body: b))
             mission_root = packets[0]["key"].split("/agent/")[0]
             handles.append(t.declare_token(f"{mission_root}/alive/gcs"))
-        end = time.monotonic() + args.seconds
+        clock = StallClock(name="the zenoh intruder", warn_after=float("inf")).start()
+        end = clock.now() + args.seconds
         for _ in range(int(args.seconds / max(args.every, 0.01)) + 1):
-            if time.monotonic() >= end:
+            if clock.now() >= end:
                 break
             for pk in packets:
                 t.put(pk["key"], pk["payload"].encode())
                 puts += 1
             time.sleep(args.every)
+        clock.stop()
         for h in handles:
             h.undeclare()
     print(json.dumps({"puts": puts}), flush=True)

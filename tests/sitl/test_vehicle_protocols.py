@@ -16,6 +16,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions  # noqa: E402
+from rhodec_mav.runtime.stall_clock import StallClock  # noqa: E402
 from sitl_mock.mission import SitlMission  # noqa: E402
 from sitl_mock.mission_protocol import ftp_reply_payload  # noqa: E402
 from sitl_mock.params import float32  # noqa: E402
@@ -58,12 +59,18 @@ def recv(c, mtype, timeout=10.0, comp=None, **match):
 
 
 def collect(c, seconds, types):
+    """The messages of ``types`` heard in ``seconds`` of this process's own running: a stall
+    of the host (which stops the in-process mock too) does not count (StallClock)."""
     out = {t: [] for t in types}
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        m = c.recv_match(blocking=True, timeout=0.05)
-        if m is not None and m.get_type() in out:
-            out[m.get_type()].append(m)
+    clock = StallClock(name="the test", warn_after=float("inf")).start()
+    try:
+        end = clock.now() + seconds
+        while clock.now() < end:
+            m = c.recv_match(blocking=True, timeout=0.05)
+            if m is not None and m.get_type() in out:
+                out[m.get_type()].append(m)
+    finally:
+        clock.stop()
     return out
 
 
