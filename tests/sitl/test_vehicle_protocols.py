@@ -181,7 +181,8 @@ def test_default_telemetry_a_ground_station_expects(mission, gcs):
     assert s.voltage_battery == 12600 and s.battery_remaining == 100
     assert got["GPS_RAW_INT"][0].fix_type == M.GPS_FIX_TYPE_3D_FIX
     assert got["EXTENDED_SYS_STATE"][0].landed_state == M.MAV_LANDED_STATE_IN_AIR
-    assert abs(got["SYSTEM_TIME"][0].time_unix_usec / 1e6 - time.time()) < 5
+    first = got["SYSTEM_TIME"][0]  # the vehicle's UTC against when it came (pymavlink's stamp)
+    assert abs(first.time_unix_usec / 1e6 - first._timestamp) < 5
     assert got["HOME_POSITION"][0].altitude == 488_000
     assert len(got["ATTITUDE"]) >= 5 and abs(rate(got["ATTITUDE"]) - 10.0) <= 1.0  # default
     assert all(math.isfinite(a.roll) and a.roll == 0 for a in got["ATTITUDE"])
