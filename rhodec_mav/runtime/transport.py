@@ -26,11 +26,14 @@ key-expression matching (``*`` one chunk, ``**`` any number of chunks).
 from __future__ import annotations
 
 import json
+import logging
 import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Protocol
+
+log = logging.getLogger(__name__)
 
 Callback = Callable[[str, bytes], None]
 LivelinessCallback = Callable[[str, bool], None]
@@ -402,7 +405,9 @@ class FaultyTransport(Transport):
     the session's own keep-alive). The decisions come from one ``random.Random`` seeded with
     ``(seed, name)``: the keep/drop sequence of a process is reproducible, which packet meets
     which decision depends on the traffic order. Delayed packets still pending at
-    :meth:`close` are dropped (counted in ``dropped``).
+    :meth:`close` are dropped (counted in ``dropped``); :meth:`close` logs the counts
+    (``sent``: puts and query replies that met a decision, ``dropped`` of them, ``delayed``
+    puts) at INFO, so a run with injected faults says how many it injected.
     """
 
     def __init__(self, inner: Transport, *, loss: float = 0.0, delay: float = 0.0,
@@ -414,6 +419,7 @@ class FaultyTransport(Transport):
         if not delay >= 0.0:
             raise TransportError(f"zenoh delay must be ≥ 0 s, got {delay}")
         self.inner = inner
+        self.name = name
         self.loss = float(loss)
         self.delay = float(delay)
         self._rng = random.Random(f"rhodec-zenoh-faults/{seed}/{name}")
@@ -483,9 +489,10 @@ class FaultyTransport(Transport):
         out = []
         for reply in self.inner.query(selector, payload, timeout):
             lost, _ = self._draw()
+            with self._lock:
+                self.sent += 1
+                self.dropped += lost
             if lost:
-                with self._lock:
-                    self.dropped += 1
                 continue
             out.append(reply)
         return out
@@ -510,6 +517,10 @@ class FaultyTransport(Transport):
         if self._thread is not None:
             self._thread.join(2.0)
         self.inner.close()
+        log.info("injected zenoh faults (%s): %d of %d puts and query replies dropped, %d "
+                 "puts delayed (loss %g, delay ≤ %g s)", self.name or "unnamed", self.dropped,
+                 self.sent, self.delayed, self.loss, self.delay,
+                 extra={"dropped": self.dropped, "sent": self.sent, "delayed": self.delayed})
 
 
 def with_faults(inner: Transport, loss: float, delay: float, seed: int, name: str

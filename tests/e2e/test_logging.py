@@ -101,3 +101,26 @@ def test_every_command_has_the_log_options():
                              timeout=60, cwd=REPO)
         assert out.returncode == 0 and "--log-level" in out.stdout, argv
         assert "--log-format" in out.stdout, argv
+
+
+def test_the_demo_relays_the_view_to_stdout_and_the_ground_stations_records_to_stderr():
+    """What the ground station writes on its one pipe (stdout and stderr): the view lines go to
+    the demo's stdout, its log records (text or JSON: a stall warning, say) to the demo's
+    stderr, the summary block nowhere (the demo prints its own); every line is kept."""
+    import io
+    from collections import deque
+
+    from rhodec_mav.cli.demo import _relay
+
+    text = ("step   0 | MAV1 camera z=l1  | MAV2 camera z=l4  | H(b)= 2.000 bits\n"
+            "  plan epoch 1 for steps 3..5: value -7.1599\n"
+            "2026-12-18T10:43:39.801Z WARNING rhodec_mav.runtime.stall_clock: stalled\n"
+            '{"time": "2026-12-18T10:43:39.801Z", "level": "WARNING", "message": "stalled"}\n'
+            "distributed run: mission two_mav_tracking\n"
+            "  steps on policy: 3\n")
+    out, err, keep = io.StringIO(), io.StringIO(), deque()
+    _relay(io.StringIO(text), out, keep, err)
+    lines = text.splitlines(keepends=True)
+    assert out.getvalue() == lines[0] + lines[1]
+    assert err.getvalue() == lines[2] + lines[3]
+    assert list(keep) == lines

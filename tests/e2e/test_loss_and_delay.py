@@ -7,6 +7,7 @@ reward table are in ``benchmarks/soak.py --loss-table``."""
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
@@ -38,6 +39,18 @@ def test_faulty_transport_loss_is_seeded_and_near_its_rate():
     assert a == b and a != c
     assert abs(a.count(False) / len(a) - 0.3) < 0.05
     assert all(_pattern(1, 0.0))
+
+
+def test_faulty_transport_says_what_it_injected_when_closed(caplog):
+    bus = MemoryBus()
+    tx = FaultyTransport(bus.transport(), loss=0.5, seed=3, name="agent-7")
+    for i in range(40):
+        tx.put("k/a", str(i).encode())
+    with caplog.at_level("INFO", logger="rhodec_mav.runtime.transport"):
+        tx.close()
+    assert 0 < tx.dropped < 40 and tx.sent == 40
+    assert caplog.messages == [f"injected zenoh faults (agent-7): {tx.dropped} of 40 puts and "
+                               "query replies dropped, 0 puts delayed (loss 0.5, delay ≤ 0 s)"]
 
 
 def test_faulty_transport_delays_reorders_and_drops_pending_on_close():
@@ -110,10 +123,18 @@ def test_mission_completes_under_loss_and_delay(procs, tmp_path, loss):
     steps = 12
     _, summary, truth, rules = lossy_run(procs, tmp_path, loss, steps)
     assert rules["policy"] + rules["fallback"] == steps
-    if loss == 0.5:
-        # at this rate histories and policies are lost: the ground station marginalised, the
-        # agents fell back, or an agent continued a policy past a late update (each shows the
-        # loss really happened; with redundant puts and continuation the first two may not)
-        late = any("within" in ln and "continuing" in ln
-                   for f in sorted(tmp_path.glob("agent*.out")) for ln in lines(f))
-        assert summary["marginalised_periods"] or rules["fallback"] > 0 or late
+    # the loss really happened: every process's fault layer says what it dropped (which
+    # packets it hit depends on the traffic's timing; redundant puts and continuation may hide
+    # it from the mission's figures)
+    dropped = {f.name: _dropped(f) for f in sorted(tmp_path.glob("*.out"))}
+    dropped = {k: v for k, v in dropped.items() if v is not None}
+    assert {"gcs1.out", "agent1.out", "agent2.out"} <= set(dropped), dropped
+    assert sum(dropped.values()) > 0, dropped
+
+
+def _dropped(path) -> int | None:
+    """Puts and replies dropped by the zenoh fault layer, from its INFO line (None: no line)."""
+    for ln in lines(path):
+        if m := re.search(r"injected zenoh faults \([\w-]+\): (\d+) of (\d+)", ln):
+            return int(m.group(1))
+    return None

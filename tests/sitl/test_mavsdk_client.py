@@ -21,6 +21,7 @@ from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
 
 from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions  # noqa: E402
+from rhodec_mav.runtime.stall_clock import StallClock  # noqa: E402
 from sitl_mock.mission import SitlMission  # noqa: E402
 
 
@@ -44,14 +45,17 @@ def test_mavsdk_ground_station_telemetry_params_mission_photo():
             system = sdk.first_autopilot(10.0)
             assert system is not None and system.get_system_id() == 1
             tel = Telemetry(system)
-            t0 = time.monotonic()
-            while time.monotonic() - t0 < 2.0:
+            # the waits count this process's own running (the mock is in it; a stall of the
+            # host stops both, and MAVSDK's server then times the heartbeats out once)
+            clock = StallClock(name="the test", warn_after=float("inf")).start()
+            t0 = clock.now()
+            while clock.now() - t0 < 2.0:
                 p, a, b = tel.position(), tel.attitude_euler(), tel.battery()
                 if finite(p.latitude_deg, p.longitude_deg, p.relative_altitude_m, a.roll_deg,
                           a.pitch_deg, a.yaw_deg, b.voltage_v, b.remaining_percent):
                     break
                 time.sleep(0.02)
-            waited = time.monotonic() - t0
+            waited = clock.now() - t0
             print(f"MAVSDK: telemetry finite {waited:.2f} s after discovery: {p} {a} "
                   f"voltage {b.voltage_v:.2f} V, {b.remaining_percent:.0f} %")
             assert finite(p.latitude_deg, p.relative_altitude_m, a.roll_deg, a.yaw_deg,
@@ -79,12 +83,13 @@ def test_mavsdk_ground_station_telemetry_params_mission_photo():
             cam = Camera(system)
             captured = []
             cam.subscribe_capture_info(lambda info, _ud: captured.append(info))
-            end = time.monotonic() + 5
-            while not cam.camera_list().cameras and time.monotonic() < end:
+            end = clock.now() + 5
+            while not cam.camera_list().cameras and clock.now() < end:
                 time.sleep(0.05)
             cam.take_photo(100)
-            while not captured and time.monotonic() < end:
+            while not captured and clock.now() < end:
                 time.sleep(0.05)
+            clock.stop()
             assert captured and captured[0].is_success
             print(f"MAVSDK: take_photo → {captured[0].file_url}")
             assert m.vehicle(1).stats.messages.get("PARAM_REQUEST_LIST", 0) >= 1
