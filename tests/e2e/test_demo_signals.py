@@ -8,6 +8,7 @@ is "alive" while some non-zombie process in /proc carries the token."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -131,7 +132,10 @@ def test_a_child_that_fails_at_start_fails_the_demo_with_its_error(tmp_path):
         code = proc.wait(120)
         took = time.monotonic() - t0
         assert proc.stderr is not None
-        err = [ln for ln in proc.stderr.read().splitlines() if ln.strip()]
+        # the demo's stderr: its one error line, beside any log record a child's console
+        # relayed (a stall warning of the ground station on a loaded host, say)
+        err = [ln for ln in proc.stderr.read().splitlines()
+               if ln.strip() and not re.match(r"\d{4}-\d\d-\d\dT\S+Z [A-Z]+ \S+: ", ln)]
     finally:
         if proc.poll() is None:
             proc.kill()
