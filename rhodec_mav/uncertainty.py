@@ -89,7 +89,8 @@ def xlogx(x: np.ndarray) -> np.ndarray:
     (off by < 10⁻³⁰⁵ for a subnormal x). A negative x — rounding, −10⁻¹⁷ — gives
     x·ln(TINY) ≈ −708·x, not 0. NaN stays NaN."""
     x = np.asarray(x, dtype=float)
-    out = np.maximum(x, TINY)
+    out = np.empty_like(x)  # an array also for a 0-d x (np.maximum would return a scalar)
+    np.maximum(x, TINY, out=out)
     np.log(out, out=out)
     out *= x
     return out

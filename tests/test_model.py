@@ -79,6 +79,20 @@ def test_uncertainty_functions():
     assert np.allclose(per_row(b), [0.5, 0.0, 0.75])
 
 
+def test_xlogx_at_zero_subnormals_nan_and_zero_dimensional_input():
+    from rhodec_mav.uncertainty import xlogx
+
+    x = np.array([0.0, 1e-320, 1e-300, 0.25, 1.0, 3.0])
+    with np.errstate(divide="ignore"):
+        want = np.where(x > 0, x * np.log(np.where(x > 0, x, 1.0)), 0.0)
+    assert np.allclose(xlogx(x), want, rtol=1e-15, atol=1e-305) and xlogx(x)[0] == 0.0
+    assert np.isnan(xlogx(np.array([np.nan, 0.5]))[0])
+    for scalar in (0.5, np.float64(0.5), np.asarray(0.5)):  # a single belief's mass
+        got = xlogx(scalar)
+        assert got.shape == () and got == 0.5 * math.log(0.5)
+    assert shannon_entropy().mass_weighted(np.array([0.25, 0.25])) == pytest.approx(0.5)
+
+
 def test_rho_is_linear_minus_alpha_g():
     R = np.array([[1.0, 2.0, 3.0, 4.0], [-1.0, 0.0, 0.0, 0.0]])
     m = tiny(R=R, alpha=2.0)
