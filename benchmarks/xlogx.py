@@ -95,7 +95,7 @@ def solve_rows(rounds: int) -> list[list[str]]:
                     uncertainty.xlogx = NOW
                 values[name] = sol.value
         diff = abs(values["before"] - values["now"])
-        rows.append([what, f"{values['now']:.6f} (|Δ| {diff:.1e})", f"{best['before']:.3f} s",
+        rows.append([what, f"{values['now']:.6f} (Δ {diff:.1e})", f"{best['before']:.3f} s",
                      f"{best['now']:.3f} s", f"{best['before'] / best['now']:.2f}×"])
     return rows
 
