@@ -28,6 +28,15 @@ def problems_dir() -> Path:
     return PROBLEMS
 
 
+def own_clock():
+    """A started, silent :class:`~rhodec_mav.runtime.stall_clock.StallClock`: seconds of this
+    process's own running, a stall of the host not counted — for a test's own time windows
+    and its deadline checks (stop it, or let it end with its owner)."""
+    from rhodec_mav.runtime.stall_clock import StallClock
+
+    return StallClock(name="the test", warn_after=math.inf).start()
+
+
 def random_model(
     rng: np.random.Generator,
     n_agents: int = 2,

@@ -3,7 +3,8 @@
 
 Each target takes one fuzzed input and returns the name of the outcome (``"ok"`` or the clear
 error class it raised). Anything else — another exception, or a case that takes longer than
-:data:`CASE_SECONDS` — is a crash and raises :class:`FuzzFailure`. The strategies mutate valid
+:data:`CASE_SECONDS` of CPU time (a stall of the host does not count) — is a crash and raises
+:class:`FuzzFailure`. The strategies mutate valid
 inputs (a packet of every kind, the paper's mission file, the MADP example problems) as well as
 producing raw noise, so the fuzzer gets past the first syntax check.
 """
@@ -26,7 +27,9 @@ from rhodec_mav.runtime import messages as msg
 
 REPO = Path(__file__).resolve().parents[1]
 PROBLEMS = REPO.parent / "shared" / "problems"
-#: A single case that takes longer than this is a hang.
+#: A single case that takes longer than this, in CPU time of this process, is a hang (every
+#: target computes: a hang burns CPU, and the host's stalls and other processes' load do not
+#: count).
 CASE_SECONDS = 2.0
 
 
@@ -35,7 +38,7 @@ class FuzzFailure(AssertionError):
 
 
 def _timed(what: str, data: object, fn: Callable[[], str]) -> str:
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     try:
         out = fn()
     except FuzzFailure:
@@ -43,9 +46,10 @@ def _timed(what: str, data: object, fn: Callable[[], str]) -> str:
     except Exception as exc:  # noqa: BLE001 - this is what the fuzzer looks for
         raise FuzzFailure(f"{what} crashed with {type(exc).__name__}: {exc} on {data!r:.300}"
                           ) from exc
-    took = time.perf_counter() - t0
+    took = time.process_time() - t0
     if took > CASE_SECONDS:
-        raise FuzzFailure(f"{what} took {took:.2f} s (> {CASE_SECONDS} s) on {data!r:.300}")
+        raise FuzzFailure(f"{what} took {took:.2f} s of CPU (> {CASE_SECONDS} s) on "
+                          f"{data!r:.300}")
     return out
 
 

@@ -1,7 +1,5 @@
 """MAA* anytime answers: deadlines, the memory limit and the fallback policy."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -10,15 +8,17 @@ from rhodec_mav.domains.mav_tracking import mav_tracking_model
 from rhodec_mav.planners import BruteForce, MAAStar, solve
 from rhodec_mav.planners import maa_star as maa_module
 from rhodec_mav.policy import evaluate
-from tests.conftest import random_model
+from tests.conftest import own_clock, random_model
 
 
 def test_deadline_answers_in_time_with_valid_policy_and_bound():
     model = mav_tracking_model()
     solve(MAAStar(), model, 2)  # warm up imports
-    t = time.perf_counter()
+    clock = own_clock()  # a stall of the host is not the planner's time
+    t = clock.now()
     sol = solve(MAAStar("mpomdp"), model, 5, deadline=0.05)  # needs ~30 s to optimality
-    elapsed = time.perf_counter() - t
+    elapsed = clock.now() - t
+    clock.stop()
     assert elapsed < 0.05 + 1.0  # generous margin for a loaded CI machine; measured in benchmarks
     assert sol.stats["stopped"] == "deadline"
     assert evaluate(model, sol.policy) == pytest.approx(sol.value, abs=1e-9)
@@ -54,9 +54,12 @@ def test_anytime_bounds_bracket_the_optimum(deadline, heuristic):
 
 def test_deadline_fallback_on_a_long_horizon_is_not_overrun_by_its_evaluation():
     model = mav_tracking_model()
-    t = time.perf_counter()
+    clock = own_clock()  # a stall of the host is not the planner's time
+    t = clock.now()
     sol = solve(MAAStar(), model, 7, deadline=0.3)
-    assert time.perf_counter() - t < 0.3 + 3.0  # was ~12 s when the fallback was valued exactly
+    took = clock.now() - t
+    clock.stop()
+    assert took < 0.3 + 3.0  # was ~12 s when the fallback was valued exactly
     assert sol.stats["stopped"] == "deadline"
     assert sol.stats["fallback_value"].startswith("monte-carlo")
     assert sol.upper_bound >= sol.value and sol.policy.horizon == 7

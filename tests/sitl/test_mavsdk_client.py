@@ -21,8 +21,8 @@ from mavsdk.plugins.param import Param  # noqa: E402
 from mavsdk.plugins.telemetry import Telemetry  # noqa: E402
 
 from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions  # noqa: E402
-from rhodec_mav.runtime.stall_clock import StallClock  # noqa: E402
 from sitl_mock.mission import SitlMission  # noqa: E402
+from tests.conftest import own_clock  # noqa: E402
 
 
 def free_udp_port() -> int:
@@ -47,7 +47,7 @@ def test_mavsdk_ground_station_telemetry_params_mission_photo():
             tel = Telemetry(system)
             # the waits count this process's own running (the mock is in it; a stall of the
             # host stops both, and MAVSDK's server then times the heartbeats out once)
-            clock = StallClock(name="the test", warn_after=float("inf")).start()
+            clock = own_clock()
             t0 = clock.now()
             while clock.now() - t0 < 2.0:
                 p, a, b = tel.position(), tel.attitude_euler(), tel.battery()

@@ -16,11 +16,11 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions  # noqa: E402
-from rhodec_mav.runtime.stall_clock import StallClock  # noqa: E402
 from sitl_mock.mission import SitlMission  # noqa: E402
 from sitl_mock.mission_protocol import ftp_reply_payload  # noqa: E402
 from sitl_mock.params import float32  # noqa: E402
 from sitl_mock.telemetry import SENSORS, Streams  # noqa: E402
+from tests.conftest import own_clock  # noqa: E402
 
 M = mavutil.mavlink
 MODEL = mav_tracking_model(mav_positions=spread_positions(1))
@@ -62,7 +62,7 @@ def collect(c, seconds, types):
     """The messages of ``types`` heard in ``seconds`` of this process's own running: a stall
     of the host (which stops the in-process mock too) does not count (StallClock)."""
     out = {t: [] for t in types}
-    clock = StallClock(name="the test", warn_after=float("inf")).start()
+    clock = own_clock()
     try:
         end = clock.now() + seconds
         while clock.now() < end:
