@@ -4,9 +4,9 @@
 Each target takes one fuzzed input and returns the name of the outcome (``"ok"`` or the clear
 error class it raised). Anything else — another exception, or a case that takes longer than
 :data:`CASE_SECONDS` of CPU time (a stall of the host does not count) — is a crash and raises
-:class:`FuzzFailure`. The strategies mutate valid
-inputs (a packet of every kind, the paper's mission file, the MADP example problems) as well as
-producing raw noise, so the fuzzer gets past the first syntax check.
+:class:`FuzzFailure`. The strategies mutate valid inputs (a packet of every kind, the paper's
+mission file, the MADP example problems) as well as producing raw noise, so the fuzzer gets
+past the first syntax check.
 """
 
 from __future__ import annotations
