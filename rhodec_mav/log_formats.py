@@ -6,12 +6,19 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import time
 from typing import Any
 
 #: LogRecord attributes that are not structured fields.
 _STANDARD = frozenset(vars(logging.LogRecord("", 0, "", 0, "", None, None))) | {
     "message", "asctime", "taskName", "view"}
+
+
+#: The start of a line either formatter writes (text: ``TIME LEVEL``; json: ``{``), to tell a
+#: process's log records from other output on the same stream (``rhodec-gcs demo``).
+RECORD_LINE = re.compile(
+    r"^(\{|\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{3}Z (DEBUG|INFO|WARNING|ERROR|CRITICAL) )")
 
 
 def _iso(created: float) -> str:

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
-import re
 import signal
 import subprocess
 import sys
@@ -270,23 +269,20 @@ def _wait_for_gcs(procs: Processes, gcs: subprocess.Popen[Any], budget: float, w
             raise RunError(f"the mission did not finish within {budget:g} s")
 
 
-#: A log record on the ground station's console, text or JSON (rhodec_mav/logs.py).
-_LOG_RECORD = re.compile(
-    r"^(\{|\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d(\.\d+)?Z (DEBUG|INFO|WARNING|ERROR) )")
-
-
 def _relay(src: IO[str] | None, dst: IO[str], keep: deque[str] | None = None,
            records: IO[str] | None = None) -> None:
     """Copy the ground station's output (its stdout and stderr, one pipe) to ``dst``: the live
     view, without the summary block (the demo prints it itself); its log records go to
     ``records`` (default ``sys.stderr``), so ``dst`` carries the view alone. Every line is
     also kept in ``keep`` (the error line of a failed run)."""
+    from rhodec_mav.log_formats import RECORD_LINE
+
     if src is None:
         return
     for line in src:
         if keep is not None:
             keep.append(line)
-        if _LOG_RECORD.match(line):
+        if RECORD_LINE.match(line):
             out = records if records is not None else sys.stderr
             out.write(line)
             out.flush()

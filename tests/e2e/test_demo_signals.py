@@ -8,7 +8,6 @@ is "alive" while some non-zombie process in /proc carries the token."""
 from __future__ import annotations
 
 import os
-import re
 import signal
 import subprocess
 import sys
@@ -20,6 +19,7 @@ from pathlib import Path
 
 import pytest
 
+from rhodec_mav.log_formats import RECORD_LINE
 from tests.conftest import REPO
 
 MISSION = REPO / "missions" / "two_mav_tracking.toml"
@@ -135,7 +135,7 @@ def test_a_child_that_fails_at_start_fails_the_demo_with_its_error(tmp_path):
         # the demo's stderr: its one error line, beside any log record a child's console
         # relayed (a stall warning of the ground station on a loaded host, say)
         err = [ln for ln in proc.stderr.read().splitlines()
-               if ln.strip() and not re.match(r"\d{4}-\d\d-\d\dT\S+Z [A-Z]+ \S+: ", ln)]
+               if ln.strip() and not RECORD_LINE.match(ln)]
     finally:
         if proc.poll() is None:
             proc.kill()

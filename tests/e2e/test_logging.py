@@ -124,3 +124,9 @@ def test_the_demo_relays_the_view_to_stdout_and_the_ground_stations_records_to_s
     assert out.getvalue() == lines[0] + lines[1]
     assert err.getvalue() == lines[2] + lines[3]
     assert list(keep) == lines
+    # what the relay tells apart is what both formatters write
+    from rhodec_mav.log_formats import RECORD_LINE, JsonFormatter, TextFormatter
+
+    rec = logging.LogRecord("rhodec_mav.x", logging.WARNING, "", 0, "stalled", None, None)
+    assert all(RECORD_LINE.match(f.format(rec)) for f in (TextFormatter(), JsonFormatter()))
+    assert not RECORD_LINE.match(lines[0]) and not RECORD_LINE.match(lines[1])
