@@ -114,7 +114,9 @@ def test_a_stall_of_the_station_is_not_an_agents_silence():
         peer.put(s.keys.status(2), status(s, 2, 0, seq=1))
         gs.poll()
         assert gs.next_step == 1
-        wait_until(lambda: gs.deadline_clock.stalls >= 1, 5.0, "the stall seen")
+        # the watchdog's tick after the hold: an earlier small stall of a loaded host does not
+        # end this wait before it (that race failed a CI run: count 1, longest 0.215 s)
+        wait_until(lambda: gs.deadline_clock.seen()["longest_s"] >= 2.0, 5.0, "the stall seen")
         said = msg.decode(gs._answer_status("", b""), s.limits, "gcs_status").stalls
         assert said is not None and said["count"] >= 1 and 2.0 <= said["longest_s"]
         assert said["skipped_s"] >= 2.0  # the 2.5 s stall less the 0.2 s limit, at least
