@@ -96,6 +96,8 @@ def test_count_stops_at_the_memory_cap(monkeypatch: pytest.MonkeyPatch) -> None:
     from rhodec_mav.planners import belief_count
 
     m = benchmark_model("GridSmall")
-    assert count_backups(m, m.b0, 6, 1 << 18) == 69_261  # distinct beliefs, counted
+    # distinct beliefs, counted: equal beliefs share a key rounded at 2^-44, so the last
+    # digits follow the machine's float rounding (69 261 on one CPU, 69 266 on another)
+    assert 69_000 < count_backups(m, m.b0, 6, 1 << 18) < 69_500
     monkeypatch.setattr(belief_count, "COUNT_MAX_FLOATS", 16 * 100)  # 100 beliefs
     assert count_backups(m, m.b0, 6, 1 << 18) == (1 << 18) + 1
