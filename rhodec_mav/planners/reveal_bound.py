@@ -52,7 +52,8 @@ with Î the smallest of three upper bounds on the information I(X; Z) of the obs
 For other g (concave) and objectives the announcement at t = h is kept (term 1 without the
 class part; 0 for objectives without a terminal term). No joint observation of the whole team
 is ever formed: the cost is A·C·G·(C'·Σ_i |Z_i| + S) per stage plus A·C·G·|Z_G|·|supp P| for
-the group terms (:func:`reveal_seconds`: 8 MAVs on 8 locations, G = 33: ≈ 12 s).
+the group terms — computed only for the (belief, action) pairs where they can change the
+max (:func:`last_stage_best`; 8 MAVs on 8 locations, G = 65: 6 721 of 133 120 pairs, 4.4 s).
 """
 
 from __future__ import annotations
@@ -142,7 +143,8 @@ def class_information_floor(
     factors : the observation factors O_i[a, s', z_i]
     D : D[a, m, c, c'] = Σ_i KL(O_i[a, s_{c,m}] ‖ O_i[a, s_{c',m}]) in nats
     group_observations : the group size limit of :func:`group_information` (default
-        ``GROUP_MAX_OBSERVATIONS``)
+        ``GROUP_MAX_OBSERVATIONS``; 0: no group term, the pairwise-KL and per-agent bounds
+        alone)
     check : called between pieces of work (raises to stop: the deadline), or None
     """
     base = model.uncertainty.entropy_base or math.e
@@ -166,9 +168,9 @@ def class_information_floor(
             per_agent.append(hz - np.matmul(p, hzc[:, :, None])[..., 0])
         agent_info = np.sum(per_agent, axis=0)
         info = np.minimum(kl_info, agent_info)
-        group = group_information(p, [F[:, pairs[:, m], :] for F in factors],
-                                  np.stack(per_agent, axis=-1), group_observations,
-                                  digits=GROUP_ROUND_DIGITS, check=check)
+        group = None if group_observations == 0 or len(factors) < 2 else group_information(
+            p, [F[:, pairs[:, m], :] for F in factors], np.stack(per_agent, axis=-1),
+            group_observations, digits=GROUP_ROUND_DIGITS, check=check)
         if group is not None:
             info = np.minimum(info, group)
         out += w * np.maximum(H - info, 0.0)
@@ -183,7 +185,7 @@ def state_information_floor(
     announcement: max(0, H(P) − min(Î_KL, Σ_i I_P(S'; Z_i), I_group)), the module
     docstring's information bounds applied to the states themselves (``DS[a, s, s']`` the
     per-state Σ_i KL in nats; I_group of :func:`group_information` with
-    ``group_observations``; ``check`` as there)."""
+    ``group_observations``, none with 0; ``check`` as there)."""
     base = model.uncertainty.entropy_base or math.e
     with np.errstate(invalid="ignore", divide="ignore"):
         H = -(np.where(P > 0, P * np.log(P), 0.0)).sum(-1)
@@ -306,12 +308,13 @@ def group_information(
 
 def pair_divergences(factors: list[np.ndarray], pairs: np.ndarray) -> np.ndarray:
     """D[a, m, c, c'] = Σ_i KL(O_i[a, s_{c,m}, ·] ‖ O_i[a, s_{c',m}, ·]) (nats, +inf where the
-    second has a zero the first has not)."""
+    second has a zero the first has not) for ``pairs[c, m]`` (M members per class: 2 for
+    the pairs, 1 for the states themselves)."""
     A = factors[0].shape[0]
-    C = len(pairs)
-    D = np.zeros((A, 2, C, C))
+    C, M = pairs.shape
+    D = np.zeros((A, M, C, C))
     for F in factors:
-        for m in (0, 1):
+        for m in range(M):
             Fm = F[:, pairs[:, m], :]  # [A, C, Z]
             p, q = Fm[:, :, None, :], Fm[:, None, :, :]
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -320,10 +323,88 @@ def pair_divergences(factors: list[np.ndarray], pairs: np.ndarray) -> np.ndarray
     return D
 
 
+def last_stage_best(
+    model: RhoDecPOMDP, q: np.ndarray, gamma: float, announced: np.ndarray, P: np.ndarray,
+    pairs: np.ndarray, factors: list[np.ndarray], D: np.ndarray, DS: np.ndarray,
+    group_observations: int | None, class_group_observations: int | None,
+    check: Callable[[], None] | None = None, refine_until: float | None = None,
+) -> np.ndarray:
+    """V[n] = max_a [q[n, a] + γ·min(announced[n, a] − α·F_C[a, n], −α·F_S[a, n])], the
+    last stage of :func:`class_reveal_bound` (module docstring: F_C the class floor of
+    announcing c_h too, F_S the state floor of no announcement), with the floors' group terms
+    computed only where they can change the max.
+
+    Without the group terms the floors are smaller (Î larger), so those values U[n, a] are
+    upper bounds of the ones with them. Lazily, per row: the group terms of the row's best
+    U are computed and replace it, until the best U of every row is one with its group
+    terms; every other U of the row is then ≤ it, and so is that pair's value with the group
+    terms. The max is that of computing every pair (at 8 MAVs on 8 locations ≈ 3 % of the
+    pairs are computed). Every U stays an upper bound of its pair's value, so the refinement
+    is anytime: past ``refine_until`` it stops and the max of U is returned, admissible and
+    only looser.
+
+    Parameters
+    ----------
+    q : stage rewards r(β_n, a) [N, A]
+    gamma : the discount γ
+    announced : Σ_{c'} m_{c'} interp(W_1[a, c'], ·), the announced continuation [N, A]
+    P : predictions P[a, n, s'] [A, N, S']
+    pairs, factors, D, DS : as in :func:`class_reveal_bound` (``D[a, m, c, c']``,
+        ``DS[a, s, s']``)
+    group_observations, class_group_observations : the group limits of the two floors
+    check : called between pieces of work (raises to stop: the deadline), or None
+    refine_until : a ``time.perf_counter()`` instant past which no more group terms are
+        computed (None: all that can change the max)
+    """
+    alpha = model.alpha
+
+    def refine_check() -> None:
+        if check is not None:
+            check()
+        if refine_until is not None and time.perf_counter() > refine_until:
+            raise _RefinementStopped
+
+    def values(a: int, rows: np.ndarray | slice, group: int | None,
+               cgroup: int | None) -> np.ndarray:
+        sl = slice(None) if a < 0 else slice(a, a + 1)
+        Pa, fa = P[sl, rows], [F[sl] for F in factors]
+        piece = check if a < 0 else refine_check
+        fc = class_information_floor(model, Pa, pairs, fa, D[sl], cgroup, piece).T
+        fs = state_information_floor(model, Pa, fa, DS[sl], group, piece).T
+        cols = slice(None) if a < 0 else slice(a, a + 1)
+        return q[rows, cols] + gamma * np.minimum(announced[rows, cols] - alpha * fc,
+                                                  -alpha * fs)
+
+    U = values(-1, slice(None), 0, 0)  # [N, A], no group terms
+    N, A = U.shape
+    final = np.zeros(U.shape, dtype=bool)  # U[n, a] has its group terms
+    every = np.arange(N)
+    try:
+        for _ in range(A):  # a row's best becomes final at most A times
+            best = U.argmax(axis=1)
+            todo = ~final[every, best]
+            if not todo.any():
+                break
+            for a in np.unique(best[todo]):
+                refine_check()
+                rows = np.flatnonzero(todo & (best == a))
+                U[rows, a] = np.minimum(U[rows, a], values(
+                    int(a), rows, group_observations, class_group_observations)[:, 0])
+                final[rows, a] = True
+    except _RefinementStopped:
+        pass  # the pairs not refined keep their larger values without group terms
+    return U.max(axis=1)
+
+
+class _RefinementStopped(Exception):
+    """The last stage's refinement reached ``refine_until`` (:func:`last_stage_best`)."""
+
+
 def class_reveal_bound(
     model: RhoDecPOMDP, b0: np.ndarray, horizon: int, pairs: np.ndarray | None = None,
     grid_points: int = REVEAL_GRID_POINTS, stop_at: float | None = None,
     group_observations: int | None = None, class_group_observations: int | None = None,
+    refine_until: float | None = None,
 ) -> float | None:
     """The admissible bound of the module docstring at ``b0`` for ``horizon`` steps; None
     where it does not apply (odd |S| without ``pairs``, or A·C·G·C > ``REVEAL_MAX_ENTRIES``).
@@ -341,6 +422,9 @@ def class_reveal_bound(
         no-announcement term
     class_group_observations : the same for the class term (default: ``group_observations``;
         its priors P(C | M = m) are few where T keeps the member, so it can be larger)
+    refine_until : where the last stage's group terms stop (:func:`last_stage_best`; the
+        bound stays admissible, only looser); default: with a ``stop_at``,
+        ``REVEAL_TIME_SAFETY`` times the predicted seconds of the other stages before it
     """
     if class_group_observations is None:
         class_group_observations = group_observations
@@ -358,6 +442,9 @@ def class_reveal_bound(
         if stop_at is not None and time.perf_counter() > stop_at:
             raise DeadlineReached
 
+    if refine_until is None and stop_at is not None:
+        refine_until = stop_at - REVEAL_TIME_SAFETY * stage_seconds(model, horizon - 1, G)
+
     sp = model.T_sparse
     T = sp.dense() if sp is not None else np.asarray(model.T)  # [A, S, S']
     factors = list(model.O_factors) if model.factored else [np.asarray(model.O)]
@@ -369,8 +456,7 @@ def class_reveal_bound(
     entropy = terminal and model.uncertainty.entropy_base is not None
     D = pair_divergences(factors, pairs) if entropy else None
     # the per-state pairwise divergences: D_S[a, s, s'] (one "pair" holding every state)
-    DS = (pair_divergences(factors, np.arange(S)[:, None].repeat(2, 1))[:, 0]
-          if entropy else None)
+    DS = pair_divergences(factors, np.arange(S)[:, None])[:, 0] if entropy else None
     grid = chebyshev_grid(G)
     # the grid beliefs β(c, π_j): [C·G, S]
     B = np.zeros((C, G, S))
@@ -396,12 +482,10 @@ def class_reveal_bound(
                 Wt[:, :, c][:, None, :], (A, post.shape[1], G)), post[:, :, c:c + 1])[..., 0]
         fut = (mass * vals).sum(axis=-1).T  # [N, A]
         if k == 1 and entropy:
-            assert D is not None
-            fut = fut - alpha * class_information_floor(model, P, pairs, factors, D,
-                                                        class_group_observations, check).T
-            # or no announcement at all: the per-state floors of E_z H(S' | z), the smaller wins
-            direct = state_information_floor(model, P, factors, DS, group_observations, check)
-            fut = np.minimum(fut, -alpha * direct.T)
+            assert D is not None and DS is not None
+            return last_stage_best(model, q, gamma, fut, P, pairs, factors, D, DS,
+                                   group_observations, class_group_observations, check,
+                                   refine_until)
         return (q + gamma * fut).max(axis=1)
 
     V = -model.belief_cost(B, normalised=True).reshape(C, G) if terminal else np.zeros((C, G))
@@ -410,53 +494,70 @@ def class_reveal_bound(
     return float(backup(np.asarray(b0, dtype=float)[None], V, horizon)[0])
 
 
-#: Predicted seconds per unit h·A·C·G·S·(Σ_i |Z_i| + S) of :func:`class_reveal_bound`
-#: (measured without the group terms: 8 MAVs on 8 locations, h3, G = 65: 6.3 s ≈ 1.1e-8).
-REVEAL_SECONDS_PER_UNIT = 1e-8
-#: Predicted seconds per unit A·C·G·|Z_G|·S/2 of the group terms (8 MAVs on 8 locations,
-#: G = 17 and 33, |Z_G| = 4096: 7.2 s and 13.9 s in all, at load average 2 ≈ 5e-9).
-GROUP_SECONDS_PER_UNIT = 5e-9
-#: Predicted seconds per joint action of the group terms at least (their Python work per
-#: group of agents: 8 MAVs on 4 locations, G = 9, |Z_G| = 512 took 0.7–1.2 s where the units
-#: above predict 0.2 s; 6 on 4: 0.17 s for 0.05 s; 1.2–1.5 ms per joint action in excess at
-#: L = 8, up to 3.9 ms at L = 4).
-GROUP_SECONDS_PER_ACTION = 1.8e-3
-#: Under a deadline a level is tried only if this many times its predicted seconds are left
-#: (the prediction was 2.2× low at 8 MAVs on 8 locations, G = 9, on a loaded machine).
+#: Predicted seconds per unit A·C·G·S·(Σ_i |Z_i| + S) of one stage of
+#: :func:`class_reveal_bound` without the group terms (measured 3–7e-9 at 4–8 MAVs on 4 and
+#: 8 locations, h3, G = 3–65: 8 MAVs on 8 locations, G = 65, 2.0 s).
+REVEAL_SECONDS_PER_UNIT = 6e-9
+#: Predicted seconds of the bound's fixed work (its set-up, the pairwise divergences).
+REVEAL_SECONDS_FIXED = 0.01
+#: Predicted seconds per refinement piece of the last stage (:func:`last_stage_best`: one
+#: joint action's rows with their group terms), plus per joint observation of its two
+#: groups (measured 2.2–2.8 ms at |Z_G| = 512, 2.9–4 ms at 4096, 5.8–8.4 ms at 4096/32768).
+GROUP_SECONDS_PER_CALL = 2.5e-3
+GROUP_SECONDS_PER_OBSERVATION = 1.2e-7
+#: Under a deadline a level is tried only if this many times its predicted seconds without
+#: the refinement are left, plus the refinement's (which stops itself in time: it is
+#: anytime).
 REVEAL_TIME_SAFETY = 3.0
 #: Most predicted seconds of the bound when there is no deadline.
 REVEAL_NO_DEADLINE_SECONDS = 60.0
 #: (grid points G, group observations of the no-announcement term, of the class term) tried,
-#: finest first: the first predicted to end before the deadline is used. (17, 2^9, 2^9): at
-#: 8 MAVs on 8 locations −0.5126 predicted 2.1 s, between (9, 2^12) −0.5373 (4.4 s) and
-#: (9, 2^9) −0.4708 (1.2 s), so that a 10 s deadline gets it; (3, 2^9, 2^9): at 8 MAVs,
-#: L8, paper −4.3283 (closed form −4.0) in 0.07 s, predicted 0.24 s: within a 1 s deadline.
+#: finest first: the first predicted to end before the deadline is used. At 8 MAVs on 8
+#: locations, final, h3 (``benchmarks/bound8.py``): −0.6122, −0.6071, −0.5754, −0.5373,
+#: −0.5126, −0.4708, −0.3567 (closed form −0.2476) in 4.4 s … 0.30 s.
 REVEAL_LEVELS = ((65, 1 << 12, 1 << 15), (33, 1 << 12, 1 << 15), (17, 1 << 12, 1 << 12),
                  (9, 1 << 12, 1 << 12), (17, 1 << 9, 1 << 9), (9, 1 << 9, 1 << 9),
                  (3, 1 << 9, 1 << 9))
+
+
+def stage_seconds(model: RhoDecPOMDP, stages: int, grid_points: int) -> float:
+    """Predicted seconds of ``stages`` backups of :func:`class_reveal_bound` without the last
+    stage's group terms (``REVEAL_SECONDS_PER_UNIT`` per A·C·G·S·(Σ_i |Z_i| + S))."""
+    S, A = model.n_states, model.n_joint_actions
+    units = A * (S // 2) * grid_points * S * (sum(model.n_observations) + S)
+    return max(0, stages) * units * REVEAL_SECONDS_PER_UNIT
+
+
+def reveal_costs(
+    model: RhoDecPOMDP, horizon: int, grid_points: int, group_observations: int | None = None,
+    class_group_observations: int | None = None,
+) -> tuple[float, float]:
+    """Predicted seconds of :func:`class_reveal_bound`: (its stages without the group terms
+    and its fixed work, the last stage's refinement with them). The refinement's pieces
+    (:func:`last_stage_best`) are predicted as min(2A, A + N, 2N + 40), N = C·G grid
+    beliefs (measured 13–400, at most 1.7·A), at ``GROUP_SECONDS_PER_CALL`` plus
+    ``GROUP_SECONDS_PER_OBSERVATION`` per joint observation of the two groups each; 0
+    without a terminal entropy term."""
+    limit = GROUP_MAX_OBSERVATIONS if group_observations is None else group_observations
+    climit = limit if class_group_observations is None else class_group_observations
+    stages = stage_seconds(model, horizon, grid_points) + REVEAL_SECONDS_FIXED
+    if not (model.alpha and model.objective.terminal and model.uncertainty.entropy_base):
+        return stages, 0.0  # no last-stage entropy floors
+    joint = math.prod(model.n_observations)
+    N, A = (model.n_states // 2) * grid_points, model.n_joint_actions
+    pieces = min(2 * A, A + N, 2 * N + 40)
+    per_piece = GROUP_SECONDS_PER_CALL + GROUP_SECONDS_PER_OBSERVATION * (
+        min(limit, joint) + min(climit, joint))
+    return stages, pieces * per_piece
 
 
 def reveal_seconds(
     model: RhoDecPOMDP, horizon: int, grid_points: int, group_observations: int | None = None,
     class_group_observations: int | None = None,
 ) -> float:
-    """Predicted seconds of :func:`class_reveal_bound`: the stages' splits and floors
-    (``REVEAL_SECONDS_PER_UNIT``) plus the last stage's group terms, A·C·G·|Z_G|·S/2 and
-    A·S·|Z_G'|·S/2 for the class term's few priors (``GROUP_SECONDS_PER_UNIT``; only with a
-    terminal entropy term), and at least ``GROUP_SECONDS_PER_ACTION`` per joint action for
-    those."""
-    S, A = model.n_states, model.n_joint_actions
-    units = horizon * A * (S // 2) * grid_points * S * (sum(model.n_observations) + S)
-    limit = GROUP_MAX_OBSERVATIONS if group_observations is None else group_observations
-    group = min(limit, math.prod(model.n_observations))
-    # the last stage's group terms: every grid belief's prediction, |Z_G| masses per state
-    group_units = A * (S // 2) * grid_points * group * (S // 2)
-    climit = limit if class_group_observations is None else class_group_observations
-    group_units += A * S * min(climit, math.prod(model.n_observations)) * (S // 2)
-    if not (model.alpha and model.objective.terminal and model.uncertainty.entropy_base):
-        return units * REVEAL_SECONDS_PER_UNIT  # no last-stage entropy floors
-    return units * REVEAL_SECONDS_PER_UNIT + max(group_units * GROUP_SECONDS_PER_UNIT,
-                                                 A * GROUP_SECONDS_PER_ACTION)
+    """Predicted seconds of :func:`class_reveal_bound` in all (:func:`reveal_costs`)."""
+    return sum(reveal_costs(model, horizon, grid_points, group_observations,
+                            class_group_observations))
 
 
 #: A level of ``REVEAL_LEVELS``: (grid points G, group observations of the no-announcement
@@ -469,9 +570,9 @@ def reveal_level_within(
     levels: Sequence[Level] | None = None,
 ) -> int:
     """The index in ``levels`` (default ``REVEAL_LEVELS``, finest first) of the first level
-    whose predicted seconds (:func:`reveal_seconds`) times ``REVEAL_TIME_SAFETY`` are at most
-    ``seconds`` (None: predicted within ``REVEAL_NO_DEADLINE_SECONDS``); ``len(levels)``
-    when none is.
+    whose predicted seconds (:func:`reveal_costs`: its stages times ``REVEAL_TIME_SAFETY``,
+    plus the anytime refinement) are at most ``seconds`` (None: predicted within
+    ``REVEAL_NO_DEADLINE_SECONDS`` in all); ``len(levels)`` when none is.
 
     Parameters
     ----------
@@ -483,9 +584,9 @@ def reveal_level_within(
     """
     levels = REVEAL_LEVELS if levels is None else levels
     for k, (G, group, cgroup) in enumerate(levels):
-        need = reveal_seconds(model, horizon, G, group, cgroup)
-        if (need <= REVEAL_NO_DEADLINE_SECONDS if seconds is None
-                else REVEAL_TIME_SAFETY * need <= seconds):
+        stages, refine = reveal_costs(model, horizon, G, group, cgroup)
+        if (stages + refine <= REVEAL_NO_DEADLINE_SECONDS if seconds is None
+                else REVEAL_TIME_SAFETY * stages + refine <= seconds):
             return k
     return len(levels)
 
@@ -495,10 +596,10 @@ def reveal_bound_in_time(
     levels: Sequence[Level] | None = None,
 ) -> tuple[float, int] | None:
     """:func:`class_reveal_bound` at the finest level of ``levels`` (default
-    ``REVEAL_LEVELS``) predicted to end before ``stop_at`` with ``REVEAL_TIME_SAFETY`` times
-    its predicted seconds to spare (:func:`reveal_level_within`; without a deadline: within
-    ``REVEAL_NO_DEADLINE_SECONDS``), and its grid size; None where it does not apply, no
-    level is predicted to fit, or the clock cut it.
+    ``REVEAL_LEVELS``) predicted to end before ``stop_at`` (:func:`reveal_level_within`;
+    without a deadline: within ``REVEAL_NO_DEADLINE_SECONDS``), and its grid size; None
+    where it does not apply, no level is predicted to fit, or the clock cut its stages (a
+    cut refinement only loosens it).
 
     Parameters
     ----------

@@ -146,9 +146,10 @@ def test_auto_runs_it_where_no_best_response_fits(monkeypatch):
     assert sol.value == pytest.approx(evaluate(m, sol.policy), abs=1e-9)
 
 
-def _fake_reveal_seconds(seconds: dict[int, float]):
-    """A prediction of the class-reveal bound's seconds by grid size (machine-independent)."""
-    return lambda model, horizon, G, *_: seconds[G]  # noqa: ARG005
+def _fake_reveal_costs(seconds: dict[int, float]):
+    """A prediction of the class-reveal bound's seconds by grid size (machine-independent):
+    all in its stages, none in the refinement."""
+    return lambda model, horizon, G, *_: (seconds[G], 0.0)  # noqa: ARG005
 
 
 def test_the_first_bound_takes_its_share_and_the_end_only_finer_levels(monkeypatch):
@@ -164,7 +165,7 @@ def test_the_first_bound_takes_its_share_and_the_end_only_finer_levels(monkeypat
     m = mav_tracking_model(mav_positions=spread_positions(4, 4), objective="final")
     h, d = 2, 1.0
     # 3× predicted: G = 65: 0.9 d, 33: 0.6 d, 17: 0.3 d, 9: 0.15 d, 3: 0.12 d
-    monkeypatch.setattr(rb, "reveal_seconds", _fake_reveal_seconds(
+    monkeypatch.setattr(rb, "reveal_costs", _fake_reveal_costs(
         {65: 0.3 * d, 33: 0.2 * d, 17: 0.1 * d, 9: 0.05 * d, 3: 0.04 * d}))
     calls: list[tuple[float, tuple]] = []
     real = pg_module.deadline_bound
@@ -202,7 +203,7 @@ def test_the_reveal_bound_first_stays_above_the_optimum(monkeypatch, seed):
     m = random_factored(rng, n_agents=2, n_states=4, n_obs=(2, 3), alpha=1.0 + seed % 2,
                         objective=objective)
     monkeypatch.setattr(bounds, "count_backups", lambda *_a, **_k: 1 << 62)
-    monkeypatch.setattr(rb, "reveal_seconds", _fake_reveal_seconds(
+    monkeypatch.setattr(rb, "reveal_costs", _fake_reveal_costs(
         {65: 1e-3, 33: 1e-3, 17: 1e-3, 9: 1e-3, 3: 1e-3}))
     opt = solve(BruteForce(), m, 2).value
     sol = PolicyGraphSearch(search_episodes=200, select_episodes=200).solve(

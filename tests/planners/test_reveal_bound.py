@@ -16,6 +16,7 @@ from rhodec_mav.planners.reveal_bound import (
     class_information_floor,
     class_reveal_bound,
     default_pairs,
+    last_stage_best,
     pair_divergences,
     reveal_bound_in_time,
     state_information_floor,
@@ -68,7 +69,7 @@ def test_information_floors_are_below_the_exact_expected_entropy() -> None:
     eta = J.sum(2)
     post = J / eta[:, :, None]
     exact = (eta * m.uncertainty(np.moveaxis(post, 2, -1))).sum(-1)
-    DS = pair_divergences(fac, np.arange(6)[:, None].repeat(2, 1))[:, 0]
+    DS = pair_divergences(fac, np.arange(6)[:, None])[:, 0]
     assert np.all(state_information_floor(m, P, fac, DS) <= exact + 1e-12)
     exact_c = 0.0
     for k in (0, 1):
@@ -105,6 +106,74 @@ def test_reveal_bound_on_the_mav_domain() -> None:
     got = reveal_bound_in_time(m4, m4.b0, 3)
     assert got is not None and certified_bound(m4, 3, m4.b0)[0] <= got[0] + 1e-12
     assert reveal_bound_in_time(m4, m4.b0, 3, stop_at=0.0) is None
+
+
+def _every_pair(m, q, announced, P, pairs, fac, D, DS, group) -> np.ndarray:
+    """The last stage's max over actions with every pair's group terms computed."""
+    fc = class_information_floor(m, P, pairs, fac, D, group).T
+    fs = state_information_floor(m, P, fac, DS, group).T
+    return (q + m.discount * np.minimum(announced - m.alpha * fc, -m.alpha * fs)).max(1)
+
+
+@pytest.mark.parametrize("case", ["random", "mav"])
+def test_the_last_stage_computes_group_terms_only_where_they_can_win(case, monkeypatch) -> None:
+    """last_stage_best equals the max over every (belief, action) pair computed with its
+    group terms, on a random 3-agent factored model (27 joint actions) and on 6 MAVs on 4
+    locations (64), while computing the group terms of fewer pairs than there are."""
+    import rhodec_mav.planners.reveal_bound as rb
+
+    rng = np.random.default_rng(5)
+    if case == "random":
+        m = random_factored(rng, n_agents=3, n_states=6, n_actions=3, n_obs=(3, 2, 3),
+                            objective="final", alpha=1.5)
+        group = 12
+    else:
+        from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions
+
+        m = mav_tracking_model(mav_positions=spread_positions(6, 4), objective="final")
+        group = 512
+    fac, pairs = list(m.O_factors), default_pairs(m)
+    B = rng.dirichlet(np.full(m.n_states, 0.3), size=40)  # [N, S]
+    P = np.einsum("ns,ast->ant", B, np.asarray(m.T))  # [A, N, S']
+    q = np.array(m.stage_reward(B, belief_term=False, normalised=True))  # [N, A]
+    announced = -rng.random(q.shape) * 2.0
+    D = pair_divergences(fac, pairs)
+    DS = pair_divergences(fac, np.arange(m.n_states)[:, None])[:, 0]
+    full = _every_pair(m, q, announced, P, pairs, fac, D, DS, group)
+    cheap = _every_pair(m, q, announced, P, pairs, fac, D, DS, 0)
+    assert np.all(full <= cheap + 1e-12) and np.any(full < cheap - 1e-6)  # groups matter
+    computed = []
+    original = rb.class_information_floor
+
+    def counting(model, Pa, *args, **kwargs):
+        if args[3] != 0:  # a call with group terms: its pairs
+            computed.append(Pa.shape[0] * Pa.shape[1])
+        return original(model, Pa, *args, **kwargs)
+
+    monkeypatch.setattr(rb, "class_information_floor", counting)
+    got = last_stage_best(m, q, m.discount, announced, P, pairs, fac, D, DS, group, group)
+    assert got == pytest.approx(full, abs=1e-9)
+    assert 0 < sum(computed) < q.size
+    # anytime: a refinement stopped at once keeps the values without group terms
+    computed.clear()
+    early = last_stage_best(m, q, m.discount, announced, P, pairs, fac, D, DS, group, group,
+                            refine_until=0.0)
+    assert computed == [] and np.array_equal(early, cheap)
+
+
+def test_a_stopped_refinement_gives_a_looser_admissible_bound() -> None:
+    """class_reveal_bound with its last stage's refinement stopped at once equals the bound
+    without group terms: above the full one, which is above the exact MPOMDP value (4 MAVs on
+    4 locations, final, h2: its 4^4 joint observations fit one group)."""
+    from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions
+
+    m = mav_tracking_model(mav_positions=spread_positions(4, 4), objective="final")
+    full = class_reveal_bound(m, m.b0, 2, grid_points=9)
+    stopped = class_reveal_bound(m, m.b0, 2, grid_points=9, refine_until=0.0)
+    plain = class_reveal_bound(m, m.b0, 2, grid_points=9, group_observations=0,
+                               class_group_observations=0)
+    assert full is not None and stopped is not None
+    assert stopped == plain and _mpomdp(m, 2) <= full + 1e-9 < stopped - 1e-6
 
 
 def test_chebyshev_grids_are_nested() -> None:
