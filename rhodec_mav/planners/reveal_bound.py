@@ -551,15 +551,6 @@ def reveal_costs(
     return stages, pieces * per_piece
 
 
-def reveal_seconds(
-    model: RhoDecPOMDP, horizon: int, grid_points: int, group_observations: int | None = None,
-    class_group_observations: int | None = None,
-) -> float:
-    """Predicted seconds of :func:`class_reveal_bound` in all (:func:`reveal_costs`)."""
-    return sum(reveal_costs(model, horizon, grid_points, group_observations,
-                            class_group_observations))
-
-
 #: A level of ``REVEAL_LEVELS``: (grid points G, group observations of the no-announcement
 #: term, of the class term).
 Level = tuple[int, int, int]
