@@ -169,8 +169,8 @@ def certified_bound(
     backups before) at its leaves, D and K the largest that fit ``max_floats``. The cheapest
     of these (one exact backup at b0, MDP values at its leaves) is always computed first, then
     the mutual-information closed form; where the MPOMDP bound does not fit, the class-reveal
-    bound (:func:`~rhodec_mav.planners.reveal_bound.reveal_bound_in_time`, when three times
-    its predicted time ends before ``stop_at``) before the tree bound; the smallest bound
+    bound (:func:`~rhodec_mav.planners.reveal_bound.reveal_bound_in_time`, at the finest
+    level predicted to end before ``stop_at``) before the tree bound; the smallest bound
     that finished is returned.
 
     Parameters

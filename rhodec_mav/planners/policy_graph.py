@@ -51,11 +51,12 @@ difference to the best start on those episodes. The upper bound is JESP's
 :func:`~rhodec_mav.planners.jesp.certified_bound` (admissible), so every answer has a
 certified gap. Under a deadline the first bound (:func:`deadline_bound`) runs before the
 search and may take ``bound_share`` of the deadline: the closed forms and, where the MPOMDP
-bound does not fit, the class-reveal bound at the finest level whose ``REVEAL_TIME_SAFETY``
-times predicted seconds fit in that share (the search has whatever time it leaves; with
-that margin it is expected to take a third of the share or less); after the search, with at
-least ``BOUND_MORE_SECONDS`` left, a bigger one, trying only the finer reveal levels. The
-policy is a plain :class:`~rhodec_mav.policy.JointPolicy` (the graphs unrolled into trees).
+bound does not fit, the class-reveal bound at the finest level predicted to fit in that
+share (``reveal_bound.reveal_level_within``: ``REVEAL_TIME_SAFETY`` times its stages plus
+its anytime last-stage refinement; the search has whatever time it leaves); after the
+search, with at least ``BOUND_MORE_SECONDS`` left, a bigger one, trying only the finer
+reveal levels. The policy is a plain :class:`~rhodec_mav.policy.JointPolicy` (the graphs
+unrolled into trees).
 """
 
 from __future__ import annotations
@@ -87,8 +88,8 @@ SEARCH_EPISODES = 1000
 #: Episodes of the validation sample that picks the answer among the candidates.
 SELECT_EPISODES = 1000
 #: Share of the deadline the first bound may take by default (``bound_share``): the closed
-#: forms, and the class-reveal bound at the finest level whose ``REVEAL_TIME_SAFETY`` times
-#: predicted seconds fit in it (so it is predicted to take 27 % of the deadline at most).
+#: forms, and the class-reveal bound at the finest level predicted to fit in it
+#: (``reveal_bound.reveal_level_within``).
 BOUND_SHARE = 0.8
 #: The first bound may take at least this share of the deadline (``bound_share`` = 0.1
 #: is the behaviour before it: the closed forms, the 2^20-float bounds, a cheap reveal level).
@@ -167,8 +168,8 @@ class PolicyGraphSearch:
     reserve : fraction of the deadline kept back beyond the predicted time of the final
         valuation (its prediction's error; the bound at 2^20 floats is computed first)
     bound_share : under a deadline, the share of it the first bound may take (before the
-        search): the closed forms, and the class-reveal bound at the finest level whose
-        ``REVEAL_TIME_SAFETY`` × predicted seconds fit in it; the search has the rest, and
+        search): the closed forms, and the class-reveal bound at the finest level predicted
+        to fit in it (``reveal_bound.reveal_level_within``); the search has the rest, and
         what is left after it goes to the finer levels only. At least ``MIN_BOUND_SHARE``
         (0.1: the behaviour before this option)
     """
@@ -322,7 +323,7 @@ class PolicyGraphSearch:
         if stop_at is not None:  # a bound first: the answer has one whatever happens later
             t_bound = time.perf_counter()
             # the closed forms, and the class-reveal bound at the finest level predicted
-            # (REVEAL_TIME_SAFETY ×) to end within bound_share of the deadline; the end
+            # (reveal_level_within) to end within bound_share of the deadline; the end
             # tries only the finer levels (the coarser ones are not tighter)
             first_stop = start + max(self.bound_share, MIN_BOUND_SHARE) * float(deadline)
             levels = reveal_bound.REVEAL_LEVELS

@@ -53,7 +53,8 @@ For other g (concave) and objectives the announcement at t = h is kept (term 1 w
 class part; 0 for objectives without a terminal term). No joint observation of the whole team
 is ever formed: the cost is A·C·G·(C'·Σ_i |Z_i| + S) per stage plus A·C·G·|Z_G|·|supp P| for
 the group terms — computed only for the (belief, action) pairs where they can change the
-max (:func:`last_stage_best`; 8 MAVs on 8 locations, G = 65: 6 721 of 133 120 pairs, 4.4 s).
+max (:func:`last_stage_best`; 8 MAVs on 8 locations, G = 65: 6 721 of 133 120 pairs,
+4.4–5.0 s).
 """
 
 from __future__ import annotations
@@ -338,10 +339,13 @@ def last_stage_best(
     upper bounds of the ones with them. Lazily, per row: the group terms of the row's best
     U are computed and replace it, until the best U of every row is one with its group
     terms; every other U of the row is then ≤ it, and so is that pair's value with the group
-    terms. The max is that of computing every pair (at 8 MAVs on 8 locations ≈ 3 % of the
-    pairs are computed). Every U stays an upper bound of its pair's value, so the refinement
-    is anytime: past ``refine_until`` it stops and the max of U is returned, admissible and
-    only looser.
+    terms. The max is that of computing every pair (up to rounding and the class floor's
+    shared-prior margin, and tighter where the group terms of every pair at once would pass
+    ``GROUP_MAX_ENTRIES`` but one piece's do not; at 8 MAVs on 8 locations 5 % of the pairs
+    are refined at G = 65, 2 % at G = 17). Every U stays an upper bound of its pair's value,
+    so the refinement is anytime: past ``refine_until`` it stops (after the piece in
+    progress: one joint action's rows) and the max of U is returned, admissible and only
+    looser. Without a possible group term (one factor, or both limits 0) U is returned.
 
     Parameters
     ----------
@@ -352,15 +356,14 @@ def last_stage_best(
     pairs, factors, D, DS : as in :func:`class_reveal_bound` (``D[a, m, c, c']``,
         ``DS[a, s, s']``)
     group_observations, class_group_observations : the group limits of the two floors
-    check : called between pieces of work (raises to stop: the deadline), or None
+    check : called in the pass without group terms (raises to stop: the deadline), or None
     refine_until : a ``time.perf_counter()`` instant past which no more group terms are
-        computed (None: all that can change the max)
+        computed (None: all that can change the max); the refinement looks only at it, so a
+        refinement that runs late loosens the bound instead of losing it
     """
     alpha = model.alpha
 
     def refine_check() -> None:
-        if check is not None:
-            check()
         if refine_until is not None and time.perf_counter() > refine_until:
             raise _RefinementStopped
 
@@ -376,6 +379,8 @@ def last_stage_best(
                                                   -alpha * fs)
 
     U = values(-1, slice(None), 0, 0)  # [N, A], no group terms
+    if len(factors) < 2 or group_observations == class_group_observations == 0:
+        return U.max(axis=1)  # no group term to refine with
     N, A = U.shape
     final = np.zeros(U.shape, dtype=bool)  # U[n, a] has its group terms
     every = np.arange(N)
@@ -424,7 +429,8 @@ def class_reveal_bound(
         its priors P(C | M = m) are few where T keeps the member, so it can be larger)
     refine_until : where the last stage's group terms stop (:func:`last_stage_best`; the
         bound stays admissible, only looser); default: with a ``stop_at``,
-        ``REVEAL_TIME_SAFETY`` times the predicted seconds of the other stages before it
+        ``REVEAL_TIME_SAFETY`` times the predicted seconds of the other stages before it (at
+        it for h = 1)
     """
     if class_group_observations is None:
         class_group_observations = group_observations
@@ -514,7 +520,7 @@ REVEAL_NO_DEADLINE_SECONDS = 60.0
 #: (grid points G, group observations of the no-announcement term, of the class term) tried,
 #: finest first: the first predicted to end before the deadline is used. At 8 MAVs on 8
 #: locations, final, h3 (``benchmarks/bound8.py``): −0.6122, −0.6071, −0.5754, −0.5373,
-#: −0.5126, −0.4708, −0.3567 (closed form −0.2476) in 4.4 s … 0.30 s.
+#: −0.5126, −0.4708, −0.3567 (closed form −0.2476) in 4.4–5.0 s … 0.3–0.4 s.
 REVEAL_LEVELS = ((65, 1 << 12, 1 << 15), (33, 1 << 12, 1 << 15), (17, 1 << 12, 1 << 12),
                  (9, 1 << 12, 1 << 12), (17, 1 << 9, 1 << 9), (9, 1 << 9, 1 << 9),
                  (3, 1 << 9, 1 << 9))
@@ -537,12 +543,14 @@ def reveal_costs(
     (:func:`last_stage_best`) are predicted as min(2A, A + N, 2N + 40), N = C·G grid
     beliefs (measured 13–400, at most 1.7·A), at ``GROUP_SECONDS_PER_CALL`` plus
     ``GROUP_SECONDS_PER_OBSERVATION`` per joint observation of the two groups each; 0
-    without a terminal entropy term."""
+    without a terminal entropy term or a group term (a joint O, both limits 0)."""
     limit = GROUP_MAX_OBSERVATIONS if group_observations is None else group_observations
     climit = limit if class_group_observations is None else class_group_observations
     stages = stage_seconds(model, horizon, grid_points) + REVEAL_SECONDS_FIXED
     if not (model.alpha and model.objective.terminal and model.uncertainty.entropy_base):
         return stages, 0.0  # no last-stage entropy floors
+    if not model.factored or len(model.n_observations) < 2 or limit == climit == 0:
+        return stages, 0.0  # one factor: no group term to refine with
     joint = math.prod(model.n_observations)
     N, A = (model.n_states // 2) * grid_points, model.n_joint_actions
     pieces = min(2 * A, A + N, 2 * N + 40)
@@ -590,7 +598,8 @@ def reveal_bound_in_time(
     ``REVEAL_LEVELS``) predicted to end before ``stop_at`` (:func:`reveal_level_within`;
     without a deadline: within ``REVEAL_NO_DEADLINE_SECONDS``), and its grid size; None
     where it does not apply, no level is predicted to fit, or the clock cut its stages (a
-    cut refinement only loosens it).
+    refinement cut by its own instant, :func:`class_reveal_bound`'s ``refine_until``, only
+    loosens it).
 
     Parameters
     ----------

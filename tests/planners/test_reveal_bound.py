@@ -173,7 +173,8 @@ def test_a_stopped_refinement_gives_a_looser_admissible_bound() -> None:
     plain = class_reveal_bound(m, m.b0, 2, grid_points=9, group_observations=0,
                                class_group_observations=0)
     assert full is not None and stopped is not None
-    assert stopped == plain and _mpomdp(m, 2) <= full + 1e-9 < stopped - 1e-6
+    assert stopped == pytest.approx(plain, abs=1e-12)
+    assert _mpomdp(m, 2) <= full + 1e-9 < stopped - 1e-6
 
 
 def test_chebyshev_grids_are_nested() -> None:
@@ -214,9 +215,11 @@ def test_group_information_bounds_the_exact_information() -> None:
 
 def test_the_deadline_reaches_the_last_stages_group_terms(monkeypatch) -> None:
     """The group terms (most of the bound's time at 8 MAVs) look at the clock once per joint
-    action: a check that raises stops ``group_information`` there, and ``class_reveal_bound``
-    hands its clock down (a clock that passes ``stop_at`` once the group terms start ends the
-    bound with DeadlineReached instead of finishing the stage)."""
+    action: a check that raises stops ``group_information`` there. In ``class_reveal_bound``
+    the last stage's refinement looks at its own instant (``refine_until``, before
+    ``stop_at``): a clock that passes both once the group terms start stops the refinement in
+    its first piece; at h = 2 the next stage then ends the bound with DeadlineReached, at
+    h = 1 (nothing after it) the bound is returned, looser: the one without group terms."""
     from types import SimpleNamespace
 
     from rhodec_mav.domains.mav_tracking import mav_tracking_model, spread_positions
@@ -242,16 +245,26 @@ def test_the_deadline_reaches_the_last_stages_group_terms(monkeypatch) -> None:
     late = {"now": False}
     real = rb.group_information
 
+    pieces: list[int] = []
+
     def spy(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         assert kwargs.get("check") is not None
         late["now"] = True  # the clock passes the deadline from here on
+        pieces.append(1)
         return real(*args, **kwargs)
 
+    plain = rb.class_reveal_bound(f4, f4.b0, 1, grid_points=9, group_observations=0,
+                                  class_group_observations=0)
+    full = rb.class_reveal_bound(f4, f4.b0, 1, grid_points=9)
     monkeypatch.setattr(rb, "group_information", spy)
     monkeypatch.setattr(rb, "time", SimpleNamespace(
         perf_counter=lambda: 1e9 if late["now"] else 0.0))
     with pytest.raises(DeadlineReached):
         rb.class_reveal_bound(f4, f4.b0, 2, grid_points=9, stop_at=1.0)
-    assert late["now"]
+    assert pieces == [1]  # stopped in the first piece's first joint action
+    late["now"], pieces[:] = False, []
+    late_h1 = rb.class_reveal_bound(f4, f4.b0, 1, grid_points=9, stop_at=1.0)
+    assert pieces == [1] and late_h1 == pytest.approx(plain, abs=1e-12)
+    assert full is not None and full < late_h1 - 1e-6
     monkeypatch.undo()
     assert rb.class_reveal_bound(f4, f4.b0, 2, grid_points=9, stop_at=None) is not None
